@@ -1,0 +1,36 @@
+"""Shared helpers of the verbs: metrics files and the packaged scenario directory."""
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+
+def scenario_dir() -> Path:
+    """config/scenarios of the source tree, or of the installed share/ directory."""
+    here = Path(__file__).resolve().parents[2] / "config" / "scenarios"
+    if here.is_dir():
+        return here
+    try:
+        from ament_index_python.packages import get_package_share_directory
+        return Path(get_package_share_directory("rl_attack_control")) / "config" / "scenarios"
+    except Exception:
+        return here
+
+
+def _clean(value):
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    if isinstance(value, dict):
+        return {k: _clean(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_clean(v) for v in value]
+    return value
+
+
+def write_metrics(metrics: dict, path) -> Path:
+    """Write SPEC §4 metrics as JSON (non-finite numbers become null, JSON has no NaN)."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps(_clean(metrics), indent=2) + "\n")
+    return path

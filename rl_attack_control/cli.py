@@ -1,0 +1,92 @@
+"""``rl-attack-control``: the command line of SPEC §4.
+
+    rl-attack-control simulate SCENARIO.yaml [--set key=value]... [--out RUN.mcap] [--metrics M.json]
+    rl-attack-control run      SCENARIO.yaml [--set key=value]... [--out RUN.mcap] [--metrics M.json]
+    rl-attack-control report   RUN.mcap [--metrics M.json] [--plots DIR]
+    rl-attack-control replay   RUN.mcap [--rate R] [--topics T ...] [--loop]
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+
+from .core.scenario import ScenarioError, load_scenario
+
+
+def _scenario_args(parser):
+    parser.add_argument("scenario", help="scenario YAML file (SPEC §5)")
+    parser.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+                        help="override a dotted scenario key, VALUE parsed as YAML "
+                             "(e.g. --set attack.0.amplitude=0.5); repeatable")
+    parser.add_argument("--out", metavar="RUN.mcap", help="write the run to this MCAP file")
+    parser.add_argument("--metrics", metavar="M.json", help="write the SPEC §4 metrics here")
+
+
+def build_parser():
+    parser = argparse.ArgumentParser(prog="rl-attack-control", description=__doc__.split("\n")[0])
+    sub = parser.add_subparsers(dest="verb", required=True)
+    sim = sub.add_parser("simulate", help="the closed loop in one process, no ROS")
+    _scenario_args(sim)
+    run = sub.add_parser("run", help="the node suite as separate processes over DDS, recorded to MCAP")
+    _scenario_args(run)
+    run.add_argument("--domain-id", type=int, default=None,
+                     help="ROS_DOMAIN_ID for the run (default: $ROS_DOMAIN_ID, else a private one)")
+    run.add_argument("--timeout", type=float, default=None,
+                     help="give up if the run has not finished after this many wall-clock seconds")
+    rep = sub.add_parser("report", help="metrics and figures from an MCAP log alone")
+    rep.add_argument("mcap", help="RUN.mcap written by simulate --out or run")
+    rep.add_argument("--metrics", metavar="M.json")
+    rep.add_argument("--plots", metavar="DIR", help="write PNG figures and index.html here")
+    rpl = sub.add_parser("replay", help="republish a log onto ROS topics with its recorded timing")
+    rpl.add_argument("mcap")
+    rpl.add_argument("--rate", type=float, default=1.0, help="playback speed factor (default 1.0)")
+    rpl.add_argument("--topics", nargs="+", default=None, help="only these topics")
+    rpl.add_argument("--loop", action="store_true", help="start again at the end")
+    return parser
+
+
+def cmd_simulate(args):
+    from .api.common import write_metrics
+    from .core.simulation import simulate
+
+    scenario = load_scenario(args.scenario, args.overrides)
+    if args.out:
+        from .api.record_simulation import simulate_to_mcap
+        metrics = simulate_to_mcap(scenario, args.out, command_line=sys.argv)
+        print(f"wrote {args.out}")
+    else:
+        metrics, _, _ = simulate(scenario)
+    if args.metrics:
+        write_metrics(metrics, args.metrics)
+        print(f"wrote {args.metrics}")
+    else:
+        print(json.dumps(metrics, indent=2))
+    return 0 if metrics["finite"] else 1
+
+
+def main(argv=None):
+    args = build_parser().parse_args(argv)
+    try:
+        if args.verb == "simulate":
+            return cmd_simulate(args)
+        if args.verb == "run":
+            from .api.run import cmd_run
+            return cmd_run(args)
+        if args.verb == "report":
+            from .api.report import cmd_report
+            return cmd_report(args)
+        if args.verb == "replay":
+            from .api.replay import cmd_replay
+            return cmd_replay(args)
+    except ScenarioError as exc:
+        print(f"rl-attack-control: scenario error: {exc}", file=sys.stderr)
+        return 2
+    except (OSError, ValueError) as exc:
+        print(f"rl-attack-control: error: {exc}", file=sys.stderr)
+        return 2
+    return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,60 @@
+"""Critic bases S(e) and their Jacobians dS (SPEC §1.2, §1.5, §1.6; paper eq. (12)).
+
+A basis has ``size`` (L) and ``value(e)`` -> (L,), ``jacobian(e)`` -> (L, len(e)).
+"""
+from __future__ import annotations
+
+import numpy as np
+
+
+class GaussianBasis:
+    """``s_i(e) = exp(-||e - c_i 1||^2 / width^2)``: the paper's RBFs, SPEC §1.5.
+
+    For a vector argument the scalar centre c_i is taken times the ones vector, as SPEC §1.5 says.
+    """
+
+    def __init__(self, centres, width: float = 1.0):
+        self.centres = np.asarray(centres, dtype=float).reshape(-1)
+        self.width = float(width)
+        self.size = self.centres.size
+        self._inv_w2 = 1.0 / (self.width * self.width)
+
+    def _offsets(self, e):
+        return np.asarray(e, dtype=float)[None, :] - self.centres[:, None]
+
+    def value(self, e):
+        d = self._offsets(e)
+        return np.exp(-np.sum(d * d, axis=1) * self._inv_w2)
+
+    def jacobian(self, e):
+        d = self._offsets(e)
+        s = np.exp(-np.sum(d * d, axis=1) * self._inv_w2)
+        return (-2.0 * self._inv_w2) * s[:, None] * d
+
+
+class QuadraticBasis:
+    """``e_i e_j`` for i <= j in lexicographic order (SPEC §1.6): x1^2, x1x2, ..., x2^2, ..."""
+
+    def __init__(self, dimension: int):
+        self.dimension = int(dimension)
+        self.pairs = [(i, j) for i in range(self.dimension) for j in range(i, self.dimension)]
+        self.size = len(self.pairs)
+        self._rows = np.array([i for i, _ in self.pairs])
+        self._cols = np.array([j for _, j in self.pairs])
+
+    def value(self, e):
+        e = np.asarray(e, dtype=float)
+        return e[self._rows] * e[self._cols]
+
+    def jacobian(self, e):
+        e = np.asarray(e, dtype=float)
+        jac = np.zeros((self.size, self.dimension))
+        idx = np.arange(self.size)
+        jac[idx, self._rows] += e[self._cols]
+        jac[idx, self._cols] += e[self._rows]
+        return jac
+
+    def weights_from_matrix(self, P):
+        """Weights whose ``W' S(e)`` equals ``e' P e``: P_ii for squares, 2 P_ij for cross terms."""
+        P = np.asarray(P, dtype=float)
+        return np.array([P[i, j] if i == j else 2.0 * P[i, j] for i, j in self.pairs])

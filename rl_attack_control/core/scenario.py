@@ -1,0 +1,574 @@
+"""Scenario files, SPEC §5: load, override (``--set``), validate, fill defaults, build objects.
+
+One schema feeds both the in-process simulation and the nodes: ``load_scenario`` returns a
+plain, fully resolved dict (every default written out), which ``run`` hands to each node as
+YAML, and ``build`` turns such a dict into the core objects. Every error is a
+:class:`ScenarioError` whose message starts with the dotted key at fault.
+"""
+from __future__ import annotations
+
+import copy
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import yaml
+
+from . import attacks as attacks_mod
+from .bases import GaussianBasis, QuadraticBasis
+from .controller import Controller, WeightGuard
+from .formulations import TrackingFormulation
+from .laws import LAWS, ProbingNoise
+from .plants import LinearPlant, Manipulator, default_joint_names, load_object
+from .references import PaperReference, ZeroReference
+
+
+class ScenarioError(ValueError):
+    """A scenario is wrong; ``key`` is the dotted path of what is wrong."""
+
+    def __init__(self, key, message):
+        self.key = key
+        super().__init__(f"{key}: {message}" if key else message)
+
+
+# ---------------------------------------------------------------- value checks
+
+def _number(value, key, *, positive=False, minimum=None, maximum=None, allow_none=False):
+    if value is None and allow_none:
+        return None
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise ScenarioError(key, f"expected a number, got {value!r}")
+    value = float(value)
+    if not math.isfinite(value):
+        raise ScenarioError(key, f"expected a finite number, got {value!r}")
+    if positive and value <= 0:
+        raise ScenarioError(key, f"must be > 0, got {value}")
+    if minimum is not None and value < minimum:
+        raise ScenarioError(key, f"must be >= {minimum}, got {value}")
+    if maximum is not None and value > maximum:
+        raise ScenarioError(key, f"must be <= {maximum}, got {value}")
+    return value
+
+
+def _integer(value, key, minimum=None):
+    if isinstance(value, bool) or not isinstance(value, int):
+        if isinstance(value, float) and value.is_integer():
+            value = int(value)
+        else:
+            raise ScenarioError(key, f"expected an integer, got {value!r}")
+    if minimum is not None and value < minimum:
+        raise ScenarioError(key, f"must be >= {minimum}, got {value}")
+    return int(value)
+
+
+def _choice(value, key, choices):
+    if value not in choices:
+        raise ScenarioError(key, f"expected one of {', '.join(map(str, choices))}; got {value!r}")
+    return value
+
+
+def _array(value, key, *, ndim, shape=None):
+    """A vector (ndim 1) or matrix (ndim 2) of finite numbers; a scalar counts as a 1-vector."""
+    try:
+        arr = np.array(value, dtype=float)
+    except (TypeError, ValueError):
+        raise ScenarioError(key, f"expected {'a list of numbers' if ndim == 1 else 'a matrix (list of rows)'}, "
+                                 f"got {value!r}") from None
+    if ndim == 1 and arr.ndim == 0:
+        arr = arr.reshape(1)
+    if ndim == 2 and arr.ndim == 1:
+        arr = arr.reshape(-1, 1)
+    if arr.ndim != ndim:
+        raise ScenarioError(key, f"expected {ndim} dimension(s), got shape {arr.shape}")
+    if not np.all(np.isfinite(arr)):
+        raise ScenarioError(key, "contains a non-finite value")
+    if shape is not None:
+        for axis, want in enumerate(shape):
+            if want is not None and arr.shape[axis] != want:
+                raise ScenarioError(key, f"expected shape {tuple('*' if s is None else s for s in shape)}, "
+                                         f"got {arr.shape}")
+    return arr
+
+
+def _mapping(value, key, allowed, required=()):
+    if not isinstance(value, dict):
+        raise ScenarioError(key, f"expected a mapping, got {value!r}")
+    for name in value:
+        if name not in allowed:
+            raise ScenarioError(f"{key}.{name}" if key else str(name),
+                                f"unknown key (known: {', '.join(sorted(allowed))})")
+    for name in required:
+        if name not in value:
+            raise ScenarioError(f"{key}.{name}" if key else name, "is required")
+    return value
+
+
+def _names(value, key, count):
+    if not isinstance(value, list) or not all(isinstance(v, str) and v for v in value):
+        raise ScenarioError(key, f"expected a list of non-empty joint names, got {value!r}")
+    if len(value) != count:
+        raise ScenarioError(key, f"expected {count} joint name(s), got {len(value)}")
+    if len(set(value)) != len(value):
+        raise ScenarioError(key, "joint names must be distinct")
+    return list(value)
+
+
+def _factory(spec, key):
+    factory = spec.get("factory")
+    if not isinstance(factory, str) or ":" not in factory:
+        raise ScenarioError(f"{key}.factory", f"expected 'module:function', got {factory!r}")
+    args = spec.get("args", {}) or {}
+    if not isinstance(args, dict):
+        raise ScenarioError(f"{key}.args", f"expected a mapping of keyword arguments, got {args!r}")
+    try:
+        return load_object(factory)(**args)
+    except ScenarioError:
+        raise
+    except Exception as exc:  # a user's factory may raise anything; name where it came from
+        raise ScenarioError(f"{key}.factory", f"{factory} failed: {type(exc).__name__}: {exc}") from None
+
+
+# ---------------------------------------------------------------- the schema
+
+TOP_KEYS = ("name", "description", "plant", "reference", "controller", "attack", "timing", "seed")
+PLANT_KEYS = {
+    "manipulator": ("type", "inertia", "damping", "mgl", "beta", "x0", "joints"),
+    "linear": ("type", "A", "B", "beta", "x0", "joints"),
+    "python": ("type", "factory", "args", "x0", "joints"),
+}
+REFERENCE_KEYS = {"paper": ("type",), "zero": ("type",), "python": ("type", "factory", "args")}
+BASIS_KEYS = {"gaussian": ("type", "centres", "width"), "quadratic": ("type",),
+              "python": ("type", "factory", "args")}
+CONTROLLER_KEYS = ("law", "error", "feedforward", "filter_gain", "basis", "delta", "gamma", "Q",
+                   "gains", "initial_weights", "probing", "max_weight_norm", "effort_limit")
+GAIN_KEYS = ("critic", "actor", "adversary", "coupling")
+PROBING_KEYS = ("amplitude", "until", "frequencies")
+TIMING_KEYS = ("period", "duration", "substeps", "mode")
+ATTACK_COMMON = ("type", "link", "start", "stop", "components")
+
+DEFAULT_GAINS = {"synchronous": {"critic": 20.0, "actor": 2.0, "adversary": 2.0, "coupling": 1.0},
+                 "paper": {"critic": 1.0, "actor": 1.0, "adversary": 1.0, "coupling": 0.0}}
+
+
+class PythonPlant:
+    """Wraps a user's factory object (SPEC §5) and fixes n, m, p from its arrays at x0."""
+
+    def __init__(self, obj, x0, key):
+        self.obj = obj
+        for method in ("f", "g", "beta"):
+            if not callable(getattr(obj, method, None)):
+                raise ScenarioError(f"{key}.factory", f"the plant object has no method {method}(x)")
+        n = x0.size
+        try:
+            f, g, b = (np.asarray(obj.f(x0), float), np.asarray(obj.g(x0), float),
+                       np.asarray(obj.beta(x0), float))
+        except Exception as exc:
+            raise ScenarioError(f"{key}.factory", f"evaluating f/g/beta at x0 failed: {exc}") from None
+        if f.shape != (n,):
+            raise ScenarioError(f"{key}.factory", f"f(x0) has shape {f.shape}, expected ({n},) from x0")
+        if g.ndim != 2 or g.shape[0] != n:
+            raise ScenarioError(f"{key}.factory", f"g(x0) has shape {g.shape}, expected ({n}, m)")
+        if b.ndim != 2 or b.shape[0] != n:
+            raise ScenarioError(f"{key}.factory", f"beta(x0) has shape {b.shape}, expected ({n}, p)")
+        self.n, self.m, self.p = n, g.shape[1], b.shape[1]
+
+    def f(self, x):
+        return np.asarray(self.obj.f(x), dtype=float)
+
+    def g(self, x):
+        return np.asarray(self.obj.g(x), dtype=float)
+
+    def beta(self, x):
+        return np.asarray(self.obj.beta(x), dtype=float)
+
+
+def _check_plant(spec):
+    key = "plant"
+    if not isinstance(spec, dict):
+        raise ScenarioError(key, "is required and must be a mapping")
+    kind = _choice(spec.get("type"), "plant.type", tuple(PLANT_KEYS))
+    _mapping(spec, key, PLANT_KEYS[kind], required=("x0",) + (("A", "B", "beta") if kind == "linear" else ())
+             + (("factory",) if kind == "python" else ()))
+    out = {"type": kind}
+    if kind == "manipulator":
+        out["inertia"] = _number(spec.get("inertia", 1.0), "plant.inertia", positive=True)
+        out["damping"] = _number(spec.get("damping", 2.0), "plant.damping")
+        out["mgl"] = _number(spec.get("mgl", 10.0), "plant.mgl")
+        out["beta"] = _array(spec.get("beta", [1.0, 1.0]), "plant.beta", ndim=1, shape=(2,)).tolist()
+        out["x0"] = _array(spec["x0"], "plant.x0", ndim=1, shape=(2,)).tolist()
+        plant = Manipulator(out["inertia"], out["damping"], out["mgl"], tuple(out["beta"]))
+    elif kind == "linear":
+        A = _array(spec["A"], "plant.A", ndim=2)
+        if A.shape[0] != A.shape[1]:
+            raise ScenarioError("plant.A", f"must be square, got shape {A.shape}")
+        n = A.shape[0]
+        B = _array(spec["B"], "plant.B", ndim=2, shape=(n, None))
+        K = _array(spec["beta"], "plant.beta", ndim=2, shape=(n, None))
+        out.update(A=A.tolist(), B=B.tolist(), beta=K.tolist(),
+                   x0=_array(spec["x0"], "plant.x0", ndim=1, shape=(n,)).tolist())
+        plant = LinearPlant(A, B, K)
+    else:
+        x0 = _array(spec["x0"], "plant.x0", ndim=1)
+        out.update(factory=spec["factory"], args=dict(spec.get("args") or {}), x0=x0.tolist())
+        plant = PythonPlant(_factory(spec, key), x0, key)
+    joints = spec.get("joints")
+    out["joints"] = list(default_joint_names(plant)) if joints is None else \
+        _names(joints, "plant.joints", len(default_joint_names(plant)))
+    plant.joints = tuple(out["joints"])
+    return out, plant
+
+
+def _check_reference(spec, plant):
+    spec = {"type": "zero"} if spec is None else spec
+    if not isinstance(spec, dict):
+        raise ScenarioError("reference", f"expected a mapping, got {spec!r}")
+    kind = _choice(spec.get("type", "zero"), "reference.type", tuple(REFERENCE_KEYS))
+    _mapping(spec, "reference", REFERENCE_KEYS[kind], required=("factory",) if kind == "python" else ())
+    if kind == "paper":
+        if plant.n != 2:
+            raise ScenarioError("reference.type", f"'paper' is a 2-state reference; the plant has {plant.n} states")
+        return {"type": "paper"}, PaperReference()
+    if kind == "zero":
+        return {"type": "zero"}, ZeroReference(plant.n)
+    ref = _factory(spec, "reference")
+    for method in ("state", "rate"):
+        if not callable(getattr(ref, method, None)):
+            raise ScenarioError("reference.factory", f"the reference object has no method {method}(t)")
+        if np.shape(getattr(ref, method)(0.0)) != (plant.n,):
+            raise ScenarioError("reference.factory", f"{method}(0) must have shape ({plant.n},)")
+    return {"type": "python", "factory": spec["factory"], "args": dict(spec.get("args") or {})}, ref
+
+
+def _check_basis(spec, dimension):
+    key = "controller.basis"
+    if not isinstance(spec, dict):
+        raise ScenarioError(key, "is required: a mapping with 'type' (gaussian | quadratic | python)")
+    kind = _choice(spec.get("type"), f"{key}.type", tuple(BASIS_KEYS))
+    _mapping(spec, key, BASIS_KEYS[kind], required=("factory",) if kind == "python" else ())
+    if kind == "quadratic":
+        return {"type": "quadratic"}, QuadraticBasis(dimension)
+    if kind == "gaussian":
+        centres = spec.get("centres", {"start": -4.0, "stop": 4.0, "count": 12})
+        if isinstance(centres, dict):
+            _mapping(centres, f"{key}.centres", ("start", "stop", "count"), required=("start", "stop", "count"))
+            count = _integer(centres["count"], f"{key}.centres.count", minimum=1)
+            centres = np.linspace(_number(centres["start"], f"{key}.centres.start"),
+                                  _number(centres["stop"], f"{key}.centres.stop"), count)
+        else:
+            centres = _array(centres, f"{key}.centres", ndim=1)
+        width = _number(spec.get("width", 1.0), f"{key}.width", positive=True)
+        return {"type": "gaussian", "centres": centres.tolist(), "width": width}, GaussianBasis(centres, width)
+    basis = _factory(spec, key)
+    for attr in ("size", "value", "jacobian"):
+        if not hasattr(basis, attr):
+            raise ScenarioError(f"{key}.factory", f"the basis object has no {attr!r}")
+    probe = np.zeros(dimension)
+    if np.shape(basis.jacobian(probe)) != (basis.size, dimension):
+        raise ScenarioError(f"{key}.factory", f"jacobian(e) must have shape ({basis.size}, {dimension})")
+    return {"type": "python", "factory": spec["factory"], "args": dict(spec.get("args") or {})}, basis
+
+
+def _check_weights(spec, size):
+    key = "controller.initial_weights"
+    names = ("critic", "actor", "adversary")
+
+    def one(value, k):
+        arr = _array(value, k, ndim=1)
+        if arr.size == 1:
+            arr = np.full(size, arr[0])
+        if arr.size != size:
+            raise ScenarioError(k, f"expected 1 or {size} values (the basis size), got {arr.size}")
+        return arr.tolist()
+
+    if isinstance(spec, dict):
+        _mapping(spec, key, names)
+        return {name: one(spec.get(name, 0.0), f"{key}.{name}") for name in names}
+    shared = one(0.0 if spec is None else spec, key)
+    return {name: list(shared) for name in names}
+
+
+def _check_controller(spec, plant_spec, plant, duration):
+    key = "controller"
+    if not isinstance(spec, dict):
+        raise ScenarioError(key, "is required and must be a mapping (at least 'basis')")
+    _mapping(spec, key, CONTROLLER_KEYS, required=("basis",))
+    mechanical = plant_spec["type"] == "manipulator"
+    out = {}
+    out["law"] = _choice(spec.get("law", "synchronous"), "controller.law", tuple(LAWS))
+    out["error"] = _choice(spec.get("error", "filtered" if mechanical else "state"), "controller.error",
+                           ("state", "filtered"))
+    out["feedforward"] = _choice(spec.get("feedforward", "model" if mechanical else "none"),
+                                 "controller.feedforward", ("none", "model"))
+    if out["error"] == "filtered" and plant.n % 2:
+        raise ScenarioError("controller.error", f"'filtered' needs x = [q; qd] (even n); the plant has n = {plant.n}")
+    fg = spec.get("filter_gain", 1.0)
+    out["filter_gain"] = _number(fg, "controller.filter_gain", positive=True) if not isinstance(fg, list) else \
+        _array(fg, "controller.filter_gain", ndim=1, shape=(plant.n // 2,)).tolist()
+    formulation = TrackingFormulation(plant, None, out["error"], out["feedforward"], out["filter_gain"])
+    dimension = formulation.dimension
+    out["basis"], basis = _check_basis(spec.get("basis"), dimension)
+    out["delta"] = _number(spec.get("delta", 1.0), "controller.delta", minimum=0.0)
+    out["gamma"] = _number(spec.get("gamma", 5.0), "controller.gamma", positive=True)
+    Q = spec.get("Q", "identity")
+    if isinstance(Q, str):
+        out["Q"] = _choice(Q, "controller.Q", ("identity", "ggT"))
+    else:
+        Qm = _array(Q, "controller.Q", ndim=2, shape=(dimension, dimension))
+        if not np.allclose(Qm, Qm.T) or np.min(np.linalg.eigvalsh(Qm)) < 0:
+            raise ScenarioError("controller.Q", "must be symmetric positive semi-definite")
+        out["Q"] = Qm.tolist()
+    gains = spec.get("gains", {}) or {}
+    _mapping(gains, "controller.gains", GAIN_KEYS)
+    defaults = DEFAULT_GAINS[out["law"]]
+    out["gains"] = {name: _number(gains.get(name, defaults[name]), f"controller.gains.{name}", minimum=0.0)
+                    for name in GAIN_KEYS}
+    out["initial_weights"] = _check_weights(spec.get("initial_weights"), basis.size)
+    probing = spec.get("probing", {}) or {}
+    _mapping(probing, "controller.probing", PROBING_KEYS)
+    out["probing"] = {
+        "amplitude": _number(probing.get("amplitude", 0.5), "controller.probing.amplitude", minimum=0.0),
+        "until": _number(probing.get("until", 0.5 * duration), "controller.probing.until", minimum=0.0),
+        "frequencies": _array(probing.get("frequencies", [1.0, 2.3, 3.7, 5.9, 8.3, 13.1]),
+                              "controller.probing.frequencies", ndim=1).tolist(),
+    }
+    out["max_weight_norm"] = _number(spec.get("max_weight_norm", 1.0e3), "controller.max_weight_norm",
+                                     positive=True)
+    out["effort_limit"] = _number(spec.get("effort_limit"), "controller.effort_limit", positive=True,
+                                  allow_none=True)
+    return out, dimension
+
+
+def _check_attacks(specs, plant, period, duration):
+    if specs is None:
+        return []
+    if not isinstance(specs, list):
+        raise ScenarioError("attack", f"expected a list of attacks, got {specs!r}")
+    sizes = {"actuator": plant.m, "sensor": plant.n, "beta": plant.p}
+    out = []
+    for i, spec in enumerate(specs):
+        key = f"attack.{i}"
+        if not isinstance(spec, dict):
+            raise ScenarioError(key, f"expected a mapping, got {spec!r}")
+        kind = _choice(spec.get("type"), f"{key}.type", tuple(attacks_mod.ATTACKS))
+        params = attacks_mod.ATTACK_PARAMETERS[kind]
+        _mapping(spec, key, ATTACK_COMMON + params, required=("link",))
+        link = _choice(spec["link"], f"{key}.link", attacks_mod.LINKS)
+        size = sizes[link]
+        item = {"type": kind, "link": link}
+        item["start"] = _number(spec.get("start", 0.0), f"{key}.start", minimum=0.0)
+        item["stop"] = _number(spec.get("stop"), f"{key}.stop", allow_none=True)
+        if item["stop"] is not None and item["stop"] <= item["start"]:
+            raise ScenarioError(f"{key}.stop", f"must be after start ({item['start']}), got {item['stop']}")
+        if item["start"] >= duration:
+            raise ScenarioError(f"{key}.start", f"is at or after the end of the run ({duration} s)")
+        if size == 0:
+            raise ScenarioError(f"{key}.link", f"the plant has no {link} channel (size 0)")
+        comps = spec.get("components")
+        if comps is not None:
+            if not isinstance(comps, list) or not comps:
+                raise ScenarioError(f"{key}.components", f"expected a non-empty list of indices, got {comps!r}")
+            item["components"] = [_integer(c, f"{key}.components", minimum=0) for c in comps]
+            if max(item["components"]) >= size:
+                raise ScenarioError(f"{key}.components", f"index out of range for the {link} link of size {size}")
+        else:
+            item["components"] = None
+        for name in params:
+            if name not in spec:
+                continue
+            value = spec[name]
+            if name in ("amplitude", "slope", "factor"):
+                arr = _array(value, f"{key}.{name}", ndim=1)
+                if arr.size not in (1, size):
+                    raise ScenarioError(f"{key}.{name}", f"expected 1 or {size} values for the {link} link, got {arr.size}")
+                if name == "amplitude" and kind == "noise" and np.any(arr < 0):
+                    raise ScenarioError(f"{key}.{name}", "a noise standard deviation must be >= 0")
+                item[name] = arr.tolist() if arr.size > 1 else float(arr[0])
+            elif name == "probability":
+                item[name] = _number(value, f"{key}.{name}", minimum=0.0, maximum=1.0)
+            elif name == "frequency":
+                item[name] = _number(value, f"{key}.{name}", minimum=0.0)
+            elif name in ("delay", "burst_on", "burst_off", "record_start", "record_stop"):
+                item[name] = _number(value, f"{key}.{name}", minimum=0.0)
+            else:
+                item[name] = _number(value, f"{key}.{name}")
+        if kind == "delay" and item.get("delay", 0.0) < period / 2:
+            raise ScenarioError(f"{key}.delay", f"must be at least half a control period ({period} s)")
+        if kind == "replay":
+            rec_stop = item.get("record_stop", item["start"])
+            rec_start = item.get("record_start", 0.0)
+            if rec_stop > item["start"]:
+                raise ScenarioError(f"{key}.record_stop", "the recording must end before the replay starts")
+            if rec_stop - rec_start < period / 2:
+                raise ScenarioError(f"{key}.record_start", "the recording window holds no sample")
+        if kind == "dos" and item.get("probability", 0.0) == 0.0 and item.get("burst_on", 0.0) == 0.0:
+            raise ScenarioError(key, "a dos attack needs 'probability' > 0 or 'burst_on' > 0")
+        if kind == "worst_case":
+            if link == "sensor" or (link == "actuator" and plant.m != plant.p):
+                raise ScenarioError(f"{key}.link", "worst_case injects v_hat: use link beta, or actuator when m == p")
+        out.append(item)
+    return out
+
+
+def validate(raw: dict) -> dict:
+    """Check a raw scenario dict and return it fully resolved (all defaults written out)."""
+    if not isinstance(raw, dict):
+        raise ScenarioError("", f"a scenario must be a mapping at the top level, got {type(raw).__name__}")
+    _mapping(raw, "", TOP_KEYS, required=("plant", "controller"))
+    timing = raw.get("timing", {}) or {}
+    _mapping(timing, "timing", TIMING_KEYS)
+    period = _number(timing.get("period", 0.01), "timing.period", positive=True)
+    duration = _number(timing.get("duration", 20.0), "timing.duration", positive=True)
+    if duration < period:
+        raise ScenarioError("timing.duration", f"must be at least one period ({period} s)")
+    resolved = {
+        "name": str(raw.get("name") or "scenario"),
+        "description": str(raw.get("description") or ""),
+        "timing": {"period": period, "duration": duration,
+                   "substeps": _integer(timing.get("substeps", 4), "timing.substeps", minimum=1),
+                   "mode": _choice(timing.get("mode", "lockstep"), "timing.mode", ("lockstep", "realtime"))},
+        "seed": _integer(raw.get("seed", 0), "seed", minimum=0),
+    }
+    resolved["plant"], plant = _check_plant(raw.get("plant"))
+    resolved["reference"], _ = _check_reference(raw.get("reference"), plant)
+    resolved["controller"], _ = _check_controller(raw.get("controller"), resolved["plant"], plant, duration)
+    resolved["attack"] = _check_attacks(raw.get("attack"), plant, period, duration)
+    return resolved
+
+
+# ---------------------------------------------------------------- overrides and loading
+
+def apply_override(raw: dict, assignment: str) -> dict:
+    """``--set a.b.0.c=VALUE`` (SPEC §4): VALUE is parsed as YAML; list indices are integers."""
+    if "=" not in assignment:
+        raise ScenarioError(assignment, "an override must look like key=value")
+    path, text = assignment.split("=", 1)
+    try:
+        value = yaml.safe_load(text)
+    except yaml.YAMLError as exc:
+        raise ScenarioError(path, f"value {text!r} is not valid YAML: {exc}") from None
+    parts = path.strip().split(".")
+    if not all(parts):
+        raise ScenarioError(path, "empty key segment")
+    node = raw
+    for depth, part in enumerate(parts):
+        last = depth == len(parts) - 1
+        here = ".".join(parts[:depth + 1])
+        if isinstance(node, list):
+            if not part.isdigit():
+                raise ScenarioError(here, "is a list: use an integer index")
+            index = int(part)
+            if index > len(node) or (index == len(node) and not last):
+                raise ScenarioError(here, f"index out of range (the list has {len(node)} items)")
+            if last:
+                if index == len(node):
+                    node.append(value)
+                else:
+                    node[index] = value
+            else:
+                node = node[index]
+        elif isinstance(node, dict):
+            if last:
+                node[part] = value
+            else:
+                if node.get(part) is None:
+                    node[part] = [] if parts[depth + 1].isdigit() else {}
+                node = node[part]
+        else:
+            raise ScenarioError(here, f"cannot set inside a {type(node).__name__}")
+    return raw
+
+
+def load_scenario(source, overrides=()) -> dict:
+    """Read a scenario (a path, or an already parsed dict), apply ``--set`` overrides, validate."""
+    if isinstance(source, dict):
+        raw = copy.deepcopy(source)
+    else:
+        path = Path(source)
+        try:
+            text = path.read_text()
+        except OSError as exc:
+            raise ScenarioError("", f"cannot read scenario {path}: {exc.strerror}") from None
+        try:
+            raw = yaml.safe_load(text)
+        except yaml.YAMLError as exc:
+            raise ScenarioError("", f"{path} is not valid YAML: {exc}") from None
+        if isinstance(raw, dict) and not raw.get("name"):
+            raw["name"] = path.stem
+    if raw is None:
+        raise ScenarioError("", "the scenario is empty")
+    for assignment in overrides:
+        if not isinstance(raw, dict):
+            break
+        apply_override(raw, assignment)
+    return validate(raw)
+
+
+# ---------------------------------------------------------------- building objects
+
+@dataclass
+class Components:
+    """The objects of one run, built from a resolved scenario."""
+
+    scenario: dict
+    plant: object
+    reference: object
+    formulation: TrackingFormulation
+    controller: Controller
+    attacks: dict          # link -> AttackChain
+    x0: np.ndarray
+    period: float
+    steps: int
+    substeps: int
+
+
+def build_plant(spec):
+    if spec["type"] == "manipulator":
+        plant = Manipulator(spec["inertia"], spec["damping"], spec["mgl"], tuple(spec["beta"]))
+    elif spec["type"] == "linear":
+        plant = LinearPlant(spec["A"], spec["B"], spec["beta"])
+    else:
+        plant = PythonPlant(_factory(spec, "plant"), np.asarray(spec["x0"], float), "plant")
+    plant.joints = tuple(spec["joints"])
+    return plant
+
+
+def build_reference(spec, plant):
+    if spec["type"] == "paper":
+        return PaperReference()
+    if spec["type"] == "zero":
+        return ZeroReference(plant.n)
+    return _factory(spec, "reference")
+
+
+def build_basis(spec, dimension):
+    if spec["type"] == "gaussian":
+        return GaussianBasis(spec["centres"], spec["width"])
+    if spec["type"] == "quadratic":
+        return QuadraticBasis(dimension)
+    return _factory(spec, "controller.basis")
+
+
+def build(scenario: dict) -> Components:
+    """Core objects from a resolved scenario (the output of :func:`load_scenario`)."""
+    plant = build_plant(scenario["plant"])
+    reference = build_reference(scenario["reference"], plant)
+    c = scenario["controller"]
+    formulation = TrackingFormulation(plant, reference, c["error"], c["feedforward"], c["filter_gain"])
+    basis = build_basis(c["basis"], formulation.dimension)
+    gains = dict(c["gains"])
+    law = LAWS[c["law"]](**gains)
+    timing = scenario["timing"]
+    period = timing["period"]
+    Q = c["Q"] if isinstance(c["Q"], str) else np.asarray(c["Q"], dtype=float)
+    w = c["initial_weights"]
+    controller = Controller(
+        formulation=formulation, basis=basis, law=law, delta=c["delta"], gamma=c["gamma"], Q=Q,
+        period=period, critic=np.array(w["critic"], float), actor=np.array(w["actor"], float),
+        adversary=np.array(w["adversary"], float),
+        probing=ProbingNoise(plant.m, **c["probing"]),
+        guard=WeightGuard(c["max_weight_norm"]), effort_limit=c["effort_limit"])
+    attacks = attacks_mod.build_attacks(scenario["attack"], period, scenario["seed"])
+    steps = int(round(timing["duration"] / period))
+    return Components(scenario, plant, reference, formulation, controller, attacks,
+                      np.asarray(scenario["plant"]["x0"], dtype=float), period, steps, timing["substeps"])

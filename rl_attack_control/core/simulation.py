@@ -1,0 +1,131 @@
+"""The closed loop in one process (SPEC §4 ``simulate``), composed of exactly the objects that
+the nodes wrap: :class:`PlantSimulator` (plant node), :class:`~.controller.Controller`
+(controller node) and the :class:`~.attacks.AttackChain` of each link (attacker node).
+
+One step k, at t = k T:
+
+1. the plant's true state x[k] goes out on the sensor link, the sensor attacks tamper it;
+2. the controller computes the effort from what it received and advances its weights;
+3. the actuator attacks tamper the effort, the beta-channel attacks set v (true value 0);
+4. the plant holds u and v for one period and integrates with RK4 sub-steps (SPEC §1.5).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .metrics import compute_metrics, state_weight
+from .plants import rk4_step
+from .scenario import build
+
+
+class PlantSimulator:
+    """The plant node's numbers: the state, advanced one zero-order-hold period at a time."""
+
+    def __init__(self, plant, x0, period, substeps):
+        self.plant, self.period, self.substeps = plant, float(period), int(substeps)
+        self.state = np.array(x0, dtype=float)
+        self.step_index = 0
+
+    def advance(self, effort, adversarial_input):
+        self.state = rk4_step(self.plant, self.state, np.asarray(effort, float),
+                              np.asarray(adversarial_input, float), self.period, self.substeps)
+        self.step_index += 1
+        return self.state
+
+
+@dataclass
+class Trace:
+    """Per-step arrays of one run (rows are steps 0..N-1 unless said otherwise)."""
+
+    time: list = field(default_factory=list)
+    state: list = field(default_factory=list)          # true x[k]
+    measured: list = field(default_factory=list)       # what the controller received
+    reference: list = field(default_factory=list)
+    state_error: list = field(default_factory=list)    # true x - x_d
+    error: list = field(default_factory=list)          # learner's e (from the measured state)
+    command: list = field(default_factory=list)        # controller's effort
+    effort: list = field(default_factory=list)         # effort the plant applied
+    adversarial_input: list = field(default_factory=list)
+    u_hat: list = field(default_factory=list)
+    v_hat: list = field(default_factory=list)
+    feedforward: list = field(default_factory=list)
+    probing: list = field(default_factory=list)
+    residual: list = field(default_factory=list)
+    critic: list = field(default_factory=list)         # N+1 rows: weights used at k, then final
+    actor: list = field(default_factory=list)
+    adversary: list = field(default_factory=list)
+    cost_weight: list = field(default_factory=list)
+
+    def arrays(self):
+        return {name: np.asarray(value) for name, value in self.__dict__.items()}
+
+
+def run_step(k, sim, controller, attacks, p):
+    """One closed-loop step; returns (measured, control step, applied effort, v)."""
+    x = sim.state
+    measured = attacks["sensor"].apply(k, x)
+    out = controller.step(k, measured)
+    context = {"v_hat": out.v_hat}
+    effort = attacks["actuator"].apply(k, out.effort, context)
+    v = attacks["beta"].apply(k, np.zeros(p), context)
+    return measured, out, effort, v
+
+
+def simulate(scenario: dict, observer=None):
+    """Run a resolved scenario in-process. Returns ``(metrics, trace, components)``.
+
+    ``observer(k, x, measured, out, effort, v)``, if given, sees every step (used to write the
+    MCAP of ``simulate --out`` with the same topics as ``run``).
+    """
+    comp = build(scenario)
+    plant, controller, attacks = comp.plant, comp.controller, comp.attacks
+    sim = PlantSimulator(plant, comp.x0, comp.period, comp.substeps)
+    trace = Trace()
+    Q = scenario["controller"]["Q"]
+    for k in range(comp.steps):
+        x = sim.state.copy()
+        measured, out, effort, v = run_step(k, sim, controller, attacks, plant.p)
+        if observer is not None:
+            observer(k, x, measured, out, effort, v)
+        x_d = out.reference
+        trace.time.append(out.time)
+        trace.state.append(x)
+        trace.measured.append(measured)
+        trace.reference.append(x_d)
+        trace.state_error.append(x - x_d)
+        trace.error.append(out.error)
+        trace.command.append(out.effort)
+        trace.effort.append(effort)
+        trace.adversarial_input.append(v)
+        trace.u_hat.append(out.u_hat)
+        trace.v_hat.append(out.v_hat)
+        trace.feedforward.append(out.feedforward)
+        trace.probing.append(out.probing)
+        trace.residual.append(out.residual)
+        trace.critic.append(out.critic)
+        trace.actor.append(out.actor)
+        trace.adversary.append(out.adversary)
+        trace.cost_weight.append(state_weight(Q, plant, x))
+        sim.advance(effort, v)
+        if not np.all(np.isfinite(sim.state)):
+            break
+    trace.critic.append(controller.critic)
+    trace.actor.append(controller.actor)
+    trace.adversary.append(controller.adversary)
+    metrics = metrics_from_trace(scenario, trace, comp.period)
+    metrics["weight_guard_events"] = controller.guard.events
+    return metrics, trace, comp
+
+
+def metrics_from_trace(scenario, trace, period):
+    a = trace.arrays()
+    n_rows = len(trace.time)
+    weights = np.hstack([a["critic"], a["actor"], a["adversary"]])
+    weight_times = np.arange(n_rows + 1) * period
+    return compute_metrics(
+        scenario_name=scenario["name"], period=period, state_error=a["state_error"],
+        effort=a["effort"], weight_times=weight_times, weights=weights,
+        cost_weights=a["cost_weight"], critic=a["critic"][-1], actor=a["actor"][-1],
+        adversary=a["adversary"][-1])
