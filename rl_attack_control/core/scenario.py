@@ -360,8 +360,6 @@ def _check_attacks(specs, plant, period, duration):
         item["stop"] = _number(spec.get("stop"), f"{key}.stop", allow_none=True)
         if item["stop"] is not None and item["stop"] <= item["start"]:
             raise ScenarioError(f"{key}.stop", f"must be after start ({item['start']}), got {item['stop']}")
-        if item["start"] >= duration:
-            raise ScenarioError(f"{key}.start", f"is at or after the end of the run ({duration} s)")
         if size == 0:
             raise ScenarioError(f"{key}.link", f"the plant has no {link} channel (size 0)")
         comps = spec.get("components")

@@ -1,0 +1,111 @@
+"""Scenario loading (SPEC §5): overrides, defaults, and errors that name the key."""
+import numpy as np
+import pytest
+import yaml
+from hypothesis import given, settings, strategies as st
+
+from rl_attack_control.api.common import scenario_dir
+from rl_attack_control.core.scenario import ScenarioError, apply_override, load_scenario, validate
+
+MINIMAL = {"plant": {"type": "manipulator", "x0": [4.0, 2.0]}, "reference": {"type": "paper"},
+           "controller": {"basis": {"type": "gaussian"}}}
+
+
+def error_key(raw, overrides=()):
+    with pytest.raises(ScenarioError) as info:
+        load_scenario(raw, overrides)
+    return info.value.key
+
+
+@pytest.mark.parametrize("override, key", [
+    ("controller.gains.critc=3", "controller.gains.critc"),
+    ("plant.x0=[1, 2, 3]", "plant.x0"),
+    ("plant.type=pendulum", "plant.type"),
+    ("controller.law=gradient", "controller.law"),
+    ("controller.basis.width=-1", "controller.basis.width"),
+    ("controller.Q=[[1, 0], [0, 1]]", "controller.Q"),
+    ("controller.initial_weights=[1, 2]", "controller.initial_weights"),
+    ("timing.period=0", "timing.period"),
+    ("timing.substeps=1.5", "timing.substeps"),
+    ("timing.mode=fast", "timing.mode"),
+    ("attack.0={type: bias, link: actuator, amplitude: [1, 2]}", "attack.0.amplitude"),
+    ("attack.0={type: bias, link: wire}", "attack.0.link"),
+    ("attack.0={type: laser, link: sensor}", "attack.0.type"),
+    ("attack.0={type: bias, link: sensor, start: 3, stop: 2}", "attack.0.stop"),
+    ("attack.0={type: dos, link: actuator, probability: 1.5}", "attack.0.probability"),
+    ("attack.0={type: worst_case, link: sensor}", "attack.0.link"),
+    ("attack.0={type: replay, link: sensor, start: 1, record_start: 0, record_stop: 2}", "attack.0.record_stop"),
+    ("attack.0={type: bias, link: sensor, colour: red}", "attack.0.colour"),
+    ("seed=-1", "seed"),
+    ("surprise=1", "surprise"),
+    ("plant.joints=[a, b]", "plant.joints"),
+])
+def test_errors_name_the_key(override, key):
+    assert error_key(MINIMAL, [override]) == key
+    assert key in str(pytest.raises(ScenarioError, load_scenario, MINIMAL, [override]).value)
+
+
+def test_missing_sections_are_named():
+    assert error_key({"controller": {"basis": {"type": "quadratic"}}}) == "plant"
+    assert error_key({"plant": {"type": "manipulator", "x0": [0, 0]}}) == "controller"
+    assert error_key({"plant": {"type": "linear", "A": [[1]], "B": [[1]], "x0": [0]},
+                      "controller": {"basis": {"type": "quadratic"}}}) == "plant.beta"
+    assert error_key({"plant": {"type": "linear", "A": [[1, 0]], "B": [[1]], "beta": [[1]], "x0": [0]},
+                      "controller": {"basis": {"type": "quadratic"}}}) == "plant.A"
+
+
+def test_python_factory_errors_are_named():
+    bad = {**MINIMAL, "plant": {"type": "python", "factory": "no_such_module:make", "x0": [0, 0]}}
+    assert error_key(bad) == "plant.factory"
+
+
+def test_override_sets_nested_keys_and_list_items():
+    raw = {"attack": [{"type": "bias", "amplitude": 1.0}]}
+    apply_override(raw, "attack.0.amplitude=0.5")
+    apply_override(raw, "timing.period=0.01")
+    assert raw == {"attack": [{"type": "bias", "amplitude": 0.5}], "timing": {"period": 0.01}}
+    with pytest.raises(ScenarioError) as info:
+        apply_override(raw, "attack.5.amplitude=1")
+    assert info.value.key == "attack.5"
+
+
+def test_resolved_scenario_round_trips_through_yaml():
+    """What run hands the nodes (YAML of the resolved dict) validates to itself."""
+    for path in scenario_dir().glob("*.yaml"):
+        resolved = load_scenario(path)
+        again = validate(yaml.safe_load(yaml.safe_dump(resolved)))
+        assert again == resolved, path.name
+
+
+def test_minimal_scenario_gets_working_defaults():
+    resolved = load_scenario(MINIMAL)
+    c = resolved["controller"]
+    assert (c["law"], c["error"], c["feedforward"]) == ("synchronous", "filtered", "model")
+    assert c["probing"]["until"] < resolved["timing"]["duration"]
+    from rl_attack_control.core.simulation import simulate
+    metrics, _, _ = simulate(resolved)
+    assert metrics["finite"] and metrics["rms_error_late"][0] < 0.05
+    assert metrics["weights_converged_at"] is not None
+
+
+values = st.recursive(st.none() | st.booleans() | st.integers(-5, 5) | st.floats(allow_nan=True)
+                      | st.text(max_size=6), lambda inner: st.lists(inner, max_size=3)
+                      | st.dictionaries(st.text(max_size=8), inner, max_size=3), max_leaves=8)
+keys = st.sampled_from(["plant", "plant.type", "plant.x0", "plant.A", "reference", "reference.type",
+                        "controller", "controller.basis", "controller.basis.centres", "controller.Q",
+                        "controller.gains", "controller.initial_weights", "controller.probing",
+                        "attack", "attack.0", "attack.0.type", "attack.0.amplitude", "timing",
+                        "timing.period", "seed", "controller.delta", "controller.filter_gain"])
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.lists(st.tuples(keys, values), max_size=3))
+def test_fuzzed_scenarios_raise_only_scenario_errors(edits):
+    raw = yaml.safe_load(yaml.safe_dump(MINIMAL))
+    raw["attack"] = [{"type": "bias", "link": "actuator", "amplitude": 1.0}]
+    try:
+        for key, value in edits:
+            apply_override(raw, f"{key}={yaml.safe_dump(value, default_flow_style=True).strip()}")
+        validate(raw)
+    except ScenarioError:
+        pass
