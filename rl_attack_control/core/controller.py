@@ -9,6 +9,7 @@ period, ``W[k+1] = W[k] + T * W_dot(k)``, using the policies that produced the c
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -45,14 +46,14 @@ class WeightGuard:
     events: int = 0
 
     def apply(self, old, new):
-        if not np.all(np.isfinite(new)):
-            self.events += 1
+        # one dot product decides both: NaN/inf (or overflow) propagate into the squared norm
+        norm2 = float(new @ new)
+        if norm2 <= self.max_norm * self.max_norm:
+            return new
+        self.events += 1
+        if not math.isfinite(norm2):
             return old
-        norm = float(np.linalg.norm(new))
-        if norm > self.max_norm:
-            self.events += 1
-            return new * (self.max_norm / norm)
-        return new
+        return new * (self.max_norm / math.sqrt(norm2))
 
 
 @dataclass

@@ -55,18 +55,37 @@ class TrackingFormulation:
         if feedforward not in ("none", "model"):
             raise ValueError(f"controller.feedforward: unknown kind {feedforward!r}")
         self.dimension = self.error_map.shape[0]
+        self._identity = error == "state"
+
 
     def evaluate(self, x, t) -> ErrorTerms:
         plant, C = self.plant, self.error_map
         x_d = self.reference.state(t)
         eta = x - x_d
-        raw_drift = C @ (plant.f(x) - self.reference.rate(t))
-        G = C @ plant.g(x)
-        K = C @ plant.beta(x)
+        if self._identity:
+            raw_drift, G, K, e = plant.f(x) - self.reference.rate(t), plant.g(x), plant.beta(x), eta
+        else:
+            raw_drift = C @ (plant.f(x) - self.reference.rate(t))
+            G, K, e = C @ plant.g(x), C @ plant.beta(x), C @ eta
         if self.feedforward_kind == "model":
-            u_ff = -np.linalg.pinv(G) @ raw_drift
+            u_ff = -(left_inverse(G) @ raw_drift)
             drift = raw_drift + G @ u_ff
         else:
             u_ff = np.zeros(G.shape[1])
             drift = raw_drift
-        return ErrorTerms(eta, C @ eta, drift, G, K, u_ff, x_d)
+        return ErrorTerms(eta, e, drift, G, K, u_ff, x_d)
+
+
+def left_inverse(G):
+    """G^+ for a full-column-rank G (the usual case: cheaper than an SVD each step); falls back
+    to the SVD pseudo-inverse when G'G is singular."""
+    if G.shape[1] == 1:
+        norm2 = float(G[:, 0] @ G[:, 0])
+        if norm2 > 0.0:
+            return G.T / norm2
+        return np.zeros_like(G.T)
+    gram = G.T @ G
+    try:
+        return np.linalg.solve(gram, G.T)
+    except np.linalg.LinAlgError:
+        return np.linalg.pinv(G)

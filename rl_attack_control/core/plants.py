@@ -6,6 +6,7 @@ A plant is any object with ``n``, ``m``, ``p`` and methods ``f(x)`` (n,), ``g(x)
 from __future__ import annotations
 
 import importlib
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -46,6 +47,14 @@ class Manipulator:
     def beta(self, x: np.ndarray) -> np.ndarray:
         return np.asarray(self.beta_vector, dtype=float).reshape(2, 1)
 
+    def xdot(self, x, u, v):
+        """f + g u + beta v in scalars: the plant's hot path (RK4 calls it 4 times a sub-step)."""
+        b1, b2 = self.beta_vector
+        w = float(v[0]) if len(v) else 0.0
+        qd = float(x[1])
+        qdd = (float(u[0]) - self.damping * qd - self.mgl * math.sin(float(x[0]))) / self.inertia
+        return np.array([qd + b1 * w, qdd + b2 * w])
+
 
 class LinearPlant:
     """``xdot = A x + B u + K v`` (SPEC §5 ``type: linear``; K is the scenario's ``beta``)."""
@@ -62,6 +71,9 @@ class LinearPlant:
 
     def g(self, x):
         return self.B
+
+    def xdot(self, x, u, v):
+        return self.A @ x + self.B @ u + self.K @ v
 
     def beta(self, x):
         return self.K
@@ -88,8 +100,11 @@ def load_object(spec: str):
 def rk4_step(plant, x, u, v, period, substeps):
     """Advance the plant one zero-order-hold interval with ``substeps`` RK4 steps (SPEC §1.5)."""
     h = period / substeps
+    fast = getattr(plant, "xdot", None)
 
     def xdot(state):
+        if fast is not None:
+            return fast(state, u, v)
         return plant.f(state) + plant.g(state) @ u + plant.beta(state) @ v
 
     for _ in range(substeps):
