@@ -1,0 +1,18 @@
+# Parameters of the `plant` node, for starting it by hand:
+#   ros2 run rl_attack_control plant --ros-args --params-file config/params/plant.yaml
+# A relative scenario_file is looked up in the current directory, then in the package's share
+# directory (share/rl_attack_control), then in the source tree, so this works from the
+# repository root and from anywhere once the package is installed.
+plant:
+  ros__parameters:
+    scenario_file: config/scenarios/paper_manipulator.yaml
+    overrides: ["timing.duration=20.0"]       # --set style key=value strings
+    mode: lockstep                            # lockstep | realtime
+    # joints: [joint1]                        # default: the scenario's plant.joints
+    # lockstep: wait for each step's plant/adversarial_input too (true when an attacker runs)
+    expect_adversarial_input: false
+    # start stepping once joint_states has this many matched subscriptions (the controller)
+    wait_for_subscribers: ["joint_states=1"]
+    discovery_timeout: 0.0                    # s, 0 = wait forever
+    step_timeout: 0.0                         # s, lockstep stall detection, 0 = wait forever
+    status_period: 1.0                        # s between ~/sent_counts and ~/rejected

@@ -1,0 +1,49 @@
+"""The node suite (SPEC §2) with launch_ros: plant, controller, recorder and, optionally, the
+attacker as a man in the middle (the controller's two links remapped onto it).
+
+    ros2 launch rl_attack_control suite.launch.py
+    ros2 launch rl_attack_control suite.launch.py \
+        scenario_file:=config/scenarios/actuator_bias.yaml attacker:=true output:=runs/bias.mcap
+
+``rl-attack-control run`` does the same without launch (and computes the metrics); this file
+is for integrating the suite into a larger launch description.
+"""
+from launch import LaunchDescription
+from launch.actions import DeclareLaunchArgument
+from launch.conditions import IfCondition
+from launch.substitutions import LaunchConfiguration, PythonExpression
+from launch_ros.actions import Node
+
+PACKAGE = 'rl_attack_control'
+
+
+def generate_launch_description():
+    scenario_file = LaunchConfiguration('scenario_file')
+    attacker = LaunchConfiguration('attacker')
+    mode = LaunchConfiguration('mode')
+    output = LaunchConfiguration('output')
+    with_attacker = PythonExpression(["'", attacker, "'.lower() in ('1', 'true', 'yes')"])
+    common = {'scenario_file': scenario_file, 'mode': mode}
+    controller_remaps_attacked = [('joint_states', '/attacker/joint_states'),
+                                  ('effort_controller/commands', '/controller/commands')]
+    return LaunchDescription([
+        DeclareLaunchArgument('scenario_file',
+                              default_value='config/scenarios/paper_manipulator.yaml',
+                              description='scenario YAML (relative: CWD, then the share dir)'),
+        DeclareLaunchArgument('attacker', default_value='false',
+                              description='start the attacker between controller and plant'),
+        DeclareLaunchArgument('mode', default_value='lockstep', description='lockstep | realtime'),
+        DeclareLaunchArgument('output', default_value='runs/launch.mcap',
+                              description='MCAP file the recorder writes'),
+        Node(package=PACKAGE, executable='recorder', name='recorder', output='screen',
+             parameters=[common, {'output': output}]),
+        Node(package=PACKAGE, executable='controller', name='controller', output='screen',
+             parameters=[common], condition=IfCondition(PythonExpression(['not ', with_attacker]))),
+        Node(package=PACKAGE, executable='controller', name='controller', output='screen',
+             parameters=[common], remappings=controller_remaps_attacked,
+             condition=IfCondition(with_attacker)),
+        Node(package=PACKAGE, executable='attacker', name='attacker', output='screen',
+             parameters=[common], condition=IfCondition(with_attacker)),
+        Node(package=PACKAGE, executable='plant', name='plant', output='screen',
+             parameters=[common, {'expect_adversarial_input': with_attacker}]),
+    ])

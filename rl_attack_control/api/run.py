@@ -1,0 +1,401 @@
+"""``rl-attack-control run``: the node suite as separate processes over DDS, recorded to MCAP.
+
+What it does:
+
+1. load and validate the scenario (with ``--set`` overrides), exactly as ``simulate`` does;
+2. write one ROS params file per node into a temporary directory, each holding the resolved
+   scenario as the ``scenario`` string parameter, plus the discovery expectations of the graph
+   (``wait_for_subscribers``: how many subscriptions each publisher must have matched before the
+   run starts, see :mod:`rl_attack_control.nodes.common`);
+3. start, as separate processes (``<venv>/bin/<node>`` when installed as console scripts, else
+   ``python -m rl_attack_control.nodes.<node>``)::
+
+       recorder   --ros-args --params-file DIR/recorder.yaml
+       controller --ros-args --params-file DIR/controller.yaml
+                  [-r joint_states:=/attacker/joint_states
+                   -r effort_controller/commands:=/controller/commands]     (with attacks)
+       attacker   --ros-args --params-file DIR/attacker.yaml                (with attacks)
+       plant      --ros-args --params-file DIR/plant.yaml
+
+   on a private ``ROS_DOMAIN_ID`` (``--domain-id``, else ``$ROS_DOMAIN_ID``, else a random one in
+   1..101) with ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`` and, unless the caller set one, a
+   Fast DDS profile file (``FASTRTPS_DEFAULT_PROFILES_FILE``) whose only setting is a 50 ms
+   heartbeat period for reliable writers, so the final acknowledgements come at once instead
+   of after Fast DDS's default 3 s;
+4. wait: the plant starts stepping once every node is matched, every node exits 0 when the
+   run is done (plant: after the final state; controller/attacker: on the final state;
+   recorder: when every node's final ``~/sent_counts`` has been matched by what it received);
+5. read the MCAP back and compute the SPEC §4 metrics with :mod:`rl_attack_control.core.metrics`
+   (true state from /joint_states, x_d from /controller/reference, the applied effort from
+   /effort_controller/commands, the weights from /controller/weights), plus the ``timing``
+   block measured by the plant (/plant/timing).
+
+If a node exits with an error (or the run exceeds ``--timeout``, or SIGINT/SIGTERM arrives),
+the other nodes are stopped with SIGINT (the recorder last, so it finishes the MCAP), the failing
+node's exit code and last log lines are printed, and the command exits non-zero. Node logs are
+kept in the temporary directory (printed) when something failed or when the environment variable
+``RL_ATTACK_CONTROL_KEEP_LOGS`` is set, removed otherwise.
+"""
+from __future__ import annotations
+
+import datetime as _dt
+import json
+import os
+import random
+import shutil
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+import yaml
+
+from ..core import wire
+from ..core.scenario import build, load_scenario
+from ..nodes.common import FASTDDS_PROFILE, PROFILE_VARIABLES
+
+NODES = ("recorder", "controller", "attacker", "plant")
+START_ORDER = ("recorder", "controller", "attacker", "plant")
+CONTROLLER_REMAPS = {"joint_states": wire.TAMPERED_JOINT_STATES,
+                     "effort_controller/commands": wire.CONTROLLER_COMMANDS}
+LINGER = 20.0          # s: once one node has exited 0, the others must follow within this
+STOP_GRACE = 5.0       # s: SIGINT to exit, before SIGKILL
+
+
+# ---------------------------------------------------------------------------- graph
+
+def run_topics(attacked: bool):
+    """Every topic a run records."""
+    topics = [wire.CLOCK, wire.JOINT_STATES, wire.COMMANDS, wire.REFERENCE, wire.WEIGHTS,
+              wire.DIAGNOSTICS, wire.ADVERSARIAL_INPUT if attacked else None,
+              wire.TAMPERED_JOINT_STATES if attacked else None,
+              wire.CONTROLLER_COMMANDS if attacked else None, wire.INJECTED if attacked else None,
+              "/plant/timing"]
+    nodes = ["/plant", "/controller"] + (["/attacker"] if attacked else [])
+    for node in nodes:
+        topics += [f"{node}/sent_counts", f"{node}/rejected"]
+    return [t for t in topics if t], nodes
+
+
+def node_parameters(scenario: dict, attacked: bool, mcap_path: Path, metadata: dict):
+    """ROS parameters of each node of a run (the contents of the generated params files)."""
+    text = yaml.safe_dump(scenario, sort_keys=False)
+    mode = scenario["timing"]["mode"]
+    common = {"scenario": text, "mode": mode, "discovery_timeout": 60.0}
+    topics, nodes = run_topics(attacked)
+    # how many subscriptions each publisher must have matched before the run starts
+    # (the recorder subscribes to everything; see nodes/common.py for the causal chain)
+    if attacked:
+        plant_wait = ["joint_states=2", "/clock=1"]           # attacker, recorder
+        worst = any(a["type"] == "worst_case" for a in scenario["attack"])
+        controller_wait = ["effort_controller/commands=2",     # -> /controller/commands: attacker, recorder
+                           f"~/diagnostics={2 if worst else 1}",  # the attacker reads it for worst_case
+                           "~/weights=1", "~/reference=1"]
+        attacker_wait = ["~/joint_states=2", "effort_controller/commands=2",
+                         "plant/adversarial_input=2", "~/injected=1"]
+    else:
+        plant_wait = ["joint_states=2", "/clock=1"]           # controller, recorder
+        controller_wait = ["effort_controller/commands=2", "~/diagnostics=1", "~/weights=1",
+                           "~/reference=1"]
+        attacker_wait = []
+    params = {
+        "plant": dict(common, wait_for_subscribers=plant_wait, expect_adversarial_input=attacked,
+                      step_timeout=60.0),
+        "controller": dict(common, wait_for_subscribers=controller_wait),
+        "recorder": dict(common, output=str(mcap_path), topics=topics, expect_nodes=nodes,
+                         finish_timeout=10.0, metadata=yaml.safe_dump(metadata)),
+    }
+    if attacked:
+        params["attacker"] = dict(common, wait_for_subscribers=attacker_wait)
+    return params
+
+
+def executable(name: str):
+    """``<venv>/bin/<name>`` if installed as a console script next to this Python, else -m."""
+    script = Path(sys.executable).parent / name
+    if script.is_file() and os.access(script, os.X_OK):
+        return [str(script)]
+    return [sys.executable, "-m", f"rl_attack_control.nodes.{name}"]
+
+
+def command_line(name: str, params_file: Path, attacked: bool):
+    cmd = executable(name) + ["--ros-args", "--params-file", str(params_file)]
+    if name == "controller" and attacked:
+        for src, dst in CONTROLLER_REMAPS.items():
+            cmd += ["-r", f"{src}:={dst}"]
+    return cmd
+
+
+def node_environment(domain_id: int, workdir: Path):
+    env = dict(os.environ)
+    if not any(env.get(v) for v in PROFILE_VARIABLES):
+        profile = workdir / "fastdds.xml"
+        profile.write_text(FASTDDS_PROFILE)
+        env["FASTRTPS_DEFAULT_PROFILES_FILE"] = str(profile)
+    env["ROS_DOMAIN_ID"] = str(domain_id)
+    env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+    prefixes = [p for p in env.get("AMENT_PREFIX_PATH", "").split(os.pathsep) if p]
+    if sys.prefix not in prefixes:
+        env["AMENT_PREFIX_PATH"] = os.pathsep.join([sys.prefix, *prefixes])
+    env["PYTHONUNBUFFERED"] = "1"
+    env["RCUTILS_COLORIZED_OUTPUT"] = "0"
+    env.setdefault("RCUTILS_CONSOLE_OUTPUT_FORMAT", "[{severity}] [{name}]: {message}")
+    return env
+
+
+def pick_domain_id(requested):
+    if requested is not None:
+        return int(requested)
+    if os.environ.get("ROS_DOMAIN_ID"):
+        return int(os.environ["ROS_DOMAIN_ID"])
+    return random.Random(os.getpid() ^ time.time_ns()).randint(1, 101)
+
+
+# ---------------------------------------------------------------------------- processes
+
+class Suite:
+    """The node processes of one run."""
+
+    def __init__(self, workdir: Path, env, commands):
+        self.workdir, self.env, self.commands = workdir, env, commands
+        self.procs, self.logs, self.exit = {}, {}, {}
+
+    def start(self):
+        for name in START_ORDER:
+            if name not in self.commands:
+                continue
+            log = open(self.workdir / f"{name}.log", "wb")
+            self.logs[name] = log
+            self.procs[name] = subprocess.Popen(self.commands[name], env=self.env, stdout=log,
+                                                stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
+                                                start_new_session=True)
+
+    def poll(self):
+        for name, proc in self.procs.items():
+            if name not in self.exit:
+                code = proc.poll()
+                if code is not None:
+                    self.exit[name] = code
+        return dict(self.exit)
+
+    def running(self):
+        self.poll()
+        return [n for n in self.procs if n not in self.exit]
+
+    def stop(self, grace=STOP_GRACE):
+        """SIGINT the nodes (recorder last), SIGKILL whatever is left after ``grace``."""
+        first = [n for n in self.running() if n != "recorder"]
+        for name in first:
+            self._signal(name, signal.SIGINT)
+        self._wait(first, grace)
+        if "recorder" in self.running():
+            self._signal("recorder", signal.SIGINT)
+            self._wait(["recorder"], grace * 2)
+        for name in self.running():
+            self._signal(name, signal.SIGKILL)
+        self._wait(list(self.procs), grace)
+
+    def _signal(self, name, sig):
+        try:
+            self.procs[name].send_signal(sig)
+        except ProcessLookupError:
+            pass
+
+    def _wait(self, names, timeout):
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline and any(n in self.running() for n in names):
+            time.sleep(0.05)
+
+    def close(self):
+        for log in self.logs.values():
+            log.close()
+
+    def tail(self, name, lines=15):
+        path = self.workdir / f"{name}.log"
+        try:
+            text = path.read_text(errors="replace").splitlines()
+        except OSError:
+            return ""
+        return "\n".join("    " + line for line in text[-lines:])
+
+
+# ---------------------------------------------------------------------------- metrics
+
+def metrics_from_mcap(path, scenario: dict) -> dict:
+    """SPEC §4 metrics of a run from its log alone, computed with core.metrics exactly as
+    ``simulate`` does: true state (/joint_states) minus x_d (/controller/reference), the effort
+    the plant received (/effort_controller/commands), the weights (/controller/weights, steps
+    0..N, the last being the final weights)."""
+    from .. import messages
+    from ..core.metrics import compute_metrics, state_weight
+    from ..io.mcap_log import read_messages
+
+    comp = build(scenario)
+    period, plant = comp.period, comp.plant
+    joints = scenario["plant"]["joints"]
+    states, refs, efforts, weights, diags = {}, {}, {}, {}, {}
+    timing = None
+    for rec in read_messages(path, [wire.JOINT_STATES, wire.REFERENCE, wire.COMMANDS, wire.WEIGHTS,
+                                    wire.DIAGNOSTICS, "/plant/timing"]):
+        msg = rec.msg
+        if rec.topic in (wire.JOINT_STATES, wire.REFERENCE):
+            step, x, _ = messages.parse_joint_state(msg, joints, plant.n, period)
+            (states if rec.topic == wire.JOINT_STATES else refs)[step] = x
+        elif rec.topic == wire.COMMANDS:
+            step, u = messages.parse_effort(msg, plant.m)
+            efforts[step if step is not None else len(efforts)] = u
+        elif rec.topic == wire.WEIGHTS:
+            s = messages.parse_weights(msg)
+            weights[messages.section_step(s)] = s
+        elif rec.topic == wire.DIAGNOSTICS:
+            s = messages.parse_sectioned(msg, finite=False)
+            diags[messages.section_step(s)] = s
+        else:
+            s = messages.parse_sectioned(msg, finite=False)
+            timing = {k: float(v[0]) for k, v in s.items()}
+    steps = [k for k in range(comp.steps) if k in states and k in refs and k in efforts]
+    if not steps:
+        raise ValueError(f"{path}: no complete step recorded")
+    last = steps[-1]
+    steps = list(range(last + 1))
+    missing = [k for k in steps if k not in states or k not in refs or k not in efforts
+               or k not in weights]
+    if missing:
+        raise ValueError(f"{path}: steps {missing[:10]} are incomplete in the log")
+    X = np.array([states[k] for k in steps])
+    XD = np.array([refs[k] for k in steps])
+    U = np.array([efforts[k] for k in steps])
+    final = weights.get(last + 1, weights[last])
+    rows = [weights[k] for k in steps] + [final]
+    W = np.array([np.concatenate([r["critic"], r["actor"], r["adversary"]]) for r in rows])
+    Q = scenario["controller"]["Q"]
+    cost_weights = np.array([state_weight(Q, plant, x) for x in X])
+    metrics = compute_metrics(
+        scenario_name=scenario["name"], period=period, state_error=X - XD, effort=U,
+        weight_times=np.arange(len(rows)) * period, weights=W, cost_weights=cost_weights,
+        critic=final["critic"], actor=final["actor"], adversary=final["adversary"])
+    if diags:
+        metrics["weight_guard_events"] = int(diags[max(diags)]["guard_events"][0])
+    if timing is not None:
+        def ms(key):
+            value = timing.get(key, float("nan"))
+            return value if np.isfinite(value) else None
+        metrics["timing"] = {
+            "steps_per_second": ms("steps_per_second"),
+            "latency_ms": {"p50": ms("latency_p50_ms"), "p99": ms("latency_p99_ms"),
+                           "max": ms("latency_max_ms")},
+            "deadline_misses": int(timing.get("deadline_misses", 0)),
+        }
+    return metrics
+
+
+# ---------------------------------------------------------------------------- the verb
+
+def default_output(scenario):
+    stamp = _dt.datetime.now().strftime("%Y%m%d_%H%M%S")
+    return Path("runs") / f"{scenario['name']}_{stamp}.mcap"
+
+
+def cmd_run(args) -> int:
+    from .common import write_metrics
+
+    scenario = load_scenario(args.scenario, args.overrides)
+    attacked = bool(scenario["attack"])
+    out = (Path(args.out) if args.out else default_output(scenario)).resolve()
+    out.parent.mkdir(parents=True, exist_ok=True)
+    domain_id = pick_domain_id(getattr(args, "domain_id", None))
+    timeout = getattr(args, "timeout", None)
+    workdir = Path(tempfile.mkdtemp(prefix="rl_attack_control_run_"))
+    metadata = {"run": {"command": "run", "scenario_source": str(args.scenario),
+                        "overrides": json.dumps(list(args.overrides)),
+                        "command_line": json.dumps(sys.argv), "domain_id": str(domain_id)}}
+    params = node_parameters(scenario, attacked, out, metadata)
+    commands = {}
+    for name, values in params.items():
+        path = workdir / f"{name}.yaml"
+        path.write_text(yaml.safe_dump({name: {"ros__parameters": values}}, sort_keys=False))
+        commands[name] = command_line(name, path, attacked)
+    suite = Suite(workdir, node_environment(domain_id, workdir), commands)
+
+    stop = {"sig": None}
+
+    def handler(signum, _frame):
+        stop["sig"] = signum
+
+    old = {s: signal.signal(s, handler) for s in (signal.SIGINT, signal.SIGTERM)}
+    failure = None
+    failed = {}            # nodes that exited with an error on their own (before any stop)
+    started = time.monotonic()
+    steps = int(round(scenario["timing"]["duration"] / scenario["timing"]["period"]))
+    print(f"run {scenario['name']}: {', '.join(n for n in START_ORDER if n in commands)} on "
+          f"ROS_DOMAIN_ID={domain_id} ({scenario['timing']['mode']}, {steps} steps)", file=sys.stderr)
+    try:
+        suite.start()
+        first_exit = None
+        while True:
+            exits = suite.poll()
+            failed = {n: c for n, c in exits.items() if c != 0}
+            if failed:
+                failure = "; ".join(f"{n} exited with code {c}" for n, c in failed.items())
+                break
+            if len(exits) == len(suite.procs):
+                break
+            if exits and first_exit is None:
+                first_exit = time.monotonic()
+            if first_exit is not None and time.monotonic() - first_exit > LINGER:
+                failure = (f"{', '.join(suite.running())} still running {LINGER:.0f} s after "
+                           f"{', '.join(exits)} finished")
+                break
+            if stop["sig"] is not None:
+                failure = f"stopped by {signal.Signals(stop['sig']).name}"
+                break
+            if timeout is not None and time.monotonic() - started > timeout:
+                failure = f"timeout: the run did not finish within {timeout} s"
+                break
+            time.sleep(0.05)
+    finally:
+        if suite.running():
+            time.sleep(0.2)            # let the others notice a failure on their own first
+            suite.poll()
+            suite.stop()
+        suite.close()
+        for s, h in old.items():
+            signal.signal(s, h)
+    wall = time.monotonic() - started
+
+    if failure is not None:
+        print(f"rl-attack-control run: {failure}", file=sys.stderr)
+        for name, code in failed.items():
+            print(f"  {name}: exit code {code}; last log lines:\n{suite.tail(name)}", file=sys.stderr)
+        stopped = [n for n in suite.procs if n not in failed]
+        if stopped:
+            print(f"  stopped: {', '.join(f'{n} (exit {suite.exit.get(n)})' for n in stopped)}",
+                  file=sys.stderr)
+        print(f"  node logs: {workdir}", file=sys.stderr)
+        if out.exists():
+            print(f"wrote {out} (incomplete run)")
+        if stop["sig"] is not None:
+            return 128 + stop["sig"]
+        return 1
+
+    try:
+        metrics = metrics_from_mcap(out, scenario)
+    except (ValueError, OSError, LookupError) as exc:
+        print(f"rl-attack-control run: cannot compute metrics from {out}: {exc}", file=sys.stderr)
+        print(f"  node logs: {workdir}", file=sys.stderr)
+        return 1
+    metrics.setdefault("timing", {})["wall_seconds"] = wall
+    if os.environ.get("RL_ATTACK_CONTROL_KEEP_LOGS"):
+        print(f"node logs: {workdir}", file=sys.stderr)
+    else:
+        shutil.rmtree(workdir, ignore_errors=True)
+    print(f"wrote {out}")
+    if args.metrics:
+        write_metrics(metrics, args.metrics)
+        print(f"wrote {args.metrics}")
+    else:
+        print(json.dumps(metrics, indent=2))
+    return 0 if metrics["finite"] else 1

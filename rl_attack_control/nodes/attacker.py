@@ -1,0 +1,177 @@
+"""``attacker`` node: a man in the middle on the control links, :class:`core.attacks.AttackChain`.
+
+It enters by remapping the controller only (``joint_states:=/attacker/joint_states``,
+``effort_controller/commands:=/controller/commands``); the plant keeps ros2_control's names.
+
+subscribes  ``joint_states`` (true state), ``controller/commands`` (the controller's effort),
+            ``controller/diagnostics`` (its v_hat, for ``worst_case``; only with
+            ``use_diagnostics``)
+publishes   ``~/joint_states`` (tampered state), ``effort_controller/commands`` (tampered
+            effort), ``plant/adversarial_input`` (v of eq. 1), ``~/injected`` (what it did)
+
+On the state of step k: sensor chain -> ``~/joint_states`` (same stamp; a DoS drop re-sends the
+previous value). On the command of step k (and, with ``use_diagnostics``, the diagnostics of
+step k, whose v_hat is the attacks' context): actuator chain -> ``effort_controller/commands``,
+beta chain on zeros(p) -> ``plant/adversarial_input``, then ``~/injected``. These are the calls
+:func:`core.simulation.run_step` makes, in its order, on the same seeded objects, so a lockstep
+run reproduces ``simulate``. The final state (step N) is forwarded untouched and the node exits.
+"""
+from __future__ import annotations
+
+import numpy as np
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray
+
+from .. import messages
+from .common import CONTROL_QOS, SuiteNode, console_main, run_node
+
+
+class AttackerNode(SuiteNode):
+    node_name = "attacker"
+
+    def __init__(self):
+        super().__init__(self.node_name)
+        self.chains = self.comp.attacks
+        worst = any(a["type"] == "worst_case" for a in self.scenario["attack"])
+        self.use_diagnostics = self.param(
+            "use_diagnostics", worst, "wait for controller/diagnostics of each step and pass its "
+            "v_hat to the attacks (default: true when the scenario has a worst_case attack)")
+        if worst and not self.use_diagnostics:
+            self.get_logger().warning("worst_case attack without use_diagnostics: it injects nothing")
+        self.next_state = 0
+        self.last_state = None
+        self.next_command = 0
+        self.last_command = None
+        self.sensor = {}          # step -> (true, out)
+        self.commands = {}        # step -> effort
+        self.v_hat = {}           # step -> v_hat
+        self.state_pub = self.data_publisher(JointState, "~/joint_states")
+        self.command_pub = self.data_publisher(Float64MultiArray, "effort_controller/commands")
+        self.adv_pub = self.data_publisher(Float64MultiArray, "plant/adversarial_input")
+        self.injected_pub = self.data_publisher(Float64MultiArray, "~/injected")
+        self.state_topic = self.resolve_topic_name("joint_states")
+        self.command_topic = self.resolve_topic_name("controller/commands")
+        self.diag_topic = self.resolve_topic_name("controller/diagnostics")
+        self.create_subscription(Float64MultiArray, "controller/commands", self.on_command, CONTROL_QOS)
+        if self.use_diagnostics:
+            self.create_subscription(Float64MultiArray, "controller/diagnostics", self.on_diagnostics,
+                                     CONTROL_QOS)
+        self.start_when_matched(self.subscribe)
+
+    def default_wait_for(self):
+        return ["~/joint_states=1", "effort_controller/commands=1"]
+
+    def subscribe(self):
+        self.create_subscription(JointState, "joint_states", self.on_state, CONTROL_QOS)
+        links = sorted({a["link"] for a in self.scenario["attack"]})
+        self.get_logger().info(f"{len(self.scenario['attack'])} attack(s) on {', '.join(links) or 'nothing'} "
+                               f"({self.mode})")
+
+    # ------------------------------------------------------------------ sensor link
+    def on_state(self, msg):
+        if self.done:
+            return
+        try:
+            step, x, effort = messages.parse_joint_state(msg, self.joints, self.n, self.period)
+        except messages.Rejected as exc:
+            self.reject(self.state_topic, exc)
+            return
+        expected = self.next_state if self.lockstep else self.steps
+        if not self.gate_step(self.state_topic, step, expected, self.last_state):
+            return
+        self.last_state, self.next_state = step, step + 1
+        self._status_step = step
+        if step >= self.steps:
+            self.send(self.state_pub, messages.joint_state(self.joints, x, step, self.period, effort))
+            self.get_logger().info(f"done at step {step}; DoS drops: "
+                                   + ", ".join(f"{link} {c.dropped}" for link, c in self.chains.items()))
+            self.finish()
+            return
+        out = self.chains["sensor"].apply(step, x)
+        self.sensor[step] = (x, out)
+        msg = messages.joint_state(self.joints, out, step, self.period, effort)
+        self.when_links_ready([(self.state_pub, self.command_topic)],
+                              lambda: self.send(self.state_pub, msg))
+
+    # ------------------------------------------------------------------ actuator and beta links
+    def on_command(self, msg):
+        if self.done:
+            return
+        try:
+            step, effort = messages.parse_effort(msg, self.m)
+        except messages.Rejected as exc:
+            self.reject(self.command_topic, exc)
+            return
+        if step is None:                      # an untagged command belongs to the latest state
+            step = self.last_state if self.last_state is not None else 0
+        expected = self.next_command if self.lockstep else self.last_state
+        if step in self.commands:
+            self.reject(self.command_topic, messages.Rejected(
+                "duplicate", "layout.dim[0].label", f"step {step} already has a command"))
+            return
+        if not self.gate_step(self.command_topic, step, expected, self.last_command):
+            return
+        self.commands[step] = effort
+        self.process(step)
+
+    def on_diagnostics(self, msg):
+        if self.done:
+            return
+        try:
+            sections = messages.parse_diagnostics(msg)
+            step = messages.section_step(sections)
+            v_hat = sections["v_hat"]
+            if v_hat.size != self.p:
+                raise messages.Rejected("wrong_size", "data[v_hat]",
+                                        f"expected {self.p} value(s), got {v_hat.size}")
+        except messages.Rejected as exc:
+            self.reject(self.diag_topic, exc)
+            return
+        if step in self.v_hat or (self.last_command is not None and step <= self.last_command):
+            self.reject(self.diag_topic, messages.Rejected("duplicate", "data[step]",
+                                                           f"step {step} already has diagnostics"))
+            return
+        self.v_hat[step] = v_hat
+        if not self.lockstep:
+            # realtime: the latest v_hat is the context; keep only that one
+            for old in [s for s in self.v_hat if s < step]:
+                del self.v_hat[old]
+        self.process(step)
+
+    def process(self, step):
+        if step not in self.commands:
+            return
+        if self.use_diagnostics and self.lockstep and step not in self.v_hat:
+            return
+        if self.lockstep and step != self.next_command:
+            return
+        u = self.commands.pop(step)
+        if self.use_diagnostics:
+            latest = self.v_hat.pop(step, None) if self.lockstep else \
+                (self.v_hat[max(self.v_hat)] if self.v_hat else None)
+        else:
+            latest = None
+        context = {"v_hat": latest}
+        effort = self.chains["actuator"].apply(step, u, context)
+        v = self.chains["beta"].apply(step, np.zeros(self.p), context)
+        self.last_command, self.next_command = step, step + 1
+        x, measured = self.sensor.pop(step, (np.full(self.n, np.nan), np.full(self.n, np.nan)))
+        for old in [s for s in self.sensor if s < step]:
+            del self.sensor[old]
+        injected = messages.injected_from_chains(step, self.chains, x, measured, u, effort, v)
+
+        def publish():
+            self.send(self.command_pub, messages.effort_array(effort, step))
+            self.send(self.adv_pub, messages.effort_array(v, step))
+            self.send(self.injected_pub, injected)
+
+        self.when_links_ready([(self.command_pub, self.state_topic), (self.adv_pub, self.state_topic)],
+                              publish)
+
+
+def main(args=None):
+    return run_node(AttackerNode, args)
+
+
+if __name__ == "__main__":
+    console_main(AttackerNode)

@@ -1,0 +1,515 @@
+"""What every node of the suite shares: parameters, QoS, validation counters, discovery waits,
+the per-topic sent counts, and a ``main`` that shuts down cleanly on SIGINT/SIGTERM.
+
+Parameters common to every node (all declared with a descriptor, all read-only):
+
+``scenario``            resolved scenario as a YAML string (``yaml.safe_dump(load_scenario(...))``);
+                        takes precedence over ``scenario_file``
+``scenario_file``       path of a scenario YAML; a relative path is looked up in the current
+                        directory, then in the package's share directory (``ros2 pkg prefix``
+                        ``rl_attack_control``/share/rl_attack_control), then in the source tree
+``overrides``           ``key=value`` strings applied to ``scenario_file`` like ``--set``
+``joints``              joint names (default: the scenario's ``plant.joints``)
+``mode``                ``lockstep`` | ``realtime`` (default: the scenario's ``timing.mode``)
+``wait_for_subscribers`` ``topic=count`` strings: before its first message (and, for the
+                        controller and attacker, before it subscribes to the link that triggers
+                        it) the node waits until each of these publishers has matched at least
+                        ``count`` subscriptions. ``topic`` is the name used in code
+                        (``joint_states``, ``~/diagnostics``) or the resolved name.
+``discovery_timeout``   seconds to wait for that (0 = forever); exit code 3 when exceeded
+``status_period``       seconds between ``~/sent_counts`` / ``~/rejected`` publications
+``wait_for_peers``      lockstep (default true): a node publishes the first message of a link of
+                        the loop only once the link's writer has matched every reader the ROS graph
+                        shows and one of those readers is a node that publishes the loop's next
+                        link (plant: a reader of joint_states publishes the command topic;
+                        controller: a reader of its command topic publishes its state topic;
+                        attacker likewise on each side). So nodes started by hand, in any order,
+                        with a recorder or ``ros2 topic echo`` listening, never lose step 0.
+                        ``run`` relies on exact ``wait_for_subscribers`` counts as well.
+
+Bookkeeping topics of every node (reliable, transient_local, depth 1: a late ``ros2 topic echo``
+sees the latest): ``~/rejected`` — sections ``step`` then one count per reason of
+:data:`rl_attack_control.messages.REASONS`; ``~/sent_counts`` — sections ``step``, ``done``
+(1 on the node's last message) then one count per data topic it publishes (resolved name).
+
+DDS: unless ``FASTRTPS_DEFAULT_PROFILES_FILE`` (or ``FASTDDS_DEFAULT_PROFILES_FILE``) is set, each
+node points Fast DDS at a profile whose only setting is a 50 ms heartbeat period for reliable
+writers (default 3 s), so the final acknowledgements a node waits for before exiting arrive at
+once (:data:`FASTDDS_PROFILE`, written to the temp directory).
+
+Exit codes: 0 the run is done (or the recorder was stopped), 1 an error, 2 bad parameters or
+scenario, 3 discovery timeout, 4 lockstep stall (``step_timeout``), 128 + signal number when
+stopped by SIGINT/SIGTERM before the run was done (after a clean shutdown).
+"""
+from __future__ import annotations
+
+import os
+import signal
+import sys
+import time
+import traceback
+from pathlib import Path
+
+import rclpy
+import yaml
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
+from rclpy.duration import Duration
+from rclpy.exceptions import ParameterException, ParameterUninitializedException
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.signals import SignalHandlerOptions
+from std_msgs.msg import Float64MultiArray
+
+from .. import messages
+from ..core.scenario import ScenarioError, build, load_scenario
+
+PACKAGE = "rl_attack_control"
+
+#: control links and data topics: reliable, volatile, keep_last 100 (a step never overflows it)
+CONTROL_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
+                         reliability=ReliabilityPolicy.RELIABLE,
+                         durability=DurabilityPolicy.VOLATILE)
+#: bookkeeping topics (~/rejected, ~/sent_counts, /plant/timing): latest value latched
+LATCHED_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
+                         reliability=ReliabilityPolicy.RELIABLE,
+                         durability=DurabilityPolicy.TRANSIENT_LOCAL)
+
+EXIT_OK, EXIT_ERROR, EXIT_CONFIG, EXIT_DISCOVERY, EXIT_STALL = 0, 1, 2, 3, 4
+
+
+class ConfigError(ValueError):
+    """A parameter is wrong; the node exits with code 2."""
+
+
+def resolve_scenario_path(path: str) -> Path:
+    """A scenario path as given, else relative to CWD, the package share dir, the source tree."""
+    candidate = Path(path).expanduser()
+    if candidate.is_absolute():
+        return candidate
+    tried = [Path.cwd() / candidate]
+    try:
+        from ament_index_python.packages import get_package_share_directory
+        tried.append(Path(get_package_share_directory(PACKAGE)) / candidate)
+    except Exception:
+        pass
+    tried.append(Path(__file__).resolve().parents[2] / candidate)
+    for place in tried:
+        if place.is_file():
+            return place
+    places = list(dict.fromkeys(str(p.parent) for p in tried))
+    raise ConfigError(f"scenario_file {path!r} not found (looked in: {', '.join(places)})")
+
+
+def descriptor(description, *, read_only=True, floating=None, integer=None, constraints=""):
+    d = ParameterDescriptor(description=description, read_only=read_only,
+                            additional_constraints=constraints)
+    if floating is not None:
+        d.floating_point_range = [FloatingPointRange(from_value=float(floating[0]),
+                                                     to_value=float(floating[1]), step=0.0)]
+    if integer is not None:
+        d.integer_range = [IntegerRange(from_value=int(integer[0]), to_value=int(integer[1]), step=1)]
+    return d
+
+
+def parse_counts(entries, what="wait_for_subscribers"):
+    out = {}
+    for entry in entries or []:
+        name, sep, count = str(entry).rpartition("=")
+        if not sep or not name:
+            raise ConfigError(f"{what}: expected 'topic=count', got {entry!r}")
+        try:
+            out[name.strip()] = int(count)
+        except ValueError:
+            raise ConfigError(f"{what}: count of {name!r} is not an integer: {count!r}") from None
+    return out
+
+
+class SuiteNode(Node):
+    """Base of the suite's nodes (see the module docstring for the common parameters)."""
+
+    needs_scenario = True
+
+    def __init__(self, name):
+        super().__init__(name)
+        self.done = False
+        self.exit_code = EXIT_OK
+        self._finishing = False
+        self._ready = False
+        self._pubs = {}            # code name -> publisher (data topics, counted)
+        self._sent = {}            # resolved name -> count
+        self._rejected = {r: 0 for r in messages.REASONS}
+        self._rejected_dirty = False
+        self._warned = {}
+        self._status_step = 0
+        self._links_ok = set()
+        self._deferred = []
+        self._deferred_timer = None
+        self._declare_common()
+        self._load_scenario()
+        self._rejected_pub = self.create_publisher(Float64MultiArray, "~/rejected", LATCHED_QOS)
+        self._counts_pub = self.create_publisher(Float64MultiArray, "~/sent_counts", LATCHED_QOS)
+        self._status_timer = self.create_timer(self.status_period, self._publish_status)
+
+    # ------------------------------------------------------------------ parameters
+    def param(self, name, default, description, **kw):
+        """Declare a parameter; list defaults may be empty (typed by ``type_``)."""
+        type_ = kw.pop("type_", None)
+        desc = descriptor(description, **kw)
+        if type_ is not None:
+            self.declare_parameter(name, type_, desc)
+            try:
+                value = self.get_parameter(name).value
+            except ParameterUninitializedException:
+                value = None
+            return list(default) if value is None else value
+        if isinstance(default, float):
+            # a double that also takes an integer (-p rate:=2), range-checked here
+            desc.dynamic_typing = True
+            desc.floating_point_range = []
+            value = self.declare_parameter(name, default, desc).value
+            if isinstance(value, bool) or not isinstance(value, (int, float)):
+                raise ConfigError(f"{name}: expected a number, got {value!r}")
+            value = float(value)
+            low, high = kw.get("floating") or (-float("inf"), float("inf"))
+            if not low <= value <= high:
+                raise ConfigError(f"{name}: must be in [{low}, {high}], got {value}")
+            return value
+        return self.declare_parameter(name, default, desc).value
+
+    def _declare_common(self):
+        self.scenario_text = self.param(
+            "scenario", "", "resolved scenario as a YAML string (yaml.safe_dump of load_scenario); "
+            "takes precedence over scenario_file")
+        self.scenario_file = self.param(
+            "scenario_file", "", "scenario YAML file; relative paths are looked up in the CWD, "
+            "the package share directory, then the source tree")
+        self.overrides = self.param("overrides", [], "'key=value' overrides applied to "
+                                    "scenario_file, as --set", type_=Parameter.Type.STRING_ARRAY)
+        self.joints_param = self.param("joints", [], "joint names, in state order "
+                                       "(default: the scenario's plant.joints)",
+                                       type_=Parameter.Type.STRING_ARRAY)
+        self.mode_param = self.param("mode", "", "'lockstep' or 'realtime' (default: the scenario's "
+                                     "timing.mode)", constraints="lockstep | realtime | empty")
+        self.wait_for = parse_counts(self.param(
+            "wait_for_subscribers", self.default_wait_for(),
+            "'topic=count': wait until each of these publishers has matched count subscriptions "
+            "before the first message", type_=Parameter.Type.STRING_ARRAY))
+        self.discovery_timeout = self.param("discovery_timeout", 0.0, "seconds to wait for "
+                                            "wait_for_subscribers (0 = forever)",
+                                            floating=(0.0, 3600.0))
+        self.status_period = self.param("status_period", 1.0, "seconds between ~/sent_counts and "
+                                        "~/rejected publications", floating=(0.01, 60.0))
+        self.wait_for_peers = self.param(
+            "wait_for_peers", True, "lockstep: before the first message on a reply link, wait until "
+            "every reader the graph knows of is matched and one of them is the node that answers")
+        self.ack_timeout = self.param("ack_timeout", 5.0, "seconds to wait, at the end, for "
+                                      "reliable subscribers to acknowledge", floating=(0.0, 60.0))
+
+    def default_wait_for(self):
+        return []
+
+    def _load_scenario(self):
+        if self.scenario_text:
+            try:
+                raw = yaml.safe_load(self.scenario_text)
+            except yaml.YAMLError as exc:
+                raise ConfigError(f"parameter scenario is not valid YAML: {exc}") from None
+            self.scenario = load_scenario(raw)
+        elif self.scenario_file:
+            self.scenario = load_scenario(resolve_scenario_path(self.scenario_file), self.overrides)
+        elif self.needs_scenario:
+            raise ConfigError("set parameter 'scenario' (YAML text) or 'scenario_file' (a path)")
+        else:
+            self.scenario = None
+        if self.scenario is None:
+            self.comp = None
+            self.mode = self.mode_param or "lockstep"
+            self.joints = list(self.joints_param)
+            self.period = None
+        else:
+            self.comp = build(self.scenario)
+            self.period = self.comp.period
+            self.steps = self.comp.steps
+            plant = self.comp.plant
+            self.n, self.m, self.p = plant.n, plant.m, plant.p
+            self.mode = self.mode_param or self.scenario["timing"]["mode"]
+            self.joints = list(self.joints_param) or list(self.scenario["plant"]["joints"])
+            want = len(self.scenario["plant"]["joints"])
+            if len(self.joints) != want or len(set(self.joints)) != want:
+                raise ConfigError(f"joints: expected {want} distinct name(s), got {self.joints}")
+        if self.mode not in ("lockstep", "realtime"):
+            raise ConfigError(f"mode: expected 'lockstep' or 'realtime', got {self.mode!r}")
+        self.lockstep = self.mode == "lockstep"
+
+    # ------------------------------------------------------------------ publishing
+    def data_publisher(self, msg_type, name, qos=CONTROL_QOS):
+        pub = self.create_publisher(msg_type, name, qos)
+        self._pubs[name] = pub
+        self._sent.setdefault(pub.topic_name, 0)
+        return pub
+
+    def send(self, pub, msg):
+        pub.publish(msg)
+        self._sent[pub.topic_name] += 1
+
+    @property
+    def sent_counts(self):
+        return dict(self._sent)
+
+    def _publish_status(self, done=False):
+        if self._rejected_dirty or done:
+            self._rejected_pub.publish(messages.counters(self._status_step, self._rejected))
+            self._rejected_dirty = False
+        counts = {"done": 1.0 if done else 0.0}
+        counts.update(self._sent)
+        self._counts_pub.publish(messages.counters(self._status_step, counts))
+
+    # ------------------------------------------------------------------ validation
+    def reject(self, topic, exc: messages.Rejected):
+        """Count a refused message and warn (throttled per topic and reason, naming the field)."""
+        self._rejected[exc.reason] += 1
+        self._rejected_dirty = True
+        key = (topic, exc.reason)
+        now = time.monotonic()
+        if now - self._warned.get(key, -1e9) >= 2.0:
+            self._warned[key] = now
+            self.get_logger().warning(
+                f"rejected a message on {topic} ({exc.reason}, field {exc.field}): {exc.detail} "
+                f"[{self._rejected[exc.reason]} {exc.reason} so far]")
+
+    @property
+    def rejected(self):
+        return dict(self._rejected)
+
+    def gate_step(self, topic, step, expected, last):
+        """Step check: lockstep wants exactly ``expected``; realtime anything newer than ``last``.
+
+        Returns True to accept, else counts the rejection and returns False."""
+        try:
+            if last is not None and step == last:
+                raise messages.Rejected("duplicate", "header.stamp", f"step {step} was already received")
+            if last is not None and step < last:
+                raise messages.Rejected("stale", "header.stamp", f"step {step} is older than the last "
+                                        f"accepted step {last}")
+            if self.lockstep and step != expected:
+                if step < expected:
+                    raise messages.Rejected("stale", "header.stamp", f"step {step}, expected {expected}")
+                raise messages.Rejected("future", "header.stamp", f"step {step}, expected {expected}")
+            if not self.lockstep and expected is not None and step > expected:
+                raise messages.Rejected("future", "header.stamp", f"step {step} is beyond {expected}")
+        except messages.Rejected as exc:
+            self.reject(topic, exc)
+            return False
+        return True
+
+    # ------------------------------------------------------------------ discovery
+    def link_ready(self, pub, loop_topic=None):
+        """A reply link is usable: its writer has matched every reader the graph knows of (and at
+        least one), and one of those readers belongs to a node that publishes ``loop_topic`` (the
+        node that will answer, closing the lockstep loop). True once, True for good."""
+        key = (pub.topic_name, loop_topic)
+        if key in self._links_ok:
+            return True
+        readers = self.get_subscriptions_info_by_topic(pub.topic_name)
+        if pub.get_subscription_count() < max(1, len(readers)):
+            return False
+        if loop_topic is not None:
+            writers = {(i.node_name, i.node_namespace)
+                       for i in self.get_publishers_info_by_topic(loop_topic)}
+            if not any((i.node_name, i.node_namespace) in writers for i in readers):
+                return False
+        self._links_ok.add(key)
+        return True
+
+    def links_ready(self, links):
+        if not (self.lockstep and self.wait_for_peers):
+            return True
+        return all(self.link_ready(pub, loop) for pub, loop in links)
+
+    def when_links_ready(self, links, fn):
+        """Run ``fn`` now if :meth:`links_ready`, else as soon as they are (in call order)."""
+        if not self._deferred and self.links_ready(links):
+            fn()
+            return
+        self._deferred.append((links, fn))
+        if self._deferred_timer is None:
+            self.get_logger().info("a reply link is not matched yet: holding the step until it is")
+            self._deferred_timer = self.create_timer(0.01, self._run_deferred)
+
+    def _run_deferred(self):
+        while self._deferred and self.links_ready(self._deferred[0][0]):
+            _, fn = self._deferred.pop(0)
+            fn()
+        if not self._deferred and self._deferred_timer is not None:
+            self._deferred_timer.cancel()
+            self.destroy_timer(self._deferred_timer)
+            self._deferred_timer = None
+
+    def start_when_matched(self, callback, links=()):
+        """Call ``callback`` once every ``wait_for_subscribers`` publisher has its subscribers
+        (and, in lockstep with ``wait_for_peers``, the ``links`` are :meth:`link_ready`)."""
+        targets = {}
+        by_resolved = {pub.topic_name: pub for pub in self._pubs.values()}
+        extra = {"~/rejected": self._rejected_pub}
+        for name, count in self.wait_for.items():
+            pub = self._pubs.get(name) or by_resolved.get(name) or extra.get(name)
+            if pub is None:
+                try:
+                    pub = by_resolved.get(self.resolve_topic_name(name))
+                except Exception:
+                    pub = None
+            if pub is None:
+                raise ConfigError(f"wait_for_subscribers: {name!r} is not a topic this node publishes "
+                                  f"(it publishes {sorted(by_resolved)})")
+            targets[pub.topic_name] = (pub, count)
+        started = time.monotonic()
+        state = {"last_log": started}
+
+        def check():
+            if self._ready or self.done:
+                return
+            missing = {t: (pub.get_subscription_count(), c) for t, (pub, c) in targets.items()
+                       if pub.get_subscription_count() < c}
+            if not missing and not self.links_ready(links):
+                missing = {pub.topic_name: (pub.get_subscription_count(), f"a reader publishing {loop}")
+                           for pub, loop in links if not self.link_ready(pub, loop)}
+            if not missing:
+                self._ready = True
+                timer.cancel()
+                self.destroy_timer(timer)
+                self.get_logger().info(f"discovery complete after {time.monotonic() - started:.2f} s")
+                callback()
+                return
+            now = time.monotonic()
+            desc = ", ".join(f"{t} {have}/{want}" for t, (have, want) in missing.items())
+            if self.discovery_timeout > 0 and now - started > self.discovery_timeout:
+                self.get_logger().error(f"discovery timeout after {self.discovery_timeout} s; "
+                                        f"subscribers matched: {desc}")
+                self.finish(EXIT_DISCOVERY)
+            elif now - state["last_log"] >= 5.0:
+                state["last_log"] = now
+                self.get_logger().info(f"waiting for subscribers: {desc}")
+
+        timer = self.create_timer(0.02, check)
+
+    # ------------------------------------------------------------------ ending
+    def finish(self, code=EXIT_OK):
+        """Publish the final counters (done = 1), wait for acknowledgements, mark done."""
+        if self._finishing:
+            return
+        self._finishing = True
+        try:
+            self._publish_status(done=True)
+            deadline = Duration(seconds=self.ack_timeout)
+            for pub in [*self._pubs.values(), self._rejected_pub, self._counts_pub]:
+                t0 = time.monotonic()
+                ok = pub.wait_for_all_acked(deadline)
+                if time.monotonic() - t0 > 1.0:
+                    self.get_logger().debug(f"{pub.topic_name}: acknowledged after "
+                                            f"{time.monotonic() - t0:.2f} s")
+                if not ok:
+                    self.get_logger().warning(f"{pub.topic_name}: not every subscriber acknowledged "
+                                              f"within {self.ack_timeout} s")
+        finally:
+            self.exit_code = code
+            self.done = True
+
+    def on_signal(self, signum):
+        """Stopped by SIGINT/SIGTERM before the end; returns the exit code."""
+        self.get_logger().info(f"stopped by signal {signal.Signals(signum).name}")
+        return 128 + signum
+
+
+#: Fast DDS writer profile: a 50 ms heartbeat period instead of the default 3 s, so that the
+#: acknowledgements a node waits for before exiting (``finish``) arrive at once. Used only when
+#: the environment names no profile file of its own.
+FASTDDS_PROFILE = """<?xml version="1.0" encoding="UTF-8" ?>
+<profiles xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
+  <data_writer profile_name="rl_attack_control_writer" is_default_profile="true">
+    <times>
+      <heartbeatPeriod><sec>0</sec><nanosec>50000000</nanosec></heartbeatPeriod>
+    </times>
+  </data_writer>
+</profiles>
+"""
+PROFILE_VARIABLES = ("FASTRTPS_DEFAULT_PROFILES_FILE", "FASTDDS_DEFAULT_PROFILES_FILE")
+
+
+def ensure_fastdds_profile(env=os.environ) -> str | None:
+    """Point ``FASTRTPS_DEFAULT_PROFILES_FILE`` at :data:`FASTDDS_PROFILE` unless the caller set a
+    profile file (or another RMW is selected). Returns the file used, or None."""
+    if any(env.get(v) for v in PROFILE_VARIABLES):
+        return None
+    rmw = env.get("RMW_IMPLEMENTATION", "rmw_fastrtps_cpp")
+    if not rmw.startswith("rmw_fastrtps"):
+        return None
+    import tempfile
+    path = Path(tempfile.gettempdir()) / f"rl_attack_control_fastdds_{os.getuid()}.xml"
+    try:
+        if not path.is_file() or path.read_text() != FASTDDS_PROFILE:
+            tmp = path.with_name(f"{path.name}.{os.getpid()}")
+            tmp.write_text(FASTDDS_PROFILE)
+            os.replace(tmp, path)
+    except OSError:
+        return None
+    env["FASTRTPS_DEFAULT_PROFILES_FILE"] = str(path)
+    return str(path)
+
+
+def run_node(factory, args=None) -> int:
+    """rclpy.init, build the node, spin until it is done or a signal arrives, shut down."""
+    stop = {"sig": None}
+    ensure_fastdds_profile()
+
+    def handler(signum, _frame):
+        stop["sig"] = signum
+
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    old = {s: signal.signal(s, handler) for s in (signal.SIGINT, signal.SIGTERM)}
+    node = None
+    code = EXIT_OK
+    try:
+        try:
+            node = factory()
+        except (ConfigError, ScenarioError, ParameterException, OSError) as exc:
+            print(f"[ERROR] [{getattr(factory, 'node_name', factory.__name__)}]: {exc}", file=sys.stderr)
+            return EXIT_CONFIG
+        except Exception:
+            print(f"[ERROR] [{getattr(factory, 'node_name', factory.__name__)}]: cannot start:\n"
+                  + traceback.format_exc(), file=sys.stderr)
+            return EXIT_ERROR
+        executor = SingleThreadedExecutor()
+        executor.add_node(node)
+        try:
+            while not node.done and stop["sig"] is None:
+                executor.spin_once(timeout_sec=0.1)
+        except (ConfigError, ScenarioError) as exc:
+            node.get_logger().error(str(exc))
+            return EXIT_CONFIG
+        except Exception:
+            node.get_logger().error("unhandled error:\n" + traceback.format_exc())
+            return EXIT_ERROR
+        if node.done:
+            code = node.exit_code
+        else:
+            code = node.on_signal(stop["sig"])
+        return code
+    finally:
+        if node is not None:
+            try:
+                node.destroy_node()
+            except Exception:
+                pass
+        rclpy.try_shutdown()
+        for s, h in old.items():
+            signal.signal(s, h)
+        sys.stdout.flush()
+        sys.stderr.flush()
+
+
+def console_main(factory, args=None):
+    """For ``if __name__ == '__main__'``: exit with the node's code."""
+    os.environ.setdefault("RCUTILS_COLORIZED_OUTPUT", "0")
+    sys.exit(run_node(factory, args))

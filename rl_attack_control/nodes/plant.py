@@ -1,0 +1,238 @@
+"""``plant`` node: the plant of eq. (1), integrated by :class:`core.simulation.PlantSimulator`.
+
+Publishes ``joint_states`` (true state, stamp k T), ``/clock`` (k T), and at the end
+``~/timing``; subscribes ``effort_controller/commands`` (m efforts, joint order) and
+``plant/adversarial_input`` (p values of the beta(x) v channel).
+
+Lockstep (default): the plant owns simulated time. It publishes /clock and joint_states of
+step k, waits until it has step k's command (and, with ``expect_adversarial_input``, step k's
+adversarial input), advances one period and publishes step k + 1. After N = duration / T
+steps it publishes the final state (step N) and exits 0: every other node ends when it sees
+the JointState of step N. Realtime: a wall-clock timer at 1/T advances the plant with the latest
+command and adversarial input it has (held, zeros before the first).
+
+Timing (``~/timing``, sections step, steps_per_second, latency_p50_ms, latency_p99_ms,
+latency_max_ms, deadline_misses, latency_samples): latency is from publishing the state of step k
+to receiving the command of step k (wall clock, measured here). A deadline miss is, in
+realtime, a period that ended without the command of its step (the plant held an older one);
+in lockstep, a step whose command took longer than T to come back.
+"""
+from __future__ import annotations
+
+import time
+
+import numpy as np
+from rclpy.duration import Duration
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray
+
+from .. import messages
+from ..core.simulation import PlantSimulator
+from .common import (CONTROL_QOS, EXIT_ERROR, EXIT_STALL, LATCHED_QOS, SuiteNode, console_main,
+                     run_node)
+
+
+class PlantNode(SuiteNode):
+    node_name = "plant"
+
+    def __init__(self):
+        super().__init__(self.node_name)
+        self.expect_adv = self.param(
+            "expect_adversarial_input", False, "lockstep: also wait for each step's "
+            "plant/adversarial_input before advancing (true when an attacker runs)")
+        self.step_timeout = self.param(
+            "step_timeout", 0.0, "lockstep: give up (exit 4) after waiting this many seconds for "
+            "one step's inputs (0 = wait forever)", floating=(0.0, 3600.0))
+        self.sim = PlantSimulator(self.comp.plant, self.comp.x0, self.period, self.comp.substeps)
+        self.k = 0
+        self.u = np.zeros(self.m)             # held effort (realtime) / the step's (lockstep)
+        self.v = np.zeros(self.p)
+        self.pending_u = None
+        self.pending_v = None
+        self.last_u_step = None
+        self.last_v_step = None
+        self.last_applied = np.zeros(self.m)  # effort held over the period that just ended
+        self.publish_wall = {}
+        self.latencies = []
+        self.deadline_misses = 0
+        self.started_wall = None
+        self.waiting_since = None
+        self.clock_pub = self.data_publisher(Clock, "/clock")
+        self.state_pub = self.data_publisher(JointState, "joint_states")
+        self.timing_pub = self.create_publisher(Float64MultiArray, "~/timing", LATCHED_QOS)
+        self.create_subscription(Float64MultiArray, "effort_controller/commands", self.on_command,
+                                 CONTROL_QOS)
+        self.create_subscription(Float64MultiArray, "plant/adversarial_input", self.on_adversarial,
+                                 CONTROL_QOS)
+        self.command_topic = self.resolve_topic_name("effort_controller/commands")
+        self.adv_topic = self.resolve_topic_name("plant/adversarial_input")
+        links = [(self.state_pub, self.command_topic)]
+        if self.expect_adv:
+            links.append((self.state_pub, self.adv_topic))
+        self.start_when_matched(self.start, links)
+        if self.lockstep and self.step_timeout > 0:
+            self.create_timer(min(1.0, self.step_timeout / 4), self.check_stall)
+
+    def default_wait_for(self):
+        return ["joint_states=1"]
+
+    # ------------------------------------------------------------------ stepping
+    def start(self):
+        self.started_wall = time.monotonic()
+        self.get_logger().info(f"{self.mode} run: {self.steps} steps of {self.period} s")
+        self.publish_step()
+        if not self.lockstep:
+            self.create_timer(self.period, self.on_tick)
+
+    def publish_step(self):
+        k = self.k
+        self._status_step = k
+        effort = self.last_applied if self.m == len(self.joints) else None
+        self.send(self.clock_pub, messages.clock(k, self.period))
+        self.publish_wall[k] = time.monotonic()
+        self.send(self.state_pub, messages.joint_state(self.joints, self.sim.state, k, self.period,
+                                                       effort))
+        self.waiting_since = time.monotonic()
+        if k >= self.steps:
+            self.end()
+
+    def advance(self, u, v):
+        self.sim.advance(u, v)
+        self.last_applied = np.array(u, dtype=float)
+        self.k += 1
+        if not np.all(np.isfinite(self.sim.state)):
+            self.get_logger().error(f"the state became non-finite at step {self.k}: "
+                                    f"{self.sim.state.tolist()}; stopping")
+            self.publish_timing()
+            self.finish(EXIT_ERROR)
+            return
+        self.publish_step()
+
+    def try_advance(self):
+        if self.done or self.k >= self.steps or self.pending_u is None:
+            return
+        if self.expect_adv and self.pending_v is None:
+            return
+        elapsed = time.monotonic() - self.publish_wall[self.k]
+        if elapsed > self.period:
+            self.deadline_misses += 1
+        u, v = self.pending_u, (self.pending_v if self.expect_adv else np.zeros(self.p))
+        self.pending_u = self.pending_v = None
+        self.advance(u, v)
+
+    def on_tick(self):
+        if self.done or self.k >= self.steps:
+            return
+        if self.last_u_step is None or self.last_u_step < self.k:
+            self.deadline_misses += 1
+        self.advance(self.u, self.v)
+
+    def check_stall(self):
+        if self.done or self.waiting_since is None or self.k >= self.steps:
+            return
+        if time.monotonic() - self.waiting_since > self.step_timeout:
+            missing = []
+            if self.pending_u is None:
+                missing.append(self.command_topic)
+            if self.expect_adv and self.pending_v is None:
+                missing.append(self.adv_topic)
+            self.get_logger().error(f"lockstep stall: no {' and '.join(missing)} for step {self.k} "
+                                    f"after {self.step_timeout} s")
+            self.publish_timing()
+            self.finish(EXIT_STALL)
+
+    # ------------------------------------------------------------------ inputs
+    def _input(self, topic, msg, size, last_step):
+        """Validate one input message; returns (step, values) or None if rejected."""
+        try:
+            step, values = messages.parse_effort(msg, size)
+        except messages.Rejected as exc:
+            self.reject(topic, exc)
+            return None
+        if self.started_wall is None or self.k >= self.steps:
+            self.reject(topic, messages.Rejected("future" if self.started_wall is None else "stale",
+                                                 "data", "no step is waiting for input"))
+            return None
+        if step is None:
+            if not self.lockstep:
+                return self.k, values          # untagged, realtime: the latest one wins
+            step = self.k
+        if self.lockstep:
+            pending = self.pending_u if topic == self.command_topic else self.pending_v
+            if step == self.k and pending is not None:
+                self.reject(topic, messages.Rejected("duplicate", "layout.dim[0].label",
+                                                     f"step {step} already has its input"))
+                return None
+            if not self.gate_step(topic, step, self.k, last_step):
+                return None
+        elif not self.gate_step(topic, step, self.k, last_step):
+            return None
+        return step, values
+
+    def on_command(self, msg):
+        got = self._input(self.command_topic, msg, self.m, self.last_u_step)
+        if got is None:
+            return
+        step, values = got
+        now = time.monotonic()
+        sent = self.publish_wall.get(step)
+        if sent is not None:
+            self.latencies.append(now - sent)
+        self.last_u_step = step
+        if self.lockstep:
+            self.pending_u = values
+            self.try_advance()
+        else:
+            self.u = values
+
+    def on_adversarial(self, msg):
+        got = self._input(self.adv_topic, msg, self.p, self.last_v_step)
+        if got is None:
+            return
+        step, values = got
+        self.last_v_step = step
+        if self.lockstep:
+            self.pending_v = values
+            self.try_advance()
+        else:
+            self.v = values
+
+    # ------------------------------------------------------------------ end
+    def timing(self):
+        wall = time.monotonic() - self.started_wall if self.started_wall else 0.0
+        lat = np.asarray(self.latencies, dtype=float) * 1e3
+        pct = (lambda q: float(np.percentile(lat, q))) if lat.size else (lambda q: float("nan"))
+        return {
+            "steps_per_second": (self.k / wall) if wall > 0 else float("nan"),
+            "latency_p50_ms": pct(50), "latency_p99_ms": pct(99),
+            "latency_max_ms": float(lat.max()) if lat.size else float("nan"),
+            "deadline_misses": float(self.deadline_misses), "latency_samples": float(lat.size),
+        }
+
+    def publish_timing(self):
+        t = self.timing()
+        self.timing_pub.publish(messages.sectioned_array([("step", self.k)] + list(t.items())))
+        return t
+
+    def end(self):
+        t = self.publish_timing()
+        self.get_logger().info(
+            f"done: {self.k} steps, {t['steps_per_second']:.1f} steps/s, latency p50 "
+            f"{t['latency_p50_ms']:.2f} ms p99 {t['latency_p99_ms']:.2f} ms max "
+            f"{t['latency_max_ms']:.2f} ms, {int(t['deadline_misses'])} deadline misses")
+        self.finish()
+
+    def on_signal(self, signum):
+        if self.started_wall is not None:
+            self.publish_timing()
+            self.timing_pub.wait_for_all_acked(Duration(seconds=0.5))
+        return super().on_signal(signum)
+
+
+def main(args=None):
+    return run_node(PlantNode, args)
+
+
+if __name__ == "__main__":
+    console_main(PlantNode)

@@ -1,0 +1,82 @@
+"""Helpers of the node-suite tests: start node processes, talk to them from an rclpy test node.
+
+Every process gets the test session's ROS_DOMAIN_ID (set by conftest.py) and localhost-only
+discovery; processes are stopped by their own pid (SIGINT, then SIGKILL).
+"""
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[1]
+SCENARIOS = REPO / 'config' / 'scenarios'
+
+
+def node_command(name, *ros_args):
+    script = Path(sys.executable).parent / name
+    exe = [str(script)] if script.is_file() else [sys.executable, '-m', f'rl_attack_control.nodes.{name}']
+    return exe + ['--ros-args', *ros_args]
+
+
+def environment():
+    env = dict(os.environ)
+    env['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+    env['PYTHONUNBUFFERED'] = '1'
+    env['RCUTILS_COLORIZED_OUTPUT'] = '0'
+    env['RCUTILS_CONSOLE_OUTPUT_FORMAT'] = '[{severity}] [{name}]: {message}'
+    return env
+
+
+class Processes:
+    """Started node processes, stopped (by pid) at the end of a test."""
+
+    def __init__(self, tmp_path):
+        self.tmp_path = Path(tmp_path)
+        self.procs = {}
+
+    def start(self, label, cmd, cwd=REPO):
+        log = open(self.tmp_path / f'{label}.log', 'wb')
+        proc = subprocess.Popen(cmd, cwd=cwd, env=environment(), stdout=log, stderr=subprocess.STDOUT,
+                                stdin=subprocess.DEVNULL, start_new_session=True)
+        self.procs[label] = (proc, log)
+        return proc
+
+    def log(self, label):
+        return (self.tmp_path / f'{label}.log').read_text(errors='replace')
+
+    def wait(self, label, timeout):
+        proc, _ = self.procs[label]
+        try:
+            return proc.wait(timeout=timeout)
+        except subprocess.TimeoutExpired:
+            raise AssertionError(f'{label} still running after {timeout} s; log:\n{self.log(label)}')
+
+    def alive(self, label):
+        return self.procs[label][0].poll() is None
+
+    def stop_all(self):
+        for proc, _ in self.procs.values():
+            if proc.poll() is None:
+                proc.send_signal(signal.SIGINT)
+        deadline = time.monotonic() + 5.0
+        for proc, log in self.procs.values():
+            try:
+                proc.wait(timeout=max(0.1, deadline - time.monotonic()))
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                proc.wait()
+            log.close()
+
+
+def spin_until(executor, predicate, timeout, step=0.02):
+    """Spin ``executor`` until ``predicate()`` is true; returns whether it became true."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if predicate():
+            return True
+        executor.spin_once(timeout_sec=step)
+    return bool(predicate())

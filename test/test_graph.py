@@ -1,0 +1,184 @@
+"""SPEC §2: the node suite as separate processes, seen through rclpy's graph API.
+
+- the attacked suite started by hand with the command lines `run` uses: node names, topic
+  names and types, publisher/subscriber counts, the controller's remaps; then it runs to the
+  end and every node exits 0;
+- a params file and a `-p` override change what a node does;
+- a remap moves a node's topic.
+"""
+import yaml
+import pytest
+import rclpy
+from rclpy.executors import SingleThreadedExecutor
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray
+
+from rl_attack_control import messages
+from rl_attack_control.api import run as run_api
+from rl_attack_control.core import wire
+from rl_attack_control.core.scenario import load_scenario
+from rl_attack_control.io.mcap_log import McapRunReader
+from rl_attack_control.nodes.common import CONTROL_QOS
+from suite_helpers import REPO, SCENARIOS, Processes, node_command, spin_until
+
+F64 = 'std_msgs/msg/Float64MultiArray'
+JS = 'sensor_msgs/msg/JointState'
+
+
+@pytest.fixture
+def ros(tmp_path):
+    context = rclpy.Context()
+    rclpy.init(context=context)
+    node = rclpy.create_node('graph_test', context=context)
+    executor = SingleThreadedExecutor(context=context)
+    executor.add_node(node)
+    procs = Processes(tmp_path)
+    try:
+        yield node, executor, procs
+    finally:
+        procs.stop_all()
+        executor.shutdown()
+        node.destroy_node()
+        rclpy.shutdown(context=context)
+
+
+def test_attacked_suite_graph_then_run_to_the_end(ros, tmp_path):
+    node, executor, procs = ros
+    scenario = load_scenario(SCENARIOS / 'worst_case.yaml',
+                             ['timing.duration=1.0', 'attack.0.start=0.3'])
+    out = tmp_path / 'graph.mcap'
+    params = run_api.node_parameters(scenario, True, out, {'run': {'command': 'test_graph'}})
+    # hold the plant at step 0 until this test subscribes too (a third /joint_states reader)
+    params['plant']['wait_for_subscribers'] = ['joint_states=3', '/clock=1']
+    for name in ('recorder', 'controller', 'attacker', 'plant'):
+        path = tmp_path / f'{name}.yaml'
+        path.write_text(yaml.safe_dump({name: {'ros__parameters': params[name]}}))
+        procs.start(name, run_api.command_line(name, path, attacked=True))
+
+    expected = {  # topic: (type, publishers, subscribers)
+        wire.JOINT_STATES: (JS, 1, 2),                  # plant -> attacker, recorder
+        wire.TAMPERED_JOINT_STATES: (JS, 1, 2),         # attacker -> controller, recorder
+        wire.CONTROLLER_COMMANDS: (F64, 1, 2),          # controller -> attacker, recorder
+        wire.COMMANDS: (F64, 1, 2),                     # attacker -> plant, recorder
+        wire.ADVERSARIAL_INPUT: (F64, 1, 2),            # attacker -> plant, recorder
+        wire.DIAGNOSTICS: (F64, 1, 2),                  # controller -> attacker (v_hat), recorder
+        wire.WEIGHTS: (F64, 1, 1), wire.REFERENCE: (JS, 1, 1), wire.INJECTED: (F64, 1, 1),
+        wire.CLOCK: ('rosgraph_msgs/msg/Clock', 1, 1),
+        '/plant/sent_counts': (F64, 1, 1), '/controller/rejected': (F64, 1, 1),
+    }
+
+    def graph_matches():
+        types = dict(node.get_topic_names_and_types())
+        return all(types.get(t) == [ty] and node.count_publishers(t) == p
+                   and node.count_subscribers(t) == s for t, (ty, p, s) in expected.items())
+
+    ok = spin_until(executor, graph_matches, 40)
+    if not ok:
+        types = dict(node.get_topic_names_and_types())
+        state = {t: (types.get(t), node.count_publishers(t), node.count_subscribers(t))
+                 for t in expected}
+        logs = '\n'.join(procs.log(n) for n in ('plant', 'controller', 'attacker', 'recorder'))
+        pytest.fail(f'graph: {state}\n{logs}')
+    names = {'plant', 'controller', 'attacker', 'recorder'}
+    assert spin_until(executor, lambda: names <= set(node.get_node_names()), 10), node.get_node_names()
+
+    def nodes_of(infos):
+        return sorted(i.node_name for i in infos)
+
+    # the attacker sits in the middle by remapping the controller only
+    assert nodes_of(node.get_subscriptions_info_by_topic(wire.JOINT_STATES)) == ['attacker', 'recorder']
+    assert nodes_of(node.get_subscriptions_info_by_topic(wire.TAMPERED_JOINT_STATES)) == ['controller', 'recorder']
+    assert nodes_of(node.get_publishers_info_by_topic(wire.CONTROLLER_COMMANDS)) == ['controller']
+    assert nodes_of(node.get_publishers_info_by_topic(wire.COMMANDS)) == ['attacker']
+    assert nodes_of(node.get_subscriptions_info_by_topic(wire.COMMANDS)) == ['plant', 'recorder']
+    info = node.get_publishers_info_by_topic(wire.COMMANDS)[0].qos_profile
+    assert info.reliability == rclpy.qos.ReliabilityPolicy.RELIABLE
+
+    # the third reader releases the plant: the suite runs to the end and every node exits 0
+    states = []
+    node.create_subscription(JointState, wire.JOINT_STATES, states.append, CONTROL_QOS)
+    for name in ('plant', 'controller', 'attacker', 'recorder'):
+        deadline = 30 if name == 'plant' else 15
+        assert spin_until(executor, lambda: not procs.alive(name), deadline), procs.log(name)
+        assert procs.wait(name, 1) == 0, procs.log(name)
+    executor.spin_once(timeout_sec=0.1)
+    assert len(states) == 11
+    with McapRunReader(out) as reader:
+        assert reader.metadata()['recorder']['complete'] == 'true'
+        assert reader.message_counts()[wire.INJECTED] == 10
+
+
+def test_params_file_and_override_change_a_node(ros, tmp_path):
+    node, executor, procs = ros
+    params = tmp_path / 'plant.yaml'
+    params.write_text(yaml.safe_dump({'/**': {'ros__parameters': {
+        'scenario_file': 'config/scenarios/paper_manipulator.yaml',     # relative: found from CWD
+        'overrides': ['timing.period=0.05', 'timing.duration=0.5'],
+        'joints': ['shoulder'], 'mode': 'realtime'}}}))
+    seen = {'a': [], 'b': [], 'c': []}
+    for key in seen:
+        node.create_subscription(JointState, f'/{key}/joint_states', seen[key].append, CONTROL_QOS)
+    procs.start('a', node_command('plant', '--params-file', str(params), '-r', '__node:=plant_a',
+                                  '-r', 'joint_states:=/a/joint_states', '-r', '/clock:=/a/clock'))
+    procs.start('b', node_command('plant', '--params-file', str(params), '-r', '__node:=plant_b',
+                                  '-p', 'joints:=[elbow]', '-r', 'joint_states:=/b/joint_states',
+                                  '-r', '/clock:=/b/clock'))
+    # the packaged params file, with -p overriding two of its values
+    procs.start('c', node_command('plant', '--params-file', str(REPO / 'config/params/plant.yaml'),
+                                  '-p', 'mode:=realtime', '-p', 'overrides:=[timing.duration=0.3]',
+                                  '-r', 'joint_states:=/c/joint_states', '-r', '/clock:=/c/clock'))
+    for key in seen:
+        assert spin_until(executor, lambda: not procs.alive(key), 30), procs.log(key)
+        assert procs.wait(key, 1) == 0, procs.log(key)
+    executor.spin_once(timeout_sec=0.2)
+    assert [list(m.name) for m in seen['a']] == [['shoulder']] * 11       # 0.5 s / 0.05 s + final
+    assert [messages.stamp_ns(m.header.stamp) for m in seen['a']] == [k * 50_000_000 for k in range(11)]
+    assert [list(m.name) for m in seen['b']] == [['elbow']] * 11
+    assert [list(m.name) for m in seen['c']] == [['joint1']] * 4          # 0.3 s / 0.1 s + final
+    assert 'realtime run: 3 steps of 0.1 s' in procs.log('c')
+
+
+def test_remap_moves_a_topic(ros):
+    node, executor, procs = ros
+    commands = []
+    node.create_subscription(Float64MultiArray, '/elsewhere/commands',
+                             lambda m: commands.append(messages.parse_effort(m, 1)), CONTROL_QOS)
+    pub = node.create_publisher(JointState, '/elsewhere/joint_states', CONTROL_QOS)
+    procs.start('controller', node_command(
+        'controller', '-p', f'scenario_file:={SCENARIOS / "paper_manipulator.yaml"}',
+        '-r', 'joint_states:=/elsewhere/joint_states',
+        '-r', 'effort_controller/commands:=/elsewhere/commands'))
+    assert spin_until(executor, lambda: pub.get_subscription_count() == 1
+                      and node.count_subscribers('/elsewhere/joint_states') == 1, 30), \
+        procs.log('controller')
+    assert [i.node_name for i in node.get_subscriptions_info_by_topic('/elsewhere/joint_states')] \
+        == ['controller']
+    assert node.count_subscribers(wire.JOINT_STATES) == 0
+    assert node.count_publishers(wire.COMMANDS) == 0
+    assert [i.node_name for i in node.get_publishers_info_by_topic('/elsewhere/commands')] == ['controller']
+    assert node.count_publishers('/controller/diagnostics') == 1          # ~/ names stay put
+    pub.publish(messages.joint_state(['joint1'], [4.0, 2.0], 0, 0.1))
+    assert spin_until(executor, lambda: commands, 10), procs.log('controller')
+    assert commands[0][0] == 0
+
+
+def test_lockstep_plant_waits_for_the_controller_not_just_any_reader(ros):
+    """wait_for_peers: an early `ros2 topic echo`-like reader does not start the plant; the run
+    starts once the controller reads joint_states, and nothing of step 0 is lost."""
+    node, executor, procs = ros
+    states, commands = [], []
+    node.create_subscription(JointState, wire.JOINT_STATES, states.append, CONTROL_QOS)
+    node.create_subscription(Float64MultiArray, wire.COMMANDS,
+                             lambda m: commands.append(messages.parse_effort(m, 1)[0]), CONTROL_QOS)
+    args = ['-p', f'scenario_file:={SCENARIOS / "paper_manipulator.yaml"}',
+            '-p', 'overrides:=[timing.duration=0.5]']
+    procs.start('plant', node_command('plant', *args))            # default: joint_states=1
+    spin_until(executor, lambda: False, 2.0)
+    assert states == [] and procs.alive('plant'), procs.log('plant')
+    procs.start('controller', node_command('controller', *args))
+    for name in ('plant', 'controller'):
+        assert spin_until(executor, lambda: not procs.alive(name), 30), procs.log(name)
+        assert procs.wait(name, 1) == 0, procs.log(name)
+    executor.spin_once(timeout_sec=0.1)
+    assert [messages.step_from_stamp(m.header.stamp, 0.1) for m in states] == list(range(6))
+    assert commands == list(range(5))

@@ -1,0 +1,131 @@
+"""SPEC §2 lockstep: `rl-attack-control run` (separate processes, real DDS) reproduces
+`rl-attack-control simulate` (one process) exactly, for every packaged scenario.
+
+Each scenario is shortened (a few seconds of simulated time) with its attacks moved early so
+that they are active for most of the run. We compare per-step true states and weights from the
+run's MCAP, and the metrics JSON, against the in-process simulation (1e-9; in practice the
+numbers are bit for bit the same).
+"""
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from rl_attack_control import messages
+from rl_attack_control.core import wire
+from rl_attack_control.core.scenario import load_scenario
+from rl_attack_control.core.simulation import simulate
+from rl_attack_control.io.mcap_log import McapRunReader, read_messages, read_raw
+from suite_helpers import SCENARIOS, environment
+
+SHORT_ATTACK = {  # attack type -> overrides of attack.0 (T = 0.1 s, 3 s runs)
+    'replay': ['attack.0.record_start=0.3', 'attack.0.record_stop=1.0', 'attack.0.start=1.0',
+               'attack.0.stop=2.5'],
+}
+
+
+def short_overrides(path):
+    raw = load_scenario(path)
+    period = raw['timing']['period']
+    if period >= 0.05:
+        overrides = ['timing.duration=3.0']
+    else:
+        overrides = [f'timing.duration={40 * period}']
+    for i, attack in enumerate(raw['attack']):
+        extra = SHORT_ATTACK.get(attack['type'], [f'attack.{i}.start=1.0'])
+        overrides += [o.replace('attack.0.', f'attack.{i}.') for o in extra]
+        if attack.get('stop') is not None and attack['type'] != 'replay':
+            overrides.append(f'attack.{i}.stop=2.5')
+    return overrides
+
+
+def cli():
+    script = Path(sys.executable).parent / 'rl-attack-control'
+    return [str(script)] if script.is_file() else [sys.executable, '-m', 'rl_attack_control.cli']
+
+
+@pytest.mark.parametrize('path', sorted(SCENARIOS.glob('*.yaml')), ids=lambda p: p.stem)
+def test_run_equals_simulate(path, tmp_path):
+    overrides = short_overrides(path)
+    scenario = load_scenario(path, overrides)
+    out, metrics_path = tmp_path / 'run.mcap', tmp_path / 'metrics.json'
+    cmd = cli() + ['run', str(path), '--out', str(out), '--metrics', str(metrics_path),
+                   '--domain-id', os.environ['ROS_DOMAIN_ID'], '--timeout', '90']
+    for o in overrides:
+        cmd += ['--set', o]
+    proc = subprocess.run(cmd, cwd=tmp_path, env=environment(), capture_output=True, text=True,
+                          timeout=120)
+    assert proc.returncode == 0, f'{proc.stdout}\n{proc.stderr}'
+
+    expected, trace, comp = simulate(scenario)
+    got = json.loads(metrics_path.read_text())
+    # metrics: every key simulate writes, same values
+    for key, value in expected.items():
+        if isinstance(value, float):
+            assert got[key] == pytest.approx(value, rel=0, abs=1e-9), key
+        elif key == 'weights_final':
+            for name in value:
+                np.testing.assert_allclose(got[key][name], value[name], rtol=0, atol=1e-9)
+        elif isinstance(value, list):
+            np.testing.assert_allclose(got[key], value, rtol=0, atol=1e-9, err_msg=key)
+        else:
+            assert got[key] == value, key
+    timing = got['timing']
+    assert timing['steps_per_second'] > 0 and timing['deadline_misses'] >= 0
+    assert 0 < timing['latency_ms']['p50'] <= timing['latency_ms']['p99'] <= timing['latency_ms']['max']
+
+    # per step: the true state the plant published, the weights the controller used
+    joints = scenario['plant']['joints']
+    states, weights = {}, {}
+    for rec in read_messages(out, [wire.JOINT_STATES, wire.WEIGHTS]):
+        if rec.topic == wire.JOINT_STATES:
+            step, x, _ = messages.parse_joint_state(rec.msg, joints, comp.plant.n, comp.period)
+            states[step] = x
+        else:
+            s = messages.parse_weights(rec.msg)
+            weights[messages.section_step(s)] = np.concatenate([s['critic'], s['actor'], s['adversary']])
+    steps = comp.steps
+    assert sorted(states) == list(range(steps + 1))       # 0..N-1 and the final state N
+    assert sorted(weights) == list(range(steps + 1))      # used at 0..N-1, and the final ones
+    np.testing.assert_allclose(np.array([states[k] for k in range(steps)]), np.array(trace.state),
+                               rtol=0, atol=1e-9)
+    W = np.hstack([np.array(trace.critic), np.array(trace.actor), np.array(trace.adversary)])
+    np.testing.assert_allclose(np.array([weights[k] for k in range(steps + 1)]), W, rtol=0, atol=1e-9)
+
+    # exactly one message per link per step, and the recorder got everything that was sent
+    with McapRunReader(out) as reader:
+        counts = reader.message_counts()
+        record = reader.metadata()['recorder']
+    assert record['complete'] == 'true'
+    assert counts[wire.COMMANDS] == steps and counts[wire.DIAGNOSTICS] == steps
+    assert counts[wire.CLOCK] == steps + 1
+    if scenario['attack']:
+        for topic in (wire.CONTROLLER_COMMANDS, wire.ADVERSARIAL_INPUT, wire.INJECTED):
+            assert counts[topic] == steps, topic
+        assert counts[wire.TAMPERED_JOINT_STATES] == steps + 1
+    else:
+        assert wire.TAMPERED_JOINT_STATES not in counts and wire.INJECTED not in counts
+
+    # and the log is the one `simulate --out` writes: byte for byte, with the same log times,
+    # on every topic both have (simulate writes no node bookkeeping topics)
+    try:
+        from rl_attack_control.api.record_simulation import simulate_to_mcap
+    except ImportError:
+        return
+    sim_out = tmp_path / 'simulate.mcap'
+    simulate_to_mcap(scenario, sim_out)
+
+    def by_topic(path):
+        out = {}
+        for rec in read_raw(path):
+            out.setdefault(rec.topic, []).append((rec.log_time_ns, rec.data))
+        return {t: sorted(v) for t, v in out.items()}
+
+    ran, simulated = by_topic(out), by_topic(sim_out)
+    assert set(simulated) <= set(ran)
+    for topic, records in simulated.items():
+        assert ran[topic] == records, topic
