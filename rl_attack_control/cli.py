@@ -3,7 +3,7 @@
     rl-attack-control simulate SCENARIO.yaml [--set key=value]... [--out RUN.mcap] [--metrics M.json]
     rl-attack-control run      SCENARIO.yaml [--set key=value]... [--out RUN.mcap] [--metrics M.json]
     rl-attack-control report   RUN.mcap [--metrics M.json] [--plots DIR]
-    rl-attack-control replay   RUN.mcap [--rate R] [--topics T ...] [--loop]
+    rl-attack-control replay   RUN.mcap [--rate R] [--topics T ...] [--loop] [--wait-for-subscribers N]
 """
 from __future__ import annotations
 
@@ -43,6 +43,9 @@ def build_parser():
     rpl.add_argument("--rate", type=float, default=1.0, help="playback speed factor (default 1.0)")
     rpl.add_argument("--topics", nargs="+", default=None, help="only these topics")
     rpl.add_argument("--loop", action="store_true", help="start again at the end")
+    rpl.add_argument("--wait-for-subscribers", type=int, default=0, metavar="N",
+                     help="before starting, wait (up to 30 s) until every replayed topic has N "
+                          "subscribers (default 0: start at once)")
     return parser
 
 

@@ -1,0 +1,613 @@
+"""``rl-attack-control report RUN.mcap [--metrics M.json] [--plots DIR]``: from the log alone.
+
+:func:`load_run` reads a log written by ``simulate --out`` or ``run`` (its own reader, so a
+log cut short by a crash is read up to its last complete chunk) into per-step arrays;
+:func:`metrics_from_mcap` recomputes the SPEC §4 metrics from them with
+:func:`rl_attack_control.core.metrics.compute_metrics`, exactly as ``simulate`` does, so they
+equal the metrics ``simulate``/``run`` wrote for that run (bit for bit in practice):
+
+=========================  =================================================================
+metric input               from
+=========================  =================================================================
+scenario, period, Q, names MCAP metadata record ``scenario`` (``yaml``: the resolved scenario)
+true state x[k]            ``/joint_states`` (stamp k T), steps 0..N-1
+reference x_d(kT)          ``/controller/reference``
+applied effort u[k]        ``/effort_controller/commands``: the message tagged ``step:<k>``
+                           (an untagged k-th message is step k's)
+weights W[k], W(end)       ``/controller/weights``: used at steps 0..N-1, then the final ones
+                           (step N)
+cost weight Q(x)           :func:`core.metrics.state_weight` with the plant of
+                           :func:`core.scenario.build_plant`
+weight_guard_events        ``/controller/diagnostics`` of the last step (``guard_events``,
+                           cumulative before that step's update)
+timing                     ``/plant/timing`` (``run`` only)
+recorder                   MCAP metadata record ``recorder`` (``run`` only): ``complete`` and
+                           the messages lost per topic (sent by the nodes - received)
+=========================  =================================================================
+
+The steps used are 0..K-1 where K is the first step some input is missing for (N for a complete
+log); a log with fewer steps than its scenario gets an ``incomplete`` entry, and messages that
+cannot be parsed are skipped and counted in ``unreadable_messages`` (a non-finite effort or
+weight is kept: it makes ``finite`` false).
+
+Figures (``--plots DIR``, matplotlib, Agg backend): PNGs and an ``index.html`` that gathers
+them with the metrics. ``states.png`` (x against x_d, the paper's Fig. 2; with a sensor attack
+also what the controller received), ``errors.png`` (x - x_d, Fig. 3), ``actor_weights.png``,
+``adversary_weights.png``, ``critic_weights.png`` (Figs. 4-6), ``control.png`` (commanded vs
+applied effort, model feedforward, learned u_hat), ``attack.png`` (what the attacker injected
+on each attacked link, and the DoS drops), ``residual.png`` (Bellman residual |phi|). Attack
+windows (from the scenario's attack list) are shaded on every time plot.
+"""
+from __future__ import annotations
+
+import html
+import json
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import yaml
+from mcap.exceptions import McapError
+
+from .. import messages
+from ..core import wire
+from ..core.metrics import compute_metrics, state_weight
+from ..core.scenario import build_plant, load_scenario
+from ..io.mcap_log import McapRunReader
+
+TIMING = "/plant/timing"
+LINK_COLOURS = {"actuator": "tab:red", "sensor": "tab:orange", "beta": "tab:purple"}
+
+
+# ---------------------------------------------------------------------------- reading
+
+@dataclass
+class RunLog:
+    """One run's log as per-step arrays (rows are steps 0..N-1 unless said otherwise)."""
+
+    path: Path
+    scenario: dict
+    metadata: dict
+    plant: object
+    period: float
+    expected_steps: int
+    time: np.ndarray                 # (N,) k T
+    state: np.ndarray                # (N, n) true x[k]
+    reference: np.ndarray            # (N, n) x_d
+    effort: np.ndarray               # (N, m) applied by the plant
+    weights: dict                    # critic/actor/adversary -> (N + 1, L): used at k, then final
+    weight_time: np.ndarray          # (N + 1,)
+    final_state: np.ndarray | None   # x[N], when logged
+    measured: np.ndarray | None      # (N, n) what the controller received (/attacker/joint_states)
+    command: np.ndarray              # (N, m) the controller's own effort
+    diagnostics: dict | None         # section -> (N, size)
+    adversarial_input: np.ndarray | None  # (N, p)
+    injected: dict | None            # section -> (N, size)
+    timing: dict | None = None
+    recorder: dict | None = None
+    counts: dict = field(default_factory=dict)
+    skipped: dict = field(default_factory=dict)   # topic -> messages that could not be parsed
+
+    @property
+    def steps(self) -> int:
+        return int(self.time.size)
+
+    @property
+    def source(self) -> str:
+        info = self.metadata.get("rl_attack_control", {})
+        return info.get("source") or self.metadata.get("run", {}).get("command") or "unknown"
+
+
+def scenario_from_metadata(metadata: dict, path="") -> dict:
+    text = metadata.get("scenario", {}).get("yaml")
+    if not text:
+        raise ValueError(f"{path}: no 'scenario' metadata record with the resolved scenario "
+                         "(was it written by simulate --out or run?)")
+    try:
+        raw = yaml.safe_load(text)
+    except yaml.YAMLError as exc:
+        raise ValueError(f"{path}: the scenario metadata is not valid YAML: {exc}") from None
+    return load_scenario(raw)
+
+
+def _effort(msg, size):
+    """:func:`messages.parse_effort`, except that non-finite values are kept (they make the
+    metrics' ``finite`` false instead of making the step disappear)."""
+    try:
+        return messages.parse_effort(msg, size)
+    except messages.Rejected as exc:
+        if exc.reason != "non_finite":
+            raise
+        data = np.asarray(msg.data, dtype=float)
+        finite = type(msg)()
+        finite.layout = msg.layout
+        finite.data = [0.0] * data.size
+        step, _ = messages.parse_effort(finite, size)
+        return step, data
+
+
+def _stack(rows, steps, width=None):
+    if not rows:
+        return np.zeros((steps, width or 0))
+    return np.array([np.asarray(rows[k], dtype=float).reshape(-1) for k in range(steps)])
+
+
+def load_run(path, scenario: dict | None = None) -> RunLog:
+    """Read a run log into a :class:`RunLog` (``scenario``: default, the log's metadata)."""
+    path = Path(path)
+    try:
+        return _load_run(path, scenario)
+    except McapError as exc:
+        raise ValueError(f"{path}: cannot read the log: {exc}") from None
+
+
+def _load_run(path: Path, scenario: dict | None) -> RunLog:
+    with McapRunReader(path) as reader:
+        metadata = reader.metadata()
+        counts = reader.message_counts()
+        if scenario is None:
+            scenario = scenario_from_metadata(metadata, path)
+        plant = build_plant(scenario["plant"])
+        period = float(scenario["timing"]["period"])
+        expected = int(round(scenario["timing"]["duration"] / period))
+        joints = list(scenario["plant"]["joints"])
+        n, m = plant.n, plant.m
+        states, refs, efforts, weights, measured, commands = {}, {}, {}, {}, {}, {}
+        diags, adv, injected = {}, {}, {}
+        timing = None
+        untagged = {wire.COMMANDS: 0, wire.CONTROLLER_COMMANDS: 0, wire.ADVERSARIAL_INPUT: 0}
+        topics = [wire.JOINT_STATES, wire.REFERENCE, wire.COMMANDS, wire.WEIGHTS, wire.DIAGNOSTICS,
+                  wire.TAMPERED_JOINT_STATES, wire.CONTROLLER_COMMANDS, wire.ADVERSARIAL_INPUT,
+                  wire.INJECTED, TIMING]
+        skipped = {}
+        for rec in reader.iter_messages([t for t in topics if t in counts], log_time_order=False):
+            topic, msg = rec.topic, rec.msg
+            try:
+                if topic in (wire.JOINT_STATES, wire.REFERENCE, wire.TAMPERED_JOINT_STATES):
+                    step, x, _ = messages.parse_joint_state(msg, joints, n, period)
+                    {wire.JOINT_STATES: states, wire.REFERENCE: refs,
+                     wire.TAMPERED_JOINT_STATES: measured}[topic][step] = x
+                elif topic in (wire.COMMANDS, wire.CONTROLLER_COMMANDS, wire.ADVERSARIAL_INPUT):
+                    size = plant.p if topic == wire.ADVERSARIAL_INPUT else m
+                    step, values = _effort(msg, size)
+                    if step is None:
+                        step = untagged[topic]
+                    untagged[topic] += 1
+                    {wire.COMMANDS: efforts, wire.CONTROLLER_COMMANDS: commands,
+                     wire.ADVERSARIAL_INPUT: adv}[topic][step] = values
+                elif topic == wire.WEIGHTS:
+                    s = messages.parse_sectioned(msg, ("step", "critic", "actor", "adversary"),
+                                                 finite=False)
+                    weights[messages.section_step(s)] = s
+                elif topic in (wire.DIAGNOSTICS, wire.INJECTED):
+                    s = messages.parse_sectioned(msg, finite=False)
+                    (diags if topic == wire.DIAGNOSTICS else injected)[messages.section_step(s)] = s
+                else:
+                    s = messages.parse_sectioned(msg, finite=False)
+                    timing = {k: float(v[0]) for k, v in s.items() if v.size == 1}
+            except messages.Rejected:
+                skipped[topic] = skipped.get(topic, 0) + 1
+
+    steps = 0
+    while steps < expected and steps in states and steps in refs and steps in efforts \
+            and steps in weights:
+        steps += 1
+    if steps == 0:
+        raise ValueError(f"{path}: no complete step (state, reference, applied effort and weights "
+                         "of step 0) in the log")
+    final = weights.get(steps, weights[steps - 1])
+    weight_rows = [weights[k] for k in range(steps)] + [final]
+    W = {name: np.array([r[name] for r in weight_rows]) for name in ("critic", "actor", "adversary")}
+
+    def sections(table):
+        if not all(k in table for k in range(steps)):
+            return None
+        labels = list(table[0])
+        return {lab: np.array([table[k][lab] for k in range(steps)]) for lab in labels}
+
+    diagnostics = sections(diags)
+    if commands and all(k in commands for k in range(steps)):
+        command = _stack(commands, steps)
+    elif diagnostics is not None and "effort" in diagnostics:
+        command = diagnostics["effort"]
+    else:
+        command = _stack(efforts, steps)
+    recorder = metadata.get("recorder")
+    return RunLog(
+        path=path, scenario=scenario, metadata=metadata, plant=plant, period=period,
+        expected_steps=expected, time=np.arange(steps) * period,
+        state=_stack(states, steps), reference=_stack(refs, steps), effort=_stack(efforts, steps),
+        weights=W, weight_time=np.arange(steps + 1) * period,
+        final_state=states.get(steps) if steps == expected else None,
+        measured=_stack(measured, steps) if all(k in measured for k in range(steps)) else None,
+        command=command, diagnostics=diagnostics,
+        adversarial_input=_stack(adv, steps) if all(k in adv for k in range(steps)) else None,
+        injected=sections(injected), timing=timing, recorder=recorder, counts=counts,
+        skipped=skipped)
+
+
+# ---------------------------------------------------------------------------- metrics
+
+def _finite_or_none(value):
+    return value if value is not None and math.isfinite(value) else None
+
+
+def timing_block(timing: dict) -> dict:
+    """SPEC §4 ``timing`` from the plant's ``/plant/timing`` sections."""
+    return {
+        "steps_per_second": _finite_or_none(timing.get("steps_per_second")),
+        "latency_ms": {"p50": _finite_or_none(timing.get("latency_p50_ms")),
+                       "p99": _finite_or_none(timing.get("latency_p99_ms")),
+                       "max": _finite_or_none(timing.get("latency_max_ms"))},
+        "deadline_misses": int(timing.get("deadline_misses", 0) or 0),
+    }
+
+
+def recorder_block(record: dict) -> dict:
+    """``complete`` and messages lost per topic (sent by the nodes - received by the recorder)."""
+    received, sent = {}, {}
+    for key, value in record.items():
+        if key.startswith("received:"):
+            received[key[len("received:"):]] = int(value)
+        elif key.startswith("sent:"):
+            topic = key[len("sent:"):].split(":", 1)[-1]
+            sent[topic] = sent.get(topic, 0) + int(value)
+    lost = {t: c - received.get(t, 0) for t, c in sorted(sent.items()) if c > received.get(t, 0)}
+    return {"complete": str(record.get("complete", "")).lower() == "true",
+            "received": int(sum(received.values())), "lost": lost}
+
+
+def metrics_from_run(log: RunLog) -> dict:
+    """SPEC §4 metrics of a :class:`RunLog` (see the module docstring for the sources)."""
+    Q = log.scenario["controller"]["Q"]
+    cost_weights = np.array([state_weight(Q, log.plant, x) for x in log.state])
+    weights = np.hstack([log.weights["critic"], log.weights["actor"], log.weights["adversary"]])
+    metrics = compute_metrics(
+        scenario_name=log.scenario["name"], period=log.period,
+        state_error=log.state - log.reference, effort=log.effort, weight_times=log.weight_time,
+        weights=weights, cost_weights=cost_weights, critic=log.weights["critic"][-1],
+        actor=log.weights["actor"][-1], adversary=log.weights["adversary"][-1])
+    if log.diagnostics is not None and "guard_events" in log.diagnostics:
+        metrics["weight_guard_events"] = int(log.diagnostics["guard_events"][-1, 0])
+    if log.steps < log.expected_steps:
+        metrics["incomplete"] = {"steps_logged": log.steps, "steps_expected": log.expected_steps}
+    if log.skipped:
+        metrics["unreadable_messages"] = dict(log.skipped)
+    if log.timing is not None:
+        metrics["timing"] = timing_block(log.timing)
+    if log.recorder is not None:
+        metrics["recorder"] = recorder_block(log.recorder)
+    return metrics
+
+
+def metrics_from_mcap(path, scenario: dict | None = None) -> dict:
+    """SPEC §4 metrics recomputed from a run log alone (``scenario``: default, its metadata)."""
+    return metrics_from_run(load_run(path, scenario))
+
+
+# ---------------------------------------------------------------------------- figures
+
+def _labels(log: RunLog):
+    """(state labels, state units, input labels, input unit) for axis labels."""
+    joints = list(log.scenario["plant"]["joints"])
+    n, m = log.plant.n, log.plant.m
+    mechanical = log.scenario["plant"]["type"] == "manipulator"
+    if n == 2 * len(joints):
+        states = [f"$q$ {j}" for j in joints] + [rf"$\dot q$ {j}" for j in joints]
+        units = (["rad"] * len(joints) + ["rad/s"] * len(joints)) if mechanical else [""] * n
+    else:
+        states, units = [f"$x_{{{i + 1}}}$" for i in range(n)], [""] * n
+    if m == len(joints):
+        inputs = [rf"$\tau$ {j}" if mechanical else f"$u$ {j}" for j in joints]
+    else:
+        inputs = [f"$u_{{{i + 1}}}$" for i in range(m)]
+    return states, units, inputs, ("N m" if mechanical else "")
+
+
+def _with_unit(label, unit):
+    return f"{label} ({unit})" if unit else label
+
+
+def _attack_windows(log: RunLog):
+    end = log.steps * log.period
+    out = []
+    for spec in log.scenario.get("attack", []):
+        start = float(spec.get("start", 0.0))
+        stop = spec.get("stop")
+        stop = end if stop is None else min(float(stop), end)
+        if start < end:
+            out.append((spec["link"], spec["type"], start, stop))
+    return out
+
+
+def _shade(ax, log: RunLog, legend=True):
+    seen = set()
+    for link, kind, start, stop in _attack_windows(log):
+        label = f"{kind} on {link} link" if legend and (link, kind) not in seen else None
+        seen.add((link, kind))
+        ax.axvspan(start, stop, color=LINK_COLOURS.get(link, "grey"), alpha=0.12, lw=0,
+                   label=label)
+
+
+def _legend(ax, ncol=1):
+    ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=8, ncol=ncol,
+              borderaxespad=0.0)
+
+
+def _finish(fig, path):
+    fig.savefig(path, dpi=110)
+    import matplotlib.pyplot as plt
+    plt.close(fig)
+    return path
+
+
+def _time_axes(plt, rows, title, log, height=2.4):
+    fig, axes = plt.subplots(rows, 1, figsize=(9, 0.6 + height * rows), sharex=True,
+                             squeeze=False, layout="constrained")
+    axes = axes[:, 0]
+    fig.suptitle(f"{title} — {log.scenario['name']} ({log.source})")
+    for ax in axes:
+        ax.grid(True, alpha=0.3)
+    axes[-1].set_xlabel("time (s)")
+    axes[-1].set_xlim(0, max(log.steps * log.period, log.period))
+    return fig, axes
+
+
+def plot_states(plt, log, out):
+    names, units, _, _ = _labels(log)
+    fig, axes = _time_axes(plt, log.plant.n, "States and reference (cf. paper Fig. 2)", log)
+    tampered = log.measured is not None and not np.array_equal(log.measured, log.state)
+    for i, ax in enumerate(axes):
+        _shade(ax, log, legend=(i == 0))
+        ax.plot(log.time, log.state[:, i], color="tab:blue", lw=1.6, label="$x$ (true)")
+        ax.plot(log.time, log.reference[:, i], color="black", lw=1.2, ls="--", label="$x_d$ (reference)")
+        if tampered:
+            ax.plot(log.time, log.measured[:, i], color="tab:orange", lw=1.0, alpha=0.9,
+                    label="received by the controller")
+        ax.set_ylabel(_with_unit(names[i], units[i]))
+        _legend(ax)
+    return _finish(fig, out / "states.png")
+
+
+def plot_errors(plt, log, out):
+    names, units, _, _ = _labels(log)
+    fig, axes = _time_axes(plt, log.plant.n, r"Tracking errors $\eta = x - x_d$ (cf. paper Fig. 3)", log)
+    err = log.state - log.reference
+    for i, ax in enumerate(axes):
+        _shade(ax, log, legend=(i == 0))
+        ax.axhline(0.0, color="black", lw=0.6)
+        ax.plot(log.time, err[:, i], color="tab:red", lw=1.4, label=rf"$\eta$: {names[i]}")
+        ax.set_ylabel(_with_unit(rf"$\eta$ {names[i]}", units[i]))
+        _legend(ax)
+    return _finish(fig, out / "errors.png")
+
+
+def _symlog(ax, peak):
+    """Symmetric log y axis, linear within 0.1 % of ``peak``, a few labelled decades."""
+    linthresh = peak * 1e-3
+    ax.set_yscale("symlog", linthresh=linthresh, linscale=0.6)
+    low, high = math.ceil(math.log10(linthresh)) + 1, math.ceil(math.log10(peak))
+    decades = list(range(low, high + 1))
+    if len(decades) > 3:
+        decades = decades[::-1][::2][::-1]
+    ticks = [-(10.0 ** d) for d in reversed(decades)] + [0.0] + [10.0 ** d for d in decades]
+    limits = ax.get_ylim()
+    ax.set_yticks(ticks)
+    ax.set_ylim(limits)
+    ax.set_yticks([], minor=True)
+
+
+def plot_weights(plt, log, metrics, name, sub, figure, out):
+    W = log.weights[name]
+    symbol = f"W_{sub}"
+    fig, axes = _time_axes(plt, 2, f"{name.capitalize()} weights ${symbol}$ (cf. paper Fig. {figure})",
+                           log, height=3.2)
+    colours = plt.get_cmap("tab20" if W.shape[1] > 10 else "tab10")
+    settled = metrics.get("weights_converged_at")
+    peak = float(np.nanmax(np.abs(W))) if W.size and np.any(np.isfinite(W)) else 0.0
+    for row, ax in enumerate(axes):
+        _shade(ax, log, legend=(row == 0))
+        for j in range(W.shape[1]):
+            ax.plot(log.weight_time, W[:, j], lw=1.2, color=colours(j % colours.N),
+                    label=f"$W_{{{sub},{j + 1}}}$" if row == 0 else None)
+        if settled is not None:
+            ax.axvline(settled, color="black", ls=":", lw=1.2,
+                       label=f"converged (within 5 % of W(end)) at {settled:.2f} s"
+                       if row == 0 else None)
+        if row == 1:
+            if peak > 0:
+                _symlog(ax, peak)
+            ax.set_title("the same, symmetric log scale (linear within 0.1 % of the largest |W|)",
+                         fontsize=9, loc="left")
+        ax.set_ylabel(f"${symbol}$ (dimensionless)")
+    _legend(axes[0], ncol=2 if W.shape[1] > 12 else 1)
+    return _finish(fig, out / f"{name}_weights.png")
+
+
+def plot_control(plt, log, out):
+    _, _, inputs, unit = _labels(log)
+    m = log.plant.m
+    fig, axes = _time_axes(plt, m, "Control input", log, height=3.0)
+    d = log.diagnostics or {}
+    for i, ax in enumerate(axes):
+        _shade(ax, log, legend=(i == 0))
+        ax.plot(log.time, log.command[:, i], drawstyle="steps-post", color="tab:blue", lw=1.4,
+                label="commanded by the controller")
+        ax.plot(log.time, log.effort[:, i], drawstyle="steps-post", color="tab:red", lw=1.0,
+                ls="--", label="applied by the plant")
+        if "feedforward" in d and np.any(d["feedforward"][:, i] != 0):
+            ax.plot(log.time, d["feedforward"][:, i], drawstyle="steps-post", color="tab:green",
+                    lw=1.0, label="model feedforward $u_{ff}$")
+        if "u_hat" in d:
+            ax.plot(log.time, d["u_hat"][:, i], drawstyle="steps-post", color="tab:gray", lw=0.9,
+                    alpha=0.8, label=r"learned $\hat u$")
+        ax.set_ylabel(_with_unit(inputs[i], unit))
+        _legend(ax)
+    return _finish(fig, out / "control.png")
+
+
+def plot_attack(plt, log, out):
+    links = sorted({spec["link"] for spec in log.scenario.get("attack", [])},
+                   key=["sensor", "actuator", "beta"].index)
+    if not links:
+        return None
+    names, units, inputs, unit = _labels(log)
+    inj = log.injected
+    fig, axes = _time_axes(plt, len(links), "Injected attack per link", log, height=2.8)
+    for ax, link in zip(axes, links):
+        _shade(ax, log)
+        ax.axhline(0.0, color="black", lw=0.6)
+        if link == "sensor":
+            true = inj["sensor_true"] if inj else log.state
+            tampered = inj["sensor_out"] if inj else log.measured
+            labels = [_with_unit(n, u) for n, u in zip(names, units)]
+            ylabel = _with_unit("received - true state", ", ".join(dict.fromkeys(u for u in units if u)))
+        elif link == "actuator":
+            true = inj["actuator_true"] if inj else log.command
+            tampered = inj["actuator_out"] if inj else log.effort
+            labels, ylabel = inputs, _with_unit("applied - commanded", unit)
+        else:
+            tampered = inj["beta_out"] if inj else log.adversarial_input
+            true = np.zeros_like(tampered) if tampered is not None else None
+            labels = [f"$v_{{{j + 1}}}$" for j in range(log.plant.p)]
+            ylabel = r"adversarial input $v$ of eq. (1)"
+        if tampered is None:
+            ax.text(0.5, 0.5, "not in the log", transform=ax.transAxes, ha="center")
+            continue
+        delta = tampered - true
+        for j in range(delta.shape[1]):
+            ax.plot(log.time, delta[:, j], drawstyle="steps-post", lw=1.3, label=labels[j])
+        if inj is not None and "dropped" in inj:
+            idx = ["sensor", "actuator", "beta"].index(link)
+            counts = inj["dropped"][:, idx]
+            new = np.diff(np.concatenate([[0.0], counts])) > 0
+            if new.any():
+                ax.plot(log.time[new], np.zeros(int(new.sum())), "x", color="black", ms=5,
+                        label=f"dropped ({int(counts[-1])} messages)")
+        ax.set_ylabel(ylabel)
+        ax.set_title(f"{link} link", fontsize=10, loc="left")
+        _legend(ax)
+    return _finish(fig, out / "attack.png")
+
+
+def plot_residual(plt, log, out):
+    if log.diagnostics is None or "residual" not in log.diagnostics:
+        return None
+    fig, axes = _time_axes(plt, 1, r"Bellman residual $\varphi$", log, height=3.0)
+    ax = axes[0]
+    _shade(ax, log)
+    r = np.abs(log.diagnostics["residual"][:, 0])
+    ax.semilogy(log.time, np.where(r > 0, r, np.nan), color="tab:brown", lw=1.2,
+                label=r"$|\varphi|$")
+    ax.set_ylabel(r"$|\varphi|$ (cost rate units)")
+    _legend(ax)
+    return _finish(fig, out / "residual.png")
+
+
+FIGURES = (
+    ("states.png", "States x (true) against the reference x_d, the paper's Fig. 2."),
+    ("errors.png", "Tracking errors eta = x - x_d, the paper's Fig. 3."),
+    ("actor_weights.png", "Actor weights Wa, the paper's Fig. 4."),
+    ("adversary_weights.png", "Adversary weights Wv, the paper's Fig. 5."),
+    ("critic_weights.png", "Critic weights Wc, the paper's Fig. 6."),
+    ("control.png", "Effort commanded by the controller and applied by the plant, model "
+                    "feedforward and the learned part u_hat."),
+    ("attack.png", "What the attacker injected on each attacked link (tampered - true); "
+                   "crosses mark dropped messages."),
+    ("residual.png", "Magnitude of the Bellman residual phi."),
+)
+
+
+def write_plots(log: RunLog, metrics: dict, directory) -> list[Path]:
+    """Draw the figures of the module docstring into ``directory``; returns the files written
+    (the PNGs, then index.html)."""
+    import matplotlib
+    matplotlib.use("Agg", force=True)
+    import matplotlib.pyplot as plt
+
+    out = Path(directory)
+    out.mkdir(parents=True, exist_ok=True)
+    with plt.rc_context({"font.size": 10, "axes.titlesize": 11, "figure.titlesize": 12}):
+        files = [plot_states(plt, log, out), plot_errors(plt, log, out),
+                 plot_weights(plt, log, metrics, "actor", "a", 4, out),
+                 plot_weights(plt, log, metrics, "adversary", "v", 5, out),
+                 plot_weights(plt, log, metrics, "critic", "c", 6, out),
+                 plot_control(plt, log, out), plot_attack(plt, log, out),
+                 plot_residual(plt, log, out)]
+    files = [f for f in files if f is not None]
+    files.append(write_index(log, metrics, out, [f.name for f in files]))
+    return files
+
+
+def _fmt(value):
+    if isinstance(value, float):
+        return f"{value:.6g}"
+    if isinstance(value, list):
+        return "[" + ", ".join(_fmt(v) for v in value) + "]"
+    if value is None:
+        return "—"
+    return str(value)
+
+
+def write_index(log: RunLog, metrics: dict, out: Path, names) -> Path:
+    esc = html.escape
+    rows = []
+    for key in ("steps", "duration", "rms_error", "rms_error_late", "max_abs_error_late", "cost",
+                "weights_converged_at", "finite", "weight_guard_events"):
+        if key in metrics:
+            rows.append(f"<tr><th>{esc(key)}</th><td>{esc(_fmt(metrics[key]))}</td></tr>")
+    for key in ("timing", "recorder", "incomplete"):
+        if key in metrics:
+            rows.append(f"<tr><th>{esc(key)}</th><td><code>{esc(json.dumps(metrics[key]))}"
+                        "</code></td></tr>")
+    attacks = log.scenario.get("attack", [])
+    attack_text = "; ".join(
+        f"{a['type']} on the {a['link']} link from {a.get('start', 0.0)} s"
+        + (f" to {a['stop']} s" if a.get("stop") is not None else "") for a in attacks) or "none"
+    captions = dict(FIGURES)
+    figures = "\n".join(
+        f'<figure><img src="{esc(name)}" alt="{esc(name)}"><figcaption>{esc(captions.get(name, name))}'
+        "</figcaption></figure>" for name in names)
+    c = log.scenario["controller"]
+    text = f"""<!DOCTYPE html>
+<html lang="en"><head><meta charset="utf-8">
+<title>{esc(log.scenario['name'])} — rl_attack_control report</title>
+<style>
+body {{ font-family: sans-serif; max-width: 1100px; margin: 1em auto; padding: 0 1em; }}
+table {{ border-collapse: collapse; }} th, td {{ border: 1px solid #ccc; padding: 3px 8px;
+text-align: left; vertical-align: top; }} img {{ max-width: 100%; }}
+figure {{ margin: 1.5em 0; }} figcaption {{ color: #444; }}
+</style></head><body>
+<h1>Run report: {esc(log.scenario['name'])}</h1>
+<p>Log <code>{esc(log.path.name)}</code> (source: {esc(log.source)}, {log.steps} steps of
+{log.period} s). Controller: law {esc(str(c['law']))}, error {esc(str(c['error']))}, feedforward
+{esc(str(c['feedforward']))}. Attacks: {esc(attack_text)} (shaded on the time plots).</p>
+<h2>Metrics (SPEC §4)</h2>
+<table>{''.join(rows)}</table>
+<h2>Figures</h2>
+{figures}
+</body></html>
+"""
+    path = out / "index.html"
+    path.write_text(text, encoding="utf-8")
+    return path
+
+
+# ---------------------------------------------------------------------------- the verb
+
+def cmd_report(args) -> int:
+    from .common import write_metrics
+
+    log = load_run(args.mcap)
+    metrics = metrics_from_run(log)
+    if getattr(args, "metrics", None):
+        write_metrics(metrics, args.metrics)
+        print(f"wrote {args.metrics}")
+    else:
+        from .common import _clean
+        print(json.dumps(_clean(metrics), indent=2))
+    if getattr(args, "plots", None):
+        files = write_plots(log, metrics, args.plots)
+        print(f"wrote {len(files)} files to {args.plots} (open {Path(args.plots) / 'index.html'})")
+    return 0 if metrics["finite"] else 1

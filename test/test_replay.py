@@ -1,0 +1,181 @@
+"""`rl-attack-control replay`: republish a simulated log with its recorded timing (SPEC §4).
+
+The replay runs in a subprocess (the test session's ROS_DOMAIN_ID, localhost discovery); a
+listener node in this process, on an rclpy context of its own, checks it receives every message
+of two topics, in order, with the recorded types and contents, spaced by about the recorded
+spacing divided by --rate. Wall-clock bounds are deliberately loose: the machine is shared.
+"""
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from rl_attack_control.api.record_simulation import simulate_to_mcap
+from rl_attack_control.api.replay import Player, load_recording, qos_from_offered
+from rl_attack_control.core import wire
+from rl_attack_control.core.scenario import load_scenario
+from rl_attack_control.io.mcap_log import read_messages
+from suite_helpers import SCENARIOS, environment, spin_until
+
+PERIOD = 0.1
+STEPS = 20
+
+
+def cli():
+    script = Path(sys.executable).parent / 'rl-attack-control'
+    return [str(script)] if script.is_file() else [sys.executable, '-m', 'rl_attack_control.cli']
+
+
+@pytest.fixture(scope='module')
+def short_log(tmp_path_factory):
+    scenario = load_scenario(SCENARIOS / 'paper_manipulator.yaml', [f'timing.duration={STEPS * PERIOD}'])
+    path = tmp_path_factory.mktemp('replay') / 'short.mcap'
+    simulate_to_mcap(scenario, path)
+    return path
+
+
+# ---------------------------------------------------------------------------- schedule, no ROS
+
+def test_player_schedule_rate_and_loop():
+    records = [(k * 100_000_000, '/a' if k % 2 else '/b', bytes([k])) for k in range(5)]
+    sent = []
+    player = Player(records, lambda topic, data: sent.append((topic, data)), rate=2.0)
+    player.start(10.0)
+    assert player.next_due() == 10.0
+    assert player.publish_due(10.0) and sent == [('/b', b'\x00')]
+    assert player.publish_due(10.12) and len(sent) == 3          # due at 10.05 and 10.10
+    assert player.next_due() == pytest.approx(10.15)
+    assert not player.publish_due(11.0) and len(sent) == 5
+    assert player.next_due() is None and player.sent == 5
+
+    sent.clear()
+    looping = Player(records, lambda topic, data: sent.append(data), rate=1.0, loop=True)
+    looping.start(0.0)
+    assert looping.publish_due(0.45) and len(sent) == 5          # first pass: 0 .. 0.4 s
+    # the second pass starts one typical spacing (0.1 s) after the last message
+    assert looping.next_due() == pytest.approx(0.5)
+    assert looping.publish_due(0.61) and sent[5:] == [b'\x00', b'\x01']
+    with pytest.raises(ValueError, match='rate'):
+        Player(records, print, rate=0.0)
+
+
+def test_load_recording_and_qos(short_log):
+    from rclpy.qos import DurabilityPolicy, ReliabilityPolicy
+
+    rec = load_recording(short_log, [wire.JOINT_STATES, wire.WEIGHTS])
+    assert rec.topics == sorted([wire.JOINT_STATES, wire.WEIGHTS])
+    assert rec.types == {wire.JOINT_STATES: 'sensor_msgs/msg/JointState',
+                         wire.WEIGHTS: 'std_msgs/msg/Float64MultiArray'}
+    assert len(rec.records) == 2 * (STEPS + 1)
+    stamps = [r[0] for r in rec.records]
+    assert stamps == sorted(stamps)
+    qos = rec.qos(wire.JOINT_STATES)
+    assert qos.reliability == ReliabilityPolicy.RELIABLE and qos.durability == DurabilityPolicy.VOLATILE
+    latched = qos_from_offered('- reliability: best_effort\n  durability: transient_local\n')
+    assert latched.reliability == ReliabilityPolicy.BEST_EFFORT
+    assert latched.durability == DurabilityPolicy.TRANSIENT_LOCAL and latched.depth == 1
+    with pytest.raises(ValueError, match='/nope'):
+        load_recording(short_log, ['/nope'])
+
+
+# ---------------------------------------------------------------------------- over DDS
+
+@pytest.fixture
+def listener():
+    import rclpy
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+    from sensor_msgs.msg import JointState
+    from std_msgs.msg import Float64MultiArray
+
+    context = rclpy.Context()
+    rclpy.init(context=context)
+    node = rclpy.create_node('replay_listener', context=context)
+    qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
+                     reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
+    got = {wire.JOINT_STATES: [], wire.WEIGHTS: []}
+    for topic, cls in ((wire.JOINT_STATES, JointState), (wire.WEIGHTS, Float64MultiArray)):
+        node.create_subscription(cls, topic, lambda msg, t=topic: got[t].append((time.monotonic(), msg)),
+                                 qos)
+    executor = SingleThreadedExecutor(context=context)
+    executor.add_node(node)
+    try:
+        yield executor, got
+    finally:
+        executor.shutdown()
+        node.destroy_node()
+        rclpy.try_shutdown(context=context)
+
+
+def _start_replay(path, *extra):
+    cmd = cli() + ['replay', str(path), '--topics', wire.JOINT_STATES, wire.WEIGHTS,
+                   '--wait-for-subscribers', '1', *extra]
+    return subprocess.Popen(cmd, env=environment(), stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True, start_new_session=True)
+
+
+def _stop(proc):
+    if proc.poll() is None:
+        proc.send_signal(signal.SIGINT)
+        try:
+            proc.wait(timeout=5)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()
+
+
+def test_replay_republishes_every_message_in_order_at_rate(short_log, listener):
+    executor, got = listener
+    expected = {wire.JOINT_STATES: [], wire.WEIGHTS: []}
+    for rec in read_messages(short_log, list(expected)):
+        expected[rec.topic].append(rec.msg)
+    assert all(len(v) == STEPS + 1 for v in expected.values())
+
+    proc = _start_replay(short_log, '--rate', '2')
+    try:
+        done = spin_until(executor, lambda: all(len(got[t]) >= len(expected[t]) for t in got), 60.0)
+        out, err = proc.communicate(timeout=30)
+    finally:
+        _stop(proc)
+    assert done, f'received {({t: len(v) for t, v in got.items()})}; replay stderr:\n{err if not done else ""}'
+    assert proc.returncode == 0, err
+    assert f'replayed {2 * (STEPS + 1)} messages' in err
+
+    for topic in got:
+        msgs = [m for _, m in got[topic]]
+        assert len(msgs) == len(expected[topic]), topic          # nothing lost, nothing doubled
+        assert [type(m) for m in msgs] == [type(m) for m in expected[topic]]
+        assert msgs == expected[topic], topic                    # same contents, same order
+    steps = [int(m.data[0]) for _, m in got[wire.WEIGHTS]]
+    assert steps == list(range(STEPS + 1))
+    stamps = [m.header.stamp.sec * 10 ** 9 + m.header.stamp.nanosec for _, m in got[wire.JOINT_STATES]]
+    assert stamps == [k * 100_000_000 for k in range(STEPS + 1)]
+
+    # spacing: recorded 0.1 s between steps, played at 2x -> about 0.05 s (generous bounds)
+    arrivals = np.array([t for t, _ in got[wire.JOINT_STATES]])
+    gaps = np.diff(arrivals)
+    assert 0.025 < float(np.median(gaps)) < 0.1, gaps
+    span = arrivals[-1] - arrivals[0]
+    assert 0.6 < span < 4.0, span                                 # 20 gaps of 0.05 s = 1.0 s
+
+
+def test_replay_loop_stops_cleanly_on_sigint(short_log, listener):
+    executor, got = listener
+    proc = _start_replay(short_log, '--rate', '4', '--loop')
+    try:
+        # more than one pass: the loop starts again after the last message
+        looped = spin_until(executor, lambda: len(got[wire.JOINT_STATES]) > STEPS + 5, 60.0)
+        assert looped, {t: len(v) for t, v in got.items()}
+        assert proc.poll() is None                                # still looping
+        proc.send_signal(signal.SIGINT)
+        out, err = proc.communicate(timeout=10)
+    finally:
+        _stop(proc)
+    assert proc.returncode == 0, err
+    assert 'stopped by SIGINT' in err and 'Traceback' not in err
+    steps = [int(m.data[0]) for _, m in got[wire.WEIGHTS]]
+    assert steps[:STEPS + 2] == list(range(STEPS + 1)) + [0]

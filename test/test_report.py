@@ -1,0 +1,312 @@
+"""`simulate --out` logs (SPEC §3) and `report` (SPEC §4): metrics and figures from the log alone.
+
+The logs are opened with third-party readers (rosbags' AnyReader, mcap's reader with the
+mcap_ros2 decoder) and our own; `report` must give back the metrics `simulate` wrote (1e-9),
+for `simulate` logs and, when the node suite runs here, for a `run` log too.
+"""
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+
+from rl_attack_control import __version__, messages
+from rl_attack_control.api.record_simulation import canonical_cdr, simulate_to_mcap
+from rl_attack_control.api.report import load_run, metrics_from_mcap
+from rl_attack_control.core import wire
+from rl_attack_control.core.scenario import load_scenario
+from rl_attack_control.core.simulation import simulate
+from rl_attack_control.io.mcap_log import McapRunReader, deserialize, serialize
+from suite_helpers import SCENARIOS, environment
+
+JS, ARR, CLK = 'sensor_msgs/msg/JointState', 'std_msgs/msg/Float64MultiArray', 'rosgraph_msgs/msg/Clock'
+
+CASES = {
+    'paper_manipulator': ['timing.duration=4'],
+    'actuator_dos': ['timing.duration=4', 'attack.0.start=1.0', 'attack.0.stop=3.5'],
+    'sensor_replay': ['timing.duration=4', 'attack.0.record_start=0.2', 'attack.0.record_stop=1.0',
+                      'attack.0.start=1.0', 'attack.0.stop=3.5'],
+}
+
+
+def cli():
+    script = Path(sys.executable).parent / 'rl-attack-control'
+    return [str(script)] if script.is_file() else [sys.executable, '-m', 'rl_attack_control.cli']
+
+
+def run_cli(*args, cwd=None, timeout=120):
+    proc = subprocess.run(cli() + [str(a) for a in args], cwd=cwd, env=environment(),
+                          capture_output=True, text=True, timeout=timeout)
+    assert proc.returncode == 0, f'{args}\n{proc.stdout}\n{proc.stderr}'
+    return proc
+
+
+def expected_topics(attacked):
+    topics = {wire.CLOCK: CLK, wire.JOINT_STATES: JS, wire.DIAGNOSTICS: ARR, wire.WEIGHTS: ARR,
+              wire.REFERENCE: JS, wire.COMMANDS: ARR}
+    if attacked:
+        topics.update({wire.TAMPERED_JOINT_STATES: JS, wire.CONTROLLER_COMMANDS: ARR,
+                       wire.ADVERSARIAL_INPUT: ARR, wire.INJECTED: ARR})
+    return topics
+
+
+def expected_counts(topics, steps):
+    final = {wire.CLOCK, wire.JOINT_STATES, wire.WEIGHTS, wire.TAMPERED_JOINT_STATES}
+    return {t: steps + 1 if t in final else steps for t in topics}
+
+
+def assert_metrics_equal(got, expected, skip=()):
+    for key, value in expected.items():
+        if key in skip:
+            continue
+        assert key in got, key
+        if isinstance(value, float):
+            assert got[key] == pytest.approx(value, rel=0, abs=1e-9), key
+        elif isinstance(value, dict):
+            assert_metrics_equal(got[key], value, skip)
+        elif isinstance(value, list):
+            np.testing.assert_allclose(got[key], value, rtol=0, atol=1e-9, err_msg=key)
+        else:
+            assert got[key] == value, key
+
+
+@pytest.fixture(scope='module', params=sorted(CASES))
+def simulated(request, tmp_path_factory):
+    """(name, scenario, MCAP path, metrics JSON written by `simulate --out ... --metrics`)."""
+    name = request.param
+    tmp = tmp_path_factory.mktemp(name)
+    path, metrics_path = tmp / f'{name}.mcap', tmp / 'simulate.json'
+    args = ['simulate', SCENARIOS / f'{name}.yaml', '--out', path, '--metrics', metrics_path]
+    for override in CASES[name]:
+        args += ['--set', override]
+    run_cli(*args, cwd=tmp)
+    scenario = load_scenario(SCENARIOS / f'{name}.yaml', CASES[name])
+    return name, scenario, path, json.loads(metrics_path.read_text())
+
+
+# ---------------------------------------------------------------------------- the log
+
+def test_rosbags_reads_the_simulated_log(simulated):
+    from rosbags.highlevel import AnyReader
+    from rosbags.interfaces import QosDurability, QosHistory, QosReliability
+    from rosbags.typesys import Stores, get_typestore
+
+    name, scenario, path, metrics = simulated
+    steps = metrics['steps']
+    assert steps == 40
+    topics = expected_topics(bool(scenario['attack']))
+    with AnyReader([path], default_typestore=get_typestore(Stores.ROS2_JAZZY)) as reader:
+        assert {t: i.msgtype for t, i in reader.topics.items()} == topics
+        assert {t: i.msgcount for t, i in reader.topics.items()} == expected_counts(topics, steps)
+        for conn in reader.connections:
+            assert conn.ext.serialization_format == 'cdr'
+            (qos,) = conn.ext.offered_qos_profiles
+            assert qos.reliability == QosReliability.RELIABLE
+            assert qos.durability == QosDurability.VOLATILE
+            assert qos.history == QosHistory.KEEP_LAST and qos.depth == 100
+        seen = {}
+        for conn, timestamp, raw in reader.messages():
+            msg = reader.deserialize(raw, conn.msgtype)
+            k = len(seen.setdefault(conn.topic, []))
+            seen[conn.topic].append(msg)
+            assert timestamp == k * 100_000_000, conn.topic          # log time = k T
+    for k, msg in enumerate(seen[wire.JOINT_STATES]):
+        assert (msg.header.stamp.sec, msg.header.stamp.nanosec) == divmod(k * 100_000_000, 10 ** 9)
+        assert list(msg.name) == ['joint1'] and len(msg.position) == len(msg.velocity) == 1
+        assert len(msg.effort) == 1                                  # held effort, plant m == joints
+    assert [m.layout.dim[0].label for m in seen[wire.COMMANDS]] == [f'step:{k}' for k in range(steps)]
+
+
+def test_mcap_ros2_decoder_and_metadata(simulated):
+    from mcap.reader import make_reader
+    from mcap_ros2.decoder import DecoderFactory
+
+    name, scenario, path, metrics = simulated
+    steps = metrics['steps']
+    topics = expected_topics(bool(scenario['attack']))
+    with open(path, 'rb') as f:
+        reader = make_reader(f, decoder_factories=[DecoderFactory()])
+        assert reader.get_header().profile == 'ros2'
+        summary = reader.get_summary()
+        assert {s.name for s in summary.schemas.values()} == set(topics.values())
+        assert all(s.encoding == 'ros2msg' for s in summary.schemas.values())
+        js = next(s for s in summary.schemas.values() if s.name == JS).data.decode()
+        assert '=' * 80 + '\nMSG: std_msgs/Header' in js and 'MSG: builtin_interfaces/Time' in js
+        for channel in summary.channels.values():
+            assert channel.message_encoding == 'cdr'
+            assert 'reliability: reliable' in channel.metadata['offered_qos_profiles']
+        counts = {}
+        publish_equals_log = True
+        for schema, channel, message, decoded in reader.iter_decoded_messages():
+            counts[channel.topic] = counts.get(channel.topic, 0) + 1
+            publish_equals_log &= message.publish_time == message.log_time
+            if channel.topic == wire.WEIGHTS:
+                assert decoded.data[0] == counts[channel.topic] - 1     # step section
+        assert counts == expected_counts(topics, steps) and publish_equals_log
+        meta = {m.name: dict(m.metadata) for m in reader.iter_metadata()}
+    assert set(meta) == {'rl_attack_control', 'scenario', 'run', 'rosbag2'}
+    info = meta['rl_attack_control']
+    assert info['source'] == 'simulate' and info['version'] == __version__
+    assert info['mode'] == 'lockstep' and info['time_source'] == 'sim'
+    assert meta['scenario']['name'] == name
+    assert load_scenario(yaml.safe_load(meta['scenario']['yaml'])) == scenario
+    assert meta['run']['command'] == 'simulate'
+    command_line = json.loads(meta['run']['command_line'])
+    assert 'simulate' in command_line and str(path) in command_line
+    bag = yaml.safe_load(meta['rosbag2']['serialized_metadata'])
+    assert bag['message_count'] == sum(counts.values())
+
+
+def test_log_holds_what_simulate_computed(simulated):
+    """Per step: the true state, the reference, the applied and the commanded effort, the
+    weights and what the attacker did, exactly as the in-process trace has them."""
+    name, scenario, path, _ = simulated
+    _, trace, comp = simulate(scenario)
+    log = load_run(path)
+    t = trace.arrays()
+    for got, want in ((log.state, t['state']), (log.reference, t['reference']),
+                      (log.effort, t['effort']), (log.command, t['command']),
+                      (log.diagnostics['u_hat'], t['u_hat']),
+                      (log.diagnostics['feedforward'], t['feedforward'])):
+        assert np.array_equal(got, want)
+    for w in ('critic', 'actor', 'adversary'):
+        assert np.array_equal(log.weights[w], t[w])
+    assert log.final_state is not None and np.all(np.isfinite(log.final_state))
+    if scenario['attack']:
+        assert np.array_equal(log.measured, t['measured'])
+        assert np.array_equal(log.injected['actuator_out'], t['effort'])
+        assert np.array_equal(log.adversarial_input, t['adversarial_input'])
+        dropped = log.injected['dropped'][-1]
+        assert dropped.tolist() == [float(c.dropped) for c in
+                                    (comp.attacks['sensor'], comp.attacks['actuator'], comp.attacks['beta'])]
+        if name == 'actuator_dos':
+            assert dropped[1] > 0                                    # the DoS did drop commands
+    else:
+        assert log.measured is None and log.injected is None
+
+
+def test_same_scenario_same_bytes(tmp_path):
+    """CDR padding is zeroed (rclpy's serializer leaves it uninitialised), so a simulated log is
+    reproducible byte for byte."""
+    scenario = load_scenario(SCENARIOS / 'actuator_dos.yaml', CASES['actuator_dos'])
+    a, b = tmp_path / 'a' / 'run.mcap', tmp_path / 'b' / 'run.mcap'     # the name is in the file
+    simulate_to_mcap(scenario, a, command_line=['x'])
+    simulate_to_mcap(scenario, b, command_line=['x'])
+    assert a.read_bytes() == b.read_bytes()
+
+
+def test_canonical_cdr_zeroes_padding_and_keeps_values():
+    msg = messages.joint_state(['joint1', 'joint2'], np.array([1.5, -2.0, 0.25, 3.0]), 7, 0.1,
+                               effort=[0.5, -0.5])
+    raw = canonical_cdr(msg)
+    assert deserialize(raw, JS) == msg and canonical_cdr(msg) == raw
+    assert len(raw) % 4 == 0
+    # header (4), stamp (8), frame_id: length 1 + NUL, then 3 padding bytes before name's length
+    assert raw[16:17] == b'\x00' and raw[17:20] == bytes(3)
+    arr = messages.diagnostics(type('Step', (), dict(
+        step=3, residual=0.5, u_hat=[1.0], v_hat=[2.0], feedforward=[3.0], probing=[0.0],
+        error=[0.1], state_error=[0.1, 0.2], effort=[4.0], guard_events=0, saturated=False))())
+    assert deserialize(canonical_cdr(arr), ARR) == arr
+    assert deserialize(serialize(arr), ARR) == deserialize(canonical_cdr(arr), ARR)
+
+
+# ---------------------------------------------------------------------------- report
+
+def test_report_metrics_equal_simulate(simulated, tmp_path):
+    name, scenario, path, metrics = simulated
+    assert metrics_from_mcap(path) == metrics                       # bit for bit, in practice
+    out = tmp_path / 'report.json'
+    run_cli('report', path, '--metrics', out)
+    got = json.loads(out.read_text())
+    assert_metrics_equal(got, metrics)
+    assert set(got) == set(metrics)                                 # no timing/recorder: simulate
+    printed = json.loads(run_cli('report', path).stdout)            # without --metrics: stdout
+    assert_metrics_equal(printed, metrics)
+
+
+@pytest.mark.parametrize('simulated', ['actuator_dos'], indirect=True)   # one attacked scenario
+def test_report_plots(simulated, tmp_path):
+    name, scenario, path, metrics = simulated
+    plots = tmp_path / 'plots'
+    run_cli('report', path, '--plots', plots, '--metrics', tmp_path / 'm.json')
+    pngs = ['states.png', 'errors.png', 'actor_weights.png', 'adversary_weights.png',
+            'critic_weights.png', 'control.png', 'attack.png', 'residual.png']
+    index = (plots / 'index.html').read_text()
+    for png in pngs:
+        data = (plots / png).read_bytes()
+        assert data[:8] == b'\x89PNG\r\n\x1a\n' and len(data) > 10_000, png
+        assert f'src="{png}"' in index, png
+    assert name in index and 'dos on the actuator link' in index
+
+
+def test_report_of_a_doctored_log(tmp_path):
+    """A non-finite applied effort makes `finite` false (the step is kept); a truncated log gives
+    the metrics of the steps it holds, marked incomplete."""
+    from rl_attack_control.io.mcap_log import McapRunWriter, read_metadata, read_raw
+
+    scenario = load_scenario(SCENARIOS / 'paper_manipulator.yaml', ['timing.duration=2'])
+    source = tmp_path / 'source.mcap'
+    simulate_to_mcap(scenario, source)
+    meta = {k: v for k, v in read_metadata(source).items() if k != 'rosbag2'}
+
+    def copy(path, keep):
+        with McapRunWriter(path, metadata=meta) as w:
+            for rec in read_raw(source):
+                data = keep(rec)
+                if data is not None:
+                    w.add_topic(rec.topic, rec.type_name)
+                    w.write(rec.topic, data, rec.log_time_ns)
+
+    def nan_command(rec):
+        if rec.topic == wire.COMMANDS and rec.log_time_ns == 500_000_000:
+            msg = deserialize(rec.data, ARR)
+            msg.data = [float('nan')]
+            return serialize(msg)
+        return rec.data
+
+    copy(tmp_path / 'nan.mcap', nan_command)
+    got = metrics_from_mcap(tmp_path / 'nan.mcap')
+    assert got['steps'] == 20 and got['finite'] is False and 'incomplete' not in got
+
+    copy(tmp_path / 'cut.mcap', lambda rec: rec.data if rec.log_time_ns < 1_200_000_000 else None)
+    got = metrics_from_mcap(tmp_path / 'cut.mcap')
+    assert got['steps'] == 12 and got['incomplete'] == {'steps_logged': 12, 'steps_expected': 20}
+    assert got['finite'] is True
+
+
+def test_report_errors_are_clean(tmp_path):
+    bad = tmp_path / 'not.mcap'
+    bad.write_bytes(b'nope')
+    proc = subprocess.run(cli() + ['report', str(bad)], env=environment(), capture_output=True,
+                          text=True, timeout=60)
+    assert proc.returncode == 2 and 'Traceback' not in proc.stderr
+    proc = subprocess.run(cli() + ['report', str(tmp_path / 'missing.mcap')], env=environment(),
+                          capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 2 and 'missing.mcap' in proc.stderr
+
+
+# ---------------------------------------------------------------------------- a `run` log
+
+def test_report_on_a_run_log_equals_its_metrics(tmp_path):
+    """`report` on the MCAP of `rl-attack-control run` gives the run's own metrics JSON (except
+    the wall-clock duration, which is not in the log), and simulate's."""
+    overrides = CASES['actuator_dos']
+    out, metrics_path = tmp_path / 'run.mcap', tmp_path / 'run.json'
+    args = ['run', SCENARIOS / 'actuator_dos.yaml', '--out', out, '--metrics', metrics_path,
+            '--domain-id', os.environ['ROS_DOMAIN_ID'], '--timeout', '90']
+    for override in overrides:
+        args += ['--set', override]
+    run_cli(*args, cwd=tmp_path, timeout=120)
+    ran = json.loads(metrics_path.read_text())
+    got = metrics_from_mcap(out)
+    assert_metrics_equal(got, ran, skip=('wall_seconds',))
+    assert got['recorder'] == {'complete': True, 'received': got['recorder']['received'], 'lost': {}}
+    assert got['timing']['steps_per_second'] > 0
+    expected, _, _ = simulate(load_scenario(SCENARIOS / 'actuator_dos.yaml', overrides))
+    assert_metrics_equal(got, expected)
+    with McapRunReader(out) as reader:
+        assert reader.metadata()['run']['command'] == 'run'
