@@ -34,6 +34,10 @@ def build_parser():
                      help="ROS_DOMAIN_ID for the run (default: $ROS_DOMAIN_ID, else a private one)")
     run.add_argument("--timeout", type=float, default=None,
                      help="give up if the run has not finished after this many wall-clock seconds")
+    run.add_argument("--observers", type=int, default=0, metavar="N",
+                     help="before the first step, wait until N subscribers outside the suite (a "
+                          "detector, rqt, ros2 topic echo) have matched every control link "
+                          "(default 0)")
     rep = sub.add_parser("report", help="metrics and figures from an MCAP log alone")
     rep.add_argument("mcap", help="RUN.mcap written by simulate --out or run")
     rep.add_argument("--metrics", metavar="M.json")

@@ -149,8 +149,10 @@ def test_remap_moves_a_topic(ros):
         '-r', 'joint_states:=/elsewhere/joint_states',
         '-r', 'effort_controller/commands:=/elsewhere/commands'))
     assert spin_until(executor, lambda: pub.get_subscription_count() == 1
-                      and node.count_subscribers('/elsewhere/joint_states') == 1, 30), \
-        procs.log('controller')
+                      and node.count_subscribers('/elsewhere/joint_states') == 1
+                      and [i.node_name for i in node.get_subscriptions_info_by_topic(
+                          '/elsewhere/joint_states')] == ['controller'], 30), \
+        procs.log('controller')       # (the node name arrives after the endpoint, on its own topic)
     assert [i.node_name for i in node.get_subscriptions_info_by_topic('/elsewhere/joint_states')] \
         == ['controller']
     assert node.count_subscribers(wire.JOINT_STATES) == 0
@@ -175,7 +177,10 @@ def test_lockstep_plant_waits_for_the_controller_not_just_any_reader(ros):
     procs.start('plant', node_command('plant', *args))            # default: joint_states=1
     spin_until(executor, lambda: False, 2.0)
     assert states == [] and procs.alive('plant'), procs.log('plant')
-    procs.start('controller', node_command('controller', *args))
+    # the controller is started after this test's reader of its commands: it waits for both
+    # (the plant's and ours), or it could run all 5 steps before its graph shows our reader
+    procs.start('controller', node_command('controller', *args, '-p',
+                                           'wait_for_subscribers:=[effort_controller/commands=2]'))
     for name in ('plant', 'controller'):
         assert spin_until(executor, lambda: not procs.alive(name), 30), procs.log(name)
         assert procs.wait(name, 1) == 0, procs.log(name)

@@ -12,3 +12,10 @@ controller:
     wait_for_subscribers: ["effort_controller/commands=1"]
     discovery_timeout: 0.0
     status_period: 1.0
+    # safety (see `ros2 param describe /controller <name>`):
+    # effort_limit: 0.0                       # clip the command to +-limit; 0 = none
+                                              # (default: the scenario's controller.effort_limit)
+    stale_timeout: 0.5                        # realtime: state older than this is stale (default
+                                              # 5 periods); 0 = never
+    on_stale: zero                            # zero: publish zero effort while stale; hold: publish
+                                              # nothing (the plant holds, then its timeout zeroes)

@@ -16,3 +16,10 @@ plant:
     discovery_timeout: 0.0                    # s, 0 = wait forever
     step_timeout: 0.0                         # s, lockstep stall detection, 0 = wait forever
     status_period: 1.0                        # s between ~/sent_counts and ~/rejected
+    # safety (see `ros2 param describe /plant <name>`):
+    # effort_limit: 0.0                       # clip applied efforts to +-limit; 0 = none
+                                              # (default: the scenario's controller.effort_limit)
+    command_timeout: 1.0                      # realtime: zero effort after this many s without a
+                                              # valid command (default 10 periods); 0 = never
+    state_bound: 0.0                          # stop (exit 5) when |x_i| > bound or non-finite;
+                                              # 0 = only non-finite

@@ -21,7 +21,8 @@ What it does:
    1..101) with ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`` and, unless the caller set one, a
    Fast DDS profile file (``FASTRTPS_DEFAULT_PROFILES_FILE``) whose only setting is a 50 ms
    heartbeat period for reliable writers, so the final acknowledgements come at once instead
-   of after Fast DDS's default 3 s;
+   of after Fast DDS's default 3 s; the environment variable ``RL_ATTACK_CONTROL_EXECUTOR``
+   (``events`` | ``single_threaded``), when set, becomes every node's ``executor`` parameter;
 4. wait: the plant starts stepping once every node is matched, every node exits 0 when the
    run is done (plant: after the final state; controller/attacker: on the final state;
    recorder: when every node's final ``~/sent_counts`` has been matched by what it received);
@@ -39,6 +40,7 @@ kept in the temporary directory (printed) when something failed or when the envi
 from __future__ import annotations
 
 import datetime as _dt
+import errno
 import json
 import os
 import random
@@ -55,12 +57,13 @@ import yaml
 
 from ..core import wire
 from ..core.scenario import build, load_scenario
-from ..nodes.common import FASTDDS_PROFILE, PROFILE_VARIABLES
+from ..nodes.common import EXECUTORS, FASTDDS_PROFILE, PROFILE_VARIABLES
 
 NODES = ("recorder", "controller", "attacker", "plant")
 START_ORDER = ("recorder", "controller", "attacker", "plant")
 CONTROLLER_REMAPS = {"joint_states": wire.TAMPERED_JOINT_STATES,
                      "effort_controller/commands": wire.CONTROLLER_COMMANDS}
+EXECUTOR_VARIABLE = "RL_ATTACK_CONTROL_EXECUTOR"   # 'events' | 'single_threaded' for every node
 LINGER = 20.0          # s: once one node has exited 0, the others must follow within this
 STOP_GRACE = 5.0       # s: SIGINT to exit, before SIGKILL
 
@@ -73,33 +76,42 @@ def run_topics(attacked: bool):
               wire.DIAGNOSTICS, wire.ADVERSARIAL_INPUT if attacked else None,
               wire.TAMPERED_JOINT_STATES if attacked else None,
               wire.CONTROLLER_COMMANDS if attacked else None, wire.INJECTED if attacked else None,
-              "/plant/timing"]
+              "/plant/timing", "/diagnostics"]
     nodes = ["/plant", "/controller"] + (["/attacker"] if attacked else [])
     for node in nodes:
         topics += [f"{node}/sent_counts", f"{node}/rejected"]
+    topics += ["/plant/safety", "/controller/safety"]
     return [t for t in topics if t], nodes
 
 
-def node_parameters(scenario: dict, attacked: bool, mcap_path: Path, metadata: dict):
-    """ROS parameters of each node of a run (the contents of the generated params files)."""
+def node_parameters(scenario: dict, attacked: bool, mcap_path: Path, metadata: dict,
+                    executor: str | None = None, observers: int = 0):
+    """ROS parameters of each node of a run (the contents of the generated params files).
+    ``executor`` sets every node's ``executor`` parameter (None: the nodes' default).
+    ``observers``: subscribers outside the suite (a detector, rqt, ``ros2 topic echo``) that every
+    control link (plant/controller/attacker state and command publishers) must have matched, on
+    top of the suite's, before the first step (``run --observers``)."""
     text = yaml.safe_dump(scenario, sort_keys=False)
     mode = scenario["timing"]["mode"]
     common = {"scenario": text, "mode": mode, "discovery_timeout": 60.0}
+    if executor is not None:
+        common["executor"] = executor
     topics, nodes = run_topics(attacked)
+    link = 2 + int(observers)            # a control link's readers: its consumer, the recorder, ...
     # how many subscriptions each publisher must have matched before the run starts
     # (the recorder subscribes to everything; see nodes/common.py for the causal chain)
     if attacked:
-        plant_wait = ["joint_states=2", "/clock=1"]           # attacker, recorder
+        plant_wait = [f"joint_states={link}", "/clock=1", "/diagnostics=1"]   # attacker, recorder
         worst = any(a["type"] == "worst_case" for a in scenario["attack"])
-        controller_wait = ["effort_controller/commands=2",     # -> /controller/commands: attacker, recorder
+        controller_wait = [f"effort_controller/commands={link}",  # -> /controller/commands: attacker, recorder
                            f"~/diagnostics={2 if worst else 1}",  # the attacker reads it for worst_case
-                           "~/weights=1", "~/reference=1"]
-        attacker_wait = ["~/joint_states=2", "effort_controller/commands=2",
-                         "plant/adversarial_input=2", "~/injected=1"]
+                           "~/weights=1", "~/reference=1", "/diagnostics=1"]
+        attacker_wait = [f"~/joint_states={link}", f"effort_controller/commands={link}",
+                         f"plant/adversarial_input={link}", "~/injected=1"]
     else:
-        plant_wait = ["joint_states=2", "/clock=1"]           # controller, recorder
-        controller_wait = ["effort_controller/commands=2", "~/diagnostics=1", "~/weights=1",
-                           "~/reference=1"]
+        plant_wait = [f"joint_states={link}", "/clock=1", "/diagnostics=1"]   # controller, recorder
+        controller_wait = [f"effort_controller/commands={link}", "~/diagnostics=1", "~/weights=1",
+                           "~/reference=1", "/diagnostics=1"]
         attacker_wait = []
     params = {
         "plant": dict(common, wait_for_subscribers=plant_wait, expect_adversarial_input=attacked,
@@ -156,6 +168,33 @@ def pick_domain_id(requested):
 
 # ---------------------------------------------------------------------------- processes
 
+def _die_with_parent():
+    """In the child before exec (Linux): SIGTERM it when ``run`` dies, even by SIGKILL, so no node
+    outlives the command (the nodes shut down cleanly on SIGTERM; the recorder closes its file)."""
+    try:
+        import ctypes
+        libc = ctypes.CDLL(None, use_errno=True)
+        libc.prctl(1, int(signal.SIGTERM), 0, 0, 0)        # PR_SET_PDEATHSIG
+    except Exception:
+        pass
+
+
+def describe_exit(code) -> str:
+    """'exit code 3', or 'killed by SIGKILL (exit code -9)' for a signal."""
+    if code is not None and code < 0:
+        try:
+            name = signal.Signals(-code).name
+        except ValueError:
+            name = f"signal {-code}"
+        return f"killed by {name} (exit code {code})"
+    if code is not None and code > 128:
+        try:
+            return f"exit code {code} (stopped by {signal.Signals(code - 128).name})"
+        except ValueError:
+            pass
+    return f"exit code {code}"
+
+
 class Suite:
     """The node processes of one run."""
 
@@ -171,7 +210,8 @@ class Suite:
             self.logs[name] = log
             self.procs[name] = subprocess.Popen(self.commands[name], env=self.env, stdout=log,
                                                 stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
-                                                start_new_session=True)
+                                                start_new_session=True,
+                                                preexec_fn=_die_with_parent)
 
     def poll(self):
         for name, proc in self.procs.items():
@@ -228,34 +268,64 @@ def metrics_from_mcap(path, scenario: dict) -> dict:
     """SPEC §4 metrics of a run from its log alone, computed with core.metrics exactly as
     ``simulate`` does: true state (/joint_states) minus x_d (/controller/reference), the effort
     the plant received (/effort_controller/commands), the weights (/controller/weights, steps
-    0..N, the last being the final weights)."""
+    0..N, the last being the final weights).
+
+    The recorder logs what was on the wire, so a log may hold messages that no node accepted
+    (a flood of malformed, stale, duplicate or future ones, from anyone on the domain): each
+    message is checked with the nodes' own parsers and refused ones are skipped; of several
+    valid messages for one step the earliest published wins — a stale or duplicate copy of step
+    k can only be sent after the real one was (it names a step the loop has passed), and the
+    nodes accept the first valid message of a step in lockstep.
+
+    Run-only blocks besides ``timing`` (SPEC §4 keys extended, none renamed; the same ones
+    ``report`` computes from the log): ``recorder`` {``complete``, ``received`` (messages
+    written), ``lost``: {topic: sent by the nodes - counted by the recorder, where positive}}.
+    The nodes' refusal and safety counts are :func:`suite_counters`."""
     from .. import messages
     from ..core.metrics import compute_metrics, state_weight
-    from ..io.mcap_log import read_messages
+    from ..io.mcap_log import McapRunReader
 
     comp = build(scenario)
     period, plant = comp.period, comp.plant
     joints = scenario["plant"]["joints"]
-    states, refs, efforts, weights, diags = {}, {}, {}, {}, {}
+    # topic -> step -> (publish time, file order, value)
+    found = {t: {} for t in (wire.JOINT_STATES, wire.REFERENCE, wire.COMMANDS, wire.WEIGHTS,
+                             wire.DIAGNOSTICS)}
     timing = None
-    for rec in read_messages(path, [wire.JOINT_STATES, wire.REFERENCE, wire.COMMANDS, wire.WEIGHTS,
-                                    wire.DIAGNOSTICS, "/plant/timing"]):
-        msg = rec.msg
-        if rec.topic in (wire.JOINT_STATES, wire.REFERENCE):
-            step, x, _ = messages.parse_joint_state(msg, joints, plant.n, period)
-            (states if rec.topic == wire.JOINT_STATES else refs)[step] = x
-        elif rec.topic == wire.COMMANDS:
-            step, u = messages.parse_effort(msg, plant.m)
-            efforts[step if step is not None else len(efforts)] = u
-        elif rec.topic == wire.WEIGHTS:
-            s = messages.parse_weights(msg)
-            weights[messages.section_step(s)] = s
-        elif rec.topic == wire.DIAGNOSTICS:
-            s = messages.parse_sectioned(msg, finite=False)
-            diags[messages.section_step(s)] = s
-        else:
-            s = messages.parse_sectioned(msg, finite=False)
-            timing = {k: float(v[0]) for k, v in s.items()}
+    untagged = 0
+
+    def keep(topic, step, order, publish_ns, value):
+        best = found[topic].get(step)
+        if best is None or (publish_ns, order) < best[:2]:
+            found[topic][step] = (publish_ns, order, value)
+
+    wanted = list(found) + ["/plant/timing"]
+    with McapRunReader(path) as reader:
+        record = reader.metadata().get("recorder", {})
+        for order, rec in enumerate(reader.iter_messages(wanted)):
+            topic, msg = rec.topic, rec.msg
+            try:
+                if topic in (wire.JOINT_STATES, wire.REFERENCE):
+                    step, x, _ = messages.parse_joint_state(msg, joints, plant.n, period)
+                    keep(topic, step, order, rec.publish_time_ns, x)
+                elif topic == wire.COMMANDS:
+                    step, u = messages.parse_effort(msg, plant.m)
+                    if step is None:
+                        step, untagged = untagged, untagged + 1
+                    keep(topic, step, order, rec.publish_time_ns, u)
+                elif topic in (wire.WEIGHTS, wire.DIAGNOSTICS):
+                    sec = (messages.parse_weights(msg) if topic == wire.WEIGHTS
+                           else messages.parse_sectioned(msg, wire.DIAGNOSTICS_SECTIONS, finite=False))
+                    keep(topic, messages.section_step(sec), order, rec.publish_time_ns, sec)
+                else:
+                    sec = messages.parse_sectioned(msg, finite=False)
+                    timing = {k: float(v[0]) for k, v in sec.items()}
+            except messages.Rejected:
+                continue
+    states, refs, efforts, weights, diags = (
+        {k: v[2] for k, v in found[t].items()} for t in (wire.JOINT_STATES, wire.REFERENCE,
+                                                          wire.COMMANDS, wire.WEIGHTS,
+                                                          wire.DIAGNOSTICS))
     steps = [k for k in range(comp.steps) if k in states and k in refs and k in efforts]
     if not steps:
         raise ValueError(f"{path}: no complete step recorded")
@@ -279,6 +349,8 @@ def metrics_from_mcap(path, scenario: dict) -> dict:
         critic=final["critic"], actor=final["actor"], adversary=final["adversary"])
     if diags:
         metrics["weight_guard_events"] = int(diags[max(diags)]["guard_events"][0])
+    if record:
+        metrics["recorder"] = recorder_block(record)
     if timing is not None:
         def ms(key):
             value = timing.get(key, float("nan"))
@@ -292,11 +364,83 @@ def metrics_from_mcap(path, scenario: dict) -> dict:
     return metrics
 
 
+def recorder_block(record: dict) -> dict:
+    """The metrics' ``recorder`` block from the MCAP's ``recorder`` metadata record: what the
+    nodes sent (``sent:<node>:<topic>``) against what the recorder counted as theirs
+    (``accepted:<topic>``, else ``received:<topic>`` for logs of older recorders)."""
+    sent, counted, received = {}, {}, 0
+    for key, value in record.items():
+        if key.startswith("sent:"):
+            topic = key.split(":", 2)[2]
+            sent[topic] = sent.get(topic, 0) + int(value)
+        elif key.startswith("accepted:"):
+            counted[key[len("accepted:"):]] = int(value)
+        elif key.startswith("received:"):
+            received += int(value)
+            counted.setdefault(key[len("received:"):], int(value))
+    lost = {t: c - counted.get(t, 0) for t, c in sorted(sent.items()) if c > counted.get(t, 0)}
+    return {"complete": record.get("complete") == "true", "received": received, "lost": lost}
+
+
+def suite_counters(path) -> dict:
+    """What the nodes refused and their safety events, from a run's MCAP: ``rejected``
+    {node: {reason: count}} and ``safety`` {node: {kind: count}} (each node's latest
+    ``~/rejected`` / ``~/safety``: counts only grow, so the one with the highest step and total),
+    and ``foreign`` {topic: messages the recorder wrote that no suite node sent}."""
+    from .. import messages
+    from ..io.mcap_log import McapRunReader
+
+    best = {"rejected": {}, "safety": {}}
+    topics = [f"/{n}/{kind}" for n in ("plant", "controller", "attacker") for kind in best]
+    with McapRunReader(path) as reader:
+        record = reader.metadata().get("recorder", {})
+        for rec in reader.iter_messages(topics):
+            node, kind = rec.topic.rsplit("/", 1)
+            try:
+                step, counts = messages.parse_counters(rec.msg)
+            except messages.Rejected:
+                continue
+            rank = (step, sum(counts.values()))
+            if node not in best[kind] or rank >= best[kind][node][0]:
+                best[kind][node] = (rank, {k: int(v) for k, v in counts.items()})
+    out = {kind: {node: c for node, (_, c) in sorted(table.items())} for kind, table in best.items()}
+    out["foreign"] = {k[len("foreign:"):]: int(v) for k, v in sorted(record.items())
+                      if k.startswith("foreign:")}
+    return out
+
+
+def summary_lines(counters: dict) -> list:
+    """Human-readable lines for the non-zero counts of :func:`suite_counters`."""
+    lines = []
+    for kind, title in (("rejected", "refused messages"), ("safety", "safety events")):
+        for node, counts in counters[kind].items():
+            nonzero = {k: v for k, v in counts.items() if v}
+            if nonzero:
+                lines.append(f"{node} {title}: " + ", ".join(f"{k} {v}" for k, v in nonzero.items()))
+    if counters["foreign"]:
+        lines.append("in the log but sent by none of the nodes: " + ", ".join(
+            f"{t} {c}" for t, c in counters["foreign"].items()))
+    return lines
+
+
 # ---------------------------------------------------------------------------- the verb
 
 def default_output(scenario):
     stamp = _dt.datetime.now().strftime("%Y%m%d_%H%M%S")
     return Path("runs") / f"{scenario['name']}_{stamp}.mcap"
+
+
+def check_output(out: Path):
+    """The MCAP path must be writable before anything starts (OSError naming it: exit 2)."""
+    try:
+        out.parent.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise OSError(exc.errno, f"--out {out}: cannot create the directory {out.parent}: "
+                                 f"{exc.strerror or exc}") from None
+    if out.is_dir():
+        raise OSError(errno.EISDIR, f"--out {out}: is a directory")
+    if not os.access(out.parent, os.W_OK | os.X_OK) or (out.exists() and not os.access(out, os.W_OK)):
+        raise OSError(errno.EACCES, f"--out {out}: not writable (permission denied)")
 
 
 def cmd_run(args) -> int:
@@ -305,14 +449,18 @@ def cmd_run(args) -> int:
     scenario = load_scenario(args.scenario, args.overrides)
     attacked = bool(scenario["attack"])
     out = (Path(args.out) if args.out else default_output(scenario)).resolve()
-    out.parent.mkdir(parents=True, exist_ok=True)
+    check_output(out)
+    executor = os.environ.get(EXECUTOR_VARIABLE) or None
+    if executor is not None and executor not in EXECUTORS:
+        raise ValueError(f"{EXECUTOR_VARIABLE}={executor!r}: expected one of {', '.join(EXECUTORS)}")
     domain_id = pick_domain_id(getattr(args, "domain_id", None))
     timeout = getattr(args, "timeout", None)
     workdir = Path(tempfile.mkdtemp(prefix="rl_attack_control_run_"))
     metadata = {"run": {"command": "run", "scenario_source": str(args.scenario),
                         "overrides": json.dumps(list(args.overrides)),
                         "command_line": json.dumps(sys.argv), "domain_id": str(domain_id)}}
-    params = node_parameters(scenario, attacked, out, metadata)
+    params = node_parameters(scenario, attacked, out, metadata, executor,
+                             getattr(args, "observers", 0) or 0)
     commands = {}
     for name, values in params.items():
         path = workdir / f"{name}.yaml"
@@ -339,7 +487,7 @@ def cmd_run(args) -> int:
             exits = suite.poll()
             failed = {n: c for n, c in exits.items() if c != 0}
             if failed:
-                failure = "; ".join(f"{n} exited with code {c}" for n, c in failed.items())
+                failure = "; ".join(f"{n} {describe_exit(c)}" for n, c in failed.items())
                 break
             if len(exits) == len(suite.procs):
                 break
@@ -369,14 +517,26 @@ def cmd_run(args) -> int:
     if failure is not None:
         print(f"rl-attack-control run: {failure}", file=sys.stderr)
         for name, code in failed.items():
-            print(f"  {name}: exit code {code}; last log lines:\n{suite.tail(name)}", file=sys.stderr)
+            print(f"  {name}: {describe_exit(code)}; last log lines:\n{suite.tail(name)}",
+                  file=sys.stderr)
         stopped = [n for n in suite.procs if n not in failed]
         if stopped:
-            print(f"  stopped: {', '.join(f'{n} (exit {suite.exit.get(n)})' for n in stopped)}",
+            print(f"  stopped: {', '.join(f'{n} ({describe_exit(suite.exit.get(n))})' for n in stopped)}",
                   file=sys.stderr)
         print(f"  node logs: {workdir}", file=sys.stderr)
         if out.exists():
-            print(f"wrote {out} (incomplete run)")
+            try:
+                from ..io.mcap_log import McapRunReader
+                with McapRunReader(out) as reader:
+                    closed = "with its summary" if reader.has_summary else "without a summary"
+            except Exception as exc:          # a damaged file: say so, keep the exit code
+                closed = f"unreadable: {exc}"
+            print(f"wrote {out} (incomplete run; {closed})")
+            try:
+                for line in summary_lines(suite_counters(out)):
+                    print(f"  {line}", file=sys.stderr)
+            except Exception:
+                pass
         if stop["sig"] is not None:
             return 128 + stop["sig"]
         return 1
@@ -388,6 +548,11 @@ def cmd_run(args) -> int:
         print(f"  node logs: {workdir}", file=sys.stderr)
         return 1
     metrics.setdefault("timing", {})["wall_seconds"] = wall
+    try:
+        for line in summary_lines(suite_counters(out)):
+            print(f"  {line}", file=sys.stderr)
+    except (ValueError, OSError, LookupError):
+        pass
     if os.environ.get("RL_ATTACK_CONTROL_KEEP_LOGS"):
         print(f"node logs: {workdir}", file=sys.stderr)
     else:

@@ -22,6 +22,7 @@ from .formulations import TrackingFormulation
 from .laws import LAWS, ProbingNoise
 from .plants import LinearPlant, Manipulator, default_joint_names, load_object
 from .references import PaperReference, ZeroReference
+from .safety import check_gamma
 
 
 class ScenarioError(ValueError):
@@ -336,6 +337,12 @@ def _check_controller(spec, plant_spec, plant, duration):
                                      positive=True)
     out["effort_limit"] = _number(spec.get("effort_limit"), "controller.effort_limit", positive=True,
                                   allow_none=True)
+    # SPEC §1.6: where the error dynamics are a linear game, gamma must exceed its H-infinity
+    # attenuation bound (else the game Riccati equation has no stabilising solution P >= 0)
+    Qm = out["Q"] if isinstance(out["Q"], str) else np.asarray(out["Q"], dtype=float)
+    problem = check_gamma(plant, formulation, Qm, out["gamma"])
+    if problem is not None:
+        raise ScenarioError("controller.gamma", problem)
     return out, dimension
 
 

@@ -21,7 +21,7 @@ the root namespace; the attacker enters by remapping the controller only)::
     recorder    (MCAP file)                                 every topic of the run, raw
     every node  ~/sent_counts, ~/rejected
 
-QoS: data and control links reliable, volatile, keep_last 100 (:data:`.common.CONTROL_QOS`);
+QoS: data and control links reliable, volatile, keep_last 1000 (:data:`.common.CONTROL_QOS`);
 bookkeeping (``~/sent_counts``, ``~/rejected``, ``/plant/timing``) reliable, transient_local,
 keep_last 1 (:data:`.common.LATCHED_QOS`). The recorder requests reliable (best effort when a
 publisher offers only that) with depth 1000, transient_local for bookkeeping topics.

@@ -23,7 +23,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
 from .. import messages
-from .common import CONTROL_QOS, SuiteNode, console_main, run_node
+from .common import CONTROL_QOS, INPUT_QOS, SuiteNode, console_main, run_node
 
 
 class AttackerNode(SuiteNode):
@@ -38,6 +38,14 @@ class AttackerNode(SuiteNode):
             "v_hat to the attacks (default: true when the scenario has a worst_case attack)")
         if worst and not self.use_diagnostics:
             self.get_logger().warning("worst_case attack without use_diagnostics: it injects nothing")
+        duration = self.scenario["timing"]["duration"]
+        for i, attack in enumerate(self.scenario["attack"]):
+            # core.scenario rejects impossible windows (stop <= start, replay windows); a window
+            # that opens after the run ends is legal (a shortened run) but worth a word
+            if int(round(attack["start"] / self.period)) >= self.steps:
+                self.get_logger().warning(
+                    f"attack.{i} ({attack['type']} on {attack['link']}) never acts: it starts at "
+                    f"{attack['start']:g} s, the run ends at {duration:g} s")
         self.next_state = 0
         self.last_state = None
         self.next_command = 0
@@ -52,17 +60,17 @@ class AttackerNode(SuiteNode):
         self.state_topic = self.resolve_topic_name("joint_states")
         self.command_topic = self.resolve_topic_name("controller/commands")
         self.diag_topic = self.resolve_topic_name("controller/diagnostics")
-        self.create_subscription(Float64MultiArray, "controller/commands", self.on_command, CONTROL_QOS)
+        self.create_subscription(Float64MultiArray, "controller/commands", self.on_command, INPUT_QOS)
         if self.use_diagnostics:
             self.create_subscription(Float64MultiArray, "controller/diagnostics", self.on_diagnostics,
-                                     CONTROL_QOS)
+                                     INPUT_QOS)
         self.start_when_matched(self.subscribe)
 
     def default_wait_for(self):
         return ["~/joint_states=1", "effort_controller/commands=1"]
 
     def subscribe(self):
-        self.create_subscription(JointState, "joint_states", self.on_state, CONTROL_QOS)
+        self.create_subscription(JointState, "joint_states", self.on_state, INPUT_QOS)
         links = sorted({a["link"] for a in self.scenario["attack"]})
         self.get_logger().info(f"{len(self.scenario['attack'])} attack(s) on {', '.join(links) or 'nothing'} "
                                f"({self.mode})")

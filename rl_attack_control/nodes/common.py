@@ -26,6 +26,9 @@ Parameters common to every node (all declared with a descriptor, all read-only):
                         attacker likewise on each side). So nodes started by hand, in any order,
                         with a recorder or ``ros2 topic echo`` listening, never lose step 0.
                         ``run`` relies on exact ``wait_for_subscribers`` counts as well.
+``executor``            ``events`` (default: ``rclpy.experimental.EventsExecutor``, which cuts the
+                        cost of a lockstep step roughly in half) | ``single_threaded``
+                        (``SingleThreadedExecutor``); see :func:`make_executor`
 
 Bookkeeping topics of every node (reliable, transient_local, depth 1: a late ``ros2 topic echo``
 sees the latest): ``~/rejected`` — sections ``step`` then one count per reason of
@@ -37,8 +40,15 @@ node points Fast DDS at a profile whose only setting is a 50 ms heartbeat period
 writers (default 3 s), so the final acknowledgements a node waits for before exiting arrive at
 once (:data:`FASTDDS_PROFILE`, written to the temp directory).
 
+Safety (plant, controller): ``~/safety`` (latched like ``~/rejected``) — sections ``step`` then
+one count per safety event kind of the node (its module docstring lists them); and on each
+safety event a ``diagnostic_msgs/DiagnosticArray`` on ``/diagnostics`` (the topic
+rqt_robot_monitor and the diagnostic aggregator read), status name ``<node>: safety``, level
+WARN for a degraded loop (stale state, command timeout), ERROR for a stop, OK on recovery.
+
 Exit codes: 0 the run is done (or the recorder was stopped), 1 an error, 2 bad parameters or
-scenario, 3 discovery timeout, 4 lockstep stall (``step_timeout``), 128 + signal number when
+scenario, 3 discovery timeout, 4 lockstep stall (``step_timeout``), 5 stopped for safety (the
+plant's state left ``state_bound`` or became non-finite), 128 + signal number when
 stopped by SIGINT/SIGTERM before the run was done (after a clean shutdown).
 """
 from __future__ import annotations
@@ -67,16 +77,31 @@ from ..core.scenario import ScenarioError, build, load_scenario
 
 PACKAGE = "rl_attack_control"
 
-#: control links and data topics: reliable, volatile, keep_last 100 (a step never overflows it)
-CONTROL_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
+#: control links and data topics: reliable, volatile, keep_last 1000. The writer's history is the
+#: window in which a reader that stalled (a recorder starved of CPU on a loaded machine, its
+#: datagrams dropped) can still get the samples resent: at 1000 steps/s, keep_last 100 lost
+#: blocks of 40-400 consecutive steps from the recorder in about one 1 kHz run in three; 1000
+#: (one second) lost none (benchmarks/loop_rate.py)
+CONTROL_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
                          reliability=ReliabilityPolicy.RELIABLE,
                          durability=DurabilityPolicy.VOLATILE)
+#: subscriptions of the control links: reliable, keep_all. A reader's keep_last history is shared
+#: by every writer on the topic, so a flood from elsewhere could push the real message of a step
+#: out of it before the node takes it (and stall a lockstep run); with keep_all a full history
+#: refuses new samples instead, and reliable writers resend theirs. Matches any reliable writer.
+INPUT_QOS = QoSProfile(history=HistoryPolicy.KEEP_ALL, reliability=ReliabilityPolicy.RELIABLE,
+                       durability=DurabilityPolicy.VOLATILE)
 #: bookkeeping topics (~/rejected, ~/sent_counts, /plant/timing): latest value latched
 LATCHED_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
                          reliability=ReliabilityPolicy.RELIABLE,
                          durability=DurabilityPolicy.TRANSIENT_LOCAL)
 
 EXIT_OK, EXIT_ERROR, EXIT_CONFIG, EXIT_DISCOVERY, EXIT_STALL = 0, 1, 2, 3, 4
+EXIT_UNSAFE = 5
+
+#: values of the ``executor`` parameter; see :func:`make_executor`
+EXECUTORS = ("events", "single_threaded")
+DEFAULT_EXECUTOR = "events"
 
 
 class ConfigError(ValueError):
@@ -140,12 +165,16 @@ class SuiteNode(Node):
         self._pubs = {}            # code name -> publisher (data topics, counted)
         self._sent = {}            # resolved name -> count
         self._rejected = {r: 0 for r in messages.REASONS}
-        self._rejected_dirty = False
+        self._rejected_dirty = True        # the first status publishes the (zero) counts
         self._warned = {}
         self._status_step = 0
         self._links_ok = set()
         self._deferred = []
         self._deferred_timer = None
+        self._safety = {}          # safety event kind -> count (declare_safety)
+        self._safety_dirty = False
+        self._safety_pub = None
+        self._diagnostics_pub = None
         self._declare_common()
         self._load_scenario()
         self._rejected_pub = self.create_publisher(Float64MultiArray, "~/rejected", LATCHED_QOS)
@@ -206,6 +235,13 @@ class SuiteNode(Node):
             "every reader the graph knows of is matched and one of them is the node that answers")
         self.ack_timeout = self.param("ack_timeout", 5.0, "seconds to wait, at the end, for "
                                       "reliable subscribers to acknowledge", floating=(0.0, 60.0))
+        self.executor_kind = self.param(
+            "executor", DEFAULT_EXECUTOR, "executor that spins this node: 'events' "
+            "(rclpy.experimental.EventsExecutor) or 'single_threaded' (SingleThreadedExecutor)",
+            constraints=" | ".join(EXECUTORS))
+        if self.executor_kind not in EXECUTORS:
+            raise ConfigError(f"executor: expected one of {', '.join(EXECUTORS)}, "
+                              f"got {self.executor_kind!r}")
 
     def default_wait_for(self):
         return []
@@ -262,6 +298,9 @@ class SuiteNode(Node):
         if self._rejected_dirty or done:
             self._rejected_pub.publish(messages.counters(self._status_step, self._rejected))
             self._rejected_dirty = False
+        if self._safety_pub is not None and (self._safety_dirty or done):
+            self._safety_pub.publish(messages.counters(self._status_step, self._safety))
+            self._safety_dirty = False
         counts = {"done": 1.0 if done else 0.0}
         counts.update(self._sent)
         self._counts_pub.publish(messages.counters(self._status_step, counts))
@@ -282,6 +321,58 @@ class SuiteNode(Node):
     @property
     def rejected(self):
         return dict(self._rejected)
+
+    def warn_throttled(self, key, text, every=2.0) -> bool:
+        """Log a warning unless one with this ``key`` was logged less than ``every`` s ago."""
+        now = time.monotonic()
+        if now - self._warned.get(key, -1e9) < every:
+            return False
+        self._warned[key] = now
+        self.get_logger().warning(text)
+        return True
+
+    # ------------------------------------------------------------------ safety
+    def declare_safety(self, kinds):
+        """Publish ``~/safety`` (one count per kind) and ``/diagnostics`` (see module docstring)."""
+        from diagnostic_msgs.msg import DiagnosticArray
+        self._safety = {k: 0 for k in kinds}
+        self._safety_dirty = True
+        self._safety_pub = self.create_publisher(Float64MultiArray, "~/safety", LATCHED_QOS)
+        self._diagnostics_pub = self.data_publisher(DiagnosticArray, "/diagnostics")
+
+    def count_safety(self, kind, n=1, *, total=None):
+        """Add ``n`` to a safety count (or set it to ``total``)."""
+        value = self._safety[kind] + n if total is None else total
+        if value != self._safety[kind]:
+            self._safety[kind] = value
+            self._safety_dirty = True
+
+    @property
+    def safety(self):
+        return dict(self._safety)
+
+    def report_status(self, level, message, values=None):
+        """One ``DiagnosticStatus`` on ``/diagnostics``: level 'OK' | 'WARN' | 'ERROR'; ``values``
+        become its key/value pairs (after the safety counts). Stamped with the step time when
+        the node has a scenario, else the wall clock."""
+        from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+        if self._diagnostics_pub is None:
+            return
+        status = DiagnosticStatus()
+        status.level = {"OK": DiagnosticStatus.OK, "WARN": DiagnosticStatus.WARN,
+                        "ERROR": DiagnosticStatus.ERROR}[level]
+        status.name = f"{self.get_name()}: safety"
+        status.message = str(message)
+        status.hardware_id = self.get_fully_qualified_name()
+        pairs = {"step": self._status_step, **self._safety, **(values or {})}
+        status.values = [KeyValue(key=str(k), value=str(v)) for k, v in pairs.items()]
+        array = DiagnosticArray()
+        if self.period is not None:
+            array.header.stamp = messages.step_stamp(self._status_step, self.period)
+        else:
+            array.header.stamp = messages.time_msg(time.time_ns())
+        array.status = [status]
+        self.send(self._diagnostics_pub, array)
 
     def gate_step(self, topic, step, expected, last):
         """Step check: lockstep wants exactly ``expected``; realtime anything newer than ``last``.
@@ -403,7 +494,8 @@ class SuiteNode(Node):
         try:
             self._publish_status(done=True)
             deadline = Duration(seconds=self.ack_timeout)
-            for pub in [*self._pubs.values(), self._rejected_pub, self._counts_pub]:
+            extra = [self._safety_pub] if self._safety_pub is not None else []
+            for pub in [*self._pubs.values(), self._rejected_pub, self._counts_pub, *extra]:
                 t0 = time.monotonic()
                 ok = pub.wait_for_all_acked(deadline)
                 if time.monotonic() - t0 > 1.0:
@@ -458,6 +550,23 @@ def ensure_fastdds_profile(env=os.environ) -> str | None:
     return str(path)
 
 
+def make_executor(kind, node=None):
+    """``events``: rclpy.experimental.EventsExecutor (callbacks dispatched from rmw events in C++,
+    no wait set rebuilt per spin: a lockstep step costs markedly less, see benchmarks/loop_rate.py);
+    ``single_threaded``: rclpy.executors.SingleThreadedExecutor. Falls back to the latter (with a
+    warning) when this rclpy has no EventsExecutor."""
+    if kind == "events":
+        try:
+            from rclpy.experimental import EventsExecutor
+        except ImportError:
+            if node is not None:
+                node.get_logger().warning("this rclpy has no rclpy.experimental.EventsExecutor; "
+                                          "using the SingleThreadedExecutor")
+        else:
+            return EventsExecutor()
+    return SingleThreadedExecutor()
+
+
 def run_node(factory, args=None) -> int:
     """rclpy.init, build the node, spin until it is done or a signal arrives, shut down."""
     stop = {"sig": None}
@@ -466,7 +575,13 @@ def run_node(factory, args=None) -> int:
     def handler(signum, _frame):
         stop["sig"] = signum
 
-    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    try:
+        rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    except Exception as exc:       # rcl's RCLError: a command line it cannot parse (-p, -r, ...)
+        print(f"[ERROR] [{getattr(factory, 'node_name', factory.__name__)}]: bad command line "
+              f"arguments: {exc}", file=sys.stderr)
+        rclpy.try_shutdown()
+        return EXIT_CONFIG
     old = {s: signal.signal(s, handler) for s in (signal.SIGINT, signal.SIGTERM)}
     node = None
     code = EXIT_OK
@@ -480,7 +595,7 @@ def run_node(factory, args=None) -> int:
             print(f"[ERROR] [{getattr(factory, 'node_name', factory.__name__)}]: cannot start:\n"
                   + traceback.format_exc(), file=sys.stderr)
             return EXIT_ERROR
-        executor = SingleThreadedExecutor()
+        executor = make_executor(getattr(node, "executor_kind", DEFAULT_EXECUTOR), node)
         executor.add_node(node)
         try:
             while not node.done and stop["sig"] is None:

@@ -10,14 +10,46 @@ tagged ``step:<k>``). On the JointState of step N (the plant's final state) it p
 
 Lockstep: only the expected step is accepted (old, duplicate and future stamps are rejected and
 counted); realtime: any step newer than the last one.
+
+Safety (counts on ``~/safety``, events on ``/diagnostics``, see :mod:`.common`):
+
+- ``effort_limit`` (default: the scenario's ``controller.effort_limit``; 0 = none): the command
+  is clipped (core ``Controller.effort_limit``; diagnostics ``saturated`` = 1 on that step).
+  Count ``saturated_steps``, warning throttled.
+- weight guard (SPEC §1.3, core ``WeightGuard``): diagnostics ``guard_events`` of step k counts
+  the guard's interventions in the updates of steps < k (the update of step k shows at k + 1 and
+  in the final weights message's log line); ``~/safety`` ``guard_events`` is the total after the
+  latest update, and each step whose update tripped the guard is logged (throttled) and reported
+  WARN on ``/diagnostics``.
+- a non-finite effort (a policy overflowing on a huge state) is replaced by zero, counted as
+  ``non_finite_efforts`` and reported ERROR (the diagnostics' ``effort`` says what was sent).
+- realtime, stale state: when no new valid state has arrived for ``stale_timeout`` seconds
+  since the last one
+  (default 5 control periods; 0 = never), the controller reports it (WARN on ``/diagnostics``,
+  warning logged once and then every 5 s, ``stale_events`` = silences, ``stale_periods`` =
+  control periods spent stale), freezes learning (no step runs without a state), and with
+  ``on_stale: zero`` (default) publishes a zero effort (untagged) every period — what
+  ros2_control's effort controllers write when they stop; with ``on_stale: hold`` it publishes
+  nothing, so the plant holds the last command until its own ``command_timeout`` zeroes it.
+  The next fresh state resumes the loop (logged, OK on ``/diagnostics``). Lockstep: the loop
+  waits for the plant, nothing is stale.
 """
 from __future__ import annotations
 
+import time
+
+import numpy as np
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
 from .. import messages
-from .common import CONTROL_QOS, SuiteNode, console_main, run_node
+from ..core.safety import Watchdog
+from .common import (CONTROL_QOS, INPUT_QOS, ConfigError, SuiteNode, console_main,
+                     run_node)
+
+SAFETY_KINDS = ("saturated_steps", "guard_events", "stale_events", "stale_periods",
+                "non_finite_efforts")
+STALE_ACTIONS = ("zero", "hold")
 
 
 class ControllerNode(SuiteNode):
@@ -26,6 +58,25 @@ class ControllerNode(SuiteNode):
     def __init__(self):
         super().__init__(self.node_name)
         self.controller = self.comp.controller
+        limit = self.scenario["controller"].get("effort_limit")
+        effort_limit = self.param(
+            "effort_limit", float(limit or 0.0), "clip the commanded effort to [-limit, limit] "
+            "(default: the scenario's controller.effort_limit; 0 = no limit)",
+            floating=(0.0, float("inf")))
+        self.controller.effort_limit = effort_limit or None
+        self.stale_timeout = self.param(
+            "stale_timeout", 5.0 * self.period, "realtime: seconds without a new valid state "
+            "before the state is stale (default 5 control periods; 0 = never)",
+            floating=(0.0, 3600.0))
+        self.on_stale = self.param("on_stale", "zero", "realtime, stale state: 'zero' publishes a "
+                                   "zero effort every period, 'hold' publishes nothing",
+                                   constraints=" | ".join(STALE_ACTIONS))
+        if self.on_stale not in STALE_ACTIONS:
+            raise ConfigError(f"on_stale: expected one of {', '.join(STALE_ACTIONS)}, "
+                              f"got {self.on_stale!r}")
+        self.watchdog = Watchdog(None if self.lockstep else self.stale_timeout)
+        self.guard_seen = self.controller.guard.events
+        self.declare_safety(SAFETY_KINDS)
         self.next_step = 0
         self.last_step = None
         self.diag_pub = self.data_publisher(Float64MultiArray, "~/diagnostics")
@@ -39,8 +90,36 @@ class ControllerNode(SuiteNode):
         return ["effort_controller/commands=1"]
 
     def subscribe(self):
-        self.create_subscription(JointState, "joint_states", self.on_state, CONTROL_QOS)
+        self.create_subscription(JointState, "joint_states", self.on_state, INPUT_QOS)
         self.get_logger().info(f"listening on {self.state_topic} ({self.mode})")
+        if self.watchdog.enabled:
+            # armed by the first state: before it, the plant has not started, nothing is stale
+            self.create_timer(self.period, self.check_stale)
+
+    def check_stale(self):
+        if self.done:
+            return
+        now = time.monotonic()
+        silent, started = self.watchdog.check(now)
+        if not silent:
+            return
+        self.count_safety("stale_periods")
+        if started:
+            self.count_safety("stale_events")
+            self.report_status("WARN", f"no new state on {self.state_topic} for "
+                               f"{self.stale_timeout:g} s (stale_timeout): learning frozen, "
+                               + ("commanding zero effort" if self.on_stale == "zero" else
+                                  "no command (the plant holds the last one)"))
+        age = now - self.watchdog.last
+        key = "stale"
+        if started or now - self._warned.get(key, -1e9) >= 5.0:
+            self._warned[key] = now
+            self.get_logger().warning(
+                f"stale state: nothing new on {self.state_topic} for {age:.2f} s (last step "
+                f"{self.last_step}); " + ("publishing zero effort" if self.on_stale == "zero"
+                                          else "holding (publishing nothing)"))
+        if self.on_stale == "zero":
+            self.send(self.command_pub, messages.effort_array(np.zeros(self.m)))
 
     def on_state(self, msg):
         if self.done:
@@ -56,6 +135,10 @@ class ControllerNode(SuiteNode):
         self.last_step = step
         self.next_step = step + 1
         self._status_step = step
+        if self.watchdog.feed(time.monotonic()):
+            text = f"fresh state on {self.state_topic} again at step {step}: resuming"
+            self.get_logger().info(text)
+            self.report_status("OK", text)
         if step >= self.steps:
             self.end(step)
             return
@@ -63,11 +146,40 @@ class ControllerNode(SuiteNode):
 
     def compute(self, step, x):
         out = self.controller.step(step, x)
-        self.send(self.diag_pub, messages.diagnostics(out))
+        effort = self.check_safety(step, out)
+        self.send(self.diag_pub, messages.diagnostics(out, effort))
         self.send(self.weights_pub, messages.weights(step, out.critic, out.actor, out.adversary))
         self.send(self.reference_pub, messages.joint_state(self.joints, out.reference, step,
                                                            self.period))
-        self.send(self.command_pub, messages.effort_array(out.effort, step))
+        self.send(self.command_pub, messages.effort_array(effort, step))
+
+    def check_safety(self, step, out):
+        """Count and report what the guards did at this step; returns the effort to command."""
+        effort = out.effort
+        if not np.all(np.isfinite(effort)):
+            # a huge state can overflow the policy: command zero, as a controller that fails is
+            # deactivated in ros2_control (and its effort interface written to zero)
+            self.count_safety("non_finite_efforts")
+            text = (f"the effort of step {step} is non-finite ({np.asarray(effort).tolist()}): "
+                    f"commanding zero instead")
+            if self.warn_throttled("non_finite", text):
+                self.report_status("ERROR", text)
+            effort = np.zeros(self.m)
+        if out.saturated:
+            self.count_safety("saturated_steps")
+            self.warn_throttled("saturated", f"effort clipped to the effort limit "
+                                f"{self.controller.effort_limit:g} at step {step} "
+                                f"[{self._safety['saturated_steps']} step(s) so far]")
+        events = self.controller.guard.events
+        if events != self.guard_seen:
+            self.count_safety("guard_events", total=events)
+            text = (f"weight guard acted in the update of step {step}: {events - self.guard_seen} "
+                    f"intervention(s) (max_weight_norm "
+                    f"{self.controller.guard.max_norm:g}; {events} so far)")
+            self.guard_seen = events
+            if self.warn_throttled("guard", text):
+                self.report_status("WARN", text)
+        return effort
 
     def end(self, step):
         c = self.controller

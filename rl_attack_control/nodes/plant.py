@@ -11,6 +11,24 @@ steps it publishes the final state (step N) and exits 0: every other node ends w
 the JointState of step N. Realtime: a wall-clock timer at 1/T advances the plant with the latest
 command and adversarial input it has (held, zeros before the first).
 
+Safety (parameters ``effort_limit``, ``command_timeout``, ``state_bound``; counts on ``~/safety``,
+events on ``/diagnostics``, see :mod:`.common`):
+
+- every effort the plant applies is clipped to ``[-effort_limit, effort_limit]`` (default: the
+  scenario's ``controller.effort_limit``; 0 = no limit), as an actuator's torque limit; the
+  JointState ``effort`` field reports the clipped value. Count ``saturated_steps``.
+- realtime: when no valid command has arrived for ``command_timeout`` seconds (default 10 control
+  periods; 0 = never) the plant applies zero effort — what ros2_control's effort controller
+  writes when it stops — until the next valid command. Logged once per silence (and on
+  recovery), counted as ``command_timeouts`` (silences) and ``zero_effort_steps`` (periods).
+  The adversarial input is held (it is the attack's channel). Lockstep: the step waits (up to
+  ``step_timeout``, exit 4).
+- a state that leaves ``|x_i| <= state_bound`` (0 = no bound) or becomes non-finite stops the
+  run: an ERROR log and an ERROR status on ``/diagnostics`` with the state, ``~/safety``
+  ``state_bound_exceeded`` = 1 and ``~/timing``, then exit 5. The offending state is not
+  published on ``joint_states`` (no node would accept it); the last published one is the
+  last good state.
+
 Timing (``~/timing``, sections step, steps_per_second, latency_p50_ms, latency_p99_ms,
 latency_max_ms, deadline_misses, latency_samples): latency is from publishing the state of step k
 to receiving the command of step k (wall clock, measured here). A deadline miss is, in
@@ -28,9 +46,12 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
 from .. import messages
+from ..core.safety import StateBound, Watchdog, saturate
 from ..core.simulation import PlantSimulator
-from .common import (CONTROL_QOS, EXIT_ERROR, EXIT_STALL, LATCHED_QOS, SuiteNode, console_main,
-                     run_node)
+from .common import (CONTROL_QOS, EXIT_STALL, EXIT_UNSAFE, INPUT_QOS, LATCHED_QOS, SuiteNode,
+                     console_main, run_node)
+
+SAFETY_KINDS = ("saturated_steps", "command_timeouts", "zero_effort_steps", "state_bound_exceeded")
 
 
 class PlantNode(SuiteNode):
@@ -44,6 +65,21 @@ class PlantNode(SuiteNode):
         self.step_timeout = self.param(
             "step_timeout", 0.0, "lockstep: give up (exit 4) after waiting this many seconds for "
             "one step's inputs (0 = wait forever)", floating=(0.0, 3600.0))
+        limit = self.scenario["controller"].get("effort_limit")
+        self.effort_limit = self.param(
+            "effort_limit", float(limit or 0.0), "clip every applied effort to [-limit, limit] "
+            "(default: the scenario's controller.effort_limit; 0 = no limit)",
+            floating=(0.0, float("inf"))) or None
+        self.command_timeout = self.param(
+            "command_timeout", 10.0 * self.period, "realtime: apply zero effort after this many "
+            "seconds without a valid command (default 10 control periods; 0 = never)",
+            floating=(0.0, 3600.0))
+        self.state_bound = StateBound(self.param(
+            "state_bound", 0.0, "stop the run (exit 5) when a state component leaves "
+            "[-bound, bound] or becomes non-finite (0 = only non-finite)",
+            floating=(0.0, float("inf"))) or None)
+        self.watchdog = Watchdog(self.command_timeout if not self.lockstep else None)
+        self.declare_safety(SAFETY_KINDS)
         self.sim = PlantSimulator(self.comp.plant, self.comp.x0, self.period, self.comp.substeps)
         self.k = 0
         self.u = np.zeros(self.m)             # held effort (realtime) / the step's (lockstep)
@@ -62,9 +98,9 @@ class PlantNode(SuiteNode):
         self.state_pub = self.data_publisher(JointState, "joint_states")
         self.timing_pub = self.create_publisher(Float64MultiArray, "~/timing", LATCHED_QOS)
         self.create_subscription(Float64MultiArray, "effort_controller/commands", self.on_command,
-                                 CONTROL_QOS)
+                                 INPUT_QOS)
         self.create_subscription(Float64MultiArray, "plant/adversarial_input", self.on_adversarial,
-                                 CONTROL_QOS)
+                                 INPUT_QOS)
         self.command_topic = self.resolve_topic_name("effort_controller/commands")
         self.adv_topic = self.resolve_topic_name("plant/adversarial_input")
         links = [(self.state_pub, self.command_topic)]
@@ -80,7 +116,16 @@ class PlantNode(SuiteNode):
     # ------------------------------------------------------------------ stepping
     def start(self):
         self.started_wall = time.monotonic()
-        self.get_logger().info(f"{self.mode} run: {self.steps} steps of {self.period} s")
+        self.watchdog.arm(self.started_wall)
+        limits = []
+        if self.effort_limit is not None:
+            limits.append(f"effort limit {self.effort_limit:g}")
+        if self.watchdog.enabled:
+            limits.append(f"command timeout {self.command_timeout:g} s")
+        if self.state_bound.bound is not None:
+            limits.append(f"state bound {self.state_bound.bound:g}")
+        self.get_logger().info(f"{self.mode} run: {self.steps} steps of {self.period} s"
+                               + (f" ({', '.join(limits)})" if limits else ""))
         self.publish_step()
         if not self.lockstep:
             self.create_timer(self.period, self.on_tick)
@@ -98,16 +143,33 @@ class PlantNode(SuiteNode):
             self.end()
 
     def advance(self, u, v):
+        wanted = u
+        u, saturated = saturate(u, self.effort_limit)
+        if saturated:
+            self.count_safety("saturated_steps")
+            self.warn_throttled("saturated", f"effort {np.asarray(wanted).tolist()} clipped to the "
+                                f"effort limit {self.effort_limit:g} at step {self.k} "
+                                f"[{self._safety['saturated_steps']} step(s) so far]")
         self.sim.advance(u, v)
         self.last_applied = np.array(u, dtype=float)
         self.k += 1
-        if not np.all(np.isfinite(self.sim.state)):
-            self.get_logger().error(f"the state became non-finite at step {self.k}: "
-                                    f"{self.sim.state.tolist()}; stopping")
-            self.publish_timing()
-            self.finish(EXIT_ERROR)
+        problem = self.state_bound.violation(self.sim.state)
+        if problem is not None:
+            self.stop_unsafe(problem)
             return
         self.publish_step()
+
+    def stop_unsafe(self, problem):
+        """The state of step k left the bound: report and end the run (exit 5)."""
+        self._status_step = self.k
+        self.count_safety("state_bound_exceeded")
+        text = (f"stopping the run at step {self.k} (t = {self.k * self.period:g} s): {problem}; "
+                f"the last published state is step {self.k - 1}")
+        self.get_logger().error(text)
+        self.report_status("ERROR", text, {"state": self.sim.state.tolist(),
+                                           "effort": self.last_applied.tolist()})
+        self.publish_timing()
+        self.finish(EXIT_UNSAFE)
 
     def try_advance(self):
         if self.done or self.k >= self.steps or self.pending_u is None:
@@ -126,6 +188,16 @@ class PlantNode(SuiteNode):
             return
         if self.last_u_step is None or self.last_u_step < self.k:
             self.deadline_misses += 1
+        silent, started = self.watchdog.check(time.monotonic())
+        if started:
+            text = (f"no valid command on {self.command_topic} for {self.command_timeout:g} s "
+                    f"(command_timeout): applying zero effort from step {self.k}")
+            self.get_logger().warning(text)
+            self.count_safety("command_timeouts")
+            self.report_status("WARN", text)
+        if silent:
+            self.u = np.zeros(self.m)
+            self.count_safety("zero_effort_steps")
         self.advance(self.u, self.v)
 
     def check_stall(self):
@@ -184,6 +256,10 @@ class PlantNode(SuiteNode):
             self.pending_u = values
             self.try_advance()
         else:
+            if self.watchdog.feed(now):
+                text = f"commands resumed on {self.command_topic} at step {self.k}"
+                self.get_logger().info(text)
+                self.report_status("OK", text)
             self.u = values
 
     def on_adversarial(self, msg):

@@ -7,7 +7,9 @@ the publishers offered (as rosbag2 does).
 Parameters (besides the common ones; a scenario is optional here, it only goes into the MCAP
 metadata and sets the time base):
 
-``output``          MCAP path (default ``runs/recording_<UTC time>.mcap``)
+``output``          MCAP path (default ``runs/recording_<UTC time>.mcap``); opened at start: a
+                    path that cannot be written is an error naming it (exit 2), before any
+                    message could be lost
 ``topics``          topics to record; empty = every topic discovered (minus ``exclude``),
                     re-scanned every ``discovery_period`` s, and the suite's own topics
                     (core.wire, the nodes' bookkeeping) subscribed from the start
@@ -23,7 +25,12 @@ metadata and sets the time base):
 ``metadata``        YAML mapping ``name: {key: value}`` of extra MCAP metadata records
 
 Counts received per topic are logged at the end and written as the ``recorder`` metadata record
-(with the senders' counts and ``complete``).
+(with the senders' counts and ``complete``): ``received:<topic>`` every message written,
+``accepted:<topic>`` those that count against the senders' ``sent:<node>:<topic>`` — with a
+scenario, a message that carries a step counts once per step 0..N and only if the suite's parsers
+accept it, so a flood of malformed, stale, duplicate or future messages from elsewhere on the domain
+(still written: the log is the wire) neither fakes completeness nor hides a loss —
+``foreign:<topic>`` the rest. In sim time a foreign message is logged at the latest /clock.
 """
 from __future__ import annotations
 
@@ -41,12 +48,15 @@ from .common import (EXIT_ERROR, EXIT_OK, ConfigError, SuiteNode, console_main, 
 F64 = "std_msgs/msg/Float64MultiArray"
 JOINT_STATE = "sensor_msgs/msg/JointState"
 CLOCK = "rosgraph_msgs/msg/Clock"
+DIAGNOSTIC_ARRAY = "diagnostic_msgs/msg/DiagnosticArray"
 KNOWN_TYPES = {
     wire.JOINT_STATES: JOINT_STATE, wire.COMMANDS: F64, wire.ADVERSARIAL_INPUT: F64,
     wire.CLOCK: CLOCK, wire.REFERENCE: JOINT_STATE, wire.WEIGHTS: F64, wire.DIAGNOSTICS: F64,
     wire.TAMPERED_JOINT_STATES: JOINT_STATE, wire.CONTROLLER_COMMANDS: F64, wire.INJECTED: F64,
+    "/diagnostics": DIAGNOSTIC_ARRAY,
 }
-BOOKKEEPING = ("/sent_counts", "/rejected", "/timing")   # suffixes of latched node topics
+BOOKKEEPING = ("/sent_counts", "/rejected", "/timing", "/safety")   # suffixes of latched node topics
+FINAL_BOOKKEEPING = ("/rejected", "/safety")   # the recorder waits for each done node's final ones
 
 
 def is_bookkeeping(topic):
@@ -109,8 +119,16 @@ class RecorderNode(SuiteNode):
         info = metadata.setdefault("rl_attack_control", {})
         info.update({"recorder": self.get_fully_qualified_name(), "version": __version__,
                      "mode": self.mode, "time_source": time_source})
+        if not str(self.output).strip():
+            raise ConfigError("output: an MCAP path is required")
+        # an output that cannot be written fails here (exit 2, naming the path), not at the end
         self.writer = McapRunWriter(self.output, metadata=metadata)
-        self.received = {}
+        self.received = {}        # topic -> messages written
+        self.accepted = {}        # topic -> of those, the ones that count as the suite's (classify)
+        self.foreign = {}         # topic -> the others (invalid, out of range, repeated steps)
+        self.steps_seen = {}
+        self.done_step = {}       # node -> step of its final ~/sent_counts
+        self.book_step = {}       # ~/rejected, ~/safety topic -> latest step received
         self.types = {}
         self.subs = {}
         self.last_clock_ns = 0
@@ -126,7 +144,7 @@ class RecorderNode(SuiteNode):
             # that nothing of a run is missed while the graph is still being discovered
             for topic in list(KNOWN_TYPES) + ["/plant/timing"] + [
                     f"/{n}/{t}" for n in ("plant", "controller", "attacker")
-                    for t in ("sent_counts", "rejected")]:
+                    for t in ("sent_counts", "rejected", "safety")]:
                 self.add(topic, known_type(topic))
             self.create_timer(self.discovery_period, self.discover)
             self.discover()
@@ -167,8 +185,13 @@ class RecorderNode(SuiteNode):
         self.types[topic] = type_name
         self.received.setdefault(topic, 0)
 
-        def callback(data, info, topic=topic):
-            self.on_message(topic, data, info)
+        if self.executor_kind == "events":
+            # rclpy 7.1's EventsExecutor fails (SystemError) on callbacks that take a MessageInfo
+            def callback(data, topic=topic):
+                self.on_message(topic, data, None)
+        else:
+            def callback(data, info, topic=topic):
+                self.on_message(topic, data, info)
 
         self.subs[topic] = self.create_subscription(cls, topic, callback, self.qos_for(topic), raw=True)
         self._classes = getattr(self, "_classes", {})
@@ -184,26 +207,57 @@ class RecorderNode(SuiteNode):
             self.add(topic, types[0])
 
     # ------------------------------------------------------------------ messages
-    def log_time(self, topic, data):
+    def decode(self, topic, data):
+        from rclpy.serialization import deserialize_message
+        try:
+            return deserialize_message(data, self._classes[topic])
+        except Exception:
+            return None
+
+    def classify(self, topic, msg):
+        """``(step, valid)`` of a suite message: its step, None when it carries none (untagged
+        effort, /diagnostics, bookkeeping, foreign topics); valid False when the suite's own
+        parsers refuse it or its step is outside 0..N (a message no node would have sent)."""
+        type_name = self.types[topic]
+        if msg is None:
+            return None, False
+        if is_bookkeeping(topic) or type_name not in (CLOCK, JOINT_STATE, F64):
+            return None, True
+        try:
+            if type_name == CLOCK:
+                step = messages.parse_clock(msg, self.period) if self.period else None
+            elif type_name == JOINT_STATE:
+                if self.scenario is None:
+                    return None, True
+                step, _, _ = messages.parse_joint_state(msg, self.joints, self.n, self.period)
+            elif topic in (wire.COMMANDS, wire.CONTROLLER_COMMANDS, wire.ADVERSARIAL_INPUT):
+                if self.scenario is None:
+                    return None, True
+                size = self.p if topic == wire.ADVERSARIAL_INPUT else self.m
+                step, _ = messages.parse_effort(msg, size)
+            elif topic in KNOWN_TYPES:
+                sections = messages.parse_sectioned(msg, ("step",), finite=False)
+                step = messages.section_step(sections)
+            else:
+                return None, True
+        except messages.Rejected:
+            return None, False
+        if step is not None and self.scenario is not None and not 0 <= step <= self.steps:
+            return step, False
+        return step, True
+
+    def log_time(self, topic, msg, step, valid):
+        """Sim time: the step's time for a valid stepped message, else the latest /clock."""
         if not self.sim_time:
             return time.time_ns()
-        type_name = self.types[topic]
-        try:
-            from rclpy.serialization import deserialize_message
-            msg = deserialize_message(data, self._classes[topic])
-            if type_name == CLOCK:
-                self.last_clock_ns = max(self.last_clock_ns, messages.stamp_ns(msg.clock))
-                return messages.stamp_ns(msg.clock)
-            if type_name == JOINT_STATE:
-                return messages.stamp_ns(msg.header.stamp)
-            if type_name == F64 and msg.layout.dim and not is_bookkeeping(topic):
-                label = msg.layout.dim[0].label
-                if label == "step" and msg.layout.dim[0].size == 1 and len(msg.data):
-                    return wire.stamp_of(int(msg.data[0]), self.period)
-                if label.startswith(messages.STEP_TAG):
-                    return wire.stamp_of(int(label[len(messages.STEP_TAG):]), self.period)
-        except Exception:
-            pass
+        if self.types[topic] == CLOCK and valid and step is not None:
+            stamp = wire.stamp_of(step, self.period)
+            self.last_clock_ns = max(self.last_clock_ns, stamp)
+            return stamp
+        if valid and step is not None:
+            return wire.stamp_of(step, self.period)
+        if valid and self.types[topic] == DIAGNOSTIC_ARRAY:
+            return messages.stamp_ns(msg.header.stamp)
         return self.last_clock_ns
 
     def on_message(self, topic, data, info):
@@ -214,18 +268,36 @@ class RecorderNode(SuiteNode):
             infos = self.get_publishers_info_by_topic(topic)
             offered = qos_profiles_yaml([i.qos_profile for i in infos]) if infos else None
             self.writer.add_topic(topic, self.types[topic], offered)
-        publish_ns = int(info.get("source_timestamp") or 0) if isinstance(info, dict) else 0
-        log_ns = self.log_time(topic, data)
+        # publish time: the writer's source timestamp; the receive time when the executor gives
+        # no MessageInfo (events)
+        publish_ns = int(info.get("source_timestamp") or 0) if isinstance(info, dict) \
+            else time.time_ns()
+        msg = self.decode(topic, data)
+        step, valid = self.classify(topic, msg)
+        log_ns = self.log_time(topic, msg, step, valid)
         self.writer.write(topic, data, log_ns, publish_ns or log_ns)
         self.received[topic] += 1
-        if topic.endswith("/sent_counts"):
-            self.on_counts(topic, data)
+        # what counts towards the senders' counts: each valid step once (a copy of a step, or a
+        # message no node would send, is someone else's), unstepped messages each
+        if not valid or (step is not None and step in self.steps_seen.setdefault(topic, set())):
+            self.foreign[topic] = self.foreign.get(topic, 0) + 1
+        else:
+            if step is not None:
+                self.steps_seen[topic].add(step)
+            self.accepted[topic] = self.accepted.get(topic, 0) + 1
+        if topic.endswith("/sent_counts") and msg is not None:
+            self.on_counts(topic, msg)
+        elif topic.endswith(FINAL_BOOKKEEPING) and msg is not None:
+            try:
+                step, _ = messages.parse_counters(msg)
+            except messages.Rejected:
+                return
+            self.book_step[topic] = max(step, self.book_step.get(topic, step))
 
-    def on_counts(self, topic, data):
-        from rclpy.serialization import deserialize_message
+    def on_counts(self, topic, msg):
         node = topic[: -len("/sent_counts")]
         try:
-            _, counts = messages.parse_counters(deserialize_message(data, self._classes[topic]))
+            step, counts = messages.parse_counters(msg)
         except messages.Rejected as exc:
             self.reject(topic, exc)
             return
@@ -233,6 +305,7 @@ class RecorderNode(SuiteNode):
         self.sent[node] = {t: int(c) for t, c in counts.items()}
         if done:
             self.node_done[node] = True
+            self.done_step[node] = step
 
     # ------------------------------------------------------------------ completion
     def missing(self):
@@ -242,8 +315,22 @@ class RecorderNode(SuiteNode):
                 if is_bookkeeping(topic) or topic not in self.subs:
                     continue
                 want[topic] = want.get(topic, 0) + count
-        return {t: (self.received.get(t, 0), c) for t, c in want.items()
-                if self.received.get(t, 0) < c}
+        out = {t: (self.accepted.get(t, 0), c) for t, c in want.items()
+               if self.accepted.get(t, 0) < c}
+        # a done node's final ~/rejected and ~/safety (published just before its final
+        # ~/sent_counts, on other writers, so they may arrive after it): step >= its done step
+        for node, step in self.done_step.items():
+            for suffix in FINAL_BOOKKEEPING:
+                topic = node + suffix
+                if topic not in self.subs:
+                    continue
+                if suffix != "/rejected" and topic not in self.book_step \
+                        and not self.count_publishers(topic):
+                    continue              # the node has no such topic (the attacker: no safety)
+                have = self.book_step.get(topic, -1)
+                if have < step:
+                    out[f"{topic} (final, step)"] = (have, step)
+        return out
 
     def check_complete(self):
         if self.done or not self.expect_nodes:
@@ -269,6 +356,9 @@ class RecorderNode(SuiteNode):
         record = {"complete": str(bool(complete)).lower()}
         for topic, count in sorted(self.received.items()):
             record[f"received:{topic}"] = str(count)
+            record[f"accepted:{topic}"] = str(self.accepted.get(topic, 0))
+            if self.foreign.get(topic):
+                record[f"foreign:{topic}"] = str(self.foreign[topic])
         for node, counts in sorted(self.sent.items()):
             for topic, count in sorted(counts.items()):
                 record[f"sent:{node}:{topic}"] = str(count)
@@ -280,6 +370,11 @@ class RecorderNode(SuiteNode):
         total = sum(self.received.values())
         self.get_logger().info(f"wrote {self.output}: {total} messages; " + ", ".join(
             f"{t} {c}" for t, c in sorted(self.received.items()) if c))
+        foreign = {t: c for t, c in sorted(self.foreign.items()) if c}
+        if foreign:
+            self.get_logger().warning(
+                "messages no suite node would send (invalid, out of range or repeated steps), "
+                "written but not counted: " + ", ".join(f"{t} {c}" for t, c in foreign.items()))
 
     def on_signal(self, signum):
         self.close(not self.expect_nodes or not self.missing() and

@@ -1,0 +1,145 @@
+"""Issue 5: a flood of invalid messages on every control link does not change a lockstep run.
+
+While `rl-attack-control run` runs a scenario with an attacker in the middle (actuator DoS) and
+one without, a separate process (flood_publisher.py) floods /joint_states,
+/attacker/joint_states, /effort_controller/commands, /controller/commands and
+/plant/adversarial_input with every invalid kind: NaN/inf, wrong lengths, unknown / missing /
+repeated joint names, empty messages, bad stamps and step tags, stale, duplicate and future
+steps. The run still finishes, its per-step weights, errors and true states and its metrics equal
+the clean in-process `simulate` to 1e-9, and the nodes' rejection counters (the run's metrics,
+from the MCAP's ~/rejected) are non-zero.
+"""
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from rl_attack_control import messages
+from rl_attack_control.api import run as run_api
+from rl_attack_control.core import wire
+from rl_attack_control.core.scenario import load_scenario
+from rl_attack_control.core.simulation import simulate
+from rl_attack_control.io.mcap_log import McapRunReader
+from suite_helpers import SCENARIOS, environment
+
+HERE = Path(__file__).resolve().parent
+
+
+def cli():
+    script = Path(sys.executable).parent / 'rl-attack-control'
+    return [str(script)] if script.is_file() else [sys.executable, '-m', 'rl_attack_control.cli']
+
+
+def first_valid(path, topic, parse):
+    """step -> value of the earliest-published message that ``parse`` accepts (as run does)."""
+    best = {}
+    with McapRunReader(path) as reader:
+        for order, rec in enumerate(reader.iter_messages([topic])):
+            try:
+                step, value = parse(rec.msg)
+            except messages.Rejected:
+                continue
+            key = (rec.publish_time_ns, order)
+            if step not in best or key < best[step][0]:
+                best[step] = (key, value)
+    return {k: v for k, (_, v) in best.items()}
+
+
+@pytest.mark.parametrize('name, overrides', [
+    ('actuator_dos', ['timing.duration=10', 'attack.0.start=1']),
+    ('paper_manipulator', ['timing.duration=10']),
+], ids=['attacked', 'clean'])
+def test_flooded_lockstep_run_equals_clean_simulate(name, overrides, tmp_path):
+    path = SCENARIOS / f'{name}.yaml'
+    scenario = load_scenario(path, overrides)
+    expected, trace, comp = simulate(scenario)
+    plant = comp.plant
+    env = environment()
+    counts_path = tmp_path / 'flood.json'
+    flooder = subprocess.Popen(
+        [sys.executable, str(HERE / 'flood_publisher.py'), '--steps', str(comp.steps),
+         '--period', str(comp.period), '--joints', *scenario['plant']['joints'],
+         '--n', str(plant.n), '--m', str(plant.m), '--p', str(plant.p), '--out', str(counts_path),
+         '--interval', '0.005'],
+        env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, start_new_session=True)
+    out, metrics_path = tmp_path / 'run.mcap', tmp_path / 'metrics.json'
+    try:
+        time.sleep(0.5)
+        cmd = cli() + ['run', str(path), '--out', str(out), '--metrics', str(metrics_path),
+                       '--domain-id', os.environ['ROS_DOMAIN_ID'], '--timeout', '120',
+                       '--observers', '1']       # the flooder listens on every link: see there
+        for o in overrides:
+            cmd += ['--set', o]
+        proc = subprocess.run(cmd, cwd=tmp_path, env=env, capture_output=True, text=True,
+                              timeout=150)
+    finally:
+        flooder.send_signal(signal.SIGINT)
+        try:
+            flooder_out = flooder.communicate(timeout=10)[0]
+        except subprocess.TimeoutExpired:
+            flooder.kill()
+            flooder_out = flooder.communicate()[0]
+    assert proc.returncode == 0, f'{proc.stdout}\n{proc.stderr}'
+    flood = json.loads(counts_path.read_text())
+    assert flood['rounds'] > 10, (flood, flooder_out)
+
+    # the metrics are simulate's
+    got = json.loads(metrics_path.read_text())
+    for key, value in expected.items():
+        if isinstance(value, float):
+            assert got[key] == pytest.approx(value, rel=0, abs=1e-9), key
+        elif key == 'weights_final':
+            for part in value:
+                np.testing.assert_allclose(got[key][part], value[part], rtol=0, atol=1e-9)
+        elif isinstance(value, list):
+            np.testing.assert_allclose(got[key], value, rtol=0, atol=1e-9, err_msg=key)
+        else:
+            assert got[key] == value, key
+
+    # per step: weights used, the learner's error and the state error, the true state
+    steps = comp.steps
+    weights = first_valid(out, wire.WEIGHTS, lambda m: (
+        lambda s: (messages.section_step(s), np.concatenate([s['critic'], s['actor'], s['adversary']])))(
+            messages.parse_weights(m)))
+    diags = first_valid(out, wire.DIAGNOSTICS, lambda m: (
+        lambda s: (messages.section_step(s), s))(messages.parse_diagnostics(m)))
+    joints = scenario['plant']['joints']
+    states = first_valid(out, wire.JOINT_STATES, lambda m: messages.parse_joint_state(
+        m, joints, plant.n, comp.period)[:2])
+    assert sorted(weights) == list(range(steps + 1))
+    W = np.hstack([np.array(trace.critic), np.array(trace.actor), np.array(trace.adversary)])
+    np.testing.assert_allclose(np.array([weights[k] for k in range(steps + 1)]), W, rtol=0, atol=1e-9)
+    assert sorted(diags) == list(range(steps))
+    np.testing.assert_allclose(np.array([diags[k]['error'] for k in range(steps)]),
+                               np.array(trace.error), rtol=0, atol=1e-9)
+    np.testing.assert_allclose(np.array([diags[k]['state_error'] for k in range(steps)]),
+                               np.array(trace.measured) - np.array(trace.reference), rtol=0, atol=1e-9)
+    np.testing.assert_allclose(np.array([states[k] for k in range(steps)]), np.array(trace.state),
+                               rtol=0, atol=1e-9)
+
+    # the nodes refused the flood, and said so (their ~/rejected, recorded in the MCAP)
+    counters = run_api.suite_counters(out)
+    nodes = ['/plant', '/controller'] + (['/attacker'] if scenario['attack'] else [])
+    rejected = counters['rejected']
+    for node in nodes:
+        assert sum(rejected[node].values()) > 0, (node, rejected)
+    total = {}
+    for node in nodes:
+        for reason, count in rejected[node].items():
+            total[reason] = total.get(reason, 0) + count
+    for reason in ('non_finite', 'wrong_size', 'joint_names', 'empty', 'malformed', 'future'):
+        assert total[reason] > 0, (reason, rejected)
+    assert 'refused messages' in proc.stderr           # and run said so
+    # the recorder wrote whatever of the flood reached it (the log is the wire; its discovery of
+    # the flooder is not gated, so that may be nothing) without counting it as the suite's
+    assert got['recorder']['complete'] and got['recorder']['lost'] == {}
+    for topic, count in counters['foreign'].items():
+        assert count <= sum(c for key, c in flood['sent'].items() if key.startswith(topic + ':'))
+    print(f"\n{name}: flood {flood['rounds']} rounds, {sum(flood['sent'].values())} messages; "
+          f"rejected {rejected}; foreign in the log {counters['foreign']}")

@@ -1,0 +1,271 @@
+"""Issue 5: every kind of invalid message, on every input of the plant, the controller and the
+attacker: each is refused, counted under its reason on the node's ~/rejected, answered with
+nothing, and the node keeps running — and still computes what the core computes from the valid
+messages that follow.
+
+The three nodes are started once for the module (lockstep, each in a namespace of its own, this
+test node playing their peers) and advanced to step 2 with valid messages, so that step 0 is
+stale and step 1 a duplicate on every link; then each test sends one kind and watches the count.
+"""
+import math
+
+import numpy as np
+import pytest
+import rclpy
+from rclpy.executors import SingleThreadedExecutor
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray, MultiArrayDimension
+
+from rl_attack_control import messages
+from rl_attack_control.core import wire
+from rl_attack_control.core.scenario import build, load_scenario
+from rl_attack_control.core.simulation import PlantSimulator
+from rl_attack_control.nodes.common import CONTROL_QOS, LATCHED_QOS
+from suite_helpers import SCENARIOS, Processes, node_command, spin_until
+
+SCENARIO = SCENARIOS / 'worst_case.yaml'          # an attack that reads the controller's v_hat
+OVERRIDES = ['timing.duration=1.0', 'attack.0.start=0.0']
+NAMESPACES = {'plant': '/p', 'controller': '/c', 'attacker': '/a'}
+JOINTS = ['joint1']
+X = {0: [4.0, 2.0], 1: [3.9, 1.5], 2: [3.8, 1.1]}
+
+
+def node_args(name, *extra):
+    return node_command(name, '-r', f'__ns:={NAMESPACES[name]}',
+                        '-p', f'scenario_file:={SCENARIO}',
+                        '-p', f'overrides:=[{", ".join(OVERRIDES)}]', '-p', 'status_period:=0.05',
+                        '-p', 'wait_for_peers:=false', *extra)
+
+
+def js(step, names=JOINTS, position=None, velocity=None, nanosec=None):
+    x = X.get(step, X[2])
+    msg = JointState()
+    msg.header.stamp = messages.step_stamp(step, 0.1)
+    if nanosec is not None:
+        msg.header.stamp.nanosec = nanosec
+    msg.name = list(names)
+    msg.position = list(x[:1] if position is None else position)
+    msg.velocity = list(x[1:] if velocity is None else velocity)
+    return msg
+
+
+def f64(values, label=None, dims=1, offset=0):
+    msg = Float64MultiArray()
+    msg.data = [float(v) for v in values]
+    if label is not None:
+        msg.layout.dim = [MultiArrayDimension(label=label, size=len(msg.data), stride=len(msg.data))
+                          for _ in range(dims)]
+    msg.layout.data_offset = offset
+    return msg
+
+
+JOINT_STATE_KINDS = [      # (kind, message, reason)
+    ('nan_position', lambda: js(2, position=[math.nan]), 'non_finite'),
+    ('inf_velocity', lambda: js(2, velocity=[math.inf]), 'non_finite'),
+    ('wrong_size_position', lambda: js(2, position=[1.0, 2.0]), 'wrong_size'),
+    ('missing_velocity', lambda: js(2, velocity=[]), 'wrong_size'),
+    ('wrong_size_effort', lambda: (lambda m: (setattr(m, 'effort', [1.0, 2.0]), m)[1])(js(2)), 'wrong_size'),
+    ('unknown_joint', lambda: js(2, names=['intruder']), 'joint_names'),
+    ('missing_joint_name', lambda: js(2, names=[]), 'joint_names'),
+    ('repeated_joint', lambda: js(2, names=JOINTS * 2, position=[1.0, 1.0], velocity=[0.0, 0.0]),
+     'joint_names'),
+    ('empty', lambda: JointState(), 'empty'),
+    ('bad_nanosec', lambda: js(2, nanosec=10 ** 9), 'malformed'),
+    ('stale', lambda: js(0), 'stale'),
+    ('duplicate', lambda: js(1), 'duplicate'),
+    ('future', lambda: js(9), 'future'),
+]
+EFFORT_KINDS = [
+    ('nan', lambda: f64([math.nan], 'step:2'), 'non_finite'),
+    ('inf', lambda: f64([-math.inf]), 'non_finite'),
+    ('wrong_size', lambda: f64([1.0, 2.0], 'step:2'), 'wrong_size'),
+    ('empty', lambda: Float64MultiArray(), 'empty'),
+    ('data_offset', lambda: f64([1.0], 'step:2', offset=1), 'malformed'),
+    ('bad_tag', lambda: f64([1.0], 'stp:2'), 'malformed'),
+    ('non_integer_tag', lambda: f64([1.0], 'step:two'), 'malformed'),
+    ('negative_tag', lambda: f64([1.0], 'step:-1'), 'malformed'),
+    ('two_dims', lambda: f64([1.0], 'step:2', dims=2), 'malformed'),
+    ('stale', lambda: f64([1.0], 'step:0'), 'stale'),
+    ('duplicate', lambda: f64([1.0], 'step:1'), 'duplicate'),
+    ('future', lambda: f64([1.0], 'step:9'), 'future'),
+]
+
+
+def diagnostics_kinds(good):
+    """Bad /controller/diagnostics for the attacker, from a valid message of step 2."""
+    def edit(fn):
+        def make():
+            msg = good(2)
+            fn(msg)
+            return msg
+        return make
+
+    def nan_v_hat(msg):
+        labels = [d.label for d in msg.layout.dim]
+        offset = sum(d.size for d in msg.layout.dim[:labels.index('v_hat')])
+        data = list(msg.data)
+        data[offset] = math.nan
+        msg.data = data
+
+    def wrong_v_hat(msg):
+        labels = [d.label for d in msg.layout.dim]
+        i = labels.index('v_hat')
+        offset = sum(d.size for d in msg.layout.dim[:i])
+        data = list(msg.data)
+        data.insert(offset, 0.0)
+        msg.data = data
+        msg.layout.dim[i].size += 1
+        msg.layout.dim[i].stride += 1
+
+    return [
+        ('empty', lambda: Float64MultiArray(), 'empty'),
+        ('no_sections', edit(lambda m: setattr(m.layout, 'dim', [])), 'malformed'),
+        ('wrong_sections', edit(lambda m: setattr(m.layout.dim[1], 'label', 'resid')), 'malformed'),
+        ('sizes_disagree', edit(lambda m: setattr(m, 'data', list(m.data)[:-1])), 'wrong_size'),
+        ('nan_v_hat', edit(nan_v_hat), 'non_finite'),
+        ('v_hat_wrong_size', edit(wrong_v_hat), 'wrong_size'),
+        ('duplicate', lambda: good(1), 'duplicate'),
+    ]
+
+
+class Suite:
+    """The three nodes and this test's side of their links."""
+
+    def __init__(self, node, executor, procs):
+        self.node, self.executor, self.procs = node, executor, procs
+        self.comp = build(load_scenario(SCENARIO, OVERRIDES))
+        self.rejected = {name: None for name in NAMESPACES}
+        self.outputs = {}
+        for name, ns in NAMESPACES.items():
+            node.create_subscription(Float64MultiArray, f'{ns}/{name}/rejected',
+                                     lambda m, name=name: self.rejected.__setitem__(
+                                         name, messages.parse_counters(m)[1]), LATCHED_QOS)
+        self.listen(JointState, '/p/joint_states', 'plant')
+        self.listen(Float64MultiArray, '/c/effort_controller/commands', 'controller')
+        for topic in ('/a/attacker/joint_states', '/a/effort_controller/commands',
+                      '/a/plant/adversarial_input', '/a/attacker/injected'):
+            self.listen(JointState if topic.endswith('joint_states') else Float64MultiArray,
+                        topic, 'attacker')
+        self.pubs = {
+            ('plant', 'command'): node.create_publisher(Float64MultiArray, '/p/effort_controller/commands', CONTROL_QOS),
+            ('plant', 'adversarial'): node.create_publisher(Float64MultiArray, '/p/plant/adversarial_input', CONTROL_QOS),
+            ('controller', 'state'): node.create_publisher(JointState, '/c/joint_states', CONTROL_QOS),
+            ('attacker', 'state'): node.create_publisher(JointState, '/a/joint_states', CONTROL_QOS),
+            ('attacker', 'command'): node.create_publisher(Float64MultiArray, '/a/controller/commands', CONTROL_QOS),
+            ('attacker', 'diagnostics'): node.create_publisher(Float64MultiArray, '/a/controller/diagnostics', CONTROL_QOS),
+        }
+        # the controller the test compares with, and the diagnostics it feeds the attacker
+        self.reference = build(load_scenario(SCENARIO, OVERRIDES)).controller
+        self.diag_source = build(load_scenario(SCENARIO, OVERRIDES)).controller
+        self.diag_steps = {}
+
+    def listen(self, msg_type, topic, owner):
+        self.outputs[topic] = []
+        self.node.create_subscription(msg_type, topic, lambda m: self.outputs[topic].append(m),
+                                      CONTROL_QOS)
+
+    def diagnostics(self, step):
+        if step not in self.diag_steps:
+            self.diag_steps[step] = self.diag_source.step(step, np.array(X[step]))
+        return messages.diagnostics(self.diag_steps[step])
+
+    def spin_until(self, predicate, timeout=10.0):
+        return spin_until(self.executor, predicate, timeout)
+
+    def count(self, name, reason):
+        value = self.rejected[name]
+        return -1 if value is None else value[reason]
+
+    def output_counts(self):
+        return {t: len(v) for t, v in self.outputs.items()}
+
+
+@pytest.fixture(scope='module')
+def suite(tmp_path_factory):
+    context = rclpy.Context()
+    rclpy.init(context=context)
+    node = rclpy.create_node('hostile_input_test', context=context)
+    executor = SingleThreadedExecutor(context=context)
+    executor.add_node(node)
+    procs = Processes(tmp_path_factory.mktemp('hostile'))
+    try:
+        s = Suite(node, executor, procs)
+        procs.start('plant', node_args('plant', '-p', 'expect_adversarial_input:=true'))
+        procs.start('controller', node_args('controller'))
+        procs.start('attacker', node_args('attacker'))
+        logs = lambda: '\n'.join(f'--- {n}\n{procs.log(n)}' for n in NAMESPACES)  # noqa: E731
+        pubs_matched = lambda: all(p.get_subscription_count() >= 1 for p in s.pubs.values())  # noqa: E731
+        assert s.spin_until(lambda: pubs_matched() and len(s.outputs['/p/joint_states']) >= 1, 60), \
+            logs()
+        # advance every node to step 2 with valid messages
+        for k in (0, 1):
+            s.pubs[('plant', 'command')].publish(f64([0.5 * (k + 1)], f'step:{k}'))
+            s.pubs[('plant', 'adversarial')].publish(f64([0.1 * k], f'step:{k}'))
+            s.pubs[('controller', 'state')].publish(js(k))
+            s.pubs[('attacker', 'state')].publish(js(k))
+            assert s.spin_until(lambda: len(s.outputs['/a/attacker/joint_states']) > k), logs()
+            s.pubs[('attacker', 'command')].publish(f64([0.3], f'step:{k}'))
+            s.pubs[('attacker', 'diagnostics')].publish(s.diagnostics(k))
+            assert s.spin_until(lambda: len(s.outputs['/p/joint_states']) > k + 1
+                                and len(s.outputs['/c/effort_controller/commands']) > k
+                                and len(s.outputs['/a/attacker/injected']) > k), logs()
+        assert s.spin_until(lambda: all(v is not None for v in s.rejected.values()), 10), logs()
+        assert all(sum(v.values()) == 0 for v in s.rejected.values()), s.rejected
+        s.logs = logs
+        yield s
+    finally:
+        procs.stop_all()
+        executor.shutdown()
+        node.destroy_node()
+        rclpy.shutdown(context=context)
+
+
+CASES = ([('plant', 'command', *k) for k in EFFORT_KINDS]
+         + [('plant', 'adversarial', *k) for k in EFFORT_KINDS]
+         + [('controller', 'state', *k) for k in JOINT_STATE_KINDS]
+         + [('attacker', 'state', *k) for k in JOINT_STATE_KINDS]
+         + [('attacker', 'command', *k) for k in EFFORT_KINDS]
+         + [('attacker', 'diagnostics', kind, None, reason)
+            for kind, _, reason in diagnostics_kinds(lambda step: None)])
+
+
+@pytest.mark.parametrize('name, link, kind, make, reason', CASES,
+                         ids=[f'{c[0]}-{c[1]}-{c[2]}' for c in CASES])
+def test_invalid_message_is_refused_and_counted(suite, name, link, kind, make, reason):
+    if make is None:
+        make = dict((k, m) for k, m, _ in diagnostics_kinds(suite.diagnostics))[kind]
+    before = suite.count(name, reason)
+    outputs = suite.output_counts()
+    suite.pubs[(name, link)].publish(make())
+    assert suite.spin_until(lambda: suite.count(name, reason) >= before + 1, 10), \
+        (suite.rejected[name], suite.logs())
+    suite.spin_until(lambda: False, 0.05)          # anything it (wrongly) answered has arrived
+    assert suite.procs.alive(name), suite.logs()
+    assert suite.output_counts() == outputs, 'a refused message was answered'
+
+
+def test_nodes_still_compute_the_core_numbers_afterwards(suite):
+    """Step 2 with valid messages, after every refused one: the plant integrates exactly the
+    command it got, the controller's command is the core's for the states it accepted."""
+    s = suite
+    s.pubs[('plant', 'command')].publish(f64([0.7], 'step:2'))
+    s.pubs[('plant', 'adversarial')].publish(f64([0.2], 'step:2'))
+    s.pubs[('controller', 'state')].publish(js(2))
+    assert s.spin_until(lambda: len(s.outputs['/p/joint_states']) >= 4
+                        and len(s.outputs['/c/effort_controller/commands']) >= 3), s.logs()
+    states = [messages.parse_joint_state(m, JOINTS, 2, 0.1) for m in s.outputs['/p/joint_states']]
+    assert [st[0] for st in states] == [0, 1, 2, 3]
+    sim = PlantSimulator(s.comp.plant, s.comp.x0, s.comp.period, s.comp.substeps)
+    for k, (u, v) in enumerate([(0.5, 0.0), (1.0, 0.1), (0.7, 0.2)]):
+        assert states[k + 1][1].tolist() == sim.advance(np.array([u]), np.array([v])).tolist()
+    commands = [messages.parse_effort(m, 1) for m in s.outputs['/c/effort_controller/commands']]
+    assert [c[0] for c in commands] == [0, 1, 2]
+    for step, effort in commands:
+        assert effort.tolist() == s.reference.step(step, np.array(X[step])).effort.tolist()
+    for name in NAMESPACES:
+        assert s.procs.alive(name), s.logs()
+    total = {name: sum(s.rejected[name].values()) for name in NAMESPACES}
+    assert total['plant'] == 2 * len(EFFORT_KINDS)
+    assert total['controller'] == len(JOINT_STATE_KINDS)
+    assert total['attacker'] == len(JOINT_STATE_KINDS) + len(EFFORT_KINDS) + len(diagnostics_kinds(None))
+    assert wire.DIAGNOSTICS  # the attacker's diagnostics link is /controller/diagnostics remapped

@@ -1,0 +1,294 @@
+"""Issue 5: the nodes' safety behaviour, each node alone with this test as its peers.
+
+- plant: effort saturation (``effort_limit``), zero effort after ``command_timeout`` without a
+  command (realtime), the run stopped with exit 5 when the state leaves ``state_bound``;
+- controller: stale state (realtime) -> zero effort or hold, reported; the weight guard and the
+  effort limit reported when they act;
+- every node (and the recorder): a wrong configuration is an error at start, exit 2, naming
+  the key, parameter or path, before anything runs.
+"""
+import math
+import time
+
+import numpy as np
+import pytest
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from rclpy.executors import SingleThreadedExecutor
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray
+
+from rl_attack_control import messages
+from rl_attack_control.core.scenario import build, load_scenario
+from rl_attack_control.core.simulation import PlantSimulator
+from rl_attack_control.nodes.common import CONTROL_QOS, LATCHED_QOS
+from suite_helpers import SCENARIOS, Processes, node_command, spin_until
+
+SCENARIO = SCENARIOS / 'paper_manipulator.yaml'
+JOINTS = ['joint1']
+
+
+class Peer:
+    """This test's side of one node (in namespace ``ns``): publishers, and what it received."""
+
+    def __init__(self, node, executor, ns, name):
+        self.node, self.executor, self.ns, self.name = node, executor, ns, name
+        self.got = {}
+        self.safety = None
+        self.statuses = []
+        node.create_subscription(Float64MultiArray, f'{ns}/{name}/safety',
+                                 lambda m: setattr(self, 'safety', messages.parse_counters(m)[1]),
+                                 LATCHED_QOS)
+
+    def listen(self, msg_type, topic):
+        self.got[topic] = []
+        self.node.create_subscription(msg_type, topic, lambda m: self.got[topic].append(m), CONTROL_QOS)
+
+    def spin_until(self, predicate, timeout=10.0):
+        return spin_until(self.executor, predicate, timeout)
+
+
+@pytest.fixture
+def ros(tmp_path):
+    context = rclpy.Context()
+    rclpy.init(context=context)
+    node = rclpy.create_node('safety_test', context=context)
+    executor = SingleThreadedExecutor(context=context)
+    executor.add_node(node)
+    procs = Processes(tmp_path)
+    statuses = []
+    node.create_subscription(DiagnosticArray, '/diagnostics',
+                             lambda m: statuses.extend(m.status), CONTROL_QOS)
+    try:
+        yield node, executor, procs, statuses
+    finally:
+        procs.stop_all()
+        executor.shutdown()
+        node.destroy_node()
+        rclpy.shutdown(context=context)
+
+
+def args(ns, *extra, overrides=('timing.duration=2.0',)):
+    return ['-r', f'__ns:={ns}', '-p', f'scenario_file:={SCENARIO}',
+            '-p', f'overrides:=[{", ".join(overrides)}]', '-p', 'status_period:=0.05',
+            '-p', 'wait_for_peers:=false', *extra]
+
+
+def effort(value, step=None):
+    return messages.effort_array([value], step)
+
+
+def states_of(msgs):
+    return {s: (x, e) for s, x, e in (messages.parse_joint_state(m, JOINTS, 2, 0.1) for m in msgs)}
+
+
+# ---------------------------------------------------------------------------- plant
+
+def test_plant_saturates_the_effort_it_applies(ros):
+    node, executor, procs, _ = ros
+    peer = Peer(node, executor, '/sat', 'plant')
+    peer.listen(JointState, '/sat/joint_states')
+    cmd = node.create_publisher(Float64MultiArray, '/sat/effort_controller/commands', CONTROL_QOS)
+    procs.start('plant', node_command('plant', *args('/sat', '-p', 'effort_limit:=1.5')))
+    got = peer.got['/sat/joint_states']
+    assert peer.spin_until(lambda: got and cmd.get_subscription_count() >= 1, 30), procs.log('plant')
+    for k, u in enumerate([5.0, -0.5, -9.0]):
+        cmd.publish(effort(u, k))
+        assert peer.spin_until(lambda: len(got) >= k + 2), procs.log('plant')
+    comp = build(load_scenario(SCENARIO, ['timing.duration=2.0']))
+    sim = PlantSimulator(comp.plant, comp.x0, comp.period, comp.substeps)
+    states = states_of(got)
+    for k, applied in enumerate([1.5, -0.5, -1.5]):
+        x, held = states[k + 1]
+        assert x.tolist() == sim.advance(np.array([applied]), np.zeros(1)).tolist()
+        assert held.tolist() == [applied]           # JointState.effort: what was applied
+    assert peer.spin_until(lambda: peer.safety and peer.safety['saturated_steps'] == 2, 5), peer.safety
+    assert 'clipped to the effort limit 1.5' in procs.log('plant')
+
+
+def test_plant_stops_the_run_when_the_state_leaves_its_bound(ros):
+    node, executor, procs, statuses = ros
+    peer = Peer(node, executor, '/bound', 'plant')
+    peer.listen(JointState, '/bound/joint_states')
+    cmd = node.create_publisher(Float64MultiArray, '/bound/effort_controller/commands', CONTROL_QOS)
+    procs.start('plant', node_command('plant', *args('/bound', '-p', 'state_bound:=6.0')))
+    got = peer.got['/bound/joint_states']
+    assert peer.spin_until(lambda: got and cmd.get_subscription_count() >= 1, 30), procs.log('plant')
+    cmd.publish(effort(1.0e4, 0))                  # q leaves |q| <= 6 within the period
+    assert procs.wait('plant', 20) == 5            # EXIT_UNSAFE
+    peer.spin_until(lambda: peer.safety and peer.safety['state_bound_exceeded'] == 1, 5)
+    assert peer.safety['state_bound_exceeded'] == 1
+    assert sorted(states_of(got)) == [0]           # the offending state was not published
+    log = procs.log('plant')
+    assert 'stopping the run at step 1' in log and 'left the bound |x_i| <= 6' in log
+    errors = [s for s in statuses if s.level == DiagnosticStatus.ERROR and 'plant' in s.name]
+    assert errors and 'left the bound' in errors[-1].message
+    assert any(kv.key == 'state' for kv in errors[-1].values)
+
+
+def test_plant_applies_zero_effort_after_the_command_timeout(ros):
+    node, executor, procs, statuses = ros
+    peer = Peer(node, executor, '/rt', 'plant')
+    peer.listen(JointState, '/rt/joint_states')
+    cmd = node.create_publisher(Float64MultiArray, '/rt/effort_controller/commands', CONTROL_QOS)
+    procs.start('plant', node_command('plant', *args('/rt', '-p', 'mode:=realtime',
+                                                     '-p', 'command_timeout:=0.3',
+                                                     overrides=('timing.duration=3.0',))))
+    got = peer.got['/rt/joint_states']
+    assert peer.spin_until(lambda: got and cmd.get_subscription_count() >= 1, 30), procs.log('plant')
+    held = lambda: states_of(got)[max(states_of(got))][1].tolist()  # noqa: E731  effort of the last period
+    for _ in range(4):                              # commands for a while: held and applied
+        cmd.publish(effort(2.0))
+        peer.spin_until(lambda: False, 0.1)
+    assert held() == [2.0]
+    assert peer.spin_until(lambda: peer.safety and peer.safety['command_timeouts'] == 1
+                           and peer.safety['zero_effort_steps'] >= 2, 5), peer.safety
+    assert held() == [0.0]
+    cmd.publish(effort(1.0))                        # back
+    assert peer.spin_until(lambda: held() == [1.0], 2)
+    log = procs.log('plant')
+    assert log.count('(command_timeout): applying zero effort') == 1      # logged once
+    assert 'commands resumed' in log
+    levels = [s.level for s in statuses if 'plant' in s.name]
+    assert levels[:2] == [DiagnosticStatus.WARN, DiagnosticStatus.OK]
+    assert procs.alive('plant')
+
+
+# ---------------------------------------------------------------------------- controller
+
+@pytest.mark.parametrize('on_stale', ['zero', 'hold'])
+def test_controller_reports_a_stale_state(ros, on_stale):
+    node, executor, procs, statuses = ros
+    ns = f'/stale_{on_stale}'
+    peer = Peer(node, executor, ns, 'controller')
+    peer.listen(Float64MultiArray, f'{ns}/effort_controller/commands')
+    pub = node.create_publisher(JointState, f'{ns}/joint_states', CONTROL_QOS)
+    procs.start('controller', node_command('controller', *args(
+        ns, '-p', 'mode:=realtime', '-p', 'stale_timeout:=0.25', '-p', f'on_stale:={on_stale}',
+        overrides=('timing.duration=5.0',))))
+    got = peer.got[f'{ns}/effort_controller/commands']
+    assert peer.spin_until(lambda: pub.get_subscription_count() >= 1, 30), procs.log('controller')
+    for k in range(3):
+        msg = messages.joint_state(JOINTS, [4.0 - 0.1 * k, 2.0], k, 0.1)
+        pub.publish(msg)
+        assert peer.spin_until(lambda: len(got) >= k + 1), procs.log('controller')
+    assert peer.spin_until(lambda: peer.safety and peer.safety['stale_events'] == 1
+                           and peer.safety['stale_periods'] >= 3, 5), peer.safety
+    commands = [messages.parse_effort(m, 1) for m in got]
+    assert [s for s, _ in commands[:3]] == [0, 1, 2]
+    if on_stale == 'zero':
+        assert len(commands) > 3
+        assert all(step is None and u.tolist() == [0.0] for step, u in commands[3:])
+    else:
+        assert len(commands) == 3
+    count = len(got)
+    pub.publish(messages.joint_state(JOINTS, [3.5, 1.0], 30, 0.1))
+    assert peer.spin_until(lambda: any(messages.parse_effort(m, 1)[0] == 30 for m in got[count:]), 5)
+    log = procs.log('controller')
+    assert 'stale state: nothing new on' in log and 'resuming' in log
+    levels = [s.level for s in statuses if 'controller' in s.name]
+    assert levels[:2] == [DiagnosticStatus.WARN, DiagnosticStatus.OK]
+
+
+def test_controller_reports_the_weight_guard_and_the_effort_limit(ros):
+    """manipulator_game starts from weights of norm sqrt(3): with max_weight_norm 1.5 the guard
+    scales them back in the very first update."""
+    node, executor, procs, statuses = ros
+    ns = '/guard'
+    scenario = SCENARIOS / 'manipulator_game.yaml'
+    overrides = ['timing.duration=1.0', 'controller.max_weight_norm=1.5', 'controller.effort_limit=0.5']
+    peer = Peer(node, executor, ns, 'controller')
+    peer.listen(Float64MultiArray, f'{ns}/effort_controller/commands')
+    peer.listen(Float64MultiArray, f'{ns}/controller/diagnostics')
+    pub = node.create_publisher(JointState, f'{ns}/joint_states', CONTROL_QOS)
+    procs.start('controller', node_command(
+        'controller', '-r', f'__ns:={ns}', '-p', f'scenario_file:={scenario}',
+        '-p', f'overrides:=[{", ".join(overrides)}]', '-p', 'status_period:=0.05',
+        '-p', 'wait_for_peers:=false'))
+    got = peer.got[f'{ns}/effort_controller/commands']
+    assert peer.spin_until(lambda: pub.get_subscription_count() >= 1, 30), procs.log('controller')
+    xs = [[1.0, 0.0], [0.99, -0.1], [0.98, -0.2]]
+    for k, x in enumerate(xs):
+        pub.publish(messages.joint_state(JOINTS, x, k, 0.01))
+        assert peer.spin_until(lambda: len(got) >= k + 1), procs.log('controller')
+    reference = build(load_scenario(scenario, overrides)).controller
+    assert peer.spin_until(lambda: len(peer.got[f'{ns}/controller/diagnostics']) >= 3)
+    diags = [messages.parse_diagnostics(m) for m in peer.got[f'{ns}/controller/diagnostics']]
+    for k, (x, d, m) in enumerate(zip(xs, diags, got)):
+        out = reference.step(k, np.array(x))
+        assert messages.parse_effort(m, 1)[1].tolist() == out.effort.tolist() == [0.5]
+        assert d['saturated'][0] == 1.0 and d['guard_events'][0] == out.guard_events
+    assert diags[0]['guard_events'][0] == 0 and diags[1]['guard_events'][0] >= 1   # acted at step 0
+    assert peer.spin_until(lambda: peer.safety and peer.safety['guard_events'] == reference.guard.events
+                           and peer.safety['saturated_steps'] == 3, 5), peer.safety
+    assert any(s.level == DiagnosticStatus.WARN and 'weight guard acted in the update of step 0'
+               in s.message for s in statuses)
+    assert 'clipped to the effort limit 0.5' in procs.log('controller')
+
+
+# ---------------------------------------------------------------------------- configuration
+
+ATTACKS = {'attack_type': '{type: laser, link: sensor}', 'attack_link': '{type: bias, link: wire}',
+           'attack_window': '{type: bias, link: sensor, start: 3.0, stop: 2.0}'}
+CONFIG_ERRORS = {   # label: (node, parameters, text the error must contain)
+    'attack_type': ('attacker', {}, 'attack.0.type'),
+    'attack_link': ('attacker', {}, 'attack.0.link'),
+    'attack_window': ('attacker', {}, 'attack.0.stop'),
+    'gamma_controller': ('controller', {'overrides': ['controller.gamma=2.0']}, 'controller.gamma'),
+    'gamma_plant': ('plant', {'overrides': ['controller.gamma=2.0']}, 'attenuation bound gamma* = 3'),
+    'plant_bound': ('plant', {'state_bound': -1.0}, 'state_bound'),
+    'controller_on_stale': ('controller', {'on_stale': 'maybe'}, 'on_stale'),
+    'recorder_unwritable': ('recorder', {'output': '/proc/rl_attack_control/run.mcap'},
+                            '/proc/rl_attack_control/run.mcap'),
+    'recorder_directory': ('recorder', {'output': '/tmp'}, '/tmp'),
+}
+
+
+@pytest.fixture(scope='module')
+def config_runs(tmp_path_factory):
+    """Every misconfigured node started at once; -> label: (exit code, log, seconds)."""
+    import yaml
+    tmp = tmp_path_factory.mktemp('config')
+    procs = Processes(tmp)
+    started = {}
+    try:
+        for label, (name, params, _) in CONFIG_ERRORS.items():
+            values = {'scenario_file': str(SCENARIO), **params} if name != 'recorder' else dict(params)
+            if label in ATTACKS:
+                values['overrides'] = [f'attack.0={ATTACKS[label]}']
+            path = tmp / f'{label}.yaml'
+            path.write_text(yaml.safe_dump({f'/{label}/{name}': {'ros__parameters': values}}))
+            started[label] = time.monotonic()
+            procs.start(label, node_command(name, '-r', f'__ns:=/{label}', '--params-file', str(path)))
+        out = {}
+        for label in CONFIG_ERRORS:
+            code = procs.wait(label, 60)
+            out[label] = (code, procs.log(label), time.monotonic() - started[label])
+        return out
+    finally:
+        procs.stop_all()
+
+
+@pytest.mark.parametrize('label', sorted(CONFIG_ERRORS))
+def test_misconfigured_node_exits_2_naming_the_key(config_runs, label):
+    code, log, _ = config_runs[label]
+    assert code == 2, log
+    assert CONFIG_ERRORS[label][2] in log, log
+    assert 'discovery complete' not in log and 'recording to' not in log   # nothing ran
+    assert 'Traceback' not in log
+
+
+def test_a_command_line_rcl_cannot_parse_exits_2(tmp_path):
+    procs = Processes(tmp_path)
+    try:
+        procs.start('plant', node_command('plant', '-p', 'overrides:=[a={b: c}]'))
+        assert procs.wait('plant', 30) == 2
+        assert 'bad command line arguments' in procs.log('plant')
+    finally:
+        procs.stop_all()
+
+
+def test_non_finite_inputs_never_reach_the_safety_helpers():
+    """The nodes' parsers refuse non-finite values before the plant's saturation sees them."""
+    with pytest.raises(messages.Rejected, match='non_finite'):
+        messages.parse_effort(effort(math.nan, 0), 1)

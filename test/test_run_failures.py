@@ -1,0 +1,237 @@
+"""Issue 5: `rl-attack-control run` when things go wrong.
+
+- a node killed mid-run (SIGKILL to the controller): `run` names it and how it died, stops the
+  others, the MCAP is still finished (summary, readable by McapRunReader and rosbags), non-zero;
+- SIGTERM (and SIGINT, Ctrl-C) to `run` mid-run: the same clean stop, exit 128 + signal, no node
+  process left behind, the MCAP has its summary;
+- the plant stopping for safety (a diverging plant: non-finite state): named with exit code 5 and
+  its last log lines, the recorded /diagnostics say why;
+- a wrong scenario (gamma below the attenuation bound) or an unwritable --out: exit 2 naming the
+  key or the path, before any process starts.
+"""
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+import rclpy
+import yaml
+from diagnostic_msgs.msg import DiagnosticStatus
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from rosgraph_msgs.msg import Clock
+
+from rl_attack_control.core import wire
+from rl_attack_control.io.mcap_log import McapRunReader
+from suite_helpers import SCENARIOS, environment
+
+SCENARIO = SCENARIOS / 'paper_manipulator.yaml'
+LONG = ['timing.duration=500']                  # 5000 lockstep steps: stopped long before the end
+
+
+def cli():
+    script = Path(sys.executable).parent / 'rl-attack-control'
+    return [str(script)] if script.is_file() else [sys.executable, '-m', 'rl_attack_control.cli']
+
+
+def run_command(scenario, out, overrides=(), *extra):
+    cmd = cli() + ['run', str(scenario), '--out', str(out), '--domain-id',
+                   os.environ['ROS_DOMAIN_ID'], '--timeout', '120', *extra]
+    for o in overrides:
+        cmd += ['--set', o]
+    return cmd
+
+
+def children(pid):
+    """pids whose parent is ``pid`` (from /proc)."""
+    out = []
+    for entry in Path('/proc').iterdir():
+        if not entry.name.isdigit():
+            continue
+        try:
+            stat = (entry / 'stat').read_text()
+        except OSError:
+            continue
+        fields = stat[stat.rindex(')') + 2:].split()
+        if int(fields[1]) == pid:
+            out.append(int(entry.name))
+    return out
+
+
+def cmdline(pid):
+    try:
+        return Path(f'/proc/{pid}/cmdline').read_bytes().replace(b'\0', b' ').decode()
+    except OSError:
+        return ''
+
+
+def alive(pid):
+    try:
+        state = Path(f'/proc/{pid}/stat').read_text().rsplit(')', 1)[1].split()[0]
+    except OSError:
+        return False
+    return state != 'Z'
+
+
+@pytest.fixture
+def clock():
+    """Spin ``until_step(k)``: wait until /clock of the run's domain reaches step k."""
+    context = rclpy.Context()
+    rclpy.init(context=context)
+    node = rclpy.create_node('failure_test', context=context)
+    executor = SingleThreadedExecutor(context=context)
+    executor.add_node(node)
+    latest = {'k': -1}
+    node.create_subscription(Clock, '/clock', lambda m: latest.__setitem__(
+        'k', round((m.clock.sec * 10 ** 9 + m.clock.nanosec) / 1e8)),
+        QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE))
+
+    def until_step(k, proc, timeout=60):
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline and proc.poll() is None:
+            executor.spin_once(timeout_sec=0.02)
+            if latest['k'] >= k:
+                return latest['k']
+        raise AssertionError(f'the run did not reach step {k} (at {latest["k"]}); '
+                             f'exit {proc.poll()}')
+
+    try:
+        yield until_step
+    finally:
+        executor.shutdown()
+        node.destroy_node()
+        rclpy.shutdown(context=context)
+
+
+def suite_pids(run_pid, names=('plant', 'controller', 'recorder')):
+    """node name -> pid, among ``run``'s children (waits until they exist)."""
+    deadline = time.monotonic() + 30
+    while time.monotonic() < deadline:
+        pids = {}
+        for pid in children(run_pid):
+            line = cmdline(pid)
+            for name in names:
+                if f'bin/{name} ' in line or f'nodes.{name} ' in line:
+                    pids[name] = pid
+        if set(pids) == set(names):
+            return pids
+        time.sleep(0.05)
+    raise AssertionError(f'node processes of run {run_pid} not found: {pids}')
+
+
+def check_mcap(out, complete):
+    with McapRunReader(out) as reader:
+        assert reader.has_summary
+        counts = reader.message_counts()
+        record = reader.metadata()['recorder']
+    assert counts[wire.JOINT_STATES] >= 10 and counts[wire.WEIGHTS] >= 10
+    assert record['complete'] == ('true' if complete else 'false')
+    from rosbags.highlevel import AnyReader
+    from rosbags.typesys import Stores, get_typestore
+    with AnyReader([out], default_typestore=get_typestore(Stores.ROS2_JAZZY)) as reader:
+        conns = [c for c in reader.connections if c.topic == wire.JOINT_STATES]
+        first = next(reader.messages(connections=conns))
+        assert list(reader.deserialize(first[2], first[0].msgtype).name) == ['joint1']
+    return counts
+
+
+def test_a_node_killed_mid_run_is_named_and_the_mcap_is_finished(tmp_path, clock):
+    out = tmp_path / 'killed.mcap'
+    proc = subprocess.Popen(run_command(SCENARIO, out, LONG), cwd=tmp_path, env=environment(),
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        pids = suite_pids(proc.pid)
+        clock(30, proc)
+        os.kill(pids['controller'], signal.SIGKILL)
+        stdout, stderr = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 1, stderr
+    assert 'controller killed by SIGKILL (exit code -9)' in stderr
+    assert 'controller: killed by SIGKILL' in stderr and 'last log lines' in stderr
+    assert 'incomplete run; with its summary' in stdout
+    assert not any(alive(p) for p in pids.values()), 'a node outlived run'
+    counts = check_mcap(out, complete=False)
+    assert counts[wire.JOINT_STATES] < 5001, counts
+
+
+@pytest.mark.parametrize('sig', [signal.SIGTERM, signal.SIGINT], ids=['SIGTERM', 'SIGINT'])
+def test_a_signal_to_run_stops_everything_cleanly(tmp_path, clock, sig):
+    out = tmp_path / 'stopped.mcap'
+    proc = subprocess.Popen(run_command(SCENARIO, out, LONG), cwd=tmp_path, env=environment(),
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        pids = suite_pids(proc.pid)
+        clock(30, proc)
+        proc.send_signal(sig)
+        stdout, stderr = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 128 + sig, stderr
+    assert f'stopped by {signal.Signals(sig).name}' in stderr
+    assert not any(alive(p) for p in pids.values()), 'a node outlived run'
+    counts = check_mcap(out, complete=False)
+    assert counts[wire.JOINT_STATES] < 5001, counts
+
+
+def test_nodes_do_not_outlive_a_killed_run(tmp_path, clock):
+    """SIGKILL to `run` itself (no chance to clean up): every node gets SIGTERM from the kernel
+    (PR_SET_PDEATHSIG) and shuts down cleanly; the recorder still closes the MCAP."""
+    out = tmp_path / 'orphan.mcap'
+    proc = subprocess.Popen(run_command(SCENARIO, out, LONG), cwd=tmp_path, env=environment(),
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    pids = suite_pids(proc.pid)
+    clock(30, proc)
+    proc.kill()
+    proc.wait(timeout=10)
+    deadline = time.monotonic() + 20
+    while time.monotonic() < deadline and any(alive(p) for p in pids.values()):
+        time.sleep(0.1)
+    assert not any(alive(p) for p in pids.values()), {n: cmdline(p) for n, p in pids.items() if alive(p)}
+    check_mcap(out, complete=False)
+
+
+def test_the_plant_stopping_for_safety_fails_the_run_with_its_reason(tmp_path):
+    """x_dot = 500 x: the state overflows to inf within a few steps; the plant stops (exit 5)
+    instead of integrating infinities, the controller never commands a non-finite effort."""
+    scenario = {'name': 'diverging', 'plant': {'type': 'linear', 'A': [[500.0]], 'B': [[0.0]],
+                                               'beta': [[0.0]], 'x0': [1.0]},
+                'reference': {'type': 'zero'},
+                'controller': {'basis': {'type': 'quadratic'}, 'probing': {'amplitude': 0.0}},
+                'timing': {'period': 0.1, 'duration': 5.0, 'substeps': 4}}
+    path = tmp_path / 'diverging.yaml'
+    path.write_text(yaml.safe_dump(scenario))
+    out = tmp_path / 'diverging.mcap'
+    proc = subprocess.run(run_command(path, out), cwd=tmp_path, env=environment(),
+                          capture_output=True, text=True, timeout=150)
+    assert proc.returncode == 1, proc.stderr
+    assert 'plant exit code 5' in proc.stderr
+    assert 'stopping the run at step' in proc.stderr and 'non-finite' in proc.stderr
+    from rl_attack_control.io.mcap_log import read_messages
+    errors = [s for rec in read_messages(out, ['/diagnostics']) for s in rec.msg.status
+              if s.level == DiagnosticStatus.ERROR]
+    assert any('plant' in s.name and 'non-finite' in s.message for s in errors), errors
+    with McapRunReader(out) as reader:
+        assert reader.has_summary
+
+
+def test_gamma_below_the_bound_and_an_unwritable_out_exit_2_before_anything_runs(tmp_path):
+    started = time.monotonic()
+    proc = subprocess.run(run_command(SCENARIO, tmp_path / 'x.mcap', ['controller.gamma=2.5']),
+                          cwd=tmp_path, env=environment(), capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 2, proc.stderr
+    assert 'controller.gamma' in proc.stderr and 'gamma* = 3' in proc.stderr
+    assert 'ROS_DOMAIN_ID' not in proc.stderr                       # nothing was started
+    bad = '/proc/rl_attack_control/run.mcap'
+    proc = subprocess.run(run_command(SCENARIO, bad), cwd=tmp_path, env=environment(),
+                          capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 2 and bad in proc.stderr, proc.stderr
+    proc = subprocess.run(run_command(SCENARIO, tmp_path), cwd=tmp_path, env=environment(),
+                          capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 2 and 'is a directory' in proc.stderr, proc.stderr
+    assert time.monotonic() - started < 30
