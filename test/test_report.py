@@ -21,6 +21,7 @@ from rl_attack_control.core import wire
 from rl_attack_control.core.scenario import load_scenario
 from rl_attack_control.core.simulation import simulate
 from rl_attack_control.io.mcap_log import McapRunReader, deserialize, serialize
+from rl_attack_control.nodes.common import CONTROL_QOS
 from suite_helpers import SCENARIOS, environment
 
 JS, ARR, CLK = 'sensor_msgs/msg/JointState', 'std_msgs/msg/Float64MultiArray', 'rosgraph_msgs/msg/Clock'
@@ -107,7 +108,7 @@ def test_rosbags_reads_the_simulated_log(simulated):
             (qos,) = conn.ext.offered_qos_profiles
             assert qos.reliability == QosReliability.RELIABLE
             assert qos.durability == QosDurability.VOLATILE
-            assert qos.history == QosHistory.KEEP_LAST and qos.depth == 100
+            assert qos.history == QosHistory.KEEP_LAST and qos.depth == CONTROL_QOS.depth
         seen = {}
         for conn, timestamp, raw in reader.messages():
             msg = reader.deserialize(raw, conn.msgtype)

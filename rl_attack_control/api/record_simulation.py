@@ -34,7 +34,7 @@ Differences from a ``run`` log, by design:
 - publish time equals log time (the simulated stamp), where ``run`` records the DDS source
   timestamp (wall clock);
 - channel QoS metadata is the QoS the nodes offer on their data topics
-  (:data:`rl_attack_control.nodes.common.CONTROL_QOS`: reliable, volatile, keep_last 100, as
+  (:data:`rl_attack_control.nodes.common.CONTROL_QOS`: reliable, volatile, keep_last 1000, as
   :func:`~rl_attack_control.io.mcap_log.qos_profile_yaml` writes it), where ``run`` records what
   DDS reports for the remote publishers (history ``unknown``, depth 0);
 - if the state becomes non-finite (``simulate`` stops), the non-finite state is not written (the

@@ -1,10 +1,23 @@
 """Critic bases S(e) and their Jacobians dS (SPEC §1.2, §1.5, §1.6; paper eq. (12)).
 
-A basis has ``size`` (L) and ``value(e)`` -> (L,), ``jacobian(e)`` -> (L, len(e)).
+A basis has ``size`` (L) and ``value(e)`` -> (L,), ``jacobian(e)`` -> (L, len(e)). It may also
+offer ``scalar_jacobian(e)``: for a one-dimensional error given as a float, the single column of
+the Jacobian as a list of floats (the scalar controller kernel's hot path);
+:func:`scalar_jacobian` falls back to ``jacobian``.
 """
 from __future__ import annotations
 
+import math
+
 import numpy as np
+
+
+def scalar_jacobian(basis, e: float) -> list:
+    """dS for a one-dimensional error e, as a list of L floats."""
+    own = getattr(basis, "scalar_jacobian", None)
+    if own is not None:
+        return own(e)
+    return basis.jacobian(np.array((e,)))[:, 0].tolist()
 
 
 class GaussianBasis:
@@ -18,6 +31,7 @@ class GaussianBasis:
         self.width = float(width)
         self.size = self.centres.size
         self._inv_w2 = 1.0 / (self.width * self.width)
+        self._centre_list = self.centres.tolist()
 
     def _offsets(self, e):
         return np.asarray(e, dtype=float)[None, :] - self.centres[:, None]
@@ -30,6 +44,14 @@ class GaussianBasis:
         d = self._offsets(e)
         s = np.exp(-np.sum(d * d, axis=1) * self._inv_w2)
         return (-2.0 * self._inv_w2) * s[:, None] * d
+
+    def scalar_jacobian(self, e: float) -> list:
+        """:meth:`jacobian` of a one-dimensional e, as floats: ``-2/w^2 (e - c_i) s_i``. A plain
+        list comprehension beats six numpy calls on twelve elements."""
+        inv_w2, scale, exp = self._inv_w2, -2.0 * self._inv_w2, math.exp
+        if inv_w2 == 1.0:   # the paper's width: the product by 1.0 is exact, skip it
+            return [scale * (d := e - c) * exp(-(d * d)) for c in self._centre_list]
+        return [scale * (d := e - c) * exp(-(d * d) * inv_w2) for c in self._centre_list]
 
 
 class QuadraticBasis:

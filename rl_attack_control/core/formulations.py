@@ -12,12 +12,19 @@ control-affine: ``e_dot = F + G u_hat + K v`` with
   cancels the part of the error drift that the input can reach, leaving
   ``F = (I - G G^+) C (f - xd_dot)``. On the manipulator with ``error: state`` that is the double
   integrator ``e_dot = [e2; u_e] + beta v`` of SPEC §1.4.
+
+When the plant advertises ``constant_gains`` (g and beta independent of x), G, K and G^+ are
+computed once at construction instead of every step. :meth:`TrackingFormulation.scalar_evaluator`
+gives :meth:`~TrackingFormulation.evaluate` in Python floats for a one-dimensional error with one
+input and one attack channel (``scalar``), the case of the scalar controller kernel.
 """
 from __future__ import annotations
 
 from dataclasses import dataclass
 
 import numpy as np
+
+from .references import sample
 
 
 @dataclass
@@ -56,24 +63,81 @@ class TrackingFormulation:
             raise ValueError(f"controller.feedforward: unknown kind {feedforward!r}")
         self.dimension = self.error_map.shape[0]
         self._identity = error == "state"
-
+        # (G, K, G^+) once for all steps when g and beta are constant (plants' constant_gains)
+        self._gains = None
+        if getattr(plant, "constant_gains", False):
+            G, K = self.gains_at(np.zeros(n))
+            self._gains = (G, K, left_inverse(G))
+        self.scalar = self._gains is not None and self._gains[0].shape == (1, 1) \
+            and self._gains[1].shape == (1, 1)
 
     def evaluate(self, x, t) -> ErrorTerms:
+        """SPEC §1.4 at (x, t). With constant gains the returned G and K are shared arrays."""
         plant, C = self.plant, self.error_map
         x_d = self.reference.state(t)
         eta = x - x_d
-        if self._identity:
-            raw_drift, G, K, e = plant.f(x) - self.reference.rate(t), plant.g(x), plant.beta(x), eta
+        raw_drift = plant.f(x) - self.reference.rate(t)
+        if not self._identity:
+            raw_drift, eta_c = C @ raw_drift, C @ eta
         else:
-            raw_drift = C @ (plant.f(x) - self.reference.rate(t))
-            G, K, e = C @ plant.g(x), C @ plant.beta(x), C @ eta
+            eta_c = eta
+        if self._gains is not None:
+            G, K, G_plus = self._gains
+        else:
+            G, K = self.gains_at(x)
+            G_plus = left_inverse(G) if self.feedforward_kind == "model" else None
         if self.feedforward_kind == "model":
-            u_ff = -(left_inverse(G) @ raw_drift)
+            u_ff = -(G_plus @ raw_drift)
             drift = raw_drift + G @ u_ff
         else:
             u_ff = np.zeros(G.shape[1])
             drift = raw_drift
-        return ErrorTerms(eta, e, drift, G, K, u_ff, x_d)
+        return ErrorTerms(eta, eta_c, drift, G, K, u_ff, x_d)
+
+    def gains_at(self, x):
+        """G = C g(x) and K = C beta(x)."""
+        if self._identity:
+            return self.plant.g(x), self.plant.beta(x)
+        return self.error_map @ self.plant.g(x), self.error_map @ self.plant.beta(x)
+
+    def scalar_gains(self):
+        """(G, K, G^+) as floats; only when ``scalar``."""
+        G, K, G_plus = self._gains
+        return float(G[0, 0]), float(K[0, 0]), float(G_plus[0, 0])
+
+    def scalar_evaluator(self):
+        """:meth:`evaluate` for the ``scalar`` case, as a function ``(xs, t) -> (eta, x_d, e, F,
+        u_ff)`` in Python floats bound once to the plant, the reference and the gains: eta and
+        x_d are tuples of n floats, e, F and u_ff the single components of e, F and u_ff, and
+        ``xs`` is the state as a sequence of floats. The same arithmetic in the same order as
+        :meth:`evaluate`; only ``scalar`` leaves two shapes: ``error: state`` with n = 1, and
+        ``error: filtered`` of one joint, n = 2 and C = [Lambda, 1]."""
+        plant, reference = self.plant, self.reference
+        own_f = getattr(plant, "f_floats", None)
+        f_floats = own_f if own_f is not None else (lambda xs: plant.f(np.array(xs)).tolist())
+        own_sample = getattr(reference, "sample", None)
+        sample_floats = own_sample if own_sample is not None else (lambda t: sample(reference, t))
+        G, _, G_plus = self.scalar_gains()
+        model = self.feedforward_kind == "model"
+        identity = self._identity
+        c0, c1 = (1.0, 0.0) if identity else self.error_map[0].tolist()
+
+        def evaluate(xs, t):
+            x_d, xd_dot = sample_floats(t)
+            f = f_floats(xs)
+            if identity:
+                eta = (xs[0] - x_d[0],)
+                e, raw_drift = eta[0], f[0] - xd_dot[0]
+            else:
+                eta = (xs[0] - x_d[0], xs[1] - x_d[1])
+                e = c0 * eta[0] + c1 * eta[1]
+                raw_drift = c0 * (f[0] - xd_dot[0]) + c1 * (f[1] - xd_dot[1])
+            if model:
+                u_ff = -(G_plus * raw_drift)
+                return eta, x_d, e, raw_drift + G * u_ff, u_ff
+            return eta, x_d, e, raw_drift, 0.0
+
+        return evaluate
 
 
 def left_inverse(G):

@@ -8,11 +8,23 @@ All quantities live in the error coordinates of :mod:`formulations`: e, F, G, K.
     v_hat = (delta K' e + 1/2 K' dS' Wv) / gamma^2          (eq. 20, sign and 1/gamma^2 fixed)
     phi   = e'Qe + u'u - gamma^2 v'v + J_e' (F + G u + K v)
 
-The laws return weight *rates*; :class:`~rl_attack_control.core.controller.Learner` integrates
-them (explicit Euler at the control period).
+The laws return weight *rates*; :class:`~rl_attack_control.core.controller.Controller`
+integrates them (explicit Euler at the control period).
+
+Scalar forms. When the error, the input and the attack channel are one-dimensional
+(ne = m = p = 1, the paper's recommended filtered error of a single joint), dS is a column
+``s`` (L,), and every quantity above reduces to floats and the four dot products
+``s'Wc, s'Wa, s'Wv, s's``: :func:`scalar_policies` and the laws' ``scalar_rates`` are the same
+formulas written for that case (used by the controller's scalar kernel; test/test_fast_path.py
+holds them to the array forms). Both laws then have the shape
+
+    Wc_dot = c_c s,   Wa_dot = c_a s - k_a (Wa - Wc),   Wv_dot = c_v s - k_v (Wv - Wc)
+
+with scalar coefficients, which is what ``scalar_rates`` returns: ``(c_c, c_a, c_v, k_a, k_v)``.
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -41,6 +53,21 @@ def policies(terms, dS, weights, delta, gamma, Q):
     residual = float(e @ Q @ e + u_hat @ u_hat - gamma * gamma * (v_hat @ v_hat)
                      + value_gradient @ closed_loop)
     return PolicyTerms(e, dS, u_hat, v_hat, value_gradient, closed_loop, residual, Q)
+
+
+def scalar_policies(e, drift, G, K, s_critic, s_actor, s_adversary, delta, gamma, q):
+    """:func:`policies` for ne = m = p = 1, in floats (SPEC §1.2).
+
+    ``s_critic`` etc. are ``dS' W`` for each weight vector, ``q`` the 1 x 1 Q. Returns
+    ``(u_hat, v_hat, J_e, closed_loop_drift, phi)``; same arithmetic, same order as the arrays.
+    """
+    u_hat = -delta * (G * e) - 0.5 * (G * s_actor)
+    v_hat = (delta * (K * e) + 0.5 * (K * s_adversary)) / (gamma * gamma)
+    value_gradient = 2.0 * delta * e + s_critic
+    closed_loop = drift + G * u_hat + K * v_hat
+    residual = (e * q * e + u_hat * u_hat - gamma * gamma * (v_hat * v_hat)
+                + value_gradient * closed_loop)
+    return u_hat, v_hat, value_gradient, closed_loop, residual
 
 
 class SynchronousLaw:
@@ -75,6 +102,23 @@ class SynchronousLaw:
             + 0.25 * (dSK @ (dSK.T @ adversary)) * m_critic / (gamma * gamma))
         return critic_dot, actor_dot, adversary_dot
 
+    def scalar_rates(self, dots, policy, G, K, gamma):
+        """:meth:`rates` for ne = m = p = 1 (module docstring, "Scalar forms").
+
+        ``dots = (s'Wc, s'Wa, s'Wv, s's)``, ``policy`` what :func:`scalar_policies` returned.
+        sigma = s F_cl, so sigma'sigma = F_cl^2 s's and m = s F_cl / (sigma'sigma + 1)^2;
+        D1 Wa = s G^2 s'Wa and E1 Wv = s K^2 s'Wv / gamma^2.
+        """
+        s_critic, s_actor, s_adversary, ss = dots
+        closed, phi = policy[3], policy[4]
+        normaliser = closed * closed * ss + 1.0
+        m_scale = closed / (normaliser * normaliser)          # m = m_scale s
+        m_critic = m_scale * s_critic
+        return (-self.critic_rate * m_scale * phi,
+                self.actor_rate * 0.25 * (G * G * s_actor) * m_critic,
+                -self.adversary_rate * 0.25 * (K * K * s_adversary) * m_critic / (gamma * gamma),
+                self.actor_rate * self.coupling, self.adversary_rate * self.coupling)
+
 
 class PaperLaw:
     """The paper's law as eqs. (22)-(24) intend, SPEC §1.3 ``law: paper``.
@@ -100,6 +144,15 @@ class PaperLaw:
         return (-self.critic_rate * phi * d_critic, -self.actor_rate * phi * d_actor,
                 -self.adversary_rate * phi * d_adversary)
 
+    def scalar_rates(self, dots, policy, G, K, gamma):
+        """:meth:`rates` for ne = m = p = 1 (module docstring, "Scalar forms"): each dphi/dW is
+        s times a scalar; no coupling terms."""
+        u_hat, v_hat, value_gradient, closed, phi = policy
+        d_actor = -0.5 * (G * (2.0 * u_hat + G * value_gradient))
+        d_adversary = (K * (K * value_gradient - 2.0 * gamma * gamma * v_hat)) / (2.0 * gamma * gamma)
+        return (-self.critic_rate * phi * closed, -self.actor_rate * phi * d_actor,
+                -self.adversary_rate * phi * d_adversary, 0.0, 0.0)
+
 
 LAWS = {"synchronous": SynchronousLaw, "paper": PaperLaw}
 
@@ -118,8 +171,17 @@ class ProbingNoise:
         j = np.arange(self.frequencies.size)
         self.phases = np.array([2 * np.pi * ((golden * (i * 7 + j + 1)) % 1.0) for i in range(inputs)])
         self._zero = np.zeros(inputs)
+        # channel 0 as floats for scalar(): six sines are cheaper in math than in numpy
+        self._channel0 = tuple(zip(self.frequencies.tolist(), self.phases[0].tolist())) if inputs else ()
 
     def __call__(self, t):
         if self.amplitude == 0.0 or t >= self.until:
             return self._zero
         return self.amplitude * np.sin(self.frequencies[None, :] * t + self.phases).sum(axis=1)
+
+    def scalar(self, t):
+        """``self(t)[0]`` as a float, for a single input (the scalar controller kernel)."""
+        if self.amplitude == 0.0 or t >= self.until:
+            return 0.0
+        sin = math.sin
+        return self.amplitude * sum([sin(w * t + phase) for w, phase in self._channel0])

@@ -2,6 +2,14 @@
 
 A plant is any object with ``n``, ``m``, ``p`` and methods ``f(x)`` (n,), ``g(x)`` (n, m) and
 ``beta(x)`` (n, p). The factories of SPEC §5 build them from a scenario's ``plant`` block.
+
+Optional extras that the hot path uses when present (none changes the mathematics):
+
+- ``constant_gains = True``: g and beta do not depend on x, so the formulation and the learning
+  laws may compute ``C g``, ``C beta`` and their products once (:mod:`formulations`);
+- ``f_floats(x)``: f(x) for a sequence of Python floats, as a tuple of floats (the scalar
+  controller kernel of :mod:`controller` avoids a tiny array per step with it);
+- ``rk4(x, u, v, period, substeps)``: :func:`rk4_step` for this plant in Python floats.
 """
 from __future__ import annotations
 
@@ -28,14 +36,9 @@ class Manipulator:
 
     n = 2
     m = 1
-
-    @property
-    def p(self) -> int:
-        return 1
-
-    @property
-    def n_joints(self) -> int:
-        return 1
+    p = 1
+    n_joints = 1
+    constant_gains = True       # g = [0; 1/J] and beta are constants: see the module docstring
 
     def f(self, x: np.ndarray) -> np.ndarray:
         q, qd = x[0], x[1]
@@ -47,6 +50,11 @@ class Manipulator:
     def beta(self, x: np.ndarray) -> np.ndarray:
         return np.asarray(self.beta_vector, dtype=float).reshape(2, 1)
 
+    def f_floats(self, x):
+        """f(x) of eq. (1) in Python floats, for the scalar controller kernel."""
+        q, qd = x
+        return qd, (-self.damping * qd - self.mgl * math.sin(q)) / self.inertia
+
     def xdot(self, x, u, v):
         """f + g u + beta v in scalars: the plant's hot path (RK4 calls it 4 times a sub-step)."""
         b1, b2 = self.beta_vector
@@ -55,9 +63,38 @@ class Manipulator:
         qdd = (float(u[0]) - self.damping * qd - self.mgl * math.sin(float(x[0]))) / self.inertia
         return np.array([qd + b1 * w, qdd + b2 * w])
 
+    def rk4(self, x, u, v, period, substeps):
+        """:func:`rk4_step` for this plant in Python floats (SPEC §1.5: RK4 sub-steps inside the
+        zero-order-hold interval); x, u, v are arrays. u and v are held over the interval, so
+        ``qdd = (u - B qd - Mgl sin q) / J + beta_2 v`` is ``a - b qd - c sin q`` with a, b, c
+        computed once (the same sum, rounded differently: test/test_fast_path.py holds it to
+        the generic step)."""
+        b1, b2 = self.beta_vector
+        J = self.inertia
+        w = v.item(0) if v.size else 0.0
+        bw1 = b1 * w
+        a, b, c = u.item(0) / J + b2 * w, self.damping / J, self.mgl / J
+        sin = math.sin
+        q, qd = x.tolist()
+        h = period / substeps
+        half, sixth = 0.5 * h, h / 6.0
+        for _ in range(substeps):
+            k1q, k1d = qd + bw1, a - b * qd - c * sin(q)
+            q2, qd2 = q + half * k1q, qd + half * k1d
+            k2q, k2d = qd2 + bw1, a - b * qd2 - c * sin(q2)
+            q3, qd3 = q + half * k2q, qd + half * k2d
+            k3q, k3d = qd3 + bw1, a - b * qd3 - c * sin(q3)
+            q4, qd4 = q + h * k3q, qd + h * k3d
+            k4q, k4d = qd4 + bw1, a - b * qd4 - c * sin(q4)
+            q = q + sixth * (k1q + 2.0 * k2q + 2.0 * k3q + k4q)
+            qd = qd + sixth * (k1d + 2.0 * k2d + 2.0 * k3d + k4d)
+        return np.array((q, qd))
+
 
 class LinearPlant:
     """``xdot = A x + B u + K v`` (SPEC §5 ``type: linear``; K is the scenario's ``beta``)."""
+
+    constant_gains = True       # g = B and beta = K: see the module docstring
 
     def __init__(self, A, B, beta, joints=None):
         self.A = np.atleast_2d(np.asarray(A, dtype=float))
@@ -97,14 +134,23 @@ def load_object(spec: str):
         raise ValueError(f"module {module_name!r} has no attribute {attr!r}") from None
 
 
-def rk4_step(plant, x, u, v, period, substeps):
-    """Advance the plant one zero-order-hold interval with ``substeps`` RK4 steps (SPEC §1.5)."""
+def rk4_step(plant, x, u, v, period, substeps, fast=True):
+    """Advance the plant one zero-order-hold interval with ``substeps`` RK4 steps (SPEC §1.5).
+
+    With ``fast`` the plant's own ``rk4`` or ``xdot`` is used when it has one; ``fast=False``
+    evaluates ``f + g u + beta v`` from their definitions (the reference that
+    test/test_fast_path.py holds the specialised versions to).
+    """
+    if fast:
+        own = getattr(plant, "rk4", None)
+        if own is not None:
+            return own(x, u, v, period, substeps)
     h = period / substeps
-    fast = getattr(plant, "xdot", None)
+    xdot_fast = getattr(plant, "xdot", None) if fast else None
 
     def xdot(state):
-        if fast is not None:
-            return fast(state, u, v)
+        if xdot_fast is not None:
+            return xdot_fast(state, u, v)
         return plant.f(state) + plant.g(state) @ u + plant.beta(state) @ v
 
     for _ in range(substeps):

@@ -21,16 +21,29 @@ from .scenario import build
 
 
 class PlantSimulator:
-    """The plant node's numbers: the state, advanced one zero-order-hold period at a time."""
+    """The plant node's numbers: the state, advanced one zero-order-hold period at a time.
 
-    def __init__(self, plant, x0, period, substeps):
+    ``fast`` lets the plant integrate itself (its ``rk4`` in floats, :mod:`plants`); False uses
+    the generic RK4 on ``f + g u + beta v``.
+    """
+
+    def __init__(self, plant, x0, period, substeps, fast=True):
         self.plant, self.period, self.substeps = plant, float(period), int(substeps)
         self.state = np.array(x0, dtype=float)
         self.step_index = 0
+        self.fast = fast
+        # rk4_step would look the plant's own integrator up every period
+        own = getattr(plant, "rk4", None) if fast else None
+        self._integrate = own if own is not None else \
+            (lambda x, u, v, period, substeps: rk4_step(plant, x, u, v, period, substeps, fast))
 
     def advance(self, effort, adversarial_input):
-        self.state = rk4_step(self.plant, self.state, np.asarray(effort, float),
-                              np.asarray(adversarial_input, float), self.period, self.substeps)
+        # arrays pass as they are (any dtype computes the same float64 state); np.asarray on
+        # one that is already an array would be a tenth of a headless step
+        u = effort if type(effort) is np.ndarray else np.asarray(effort, float)
+        v = adversarial_input if type(adversarial_input) is np.ndarray \
+            else np.asarray(adversarial_input, float)
+        self.state = self._integrate(self.state, u, v, self.period, self.substeps)
         self.step_index += 1
         return self.state
 
@@ -63,13 +76,22 @@ class Trace:
 
 
 def run_step(k, sim, controller, attacks, p):
-    """One closed-loop step; returns (measured, control step, applied effort, v)."""
+    """One closed-loop step; returns (measured, control step, applied effort, v).
+
+    A link whose AttackChain holds no attacks passes its signal through unchanged, which is
+    what applying the empty chain returns; skipping it also spares building the context (and
+    so reading v_hat) when no attack needs it. ``getattr(..., True)``: any other chain object
+    is always applied.
+    """
     x = sim.state
-    measured = attacks["sensor"].apply(k, x)
+    sensor, actuator, beta = attacks["sensor"], attacks["actuator"], attacks["beta"]
+    measured = sensor.apply(k, x) if getattr(sensor, "attacks", True) else x
     out = controller.step(k, measured)
-    context = {"v_hat": out.v_hat}
-    effort = attacks["actuator"].apply(k, out.effort, context)
-    v = attacks["beta"].apply(k, np.zeros(p), context)
+    effort, v = out.effort, np.zeros(p)
+    if getattr(actuator, "attacks", True) or getattr(beta, "attacks", True):
+        context = {"v_hat": out.v_hat}
+        effort = actuator.apply(k, effort, context)
+        v = beta.apply(k, v, context)
     return measured, out, effort, v
 
 

@@ -1,0 +1,469 @@
+"""Loop rate of the ROS node suite (issue 3): how close lockstep comes to what rclpy over DDS can
+do on this machine, and what realtime mode holds at 100, 500 and 1000 Hz.
+
+Parts (each printed as it finishes; ``--json`` writes everything):
+
+(a) **ping-pong floor.** Two processes of this script, spun exactly as the nodes are
+    (:func:`rl_attack_control.nodes.common.make_executor`, ``spin_once(timeout_sec=0.1)`` in a
+    loop), the control links' QoS (``CONTROL_QOS``: reliable, volatile, keep_last) and message
+    types: ``ping`` publishes a JointState (as the plant publishes ``joint_states``), ``pong``
+    answers each with a Float64MultiArray (as the controller answers with its command), and the
+    next ping leaves when the answer is back. Round trips per second over ``--round-trips``
+    (default 3000) after 200 warm-up ones. Messages are reused (no per-message Python work):
+    this is the best rclpy does for one request/answer between two processes.
+
+    **Model of the floor.** One lockstep step of the suite is that round trip (plant -> controller
+    -> plant) with the recorder listening to both links: four message deliveries (state to the
+    controller and the recorder, command to the plant and the recorder) where the ping-pong has
+    two. On a 2-core machine shared by three busy processes the cost of a delivery (publish,
+    transport, wake-up, take, callback) is CPU time wherever it is spent, so the model is
+    *floor = ping-pong round trips/s / 2*, and the goal is *lockstep steps/s >= 0.9 floor*.
+    Two measured variants show how good the model is and where the suite's own time goes:
+    ``ping-pong + listener`` (a third process subscribes, raw, to both topics as the recorder
+    does: the four-delivery loop measured, not modelled) and ``suite message pattern`` (the
+    listener, plus every extra message of a real step: the plant's ``/clock``, the controller's
+    ``~/diagnostics``, ``~/weights``, ``~/reference``, sent after the answer: 6 publications and
+    8 deliveries a step, no control or plant computation). And ``lockstep without recorder``:
+    the real plant and controller nodes alone (started as ``run`` starts them), which shows what
+    the recorder's per-message work costs the loop on a 2-core machine.
+
+(b) **lockstep.** ``rl-attack-control run config/scenarios/paper_manipulator.yaml --set
+    timing.period=0.001 --set timing.duration=D`` (``--lockstep-duration``, default 5 s of
+    simulated time = 5000 steps), recorder on, once per executor (``RL_ATTACK_CONTROL_EXECUTOR``:
+    ``events`` and ``single_threaded``); steps/s is the run's ``timing.steps_per_second``, which the
+    plant measures from its first step (start-up and discovery excluded). The ratio is taken
+    against the floor measured in the same round, and the rounds are repeated (``--repeats``,
+    default 3) because the machine is shared: read the spread, not one number.
+
+(c) **realtime.** The same scenario with ``timing.mode=realtime`` at 100, 500 and 1000 Hz
+    (``--rates``), ``--duration`` seconds each (default 60, the issue's figure; ``make bench``
+    passes ``LOOP_RATE_DURATION`` = 10 s to keep the suite short), recorder on: loop latency
+    p50/p99/max (plant: state published -> that step's command received) and deadline misses
+    (periods that ended without their command). Goal: 1 kHz with p99 <= 1 ms and no misses.
+
+(d) **executors.** The ping-pongs and lockstep runs are measured with the EventsExecutor
+    (``rclpy.experimental``, the nodes' default) and the SingleThreadedExecutor (``--executors``);
+    realtime with the EventsExecutor (``--realtime-executors events single_threaded`` for both).
+
+A run whose recorder reports lost messages is still timed (from the plant's ``/plant/timing`` in
+the closed, incomplete MCAP) and flagged ``run failed``. The ROS domain is ``$ROS_DOMAIN_ID``
+(else one picked at random in 150..180), discovery localhost only; the scenario and this
+checkout's ``rl_attack_control`` are used wherever the script is started from.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import random
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+SCENARIO = ROOT / "config" / "scenarios" / "paper_manipulator.yaml"
+WARMUP = 200
+
+
+# ---------------------------------------------------------------------------- ping-pong roles
+
+def role_main(args) -> int:
+    """One process of the ping-pong (``--role ping|pong|listener``); ping prints a JSON line."""
+    import rclpy
+    from rclpy.signals import SignalHandlerOptions
+    from rosgraph_msgs.msg import Clock
+    from sensor_msgs.msg import JointState
+    from std_msgs.msg import Float64MultiArray
+
+    from rl_attack_control.nodes.common import CONTROL_QOS, ensure_fastdds_profile, make_executor
+
+    ensure_fastdds_profile()
+    rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
+    node = rclpy.create_node(f"loop_rate_{args.role}")
+    executor = make_executor(args.executor)
+    executor.add_node(node)
+    total = WARMUP + args.round_trips
+    extra = args.pattern == "suite"
+    state = {"n": 0, "done": False, "t0": None, "t1": None, "rtt": []}
+
+    def float_array(size):
+        msg = Float64MultiArray()
+        msg.data = [0.0] * size
+        return msg
+
+    if args.role == "pong":
+        reply_pub = node.create_publisher(Float64MultiArray, "loop_rate/pong", CONTROL_QOS)
+        extras = []
+        if extra:   # the controller's other topics: diagnostics, weights (3 x 12 + step), reference
+            extras = [(node.create_publisher(Float64MultiArray, "loop_rate/diagnostics",
+                                             CONTROL_QOS), float_array(17)),
+                      (node.create_publisher(Float64MultiArray, "loop_rate/weights",
+                                             CONTROL_QOS), float_array(37)),
+                      (node.create_publisher(JointState, "loop_rate/reference", CONTROL_QOS),
+                       JointState(name=["joint1"], position=[0.0], velocity=[0.0]))]
+        reply = float_array(1)
+
+        def on_ping(msg):
+            reply.data[0] = msg.position[0]
+            reply_pub.publish(reply)
+            for pub, m in extras:
+                pub.publish(m)
+            state["n"] += 1
+            if state["n"] >= total:
+                state["done"] = True
+
+        node.create_subscription(JointState, "loop_rate/ping", on_ping, CONTROL_QOS)
+        pubs = [reply_pub] + [p for p, _ in extras]
+    elif args.role == "listener":
+        topics = [("loop_rate/ping", JointState), ("loop_rate/pong", Float64MultiArray)]
+        if extra:
+            topics += [("loop_rate/clock", Clock), ("loop_rate/diagnostics", Float64MultiArray),
+                       ("loop_rate/weights", Float64MultiArray),
+                       ("loop_rate/reference", JointState)]
+        counts = {}
+
+        def listen(topic):
+            def callback(data):
+                counts[topic] = counts.get(topic, 0) + 1
+                if counts.get("loop_rate/pong", 0) >= total:
+                    state["done"] = True
+            return callback
+
+        for topic, cls in topics:
+            node.create_subscription(cls, topic, listen(topic), CONTROL_QOS, raw=True)
+        pubs = []
+    else:   # ping
+        ping_pub = node.create_publisher(JointState, "loop_rate/ping", CONTROL_QOS)
+        clock_pub = node.create_publisher(Clock, "loop_rate/clock", CONTROL_QOS) if extra else None
+        ping = JointState(name=["joint1"], position=[0.0], velocity=[0.0], effort=[0.0])
+        clock = Clock()
+        sent = {"t": 0.0}
+
+        def send():
+            ping.position[0] = float(state["n"])
+            sent["t"] = time.perf_counter()
+            ping_pub.publish(ping)
+            if clock_pub is not None:
+                clock_pub.publish(clock)
+
+        def on_pong(_msg):
+            now = time.perf_counter()
+            state["n"] += 1
+            if state["n"] > WARMUP:
+                state["rtt"].append(now - sent["t"])
+            if state["n"] == WARMUP:
+                state["t0"] = now
+            if state["n"] >= total:
+                state["t1"] = now
+                state["done"] = True
+                return
+            send()
+
+        sub = node.create_subscription(Float64MultiArray, "loop_rate/pong", on_pong, CONTROL_QOS)
+        readers = 1 + args.listeners
+        deadline = time.monotonic() + 30.0
+        while (ping_pub.get_subscription_count() < readers or sub.get_publisher_count() < 1) \
+                and time.monotonic() < deadline:
+            executor.spin_once(timeout_sec=0.05)
+        # the pong's answer link and the listener's subscriptions must be matched as well
+        spin_until = time.monotonic() + 1.0
+        while time.monotonic() < spin_until:
+            executor.spin_once(timeout_sec=0.05)
+        send()
+        pubs = [ping_pub] + ([clock_pub] if clock_pub else [])
+    deadline = time.monotonic() + args.timeout
+    while not state["done"] and time.monotonic() < deadline:
+        executor.spin_once(timeout_sec=0.1)
+    if args.role == "ping":
+        if state["t1"] is None:
+            print(json.dumps({"error": f"only {state['n']} of {total} round trips"}))
+        else:
+            rtt = sorted(state["rtt"])
+            print(json.dumps({
+                "round_trips_per_second": args.round_trips / (state["t1"] - state["t0"]),
+                "rtt_p50_ms": 1e3 * rtt[len(rtt) // 2],
+                "rtt_p99_ms": 1e3 * rtt[min(len(rtt) - 1, int(0.99 * len(rtt)))]}))
+    for pub in pubs:
+        pub.wait_for_all_acked(rclpy.duration.Duration(seconds=2.0))
+    executor.shutdown()
+    node.destroy_node()
+    rclpy.try_shutdown()
+    return 0
+
+
+def env_for_children(domain_id: int):
+    env = dict(os.environ)
+    env["ROS_DOMAIN_ID"] = str(domain_id)
+    env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+    prefixes = [p for p in env.get("AMENT_PREFIX_PATH", "").split(os.pathsep) if p]
+    if sys.prefix not in prefixes:
+        env["AMENT_PREFIX_PATH"] = os.pathsep.join([sys.prefix, *prefixes])
+    env["PYTHONPATH"] = os.pathsep.join([str(ROOT), *[p for p in env.get("PYTHONPATH", "").split(
+        os.pathsep) if p]])
+    return env
+
+
+def pingpong(executor: str, round_trips: int, domain_id: int, listener=False, pattern="plain",
+             timeout=120.0) -> dict:
+    """Run one ping-pong (2 or 3 processes); returns ping's JSON result."""
+    env = env_for_children(domain_id)
+    me = [sys.executable, str(Path(__file__).resolve()), "--executor", executor,
+          "--round-trips", str(round_trips), "--pattern", pattern, "--timeout", str(timeout)]
+    procs = []
+    try:
+        if listener:
+            procs.append(subprocess.Popen(me + ["--role", "listener"], env=env,
+                                          stdout=subprocess.DEVNULL))
+        procs.append(subprocess.Popen(me + ["--role", "pong"], env=env, stdout=subprocess.DEVNULL))
+        ping = subprocess.run(me + ["--role", "ping", "--listeners", str(int(listener))], env=env,
+                              capture_output=True, text=True, timeout=timeout + 30)
+        lines = [ln for ln in ping.stdout.splitlines() if ln.startswith("{")]
+        result = json.loads(lines[-1]) if lines else {"error": ping.stderr[-500:]}
+    finally:
+        for proc in procs:
+            try:
+                proc.wait(timeout=10)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                proc.wait()
+    return result
+
+
+# ---------------------------------------------------------------------------- rl-attack-control run
+
+def suite_run(executor: str, overrides, domain_id: int, timeout: float) -> dict:
+    """``rl-attack-control run`` of paper_manipulator with ``overrides``; returns metrics timing."""
+    env = env_for_children(domain_id)
+    env["RL_ATTACK_CONTROL_EXECUTOR"] = executor
+    with tempfile.TemporaryDirectory(prefix="loop_rate_") as tmp:
+        out, metrics = Path(tmp) / "run.mcap", Path(tmp) / "metrics.json"
+        cmd = [sys.executable, "-m", "rl_attack_control.cli", "run", str(SCENARIO),
+               "--out", str(out), "--metrics", str(metrics), "--domain-id", str(domain_id),
+               "--timeout", str(timeout)]
+        for o in overrides:
+            cmd += ["--set", o]
+        proc = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=timeout + 60,
+                              cwd=tmp)
+        if proc.returncode == 0 and metrics.is_file():
+            return json.loads(metrics.read_text())["timing"]
+        missing = [ln.strip() for ln in proc.stderr.splitlines() if "missing" in ln]
+        timing = plant_timing(out) if out.is_file() else None
+        if timing is None:
+            tail = "\n".join(proc.stderr.strip().splitlines()[-6:])
+            return {"error": f"exit {proc.returncode}: {tail}"}
+        # the loop ran to its end but the run failed (typically: the recorder lost messages);
+        # the plant's own timing record is in the (closed, incomplete) MCAP
+        timing["failed"] = (missing[0].split("]: ", 1)[-1] if missing
+                            else f"exit {proc.returncode}")
+        return timing
+
+
+def suite_without_recorder(executor: str, duration: float, domain_id: int, timeout=120.0) -> dict:
+    """Lockstep plant + controller only (no recorder, started as ``run`` starts them): what the
+    recorder costs the loop. Steps/s from the plant's final log line."""
+    import re
+
+    from rl_attack_control.api.run import executable
+    env = env_for_children(domain_id)
+    args = ["--ros-args", "-p", f"scenario_file:={SCENARIO}", "-p",
+            f"overrides:=[timing.period=0.001,timing.duration={duration}]", "-p",
+            f"executor:={executor}", "-p", "discovery_timeout:=60.0"]
+    controller = subprocess.Popen(executable("controller") + args, env=env,
+                                  stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        plant = subprocess.run(executable("plant") + args, env=env, capture_output=True, text=True,
+                               timeout=timeout)
+    finally:
+        try:
+            controller.wait(timeout=20)
+        except subprocess.TimeoutExpired:
+            controller.kill()
+            controller.wait()
+    found = re.search(r"done: (\d+) steps, ([0-9.]+) steps/s", plant.stdout + plant.stderr)
+    if plant.returncode != 0 or not found:
+        return {"error": f"plant exit {plant.returncode}"}
+    return {"steps_per_second": float(found.group(2))}
+
+
+def plant_timing(path: Path):
+    """The ``/plant/timing`` record of a run log, in the metrics' ``timing`` layout, or None."""
+    try:
+        from rl_attack_control import messages
+        from rl_attack_control.io.mcap_log import read_messages
+        timing = None
+        for rec in read_messages(path, ["/plant/timing"]):
+            s = messages.parse_sectioned(rec.msg, finite=False)
+            timing = {k: float(v[0]) for k, v in s.items()}
+    except Exception:
+        return None
+    if timing is None:
+        return None
+    return {"steps_per_second": timing.get("steps_per_second"),
+            "latency_ms": {"p50": timing.get("latency_p50_ms"), "p99": timing.get("latency_p99_ms"),
+                           "max": timing.get("latency_max_ms")},
+            "deadline_misses": int(timing.get("deadline_misses", 0))}
+
+
+# ---------------------------------------------------------------------------- report
+
+def fmt(value, spec=".0f"):
+    return "-" if value is None else format(value, spec)
+
+
+def lockstep_rounds(args, domain_id):
+    rounds = []
+    for r in range(args.repeats):
+        row = {"pingpong": {}, "lockstep": {}}
+        for exe in args.executors:
+            row["pingpong"][exe] = pingpong(exe, args.round_trips, domain_id)
+        for exe in args.executors:
+            row["lockstep"][exe] = suite_run(
+                exe, ["timing.period=0.001", f"timing.duration={args.lockstep_duration}"],
+                domain_id, timeout=120 + 20 * args.lockstep_duration)
+        rates = [v["round_trips_per_second"] for v in row["pingpong"].values() if "error" not in v]
+        row["floor"] = max(rates) / 2 if rates else None
+        for exe, t in row["lockstep"].items():
+            sps = t.get("steps_per_second")
+            t["ratio"] = sps / row["floor"] if sps and row["floor"] else None
+        print(f"round {r + 1}: ping-pong " + ", ".join(
+            f"{exe} {fmt(v.get('round_trips_per_second'))}/s" for exe, v in row["pingpong"].items())
+            + f" -> floor {fmt(row['floor'])} steps/s; lockstep " + ", ".join(
+            f"{exe} {fmt(t.get('steps_per_second'))} steps/s (ratio {fmt(t.get('ratio'), '.2f')})"
+            + (f" [run failed: {t['failed']}]" if "failed" in t else "")
+            if "error" not in t else f"{exe} FAILED ({t['error']})"
+            for exe, t in row["lockstep"].items()), flush=True)
+        rounds.append(row)
+    return rounds
+
+
+def variants(args, domain_id):
+    out = {}
+    for exe in args.executors:
+        out[exe] = {
+            "plain": pingpong(exe, args.round_trips, domain_id),
+            "listener": pingpong(exe, args.round_trips, domain_id, listener=True),
+            "suite": pingpong(exe, args.round_trips, domain_id, listener=True, pattern="suite"),
+        }
+        print(f"ping-pong ({exe}): " + ", ".join(
+            f"{name} {fmt(v.get('round_trips_per_second'))}/s (rtt p50 "
+            f"{fmt(v.get('rtt_p50_ms'), '.3f')} p99 {fmt(v.get('rtt_p99_ms'), '.3f')} ms)"
+            for name, v in out[exe].items()), flush=True)
+        out[exe]["lockstep_without_recorder"] = t = suite_without_recorder(
+            exe, args.lockstep_duration, domain_id)
+        print(f"lockstep without recorder ({exe}): {fmt(t.get('steps_per_second'))} steps/s"
+              + (f" FAILED ({t['error']})" if "error" in t else ""), flush=True)
+    return out
+
+
+def realtime(args, domain_id):
+    out = {}
+    for rate in args.rates:
+        for exe in args.realtime_executors:
+            t = suite_run(exe, ["timing.mode=realtime", f"timing.period={1.0 / rate!r}",
+                                f"timing.duration={args.duration}"], domain_id,
+                          timeout=120 + 2 * args.duration)
+            out.setdefault(str(rate), {})[exe] = t
+            if "error" in t:
+                print(f"realtime {rate} Hz ({exe}): FAILED ({t['error']})", flush=True)
+                continue
+            lat = t["latency_ms"]
+            steps = int(round(args.duration * rate))
+            print(f"realtime {rate:5d} Hz ({exe}, {args.duration:g} s): latency p50 "
+                  f"{fmt(lat['p50'], '.3f')} p99 {fmt(lat['p99'], '.3f')} max "
+                  f"{fmt(lat['max'], '.3f')} ms, deadline misses "
+                  f"{t['deadline_misses']} of {steps}, "
+                  f"{fmt(t.get('steps_per_second'), '.1f')} steps/s"
+                  + (f" [run failed: {t['failed']}]" if "failed" in t else ""), flush=True)
+    return out
+
+
+def summary(rounds):
+    lines = []
+    exes = list(rounds[0]["lockstep"]) if rounds else []
+    floors = [r["floor"] for r in rounds if r["floor"]]
+    if floors:
+        lines.append(f"floor (ping-pong / 2): median {statistics.median(floors):.0f} steps/s "
+                     f"(range {min(floors):.0f}-{max(floors):.0f})")
+    for exe in exes:
+        pp = [r["pingpong"][exe].get("round_trips_per_second") for r in rounds]
+        pp = [v for v in pp if v]
+        sps = [r["lockstep"][exe].get("steps_per_second") for r in rounds]
+        sps = [v for v in sps if v]
+        ratios = [r["lockstep"][exe].get("ratio") for r in rounds]
+        ratios = [v for v in ratios if v]
+        failed = sum(1 for r in rounds if "error" in r["lockstep"][exe] or
+                     "failed" in r["lockstep"][exe])
+        if sps:
+            lines.append(
+                f"{exe}: ping-pong median {statistics.median(pp):.0f} round trips/s; lockstep "
+                f"median {statistics.median(sps):.0f} steps/s (range {min(sps):.0f}-"
+                f"{max(sps):.0f}); ratio to "
+                f"floor median {statistics.median(ratios):.2f} (range {min(ratios):.2f}-"
+                f"{max(ratios):.2f}) [goal >= 0.9]"
+                + (f"; {failed} run(s) failed" if failed else ""))
+        else:
+            lines.append(f"{exe}: every lockstep run failed")
+    return lines
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=" ".join(__doc__.split("\n\n")[0].split()))
+    parser.add_argument("--duration", type=float,
+                        default=float(os.environ.get("LOOP_RATE_DURATION", 60.0)),
+                        help="seconds of each realtime run (default 60, or $LOOP_RATE_DURATION)")
+    parser.add_argument("--lockstep-duration", type=float, default=5.0,
+                        help="simulated seconds of each lockstep run at T = 1 ms (default 5)")
+    parser.add_argument("--round-trips", type=int, default=3000)
+    parser.add_argument("--repeats", type=int, default=3, help="rounds of (ping-pong, lockstep)")
+    parser.add_argument("--executors", nargs="+", default=["events", "single_threaded"],
+                        choices=["events", "single_threaded"])
+    parser.add_argument("--realtime-executors", nargs="+", default=["events"],
+                        choices=["events", "single_threaded"])
+    parser.add_argument("--rates", nargs="+", type=int, default=[100, 500, 1000])
+    parser.add_argument("--skip", nargs="+", default=[],
+                        choices=["variants", "lockstep", "realtime"],
+                        help="parts to leave out")
+    parser.add_argument("--json", metavar="OUT.json", help="write every figure here")
+    # internal: one process of a ping-pong
+    parser.add_argument("--role", choices=["ping", "pong", "listener"], help=argparse.SUPPRESS)
+    parser.add_argument("--executor", default="events", help=argparse.SUPPRESS)
+    parser.add_argument("--pattern", default="plain", choices=["plain", "suite"],
+                        help=argparse.SUPPRESS)
+    parser.add_argument("--listeners", type=int, default=0, help=argparse.SUPPRESS)
+    parser.add_argument("--timeout", type=float, default=120.0, help=argparse.SUPPRESS)
+    args = parser.parse_args(argv)
+    if args.role:
+        return role_main(args)
+
+    domain_id = int(os.environ.get("ROS_DOMAIN_ID") or random.randint(150, 180))
+    import rclpy
+    try:
+        from importlib.metadata import version
+        rclpy_version = version("rclpy")
+    except Exception:
+        rclpy_version = getattr(rclpy, "__version__", "?")
+    print(f"loop_rate: rclpy {rclpy_version}, {os.cpu_count()} CPU(s), "
+          f"load {os.getloadavg()[0]:.2f}, "
+          f"ROS_DOMAIN_ID={domain_id}", flush=True)
+    results = {"rclpy": rclpy_version, "cpus": os.cpu_count(), "domain_id": domain_id,
+               "args": {k: v for k, v in vars(args).items() if k not in ("role", "executor")}}
+    if "variants" not in args.skip:
+        results["variants"] = variants(args, domain_id)
+    if "lockstep" not in args.skip:
+        results["rounds"] = lockstep_rounds(args, domain_id)
+        results["summary"] = summary(results["rounds"])
+        for line in results["summary"]:
+            print(line, flush=True)
+    if "realtime" not in args.skip:
+        results["realtime"] = realtime(args, domain_id)
+    if args.json:
+        Path(args.json).write_text(json.dumps(results, indent=2))
+        print(f"wrote {args.json}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

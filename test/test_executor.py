@@ -1,0 +1,44 @@
+"""The nodes' ``executor`` parameter (issue 3): 'events' (rclpy.experimental.EventsExecutor, the
+default) or 'single_threaded'; `run` passes RL_ATTACK_CONTROL_EXECUTOR to every node."""
+import subprocess
+from pathlib import Path
+
+import pytest
+
+from rl_attack_control.api import run as run_api
+from rl_attack_control.core.scenario import load_scenario
+from rl_attack_control.nodes.common import DEFAULT_EXECUTOR, EXECUTORS, make_executor
+from suite_helpers import SCENARIOS, environment, node_command
+
+
+def test_executor_names_and_default():
+    assert set(EXECUTORS) == {'events', 'single_threaded'} and DEFAULT_EXECUTOR in EXECUTORS
+    from rclpy.executors import SingleThreadedExecutor
+    assert isinstance(make_executor('single_threaded'), SingleThreadedExecutor)
+
+
+@pytest.mark.parametrize('executor', [None, 'single_threaded', 'events'])
+def test_run_puts_the_executor_in_every_params_file(executor, tmp_path):
+    scenario = load_scenario(SCENARIOS / 'actuator_bias.yaml')
+    params = run_api.node_parameters(scenario, True, tmp_path / 'x.mcap', {}, executor)
+    assert set(params) == {'plant', 'controller', 'attacker', 'recorder'}
+    for values in params.values():
+        assert values.get('executor') == executor if executor else 'executor' not in values
+
+
+def test_run_rejects_an_unknown_executor(tmp_path):
+    env = environment()
+    env['RL_ATTACK_CONTROL_EXECUTOR'] = 'multi'
+    cli = Path(run_api.sys.executable).parent / 'rl-attack-control'
+    cmd = [str(cli)] if cli.is_file() else [run_api.sys.executable, '-m', 'rl_attack_control.cli']
+    proc = subprocess.run(cmd + ['run', str(SCENARIOS / 'paper_manipulator.yaml'), '--out',
+                                 str(tmp_path / 'run.mcap')], env=env, capture_output=True,
+                          text=True, timeout=60)
+    assert proc.returncode == 2 and 'RL_ATTACK_CONTROL_EXECUTOR' in proc.stderr, proc.stderr
+
+
+def test_a_node_rejects_an_unknown_executor():
+    proc = subprocess.run(node_command('plant', '-p', f'scenario_file:={SCENARIOS / "paper_manipulator.yaml"}',
+                                       '-p', 'executor:=multi'),
+                          env=environment(), capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 2 and 'executor' in proc.stderr, proc.stdout + proc.stderr
