@@ -48,9 +48,16 @@ def cli():
     return [str(script)] if script.is_file() else [sys.executable, '-m', 'rl_attack_control.cli']
 
 
-@pytest.mark.parametrize('path', sorted(SCENARIOS.glob('*.yaml')), ids=lambda p: p.stem)
-def test_run_equals_simulate(path, tmp_path):
-    overrides = short_overrides(path)
+CASES = [(p, []) for p in sorted(SCENARIOS.glob('*.yaml'))] + [
+    # an actuator attack past the torque limit: the plant clips what it receives
+    (SCENARIOS / 'actuator_bias.yaml', ['controller.effort_limit=12.0', 'attack.0.amplitude=15.0']),
+]
+
+
+@pytest.mark.parametrize('path, extra', CASES,
+                         ids=[p.stem + ('+' + ','.join(e) if e else '') for p, e in CASES])
+def test_run_equals_simulate(path, extra, tmp_path):
+    overrides = short_overrides(path) + extra
     scenario = load_scenario(path, overrides)
     out, metrics_path = tmp_path / 'run.mcap', tmp_path / 'metrics.json'
     cmd = cli() + ['run', str(path), '--out', str(out), '--metrics', str(metrics_path),

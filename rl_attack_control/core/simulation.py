@@ -17,6 +17,7 @@ import numpy as np
 
 from .metrics import compute_metrics, state_weight
 from .plants import rk4_step
+from .safety import saturate
 from .scenario import build
 
 
@@ -106,11 +107,16 @@ def simulate(scenario: dict, observer=None):
     sim = PlantSimulator(plant, comp.x0, comp.period, comp.substeps)
     trace = Trace()
     Q = scenario["controller"]["Q"]
+    effort_limit = scenario["controller"].get("effort_limit") or None
     for k in range(comp.steps):
         x = sim.state.copy()
         measured, out, effort, v = run_step(k, sim, controller, attacks, plant.p)
         if observer is not None:
             observer(k, x, measured, out, effort, v)
+        if effort_limit is not None:
+            # the plant node clips what it receives (an actuator's torque limit): only an
+            # actuator attack can push a command past the controller's own saturation
+            effort, _ = saturate(effort, effort_limit)
         x_d = out.reference
         trace.time.append(out.time)
         trace.state.append(x)
