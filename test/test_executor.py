@@ -13,8 +13,16 @@ from suite_helpers import SCENARIOS, environment, node_command
 
 def test_executor_names_and_default():
     assert set(EXECUTORS) == {'events', 'single_threaded'} and DEFAULT_EXECUTOR in EXECUTORS
+    import rclpy
     from rclpy.executors import SingleThreadedExecutor
-    assert isinstance(make_executor('single_threaded'), SingleThreadedExecutor)
+    rclpy.init()
+    try:
+        assert isinstance(make_executor('single_threaded'), SingleThreadedExecutor)
+        events = make_executor('events')
+        assert type(events).__name__ == 'EventsExecutor'
+        events.shutdown()
+    finally:
+        rclpy.shutdown()
 
 
 @pytest.mark.parametrize('executor', [None, 'single_threaded', 'events'])
@@ -38,7 +46,8 @@ def test_run_rejects_an_unknown_executor(tmp_path):
 
 
 def test_a_node_rejects_an_unknown_executor():
-    proc = subprocess.run(node_command('plant', '-p', f'scenario_file:={SCENARIOS / "paper_manipulator.yaml"}',
+    scenario = SCENARIOS / 'paper_manipulator.yaml'
+    proc = subprocess.run(node_command('plant', '-p', f'scenario_file:={scenario}',
                                        '-p', 'executor:=multi'),
                           env=environment(), capture_output=True, text=True, timeout=60)
     assert proc.returncode == 2 and 'executor' in proc.stderr, proc.stdout + proc.stderr
