@@ -184,6 +184,7 @@ def test_lockstep_plant_waits_for_the_controller_not_just_any_reader(ros):
     for name in ('plant', 'controller'):
         assert spin_until(executor, lambda: not procs.alive(name), 30), procs.log(name)
         assert procs.wait(name, 1) == 0, procs.log(name)
-    executor.spin_once(timeout_sec=0.1)
+    # the nodes may exit before this process has taken every delivered message off its queues
+    spin_until(executor, lambda: len(states) >= 6 and len(commands) >= 5, 10.0)
     assert [messages.step_from_stamp(m.header.stamp, 0.1) for m in states] == list(range(6))
     assert commands == list(range(5))
