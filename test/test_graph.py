@@ -25,21 +25,7 @@ F64 = 'std_msgs/msg/Float64MultiArray'
 JS = 'sensor_msgs/msg/JointState'
 
 
-@pytest.fixture
-def ros(tmp_path):
-    context = rclpy.Context()
-    rclpy.init(context=context)
-    node = rclpy.create_node('graph_test', context=context)
-    executor = SingleThreadedExecutor(context=context)
-    executor.add_node(node)
-    procs = Processes(tmp_path)
-    try:
-        yield node, executor, procs
-    finally:
-        procs.stop_all()
-        executor.shutdown()
-        node.destroy_node()
-        rclpy.shutdown(context=context)
+TEST_NODE_NAME = 'graph_test'
 
 
 def test_attacked_suite_graph_then_run_to_the_end(ros, tmp_path):

@@ -24,21 +24,7 @@ SCENARIO = SCENARIOS / 'paper_manipulator.yaml'
 OVERRIDES = ['timing.duration=1.0']
 
 
-@pytest.fixture
-def ros(tmp_path):
-    context = rclpy.Context()
-    rclpy.init(context=context)
-    node = rclpy.create_node('validation_test', context=context)
-    executor = SingleThreadedExecutor(context=context)
-    executor.add_node(node)
-    procs = Processes(tmp_path)
-    try:
-        yield node, executor, procs
-    finally:
-        procs.stop_all()
-        executor.shutdown()
-        node.destroy_node()
-        rclpy.shutdown(context=context)
+TEST_NODE_NAME = 'validation_test'
 
 
 def scenario_args(*extra):
