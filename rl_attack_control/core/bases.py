@@ -1,9 +1,12 @@
 """Critic bases S(e) and their Jacobians dS (SPEC §1.2, §1.5, §1.6; paper eq. (12)).
 
 A basis has ``size`` (L) and ``value(e)`` -> (L,), ``jacobian(e)`` -> (L, len(e)). It may also
-offer ``scalar_jacobian(e)``: for a one-dimensional error given as a float, the single column of
-the Jacobian as a list of floats (the scalar controller kernel's hot path);
-:func:`scalar_jacobian` falls back to ``jacobian``.
+offer, for a one-dimensional error given as a float (the scalar controller kernel's hot path):
+``scalar_jacobian(e)``, the single column of the Jacobian as a list of floats, and
+``scalar_jacobian_parts()``, a pair ``(column, factor)`` with ``dS = factor * column(e)``, so
+that a constant factor can be applied to the few numbers computed from dS instead of to each
+of its L entries. :func:`scalar_jacobian` and :func:`scalar_jacobian_parts` fall back to
+``jacobian``.
 """
 from __future__ import annotations
 
@@ -18,6 +21,14 @@ def scalar_jacobian(basis, e: float) -> list:
     if own is not None:
         return own(e)
     return basis.jacobian(np.array((e,)))[:, 0].tolist()
+
+
+def scalar_jacobian_parts(basis):
+    """``(column, factor)`` with ``dS(e) = factor * column(e)`` for a one-dimensional e."""
+    own = getattr(basis, "scalar_jacobian_parts", None)
+    if own is not None:
+        return own()
+    return (lambda e: scalar_jacobian(basis, e)), 1.0
 
 
 class GaussianBasis:
@@ -52,6 +63,21 @@ class GaussianBasis:
         if inv_w2 == 1.0:   # the paper's width: the product by 1.0 is exact, skip it
             return [scale * (d := e - c) * exp(-(d * d)) for c in self._centre_list]
         return [scale * (d := e - c) * exp(-(d * d) * inv_w2) for c in self._centre_list]
+
+    def scalar_jacobian_parts(self):
+        """``column(e) = [(e - c_i) s_i]`` and ``factor = -2/w^2``. For the paper's width the
+        factor is -2, a power of two: applying it to the dot products instead of to each entry
+        changes no bit."""
+        centres, inv_w2, exp = self._centre_list, self._inv_w2, math.exp
+        if inv_w2 == 1.0:
+
+            def column(e):
+                return [(d := e - c) * exp(-(d * d)) for c in centres]
+        else:
+
+            def column(e):
+                return [(d := e - c) * exp(-(d * d) * inv_w2) for c in centres]
+        return column, -2.0 * inv_w2
 
 
 class QuadraticBasis:

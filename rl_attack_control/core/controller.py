@@ -7,14 +7,13 @@ everything the diagnostics topic reports, and advances the three weight vectors.
 Discretisation (SPEC §1.3): the weight ODEs are integrated by explicit Euler at the control
 period, ``W[k+1] = W[k] + T * W_dot(k)``, using the policies that produced the command of step k.
 
-Two paths compute that step. The generic one works with arrays for any n, m, p, basis and law.
-The scalar kernel (:class:`ScalarKernel`) takes over when the learner's error, the input and the
-attack channel are one-dimensional and the plant's gains are constant — the paper's recommended
+Two paths compute that step. :meth:`Controller.generic_step` works with arrays for any n, m, p,
+basis and law. :class:`ScalarKernel` takes over when the learner's error, the input and the
+attack channel are one-dimensional and the plant's gains are constant: the paper's recommended
 setting, a filtered error of a single joint (SPEC §1.4, §1.5). It evaluates the same formulas
-in Python floats (the laws' "scalar forms", :mod:`laws`), because at these sizes the cost of a
-step is the overhead of dozens of tiny numpy arrays, not arithmetic. Both give the same numbers
-up to rounding (test/test_fast_path.py: 1e-12 relative); ``Controller.fast_path = False``
-forces the generic path.
+in Python floats, because at these sizes the cost of a step is the overhead of dozens of tiny
+numpy arrays, not arithmetic. Both give the same numbers up to rounding (test/test_fast_path.py
+holds them to 1e-12 relative); ``fast_path=False`` forces the generic path.
 """
 from __future__ import annotations
 
@@ -23,7 +22,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .bases import scalar_jacobian
+from .bases import scalar_jacobian_parts
 from .laws import policies
 
 _new = object.__new__
@@ -70,12 +69,12 @@ class _FromFloats:
 
 class ScalarControlStep(ControlStep):
     """The :class:`ControlStep` of the scalar kernel: the same public fields, but only the
-    effort, which every consumer reads, is an array from the start; u_hat ... reference
-    (1-element, and n-element for state_error and reference) are built on first read from the
-    floats the kernel stored. A headless loop reads the effort alone, and the other seven arrays
-    would be a good part of the step's cost. Constructed through :meth:`of_floats`; the
-    dataclass ``__init__`` (and so ``dataclasses.replace``) still works and stores the arrays
-    given."""
+    effort, which every consumer reads, is an array from the start. u_hat ... reference are
+    built on first read from ``_floats = (u_hat, v_hat, feedforward, probing, error,
+    state_error, reference)``, a float for each one-element field and a tuple of floats for the
+    last two: a headless loop reads the effort alone, and the other seven arrays would be a good
+    part of its step. The dataclass ``__init__`` (and so ``dataclasses.replace``) still works
+    and stores the arrays given."""
 
     u_hat = _FromFloats(0)
     v_hat = _FromFloats(1)
@@ -84,17 +83,6 @@ class ScalarControlStep(ControlStep):
     error = _FromFloats(4)
     state_error = _FromFloats(5)
     reference = _FromFloats(6)
-
-    @classmethod
-    def of_floats(cls, step, time, effort, residual, critic, actor, adversary, guard_events,
-                  saturated, floats):
-        """``floats``: ``(u_hat, v_hat, feedforward, probing, error, state_error, reference)``,
-        a float for each one-element field and a tuple of floats for the other two."""
-        out = cls.__new__(cls)
-        out.step, out.time, out.effort, out.residual = step, time, effort, residual
-        out.critic, out.actor, out.adversary = critic, actor, adversary
-        out.guard_events, out.saturated, out._floats = guard_events, saturated, floats
-        return out
 
 
 @dataclass
@@ -132,7 +120,22 @@ class Controller:
     guard: WeightGuard = field(default_factory=WeightGuard)
     effort_limit: float | None = None
     fast_path: bool = True      # use the scalar kernel where it applies (module docstring)
-    _kernel: object = field(default=None, init=False, repr=False, compare=False)
+
+    _kernel = None              # the ScalarKernel compiled from the fields, or None
+
+    def __setattr__(self, name, value):
+        # The kernel is compiled from the fields and keeps the weights as rows of its own array:
+        # assigning any field from outside (a weight vector included) drops it, and the next
+        # step compiles a new one from the current values.
+        object.__setattr__(self, name, value)
+        object.__setattr__(self, "_kernel", None)
+
+    def __getstate__(self):
+        # copies and pickles start without a kernel: it would share (or fail to pickle) the
+        # original's weight array and closures
+        state = dict(self.__dict__)
+        state.pop("_kernel", None)
+        return state
 
     def weighting(self, terms):
         if isinstance(self.Q, str):
@@ -146,18 +149,18 @@ class Controller:
         return self.critic, self.actor, self.adversary
 
     def step(self, k: int, x_measured: np.ndarray) -> ControlStep:
-        # The kernel is compiled for the formulation, basis, law and probing objects; it reads
-        # every scalar setting (delta, gamma, Q, period, gains, limits, weights) afresh each
-        # step, so only replacing one of those objects (or fast_path) needs a new one.
         kernel = self._kernel
-        if kernel is not None:
-            out = kernel.step(self, k, x_measured)      # None: compiled for other objects
-            if out is not None:
-                return out
-        kernel = self._kernel = ScalarKernel.compile(self) if self.fast_path else None
-        if kernel is not None:
+        if kernel is None:
+            kernel = ScalarKernel.compile(self) if self.fast_path else None
+            if kernel is None:
+                return self.generic_step(k, x_measured)
+            object.__setattr__(self, "_kernel", kernel)
+        try:
             return kernel.step(self, k, x_measured)
-        return self.generic_step(k, x_measured)
+        except ValueError:
+            # math.sin of an infinite angle raises where numpy gives NaN; the kernel raises
+            # before it changes anything, so the generic step takes this one over
+            return self.generic_step(k, x_measured)
 
     def generic_step(self, k: int, x_measured: np.ndarray) -> ControlStep:
         """:meth:`step` with arrays, for any dimensions, basis and law (SPEC §1.2-§1.4)."""
@@ -186,9 +189,10 @@ class Controller:
 class ScalarKernel:
     """:meth:`Controller.step` for ne = m = p = 1 with constant gains (module docstring).
 
-    The formulation, policies and laws are evaluated in floats (``scalar_evaluator``, the
-    policies of :func:`~.laws.policies` written out for scalars, ``law.scalar_rates``). The weights live as the rows of one
-    (4, L) array ``[Wc; Wa; Wv; s]``, with s = dS the basis Jacobian column, so that
+    The formulation, policies and laws are evaluated in floats (the formulation's
+    ``scalar_evaluator``, the policies of :func:`~.laws.policies` written out for one dimension,
+    the law's ``scalar_rates``). The weights live as the rows of one (4, L) array
+    ``[Wc; Wa; Wv; s]``, with s = dS the basis Jacobian column, so that
 
     - the four dot products s'Wc, s'Wa, s'Wv, s's are one matrix-vector product, and
     - the Euler step of all three weight ODEs (laws' scalar form: W_dot is a multiple of s plus
@@ -196,26 +200,48 @@ class ScalarKernel:
       ``mix = [[1, 0, 0, T c_c], [T k_a, 1 - T k_a, 0, T c_a], [T k_v, 0, 1 - T k_v, T c_v],
       [0, 0, 0, 1]]``.
 
+    The basis gives s as ``factor * column(e)`` (:func:`~.bases.scalar_jacobian_parts`); the
+    stack holds the column and the factor goes into the four dot products and mix's column 3.
+
     Each step writes a new array (the ControlStep of step k keeps the weights it used, as on
-    the generic path); the controller's critic/actor/adversary are views of its rows. Weights
-    assigned to the controller from outside are adopted at the next step.
+    the generic path); the controller's critic/actor/adversary are views of its rows.
+
+    The controller's own settings (delta, gamma, Q, period, effort_limit, guard, the objects)
+    are read at compilation: assigning any of them drops the kernel (Controller.__setattr__).
+    The law's gains, the probing's amplitude and the guard's bound are read every step; the
+    formulation and the basis are taken as fixed once built (as the generic path takes the
+    formulation's constant gains).
     """
 
-    def __init__(self, controller):
-        self.formulation = formulation = controller.formulation
-        self.basis = basis = controller.basis
-        self.law = controller.law
-        self.probing = probing = controller.probing
+    def __init__(self, c):
+        self.formulation = formulation = c.formulation
+        basis, probing = c.basis, c.probing
+        self.law = c.law
         self.evaluate = formulation.scalar_evaluator()
-        self.jacobian = getattr(basis, "scalar_jacobian", None) or (lambda e: scalar_jacobian(basis, e))
+        self.column, self.factor = scalar_jacobian_parts(basis)     # dS = factor * column(e)
         self.probe = getattr(probing, "scalar", None) or (lambda t: float(probing(t)[0]))
         self.G, self.K, _ = formulation.scalar_gains()
+        G, K = self.G, self.K
+        self.gamma = gamma = float(c.gamma)
+        delta, gamma2 = float(c.delta), gamma * gamma
+        # SPEC §1.2 for one dimension, with its constant products taken once:
+        # u_hat = -delta G e - 1/2 G s'Wa,  v_hat = (delta K e + 1/2 K s'Wv) / gamma^2,
+        # J_e = 2 delta e + s'Wc,  phi = q e^2 + u^2 - gamma^2 v^2 + J_e F_cl
+        self.u_e, self.u_s = -delta * G, -0.5 * G
+        self.v_e, self.v_s = delta * K / gamma2, 0.5 * K / gamma2
+        self.j_e, self.gamma2 = 2.0 * delta, gamma2
+        self.q = self.weighting(c.Q)
+        self.period, self.effort_limit, self.guard = c.period, c.effort_limit, c.guard
         self.mix = np.zeros((4, 4))
         self.mix[0, 0] = self.mix[3, 3] = 1.0
         self._mix_flat = self.mix.reshape(-1)     # a view: 1-D indexing is the cheaper write
         self._coupling = None       # (T k_a, T k_v) now in mix: rewritten only when they change
-        self._Q = self._q = None    # controller.Q and its float
-        self._adopt(controller.critic, controller.actor, controller.adversary)
+        stack = np.empty((4, np.size(c.critic)))
+        stack[0], stack[1], stack[2] = c.critic, c.actor, c.adversary
+        stack[3] = 0.0
+        self.stack, self.rows, self.column_row = stack, (stack[0], stack[1], stack[2]), stack[3]
+        fields = c.__dict__         # the controller's weights become views of the kernel's rows
+        fields["critic"], fields["actor"], fields["adversary"] = self.rows
 
     @staticmethod
     def applies(controller) -> bool:
@@ -228,72 +254,58 @@ class ScalarKernel:
         """The kernel for this controller, or None when it does not apply (generic path)."""
         return cls(controller) if cls.applies(controller) else None
 
-    def _adopt(self, critic, actor, adversary):
-        """Start a new weight array from the controller's current vectors."""
-        stack = np.empty((4, np.size(critic)))
-        stack[0], stack[1], stack[2] = critic, actor, adversary
-        stack[3] = 0.0
-        self.stack, self.rows = stack, (stack[0], stack[1], stack[2])
-
     def weighting(self, Q):
-        """Controller.weighting's 1 x 1 Q as a float, recomputed only when Q is replaced."""
-        if Q is not self._Q:
-            if isinstance(Q, str):
-                self._q = self.G * self.G if Q == "ggT" else 1.0
-            else:
-                self._q = float(np.asarray(Q)[0, 0])
-            self._Q = Q
-        return self._q
+        """Controller.weighting's 1 x 1 Q as a float."""
+        if isinstance(Q, str):
+            return self.G * self.G if Q == "ggT" else 1.0
+        return float(np.asarray(Q)[0, 0])
 
     def step(self, c: Controller, k, x_measured):
-        """Controller.step for c, or None when c's objects are no longer those compiled for."""
-        if not c.fast_path or c.formulation is not self.formulation or c.basis is not self.basis \
-                or c.law is not self.law or c.probing is not self.probing:
-            return None
-        t = k * c.period
-        rows = self.rows
-        if c.critic is not rows[0] or c.actor is not rows[1] or c.adversary is not rows[2]:
-            self._adopt(c.critic, c.actor, c.adversary)
-            rows = self.rows
-        stack = self.stack
-        G, K, gamma, Q = self.G, self.K, c.gamma, c.Q
-        xs = x_measured.tolist() if type(x_measured) is np.ndarray else [float(v) for v in x_measured]
+        T = self.period
+        t = k * T
+        stack, rows, column_row = self.stack, self.rows, self.column_row
+        try:
+            xs = x_measured.tolist()
+        except AttributeError:                      # a sequence rather than an array
+            xs = [float(v) for v in x_measured]
         eta, x_d, e, drift, u_ff = self.evaluate(xs, t)
 
-        # SPEC §1.2: basis Jacobian (row 3), the four dot products, policies and residual
-        stack[3] = self.jacobian(e)
-        dots = stack.dot(stack[3]).tolist()
-        # laws.policies with dS a column s: G' dS' W = G s'W, and so on
-        s_critic, s_actor, s_adversary = dots[0], dots[1], dots[2]
-        delta, gamma2 = c.delta, gamma * gamma
-        q = self._q if Q is self._Q else self.weighting(Q)
-        u_hat = -delta * (G * e) - 0.5 * (G * s_actor)
-        v_hat = (delta * (K * e) + 0.5 * (K * s_adversary)) / gamma2
-        value_gradient = 2.0 * delta * e + s_critic
+        # SPEC §1.2: basis Jacobian s = dS (row 3 holds s / factor), the four dot products,
+        # then laws.policies with dS a column (G' dS' W = G s'W, and so on; see __init__)
+        column_row[:] = self.column(e)
+        f = self.factor
+        w_critic, w_actor, w_adversary, w_s = stack.dot(column_row).tolist()
+        s_critic, s_actor, s_adversary = f * w_critic, f * w_actor, f * w_adversary
+        dots = (s_critic, s_actor, s_adversary, f * f * w_s)
+        G, K = self.G, self.K
+        u_hat = self.u_e * e + self.u_s * s_actor
+        v_hat = self.v_e * e + self.v_s * s_adversary
+        value_gradient = self.j_e * e + s_critic
         closed_loop = drift + G * u_hat + K * v_hat
-        residual = (e * q * e + u_hat * u_hat - gamma2 * (v_hat * v_hat)
+        residual = (e * self.q * e + u_hat * u_hat - self.gamma2 * (v_hat * v_hat)
                     + value_gradient * closed_loop)
         policy = (u_hat, v_hat, value_gradient, closed_loop, residual)
 
         probe = self.probe(t)
         effort = u_ff + u_hat + probe
         saturated = False
-        limit = c.effort_limit
+        limit = self.effort_limit
         if limit is not None:
             clipped = min(max(effort, -limit), limit)
             saturated = clipped != effort           # NaN counts as saturated, as with np.clip
             effort = clipped
-        guard = c.guard
-        out = _new(ScalarControlStep)           # ScalarControlStep.of_floats, inline
+        guard = self.guard
+        out = _new(ScalarControlStep)           # its fields set here; see the class docstring
         out.step, out.time, out.effort, out.residual = k, t, np.array((effort,)), residual
         out.critic, out.actor, out.adversary = rows
         out.guard_events, out.saturated = guard.events, saturated
         out._floats = (u_hat, v_hat, u_ff, probe, e, eta, x_d)
 
         # SPEC §1.3: one Euler step of the three weight ODEs, then the guard
-        c_c, c_a, c_v, k_a, k_v = self.law.scalar_rates(dots, policy, G, K, gamma)
-        T, mix = c.period, self._mix_flat
-        mix[3], mix[7], mix[11] = T * c_c, T * c_a, T * c_v          # column 3
+        c_c, c_a, c_v, k_a, k_v = self.law.scalar_rates(dots, policy, G, K, self.gamma)
+        mix = self._mix_flat
+        Tf = T * f                                  # row 3 of the stack is s / factor
+        mix[3], mix[7], mix[11] = Tf * c_c, Tf * c_a, Tf * c_v       # column 3
         coupling = (T * k_a, T * k_v)
         if coupling != self._coupling:
             mix[4], mix[5] = coupling[0], 1.0 - coupling[0]          # row 1
@@ -308,6 +320,8 @@ class ScalarKernel:
                 kept = guard.apply(old, row)
                 if kept is not row:
                     row[:] = kept
-        self.stack, self.rows = new, (new[0], new[1], new[2])
-        c.critic, c.actor, c.adversary = self.rows
+        self.stack, self.rows, self.column_row = new, (new[0], new[1], new[2]), new[3]
+        # past Controller.__setattr__: these are the kernel's own rows, not a new setting
+        fields = c.__dict__
+        fields["critic"], fields["actor"], fields["adversary"] = self.rows
         return out

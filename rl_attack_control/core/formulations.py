@@ -76,11 +76,9 @@ class TrackingFormulation:
         plant, C = self.plant, self.error_map
         x_d = self.reference.state(t)
         eta = x - x_d
-        raw_drift = plant.f(x) - self.reference.rate(t)
+        raw_drift, e = plant.f(x) - self.reference.rate(t), eta
         if not self._identity:
-            raw_drift, eta_c = C @ raw_drift, C @ eta
-        else:
-            eta_c = eta
+            raw_drift, e = C @ raw_drift, C @ eta
         if self._gains is not None:
             G, K, G_plus = self._gains
         else:
@@ -92,7 +90,7 @@ class TrackingFormulation:
         else:
             u_ff = np.zeros(G.shape[1])
             drift = raw_drift
-        return ErrorTerms(eta, eta_c, drift, G, K, u_ff, x_d)
+        return ErrorTerms(eta, e, drift, G, K, u_ff, x_d)
 
     def gains_at(self, x):
         """G = C g(x) and K = C beta(x)."""
@@ -110,7 +108,7 @@ class TrackingFormulation:
         u_ff)`` in Python floats bound once to the plant, the reference and the gains: eta and
         x_d are tuples of n floats, e, F and u_ff the single components of e, F and u_ff, and
         ``xs`` is the state as a sequence of floats. The same arithmetic in the same order as
-        :meth:`evaluate`; only ``scalar`` leaves two shapes: ``error: state`` with n = 1, and
+        :meth:`evaluate`; ``scalar`` leaves two shapes: ``error: state`` with n = 1, and
         ``error: filtered`` of one joint, n = 2 and C = [Lambda, 1]."""
         plant, reference = self.plant, self.reference
         own_f = getattr(plant, "f_floats", None)
@@ -119,23 +117,31 @@ class TrackingFormulation:
         sample_floats = own_sample if own_sample is not None else (lambda t: sample(reference, t))
         G, _, G_plus = self.scalar_gains()
         model = self.feedforward_kind == "model"
-        identity = self._identity
-        c0, c1 = (1.0, 0.0) if identity else self.error_map[0].tolist()
 
-        def evaluate(xs, t):
-            x_d, xd_dot = sample_floats(t)
-            f = f_floats(xs)
-            if identity:
-                eta = (xs[0] - x_d[0],)
-                e, raw_drift = eta[0], f[0] - xd_dot[0]
-            else:
+        # u_ff = -G^+ C (f - xd_dot) and F = C (f - xd_dot) + G u_ff, as in evaluate()
+        if self._identity:                  # n = 1, C = [1]
+
+            def evaluate(xs, t):
+                x_d, xd_dot = sample_floats(t)
+                e = xs[0] - x_d[0]
+                raw_drift = f_floats(xs)[0] - xd_dot[0]
+                if model:
+                    u_ff = -(G_plus * raw_drift)
+                    return (e,), x_d, e, raw_drift + G * u_ff, u_ff
+                return (e,), x_d, e, raw_drift, 0.0
+
+        else:                               # one joint, C = [Lambda, 1]: the product by 1 is exact
+            lam = float(self.error_map[0, 0])
+
+            def evaluate(xs, t):
+                x_d, xd_dot = sample_floats(t)
+                f0, f1 = f_floats(xs)
                 eta = (xs[0] - x_d[0], xs[1] - x_d[1])
-                e = c0 * eta[0] + c1 * eta[1]
-                raw_drift = c0 * (f[0] - xd_dot[0]) + c1 * (f[1] - xd_dot[1])
-            if model:
-                u_ff = -(G_plus * raw_drift)
-                return eta, x_d, e, raw_drift + G * u_ff, u_ff
-            return eta, x_d, e, raw_drift, 0.0
+                raw_drift = lam * (f0 - xd_dot[0]) + (f1 - xd_dot[1])
+                if model:
+                    u_ff = -(G_plus * raw_drift)
+                    return eta, x_d, lam * eta[0] + eta[1], raw_drift + G * u_ff, u_ff
+                return eta, x_d, lam * eta[0] + eta[1], raw_drift, 0.0
 
         return evaluate
 

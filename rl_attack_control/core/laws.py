@@ -14,13 +14,14 @@ integrates them (explicit Euler at the control period).
 Scalar forms. When the error, the input and the attack channel are one-dimensional
 (ne = m = p = 1, the paper's recommended filtered error of a single joint), dS is a column
 ``s`` (L,), and every quantity above reduces to floats and the four dot products
-``s'Wc, s'Wa, s'Wv, s's``: :func:`scalar_policies` and the laws' ``scalar_rates`` are the same
-formulas written for that case (used by the controller's scalar kernel; test/test_fast_path.py
-holds them to the array forms). Both laws then have the shape
+``s'Wc, s'Wa, s'Wv, s's``. The controller's scalar kernel writes the policies out for that
+case; the laws' ``scalar_rates`` are their rates written for it (test/test_fast_path.py holds
+both to the array forms). Both laws then have the shape
 
     Wc_dot = c_c s,   Wa_dot = c_a s - k_a (Wa - Wc),   Wv_dot = c_v s - k_v (Wv - Wc)
 
 with scalar coefficients, which is what ``scalar_rates`` returns: ``(c_c, c_a, c_v, k_a, k_v)``.
+Its ``policy`` argument is ``(u_hat, v_hat, J_e, F + G u_hat + K v_hat, phi)`` as floats.
 """
 from __future__ import annotations
 
@@ -53,21 +54,6 @@ def policies(terms, dS, weights, delta, gamma, Q):
     residual = float(e @ Q @ e + u_hat @ u_hat - gamma * gamma * (v_hat @ v_hat)
                      + value_gradient @ closed_loop)
     return PolicyTerms(e, dS, u_hat, v_hat, value_gradient, closed_loop, residual, Q)
-
-
-def scalar_policies(e, drift, G, K, s_critic, s_actor, s_adversary, delta, gamma, q):
-    """:func:`policies` for ne = m = p = 1, in floats (SPEC §1.2).
-
-    ``s_critic`` etc. are ``dS' W`` for each weight vector, ``q`` the 1 x 1 Q. Returns
-    ``(u_hat, v_hat, J_e, closed_loop_drift, phi)``; same arithmetic, same order as the arrays.
-    """
-    u_hat = -delta * (G * e) - 0.5 * (G * s_actor)
-    v_hat = (delta * (K * e) + 0.5 * (K * s_adversary)) / (gamma * gamma)
-    value_gradient = 2.0 * delta * e + s_critic
-    closed_loop = drift + G * u_hat + K * v_hat
-    residual = (e * q * e + u_hat * u_hat - gamma * gamma * (v_hat * v_hat)
-                + value_gradient * closed_loop)
-    return u_hat, v_hat, value_gradient, closed_loop, residual
 
 
 class SynchronousLaw:
@@ -105,7 +91,7 @@ class SynchronousLaw:
     def scalar_rates(self, dots, policy, G, K, gamma):
         """:meth:`rates` for ne = m = p = 1 (module docstring, "Scalar forms").
 
-        ``dots = (s'Wc, s'Wa, s'Wv, s's)``, ``policy`` what :func:`scalar_policies` returned.
+        ``dots = (s'Wc, s'Wa, s'Wv, s's)``, ``policy`` as in the module docstring.
         sigma = s F_cl, so sigma'sigma = F_cl^2 s's and m = s F_cl / (sigma'sigma + 1)^2;
         D1 Wa = s G^2 s'Wa and E1 Wv = s K^2 s'Wv / gamma^2.
         """
@@ -149,7 +135,8 @@ class PaperLaw:
         s times a scalar; no coupling terms."""
         u_hat, v_hat, value_gradient, closed, phi = policy
         d_actor = -0.5 * (G * (2.0 * u_hat + G * value_gradient))
-        d_adversary = (K * (K * value_gradient - 2.0 * gamma * gamma * v_hat)) / (2.0 * gamma * gamma)
+        d_adversary = ((K * (K * value_gradient - 2.0 * gamma * gamma * v_hat))
+                       / (2.0 * gamma * gamma))
         return (-self.critic_rate * phi * closed, -self.actor_rate * phi * d_actor,
                 -self.adversary_rate * phi * d_adversary, 0.0, 0.0)
 
@@ -172,7 +159,8 @@ class ProbingNoise:
         self.phases = np.array([2 * np.pi * ((golden * (i * 7 + j + 1)) % 1.0) for i in range(inputs)])
         self._zero = np.zeros(inputs)
         # channel 0 as floats for scalar(): six sines are cheaper in math than in numpy
-        self._channel0 = tuple(zip(self.frequencies.tolist(), self.phases[0].tolist())) if inputs else ()
+        self._channel0 = tuple(zip(self.frequencies.tolist(), self.phases[0].tolist())) \
+            if inputs else ()
 
     def __call__(self, t):
         if self.amplitude == 0.0 or t >= self.until:

@@ -78,16 +78,20 @@ class Manipulator:
         q, qd = x.tolist()
         h = period / substeps
         half, sixth = 0.5 * h, h / 6.0
-        for _ in range(substeps):
-            k1q, k1d = qd + bw1, a - b * qd - c * sin(q)
-            q2, qd2 = q + half * k1q, qd + half * k1d
-            k2q, k2d = qd2 + bw1, a - b * qd2 - c * sin(q2)
-            q3, qd3 = q + half * k2q, qd + half * k2d
-            k3q, k3d = qd3 + bw1, a - b * qd3 - c * sin(q3)
-            q4, qd4 = q + h * k3q, qd + h * k3d
-            k4q, k4d = qd4 + bw1, a - b * qd4 - c * sin(q4)
-            q = q + sixth * (k1q + 2.0 * k2q + 2.0 * k3q + k4q)
-            qd = qd + sixth * (k1d + 2.0 * k2d + 2.0 * k3d + k4d)
+        try:
+            for _ in range(substeps):
+                k1q, k1d = qd + bw1, a - b * qd - c * sin(q)
+                q2, qd2 = q + half * k1q, qd + half * k1d
+                k2q, k2d = qd2 + bw1, a - b * qd2 - c * sin(q2)
+                q3, qd3 = q + half * k2q, qd + half * k2d
+                k3q, k3d = qd3 + bw1, a - b * qd3 - c * sin(q3)
+                q4, qd4 = q + h * k3q, qd + h * k3d
+                k4q, k4d = qd4 + bw1, a - b * qd4 - c * sin(q4)
+                q = q + sixth * (k1q + 2.0 * k2q + 2.0 * k3q + k4q)
+                qd = qd + sixth * (k1d + 2.0 * k2d + 2.0 * k3d + k4d)
+        except ValueError:
+            # math.sin of an infinite angle (a diverged state) raises where numpy gives NaN
+            return rk4_step(self, x, u, v, period, substeps, fast=False)
         return np.array((q, qd))
 
 

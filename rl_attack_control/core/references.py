@@ -12,7 +12,7 @@ import numpy as np
 
 
 def sample(reference, t):
-    """``(x_d(t), xd_dot(t))`` as tuples of floats, from the reference's ``sample`` if it has one."""
+    """``(x_d(t), xd_dot(t))`` as tuples of floats, from the reference's own ``sample`` if any."""
     own = getattr(reference, "sample", None)
     if own is not None:
         return own(t)

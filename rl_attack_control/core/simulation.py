@@ -24,8 +24,8 @@ from .scenario import build
 class PlantSimulator:
     """The plant node's numbers: the state, advanced one zero-order-hold period at a time.
 
-    ``fast`` lets the plant integrate itself (its ``rk4`` in floats, :mod:`plants`); False uses
-    the generic RK4 on ``f + g u + beta v``.
+    ``fast`` (fixed at construction) lets the plant integrate itself (its ``rk4`` in floats,
+    :mod:`plants`); False uses the generic RK4 on ``f + g u + beta v``.
     """
 
     def __init__(self, plant, x0, period, substeps, fast=True):
@@ -40,11 +40,12 @@ class PlantSimulator:
 
     def advance(self, effort, adversarial_input):
         # arrays pass as they are (any dtype computes the same float64 state); np.asarray on
-        # one that is already an array would be a tenth of a headless step
-        u = effort if type(effort) is np.ndarray else np.asarray(effort, float)
-        v = adversarial_input if type(adversarial_input) is np.ndarray \
-            else np.asarray(adversarial_input, float)
-        self.state = self._integrate(self.state, u, v, self.period, self.substeps)
+        # ones that already are would be a tenth of a headless step
+        if type(effort) is not np.ndarray or type(adversarial_input) is not np.ndarray:
+            effort = np.asarray(effort, float)
+            adversarial_input = np.asarray(adversarial_input, float)
+        self.state = self._integrate(self.state, effort, adversarial_input, self.period,
+                                     self.substeps)
         self.step_index += 1
         return self.state
 
