@@ -8,7 +8,6 @@
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 
 from .core.scenario import ScenarioError, load_scenario
@@ -54,7 +53,7 @@ def build_parser():
 
 
 def cmd_simulate(args):
-    from .api.common import write_metrics
+    from .api.common import emit_metrics
     from .core.simulation import simulate
 
     scenario = load_scenario(args.scenario, args.overrides)
@@ -64,11 +63,7 @@ def cmd_simulate(args):
         print(f"wrote {args.out}")
     else:
         metrics, _, _ = simulate(scenario)
-    if args.metrics:
-        write_metrics(metrics, args.metrics)
-        print(f"wrote {args.metrics}")
-    else:
-        print(json.dumps(metrics, indent=2))
+    emit_metrics(metrics, args.metrics)
     return 0 if metrics["finite"] else 1
 
 

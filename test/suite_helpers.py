@@ -80,3 +80,20 @@ def spin_until(executor, predicate, timeout, step=0.02):
             return True
         executor.spin_once(timeout_sec=step)
     return bool(predicate())
+
+
+def assert_metrics_equal(got, expected):
+    """Every key ``simulate`` writes is in ``got`` with the same value, to 1e-9."""
+    import numpy as np
+    import pytest
+
+    for key, value in expected.items():
+        if isinstance(value, float):
+            assert got[key] == pytest.approx(value, rel=0, abs=1e-9), key
+        elif key == 'weights_final':
+            for name in value:
+                np.testing.assert_allclose(got[key][name], value[name], rtol=0, atol=1e-9, err_msg=name)
+        elif isinstance(value, list):
+            np.testing.assert_allclose(got[key], value, rtol=0, atol=1e-9, err_msg=key)
+        else:
+            assert got[key] == value, key

@@ -26,7 +26,7 @@ from rl_attack_control.core import wire
 from rl_attack_control.core.scenario import load_scenario
 from rl_attack_control.core.simulation import simulate
 from rl_attack_control.io.mcap_log import McapRunReader
-from suite_helpers import SCENARIOS, environment
+from suite_helpers import assert_metrics_equal, SCENARIOS, environment
 
 HERE = Path(__file__).resolve().parent
 
@@ -91,16 +91,7 @@ def test_flooded_lockstep_run_equals_clean_simulate(name, overrides, tmp_path):
 
     # the metrics are simulate's
     got = json.loads(metrics_path.read_text())
-    for key, value in expected.items():
-        if isinstance(value, float):
-            assert got[key] == pytest.approx(value, rel=0, abs=1e-9), key
-        elif key == 'weights_final':
-            for part in value:
-                np.testing.assert_allclose(got[key][part], value[part], rtol=0, atol=1e-9)
-        elif isinstance(value, list):
-            np.testing.assert_allclose(got[key], value, rtol=0, atol=1e-9, err_msg=key)
-        else:
-            assert got[key] == value, key
+    assert_metrics_equal(got, expected)
 
     # per step: weights used, the learner's error and the state error, the true state
     steps = comp.steps

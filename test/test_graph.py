@@ -9,7 +9,6 @@
 import yaml
 import pytest
 import rclpy
-from rclpy.executors import SingleThreadedExecutor
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
@@ -19,7 +18,7 @@ from rl_attack_control.core import wire
 from rl_attack_control.core.scenario import load_scenario
 from rl_attack_control.io.mcap_log import McapRunReader
 from rl_attack_control.nodes.common import CONTROL_QOS
-from suite_helpers import REPO, SCENARIOS, Processes, node_command, spin_until
+from suite_helpers import REPO, SCENARIOS, node_command, spin_until
 
 F64 = 'std_msgs/msg/Float64MultiArray'
 JS = 'sensor_msgs/msg/JointState'

@@ -8,9 +8,6 @@ core computes from the good messages.
 import math
 
 import numpy as np
-import pytest
-import rclpy
-from rclpy.executors import SingleThreadedExecutor
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
@@ -18,7 +15,7 @@ from rl_attack_control import messages
 from rl_attack_control.core.scenario import build, load_scenario
 from rl_attack_control.core.simulation import PlantSimulator
 from rl_attack_control.nodes.common import CONTROL_QOS, LATCHED_QOS
-from suite_helpers import SCENARIOS, Processes, node_command, spin_until
+from suite_helpers import SCENARIOS, node_command, spin_until
 
 SCENARIO = SCENARIOS / 'paper_manipulator.yaml'
 OVERRIDES = ['timing.duration=1.0']

@@ -1,5 +1,4 @@
 """The paper's scenario (SPEC §1.5), recommended settings versus the literal law (issue 2)."""
-import numpy as np
 import pytest
 
 from rl_attack_control.api.common import scenario_dir

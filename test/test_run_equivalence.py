@@ -20,7 +20,7 @@ from rl_attack_control.core import wire
 from rl_attack_control.core.scenario import load_scenario
 from rl_attack_control.core.simulation import simulate
 from rl_attack_control.io.mcap_log import McapRunReader, read_messages, read_raw
-from suite_helpers import SCENARIOS, environment
+from suite_helpers import assert_metrics_equal, SCENARIOS, environment
 
 SHORT_ATTACK = {  # attack type -> overrides of attack.0 (T = 0.1 s, 3 s runs)
     'replay': ['attack.0.record_start=0.3', 'attack.0.record_stop=1.0', 'attack.0.start=1.0',
@@ -71,16 +71,7 @@ def test_run_equals_simulate(path, extra, tmp_path):
     expected, trace, comp = simulate(scenario)
     got = json.loads(metrics_path.read_text())
     # metrics: every key simulate writes, same values
-    for key, value in expected.items():
-        if isinstance(value, float):
-            assert got[key] == pytest.approx(value, rel=0, abs=1e-9), key
-        elif key == 'weights_final':
-            for name in value:
-                np.testing.assert_allclose(got[key][name], value[name], rtol=0, atol=1e-9)
-        elif isinstance(value, list):
-            np.testing.assert_allclose(got[key], value, rtol=0, atol=1e-9, err_msg=key)
-        else:
-            assert got[key] == value, key
+    assert_metrics_equal(got, expected)
     timing = got['timing']
     assert timing['steps_per_second'] > 0 and timing['deadline_misses'] >= 0
     assert 0 < timing['latency_ms']['p50'] <= timing['latency_ms']['p99'] <= timing['latency_ms']['max']

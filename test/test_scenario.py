@@ -1,5 +1,4 @@
 """Scenario loading (SPEC §5): overrides, defaults, and errors that name the key."""
-import numpy as np
 import pytest
 import yaml
 from hypothesis import given, settings, strategies as st

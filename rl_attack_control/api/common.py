@@ -34,3 +34,13 @@ def write_metrics(metrics: dict, path) -> Path:
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text(json.dumps(_clean(metrics), indent=2) + "\n")
     return path
+
+
+def emit_metrics(metrics: dict, path=None) -> None:
+    """What every verb does with its metrics: write them to ``path`` (and say so), or print them
+    as JSON on stdout, non-finite numbers as null in both cases."""
+    if path:
+        write_metrics(metrics, path)
+        print(f"wrote {path}")
+    else:
+        print(json.dumps(_clean(metrics), indent=2))

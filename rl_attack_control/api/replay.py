@@ -76,8 +76,6 @@ def load_recording(path, topics=None) -> Recording:
     """Read the messages to replay (``topics``: only these; unknown names are an error)."""
     from mcap.exceptions import McapError
 
-    from ..io.mcap_log import McapRunReader
-
     try:
         return _load_recording(path, topics)
     except McapError as exc:

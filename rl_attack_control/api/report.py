@@ -597,16 +597,11 @@ figure {{ margin: 1.5em 0; }} figcaption {{ color: #444; }}
 # ---------------------------------------------------------------------------- the verb
 
 def cmd_report(args) -> int:
-    from .common import write_metrics
+    from .common import emit_metrics
 
     log = load_run(args.mcap)
     metrics = metrics_from_run(log)
-    if getattr(args, "metrics", None):
-        write_metrics(metrics, args.metrics)
-        print(f"wrote {args.metrics}")
-    else:
-        from .common import _clean
-        print(json.dumps(_clean(metrics), indent=2))
+    emit_metrics(metrics, getattr(args, "metrics", None))
     if getattr(args, "plots", None):
         files = write_plots(log, metrics, args.plots)
         print(f"wrote {len(files)} files to {args.plots} (open {Path(args.plots) / 'index.html'})")

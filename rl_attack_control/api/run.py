@@ -444,7 +444,7 @@ def check_output(out: Path):
 
 
 def cmd_run(args) -> int:
-    from .common import write_metrics
+    from .common import emit_metrics
 
     scenario = load_scenario(args.scenario, args.overrides)
     attacked = bool(scenario["attack"])
@@ -558,9 +558,5 @@ def cmd_run(args) -> int:
     else:
         shutil.rmtree(workdir, ignore_errors=True)
     print(f"wrote {out}")
-    if args.metrics:
-        write_metrics(metrics, args.metrics)
-        print(f"wrote {args.metrics}")
-    else:
-        print(json.dumps(metrics, indent=2))
+    emit_metrics(metrics, args.metrics)
     return 0 if metrics["finite"] else 1

@@ -23,7 +23,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
 from .. import messages
-from .common import CONTROL_QOS, INPUT_QOS, SuiteNode, console_main, run_node
+from .common import INPUT_QOS, SuiteNode, console_main, run_node
 
 
 class AttackerNode(SuiteNode):

@@ -44,7 +44,7 @@ from std_msgs.msg import Float64MultiArray
 
 from .. import messages
 from ..core.safety import Watchdog
-from .common import (CONTROL_QOS, INPUT_QOS, ConfigError, SuiteNode, console_main,
+from .common import (INPUT_QOS, ConfigError, SuiteNode, console_main,
                      run_node)
 
 SAFETY_KINDS = ("saturated_steps", "guard_events", "stale_events", "stale_periods",

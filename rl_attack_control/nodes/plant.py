@@ -48,7 +48,7 @@ from std_msgs.msg import Float64MultiArray
 from .. import messages
 from ..core.safety import StateBound, Watchdog, saturate
 from ..core.simulation import PlantSimulator
-from .common import (CONTROL_QOS, EXIT_STALL, EXIT_UNSAFE, INPUT_QOS, LATCHED_QOS, SuiteNode,
+from .common import (EXIT_STALL, EXIT_UNSAFE, INPUT_QOS, LATCHED_QOS, SuiteNode,
                      console_main, run_node)
 
 SAFETY_KINDS = ("saturated_steps", "command_timeouts", "zero_effort_steps", "state_bound_exceeded")
