@@ -4,7 +4,8 @@
 log cut short by a crash is read up to its last complete chunk) into per-step arrays;
 :func:`metrics_from_mcap` recomputes the SPEC §4 metrics from them with
 :func:`rl_attack_control.core.metrics.compute_metrics`, exactly as ``simulate`` does, so they
-equal the metrics ``simulate``/``run`` wrote for that run (bit for bit in practice):
+equal the metrics ``simulate`` wrote for that run (bit for bit in practice); ``run`` computes
+its metrics with this same :func:`metrics_from_mcap`:
 
 =========================  =================================================================
 metric input               from
@@ -20,15 +21,24 @@ cost weight Q(x)           :func:`core.metrics.state_weight` with the plant of
                            :func:`core.scenario.build_plant`
 weight_guard_events        ``/controller/diagnostics`` of the last step (``guard_events``,
                            cumulative before that step's update)
-timing                     ``/plant/timing`` (``run`` only)
-recorder                   MCAP metadata record ``recorder`` (``run`` only): ``complete`` and
-                           the messages lost per topic (sent by the nodes - received)
+timing                     ``/plant/timing`` (``run`` only; the last one in log order)
+recorder                   MCAP metadata record ``recorder`` (``run`` only): ``complete``,
+                           ``received`` and the messages lost per topic (:func:`recorder_block`)
 =========================  =================================================================
 
+A ``run`` log is the wire: the recorder writes everything published on the run's topics, so it
+may hold messages no node accepted (a flood of malformed, non-finite, stale, duplicate or future
+ones, from anyone on the domain). For each topic and step k (0..N; others are ignored) the value
+used is that of the earliest published message (publish time, then log order) that the suite's
+own parsers (:mod:`rl_attack_control.messages`) accept: a stale or duplicate copy of step k can
+only be sent after the real one was (it names a step the loop has passed), and the nodes accept
+the first valid message of a step in lockstep. Only when a step has no such message is a
+message refused for non-finite values alone (an effort, weights, diagnostics) used: a diverged
+``simulate`` log keeps its steps, and they make ``finite`` false. Messages the parsers refuse
+otherwise are skipped and counted in ``unreadable_messages``.
+
 The steps used are 0..K-1 where K is the first step some input is missing for (N for a complete
-log); a log with fewer steps than its scenario gets an ``incomplete`` entry, and messages that
-cannot be parsed are skipped and counted in ``unreadable_messages`` (a non-finite effort or
-weight is kept: it makes ``finite`` false).
+log); a log with fewer steps than its scenario gets an ``incomplete`` entry.
 
 Figures (``--plots DIR``, matplotlib, Agg backend): PNGs and an ``index.html`` that gathers
 them with the metrics. ``states.png`` (x against x_d, the paper's Fig. 2; with a sensor attack
@@ -84,6 +94,7 @@ class RunLog:
     diagnostics: dict | None         # section -> (N, size)
     adversarial_input: np.ndarray | None  # (N, p)
     injected: dict | None            # section -> (N, size)
+    guard_events: int | None = None  # diagnostics ``guard_events`` of the last step
     timing: dict | None = None
     recorder: dict | None = None
     counts: dict = field(default_factory=dict)
@@ -112,10 +123,11 @@ def scenario_from_metadata(metadata: dict, path="") -> dict:
 
 
 def _effort(msg, size):
-    """:func:`messages.parse_effort`, except that non-finite values are kept (they make the
+    """:func:`messages.parse_effort` -> ``(step or None, values, accepted)``, except that
+    non-finite values are returned with ``accepted`` false instead of refused (they make the
     metrics' ``finite`` false instead of making the step disappear)."""
     try:
-        return messages.parse_effort(msg, size)
+        return (*messages.parse_effort(msg, size), True)
     except messages.Rejected as exc:
         if exc.reason != "non_finite":
             raise
@@ -124,7 +136,20 @@ def _effort(msg, size):
         finite.layout = msg.layout
         finite.data = [0.0] * data.size
         step, _ = messages.parse_effort(finite, size)
-        return step, data
+        return step, data, False
+
+
+def _stepped_sections(msg, parse, labels):
+    """A stepped sectioned array -> ``(step, sections, accepted)``: ``parse`` is the suite's
+    parser (sections ``labels``); a message it refuses only for non-finite values is returned
+    with ``accepted`` false (see :func:`_effort`)."""
+    try:
+        sections, accepted = parse(msg), True
+    except messages.Rejected as exc:
+        if exc.reason != "non_finite":
+            raise
+        sections, accepted = messages.parse_sectioned(msg, labels, finite=False), False
+    return messages.section_step(sections), sections, accepted
 
 
 def _stack(rows, steps, width=None):
@@ -142,6 +167,14 @@ def load_run(path, scenario: dict | None = None) -> RunLog:
         raise ValueError(f"{path}: cannot read the log: {exc}") from None
 
 
+STEPPED = (wire.JOINT_STATES, wire.REFERENCE, wire.COMMANDS, wire.WEIGHTS, wire.DIAGNOSTICS,
+           wire.TAMPERED_JOINT_STATES, wire.CONTROLLER_COMMANDS, wire.ADVERSARIAL_INPUT,
+           wire.INJECTED)
+SECTIONED = {wire.WEIGHTS: (messages.parse_weights, ("step", "critic", "actor", "adversary")),
+             wire.DIAGNOSTICS: (messages.parse_diagnostics, wire.DIAGNOSTICS_SECTIONS),
+             wire.INJECTED: (messages.parse_injected, wire.INJECTED_SECTIONS)}
+
+
 def _load_run(path: Path, scenario: dict | None) -> RunLog:
     with McapRunReader(path) as reader:
         metadata = reader.metadata()
@@ -153,41 +186,47 @@ def _load_run(path: Path, scenario: dict | None) -> RunLog:
         expected = int(round(scenario["timing"]["duration"] / period))
         joints = list(scenario["plant"]["joints"])
         n, m = plant.n, plant.m
-        states, refs, efforts, weights, measured, commands = {}, {}, {}, {}, {}, {}
-        diags, adv, injected = {}, {}, {}
+
+        def parse(topic, msg):
+            """-> (step or None, value, accepted by the suite's parsers)."""
+            if topic in (wire.JOINT_STATES, wire.REFERENCE, wire.TAMPERED_JOINT_STATES):
+                step, x, _ = messages.parse_joint_state(msg, joints, n, period)
+                return step, x, True
+            if topic in (wire.COMMANDS, wire.CONTROLLER_COMMANDS, wire.ADVERSARIAL_INPUT):
+                return _effort(msg, plant.p if topic == wire.ADVERSARIAL_INPUT else m)
+            return _stepped_sections(msg, *SECTIONED[topic])
+
+        # topic -> step -> ((not accepted, publish time, order), value): the log is the wire,
+        # so it may hold foreign, stale, duplicate or malformed copies of a step; of the
+        # messages of a step the suite's parsers accept, the earliest published wins
+        found = {t: {} for t in STEPPED}
         timing = None
-        untagged = {wire.COMMANDS: 0, wire.CONTROLLER_COMMANDS: 0, wire.ADVERSARIAL_INPUT: 0}
-        topics = [wire.JOINT_STATES, wire.REFERENCE, wire.COMMANDS, wire.WEIGHTS, wire.DIAGNOSTICS,
-                  wire.TAMPERED_JOINT_STATES, wire.CONTROLLER_COMMANDS, wire.ADVERSARIAL_INPUT,
-                  wire.INJECTED, TIMING]
+        untagged = dict.fromkeys((wire.COMMANDS, wire.CONTROLLER_COMMANDS, wire.ADVERSARIAL_INPUT), 0)
         skipped = {}
-        for rec in reader.iter_messages([t for t in topics if t in counts], log_time_order=False):
+        wanted = [t for t in STEPPED + (TIMING,) if t in counts]
+        for order, rec in enumerate(reader.iter_messages(wanted)):
             topic, msg = rec.topic, rec.msg
             try:
-                if topic in (wire.JOINT_STATES, wire.REFERENCE, wire.TAMPERED_JOINT_STATES):
-                    step, x, _ = messages.parse_joint_state(msg, joints, n, period)
-                    {wire.JOINT_STATES: states, wire.REFERENCE: refs,
-                     wire.TAMPERED_JOINT_STATES: measured}[topic][step] = x
-                elif topic in (wire.COMMANDS, wire.CONTROLLER_COMMANDS, wire.ADVERSARIAL_INPUT):
-                    size = plant.p if topic == wire.ADVERSARIAL_INPUT else m
-                    step, values = _effort(msg, size)
-                    if step is None:
-                        step = untagged[topic]
-                    untagged[topic] += 1
-                    {wire.COMMANDS: efforts, wire.CONTROLLER_COMMANDS: commands,
-                     wire.ADVERSARIAL_INPUT: adv}[topic][step] = values
-                elif topic == wire.WEIGHTS:
-                    s = messages.parse_sectioned(msg, ("step", "critic", "actor", "adversary"),
-                                                 finite=False)
-                    weights[messages.section_step(s)] = s
-                elif topic in (wire.DIAGNOSTICS, wire.INJECTED):
-                    s = messages.parse_sectioned(msg, finite=False)
-                    (diags if topic == wire.DIAGNOSTICS else injected)[messages.section_step(s)] = s
-                else:
+                if topic == TIMING:
                     s = messages.parse_sectioned(msg, finite=False)
                     timing = {k: float(v[0]) for k, v in s.items() if v.size == 1}
+                    continue
+                step, value, accepted = parse(topic, msg)
             except messages.Rejected:
                 skipped[topic] = skipped.get(topic, 0) + 1
+                continue
+            if step is None:                  # an untagged effort: the step its receiver awaits
+                step = untagged[topic]
+                if accepted:
+                    untagged[topic] += 1
+            if not 0 <= step <= expected:
+                continue
+            rank = (not accepted, rec.publish_time_ns, order)
+            best = found[topic].get(step)
+            if best is None or rank < best[0]:
+                found[topic][step] = (rank, value)
+        states, refs, efforts, weights, diags, measured, commands, adv, injected = (
+            {k: v for k, (_, v) in found[t].items()} for t in STEPPED)
 
     steps = 0
     while steps < expected and steps in states and steps in refs and steps in efforts \
@@ -207,6 +246,7 @@ def _load_run(path: Path, scenario: dict | None) -> RunLog:
         return {lab: np.array([table[k][lab] for k in range(steps)]) for lab in labels}
 
     diagnostics = sections(diags)
+    last = diags.get(steps - 1)
     if commands and all(k in commands for k in range(steps)):
         command = _stack(commands, steps)
     elif diagnostics is not None and "effort" in diagnostics:
@@ -223,8 +263,9 @@ def _load_run(path: Path, scenario: dict | None) -> RunLog:
         measured=_stack(measured, steps) if all(k in measured for k in range(steps)) else None,
         command=command, diagnostics=diagnostics,
         adversarial_input=_stack(adv, steps) if all(k in adv for k in range(steps)) else None,
-        injected=sections(injected), timing=timing, recorder=recorder, counts=counts,
-        skipped=skipped)
+        injected=sections(injected),
+        guard_events=int(last["guard_events"][0]) if last is not None else None, timing=timing,
+        recorder=recorder, counts=counts, skipped=skipped)
 
 
 # ---------------------------------------------------------------------------- metrics
@@ -245,17 +286,22 @@ def timing_block(timing: dict) -> dict:
 
 
 def recorder_block(record: dict) -> dict:
-    """``complete`` and messages lost per topic (sent by the nodes - received by the recorder)."""
-    received, sent = {}, {}
+    """The metrics' ``recorder`` block from the MCAP's ``recorder`` metadata record:
+    ``complete``, ``received`` (messages the recorder wrote) and ``lost`` {topic: what the nodes
+    sent (``sent:<node>:<topic>``) - what the recorder counted as theirs (``accepted:<topic>``,
+    else ``received:<topic>`` for logs of older recorders), where positive}."""
+    sent, counted, received = {}, {}, 0
     for key, value in record.items():
-        if key.startswith("received:"):
-            received[key[len("received:"):]] = int(value)
-        elif key.startswith("sent:"):
+        if key.startswith("sent:"):
             topic = key[len("sent:"):].split(":", 1)[-1]
             sent[topic] = sent.get(topic, 0) + int(value)
-    lost = {t: c - received.get(t, 0) for t, c in sorted(sent.items()) if c > received.get(t, 0)}
-    return {"complete": str(record.get("complete", "")).lower() == "true",
-            "received": int(sum(received.values())), "lost": lost}
+        elif key.startswith("accepted:"):
+            counted[key[len("accepted:"):]] = int(value)
+        elif key.startswith("received:"):
+            received += int(value)
+            counted.setdefault(key[len("received:"):], int(value))
+    lost = {t: c - counted.get(t, 0) for t, c in sorted(sent.items()) if c > counted.get(t, 0)}
+    return {"complete": record.get("complete") == "true", "received": received, "lost": lost}
 
 
 def metrics_from_run(log: RunLog) -> dict:
@@ -268,8 +314,8 @@ def metrics_from_run(log: RunLog) -> dict:
         state_error=log.state - log.reference, effort=log.effort, weight_times=log.weight_time,
         weights=weights, cost_weights=cost_weights, critic=log.weights["critic"][-1],
         actor=log.weights["actor"][-1], adversary=log.weights["adversary"][-1])
-    if log.diagnostics is not None and "guard_events" in log.diagnostics:
-        metrics["weight_guard_events"] = int(log.diagnostics["guard_events"][-1, 0])
+    if log.guard_events is not None:
+        metrics["weight_guard_events"] = log.guard_events
     if log.steps < log.expected_steps:
         metrics["incomplete"] = {"steps_logged": log.steps, "steps_expected": log.expected_steps}
     if log.skipped:

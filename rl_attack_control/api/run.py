@@ -26,10 +26,14 @@ What it does:
 4. wait: the plant starts stepping once every node is matched, every node exits 0 when the
    run is done (plant: after the final state; controller/attacker: on the final state;
    recorder: when every node's final ``~/sent_counts`` has been matched by what it received);
-5. read the MCAP back and compute the SPEC §4 metrics with :mod:`rl_attack_control.core.metrics`
-   (true state from /joint_states, x_d from /controller/reference, the applied effort from
-   /effort_controller/commands, the weights from /controller/weights), plus the ``timing``
-   block measured by the plant (/plant/timing).
+5. read the MCAP back and compute the SPEC §4 metrics from it with ``report``'s
+   :func:`~rl_attack_control.api.report.metrics_from_mcap` (true state from /joint_states, x_d
+   from /controller/reference, the applied effort from /effort_controller/commands, the weights
+   from /controller/weights; of several messages for one step, the earliest published one the
+   nodes' parsers accept), plus the ``timing`` block measured by the plant (/plant/timing) and
+   the ``recorder`` block {``complete``, ``received``, ``lost``} (messages sent by the nodes
+   that the recorder did not write); a log that misses steps is an error. The nodes' refusal
+   and safety counts are :func:`suite_counters` (printed, not in the metrics).
 
 If a node exits with an error (or the run exceeds ``--timeout``, or SIGINT/SIGTERM arrives),
 the other nodes are stopped with SIGINT (the recorder last, so it finishes the MCAP), the failing
@@ -52,11 +56,10 @@ import tempfile
 import time
 from pathlib import Path
 
-import numpy as np
 import yaml
 
 from ..core import wire
-from ..core.scenario import build, load_scenario
+from ..core.scenario import load_scenario
 from ..nodes.common import EXECUTORS, FASTDDS_PROFILE, PROFILE_VARIABLES
 
 NODES = ("recorder", "controller", "attacker", "plant")
@@ -264,124 +267,6 @@ class Suite:
 
 # ---------------------------------------------------------------------------- metrics
 
-def metrics_from_mcap(path, scenario: dict) -> dict:
-    """SPEC §4 metrics of a run from its log alone, computed with core.metrics exactly as
-    ``simulate`` does: true state (/joint_states) minus x_d (/controller/reference), the effort
-    the plant received (/effort_controller/commands), the weights (/controller/weights, steps
-    0..N, the last being the final weights).
-
-    The recorder logs what was on the wire, so a log may hold messages that no node accepted
-    (a flood of malformed, stale, duplicate or future ones, from anyone on the domain): each
-    message is checked with the nodes' own parsers and refused ones are skipped; of several
-    valid messages for one step the earliest published wins — a stale or duplicate copy of step
-    k can only be sent after the real one was (it names a step the loop has passed), and the
-    nodes accept the first valid message of a step in lockstep.
-
-    Run-only blocks besides ``timing`` (SPEC §4 keys extended, none renamed; the same ones
-    ``report`` computes from the log): ``recorder`` {``complete``, ``received`` (messages
-    written), ``lost``: {topic: sent by the nodes - counted by the recorder, where positive}}.
-    The nodes' refusal and safety counts are :func:`suite_counters`."""
-    from .. import messages
-    from ..core.metrics import compute_metrics, state_weight
-    from ..io.mcap_log import McapRunReader
-
-    comp = build(scenario)
-    period, plant = comp.period, comp.plant
-    joints = scenario["plant"]["joints"]
-    # topic -> step -> (publish time, file order, value)
-    found = {t: {} for t in (wire.JOINT_STATES, wire.REFERENCE, wire.COMMANDS, wire.WEIGHTS,
-                             wire.DIAGNOSTICS)}
-    timing = None
-    untagged = 0
-
-    def keep(topic, step, order, publish_ns, value):
-        best = found[topic].get(step)
-        if best is None or (publish_ns, order) < best[:2]:
-            found[topic][step] = (publish_ns, order, value)
-
-    wanted = list(found) + ["/plant/timing"]
-    with McapRunReader(path) as reader:
-        record = reader.metadata().get("recorder", {})
-        for order, rec in enumerate(reader.iter_messages(wanted)):
-            topic, msg = rec.topic, rec.msg
-            try:
-                if topic in (wire.JOINT_STATES, wire.REFERENCE):
-                    step, x, _ = messages.parse_joint_state(msg, joints, plant.n, period)
-                    keep(topic, step, order, rec.publish_time_ns, x)
-                elif topic == wire.COMMANDS:
-                    step, u = messages.parse_effort(msg, plant.m)
-                    if step is None:
-                        step, untagged = untagged, untagged + 1
-                    keep(topic, step, order, rec.publish_time_ns, u)
-                elif topic in (wire.WEIGHTS, wire.DIAGNOSTICS):
-                    sec = (messages.parse_weights(msg) if topic == wire.WEIGHTS
-                           else messages.parse_sectioned(msg, wire.DIAGNOSTICS_SECTIONS, finite=False))
-                    keep(topic, messages.section_step(sec), order, rec.publish_time_ns, sec)
-                else:
-                    sec = messages.parse_sectioned(msg, finite=False)
-                    timing = {k: float(v[0]) for k, v in sec.items()}
-            except messages.Rejected:
-                continue
-    states, refs, efforts, weights, diags = (
-        {k: v[2] for k, v in found[t].items()} for t in (wire.JOINT_STATES, wire.REFERENCE,
-                                                          wire.COMMANDS, wire.WEIGHTS,
-                                                          wire.DIAGNOSTICS))
-    steps = [k for k in range(comp.steps) if k in states and k in refs and k in efforts]
-    if not steps:
-        raise ValueError(f"{path}: no complete step recorded")
-    last = steps[-1]
-    steps = list(range(last + 1))
-    missing = [k for k in steps if k not in states or k not in refs or k not in efforts
-               or k not in weights]
-    if missing:
-        raise ValueError(f"{path}: steps {missing[:10]} are incomplete in the log")
-    X = np.array([states[k] for k in steps])
-    XD = np.array([refs[k] for k in steps])
-    U = np.array([efforts[k] for k in steps])
-    final = weights.get(last + 1, weights[last])
-    rows = [weights[k] for k in steps] + [final]
-    W = np.array([np.concatenate([r["critic"], r["actor"], r["adversary"]]) for r in rows])
-    Q = scenario["controller"]["Q"]
-    cost_weights = np.array([state_weight(Q, plant, x) for x in X])
-    metrics = compute_metrics(
-        scenario_name=scenario["name"], period=period, state_error=X - XD, effort=U,
-        weight_times=np.arange(len(rows)) * period, weights=W, cost_weights=cost_weights,
-        critic=final["critic"], actor=final["actor"], adversary=final["adversary"])
-    if diags:
-        metrics["weight_guard_events"] = int(diags[max(diags)]["guard_events"][0])
-    if record:
-        metrics["recorder"] = recorder_block(record)
-    if timing is not None:
-        def ms(key):
-            value = timing.get(key, float("nan"))
-            return value if np.isfinite(value) else None
-        metrics["timing"] = {
-            "steps_per_second": ms("steps_per_second"),
-            "latency_ms": {"p50": ms("latency_p50_ms"), "p99": ms("latency_p99_ms"),
-                           "max": ms("latency_max_ms")},
-            "deadline_misses": int(timing.get("deadline_misses", 0)),
-        }
-    return metrics
-
-
-def recorder_block(record: dict) -> dict:
-    """The metrics' ``recorder`` block from the MCAP's ``recorder`` metadata record: what the
-    nodes sent (``sent:<node>:<topic>``) against what the recorder counted as theirs
-    (``accepted:<topic>``, else ``received:<topic>`` for logs of older recorders)."""
-    sent, counted, received = {}, {}, 0
-    for key, value in record.items():
-        if key.startswith("sent:"):
-            topic = key.split(":", 2)[2]
-            sent[topic] = sent.get(topic, 0) + int(value)
-        elif key.startswith("accepted:"):
-            counted[key[len("accepted:"):]] = int(value)
-        elif key.startswith("received:"):
-            received += int(value)
-            counted.setdefault(key[len("received:"):], int(value))
-    lost = {t: c - counted.get(t, 0) for t, c in sorted(sent.items()) if c > counted.get(t, 0)}
-    return {"complete": record.get("complete") == "true", "received": received, "lost": lost}
-
-
 def suite_counters(path) -> dict:
     """What the nodes refused and their safety events, from a run's MCAP: ``rejected``
     {node: {reason: count}} and ``safety`` {node: {kind: count}} (each node's latest
@@ -541,12 +426,19 @@ def cmd_run(args) -> int:
             return 128 + stop["sig"]
         return 1
 
+    from .report import metrics_from_mcap
+
     try:
         metrics = metrics_from_mcap(out, scenario)
+        if "incomplete" in metrics:
+            raise ValueError(f"it holds {metrics['incomplete']['steps_logged']} of the "
+                             f"{metrics['incomplete']['steps_expected']} steps")
     except (ValueError, OSError, LookupError) as exc:
         print(f"rl-attack-control run: cannot compute metrics from {out}: {exc}", file=sys.stderr)
         print(f"  node logs: {workdir}", file=sys.stderr)
         return 1
+    # what the log holds that no parser accepts is what the nodes refused: suite_counters, below
+    metrics.pop("unreadable_messages", None)
     metrics.setdefault("timing", {})["wall_seconds"] = wall
     try:
         for line in summary_lines(suite_counters(out)):
