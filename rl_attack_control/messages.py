@@ -41,6 +41,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
 from .core import wire
+from .io import cdr
 
 NS = 10 ** 9
 STEP_TAG = "step:"
@@ -83,6 +84,11 @@ def clock(step: int, period: float) -> Clock:
     return Clock(clock=step_stamp(step, period))
 
 
+def clock_cdr(step: int, period: float) -> bytes:
+    """:func:`clock` as CDR bytes (:mod:`.io.cdr`), what the plant publishes."""
+    return cdr.encode_clock(divmod(wire.stamp_of(step, period), NS))
+
+
 def parse_clock(msg: Clock, period: float) -> int:
     return step_from_stamp(msg.clock, period)
 
@@ -102,6 +108,13 @@ def sectioned_array(sections) -> Float64MultiArray:
     msg.layout.data_offset = 0
     msg.data = _floats(data)
     return msg
+
+
+def sectioned_cdr(sections) -> bytes:
+    """:func:`sectioned_array` as CDR bytes (:mod:`.io.cdr`)."""
+    labels, sizes, data = wire.pack_sections(sections)
+    return cdr.encode_float64_multi_array(
+        data, [(str(label), int(size), int(size)) for label, size in zip(labels, sizes)])
 
 
 def parse_sectioned(msg: Float64MultiArray, expected=None, *, finite=True) -> dict:
@@ -146,6 +159,13 @@ def effort_array(values, step=None) -> Float64MultiArray:
     return msg
 
 
+def effort_cdr(values, step=None) -> bytes:
+    """:func:`effort_array` as CDR bytes (:mod:`.io.cdr`)."""
+    data = np.asarray(values, dtype=float).reshape(-1)
+    dims = () if step is None else [(f"{STEP_TAG}{int(step)}", data.size, data.size)]
+    return cdr.encode_float64_multi_array(data, dims)
+
+
 def parse_effort(msg: Float64MultiArray, size: int, field="data"):
     """-> ``(step or None, values)``; checks emptiness, length, finiteness and the tag."""
     data = np.asarray(msg.data, dtype=float)
@@ -187,6 +207,13 @@ def joint_state(joints, x, step: int, period: float, effort=None) -> JointState:
     return msg
 
 
+def joint_state_cdr(joints, x, step: int, period: float, effort=None) -> bytes:
+    """:func:`joint_state` as CDR bytes (:mod:`.io.cdr`), what the plant and attacker publish."""
+    position, velocity = wire.state_to_joints(x, joints)
+    return cdr.encode_joint_state(divmod(wire.stamp_of(step, period), NS), joints, position,
+                                  velocity, () if effort is None else effort)
+
+
 def parse_joint_state(msg: JointState, joints, n: int, period: float):
     """-> ``(step, x, effort or None)`` with x in the order of ``joints``.
 
@@ -197,17 +224,19 @@ def parse_joint_state(msg: JointState, joints, n: int, period: float):
     vel = np.asarray(msg.velocity, dtype=float)
     if not names and pos.size == 0 and vel.size == 0:
         raise Rejected("empty", "name", "no joints, no positions")
-    if len(set(names)) != len(names):
-        raise Rejected("joint_names", "name", f"repeated joint names {names}")
-    missing = [j for j in joints if j not in names]
-    unknown = [j for j in names if j not in joints]
-    if missing or unknown:
-        detail = []
-        if missing:
-            detail.append(f"missing {missing}")
-        if unknown:
-            detail.append(f"unknown {unknown}")
-        raise Rejected("joint_names", "name", f"{', '.join(detail)} (expected {list(joints)})")
+    in_order = names == list(joints)       # the suite's own messages: no search, no reindexing
+    if not in_order:
+        if len(set(names)) != len(names):
+            raise Rejected("joint_names", "name", f"repeated joint names {names}")
+        missing = [j for j in joints if j not in names]
+        unknown = [j for j in names if j not in joints]
+        if missing or unknown:
+            detail = []
+            if missing:
+                detail.append(f"missing {missing}")
+            if unknown:
+                detail.append(f"unknown {unknown}")
+            raise Rejected("joint_names", "name", f"{', '.join(detail)} (expected {list(joints)})")
     count = len(joints)
     if pos.size != count:
         raise Rejected("wrong_size", "position", f"expected {count} value(s), got {pos.size}")
@@ -218,34 +247,40 @@ def parse_joint_state(msg: JointState, joints, n: int, period: float):
         raise Rejected("wrong_size", "velocity", f"expected 0 or {count} value(s), got {vel.size}")
     if len(msg.effort) not in (0, count):
         raise Rejected("wrong_size", "effort", f"expected 0 or {count} value(s), got {len(msg.effort)}")
-    order = [names.index(j) for j in joints]
-    pos = pos[order]
-    if not np.all(np.isfinite(pos)):
+    order = None if in_order else [names.index(j) for j in joints]
+    if order is not None:
+        pos = pos[order]
+    if not np.isfinite(pos).all():
         raise Rejected("non_finite", "position", f"contains NaN or inf: {pos.tolist()}")
     if need_velocity:
-        vel = vel[order]
-        if not np.all(np.isfinite(vel)):
+        if order is not None:
+            vel = vel[order]
+        if not np.isfinite(vel).all():
             raise Rejected("non_finite", "velocity", f"contains NaN or inf: {vel.tolist()}")
         x = wire.joints_to_state(pos, vel, joints)
     else:
-        x = pos
+        x = pos.copy()         # never a view of the message's buffer
     if x.size != n:
         raise Rejected("wrong_size", "position", f"state has {x.size} values, the plant {n}")
     stamp = msg.header.stamp
     if stamp.nanosec >= NS:
         raise Rejected("malformed", "header.stamp.nanosec", f"{stamp.nanosec} >= 1e9")
-    effort = np.asarray(msg.effort, dtype=float)[order] if len(msg.effort) else None
+    effort = None
+    if len(msg.effort):
+        effort = np.asarray(msg.effort, dtype=float)
+        effort = effort if order is None else effort[order]
     return step_from_stamp(stamp, period), x, effort
 
 
 # ---------------------------------------------------------------------------- controller
 
-def diagnostics(control_step, effort=None) -> Float64MultiArray:
-    """``/controller/diagnostics`` of one :class:`~.core.controller.ControlStep`.
+def diagnostics_sections(control_step, effort=None) -> list:
+    """Sections of ``/controller/diagnostics`` for one :class:`~.core.controller.ControlStep`.
 
     Sections (wire.DIAGNOSTICS_SECTIONS): step, residual, u_hat, v_hat, feedforward, probing,
     error, state_error, effort (what the controller commands; ``control_step.effort`` unless
-    given), guard_events (cumulative), saturated (0/1).
+    given), guard_events (cumulative), saturated (0/1). :func:`sectioned_array` makes the
+    message, :func:`sectioned_cdr` its bytes.
     """
     c = control_step
     values = {
@@ -254,18 +289,27 @@ def diagnostics(control_step, effort=None) -> Float64MultiArray:
         "state_error": c.state_error, "effort": c.effort if effort is None else effort,
         "guard_events": c.guard_events, "saturated": 1.0 if c.saturated else 0.0,
     }
-    return sectioned_array([(name, values[name]) for name in wire.DIAGNOSTICS_SECTIONS])
+    return [(name, values[name]) for name in wire.DIAGNOSTICS_SECTIONS]
+
+
+def diagnostics(control_step, effort=None) -> Float64MultiArray:
+    """``/controller/diagnostics`` (:func:`diagnostics_sections`) as a message."""
+    return sectioned_array(diagnostics_sections(control_step, effort))
 
 
 def parse_diagnostics(msg) -> dict:
     return parse_sectioned(msg, wire.DIAGNOSTICS_SECTIONS)
 
 
-def weights(step, critic, actor, adversary) -> Float64MultiArray:
+def weights_sections(step, critic, actor, adversary) -> list:
     """``/controller/weights``: sections step, critic, actor, adversary (the weights used at
     step k, before its update; the controller's last message, step N, has the final weights)."""
-    return sectioned_array([("step", step), ("critic", critic), ("actor", actor),
-                            ("adversary", adversary)])
+    return [("step", step), ("critic", critic), ("actor", actor), ("adversary", adversary)]
+
+
+def weights(step, critic, actor, adversary) -> Float64MultiArray:
+    """``/controller/weights`` (:func:`weights_sections`) as a message."""
+    return sectioned_array(weights_sections(step, critic, actor, adversary))
 
 
 def parse_weights(msg) -> dict:
@@ -274,9 +318,9 @@ def parse_weights(msg) -> dict:
 
 # ---------------------------------------------------------------------------- attacker
 
-def injected(step, sensor_true, sensor_out, actuator_true, actuator_out, beta_out,
-             dropped) -> Float64MultiArray:
-    """``/attacker/injected`` (evaluation only): what the attacker did at step k.
+def injected_sections(step, sensor_true, sensor_out, actuator_true, actuator_out, beta_out,
+                      dropped) -> list:
+    """Sections of ``/attacker/injected`` (evaluation only): what the attacker did at step k.
 
     ``dropped``: cumulative DoS drops per link, ``[sensor, actuator, beta]`` (AttackChain.dropped
     after step k), so one message per step says both how many and whether this step dropped.
@@ -284,13 +328,20 @@ def injected(step, sensor_true, sensor_out, actuator_true, actuator_out, beta_ou
     values = {"step": step, "sensor_true": sensor_true, "sensor_out": sensor_out,
               "actuator_true": actuator_true, "actuator_out": actuator_out,
               "beta_out": beta_out, "dropped": dropped}
-    return sectioned_array([(name, values[name]) for name in wire.INJECTED_SECTIONS])
+    return [(name, values[name]) for name in wire.INJECTED_SECTIONS]
+
+
+def injected(*args) -> Float64MultiArray:
+    """``/attacker/injected`` (:func:`injected_sections`) as a message."""
+    return sectioned_array(injected_sections(*args))
 
 
 def injected_from_chains(step, chains, sensor_true, sensor_out, actuator_true, actuator_out,
-                         beta_out) -> Float64MultiArray:
+                         beta_out) -> list:
+    """:func:`injected_sections` with the drop counts read from the attack ``chains``."""
     dropped = [chains[link].dropped for link in ("sensor", "actuator", "beta")]
-    return injected(step, sensor_true, sensor_out, actuator_true, actuator_out, beta_out, dropped)
+    return injected_sections(step, sensor_true, sensor_out, actuator_true, actuator_out,
+                             beta_out, dropped)
 
 
 def parse_injected(msg) -> dict:

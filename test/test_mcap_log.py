@@ -580,6 +580,9 @@ class _HandlerInsidePut:
     def get_nowait(self):
         return self.q.get_nowait()
 
+    def empty(self):
+        return self.q.empty()
+
 
 @pytest.mark.parametrize('when', ['before', 'after'])
 def test_close_from_a_handler_inside_write(tmp_path, when):

@@ -82,7 +82,8 @@ def test_sectioned_diagnostics_weights_injected():
     assert w['critic'].tolist() == out.critic.tolist()
     msg = messages.sectioned_array([('step', 1), ('a', [1.0, 2.0])])
     assert [(d.label, d.size, d.stride) for d in msg.layout.dim] == [('step', 1, 1), ('a', 2, 2)]
-    inj = messages.injected_from_chains(0, comp.attacks, comp.x0, comp.x0, [1.0], [1.0], [0.0])
+    inj = messages.sectioned_array(
+        messages.injected_from_chains(0, comp.attacks, comp.x0, comp.x0, [1.0], [1.0], [0.0]))
     assert list(messages.parse_injected(inj)) == list(wire.INJECTED_SECTIONS)
     msg.layout.dim[1].size = 3
     with pytest.raises(messages.Rejected, match='wrong_size'):

@@ -388,6 +388,10 @@ def _close_at_exit(ref) -> None:
             pass
 
 
+#: seconds the background writer sleeps once it has emptied its queue (see McapRunWriter._run)
+BATCH_PAUSE = 0.005
+
+
 class McapRunWriter:
     """Write one run to an MCAP file that rosbag2, rosbags, mcap_ros2 and Foxglove can open.
 
@@ -655,8 +659,17 @@ class McapRunWriter:
         interval = self._flush_interval
         pending = False  # messages in the open chunk not yet flushed by time
         last_flush = time.monotonic()
+        worked = False   # items handled since the queue was last found empty
         try:
             while True:
+                if worked and self._q.empty():
+                    # Let messages pile up for a moment, then take them in one go: waking on
+                    # every put costs both threads a context switch and a GIL hand-over per
+                    # message, which on a 1 kHz run is more CPU than writing them.
+                    worked = False
+                    time.sleep(BATCH_PAUSE)
+                    continue
+                worked = True
                 if interval is not None and pending:
                     wait = interval - (time.monotonic() - last_flush)
                     try:

@@ -23,7 +23,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
 from .. import messages
-from .common import INPUT_QOS, SuiteNode, console_main, run_node
+from .common import SuiteNode, console_main, run_node
 
 
 class AttackerNode(SuiteNode):
@@ -60,17 +60,16 @@ class AttackerNode(SuiteNode):
         self.state_topic = self.resolve_topic_name("joint_states")
         self.command_topic = self.resolve_topic_name("controller/commands")
         self.diag_topic = self.resolve_topic_name("controller/diagnostics")
-        self.create_subscription(Float64MultiArray, "controller/commands", self.on_command, INPUT_QOS)
+        self.loop_subscription(Float64MultiArray, "controller/commands", self.on_command)
         if self.use_diagnostics:
-            self.create_subscription(Float64MultiArray, "controller/diagnostics", self.on_diagnostics,
-                                     INPUT_QOS)
+            self.loop_subscription(Float64MultiArray, "controller/diagnostics", self.on_diagnostics)
         self.start_when_matched(self.subscribe)
 
     def default_wait_for(self):
         return ["~/joint_states=1", "effort_controller/commands=1"]
 
     def subscribe(self):
-        self.create_subscription(JointState, "joint_states", self.on_state, INPUT_QOS)
+        self.loop_subscription(JointState, "joint_states", self.on_state)
         links = sorted({a["link"] for a in self.scenario["attack"]})
         self.get_logger().info(f"{len(self.scenario['attack'])} attack(s) on {', '.join(links) or 'nothing'} "
                                f"({self.mode})")
@@ -90,14 +89,15 @@ class AttackerNode(SuiteNode):
         self.last_state, self.next_state = step, step + 1
         self._status_step = step
         if step >= self.steps:
-            self.send(self.state_pub, messages.joint_state(self.joints, x, step, self.period, effort))
+            self.send(self.state_pub, messages.joint_state_cdr(self.joints, x, step, self.period,
+                                                               effort))
             self.get_logger().info(f"done at step {step}; DoS drops: "
                                    + ", ".join(f"{link} {c.dropped}" for link, c in self.chains.items()))
             self.finish()
             return
         out = self.chains["sensor"].apply(step, x)
         self.sensor[step] = (x, out)
-        msg = messages.joint_state(self.joints, out, step, self.period, effort)
+        msg = messages.joint_state_cdr(self.joints, out, step, self.period, effort)
         self.when_links_ready([(self.state_pub, self.command_topic)],
                               lambda: self.send(self.state_pub, msg))
 
@@ -166,11 +166,12 @@ class AttackerNode(SuiteNode):
         x, measured = self.sensor.pop(step, (np.full(self.n, np.nan), np.full(self.n, np.nan)))
         for old in [s for s in self.sensor if s < step]:
             del self.sensor[old]
-        injected = messages.injected_from_chains(step, self.chains, x, measured, u, effort, v)
+        injected = messages.sectioned_cdr(
+            messages.injected_from_chains(step, self.chains, x, measured, u, effort, v))
 
         def publish():
-            self.send(self.command_pub, messages.effort_array(effort, step))
-            self.send(self.adv_pub, messages.effort_array(v, step))
+            self.send(self.command_pub, messages.effort_cdr(effort, step))
+            self.send(self.adv_pub, messages.effort_cdr(v, step))
             self.send(self.injected_pub, injected)
 
         self.when_links_ready([(self.command_pub, self.state_topic), (self.adv_pub, self.state_topic)],

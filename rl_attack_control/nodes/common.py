@@ -53,6 +53,7 @@ stopped by SIGINT/SIGTERM before the run was done (after a clean shutdown).
 """
 from __future__ import annotations
 
+import gc
 import os
 import signal
 import sys
@@ -73,6 +74,7 @@ from rclpy.signals import SignalHandlerOptions
 from std_msgs.msg import Float64MultiArray
 
 from .. import messages
+from ..io import cdr
 from ..core.scenario import ScenarioError, build, load_scenario
 
 PACKAGE = "rl_attack_control"
@@ -91,6 +93,14 @@ CONTROL_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
 #: refuses new samples instead, and reliable writers resend theirs. Matches any reliable writer.
 INPUT_QOS = QoSProfile(history=HistoryPolicy.KEEP_ALL, reliability=ReliabilityPolicy.RELIABLE,
                        durability=DurabilityPolicy.VOLATILE)
+#: subscriptions of the control links in realtime: only the newest sample is kept, as
+#: ros2_control's realtime buffer keeps only the latest command. A node that fell behind (a
+#: scheduling hiccup) then acts on the freshest state or command instead of working through a
+#: backlog of old ones, each answered too late to be of use (measured: with keep_all, one 20 ms
+#: stall at 1 kHz made every following command miss its period).
+LATEST_INPUT_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
+                              reliability=ReliabilityPolicy.RELIABLE,
+                              durability=DurabilityPolicy.VOLATILE)
 #: bookkeeping topics (~/rejected, ~/sent_counts, /plant/timing): latest value latched
 LATCHED_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
                          reliability=ReliabilityPolicy.RELIABLE,
@@ -163,6 +173,7 @@ class SuiteNode(Node):
         self._finishing = False
         self._ready = False
         self._pubs = {}            # code name -> publisher (data topics, counted)
+        self._topic_of = {}        # publisher -> its resolved name (send runs every step)
         self._sent = {}            # resolved name -> count
         self._rejected = {r: 0 for r in messages.REASONS}
         self._rejected_dirty = True        # the first status publishes the (zero) counts
@@ -284,11 +295,34 @@ class SuiteNode(Node):
         pub = self.create_publisher(msg_type, name, qos)
         self._pubs[name] = pub
         self._sent.setdefault(pub.topic_name, 0)
+        self._topic_of[pub] = pub.topic_name
         return pub
 
     def send(self, pub, msg):
+        """Publish a message object or its CDR bytes (:mod:`..io.cdr`, the loop's hot path) and
+        count it."""
         pub.publish(msg)
-        self._sent[pub.topic_name] += 1
+        self._sent[self._topic_of[pub]] += 1
+
+    def loop_subscription(self, msg_type, name, callback):
+        """A control-link subscription (:data:`INPUT_QOS` in lockstep, :data:`LATEST_INPUT_QOS`
+        in realtime) that takes the serialized message (``raw=True``) and decodes it with
+        :mod:`..io.cdr` into a view the parsers of :mod:`..messages` accept: rclpy's own
+        conversion to a Python message costs several times more. Bytes that are not a CDR
+        message of ``msg_type`` are counted ``malformed`` (field ``cdr.<field>``) and dropped."""
+        qos = INPUT_QOS if self.lockstep else LATEST_INPUT_QOS
+        decode = cdr.DECODERS[f"{msg_type.__module__.split('.')[0]}/msg/{msg_type.__name__}"]
+        topic = self.resolve_topic_name(name)
+
+        def on_data(data):
+            try:
+                msg = decode(data)
+            except cdr.CdrError as exc:
+                self.reject(topic, messages.Rejected("malformed", f"cdr.{exc.field}", exc.detail))
+                return
+            callback(msg)
+
+        return self.create_subscription(msg_type, name, on_data, qos, raw=True)
 
     @property
     def sent_counts(self):
@@ -597,6 +631,11 @@ def run_node(factory, args=None) -> int:
             return EXIT_ERROR
         executor = make_executor(getattr(node, "executor_kind", DEFAULT_EXECUTOR), node)
         executor.add_node(node)
+        # Everything built so far (modules, the scenario, rclpy) lives as long as the node: keep
+        # it out of the cyclic collector, whose full collections would otherwise scan it all, a
+        # pause of tens of milliseconds in the middle of a control loop.
+        gc.collect()
+        gc.freeze()
         try:
             while not node.done and stop["sig"] is None:
                 executor.spin_once(timeout_sec=0.1)

@@ -2,11 +2,13 @@
 
 Subscribes ``joint_states`` (the measured state; remapped to ``/attacker/joint_states`` when an
 attacker sits in between). For each JointState of step k < N it runs ``Controller.step(k, x)``
-and publishes, in this order, ``~/diagnostics`` (residual, u_hat, v_hat, ...), ``~/weights``
-(the weights used at step k), ``~/reference`` (x_d(kT) as a JointState) and
-``effort_controller/commands`` (remapped to ``/controller/commands`` under attack; plain data
-tagged ``step:<k>``). On the JointState of step N (the plant's final state) it publishes
-``~/weights`` of step N with the final weights and exits 0.
+and publishes, in this order, ``effort_controller/commands`` (remapped to
+``/controller/commands`` under attack; plain data tagged ``step:<k>``), ``~/diagnostics``
+(residual, u_hat, v_hat, ...), ``~/weights`` (the weights used at step k) and ``~/reference``
+(x_d(kT) as a JointState): the command first, since the loop waits for it. Messages go out as
+CDR bytes built by :mod:`..io.cdr` and states come in raw (``SuiteNode.loop_subscription``).
+On the JointState of step N (the plant's final state) it publishes ``~/weights`` of step N
+with the final weights and exits 0.
 
 Lockstep: only the expected step is accepted (old, duplicate and future stamps are rejected and
 counted); realtime: any step newer than the last one.
@@ -44,7 +46,7 @@ from std_msgs.msg import Float64MultiArray
 
 from .. import messages
 from ..core.safety import Watchdog
-from .common import (INPUT_QOS, ConfigError, SuiteNode, console_main,
+from .common import (ConfigError, SuiteNode, console_main,
                      run_node)
 
 SAFETY_KINDS = ("saturated_steps", "guard_events", "stale_events", "stale_periods",
@@ -90,7 +92,7 @@ class ControllerNode(SuiteNode):
         return ["effort_controller/commands=1"]
 
     def subscribe(self):
-        self.create_subscription(JointState, "joint_states", self.on_state, INPUT_QOS)
+        self.loop_subscription(JointState, "joint_states", self.on_state)
         self.get_logger().info(f"listening on {self.state_topic} ({self.mode})")
         if self.watchdog.enabled:
             # armed by the first state: before it, the plant has not started, nothing is stale
@@ -119,7 +121,7 @@ class ControllerNode(SuiteNode):
                 f"{self.last_step}); " + ("publishing zero effort" if self.on_stale == "zero"
                                           else "holding (publishing nothing)"))
         if self.on_stale == "zero":
-            self.send(self.command_pub, messages.effort_array(np.zeros(self.m)))
+            self.send(self.command_pub, messages.effort_cdr(np.zeros(self.m)))
 
     def on_state(self, msg):
         if self.done:
@@ -147,11 +149,13 @@ class ControllerNode(SuiteNode):
     def compute(self, step, x):
         out = self.controller.step(step, x)
         effort = self.check_safety(step, out)
-        self.send(self.diag_pub, messages.diagnostics(out, effort))
-        self.send(self.weights_pub, messages.weights(step, out.critic, out.actor, out.adversary))
-        self.send(self.reference_pub, messages.joint_state(self.joints, out.reference, step,
-                                                           self.period))
-        self.send(self.command_pub, messages.effort_array(effort, step))
+        # the command first: the plant waits for it; the rest only goes to observers
+        self.send(self.command_pub, messages.effort_cdr(effort, step))
+        self.send(self.diag_pub, messages.sectioned_cdr(messages.diagnostics_sections(out, effort)))
+        self.send(self.weights_pub, messages.sectioned_cdr(
+            messages.weights_sections(step, out.critic, out.actor, out.adversary)))
+        self.send(self.reference_pub, messages.joint_state_cdr(self.joints, out.reference, step,
+                                                               self.period))
 
     def check_safety(self, step, out):
         """Count and report what the guards did at this step; returns the effort to command."""
@@ -184,7 +188,8 @@ class ControllerNode(SuiteNode):
     def end(self, step):
         c = self.controller
         self._status_step = step
-        self.send(self.weights_pub, messages.weights(step, c.critic, c.actor, c.adversary))
+        self.send(self.weights_pub, messages.sectioned_cdr(
+            messages.weights_sections(step, c.critic, c.actor, c.adversary)))
         self.get_logger().info(f"done at step {step}; weight guard events: {c.guard.events}")
         self.finish()
 

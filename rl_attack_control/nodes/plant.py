@@ -48,7 +48,7 @@ from std_msgs.msg import Float64MultiArray
 from .. import messages
 from ..core.safety import StateBound, Watchdog, saturate
 from ..core.simulation import PlantSimulator
-from .common import (EXIT_STALL, EXIT_UNSAFE, INPUT_QOS, LATCHED_QOS, SuiteNode,
+from .common import (EXIT_STALL, EXIT_UNSAFE, LATCHED_QOS, SuiteNode,
                      console_main, run_node)
 
 SAFETY_KINDS = ("saturated_steps", "command_timeouts", "zero_effort_steps", "state_bound_exceeded")
@@ -97,10 +97,8 @@ class PlantNode(SuiteNode):
         self.clock_pub = self.data_publisher(Clock, "/clock")
         self.state_pub = self.data_publisher(JointState, "joint_states")
         self.timing_pub = self.create_publisher(Float64MultiArray, "~/timing", LATCHED_QOS)
-        self.create_subscription(Float64MultiArray, "effort_controller/commands", self.on_command,
-                                 INPUT_QOS)
-        self.create_subscription(Float64MultiArray, "plant/adversarial_input", self.on_adversarial,
-                                 INPUT_QOS)
+        self.loop_subscription(Float64MultiArray, "effort_controller/commands", self.on_command)
+        self.loop_subscription(Float64MultiArray, "plant/adversarial_input", self.on_adversarial)
         self.command_topic = self.resolve_topic_name("effort_controller/commands")
         self.adv_topic = self.resolve_topic_name("plant/adversarial_input")
         links = [(self.state_pub, self.command_topic)]
@@ -134,11 +132,12 @@ class PlantNode(SuiteNode):
         k = self.k
         self._status_step = k
         effort = self.last_applied if self.m == len(self.joints) else None
-        self.send(self.clock_pub, messages.clock(k, self.period))
+        state = messages.joint_state_cdr(self.joints, self.sim.state, k, self.period, effort)
+        # the state first: it is what the loop waits for; /clock only goes to observers
         self.publish_wall[k] = time.monotonic()
-        self.send(self.state_pub, messages.joint_state(self.joints, self.sim.state, k, self.period,
-                                                       effort))
-        self.waiting_since = time.monotonic()
+        self.send(self.state_pub, state)
+        self.send(self.clock_pub, messages.clock_cdr(k, self.period))
+        self.waiting_since = self.publish_wall[k]
         if k >= self.steps:
             self.end()
 

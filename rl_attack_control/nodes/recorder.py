@@ -43,6 +43,7 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 
 from .. import __version__, messages
 from ..core import wire
+from ..io import cdr
 from .common import (EXIT_ERROR, EXIT_OK, ConfigError, SuiteNode, console_main, run_node)
 
 F64 = "std_msgs/msg/Float64MultiArray"
@@ -130,7 +131,9 @@ class RecorderNode(SuiteNode):
         self.done_step = {}       # node -> step of its final ~/sent_counts
         self.book_step = {}       # ~/rejected, ~/safety topic -> latest step received
         self.types = {}
+        self.kinds = {}           # topic -> what classify() parses (topic_kind)
         self.subs = {}
+        self.registered = set()   # topics with a channel in the MCAP
         self.last_clock_ns = 0
         self.sent = {}            # node -> {topic: count}
         self.node_done = {}
@@ -183,7 +186,9 @@ class RecorderNode(SuiteNode):
             self.get_logger().warning(f"not recording {topic}: {exc}", throttle_duration_sec=10.0)
             return
         self.types[topic] = type_name
+        self.kinds[topic] = self.topic_kind(topic)
         self.received.setdefault(topic, 0)
+        self.steps_seen.setdefault(topic, set())
 
         if self.executor_kind == "events":
             # rclpy 7.1's EventsExecutor fails (SystemError) on callbacks that take a MessageInfo
@@ -208,38 +213,58 @@ class RecorderNode(SuiteNode):
 
     # ------------------------------------------------------------------ messages
     def decode(self, topic, data):
+        """The message (None if the bytes are not one): the suite's own types through
+        :mod:`..io.cdr` (views, several times cheaper than rclpy's Python messages), the rest
+        through rclpy."""
+        fast = cdr.DECODERS.get(self.types[topic])
+        if fast is not None:
+            try:
+                return fast(data)
+            except cdr.CdrError:
+                return None
         from rclpy.serialization import deserialize_message
         try:
             return deserialize_message(data, self._classes[topic])
         except Exception:
             return None
 
+    def topic_kind(self, topic):
+        """How :meth:`classify` reads a topic's messages (fixed per topic, so decided once)."""
+        type_name = self.types[topic]
+        if is_bookkeeping(topic) or type_name not in (CLOCK, JOINT_STATE, F64):
+            return "unstepped"
+        if type_name == CLOCK:
+            return "clock" if self.period else "unstepped"
+        efforts = (wire.COMMANDS, wire.CONTROLLER_COMMANDS, wire.ADVERSARIAL_INPUT)
+        if self.scenario is None:        # without a scenario, only sectioned arrays have steps
+            stepped = type_name == F64 and topic in KNOWN_TYPES and topic not in efforts
+            return "sectioned" if stepped else "unstepped"
+        if type_name == JOINT_STATE:
+            return "joint_state"
+        if topic in efforts:
+            return "adversarial" if topic == wire.ADVERSARIAL_INPUT else "effort"
+        return "sectioned" if topic in KNOWN_TYPES else "unstepped"
+
     def classify(self, topic, msg):
         """``(step, valid)`` of a suite message: its step, None when it carries none (untagged
         effort, /diagnostics, bookkeeping, foreign topics); valid False when the suite's own
         parsers refuse it or its step is outside 0..N (a message no node would have sent)."""
-        type_name = self.types[topic]
         if msg is None:
             return None, False
-        if is_bookkeeping(topic) or type_name not in (CLOCK, JOINT_STATE, F64):
+        kind = self.kinds[topic]
+        if kind == "unstepped":
             return None, True
         try:
-            if type_name == CLOCK:
-                step = messages.parse_clock(msg, self.period) if self.period else None
-            elif type_name == JOINT_STATE:
-                if self.scenario is None:
-                    return None, True
+            if kind == "clock":
+                step = messages.parse_clock(msg, self.period)
+            elif kind == "joint_state":
                 step, _, _ = messages.parse_joint_state(msg, self.joints, self.n, self.period)
-            elif topic in (wire.COMMANDS, wire.CONTROLLER_COMMANDS, wire.ADVERSARIAL_INPUT):
-                if self.scenario is None:
-                    return None, True
-                size = self.p if topic == wire.ADVERSARIAL_INPUT else self.m
-                step, _ = messages.parse_effort(msg, size)
-            elif topic in KNOWN_TYPES:
-                sections = messages.parse_sectioned(msg, ("step",), finite=False)
-                step = messages.section_step(sections)
+            elif kind == "effort":
+                step, _ = messages.parse_effort(msg, self.m)
+            elif kind == "adversarial":
+                step, _ = messages.parse_effort(msg, self.p)
             else:
-                return None, True
+                step = messages.section_step(messages.parse_sectioned(msg, ("step",), finite=False))
         except messages.Rejected:
             return None, False
         if step is not None and self.scenario is not None and not 0 <= step <= self.steps:
@@ -263,7 +288,8 @@ class RecorderNode(SuiteNode):
     def on_message(self, topic, data, info):
         if self.writer.closed:
             return
-        if topic not in self.writer.topics:
+        if topic not in self.registered:
+            self.registered.add(topic)
             from ..io.mcap_log import qos_profiles_yaml
             infos = self.get_publishers_info_by_topic(topic)
             offered = qos_profiles_yaml([i.qos_profile for i in infos]) if infos else None
@@ -279,7 +305,7 @@ class RecorderNode(SuiteNode):
         self.received[topic] += 1
         # what counts towards the senders' counts: each valid step once (a copy of a step, or a
         # message no node would send, is someone else's), unstepped messages each
-        if not valid or (step is not None and step in self.steps_seen.setdefault(topic, set())):
+        if not valid or (step is not None and step in self.steps_seen[topic]):
             self.foreign[topic] = self.foreign.get(topic, 0) + 1
         else:
             if step is not None:
