@@ -41,10 +41,12 @@ Differences from a ``run`` log, by design:
   plant node would not publish it either) but the final weights still are, so ``report``
   recomputes the same metrics as ``simulate``.
 
-Bytes: rclpy's ``serialize_message`` (what :func:`~rl_attack_control.io.mcap_log.serialize`
-returns) leaves the CDR alignment padding uninitialised (heap garbage), where the DDS path the
-nodes publish through writes zeros. :func:`canonical_cdr` zeroes the padding, so the logged bytes
-equal a ``run``'s bytes and the same scenario always gives the same file contents.
+Bytes: every message is built by the byte builders of :mod:`rl_attack_control.messages`
+(``*_cdr``, on :mod:`rl_attack_control.io.cdr`), the ones the nodes publish, so the logged bytes
+equal a ``run``'s bytes and the same scenario always gives the same file contents. They equal
+:func:`canonical_cdr` of the message objects: rclpy's ``serialize_message`` (what
+:func:`~rl_attack_control.io.mcap_log.serialize` returns) leaves the CDR alignment padding
+uninitialised (heap garbage); :func:`canonical_cdr` zeroes it (``test/test_cdr.py``).
 
 The DoS drop counts of ``/attacker/injected`` are read from a second set of attack chains built
 from the same scenario and seed and fed the same signals as ``simulate``'s (the observer does
@@ -191,10 +193,11 @@ class _Log:
         self.writer = writer
         self.qos = data_topic_qos_yaml()
 
-    def put(self, topic, msg, stamp_ns):
+    def put(self, topic, data: bytes, stamp_ns):
+        """``data``: the message's CDR bytes, from the byte builders the nodes publish with."""
         if topic not in self.writer.topics:
             self.writer.add_topic(topic, TOPIC_TYPES[topic], self.qos)
-        self.writer.write(topic, canonical_cdr(msg), stamp_ns, stamp_ns)
+        self.writer.write(topic, data, stamp_ns, stamp_ns)
 
 
 class _AttackerReplica:
@@ -243,23 +246,24 @@ def simulate_to_mcap(scenario: dict, path, command_line=None) -> dict:
 
         def observer(k, x, measured, out, effort, v):
             stamp = wire.stamp_of(k, period)
-            log.put(wire.CLOCK, messages.clock(k, period), stamp)
-            log.put(wire.JOINT_STATES, messages.joint_state(joints, x, k, period, held["effort"]),
-                    stamp)
+            log.put(wire.CLOCK, messages.clock_cdr(k, period), stamp)
+            log.put(wire.JOINT_STATES,
+                    messages.joint_state_cdr(joints, x, k, period, held["effort"]), stamp)
             if attacked:
                 log.put(wire.TAMPERED_JOINT_STATES,
-                        messages.joint_state(joints, measured, k, period, held["effort"]), stamp)
-            log.put(wire.DIAGNOSTICS, messages.diagnostics(out), stamp)
-            log.put(wire.WEIGHTS, messages.weights(k, out.critic, out.actor, out.adversary), stamp)
-            log.put(wire.REFERENCE, messages.joint_state(joints, out.reference, k, period), stamp)
-            log.put(command_topic, messages.effort_array(out.effort, k), stamp)
+                        messages.joint_state_cdr(joints, measured, k, period, held["effort"]), stamp)
+            log.put(wire.DIAGNOSTICS, messages.sectioned_cdr(messages.diagnostics_sections(out)), stamp)
+            log.put(wire.WEIGHTS, messages.sectioned_cdr(
+                messages.weights_sections(k, out.critic, out.actor, out.adversary)), stamp)
+            log.put(wire.REFERENCE, messages.joint_state_cdr(joints, out.reference, k, period), stamp)
+            log.put(command_topic, messages.effort_cdr(out.effort, k), stamp)
             if attacked:
                 p = np.asarray(v).size
                 dropped = replica.step(k, x, measured, out.effort, effort, v, out.v_hat, p)
-                log.put(wire.COMMANDS, messages.effort_array(effort, k), stamp)
-                log.put(wire.ADVERSARIAL_INPUT, messages.effort_array(v, k), stamp)
-                log.put(wire.INJECTED, messages.injected(k, x, measured, out.effort, effort, v,
-                                                         dropped), stamp)
+                log.put(wire.COMMANDS, messages.effort_cdr(effort, k), stamp)
+                log.put(wire.ADVERSARIAL_INPUT, messages.effort_cdr(v, k), stamp)
+                log.put(wire.INJECTED, messages.sectioned_cdr(messages.injected_sections(
+                    k, x, measured, out.effort, effort, v, dropped)), stamp)
             if reports_effort:
                 held["effort"] = np.array(effort, dtype=float)
 
@@ -277,11 +281,11 @@ def simulate_to_mcap(scenario: dict, path, command_line=None) -> dict:
         else:
             final = np.asarray(comp.x0, dtype=float)
         if np.all(np.isfinite(final)):
-            log.put(wire.CLOCK, messages.clock(final_step, period), stamp)
-            final_msg = messages.joint_state(joints, final, final_step, period, held["effort"])
+            log.put(wire.CLOCK, messages.clock_cdr(final_step, period), stamp)
+            final_msg = messages.joint_state_cdr(joints, final, final_step, period, held["effort"])
             log.put(wire.JOINT_STATES, final_msg, stamp)
             if attacked:
                 log.put(wire.TAMPERED_JOINT_STATES, final_msg, stamp)
-        log.put(wire.WEIGHTS, messages.weights(final_step, trace.critic[-1], trace.actor[-1],
-                                               trace.adversary[-1]), stamp)
+        log.put(wire.WEIGHTS, messages.sectioned_cdr(messages.weights_sections(
+            final_step, trace.critic[-1], trace.actor[-1], trace.adversary[-1])), stamp)
     return metrics
