@@ -269,3 +269,49 @@ def test_nodes_still_compute_the_core_numbers_afterwards(suite):
     assert total['controller'] == len(JOINT_STATE_KINDS)
     assert total['attacker'] == len(JOINT_STATE_KINDS) + len(EFFORT_KINDS) + len(diagnostics_kinds(None))
     assert wire.DIAGNOSTICS  # the attacker's diagnostics link is /controller/diagnostics remapped
+
+
+def test_raw_garbage_bytes_are_counted_malformed_and_the_next_step_is_exact(suite):
+    """Serialized bytes that are no CDR message (``Publisher.publish(bytes)``) on the plant's
+    command and adversarial links and the controller's state link: each counted ``malformed``
+    (SuiteNode.loop_subscription's CdrError), nothing answered, the nodes alive; then the step
+    they waited for, sent valid, is what the core computes (the plant from its last state, the
+    controller's commands those of a clean controller fed the same states)."""
+    s = suite
+    plant_step, x_last, _ = messages.parse_joint_state(s.outputs['/p/joint_states'][-1], JOINTS, 2, 0.1)
+    state_step = len(s.outputs['/c/effort_controller/commands'])
+    head = b'\x00\x01\x00\x00\xff\xff\xff\xff'         # layout.dim / header.stamp run past the end
+    # link -> bytes; the last one is the awaited message cut short by 4 bytes (DDS pads a payload
+    # with zeros to a multiple of 4, so a cut of 1..3 bytes can arrive as a valid message)
+    garbage = {
+        ('plant', 'command'): [head, b'\x01\x00' + bytes(10), messages.effort_cdr([0.4], plant_step)[:-4]],
+        ('plant', 'adversarial'): [head, messages.effort_cdr([0.1], plant_step)[:-4]],
+        ('controller', 'state'): [head, messages.joint_state_cdr(JOINTS, X[2], state_step, 0.1)[:-4]],
+    }
+    expected = {name: s.count(name, 'malformed') + sum(len(v) for (n, _), v in garbage.items() if n == name)
+                for name in ('plant', 'controller')}
+    outputs = s.output_counts()
+    for link, payloads in garbage.items():
+        for data in payloads:
+            s.pubs[link].publish(data)
+    assert s.spin_until(lambda: all(s.count(n, 'malformed') >= c for n, c in expected.items()), 10), \
+        (s.rejected, s.logs())
+    s.spin_until(lambda: False, 0.05)
+    assert {n: s.count(n, 'malformed') for n in expected} == expected
+    assert s.output_counts() == outputs, 'garbage was answered'
+    assert all(s.procs.alive(name) for name in NAMESPACES), s.logs()
+
+    s.pubs[('plant', 'command')].publish(f64([0.4], f'step:{plant_step}'))
+    s.pubs[('plant', 'adversarial')].publish(f64([0.1], f'step:{plant_step}'))
+    s.pubs[('controller', 'state')].publish(js(state_step))
+    assert s.spin_until(lambda: len(s.outputs['/p/joint_states']) > outputs['/p/joint_states']
+                        and len(s.outputs['/c/effort_controller/commands']) > state_step), s.logs()
+    step, x, _ = messages.parse_joint_state(s.outputs['/p/joint_states'][-1], JOINTS, 2, 0.1)
+    sim = PlantSimulator(s.comp.plant, x_last, s.comp.period, s.comp.substeps)
+    assert step == plant_step + 1
+    assert x.tolist() == sim.advance(np.array([0.4]), np.array([0.1])).tolist()
+    clean = build(load_scenario(SCENARIO, OVERRIDES)).controller
+    commands = [messages.parse_effort(m, 1) for m in s.outputs['/c/effort_controller/commands']]
+    assert [c[0] for c in commands] == list(range(state_step + 1))
+    for k, effort in commands:
+        assert effort.tolist() == clean.step(k, np.array(X.get(k, X[2]))).effort.tolist()

@@ -56,7 +56,8 @@ def _pad(out: bytearray, size: int):
 
 
 def _string(out: bytearray, text: str):
-    raw = text.encode("utf-8")
+    # a CDR string is a C string: like rclpy, it ends at the first NUL
+    raw = text.encode("utf-8").split(b"\x00", 1)[0]
     _pad(out, 4)
     out += _U32.pack(len(raw) + 1)
     out += raw
@@ -140,6 +141,9 @@ class _View:
     def __setattr__(self, name, value):
         raise AttributeError(f"{type(self).__name__} is read-only")
 
+    def __delattr__(self, name):
+        raise AttributeError(f"{type(self).__name__} is read-only")
+
     def __repr__(self):
         return f"{type(self).__name__}({', '.join(f'{k}={v!r}' for k, v in self.__dict__.items())})"
 
@@ -210,8 +214,11 @@ def _read_string(data, pos, u32, field):
         raise _short(field, pos, length, len(data))
     if data[stop - 1] != 0:
         raise CdrError(field, "string without its terminating NUL")
+    raw = data[pos:stop - 1]
+    if b"\x00" in raw:              # a C string ends at its first NUL, as rclpy reads it
+        raw = raw[:raw.index(b"\x00")]
     try:
-        return data[pos:stop - 1].decode("utf-8"), stop
+        return raw.decode("utf-8"), stop
     except UnicodeDecodeError as exc:
         raise CdrError(field, f"not UTF-8 ({exc.reason})") from None
 
