@@ -14,7 +14,7 @@ scenario, period, Q, names MCAP metadata record ``scenario`` (``yaml``: the reso
 true state x[k]            ``/joint_states`` (stamp k T), steps 0..N-1
 reference x_d(kT)          ``/controller/reference``
 applied effort u[k]        ``/effort_controller/commands``: the message tagged ``step:<k>``
-                           (an untagged k-th message is step k's)
+                           (an untagged k-th message is step k's); realtime: see below
 weights W[k], W(end)       ``/controller/weights``: used at steps 0..N-1, then the final ones
                            (step N)
 cost weight Q(x)           :func:`core.metrics.state_weight` with the plant of
@@ -37,8 +37,37 @@ message refused for non-finite values alone (an effort, weights, diagnostics) us
 ``simulate`` log keeps its steps, and they make ``finite`` false. Messages the parsers refuse
 otherwise are skipped and counted in ``unreadable_messages``.
 
-The steps used are 0..K-1 where K is the first step some input is missing for (N for a complete
-log); a log with fewer steps than its scenario gets an ``incomplete`` entry.
+Lockstep: the steps used are 0..K-1 where K is the first step some input (state, reference,
+applied effort, weights) is missing for (N for a complete log): every link carries one message
+a step, so a gap is a real loss.
+
+Realtime (scenario ``timing.mode: realtime``, or ``mode: realtime`` in the ``rl_attack_control``
+metadata record the recorder writes): the nodes take only the newest message of a control link
+(keep_last 1, as ros2_control's realtime buffer does), so after a scheduling hiccup the
+controller skips stale states and some steps have no reference, weights, diagnostics or command,
+while the plant publishes ``/joint_states`` for every step. Then:
+
+- the steps used are 0..K-1 where K is the first step without a true state (``/joint_states``);
+- every other stepped topic (reference, weights, diagnostics, the commands on both sides of an
+  attacker, the tampered state, the adversarial input, the attacker's record) is held over the
+  steps it has no message for: a missing step takes the latest earlier step's value, the steps
+  before its first message the first one (zero-order hold); the final weights are those of
+  step N, else the held ones;
+- an untagged effort message (no ``step:<k>`` label, e.g. the controller's zero effort on a
+  stale state) is the plant's input from when it is sent: it belongs to the step of the latest
+  ``/joint_states`` published before it (none before the first);
+- the applied effort u[k] is the ``effort`` field of the ``/joint_states`` of step k + 1 (what
+  the plant really held over period k: a held command, zero after its ``command_timeout``, the
+  clipped value) where it has m values (the plant reports it when m equals the number of
+  joints), else the held command of step k;
+- the metrics get a ``realtime`` block (realtime logs only, so lockstep keys are unchanged):
+  ``controller_steps`` (steps with a message on each of the controller's own topics in the
+  log: reference, weights, diagnostics and its command), ``held_steps`` (the others: some of
+  their values were held; the two add up to ``steps``) and ``applied_effort_from``
+  (``joint_states`` | ``commands``, or ``joint_states+commands`` when only some steps had the
+  effort field, as in a log cut short, whose last step has no next state).
+
+A log with fewer steps than its scenario gets an ``incomplete`` entry.
 
 Figures (``--plots DIR``, matplotlib, Agg backend): PNGs and an ``index.html`` that gathers
 them with the metrics. ``states.png`` (x against x_d, the paper's Fig. 2; with a sensor attack
@@ -50,6 +79,7 @@ windows (from the scenario's attack list) are shaded on every time plot.
 """
 from __future__ import annotations
 
+import bisect
 import html
 import json
 import math
@@ -99,6 +129,7 @@ class RunLog:
     recorder: dict | None = None
     counts: dict = field(default_factory=dict)
     skipped: dict = field(default_factory=dict)   # topic -> messages that could not be parsed
+    realtime: dict | None = None     # realtime logs: the metrics' ``realtime`` block
 
     @property
     def steps(self) -> int:
@@ -175,6 +206,83 @@ SECTIONED = {wire.WEIGHTS: (messages.parse_weights, ("step", "critic", "actor", 
              wire.INJECTED: (messages.parse_injected, wire.INJECTED_SECTIONS)}
 
 
+def is_realtime(scenario: dict, metadata: dict) -> bool:
+    """Whether a log is a realtime run: its scenario's ``timing.mode``, or the ``mode`` the
+    recorder wrote in the ``rl_attack_control`` metadata record."""
+    return (scenario["timing"].get("mode") == "realtime"
+            or metadata.get("rl_attack_control", {}).get("mode") == "realtime")
+
+
+def _keep_earliest(table, step, rank, value, last):
+    """Keep ``value`` as ``table[step]`` if it ranks before what is there (steps 0..last)."""
+    if not 0 <= step <= last:
+        return
+    best = table.get(step)
+    if best is None or rank < best[0]:
+        table[step] = (rank, value)
+
+
+def _place_by_publish_time(found, floating, last):
+    """Realtime: an untagged effort is the plant's input from when it is sent (the latest one
+    wins there), so it belongs to the step of the latest true state published before it;
+    one sent before the first state is ignored (the plant was not stepping yet)."""
+    published = sorted((rank[1], k) for k, (rank, _) in found[wire.JOINT_STATES].items())
+    times = [t for t, _ in published]
+    for topic, rank, value in floating:
+        i = bisect.bisect_right(times, rank[1]) - 1
+        if i >= 0:
+            _keep_earliest(found[topic], published[i][1], rank, value, last)
+
+
+def _hold(table, steps, held, topic):
+    """Zero-order hold of a step table over steps 0..steps-1: a missing step takes the latest
+    earlier value, the steps before the first message the first one there is; the steps filled
+    are recorded in ``held[topic]``. An empty table stays empty."""
+    if not table:
+        return table
+    filled, value = dict(table), table[min(table)]
+    for k in range(steps):
+        if k in table:
+            value = table[k]
+        else:
+            filled[k] = value
+            held.setdefault(topic, set()).add(k)
+    return filled
+
+
+def _realtime_steps(path, states, expected, refs, weights):
+    """Realtime: the steps are those with a true state, consecutive from 0 (at most N)."""
+    steps = 0
+    while steps < expected and steps in states:
+        steps += 1
+    if steps == 0:
+        raise ValueError(f"{path}: no true state of step 0 ({wire.JOINT_STATES}) in the log")
+    for topic, table in ((wire.REFERENCE, refs), (wire.WEIGHTS, weights)):
+        if not table:
+            raise ValueError(f"{path}: no {topic} message in the log")
+    return steps
+
+
+def _realtime_effort(path, steps, reported, held_commands, m):
+    """Realtime applied effort u[k]: the effort field of the true state of step k + 1 (what the
+    plant held over period k), else the held command of step k. -> (rows, ``applied_effort_from``
+    entry)."""
+    rows, from_state = [], 0
+    for k in range(steps):
+        effort = reported.get(k + 1)
+        if effort is not None and effort.size == m:
+            rows.append(np.asarray(effort, dtype=float))
+            from_state += 1
+        elif k in held_commands:
+            rows.append(np.asarray(held_commands[k], dtype=float).reshape(-1))
+        else:
+            raise ValueError(f"{path}: no applied effort for step {k} (no effort field on the "
+                             f"{wire.JOINT_STATES} of step {k + 1}, no {wire.COMMANDS} message)")
+    source = ("joint_states" if from_state == steps else
+              "commands" if from_state == 0 else "joint_states+commands")
+    return np.array(rows).reshape(steps, m), {"applied_effort_from": source}
+
+
 def _load_run(path: Path, scenario: dict | None) -> RunLog:
     with McapRunReader(path) as reader:
         metadata = reader.metadata()
@@ -190,8 +298,9 @@ def _load_run(path: Path, scenario: dict | None) -> RunLog:
         def parse(topic, msg):
             """-> (step or None, value, accepted by the suite's parsers)."""
             if topic in (wire.JOINT_STATES, wire.REFERENCE, wire.TAMPERED_JOINT_STATES):
-                step, x, _ = messages.parse_joint_state(msg, joints, n, period)
-                return step, x, True
+                step, x, effort = messages.parse_joint_state(msg, joints, n, period)
+                # the true state keeps its effort field: a realtime run's applied effort
+                return step, ((x, effort) if topic == wire.JOINT_STATES else x), True
             if topic in (wire.COMMANDS, wire.CONTROLLER_COMMANDS, wire.ADVERSARIAL_INPUT):
                 return _effort(msg, plant.p if topic == wire.ADVERSARIAL_INPUT else m)
             return _stepped_sections(msg, *SECTIONED[topic])
@@ -203,6 +312,8 @@ def _load_run(path: Path, scenario: dict | None) -> RunLog:
         timing = None
         untagged = dict.fromkeys((wire.COMMANDS, wire.CONTROLLER_COMMANDS, wire.ADVERSARIAL_INPUT), 0)
         skipped = {}
+        realtime = is_realtime(scenario, metadata)
+        floating = []      # realtime: untagged efforts, placed by publish time after the loop
         wanted = [t for t in STEPPED + (TIMING,) if t in counts]
         for order, rec in enumerate(reader.iter_messages(wanted)):
             topic, msg = rec.topic, rec.msg
@@ -215,26 +326,46 @@ def _load_run(path: Path, scenario: dict | None) -> RunLog:
             except messages.Rejected:
                 skipped[topic] = skipped.get(topic, 0) + 1
                 continue
+            rank = (not accepted, rec.publish_time_ns, order)
+            if step is None and realtime:     # untagged: the step the plant is at when sent
+                floating.append((topic, rank, value))
+                continue
             if step is None:                  # an untagged effort: the step its receiver awaits
                 step = untagged[topic]
                 if accepted:
                     untagged[topic] += 1
-            if not 0 <= step <= expected:
-                continue
-            rank = (not accepted, rec.publish_time_ns, order)
-            best = found[topic].get(step)
-            if best is None or rank < best[0]:
-                found[topic][step] = (rank, value)
+            _keep_earliest(found[topic], step, rank, value, expected)
+        if floating:
+            _place_by_publish_time(found, floating, expected)
         states, refs, efforts, weights, diags, measured, commands, adv, injected = (
             {k: v for k, (_, v) in found[t].items()} for t in STEPPED)
+    reported = {k: e for k, (_, e) in states.items()}      # the plant's effort field, or None
+    states = {k: x for k, (x, _) in states.items()}
 
-    steps = 0
-    while steps < expected and steps in states and steps in refs and steps in efforts \
-            and steps in weights:
-        steps += 1
-    if steps == 0:
-        raise ValueError(f"{path}: no complete step (state, reference, applied effort and weights "
-                         "of step 0) in the log")
+    if realtime:
+        steps = _realtime_steps(path, states, expected, refs, weights)
+        held = {}                                          # topic -> the steps filled by holding
+        refs, weights, diags, efforts, measured, commands, adv, injected = (
+            _hold(table, steps, held, topic) for table, topic in (
+                (refs, wire.REFERENCE), (weights, wire.WEIGHTS), (diags, wire.DIAGNOSTICS),
+                (efforts, wire.COMMANDS), (measured, wire.TAMPERED_JOINT_STATES),
+                (commands, wire.CONTROLLER_COMMANDS), (adv, wire.ADVERSARIAL_INPUT),
+                (injected, wire.INJECTED)))
+        applied, realtime_info = _realtime_effort(path, steps, reported, efforts, m)
+        own = (wire.REFERENCE, wire.WEIGHTS, wire.DIAGNOSTICS,
+               wire.CONTROLLER_COMMANDS if commands else wire.COMMANDS)
+        held_steps = len(set().union(*(held.get(t, set()) for t in own)))
+        realtime_info = {"controller_steps": steps - held_steps, "held_steps": held_steps,
+                         **realtime_info}
+    else:
+        steps = 0
+        while steps < expected and steps in states and steps in refs and steps in efforts \
+                and steps in weights:
+            steps += 1
+        if steps == 0:
+            raise ValueError(f"{path}: no complete step (state, reference, applied effort and "
+                             "weights of step 0) in the log")
+        applied, realtime_info = _stack(efforts, steps), None
     final = weights.get(steps, weights[steps - 1])
     weight_rows = [weights[k] for k in range(steps)] + [final]
     W = {name: np.array([r[name] for r in weight_rows]) for name in ("critic", "actor", "adversary")}
@@ -257,7 +388,7 @@ def _load_run(path: Path, scenario: dict | None) -> RunLog:
     return RunLog(
         path=path, scenario=scenario, metadata=metadata, plant=plant, period=period,
         expected_steps=expected, time=np.arange(steps) * period,
-        state=_stack(states, steps), reference=_stack(refs, steps), effort=_stack(efforts, steps),
+        state=_stack(states, steps), reference=_stack(refs, steps), effort=applied,
         weights=W, weight_time=np.arange(steps + 1) * period,
         final_state=states.get(steps) if steps == expected else None,
         measured=_stack(measured, steps) if all(k in measured for k in range(steps)) else None,
@@ -265,7 +396,7 @@ def _load_run(path: Path, scenario: dict | None) -> RunLog:
         adversarial_input=_stack(adv, steps) if all(k in adv for k in range(steps)) else None,
         injected=sections(injected),
         guard_events=int(last["guard_events"][0]) if last is not None else None, timing=timing,
-        recorder=recorder, counts=counts, skipped=skipped)
+        recorder=recorder, counts=counts, skipped=skipped, realtime=realtime_info)
 
 
 # ---------------------------------------------------------------------------- metrics
@@ -324,6 +455,8 @@ def metrics_from_run(log: RunLog) -> dict:
         metrics["timing"] = timing_block(log.timing)
     if log.recorder is not None:
         metrics["recorder"] = recorder_block(log.recorder)
+    if log.realtime is not None:
+        metrics["realtime"] = dict(log.realtime)
     return metrics
 
 
@@ -603,7 +736,7 @@ def write_index(log: RunLog, metrics: dict, out: Path, names) -> Path:
                 "weights_converged_at", "finite", "weight_guard_events"):
         if key in metrics:
             rows.append(f"<tr><th>{esc(key)}</th><td>{esc(_fmt(metrics[key]))}</td></tr>")
-    for key in ("timing", "recorder", "incomplete"):
+    for key in ("timing", "recorder", "realtime", "incomplete"):
         if key in metrics:
             rows.append(f"<tr><th>{esc(key)}</th><td><code>{esc(json.dumps(metrics[key]))}"
                         "</code></td></tr>")
