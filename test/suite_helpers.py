@@ -97,3 +97,17 @@ def assert_metrics_equal(got, expected):
             np.testing.assert_allclose(got[key], value, rtol=0, atol=1e-9, err_msg=key)
         else:
             assert got[key] == value, key
+
+
+def cli():
+    """The ``rl-attack-control`` command of this venv (or ``python -m`` when not installed)."""
+    script = Path(sys.executable).parent / 'rl-attack-control'
+    return [str(script)] if script.is_file() else [sys.executable, '-m', 'rl_attack_control.cli']
+
+
+def run_cli(*args, cwd=None, timeout=120):
+    """Run ``rl-attack-control ARGS`` in the test environment; asserts exit 0."""
+    proc = subprocess.run(cli() + [str(a) for a in args], cwd=cwd, env=environment(),
+                          capture_output=True, text=True, timeout=timeout)
+    assert proc.returncode == 0, f'{args}\n{proc.stdout}\n{proc.stderr}'
+    return proc

@@ -26,12 +26,15 @@ def test_executor_names_and_default():
 
 
 @pytest.mark.parametrize('executor', [None, 'single_threaded', 'events'])
-def test_run_puts_the_executor_in_every_params_file(executor, tmp_path):
+def test_run_puts_the_executor_in_every_loop_nodes_params_file(executor, tmp_path):
     scenario = load_scenario(SCENARIOS / 'actuator_bias.yaml')
     params = run_api.node_parameters(scenario, True, tmp_path / 'x.mcap', {}, executor)
     assert set(params) == {'plant', 'controller', 'attacker', 'recorder'}
-    for values in params.values():
+    for node in ('plant', 'controller', 'attacker'):
+        values = params[node]
         assert values.get('executor') == executor if executor else 'executor' not in values
+    # the recorder keeps its own default (single_threaded: MessageInfo source timestamps)
+    assert 'executor' not in params['recorder']
 
 
 def test_run_rejects_an_unknown_executor(tmp_path):

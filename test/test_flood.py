@@ -26,14 +26,9 @@ from rl_attack_control.core import wire
 from rl_attack_control.core.scenario import load_scenario
 from rl_attack_control.core.simulation import simulate
 from rl_attack_control.io.mcap_log import McapRunReader
-from suite_helpers import assert_metrics_equal, SCENARIOS, environment
+from suite_helpers import assert_metrics_equal, cli, environment, SCENARIOS
 
 HERE = Path(__file__).resolve().parent
-
-
-def cli():
-    script = Path(sys.executable).parent / 'rl-attack-control'
-    return [str(script)] if script.is_file() else [sys.executable, '-m', 'rl_attack_control.cli']
 
 
 def first_valid(path, topic, parse):

@@ -7,9 +7,7 @@ spacing divided by --rate. Wall-clock bounds are deliberately loose: the machine
 """
 import signal
 import subprocess
-import sys
 import time
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -19,15 +17,10 @@ from rl_attack_control.api.replay import Player, load_recording, qos_from_offere
 from rl_attack_control.core import wire
 from rl_attack_control.core.scenario import load_scenario
 from rl_attack_control.io.mcap_log import read_messages
-from suite_helpers import SCENARIOS, environment, spin_until
+from suite_helpers import cli, environment, SCENARIOS, spin_until
 
 PERIOD = 0.1
 STEPS = 20
-
-
-def cli():
-    script = Path(sys.executable).parent / 'rl-attack-control'
-    return [str(script)] if script.is_file() else [sys.executable, '-m', 'rl_attack_control.cli']
 
 
 @pytest.fixture(scope='module')

@@ -7,8 +7,6 @@ for `simulate` logs and, when the node suite runs here, for a `run` log too.
 import json
 import os
 import subprocess
-import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -22,7 +20,7 @@ from rl_attack_control.core.scenario import load_scenario
 from rl_attack_control.core.simulation import simulate
 from rl_attack_control.io.mcap_log import McapRunReader, deserialize, serialize
 from rl_attack_control.nodes.common import CONTROL_QOS
-from suite_helpers import SCENARIOS, environment
+from suite_helpers import cli, environment, run_cli, SCENARIOS
 
 JS, ARR, CLK = 'sensor_msgs/msg/JointState', 'std_msgs/msg/Float64MultiArray', 'rosgraph_msgs/msg/Clock'
 
@@ -32,18 +30,6 @@ CASES = {
     'sensor_replay': ['timing.duration=4', 'attack.0.record_start=0.2', 'attack.0.record_stop=1.0',
                       'attack.0.start=1.0', 'attack.0.stop=3.5'],
 }
-
-
-def cli():
-    script = Path(sys.executable).parent / 'rl-attack-control'
-    return [str(script)] if script.is_file() else [sys.executable, '-m', 'rl_attack_control.cli']
-
-
-def run_cli(*args, cwd=None, timeout=120):
-    proc = subprocess.run(cli() + [str(a) for a in args], cwd=cwd, env=environment(),
-                          capture_output=True, text=True, timeout=timeout)
-    assert proc.returncode == 0, f'{args}\n{proc.stdout}\n{proc.stderr}'
-    return proc
 
 
 def expected_topics(attacked):

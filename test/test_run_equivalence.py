@@ -8,8 +8,9 @@ numbers are bit for bit the same).
 """
 import json
 import os
+import signal
 import subprocess
-import sys
+import time
 from pathlib import Path
 
 import numpy as np
@@ -20,7 +21,7 @@ from rl_attack_control.core import wire
 from rl_attack_control.core.scenario import load_scenario
 from rl_attack_control.core.simulation import simulate
 from rl_attack_control.io.mcap_log import McapRunReader, read_messages, read_raw
-from suite_helpers import assert_metrics_equal, SCENARIOS, environment
+from suite_helpers import assert_metrics_equal, cli, environment, SCENARIOS
 
 SHORT_ATTACK = {  # attack type -> overrides of attack.0 (T = 0.1 s, 3 s runs)
     'replay': ['attack.0.record_start=0.3', 'attack.0.record_stop=1.0', 'attack.0.start=1.0',
@@ -41,11 +42,6 @@ def short_overrides(path):
         if attack.get('stop') is not None and attack['type'] != 'replay':
             overrides.append(f'attack.{i}.stop=2.5')
     return overrides
-
-
-def cli():
-    script = Path(sys.executable).parent / 'rl-attack-control'
-    return [str(script)] if script.is_file() else [sys.executable, '-m', 'rl_attack_control.cli']
 
 
 CASES = [(p, []) for p in sorted(SCENARIOS.glob('*.yaml'))] + [
@@ -127,3 +123,66 @@ def test_run_equals_simulate(path, extra, tmp_path):
     assert set(simulated) <= set(ran)
     for topic, records in simulated.items():
         assert ran[topic] == records, topic
+
+
+def _recorder_pid(parent):
+    """The pid of the recorder node ``run`` (pid ``parent``) started, or None."""
+    for entry in Path('/proc').iterdir():
+        if not entry.name.isdigit():
+            continue
+        try:
+            stat = (entry / 'stat').read_text()
+            cmdline = (entry / 'cmdline').read_bytes().split(b'\0')
+        except OSError:
+            continue
+        if int(stat.rsplit(')', 1)[1].split()[1]) == parent and any(
+                part.endswith(b'recorder') or part.endswith(b'recorder.yaml') for part in cmdline):
+            return int(entry.name)
+    return None
+
+
+def test_the_log_carries_when_each_message_was_published(tmp_path):
+    """The recorder logs the DDS source timestamp as publish time (its SingleThreadedExecutor
+    hands over the MessageInfo), not the time it took the message: so the loop's causality shows
+    in the log even after the recorder stalled (stopped with SIGSTOP twice for 0.3 s while the
+    loop ran on; it then gets its backlog writer by writer). The controller answers state k with
+    command k, the plant publishes state k + 1 only once command k is in: publish(state k) <
+    publish(command k) < publish(state k + 1) for every step."""
+    path = SCENARIOS / 'paper_manipulator.yaml'
+    out = tmp_path / 'run.mcap'
+    cmd = cli() + ['run', str(path), '--out', str(out), '--metrics', str(tmp_path / 'm.json'),
+                   '--domain-id', os.environ['ROS_DOMAIN_ID'], '--timeout', '90',
+                   '--set', 'timing.period=0.001', '--set', 'timing.duration=6.0']
+    proc = subprocess.Popen(cmd, cwd=tmp_path, env=environment(), stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)
+    stalls = 0
+    try:
+        deadline = time.monotonic() + 30
+        pid = None
+        while pid is None and time.monotonic() < deadline and proc.poll() is None:
+            pid = _recorder_pid(proc.pid)
+            time.sleep(0.05)
+        for pause in (2.0, 1.0):
+            time.sleep(pause)
+            if pid is None or proc.poll() is not None:
+                break
+            os.kill(pid, signal.SIGSTOP)
+            time.sleep(0.3)
+            os.kill(pid, signal.SIGCONT)
+            stalls += 1
+        stdout, stderr = proc.communicate(timeout=150)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 0, stdout + stderr
+    assert stalls == 2
+    published = {wire.JOINT_STATES: {}, wire.COMMANDS: {}}
+    for rec in read_raw(out):
+        if rec.topic in published:
+            step = wire.step_of(rec.log_time_ns, 0.001)      # lockstep: log time = step time
+            published[rec.topic][step] = rec.publish_time_ns
+    states, commands = published[wire.JOINT_STATES], published[wire.COMMANDS]
+    assert sorted(states) == list(range(6001)) and sorted(commands) == list(range(6000))
+    broken = [k for k in range(6000) if not states[k] < commands[k] < states[k + 1]]
+    assert not broken, f'{len(broken)} steps out of order, first {broken[:5]}'
+    assert states[0] > 10 ** 18      # wall-clock times of the run, not the simulated step times

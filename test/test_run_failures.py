@@ -12,7 +12,6 @@
 import os
 import signal
 import subprocess
-import sys
 import time
 from pathlib import Path
 
@@ -26,15 +25,10 @@ from rosgraph_msgs.msg import Clock
 
 from rl_attack_control.core import wire
 from rl_attack_control.io.mcap_log import McapRunReader
-from suite_helpers import SCENARIOS, environment
+from suite_helpers import cli, environment, SCENARIOS
 
 SCENARIO = SCENARIOS / 'paper_manipulator.yaml'
 LONG = ['timing.duration=500']                  # 5000 lockstep steps: stopped long before the end
-
-
-def cli():
-    script = Path(sys.executable).parent / 'rl-attack-control'
-    return [str(script)] if script.is_file() else [sys.executable, '-m', 'rl_attack_control.cli']
 
 
 def run_command(scenario, out, overrides=(), *extra):

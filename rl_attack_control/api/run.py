@@ -22,7 +22,9 @@ What it does:
    Fast DDS profile file (``FASTRTPS_DEFAULT_PROFILES_FILE``) whose only setting is a 50 ms
    heartbeat period for reliable writers, so the final acknowledgements come at once instead
    of after Fast DDS's default 3 s; the environment variable ``RL_ATTACK_CONTROL_EXECUTOR``
-   (``events`` | ``single_threaded``), when set, becomes every node's ``executor`` parameter;
+   (``events`` | ``single_threaded``), when set, becomes the ``executor`` parameter of the
+   loop's nodes (plant, controller, attacker; the recorder keeps its own default,
+   ``single_threaded``, for the DDS source timestamps);
 4. wait: the plant starts stepping once every node is matched, every node exits 0 when the
    run is done (plant: after the final state; controller/attacker: on the final state;
    recorder: when every node's final ``~/sent_counts`` has been matched by what it received);
@@ -90,7 +92,8 @@ def run_topics(attacked: bool):
 def node_parameters(scenario: dict, attacked: bool, mcap_path: Path, metadata: dict,
                     executor: str | None = None, observers: int = 0):
     """ROS parameters of each node of a run (the contents of the generated params files).
-    ``executor`` sets every node's ``executor`` parameter (None: the nodes' default).
+    ``executor`` sets the loop nodes' ``executor`` parameter (None: the nodes' default; the
+    recorder always keeps its own, see nodes/recorder.py).
     ``observers``: subscribers outside the suite (a detector, rqt, ``ros2 topic echo``) that every
     control link (plant/controller/attacker state and command publishers) must have matched, on
     top of the suite's, before the first step (``run --observers``)."""
@@ -120,7 +123,8 @@ def node_parameters(scenario: dict, attacked: bool, mcap_path: Path, metadata: d
         "plant": dict(common, wait_for_subscribers=plant_wait, expect_adversarial_input=attacked,
                       step_timeout=60.0),
         "controller": dict(common, wait_for_subscribers=controller_wait),
-        "recorder": dict(common, output=str(mcap_path), topics=topics, expect_nodes=nodes,
+        "recorder": dict({k: v for k, v in common.items() if k != "executor"},
+                         output=str(mcap_path), topics=topics, expect_nodes=nodes,
                          finish_timeout=10.0, metadata=yaml.safe_dump(metadata)),
     }
     if attacked:

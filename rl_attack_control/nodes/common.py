@@ -165,6 +165,7 @@ class SuiteNode(Node):
     """Base of the suite's nodes (see the module docstring for the common parameters)."""
 
     needs_scenario = True
+    default_executor = DEFAULT_EXECUTOR
 
     def __init__(self, name):
         super().__init__(name)
@@ -247,7 +248,7 @@ class SuiteNode(Node):
         self.ack_timeout = self.param("ack_timeout", 5.0, "seconds to wait, at the end, for "
                                       "reliable subscribers to acknowledge", floating=(0.0, 60.0))
         self.executor_kind = self.param(
-            "executor", DEFAULT_EXECUTOR, "executor that spins this node: 'events' "
+            "executor", self.default_executor, "executor that spins this node: 'events' "
             "(rclpy.experimental.EventsExecutor) or 'single_threaded' (SingleThreadedExecutor)",
             constraints=" | ".join(EXECUTORS))
         if self.executor_kind not in EXECUTORS:

@@ -56,6 +56,7 @@ KNOWN_TYPES = {
     wire.TAMPERED_JOINT_STATES: JOINT_STATE, wire.CONTROLLER_COMMANDS: F64, wire.INJECTED: F64,
     "/diagnostics": DIAGNOSTIC_ARRAY,
 }
+DRAIN_LIMIT = 1000     # messages taken per topic in one go (bounds a callback under a flood)
 BOOKKEEPING = ("/sent_counts", "/rejected", "/timing", "/safety")   # suffixes of latched node topics
 FINAL_BOOKKEEPING = ("/rejected", "/safety")   # the recorder waits for each done node's final ones
 
@@ -75,6 +76,10 @@ def known_type(topic):
 class RecorderNode(SuiteNode):
     node_name = "recorder"
     needs_scenario = False
+    # the SingleThreadedExecutor hands each message its MessageInfo, so the log carries the DDS
+    # source timestamp (when the sender published), not the time the recorder got round to it;
+    # drain() takes each topic's backlog per wait, which keeps up with the EventsExecutor
+    default_executor = "single_threaded"
 
     def __init__(self):
         super().__init__(self.node_name)
@@ -197,10 +202,24 @@ class RecorderNode(SuiteNode):
         else:
             def callback(data, info, topic=topic):
                 self.on_message(topic, data, info)
+                self.drain(topic)
 
         self.subs[topic] = self.create_subscription(cls, topic, callback, self.qos_for(topic), raw=True)
         self._classes = getattr(self, "_classes", {})
         self._classes[topic] = cls
+
+    def drain(self, topic):
+        """Take what else is waiting on ``topic`` now, each with its MessageInfo: the executor
+        dispatches one message per wait, and a wait costs more than the message."""
+        sub = self.subs.get(topic)
+        if sub is None:
+            return
+        for _ in range(DRAIN_LIMIT):
+            with sub.handle:
+                got = sub.handle.take_message(sub.msg_type, True)
+            if got is None:
+                return
+            self.on_message(topic, got[0], got[1])
 
     def discover(self):
         wanted = set(self.topics_param)
