@@ -29,17 +29,24 @@ Parts (each printed as it finishes; ``--json`` writes everything):
 
 (b) **lockstep.** ``rl-attack-control run config/scenarios/paper_manipulator.yaml --set
     timing.period=0.001 --set timing.duration=D`` (``--lockstep-duration``, default 5 s of
-    simulated time = 5000 steps), recorder on, once per executor (``RL_ATTACK_CONTROL_EXECUTOR``:
-    ``events`` and ``single_threaded``); steps/s is the run's ``timing.steps_per_second``, which the
-    plant measures from its first step (start-up and discovery excluded). The ratio is taken
-    against the floor measured in the same round, and the rounds are repeated (``--repeats``,
-    default 3) because the machine is shared: read the spread, not one number.
+    simulated time = 5000 steps), recorder on, once per executor of the loop's nodes
+    (``RL_ATTACK_CONTROL_EXECUTOR``: ``events`` and ``single_threaded``; the recorder always runs
+    its own default, the SingleThreadedExecutor, for the source timestamps); steps/s is the run's
+    ``timing.steps_per_second``, which the plant measures from its first step (start-up and
+    discovery excluded). Each run is bracketed by two ping-pongs of the same executor and its
+    ratio is taken against the mean of the two: on a shared machine the floor itself moves by a
+    factor of two within minutes. The rounds are repeated (``--repeats``, default 3): read the
+    median and the spread, not one number.
 
 (c) **realtime.** The same scenario with ``timing.mode=realtime`` at 100, 500 and 1000 Hz
     (``--rates``), ``--duration`` seconds each (default 60, the issue's figure; ``make bench``
     passes ``LOOP_RATE_DURATION`` = 10 s to keep the suite short), recorder on: loop latency
     p50/p99/max (plant: state published -> that step's command received) and deadline misses
     (periods that ended without their command). Goal: 1 kHz with p99 <= 1 ms and no misses.
+    **Realtime floor**, measured before each rate: the ping-pong (+ listener) with the ping sent
+    from a timer at that rate instead of on each answer (``--timer-rate``), so latency and misses
+    are counted exactly as the plant counts them, with no control, plant or recording work: what
+    rclpy, DDS and this machine's scheduler allow at that rate.
 
 (d) **executors.** The ping-pongs and lockstep runs are measured with the EventsExecutor
     (``rclpy.experimental``, the nodes' default) and the SingleThreadedExecutor (``--executors``);
@@ -85,7 +92,9 @@ def role_main(args) -> int:
     node = rclpy.create_node(f"loop_rate_{args.role}")
     executor = make_executor(args.executor)
     executor.add_node(node)
-    total = WARMUP + args.round_trips
+    # the timer-driven variant (--timer-rate) sends one ping a period for --duration seconds
+    total = int(round(args.duration * args.timer_rate)) if args.timer_rate else \
+        WARMUP + args.round_trips
     extra = args.pattern == "suite"
     state = {"n": 0, "done": False, "t0": None, "t1": None, "rtt": []}
 
@@ -149,7 +158,7 @@ def role_main(args) -> int:
             if clock_pub is not None:
                 clock_pub.publish(clock)
 
-        def on_pong(_msg):
+        def on_answer(_msg):
             now = time.perf_counter()
             state["n"] += 1
             if state["n"] > WARMUP:
@@ -162,7 +171,39 @@ def role_main(args) -> int:
                 return
             send()
 
-        sub = node.create_subscription(Float64MultiArray, "loop_rate/pong", on_pong, CONTROL_QOS)
+        if args.timer_rate:
+            # realtime floor: a ping every period from a timer, as the plant's realtime timer
+            # sends states; a period that ends before its own answer came back is a deadline miss
+            period = 1.0 / args.timer_rate
+            rt = {"sent": {}, "answered": set(), "misses": 0, "ticks": 0}
+
+            def on_timed_answer(msg):
+                now = time.perf_counter()
+                index = int(msg.data[0])
+                if index in rt["sent"] and index not in rt["answered"]:
+                    rt["answered"].add(index)
+                    state["rtt"].append(now - rt["sent"][index])
+
+            def tick():
+                if state["done"]:
+                    return
+                index = rt["ticks"]
+                if index and index - 1 not in rt["answered"]:
+                    rt["misses"] += 1
+                if index == 0:
+                    state["t0"] = time.perf_counter()
+                if index >= total:
+                    state["t1"] = time.perf_counter()
+                    state["done"] = True
+                    return
+                rt["ticks"] += 1
+                state["n"] = index
+                rt["sent"][index] = time.perf_counter()
+                send()
+
+        sub = node.create_subscription(Float64MultiArray, "loop_rate/pong",
+                                       on_timed_answer if args.timer_rate else on_answer,
+                                       CONTROL_QOS)
         readers = 1 + args.listeners
         deadline = time.monotonic() + 30.0
         while (ping_pub.get_subscription_count() < readers or sub.get_publisher_count() < 1) \
@@ -172,12 +213,24 @@ def role_main(args) -> int:
         spin_until = time.monotonic() + 1.0
         while time.monotonic() < spin_until:
             executor.spin_once(timeout_sec=0.05)
-        send()
+        if args.timer_rate:
+            node.create_timer(period, tick)
+        else:
+            send()
         pubs = [ping_pub] + ([clock_pub] if clock_pub else [])
     deadline = time.monotonic() + args.timeout
     while not state["done"] and time.monotonic() < deadline:
         executor.spin_once(timeout_sec=0.1)
-    if args.role == "ping":
+    if args.role == "ping" and args.timer_rate and state["t1"] is not None:
+        import numpy as np
+        rtt = np.asarray(state["rtt"]) * 1e3
+        print(json.dumps({
+            "rate": args.timer_rate, "periods": rt["ticks"],
+            "steps_per_second": rt["ticks"] / (state["t1"] - state["t0"]),
+            "latency_ms": {"p50": float(np.percentile(rtt, 50)), "p99": float(np.percentile(rtt, 99)),
+                           "max": float(rtt.max())},
+            "deadline_misses": rt["misses"]}))
+    elif args.role == "ping":
         if state["t1"] is None:
             print(json.dumps({"error": f"only {state['n']} of {total} round trips"}))
         else:
@@ -207,11 +260,13 @@ def env_for_children(domain_id: int):
 
 
 def pingpong(executor: str, round_trips: int, domain_id: int, listener=False, pattern="plain",
-             timeout=120.0) -> dict:
-    """Run one ping-pong (2 or 3 processes); returns ping's JSON result."""
+             timeout=120.0, timer_rate=0, duration=0.0) -> dict:
+    """Run one ping-pong (2 or 3 processes); returns ping's JSON result. With ``timer_rate``
+    the ping is sent from a timer at that rate for ``duration`` s (the realtime floor)."""
     env = env_for_children(domain_id)
     me = [sys.executable, str(Path(__file__).resolve()), "--executor", executor,
-          "--round-trips", str(round_trips), "--pattern", pattern, "--timeout", str(timeout)]
+          "--round-trips", str(round_trips), "--pattern", pattern, "--timeout", str(timeout),
+          "--timer-rate", str(timer_rate), "--duration", str(duration)]
     procs = []
     try:
         if listener:
@@ -314,26 +369,31 @@ def fmt(value, spec=".0f"):
 
 
 def lockstep_rounds(args, domain_id):
+    """Each lockstep run between two ping-pongs of the same executor: on a shared machine the
+    floor moves by a factor of two within minutes, so it is measured right before and right
+    after the run it is compared with, and the mean of the two is used."""
     rounds = []
     for r in range(args.repeats):
-        row = {"pingpong": {}, "lockstep": {}}
+        row = {"pingpong": {}, "lockstep": {}, "floor": {}}
         for exe in args.executors:
-            row["pingpong"][exe] = pingpong(exe, args.round_trips, domain_id)
-        for exe in args.executors:
-            row["lockstep"][exe] = suite_run(
-                exe, ["timing.period=0.001", f"timing.duration={args.lockstep_duration}"],
-                domain_id, timeout=120 + 20 * args.lockstep_duration)
-        rates = [v["round_trips_per_second"] for v in row["pingpong"].values() if "error" not in v]
-        row["floor"] = max(rates) / 2 if rates else None
-        for exe, t in row["lockstep"].items():
+            before = pingpong(exe, args.round_trips, domain_id)
+            t = suite_run(exe, ["timing.period=0.001", f"timing.duration={args.lockstep_duration}"],
+                          domain_id, timeout=120 + 20 * args.lockstep_duration)
+            after = pingpong(exe, args.round_trips, domain_id)
+            rates = [v["round_trips_per_second"] for v in (before, after) if "error" not in v]
+            floor = statistics.mean(rates) / 2 if rates else None
             sps = t.get("steps_per_second")
-            t["ratio"] = sps / row["floor"] if sps and row["floor"] else None
-        print(f"round {r + 1}: ping-pong " + ", ".join(
-            f"{exe} {fmt(v.get('round_trips_per_second'))}/s" for exe, v in row["pingpong"].items())
-            + f" -> floor {fmt(row['floor'])} steps/s; lockstep " + ", ".join(
-            f"{exe} {fmt(t.get('steps_per_second'))} steps/s (ratio {fmt(t.get('ratio'), '.2f')})"
-            + (f" [run failed: {t['failed']}]" if "failed" in t else "")
-            if "error" not in t else f"{exe} FAILED ({t['error']})"
+            t["ratio"] = sps / floor if sps and floor else None
+            row["pingpong"][exe] = {"before": before, "after": after}
+            row["floor"][exe] = floor
+            row["lockstep"][exe] = t
+        print(f"round {r + 1}: " + "; ".join(
+            f"{exe}: ping-pong {fmt(row['pingpong'][exe]['before'].get('round_trips_per_second'))}"
+            f"/{fmt(row['pingpong'][exe]['after'].get('round_trips_per_second'))} round trips/s "
+            f"-> floor {fmt(row['floor'][exe])} steps/s, lockstep "
+            + (f"{fmt(t.get('steps_per_second'))} steps/s (ratio {fmt(t.get('ratio'), '.2f')})"
+               + (f" [run failed: {t['failed']}]" if "failed" in t else "")
+               if "error" not in t else f"FAILED ({t['error']})")
             for exe, t in row["lockstep"].items()), flush=True)
         rounds.append(row)
     return rounds
@@ -361,6 +421,17 @@ def variants(args, domain_id):
 def realtime(args, domain_id):
     out = {}
     for rate in args.rates:
+        floor = pingpong("events", 0, domain_id, listener=True, timer_rate=rate,
+                         duration=args.duration, timeout=60 + 2 * args.duration)
+        out.setdefault(str(rate), {})["floor"] = floor
+        if "error" in floor:
+            print(f"realtime floor {rate} Hz: FAILED ({floor['error']})", flush=True)
+        else:
+            lat = floor["latency_ms"]
+            print(f"realtime floor {rate:5d} Hz (timer ping-pong + listener, {args.duration:g} s): "
+                  f"latency p50 {lat['p50']:.3f} p99 {lat['p99']:.3f} max {lat['max']:.3f} ms, "
+                  f"deadline misses {floor['deadline_misses']} of {floor['periods']}, "
+                  f"{floor['steps_per_second']:.1f} periods/s", flush=True)
         for exe in args.realtime_executors:
             t = suite_run(exe, ["timing.mode=realtime", f"timing.period={1.0 / rate!r}",
                                 f"timing.duration={args.duration}"], domain_id,
@@ -383,26 +454,21 @@ def realtime(args, domain_id):
 def summary(rounds):
     lines = []
     exes = list(rounds[0]["lockstep"]) if rounds else []
-    floors = [r["floor"] for r in rounds if r["floor"]]
-    if floors:
-        lines.append(f"floor (ping-pong / 2): median {statistics.median(floors):.0f} steps/s "
-                     f"(range {min(floors):.0f}-{max(floors):.0f})")
     for exe in exes:
-        pp = [r["pingpong"][exe].get("round_trips_per_second") for r in rounds]
-        pp = [v for v in pp if v]
+        floors = [r["floor"][exe] for r in rounds if r["floor"][exe]]
         sps = [r["lockstep"][exe].get("steps_per_second") for r in rounds]
         sps = [v for v in sps if v]
         ratios = [r["lockstep"][exe].get("ratio") for r in rounds]
         ratios = [v for v in ratios if v]
         failed = sum(1 for r in rounds if "error" in r["lockstep"][exe] or
                      "failed" in r["lockstep"][exe])
-        if sps:
+        if sps and ratios:
             lines.append(
-                f"{exe}: ping-pong median {statistics.median(pp):.0f} round trips/s; lockstep "
-                f"median {statistics.median(sps):.0f} steps/s (range {min(sps):.0f}-"
-                f"{max(sps):.0f}); ratio to "
-                f"floor median {statistics.median(ratios):.2f} (range {min(ratios):.2f}-"
-                f"{max(ratios):.2f}) [goal >= 0.9]"
+                f"{exe}: floor (ping-pong / 2) median {statistics.median(floors):.0f} steps/s "
+                f"(range {min(floors):.0f}-{max(floors):.0f}); lockstep median "
+                f"{statistics.median(sps):.0f} steps/s (range {min(sps):.0f}-{max(sps):.0f}); "
+                f"ratio to floor median {statistics.median(ratios):.2f} (range "
+                f"{min(ratios):.2f}-{max(ratios):.2f}) [goal >= 0.9]"
                 + (f"; {failed} run(s) failed" if failed else ""))
         else:
             lines.append(f"{exe}: every lockstep run failed")
@@ -433,6 +499,7 @@ def main(argv=None) -> int:
     parser.add_argument("--pattern", default="plain", choices=["plain", "suite"],
                         help=argparse.SUPPRESS)
     parser.add_argument("--listeners", type=int, default=0, help=argparse.SUPPRESS)
+    parser.add_argument("--timer-rate", type=int, default=0, help=argparse.SUPPRESS)
     parser.add_argument("--timeout", type=float, default=120.0, help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
     if args.role:

@@ -35,6 +35,7 @@ accept it, so a flood of malformed, stale, duplicate or future messages from els
 from __future__ import annotations
 
 import datetime as _dt
+import os
 import time
 
 import yaml
@@ -56,6 +57,7 @@ KNOWN_TYPES = {
     wire.TAMPERED_JOINT_STATES: JOINT_STATE, wire.CONTROLLER_COMMANDS: F64, wire.INJECTED: F64,
     "/diagnostics": DIAGNOSTIC_ARRAY,
 }
+REALTIME_NICENESS = 10
 DRAIN_LIMIT = 1000     # messages taken per topic in one go (bounds a callback under a flood)
 BOOKKEEPING = ("/sent_counts", "/rejected", "/timing", "/safety")   # suffixes of latched node topics
 FINAL_BOOKKEEPING = ("/rejected", "/safety")   # the recorder waits for each done node's final ones
@@ -165,7 +167,20 @@ class RecorderNode(SuiteNode):
             if topic not in self.subs:
                 self.add(topic, F64)
         self.create_timer(0.1, self.check_complete)
-        self.get_logger().info(f"recording to {self.output} ({'sim' if self.sim_time else 'wall'} time)")
+        self.niceness = self.param(
+            "niceness", REALTIME_NICENESS if not self.lockstep else 0,
+            "added to the recorder's nice value at start (default: "
+            f"{REALTIME_NICENESS} in realtime, so the control loop gets the CPU first and the "
+            "recorder catches up from the writers' 1 s of history; 0 in lockstep, where the loop "
+            "waits for no one but the recorder must keep up)", integer=(0, 19))
+        if self.niceness:
+            try:
+                os.nice(self.niceness)
+            except OSError as exc:
+                self.get_logger().warning(f"cannot lower the recorder's priority: {exc}")
+        self.get_logger().info(
+            f"recording to {self.output} ({'sim' if self.sim_time else 'wall'} time"
+            + (f", nice +{self.niceness})" if self.niceness else ")"))
 
     # ------------------------------------------------------------------ subscriptions
     def qos_for(self, topic):
