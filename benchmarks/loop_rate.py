@@ -92,6 +92,10 @@ def role_main(args) -> int:
     node = rclpy.create_node(f"loop_rate_{args.role}")
     executor = make_executor(args.executor)
     executor.add_node(node)
+    if args.fifo and args.role != "listener":      # as the nodes' realtime_priority does
+        param = os.sched_param(args.fifo)
+        for task in os.listdir("/proc/self/task"):
+            os.sched_setscheduler(int(task), os.SCHED_FIFO, param)
     # the timer-driven variant (--timer-rate) sends one ping a period for --duration seconds
     total = int(round(args.duration * args.timer_rate)) if args.timer_rate else \
         WARMUP + args.round_trips
@@ -260,13 +264,15 @@ def env_for_children(domain_id: int):
 
 
 def pingpong(executor: str, round_trips: int, domain_id: int, listener=False, pattern="plain",
-             timeout=120.0, timer_rate=0, duration=0.0) -> dict:
+             timeout=120.0, timer_rate=0, duration=0.0, fifo=0) -> dict:
     """Run one ping-pong (2 or 3 processes); returns ping's JSON result. With ``timer_rate``
-    the ping is sent from a timer at that rate for ``duration`` s (the realtime floor)."""
+    the ping is sent from a timer at that rate for ``duration`` s (the realtime floor); with
+    ``fifo`` ping and pong run under SCHED_FIFO at that priority (the listener, like the
+    recorder, does not)."""
     env = env_for_children(domain_id)
     me = [sys.executable, str(Path(__file__).resolve()), "--executor", executor,
           "--round-trips", str(round_trips), "--pattern", pattern, "--timeout", str(timeout),
-          "--timer-rate", str(timer_rate), "--duration", str(duration)]
+          "--timer-rate", str(timer_rate), "--duration", str(duration), "--fifo", str(fifo)]
     procs = []
     try:
         if listener:
@@ -289,7 +295,7 @@ def pingpong(executor: str, round_trips: int, domain_id: int, listener=False, pa
 
 # ---------------------------------------------------------------------------- rl-attack-control run
 
-def suite_run(executor: str, overrides, domain_id: int, timeout: float) -> dict:
+def suite_run(executor: str, overrides, domain_id: int, timeout: float, priority=0) -> dict:
     """``rl-attack-control run`` of paper_manipulator with ``overrides``; returns metrics timing."""
     env = env_for_children(domain_id)
     env["RL_ATTACK_CONTROL_EXECUTOR"] = executor
@@ -297,7 +303,7 @@ def suite_run(executor: str, overrides, domain_id: int, timeout: float) -> dict:
         out, metrics = Path(tmp) / "run.mcap", Path(tmp) / "metrics.json"
         cmd = [sys.executable, "-m", "rl_attack_control.cli", "run", str(SCENARIO),
                "--out", str(out), "--metrics", str(metrics), "--domain-id", str(domain_id),
-               "--timeout", str(timeout)]
+               "--timeout", str(timeout), "--realtime-priority", str(priority)]
         for o in overrides:
             cmd += ["--set", o]
         proc = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=timeout + 60,
@@ -418,36 +424,53 @@ def variants(args, domain_id):
     return out
 
 
+def fifo_allowed(priority):
+    """Whether this process may use SCHED_FIFO at ``priority`` (tried in a child process)."""
+    probe = ("import os; os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(%d))" % priority)
+    return subprocess.run([sys.executable, "-c", probe], capture_output=True).returncode == 0
+
+
 def realtime(args, domain_id):
     out = {}
-    for rate in args.rates:
-        floor = pingpong("events", 0, domain_id, listener=True, timer_rate=rate,
-                         duration=args.duration, timeout=60 + 2 * args.duration)
-        out.setdefault(str(rate), {})["floor"] = floor
-        if "error" in floor:
-            print(f"realtime floor {rate} Hz: FAILED ({floor['error']})", flush=True)
+    priorities = [0]
+    if args.realtime_priority:
+        if fifo_allowed(args.realtime_priority):
+            priorities.append(args.realtime_priority)
         else:
-            lat = floor["latency_ms"]
-            print(f"realtime floor {rate:5d} Hz (timer ping-pong + listener, {args.duration:g} s): "
-                  f"latency p50 {lat['p50']:.3f} p99 {lat['p99']:.3f} max {lat['max']:.3f} ms, "
-                  f"deadline misses {floor['deadline_misses']} of {floor['periods']}, "
-                  f"{floor['steps_per_second']:.1f} periods/s", flush=True)
-        for exe in args.realtime_executors:
-            t = suite_run(exe, ["timing.mode=realtime", f"timing.period={1.0 / rate!r}",
-                                f"timing.duration={args.duration}"], domain_id,
-                          timeout=120 + 2 * args.duration)
-            out.setdefault(str(rate), {})[exe] = t
-            if "error" in t:
-                print(f"realtime {rate} Hz ({exe}): FAILED ({t['error']})", flush=True)
-                continue
-            lat = t["latency_ms"]
-            steps = int(round(args.duration * rate))
-            print(f"realtime {rate:5d} Hz ({exe}, {args.duration:g} s): latency p50 "
-                  f"{fmt(lat['p50'], '.3f')} p99 {fmt(lat['p99'], '.3f')} max "
-                  f"{fmt(lat['max'], '.3f')} ms, deadline misses "
-                  f"{t['deadline_misses']} of {steps}, "
-                  f"{fmt(t.get('steps_per_second'), '.1f')} steps/s"
-                  + (f" [run failed: {t['failed']}]" if "failed" in t else ""), flush=True)
+            print(f"SCHED_FIFO {args.realtime_priority} is not allowed here: realtime runs with "
+                  "normal scheduling only", flush=True)
+    for rate in args.rates:
+        for prio in priorities:
+            key = str(rate) if not prio else f"{rate}@fifo{prio}"
+            sched = "normal scheduling" if not prio else f"SCHED_FIFO {prio}"
+            floor = pingpong("events", 0, domain_id, listener=True, timer_rate=rate,
+                             duration=args.duration, timeout=60 + 2 * args.duration, fifo=prio)
+            out.setdefault(key, {})["floor"] = floor
+            if "error" in floor:
+                print(f"realtime floor {rate} Hz ({sched}): FAILED ({floor['error']})", flush=True)
+            else:
+                lat = floor["latency_ms"]
+                print(f"realtime floor {rate:5d} Hz ({sched}, timer ping-pong + listener, "
+                      f"{args.duration:g} s): latency p50 {lat['p50']:.3f} p99 {lat['p99']:.3f} "
+                      f"max {lat['max']:.3f} ms, deadline misses {floor['deadline_misses']} of "
+                      f"{floor['periods']}, {floor['steps_per_second']:.1f} periods/s", flush=True)
+            for exe in args.realtime_executors:
+                t = suite_run(exe, ["timing.mode=realtime", f"timing.period={1.0 / rate!r}",
+                                    f"timing.duration={args.duration}"], domain_id,
+                              timeout=120 + 2 * args.duration, priority=prio)
+                out[key][exe] = t
+                if "error" in t:
+                    print(f"realtime {rate} Hz ({exe}, {sched}): FAILED ({t['error']})",
+                          flush=True)
+                    continue
+                lat = t["latency_ms"]
+                steps = int(round(args.duration * rate))
+                print(f"realtime {rate:5d} Hz ({exe}, {sched}, {args.duration:g} s): latency p50 "
+                      f"{fmt(lat['p50'], '.3f')} p99 {fmt(lat['p99'], '.3f')} max "
+                      f"{fmt(lat['max'], '.3f')} ms, deadline misses "
+                      f"{t['deadline_misses']} of {steps}, "
+                      f"{fmt(t.get('steps_per_second'), '.1f')} steps/s"
+                      + (f" [run failed: {t['failed']}]" if "failed" in t else ""), flush=True)
     return out
 
 
@@ -500,6 +523,11 @@ def main(argv=None) -> int:
                         help=argparse.SUPPRESS)
     parser.add_argument("--listeners", type=int, default=0, help=argparse.SUPPRESS)
     parser.add_argument("--timer-rate", type=int, default=0, help=argparse.SUPPRESS)
+    parser.add_argument("--fifo", type=int, default=0, help=argparse.SUPPRESS)
+    parser.add_argument("--realtime-priority", type=int, default=50, metavar="P",
+                        help="realtime runs are made with normal scheduling and again with "
+                             "run --realtime-priority P (SCHED_FIFO), floor alike, when this "
+                             "machine allows SCHED_FIFO (default 50; 0: normal only)")
     parser.add_argument("--timeout", type=float, default=120.0, help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
     if args.role:

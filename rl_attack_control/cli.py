@@ -37,6 +37,10 @@ def build_parser():
                      help="before the first step, wait until N subscribers outside the suite (a "
                           "detector, rqt, ros2 topic echo) have matched every control link "
                           "(default 0)")
+    run.add_argument("--realtime-priority", type=int, default=0, metavar="P",
+                     help="realtime mode: run the plant, controller and attacker under SCHED_FIFO "
+                          "priority P (1-99; ros2_control uses 50) if the system allows it "
+                          "(default 0: normal scheduling)")
     rep = sub.add_parser("report", help="metrics and figures from an MCAP log alone")
     rep.add_argument("mcap", help="RUN.mcap written by simulate --out or run")
     rep.add_argument("--metrics", metavar="M.json")

@@ -111,3 +111,22 @@ def run_cli(*args, cwd=None, timeout=120):
                           capture_output=True, text=True, timeout=timeout)
     assert proc.returncode == 0, f'{args}\n{proc.stdout}\n{proc.stderr}'
     return proc
+
+
+def child_pid(parent, node):
+    """The pid of the ``node`` process (plant, controller, recorder, ...) that ``run`` (pid
+    ``parent``) started, or None: found by its executable or params file name."""
+    for entry in Path('/proc').iterdir():
+        if not entry.name.isdigit():
+            continue
+        try:
+            stat = (entry / 'stat').read_text()
+            cmdline = (entry / 'cmdline').read_bytes().split(b'\0')
+        except OSError:
+            continue
+        name = node.encode()
+        if int(stat.rsplit(')', 1)[1].split()[1]) == parent and any(
+                part.endswith(b'/' + name) or part.endswith(b'nodes.' + name)
+                or part.endswith(name + b'.yaml') for part in cmdline):
+            return int(entry.name)
+    return None

@@ -11,7 +11,6 @@ import os
 import signal
 import subprocess
 import time
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -21,7 +20,7 @@ from rl_attack_control.core import wire
 from rl_attack_control.core.scenario import load_scenario
 from rl_attack_control.core.simulation import simulate
 from rl_attack_control.io.mcap_log import McapRunReader, read_messages, read_raw
-from suite_helpers import assert_metrics_equal, cli, environment, SCENARIOS
+from suite_helpers import assert_metrics_equal, child_pid, cli, environment, SCENARIOS
 
 SHORT_ATTACK = {  # attack type -> overrides of attack.0 (T = 0.1 s, 3 s runs)
     'replay': ['attack.0.record_start=0.3', 'attack.0.record_stop=1.0', 'attack.0.start=1.0',
@@ -125,22 +124,6 @@ def test_run_equals_simulate(path, extra, tmp_path):
         assert ran[topic] == records, topic
 
 
-def _recorder_pid(parent):
-    """The pid of the recorder node ``run`` (pid ``parent``) started, or None."""
-    for entry in Path('/proc').iterdir():
-        if not entry.name.isdigit():
-            continue
-        try:
-            stat = (entry / 'stat').read_text()
-            cmdline = (entry / 'cmdline').read_bytes().split(b'\0')
-        except OSError:
-            continue
-        if int(stat.rsplit(')', 1)[1].split()[1]) == parent and any(
-                part.endswith(b'recorder') or part.endswith(b'recorder.yaml') for part in cmdline):
-            return int(entry.name)
-    return None
-
-
 def test_the_log_carries_when_each_message_was_published(tmp_path):
     """The recorder logs the DDS source timestamp as publish time (its SingleThreadedExecutor
     hands over the MessageInfo), not the time it took the message: so the loop's causality shows
@@ -160,7 +143,7 @@ def test_the_log_carries_when_each_message_was_published(tmp_path):
         deadline = time.monotonic() + 30
         pid = None
         while pid is None and time.monotonic() < deadline and proc.poll() is None:
-            pid = _recorder_pid(proc.pid)
+            pid = child_pid(proc.pid, 'recorder')
             time.sleep(0.05)
         for pause in (2.0, 1.0):
             time.sleep(pause)

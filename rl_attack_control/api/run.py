@@ -90,13 +90,17 @@ def run_topics(attacked: bool):
 
 
 def node_parameters(scenario: dict, attacked: bool, mcap_path: Path, metadata: dict,
-                    executor: str | None = None, observers: int = 0):
+                    executor: str | None = None, observers: int = 0,
+                    realtime_priority: int = 0):
     """ROS parameters of each node of a run (the contents of the generated params files).
     ``executor`` sets the loop nodes' ``executor`` parameter (None: the nodes' default; the
     recorder always keeps its own, see nodes/recorder.py).
     ``observers``: subscribers outside the suite (a detector, rqt, ``ros2 topic echo``) that every
     control link (plant/controller/attacker state and command publishers) must have matched, on
-    top of the suite's, before the first step (``run --observers``)."""
+    top of the suite's, before the first step (``run --observers``). ``realtime_priority``: the
+    loop nodes' (plant, controller, attacker) ``realtime_priority`` parameter (``run
+    --realtime-priority``; SCHED_FIFO in realtime mode, see nodes/common.py); the recorder then
+    keeps its normal priority (niceness 0) so that it still gets the CPU the loop leaves."""
     text = yaml.safe_dump(scenario, sort_keys=False)
     mode = scenario["timing"]["mode"]
     common = {"scenario": text, "mode": mode, "discovery_timeout": 60.0}
@@ -129,6 +133,11 @@ def node_parameters(scenario: dict, attacked: bool, mcap_path: Path, metadata: d
     }
     if attacked:
         params["attacker"] = dict(common, wait_for_subscribers=attacker_wait)
+    if realtime_priority:
+        for name in ("plant", "controller", "attacker"):
+            if name in params:
+                params[name]["realtime_priority"] = int(realtime_priority)
+        params["recorder"]["niceness"] = 0
     return params
 
 
@@ -342,6 +351,10 @@ def cmd_run(args) -> int:
     executor = os.environ.get(EXECUTOR_VARIABLE) or None
     if executor is not None and executor not in EXECUTORS:
         raise ValueError(f"{EXECUTOR_VARIABLE}={executor!r}: expected one of {', '.join(EXECUTORS)}")
+    priority = getattr(args, "realtime_priority", 0) or 0
+    if not 0 <= priority <= 99:
+        raise ValueError(f"--realtime-priority: expected 0 (off) or a SCHED_FIFO priority 1..99, "
+                         f"got {priority}")
     domain_id = pick_domain_id(getattr(args, "domain_id", None))
     timeout = getattr(args, "timeout", None)
     workdir = Path(tempfile.mkdtemp(prefix="rl_attack_control_run_"))
@@ -349,7 +362,8 @@ def cmd_run(args) -> int:
                         "overrides": json.dumps(list(args.overrides)),
                         "command_line": json.dumps(sys.argv), "domain_id": str(domain_id)}}
     params = node_parameters(scenario, attacked, out, metadata, executor,
-                             getattr(args, "observers", 0) or 0)
+                             getattr(args, "observers", 0) or 0,
+                             priority)
     commands = {}
     for name, values in params.items():
         path = workdir / f"{name}.yaml"

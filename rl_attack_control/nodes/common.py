@@ -29,6 +29,12 @@ Parameters common to every node (all declared with a descriptor, all read-only):
 ``executor``            ``events`` (default: ``rclpy.experimental.EventsExecutor``, which cuts the
                         cost of a lockstep step roughly in half) | ``single_threaded``
                         (``SingleThreadedExecutor``); see :func:`make_executor`
+``realtime_priority``   realtime mode: run every thread of the process (the executor's, Fast
+                        DDS's) under ``SCHED_FIFO`` at this priority, 1..99, as ros2_control's
+                        controller_manager runs its loop (0 = normal scheduling, the default).
+                        Needs CAP_SYS_NICE or an rtprio limit; refused, the node warns and runs
+                        on. Ignored in lockstep, where the loop keeps both cores busy and would
+                        starve everything else. See :meth:`SuiteNode.apply_realtime_priority`
 
 Bookkeeping topics of every node (reliable, transient_local, depth 1: a late ``ros2 topic echo``
 sees the latest): ``~/rejected`` — sections ``step`` then one count per reason of
@@ -254,6 +260,9 @@ class SuiteNode(Node):
         if self.executor_kind not in EXECUTORS:
             raise ConfigError(f"executor: expected one of {', '.join(EXECUTORS)}, "
                               f"got {self.executor_kind!r}")
+        self.realtime_priority = self.param(
+            "realtime_priority", 0, "realtime mode: SCHED_FIFO priority of every thread of this "
+            "node's process (0 = normal scheduling)", integer=(0, 99))
 
     def default_wait_for(self):
         return []
@@ -543,6 +552,33 @@ class SuiteNode(Node):
             self.exit_code = code
             self.done = True
 
+    def apply_realtime_priority(self):
+        """``realtime_priority`` > 0 in realtime: SCHED_FIFO for every thread of the process.
+
+        Linux schedules threads one by one, and rclpy and Fast DDS have started theirs by now,
+        so each task of ``/proc/self/task`` gets the policy (threads started later inherit it).
+        Measured (benchmarks/loop_rate.py, 1 kHz, plant and controller at 50): latency p99
+        from about 2.5 ms to under 1 ms on this shared 2-core machine."""
+        if not self.realtime_priority:
+            return
+        if self.lockstep:
+            self.get_logger().info("realtime_priority is ignored in lockstep mode")
+            return
+        param = os.sched_param(self.realtime_priority)
+        try:
+            tasks = [int(t) for t in os.listdir("/proc/self/task")]
+        except OSError:
+            tasks = [0]
+        try:
+            for task in tasks:
+                os.sched_setscheduler(task, os.SCHED_FIFO, param)
+        except (OSError, AttributeError) as exc:
+            self.get_logger().warning(f"cannot run under SCHED_FIFO priority "
+                                      f"{self.realtime_priority} ({exc}): normal scheduling")
+            return
+        self.get_logger().info(f"SCHED_FIFO priority {self.realtime_priority} "
+                               f"({len(tasks)} threads)")
+
     def on_signal(self, signum):
         """Stopped by SIGINT/SIGTERM before the end; returns the exit code."""
         self.get_logger().info(f"stopped by signal {signal.Signals(signum).name}")
@@ -632,6 +668,7 @@ def run_node(factory, args=None) -> int:
             return EXIT_ERROR
         executor = make_executor(getattr(node, "executor_kind", DEFAULT_EXECUTOR), node)
         executor.add_node(node)
+        node.apply_realtime_priority()
         # Everything built so far (modules, the scenario, rclpy) lives as long as the node: keep
         # it out of the cyclic collector, whose full collections would otherwise scan it all, a
         # pause of tens of milliseconds in the middle of a control loop.

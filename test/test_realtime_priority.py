@@ -1,0 +1,117 @@
+"""Scheduling of the node suite in realtime mode (issue 3: 1 kHz with p99 <= 1 ms).
+
+`run --realtime-priority P` runs every thread of the plant and controller (and attacker) under
+SCHED_FIFO P, as ros2_control's controller_manager runs its loop, and leaves the recorder at
+normal priority; without it, the recorder lowers its own priority by 10 in realtime so that the
+loop gets the CPU first. Lockstep ignores both. Checked on the live processes of a run.
+"""
+import json
+import os
+import subprocess
+import sys
+import time
+
+import pytest
+
+from rl_attack_control.api import run as run_api
+from rl_attack_control.core.scenario import load_scenario
+from suite_helpers import SCENARIOS, child_pid, cli, environment, node_command
+
+
+def fifo_allowed():
+    probe = 'import os; os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(10))'
+    return subprocess.run([sys.executable, '-c', probe], capture_output=True).returncode == 0
+
+
+def policies(pid):
+    """SCHED_* policy of every thread of process ``pid``."""
+    out = set()
+    for task in os.listdir(f'/proc/{pid}/task'):
+        try:
+            out.add(os.sched_getscheduler(int(task)))
+        except OSError:
+            pass
+    return out
+
+
+def observe_run(tmp_path, *extra):
+    """Start a 3 s realtime run at 100 Hz, and once its nodes are up read their scheduling:
+    {node: (thread policies, nice value)}; returns (that, exit code, metrics)."""
+    out, metrics = tmp_path / 'run.mcap', tmp_path / 'metrics.json'
+    cmd = cli() + ['run', str(SCENARIOS / 'paper_manipulator.yaml'), '--out', str(out),
+                   '--metrics', str(metrics), '--domain-id', os.environ['ROS_DOMAIN_ID'],
+                   '--timeout', '90', '--set', 'timing.mode=realtime', '--set',
+                   'timing.period=0.01', '--set', 'timing.duration=3', *extra]
+    proc = subprocess.Popen(cmd, cwd=tmp_path, env=environment(), stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)
+    seen = {}
+    try:
+        deadline = time.monotonic() + 40
+        pids = {}
+        while time.monotonic() < deadline and proc.poll() is None and len(pids) < 3:
+            for node in ('plant', 'controller', 'recorder'):
+                pids[node] = pids.get(node) or child_pid(proc.pid, node)
+            pids = {k: v for k, v in pids.items() if v}
+            time.sleep(0.05)
+        # each node applies its scheduling once built: read it while the loop runs
+        time.sleep(1.5)
+        for node, pid in pids.items():
+            try:
+                seen[node] = (policies(pid), os.getpriority(os.PRIO_PROCESS, pid))
+            except OSError:
+                pass
+        stdout, stderr = proc.communicate(timeout=120)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 0, stdout + stderr
+    return seen, json.loads(metrics.read_text())
+
+
+def test_realtime_priority_puts_every_loop_thread_under_fifo(tmp_path):
+    if not fifo_allowed():
+        pytest.skip('this machine refuses SCHED_FIFO to this user')
+    seen, metrics = observe_run(tmp_path, '--realtime-priority', '20')
+    assert set(seen) == {'plant', 'controller', 'recorder'}, seen
+    for node in ('plant', 'controller'):
+        assert seen[node][0] == {os.SCHED_FIFO}, (node, seen[node])
+    # the recorder keeps normal scheduling and its normal priority: the loop leaves it the CPU
+    assert seen['recorder'][0] == {os.SCHED_OTHER} and seen['recorder'][1] == 0, seen
+    assert metrics['steps'] == 300
+
+
+def test_without_it_the_recorder_gives_way_in_realtime(tmp_path):
+    seen, metrics = observe_run(tmp_path)
+    for node in ('plant', 'controller'):
+        assert seen[node][0] == {os.SCHED_OTHER}, (node, seen[node])
+    assert seen['recorder'][1] == 10, seen
+    assert metrics['steps'] == 300
+
+
+def test_run_refuses_a_priority_out_of_range(tmp_path):
+    proc = subprocess.run(cli() + ['run', str(SCENARIOS / 'paper_manipulator.yaml'),
+                                   '--realtime-priority', '120', '--out',
+                                   str(tmp_path / 'x.mcap')],
+                          env=environment(), capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 2 and '--realtime-priority' in proc.stderr, proc.stderr
+
+
+def test_params_files_carry_the_priority_to_the_loop_nodes_only(tmp_path):
+    scenario = load_scenario(SCENARIOS / 'actuator_bias.yaml', ['timing.mode=realtime'])
+    params = run_api.node_parameters(scenario, True, tmp_path / 'x.mcap', {}, None, 0, 50)
+    for node in ('plant', 'controller', 'attacker'):
+        assert params[node]['realtime_priority'] == 50
+    assert 'realtime_priority' not in params['recorder'] and params['recorder']['niceness'] == 0
+    plain = run_api.node_parameters(scenario, True, tmp_path / 'x.mcap', {})
+    assert all('realtime_priority' not in v for v in plain.values())
+    assert 'niceness' not in plain['recorder']
+
+
+def test_lockstep_ignores_the_priority():
+    scenario = SCENARIOS / 'paper_manipulator.yaml'
+    proc = subprocess.run(node_command('plant', '-p', f'scenario_file:={scenario}', '-p',
+                                       'realtime_priority:=20', '-p', 'discovery_timeout:=1.0'),
+                          env=environment(), capture_output=True, text=True, timeout=60)
+    # no peers: the plant gives up on discovery (exit 3), having said it ignored the priority
+    assert proc.returncode == 3, proc.stdout + proc.stderr
+    assert 'realtime_priority is ignored in lockstep mode' in proc.stdout + proc.stderr
