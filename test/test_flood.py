@@ -46,9 +46,11 @@ def first_valid(path, topic, parse):
     return {k: v for k, (_, v) in best.items()}
 
 
+# 1000 steps: the lockstep loop runs them in about a second, long enough for the flood (a round
+# every 5 ms) to reach every node's links; at 100 steps it could be over first
 @pytest.mark.parametrize('name, overrides', [
-    ('actuator_dos', ['timing.duration=10', 'attack.0.start=1']),
-    ('paper_manipulator', ['timing.duration=10']),
+    ('actuator_dos', ['timing.duration=10', 'timing.period=0.01', 'attack.0.start=1']),
+    ('paper_manipulator', ['timing.duration=10', 'timing.period=0.01']),
 ], ids=['attacked', 'clean'])
 def test_flooded_lockstep_run_equals_clean_simulate(name, overrides, tmp_path):
     path = SCENARIOS / f'{name}.yaml'

@@ -13,3 +13,6 @@ attacker:
     wait_for_subscribers: ["~/joint_states=1", "effort_controller/commands=1"]
     discovery_timeout: 0.0
     status_period: 1.0
+    # realtime mode: SCHED_FIFO priority of every thread (0 = normal scheduling); needs
+    # CAP_SYS_NICE or an rtprio limit (ros2_control's controller_manager uses 50)
+    realtime_priority: 0

@@ -19,3 +19,6 @@ controller:
                                               # 5 periods); 0 = never
     on_stale: zero                            # zero: publish zero effort while stale; hold: publish
                                               # nothing (the plant holds, then its timeout zeroes)
+    # realtime mode: SCHED_FIFO priority of every thread (0 = normal scheduling); needs
+    # CAP_SYS_NICE or an rtprio limit (ros2_control's controller_manager uses 50)
+    realtime_priority: 0

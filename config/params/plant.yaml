@@ -23,3 +23,6 @@ plant:
                                               # valid command (default 10 periods); 0 = never
     state_bound: 0.0                          # stop (exit 5) when |x_i| > bound or non-finite;
                                               # 0 = only non-finite
+    # realtime mode: SCHED_FIFO priority of every thread (0 = normal scheduling); needs
+    # CAP_SYS_NICE or an rtprio limit (ros2_control's controller_manager uses 50)
+    realtime_priority: 0

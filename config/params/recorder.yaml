@@ -12,3 +12,7 @@ recorder:
     expect_nodes: ["/plant", "/controller"]
     finish_timeout: 10.0
     time_source: auto                         # sim | wall | auto (sim in lockstep)
+    # the SingleThreadedExecutor hands each message its DDS source timestamp (the log's
+    # publish time); events is cheaper but logs the receive time
+    executor: single_threaded
+    # niceness: 10                            # default 10 in realtime, 0 in lockstep
