@@ -11,10 +11,14 @@ import subprocess
 import sys
 import time
 
+import numpy as np
 import pytest
 
+from rl_attack_control import messages
 from rl_attack_control.api import run as run_api
+from rl_attack_control.core import wire
 from rl_attack_control.core.scenario import load_scenario
+from rl_attack_control.io.mcap_log import McapRunReader
 from suite_helpers import SCENARIOS, child_pid, cli, environment, node_command
 
 
@@ -34,9 +38,20 @@ def policies(pid):
     return out
 
 
+def nice_values(pid):
+    """Nice value of every thread of process ``pid`` (Linux keeps one per thread)."""
+    out = set()
+    for task in os.listdir(f'/proc/{pid}/task'):
+        try:
+            out.add(os.getpriority(os.PRIO_PROCESS, int(task)))
+        except OSError:
+            pass
+    return out
+
+
 def observe_run(tmp_path, *extra):
     """Start a 3 s realtime run at 100 Hz, and once its nodes are up read their scheduling:
-    {node: (thread policies, nice value)}; returns (that, exit code, metrics)."""
+    {node: (thread policies, thread nice values)}; returns (that, metrics)."""
     out, metrics = tmp_path / 'run.mcap', tmp_path / 'metrics.json'
     cmd = cli() + ['run', str(SCENARIOS / 'paper_manipulator.yaml'), '--out', str(out),
                    '--metrics', str(metrics), '--domain-id', os.environ['ROS_DOMAIN_ID'],
@@ -57,7 +72,7 @@ def observe_run(tmp_path, *extra):
         time.sleep(1.5)
         for node, pid in pids.items():
             try:
-                seen[node] = (policies(pid), os.getpriority(os.PRIO_PROCESS, pid))
+                seen[node] = (policies(pid), nice_values(pid))
             except OSError:
                 pass
         stdout, stderr = proc.communicate(timeout=120)
@@ -76,7 +91,7 @@ def test_realtime_priority_puts_every_loop_thread_under_fifo(tmp_path):
     for node in ('plant', 'controller'):
         assert seen[node][0] == {os.SCHED_FIFO}, (node, seen[node])
     # the recorder keeps normal scheduling and its normal priority: the loop leaves it the CPU
-    assert seen['recorder'][0] == {os.SCHED_OTHER} and seen['recorder'][1] == 0, seen
+    assert seen['recorder'][0] == {os.SCHED_OTHER} and seen['recorder'][1] == {0}, seen
     assert metrics['steps'] == 300
 
 
@@ -84,7 +99,8 @@ def test_without_it_the_recorder_gives_way_in_realtime(tmp_path):
     seen, metrics = observe_run(tmp_path)
     for node in ('plant', 'controller'):
         assert seen[node][0] == {os.SCHED_OTHER}, (node, seen[node])
-    assert seen['recorder'][1] == 10, seen
+    # every thread of it, DDS's and the MCAP writer's included
+    assert seen['recorder'][1] == {10}, seen
     assert metrics['steps'] == 300
 
 
@@ -115,3 +131,29 @@ def test_lockstep_ignores_the_priority():
     # no peers: the plant gives up on discovery (exit 3), having said it ignored the priority
     assert proc.returncode == 3, proc.stdout + proc.stderr
     assert 'realtime_priority is ignored in lockstep mode' in proc.stdout + proc.stderr
+
+
+def test_realtime_worst_case_attack_gets_the_controllers_diagnostics(tmp_path):
+    """The worst_case attacker needs step k's v_hat with step k's command. In realtime it acts
+    on each command as it comes, so the controller sends its diagnostics first there: the
+    attacker then refuses none of them as duplicates and the attack injects something."""
+    out = tmp_path / 'run.mcap'
+    cmd = cli() + ['run', str(SCENARIOS / 'worst_case.yaml'), '--out', str(out), '--metrics',
+                   str(tmp_path / 'm.json'), '--domain-id', os.environ['ROS_DOMAIN_ID'],
+                   '--timeout', '90', '--set', 'timing.mode=realtime', '--set',
+                   'timing.period=0.01', '--set', 'timing.duration=3', '--set',
+                   'attack.0.start=0.5']
+    proc = subprocess.run(cmd, cwd=tmp_path, env=environment(), capture_output=True, text=True,
+                          timeout=150)
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    rejected = run_api.suite_counters(out)['rejected']['/attacker']
+    # not one per step (as when the command came first): at most the odd one whose writers'
+    # deliveries crossed
+    assert rejected.get('duplicate', 0) < 30, rejected
+    injected = []
+    with McapRunReader(out) as reader:
+        for rec in reader.iter_messages([wire.INJECTED]):
+            s = messages.parse_injected(rec.msg)
+            injected.append(np.abs(s['actuator_out'] - s['actuator_true']).max()
+                            + np.abs(s['beta_out']).max())
+    assert max(injected) > 0, 'the worst_case attack injected nothing'

@@ -28,7 +28,9 @@ from rl_attack_control.io.mcap_log import McapRunReader
 from suite_helpers import cli, environment, SCENARIOS
 
 SCENARIO = SCENARIOS / 'paper_manipulator.yaml'
-LONG = ['timing.duration=500']                  # 5000 lockstep steps: stopped long before the end
+# 50 000 lockstep steps: stopped long before the end (5000 took under 4 s once the loop got fast,
+# which could be over before the test's own /clock subscriber was even matched)
+LONG = ['timing.duration=5000']
 
 
 def run_command(scenario, out, overrides=(), *extra):
@@ -150,7 +152,7 @@ def test_a_node_killed_mid_run_is_named_and_the_mcap_is_finished(tmp_path, clock
     assert 'incomplete run; with its summary' in stdout
     assert not any(alive(p) for p in pids.values()), 'a node outlived run'
     counts = check_mcap(out, complete=False)
-    assert counts[wire.JOINT_STATES] < 5001, counts
+    assert counts[wire.JOINT_STATES] < 50001, counts
 
 
 @pytest.mark.parametrize('sig', [signal.SIGTERM, signal.SIGINT], ids=['SIGTERM', 'SIGINT'])
@@ -170,7 +172,7 @@ def test_a_signal_to_run_stops_everything_cleanly(tmp_path, clock, sig):
     assert f'stopped by {signal.Signals(sig).name}' in stderr
     assert not any(alive(p) for p in pids.values()), 'a node outlived run'
     counts = check_mcap(out, complete=False)
-    assert counts[wire.JOINT_STATES] < 5001, counts
+    assert counts[wire.JOINT_STATES] < 50001, counts
 
 
 def test_nodes_do_not_outlive_a_killed_run(tmp_path, clock):

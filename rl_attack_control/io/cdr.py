@@ -80,6 +80,7 @@ def _finish(out: bytearray) -> bytes:
 
 #: bounded caches of layouts seen: the suite sends the same few layouts every step
 _CACHE_SIZE = 64
+_CACHE_LAYOUT_BYTES = 512        # the suite's largest layout (diagnostics) is about 240 bytes
 _encoded_layouts: dict = {}
 _decoded_layouts: dict = {}       # layout byte length -> {layout bytes: (dims, data_offset)}
 
@@ -260,11 +261,14 @@ def decode_float64_multi_array(data) -> Float64MultiArrayView:
             return Float64MultiArrayView(layout=LayoutView(dim=list(hit[0]), data_offset=hit[1]),
                                          data=values)
     dims, offset, pos = _read_layout(data, u32)
-    if little and (pos - 4 in _decoded_layouts or len(_decoded_layouts) < _CACHE_SIZE):
-        table = _decoded_layouts.setdefault(pos - 4, {})
-        if len(table) < _CACHE_SIZE:
-            table[data[4:pos]] = (tuple(dims), offset)
+    start = pos
     values, pos = _read_doubles(data, pos, u32, dtype, "data")
+    # only whole messages, only small layouts: a stranger's huge labels must not fill the cache
+    if little and start - 4 <= _CACHE_LAYOUT_BYTES and (
+            start - 4 in _decoded_layouts or len(_decoded_layouts) < _CACHE_SIZE):
+        table = _decoded_layouts.setdefault(start - 4, {})
+        if len(table) < _CACHE_SIZE:
+            table[data[4:start]] = (tuple(dims), offset)
     return Float64MultiArrayView(layout=LayoutView(dim=dims, data_offset=offset), data=values)
 
 

@@ -26,11 +26,12 @@ bookkeeping (``~/sent_counts``, ``~/rejected``, ``/plant/timing``) reliable, tra
 keep_last 1 (:data:`.common.LATCHED_QOS`). The recorder requests reliable (best effort when a
 publisher offers only that) with depth 1000, transient_local for bookkeeping topics.
 
-Lockstep step k: plant publishes /clock and /joint_states (stamp k T) -> [attacker: sensor
-chain -> /attacker/joint_states] -> controller: ``Controller.step(k, x)``, publishes
-diagnostics, weights, reference, then the command tagged ``step:k`` -> [attacker: actuator and
-beta chains -> /effort_controller/commands, /plant/adversarial_input, /attacker/injected] ->
-plant: ``PlantSimulator.advance`` -> step k + 1. Exactly one message per link per step.
+Lockstep step k: plant publishes /joint_states (stamp k T), then /clock -> [attacker: sensor
+chain -> /attacker/joint_states] -> controller: ``Controller.step(k, x)``, publishes the
+command tagged ``step:k``, then diagnostics, weights, reference (diagnostics first when a
+``worst_case`` attack reads them) -> [attacker: actuator and beta chains ->
+/effort_controller/commands, /plant/adversarial_input, /attacker/injected] -> plant:
+``PlantSimulator.advance`` -> step k + 1. Exactly one message per link per step.
 
 End of a run: after N = duration / T steps the plant publishes the final JointState (step N;
 the controller and attacker do not step on it), its ``/plant/timing`` and final

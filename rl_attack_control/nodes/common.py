@@ -565,19 +565,19 @@ class SuiteNode(Node):
             self.get_logger().info("realtime_priority is ignored in lockstep mode")
             return
         param = os.sched_param(self.realtime_priority)
-        try:
-            tasks = [int(t) for t in os.listdir("/proc/self/task")]
-        except OSError:
-            tasks = [0]
-        try:
-            for task in tasks:
-                os.sched_setscheduler(task, os.SCHED_FIFO, param)
-        except (OSError, AttributeError) as exc:
+        done, error = for_each_thread(lambda t: os.sched_setscheduler(t, os.SCHED_FIFO, param))
+        if error is not None:
+            # all or nothing: a half-FIFO process would starve its own other threads
+            for task in done:
+                try:
+                    os.sched_setscheduler(task, os.SCHED_OTHER, os.sched_param(0))
+                except OSError:
+                    pass
             self.get_logger().warning(f"cannot run under SCHED_FIFO priority "
-                                      f"{self.realtime_priority} ({exc}): normal scheduling")
+                                      f"{self.realtime_priority} ({error}): normal scheduling")
             return
         self.get_logger().info(f"SCHED_FIFO priority {self.realtime_priority} "
-                               f"({len(tasks)} threads)")
+                               f"({len(done)} threads)")
 
     def on_signal(self, signum):
         """Stopped by SIGINT/SIGTERM before the end; returns the exit code."""
@@ -619,6 +619,27 @@ def ensure_fastdds_profile(env=os.environ) -> str | None:
         return None
     env["FASTRTPS_DEFAULT_PROFILES_FILE"] = str(path)
     return str(path)
+
+
+def for_each_thread(apply):
+    """Call ``apply(tid)`` for every thread of this process (Linux schedules threads one by one:
+    a policy or nice value set on one thread does not reach those already started). Threads that
+    ended meanwhile are skipped. Returns (tids done, the first other error or None), stopping
+    at that error."""
+    try:
+        tasks = [int(t) for t in os.listdir("/proc/self/task")]
+    except OSError:
+        tasks = [0]
+    done = []
+    for task in tasks:
+        try:
+            apply(task)
+        except ProcessLookupError:
+            continue
+        except (OSError, AttributeError) as exc:
+            return done, exc
+        done.append(task)
+    return done, None
 
 
 def make_executor(kind, node=None):

@@ -5,7 +5,8 @@ attacker sits in between). For each JointState of step k < N it runs ``Controlle
 and publishes, in this order, ``effort_controller/commands`` (remapped to
 ``/controller/commands`` under attack; plain data tagged ``step:<k>``), ``~/diagnostics``
 (residual, u_hat, v_hat, ...), ``~/weights`` (the weights used at step k) and ``~/reference``
-(x_d(kT) as a JointState): the command first, since the loop waits for it. Messages go out as
+(x_d(kT) as a JointState): the command first, since the loop waits for it (the diagnostics
+before it when a ``worst_case`` attack reads them, as its attacker needs both). Messages go out as
 CDR bytes built by :mod:`..io.cdr` and states come in raw (``SuiteNode.loop_subscription``).
 On the JointState of step N (the plant's final state) it publishes ``~/weights`` of step N
 with the final weights and exits 0.
@@ -81,6 +82,7 @@ class ControllerNode(SuiteNode):
         self.declare_safety(SAFETY_KINDS)
         self.next_step = 0
         self.last_step = None
+        self.diagnostics_first = any(a["type"] == "worst_case" for a in self.scenario["attack"])
         self.diag_pub = self.data_publisher(Float64MultiArray, "~/diagnostics")
         self.weights_pub = self.data_publisher(Float64MultiArray, "~/weights")
         self.reference_pub = self.data_publisher(JointState, "~/reference")
@@ -149,9 +151,15 @@ class ControllerNode(SuiteNode):
     def compute(self, step, x):
         out = self.controller.step(step, x)
         effort = self.check_safety(step, out)
-        # the command first: the plant waits for it; the rest only goes to observers
+        diagnostics = messages.sectioned_cdr(messages.diagnostics_sections(out, effort))
+        if self.diagnostics_first:
+            self.send(self.diag_pub, diagnostics)
+        # the command first: the plant waits for it; the rest only goes to observers (but a
+        # worst_case attacker needs step k's diagnostics with step k's command: in realtime it
+        # acts on the command as it comes, so there they go first)
         self.send(self.command_pub, messages.effort_cdr(effort, step))
-        self.send(self.diag_pub, messages.sectioned_cdr(messages.diagnostics_sections(out, effort)))
+        if not self.diagnostics_first:
+            self.send(self.diag_pub, diagnostics)
         self.send(self.weights_pub, messages.sectioned_cdr(
             messages.weights_sections(step, out.critic, out.actor, out.adversary)))
         self.send(self.reference_pub, messages.joint_state_cdr(self.joints, out.reference, step,

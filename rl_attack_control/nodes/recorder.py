@@ -45,7 +45,8 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from .. import __version__, messages
 from ..core import wire
 from ..io import cdr
-from .common import (EXIT_ERROR, EXIT_OK, ConfigError, SuiteNode, console_main, run_node)
+from .common import (EXIT_ERROR, EXIT_OK, ConfigError, SuiteNode, console_main,
+                     for_each_thread, run_node)
 
 F64 = "std_msgs/msg/Float64MultiArray"
 JOINT_STATE = "sensor_msgs/msg/JointState"
@@ -174,10 +175,11 @@ class RecorderNode(SuiteNode):
             "recorder catches up from the writers' 1 s of history; 0 in lockstep, where the loop "
             "waits for no one but the recorder must keep up)", integer=(0, 19))
         if self.niceness:
-            try:
-                os.nice(self.niceness)
-            except OSError as exc:
-                self.get_logger().warning(f"cannot lower the recorder's priority: {exc}")
+            # every thread: DDS's and the MCAP writer's exist already, os.nice would miss them
+            _, error = for_each_thread(lambda t: os.setpriority(
+                os.PRIO_PROCESS, t, os.getpriority(os.PRIO_PROCESS, t) + self.niceness))
+            if error is not None:
+                self.get_logger().warning(f"cannot lower the recorder's priority: {error}")
         self.get_logger().info(
             f"recording to {self.output} ({'sim' if self.sim_time else 'wall'} time"
             + (f", nice +{self.niceness})" if self.niceness else ")"))
