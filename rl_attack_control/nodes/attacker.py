@@ -76,18 +76,10 @@ class AttackerNode(SuiteNode):
 
     # ------------------------------------------------------------------ sensor link
     def on_state(self, msg):
-        if self.done:
+        accepted = self.accept_state(msg)
+        if accepted is None:
             return
-        try:
-            step, x, effort = messages.parse_joint_state(msg, self.joints, self.n, self.period)
-        except messages.Rejected as exc:
-            self.reject(self.state_topic, exc)
-            return
-        expected = self.next_state if self.lockstep else self.steps
-        if not self.gate_step(self.state_topic, step, expected, self.last_state):
-            return
-        self.last_state, self.next_state = step, step + 1
-        self._status_step = step
+        step, x, effort = accepted
         if step >= self.steps:
             self.send(self.state_pub, messages.joint_state_cdr(self.joints, x, step, self.period,
                                                                effort))

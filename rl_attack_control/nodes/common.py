@@ -439,6 +439,26 @@ class SuiteNode(Node):
             return False
         return True
 
+    def accept_state(self, msg):
+        """The state link of the controller and the attacker: parse a JointState
+        (``self.state_topic``) and gate its step — lockstep: exactly ``self.next_state``;
+        realtime: anything newer than ``self.last_state`` up to N. Returns ``(step, x, effort)``
+        and advances ``last_state``/``next_state``, or None (the refusal counted; or the node is
+        done and takes nothing more)."""
+        if self.done:
+            return None
+        try:
+            step, x, effort = messages.parse_joint_state(msg, self.joints, self.n, self.period)
+        except messages.Rejected as exc:
+            self.reject(self.state_topic, exc)
+            return None
+        expected = self.next_state if self.lockstep else self.steps
+        if not self.gate_step(self.state_topic, step, expected, self.last_state):
+            return None
+        self.last_state, self.next_state = step, step + 1
+        self._status_step = step
+        return step, x, effort
+
     # ------------------------------------------------------------------ discovery
     def link_ready(self, pub, loop_topic=None):
         """A reply link is usable: its writer has matched every reader the graph knows of (and at

@@ -80,8 +80,8 @@ class ControllerNode(SuiteNode):
         self.watchdog = Watchdog(None if self.lockstep else self.stale_timeout)
         self.guard_seen = self.controller.guard.events
         self.declare_safety(SAFETY_KINDS)
-        self.next_step = 0
-        self.last_step = None
+        self.next_state = 0
+        self.last_state = None
         self.diagnostics_first = any(a["type"] == "worst_case" for a in self.scenario["attack"])
         self.diag_pub = self.data_publisher(Float64MultiArray, "~/diagnostics")
         self.weights_pub = self.data_publisher(Float64MultiArray, "~/weights")
@@ -120,25 +120,16 @@ class ControllerNode(SuiteNode):
             self._warned[key] = now
             self.get_logger().warning(
                 f"stale state: nothing new on {self.state_topic} for {age:.2f} s (last step "
-                f"{self.last_step}); " + ("publishing zero effort" if self.on_stale == "zero"
+                f"{self.last_state}); " + ("publishing zero effort" if self.on_stale == "zero"
                                           else "holding (publishing nothing)"))
         if self.on_stale == "zero":
             self.send(self.command_pub, messages.effort_cdr(np.zeros(self.m)))
 
     def on_state(self, msg):
-        if self.done:
+        accepted = self.accept_state(msg)
+        if accepted is None:
             return
-        try:
-            step, x, _ = messages.parse_joint_state(msg, self.joints, self.n, self.period)
-        except messages.Rejected as exc:
-            self.reject(self.state_topic, exc)
-            return
-        expected = self.next_step if self.lockstep else self.steps
-        if not self.gate_step(self.state_topic, step, expected, self.last_step):
-            return
-        self.last_step = step
-        self.next_step = step + 1
-        self._status_step = step
+        step, x, _ = accepted
         if self.watchdog.feed(time.monotonic()):
             text = f"fresh state on {self.state_topic} again at step {step}: resuming"
             self.get_logger().info(text)
