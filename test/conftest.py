@@ -26,20 +26,7 @@ import pytest  # noqa: E402  (after the environment is set, before any test impo
 def ros(tmp_path, request):
     """(node, executor, processes): a test node in an rclpy context of its own, and a process
     group that is stopped afterwards. The node is named by the module's TEST_NODE_NAME."""
-    import rclpy
-    from rclpy.executors import SingleThreadedExecutor
-    from suite_helpers import Processes
+    from suite_helpers import rclpy_test_node
 
-    context = rclpy.Context()
-    rclpy.init(context=context)
-    node = rclpy.create_node(getattr(request.module, 'TEST_NODE_NAME', 'test_node'), context=context)
-    executor = SingleThreadedExecutor(context=context)
-    executor.add_node(node)
-    procs = Processes(tmp_path)
-    try:
-        yield node, executor, procs
-    finally:
-        procs.stop_all()
-        executor.shutdown()
-        node.destroy_node()
-        rclpy.shutdown(context=context)
+    with rclpy_test_node(getattr(request.module, 'TEST_NODE_NAME', 'test_node'), tmp_path) as ros:
+        yield ros

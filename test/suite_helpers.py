@@ -5,6 +5,7 @@ discovery; processes are stopped by their own pid (SIGINT, then SIGKILL).
 """
 from __future__ import annotations
 
+import contextlib
 import os
 import signal
 import subprocess
@@ -70,6 +71,30 @@ class Processes:
                 proc.kill()
                 proc.wait()
             log.close()
+
+
+@contextlib.contextmanager
+def rclpy_test_node(name, procs_dir=None):
+    """(node, executor, processes): a test node in an rclpy context of its own, spun by a
+    SingleThreadedExecutor, and (with ``procs_dir``) a process group stopped afterwards, else
+    None. Everything is shut down on exit."""
+    import rclpy
+    from rclpy.executors import SingleThreadedExecutor
+
+    context = rclpy.Context()
+    rclpy.init(context=context)
+    node = rclpy.create_node(name, context=context)
+    executor = SingleThreadedExecutor(context=context)
+    executor.add_node(node)
+    procs = Processes(procs_dir) if procs_dir is not None else None
+    try:
+        yield node, executor, procs
+    finally:
+        if procs is not None:
+            procs.stop_all()
+        executor.shutdown()
+        node.destroy_node()
+        rclpy.try_shutdown(context=context)
 
 
 def spin_until(executor, predicate, timeout, step=0.02):

@@ -11,8 +11,6 @@ import math
 
 import numpy as np
 import pytest
-import rclpy
-from rclpy.executors import SingleThreadedExecutor
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
@@ -21,7 +19,7 @@ from rl_attack_control.core import wire
 from rl_attack_control.core.scenario import build, load_scenario
 from rl_attack_control.core.simulation import PlantSimulator
 from rl_attack_control.nodes.common import CONTROL_QOS, LATCHED_QOS
-from suite_helpers import SCENARIOS, Processes, node_command, spin_until
+from suite_helpers import SCENARIOS, node_command, rclpy_test_node, spin_until
 
 SCENARIO = SCENARIOS / 'worst_case.yaml'          # an attack that reads the controller's v_hat
 OVERRIDES = ['timing.duration=1.0', 'attack.0.start=0.0']
@@ -182,13 +180,8 @@ class Suite:
 
 @pytest.fixture(scope='module')
 def suite(tmp_path_factory):
-    context = rclpy.Context()
-    rclpy.init(context=context)
-    node = rclpy.create_node('hostile_input_test', context=context)
-    executor = SingleThreadedExecutor(context=context)
-    executor.add_node(node)
-    procs = Processes(tmp_path_factory.mktemp('hostile'))
-    try:
+    with rclpy_test_node('hostile_input_test', tmp_path_factory.mktemp('hostile')) as (
+            node, executor, procs):
         s = Suite(node, executor, procs)
         procs.start('plant', node_args('plant', '-p', 'expect_adversarial_input:=true'))
         procs.start('controller', node_args('controller'))
@@ -213,12 +206,6 @@ def suite(tmp_path_factory):
         assert all(sum(v.values()) == 0 for v in s.rejected.values()), s.rejected
         s.logs = logs
         yield s
-    finally:
-        procs.stop_all()
-        executor.shutdown()
-        node.destroy_node()
-        rclpy.shutdown(context=context)
-
 
 CASES = ([('plant', 'command', *k) for k in EFFORT_KINDS]
          + [('plant', 'adversarial', *k) for k in EFFORT_KINDS]

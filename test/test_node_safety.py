@@ -12,9 +12,7 @@ import time
 
 import numpy as np
 import pytest
-import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
-from rclpy.executors import SingleThreadedExecutor
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
@@ -22,7 +20,7 @@ from rl_attack_control import messages
 from rl_attack_control.core.scenario import build, load_scenario
 from rl_attack_control.core.simulation import PlantSimulator
 from rl_attack_control.nodes.common import CONTROL_QOS, LATCHED_QOS
-from suite_helpers import SCENARIOS, Processes, node_command, spin_until
+from suite_helpers import SCENARIOS, Processes, node_command, rclpy_test_node, spin_until
 
 SCENARIO = SCENARIOS / 'paper_manipulator.yaml'
 JOINTS = ['joint1']
@@ -50,22 +48,12 @@ class Peer:
 
 @pytest.fixture
 def ros(tmp_path):
-    context = rclpy.Context()
-    rclpy.init(context=context)
-    node = rclpy.create_node('safety_test', context=context)
-    executor = SingleThreadedExecutor(context=context)
-    executor.add_node(node)
-    procs = Processes(tmp_path)
-    statuses = []
-    node.create_subscription(DiagnosticArray, '/diagnostics',
-                             lambda m: statuses.extend(m.status), CONTROL_QOS)
-    try:
+    """conftest's test node, plus the /diagnostics statuses it has received."""
+    with rclpy_test_node('safety_test', tmp_path) as (node, executor, procs):
+        statuses = []
+        node.create_subscription(DiagnosticArray, '/diagnostics',
+                                 lambda m: statuses.extend(m.status), CONTROL_QOS)
         yield node, executor, procs, statuses
-    finally:
-        procs.stop_all()
-        executor.shutdown()
-        node.destroy_node()
-        rclpy.shutdown(context=context)
 
 
 def args(ns, *extra, overrides=('timing.duration=2.0',)):
@@ -84,14 +72,23 @@ def states_of(msgs):
 
 # ---------------------------------------------------------------------------- plant
 
-def test_plant_saturates_the_effort_it_applies(ros):
+def start_plant(ros, ns, *params, overrides=('timing.duration=2.0',)):
+    """A plant in namespace ``ns``, a peer listening to its states and a publisher of its
+    commands; returns (peer, command publisher, states received) once the plant publishes and
+    the command link is matched."""
     node, executor, procs, _ = ros
-    peer = Peer(node, executor, '/sat', 'plant')
-    peer.listen(JointState, '/sat/joint_states')
-    cmd = node.create_publisher(Float64MultiArray, '/sat/effort_controller/commands', CONTROL_QOS)
-    procs.start('plant', node_command('plant', *args('/sat', '-p', 'effort_limit:=1.5')))
-    got = peer.got['/sat/joint_states']
+    peer = Peer(node, executor, ns, 'plant')
+    peer.listen(JointState, f'{ns}/joint_states')
+    cmd = node.create_publisher(Float64MultiArray, f'{ns}/effort_controller/commands', CONTROL_QOS)
+    procs.start('plant', node_command('plant', *args(ns, *params, overrides=overrides)))
+    got = peer.got[f'{ns}/joint_states']
     assert peer.spin_until(lambda: got and cmd.get_subscription_count() >= 1, 30), procs.log('plant')
+    return peer, cmd, got
+
+
+def test_plant_saturates_the_effort_it_applies(ros):
+    procs = ros[2]
+    peer, cmd, got = start_plant(ros, '/sat', '-p', 'effort_limit:=1.5')
     for k, u in enumerate([5.0, -0.5, -9.0]):
         cmd.publish(effort(u, k))
         assert peer.spin_until(lambda: len(got) >= k + 2), procs.log('plant')
@@ -107,13 +104,8 @@ def test_plant_saturates_the_effort_it_applies(ros):
 
 
 def test_plant_stops_the_run_when_the_state_leaves_its_bound(ros):
-    node, executor, procs, statuses = ros
-    peer = Peer(node, executor, '/bound', 'plant')
-    peer.listen(JointState, '/bound/joint_states')
-    cmd = node.create_publisher(Float64MultiArray, '/bound/effort_controller/commands', CONTROL_QOS)
-    procs.start('plant', node_command('plant', *args('/bound', '-p', 'state_bound:=6.0')))
-    got = peer.got['/bound/joint_states']
-    assert peer.spin_until(lambda: got and cmd.get_subscription_count() >= 1, 30), procs.log('plant')
+    _, _, procs, statuses = ros
+    peer, cmd, got = start_plant(ros, '/bound', '-p', 'state_bound:=6.0')
     cmd.publish(effort(1.0e4, 0))                  # q leaves |q| <= 6 within the period
     assert procs.wait('plant', 20) == 5            # EXIT_UNSAFE
     peer.spin_until(lambda: peer.safety and peer.safety['state_bound_exceeded'] == 1, 5)
@@ -127,15 +119,9 @@ def test_plant_stops_the_run_when_the_state_leaves_its_bound(ros):
 
 
 def test_plant_applies_zero_effort_after_the_command_timeout(ros):
-    node, executor, procs, statuses = ros
-    peer = Peer(node, executor, '/rt', 'plant')
-    peer.listen(JointState, '/rt/joint_states')
-    cmd = node.create_publisher(Float64MultiArray, '/rt/effort_controller/commands', CONTROL_QOS)
-    procs.start('plant', node_command('plant', *args('/rt', '-p', 'mode:=realtime',
-                                                     '-p', 'command_timeout:=0.3',
-                                                     overrides=('timing.duration=3.0',))))
-    got = peer.got['/rt/joint_states']
-    assert peer.spin_until(lambda: got and cmd.get_subscription_count() >= 1, 30), procs.log('plant')
+    _, _, procs, statuses = ros
+    peer, cmd, got = start_plant(ros, '/rt', '-p', 'mode:=realtime', '-p', 'command_timeout:=0.3',
+                                 overrides=('timing.duration=3.0',))
     held = lambda: states_of(got)[max(states_of(got))][1].tolist()  # noqa: E731  effort of the last period
     for _ in range(4):                              # commands for a while: held and applied
         cmd.publish(effort(2.0))

@@ -17,7 +17,7 @@ from rl_attack_control.api.replay import Player, load_recording, qos_from_offere
 from rl_attack_control.core import wire
 from rl_attack_control.core.scenario import load_scenario
 from rl_attack_control.io.mcap_log import read_messages
-from suite_helpers import cli, environment, SCENARIOS, spin_until
+from suite_helpers import cli, environment, rclpy_test_node, SCENARIOS, spin_until
 
 PERIOD = 0.1
 STEPS = 20
@@ -79,29 +79,19 @@ def test_load_recording_and_qos(short_log):
 
 @pytest.fixture
 def listener():
-    import rclpy
-    from rclpy.executors import SingleThreadedExecutor
     from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
     from sensor_msgs.msg import JointState
     from std_msgs.msg import Float64MultiArray
 
-    context = rclpy.Context()
-    rclpy.init(context=context)
-    node = rclpy.create_node('replay_listener', context=context)
-    qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
-                     reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
-    got = {wire.JOINT_STATES: [], wire.WEIGHTS: []}
-    for topic, cls in ((wire.JOINT_STATES, JointState), (wire.WEIGHTS, Float64MultiArray)):
-        node.create_subscription(cls, topic, lambda msg, t=topic: got[t].append((time.monotonic(), msg)),
-                                 qos)
-    executor = SingleThreadedExecutor(context=context)
-    executor.add_node(node)
-    try:
+    with rclpy_test_node('replay_listener') as (node, executor, _):
+        qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
+                         reliability=ReliabilityPolicy.RELIABLE,
+                         durability=DurabilityPolicy.VOLATILE)
+        got = {wire.JOINT_STATES: [], wire.WEIGHTS: []}
+        for topic, cls in ((wire.JOINT_STATES, JointState), (wire.WEIGHTS, Float64MultiArray)):
+            node.create_subscription(
+                cls, topic, lambda msg, t=topic: got[t].append((time.monotonic(), msg)), qos)
         yield executor, got
-    finally:
-        executor.shutdown()
-        node.destroy_node()
-        rclpy.try_shutdown(context=context)
 
 
 def _start_replay(path, *extra):

@@ -16,16 +16,14 @@ import time
 from pathlib import Path
 
 import pytest
-import rclpy
 import yaml
 from diagnostic_msgs.msg import DiagnosticStatus
-from rclpy.executors import SingleThreadedExecutor
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
 
 from rl_attack_control.core import wire
 from rl_attack_control.io.mcap_log import McapRunReader
-from suite_helpers import cli, environment, SCENARIOS
+from suite_helpers import cli, environment, rclpy_test_node, SCENARIOS
 
 SCENARIO = SCENARIOS / 'paper_manipulator.yaml'
 # 50 000 lockstep steps: stopped long before the end (5000 took under 4 s once the loop got fast,
@@ -75,31 +73,22 @@ def alive(pid):
 @pytest.fixture
 def clock():
     """Spin ``until_step(k)``: wait until /clock of the run's domain reaches step k."""
-    context = rclpy.Context()
-    rclpy.init(context=context)
-    node = rclpy.create_node('failure_test', context=context)
-    executor = SingleThreadedExecutor(context=context)
-    executor.add_node(node)
-    latest = {'k': -1}
-    node.create_subscription(Clock, '/clock', lambda m: latest.__setitem__(
-        'k', round((m.clock.sec * 10 ** 9 + m.clock.nanosec) / 1e8)),
-        QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE))
+    with rclpy_test_node('failure_test') as (node, executor, _):
+        latest = {'k': -1}
+        node.create_subscription(Clock, '/clock', lambda m: latest.__setitem__(
+            'k', round((m.clock.sec * 10 ** 9 + m.clock.nanosec) / 1e8)),
+            QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE))
 
-    def until_step(k, proc, timeout=60):
-        deadline = time.monotonic() + timeout
-        while time.monotonic() < deadline and proc.poll() is None:
-            executor.spin_once(timeout_sec=0.02)
-            if latest['k'] >= k:
-                return latest['k']
-        raise AssertionError(f'the run did not reach step {k} (at {latest["k"]}); '
-                             f'exit {proc.poll()}')
+        def until_step(k, proc, timeout=60):
+            deadline = time.monotonic() + timeout
+            while time.monotonic() < deadline and proc.poll() is None:
+                executor.spin_once(timeout_sec=0.02)
+                if latest['k'] >= k:
+                    return latest['k']
+            raise AssertionError(f'the run did not reach step {k} (at {latest["k"]}); '
+                                 f'exit {proc.poll()}')
 
-    try:
         yield until_step
-    finally:
-        executor.shutdown()
-        node.destroy_node()
-        rclpy.shutdown(context=context)
 
 
 def suite_pids(run_pid, names=('plant', 'controller', 'recorder')):
@@ -134,18 +123,26 @@ def check_mcap(out, complete):
     return counts
 
 
-def test_a_node_killed_mid_run_is_named_and_the_mcap_is_finished(tmp_path, clock):
-    out = tmp_path / 'killed.mcap'
+def interrupted_run(tmp_path, clock, out, interrupt):
+    """A long run to ``out``, interrupted by ``interrupt(proc, pids)`` once it reached step 30;
+    returns (proc, stdout, stderr, the nodes' pids) after it ended."""
     proc = subprocess.Popen(run_command(SCENARIO, out, LONG), cwd=tmp_path, env=environment(),
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
         pids = suite_pids(proc.pid)
         clock(30, proc)
-        os.kill(pids['controller'], signal.SIGKILL)
+        interrupt(proc, pids)
         stdout, stderr = proc.communicate(timeout=60)
     finally:
         if proc.poll() is None:
             proc.kill()
+    return proc, stdout, stderr, pids
+
+
+def test_a_node_killed_mid_run_is_named_and_the_mcap_is_finished(tmp_path, clock):
+    out = tmp_path / 'killed.mcap'
+    proc, stdout, stderr, pids = interrupted_run(
+        tmp_path, clock, out, lambda proc, pids: os.kill(pids['controller'], signal.SIGKILL))
     assert proc.returncode == 1, stderr
     assert 'controller killed by SIGKILL (exit code -9)' in stderr
     assert 'controller: killed by SIGKILL' in stderr and 'last log lines' in stderr
@@ -158,16 +155,8 @@ def test_a_node_killed_mid_run_is_named_and_the_mcap_is_finished(tmp_path, clock
 @pytest.mark.parametrize('sig', [signal.SIGTERM, signal.SIGINT], ids=['SIGTERM', 'SIGINT'])
 def test_a_signal_to_run_stops_everything_cleanly(tmp_path, clock, sig):
     out = tmp_path / 'stopped.mcap'
-    proc = subprocess.Popen(run_command(SCENARIO, out, LONG), cwd=tmp_path, env=environment(),
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    try:
-        pids = suite_pids(proc.pid)
-        clock(30, proc)
-        proc.send_signal(sig)
-        stdout, stderr = proc.communicate(timeout=60)
-    finally:
-        if proc.poll() is None:
-            proc.kill()
+    proc, stdout, stderr, pids = interrupted_run(tmp_path, clock, out,
+                                                 lambda proc, pids: proc.send_signal(sig))
     assert proc.returncode == 128 + sig, stderr
     assert f'stopped by {signal.Signals(sig).name}' in stderr
     assert not any(alive(p) for p in pids.values()), 'a node outlived run'
