@@ -104,8 +104,12 @@ def node_parameters(scenario: dict, attacked: bool, mcap_path: Path, metadata: d
     text = yaml.safe_dump(scenario, sort_keys=False)
     mode = scenario["timing"]["mode"]
     common = {"scenario": text, "mode": mode, "discovery_timeout": 60.0}
+    loop = dict(common)                  # plant, controller, attacker
     if executor is not None:
-        common["executor"] = executor
+        loop["executor"] = executor
+    if realtime_priority:
+        loop["realtime_priority"] = int(realtime_priority)
+        common = dict(common, niceness=0)   # the recorder
     topics, nodes = run_topics(attacked)
     link = 2 + int(observers)            # a control link's readers: its consumer, the recorder, ...
     # how many subscriptions each publisher must have matched before the run starts
@@ -124,20 +128,14 @@ def node_parameters(scenario: dict, attacked: bool, mcap_path: Path, metadata: d
                            "~/reference=1", "/diagnostics=1"]
         attacker_wait = []
     params = {
-        "plant": dict(common, wait_for_subscribers=plant_wait, expect_adversarial_input=attacked,
+        "plant": dict(loop, wait_for_subscribers=plant_wait, expect_adversarial_input=attacked,
                       step_timeout=60.0),
-        "controller": dict(common, wait_for_subscribers=controller_wait),
-        "recorder": dict({k: v for k, v in common.items() if k != "executor"},
-                         output=str(mcap_path), topics=topics, expect_nodes=nodes,
+        "controller": dict(loop, wait_for_subscribers=controller_wait),
+        "recorder": dict(common, output=str(mcap_path), topics=topics, expect_nodes=nodes,
                          finish_timeout=10.0, metadata=yaml.safe_dump(metadata)),
     }
     if attacked:
-        params["attacker"] = dict(common, wait_for_subscribers=attacker_wait)
-    if realtime_priority:
-        for name in ("plant", "controller", "attacker"):
-            if name in params:
-                params[name]["realtime_priority"] = int(realtime_priority)
-        params["recorder"]["niceness"] = 0
+        params["attacker"] = dict(loop, wait_for_subscribers=attacker_wait)
     return params
 
 
