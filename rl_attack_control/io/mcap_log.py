@@ -519,6 +519,10 @@ class McapRunWriter:
         """Registered topic -> type name."""
         return {t: info.type_name for t, info in self._topics.items()}
 
+    def has_topic(self, topic: str) -> bool:
+        """Whether ``topic`` is registered (without building :attr:`topics`: per message)."""
+        return topic in self._topics
+
     @property
     def error(self) -> BaseException | None:
         """The exception that stopped the background writer, if any."""

@@ -141,7 +141,7 @@ class RecorderNode(SuiteNode):
         self.types = {}
         self.kinds = {}           # topic -> what classify() parses (topic_kind)
         self.subs = {}
-        self.registered = set()   # topics with a channel in the MCAP
+        self._classes = {}        # topic -> message class (for rclpy's deserializer)
         self.last_clock_ns = 0
         self.sent = {}            # node -> {topic: count}
         self.node_done = {}
@@ -222,7 +222,6 @@ class RecorderNode(SuiteNode):
                 self.drain(topic)
 
         self.subs[topic] = self.create_subscription(cls, topic, callback, self.qos_for(topic), raw=True)
-        self._classes = getattr(self, "_classes", {})
         self._classes[topic] = cls
 
     def drain(self, topic):
@@ -324,8 +323,7 @@ class RecorderNode(SuiteNode):
     def on_message(self, topic, data, info):
         if self.writer.closed:
             return
-        if topic not in self.registered:
-            self.registered.add(topic)
+        if not self.writer.has_topic(topic):
             from ..io.mcap_log import qos_profiles_yaml
             infos = self.get_publishers_info_by_topic(topic)
             offered = qos_profiles_yaml([i.qos_profile for i in infos]) if infos else None
