@@ -85,7 +85,8 @@ def role_main(args) -> int:
     from sensor_msgs.msg import JointState
     from std_msgs.msg import Float64MultiArray
 
-    from rl_attack_control.nodes.common import CONTROL_QOS, ensure_fastdds_profile, make_executor
+    from rl_attack_control.nodes.common import (CONTROL_QOS, ensure_fastdds_profile,
+                                                for_each_thread, make_executor)
 
     ensure_fastdds_profile()
     rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
@@ -94,8 +95,9 @@ def role_main(args) -> int:
     executor.add_node(node)
     if args.fifo and args.role != "listener":      # as the nodes' realtime_priority does
         param = os.sched_param(args.fifo)
-        for task in os.listdir("/proc/self/task"):
-            os.sched_setscheduler(int(task), os.SCHED_FIFO, param)
+        _, error = for_each_thread(lambda t: os.sched_setscheduler(t, os.SCHED_FIFO, param))
+        if error is not None:
+            raise error
     # the timer-driven variant (--timer-rate) sends one ping a period for --duration seconds
     total = int(round(args.duration * args.timer_rate)) if args.timer_rate else \
         WARMUP + args.round_trips
