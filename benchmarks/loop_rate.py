@@ -281,8 +281,13 @@ def pingpong(executor: str, round_trips: int, domain_id: int, listener=False, pa
             procs.append(subprocess.Popen(me + ["--role", "listener"], env=env,
                                           stdout=subprocess.DEVNULL))
         procs.append(subprocess.Popen(me + ["--role", "pong"], env=env, stdout=subprocess.DEVNULL))
-        ping = subprocess.run(me + ["--role", "ping", "--listeners", str(int(listener))], env=env,
-                              capture_output=True, text=True, timeout=timeout + 30)
+        try:
+            ping = subprocess.run(me + ["--role", "ping", "--listeners", str(int(listener))],
+                                  env=env, capture_output=True, text=True, timeout=timeout + 30)
+        except subprocess.TimeoutExpired:
+            # seen once in many hundred: a ping whose spin never returned; the round is lost,
+            # not the benchmark
+            return {"error": f"ping did not finish in {timeout + 30:g} s"}
         lines = [ln for ln in ping.stdout.splitlines() if ln.startswith("{")]
         result = json.loads(lines[-1]) if lines else {"error": ping.stderr[-500:]}
     finally:
