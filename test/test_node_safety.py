@@ -103,6 +103,39 @@ def test_plant_saturates_the_effort_it_applies(ros):
     assert 'clipped to the effort limit 1.5' in procs.log('plant')
 
 
+def test_plant_holds_a_step_while_the_recorder_is_behind_and_not_once_it_left(ros):
+    """Lockstep flow control (nodes/plant.py): with recorder_window 3 and a recorder (here this
+    test) whose ~/progress says step p, the plant publishes states up to p + 3 and holds the
+    next; a higher progress releases it, a lower one (stale, forged) does not hold it back, and
+    once the progress publisher has left the graph the plant goes on without it."""
+    node = ros[0]
+    topic = '/flow/recorder/progress'
+    progress = node.create_publisher(Float64MultiArray, topic, LATCHED_QOS)
+    progress.publish(messages.sectioned_array([('step', 0)]))
+    peer, cmd, got = start_plant(ros, '/flow', '-p', 'recorder_window:=3',
+                                 '-p', f'recorder_progress_topic:={topic}')
+
+    def answer_until_held(last_expected):
+        for k in range(len(got) - 1, last_expected):
+            cmd.publish(effort(0.1, k))
+            assert peer.spin_until(lambda: len(got) >= k + 2), ros[2].log('plant')
+        cmd.publish(effort(0.1, last_expected))
+        assert not peer.spin_until(lambda: len(got) > last_expected + 1, 1.0)   # held
+        assert sorted(states_of(got)) == list(range(last_expected + 1))
+
+    assert peer.spin_until(lambda: progress.get_subscription_count() >= 1, 10)
+    peer.spin_until(lambda: False, 0.5)         # for the latched progress to reach the plant
+    answer_until_held(3)                        # states 0..3 = progress 0 + window 3
+    progress.publish(messages.sectioned_array([('step', 2)]))
+    assert peer.spin_until(lambda: len(got) >= 5, 5), ros[2].log('plant')   # state 4 released
+    answer_until_held(5)
+    progress.publish(messages.sectioned_array([('step', 1)]))     # lower: the highest counts
+    assert not peer.spin_until(lambda: len(got) > 6, 1.0)
+    node.destroy_publisher(progress)            # the recorder exits: nothing to wait for
+    assert peer.spin_until(lambda: len(got) >= 7, 10), ros[2].log('plant')
+    assert sorted(states_of(got)) == list(range(7))
+
+
 def test_plant_stops_the_run_when_the_state_leaves_its_bound(ros):
     _, _, procs, statuses = ros
     peer, cmd, got = start_plant(ros, '/bound', '-p', 'state_bound:=6.0')

@@ -20,7 +20,8 @@ from rl_attack_control.core import wire
 from rl_attack_control.core.scenario import load_scenario
 from rl_attack_control.core.simulation import simulate
 from rl_attack_control.io.mcap_log import McapRunReader, read_messages, read_raw
-from suite_helpers import assert_metrics_equal, child_pid, cli, environment, SCENARIOS
+from suite_helpers import (assert_metrics_equal, child_pid, cli, environment, rclpy_test_node,
+                           spin_until, SCENARIOS)
 
 SHORT_ATTACK = {  # attack type -> overrides of attack.0 (T = 0.1 s, 3 s runs)
     'replay': ['attack.0.record_start=0.3', 'attack.0.record_stop=1.0', 'attack.0.start=1.0',
@@ -169,3 +170,62 @@ def test_the_log_carries_when_each_message_was_published(tmp_path):
     broken = [k for k in range(6000) if not states[k] < commands[k] < states[k + 1]]
     assert not broken, f'{len(broken)} steps out of order, first {broken[:5]}'
     assert states[0] > 10 ** 18      # wall-clock times of the run, not the simulated step times
+
+
+def test_a_stopped_recorder_holds_the_loop_instead_of_losing_messages(tmp_path):
+    """Lockstep flow control (nodes/plant.py, nodes/recorder.py): the recorder is stopped
+    (SIGSTOP) for 1.5 s mid-run. The plant goes on to exactly the recorder's last progress p plus
+    recorder_window (500) steps and holds there, where the loop would otherwise have run
+    thousands of steps past what the publishers keep for the recorder; after SIGCONT the run
+    completes, the log has every message and the metrics equal simulate's and count the hold."""
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+    from sensor_msgs.msg import JointState
+    from std_msgs.msg import Float64MultiArray
+    from rl_attack_control.nodes.common import LATCHED_QOS
+
+    path = SCENARIOS / 'paper_manipulator.yaml'
+    overrides = ['timing.period=0.001', 'timing.duration=8.0']
+    metrics_path = tmp_path / 'm.json'
+    cmd = cli() + ['run', str(path), '--out', str(tmp_path / 'run.mcap'), '--metrics',
+                   str(metrics_path), '--domain-id', os.environ['ROS_DOMAIN_ID'], '--timeout', '90',
+                   '--observers', '1']          # this test's link subscribers, from step 0
+    for o in overrides:
+        cmd += ['--set', o]
+    with rclpy_test_node('flow_watch') as (node, executor, _):
+        states, progress = [], []
+        node.create_subscription(
+            JointState, wire.JOINT_STATES, lambda m: states.append((time.monotonic(), wire.step_of(
+                m.header.stamp.sec * 10 ** 9 + m.header.stamp.nanosec, 0.001))),
+            QoSProfile(depth=10000, reliability=ReliabilityPolicy.RELIABLE))
+        node.create_subscription(Float64MultiArray, wire.COMMANDS, lambda m: None,
+                                 QoSProfile(depth=10000, reliability=ReliabilityPolicy.RELIABLE))
+        node.create_subscription(Float64MultiArray, '/recorder/progress',
+                                 lambda m: progress.append(messages.parse_counters(m)[0]),
+                                 LATCHED_QOS)
+        proc = subprocess.Popen(cmd, cwd=tmp_path, env=environment(), stdout=subprocess.PIPE,
+                                stderr=subprocess.PIPE, text=True)
+        try:
+            assert spin_until(executor, lambda: proc.poll() is not None or (
+                progress and progress[-1] >= 1000), 60), 'the recorder never reported step 1000'
+            pid = child_pid(proc.pid, 'recorder')
+            assert pid is not None and proc.poll() is None
+            os.kill(pid, signal.SIGSTOP)
+            stopped = time.monotonic()
+            try:
+                spin_until(executor, lambda: False, 1.5)
+            finally:
+                os.kill(pid, signal.SIGCONT)
+            during = [step for t, step in states if t > stopped]
+            settled = [step for t, step in states if t > stopped + 0.8]
+        except BaseException:
+            proc.kill()
+            raise
+        stdout, stderr = proc.communicate(timeout=120)
+    assert proc.returncode == 0, stdout + stderr
+    held_at = max(progress) + 500           # the recorder published nothing while stopped
+    assert during and max(during) == held_at, (max(during, default=None), held_at)
+    assert not settled or set(settled) <= {held_at}, 'the plant moved on while held'
+    got = json.loads(metrics_path.read_text())
+    assert got['recorder']['complete'] is True and not got['recorder']['lost']
+    assert got['timing']['recorder_holds'] >= 1 and got['timing']['recorder_hold_s'] > 0.5
+    assert_metrics_equal(got, simulate(load_scenario(path, overrides))[0])

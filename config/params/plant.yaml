@@ -16,6 +16,11 @@ plant:
     discovery_timeout: 0.0                    # s, 0 = wait forever
     step_timeout: 0.0                         # s, lockstep stall detection, 0 = wait forever
     status_period: 1.0                        # s between ~/sent_counts and ~/rejected
+    # lockstep: hold a step while the recorder (its latched progress topic) is more than this many
+    # steps behind, so that a starved recorder slows the loop instead of losing messages;
+    # 0 = never wait. Nothing waits without a recorder, or once it has left.
+    recorder_window: 500
+    recorder_progress_topic: /recorder/progress
     # safety (see `ros2 param describe /plant <name>`):
     # effort_limit: 0.0                       # clip applied efforts to +-limit; 0 = none
                                               # (default: the scenario's controller.effort_limit)

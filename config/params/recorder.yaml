@@ -12,7 +12,11 @@ recorder:
     expect_nodes: ["/plant", "/controller"]
     finish_timeout: 10.0
     time_source: auto                         # sim | wall | auto (sim in lockstep)
-    # the SingleThreadedExecutor hands each message its DDS source timestamp (the log's
-    # publish time); events is cheaper but logs the receive time
+    # single_threaded: the recorder waits on its own wait set of its subscriptions and takes
+    # each message with its DDS source timestamp (the log's publish time); the executor
+    # (SingleThreadedExecutor) serves timers and parameter services. events: the EventsExecutor,
+    # which logs the receive time
     executor: single_threaded
-    # niceness: 10                            # default 10 in realtime, 0 in lockstep
+    # added to the nice value, so the control loop gets the CPU first (in lockstep the plant
+    # holds when the recorder falls recorder_window steps behind: nothing is lost)
+    niceness: 10

@@ -413,6 +413,9 @@ def timing_block(timing: dict) -> dict:
                        "p99": _finite_or_none(timing.get("latency_p99_ms")),
                        "max": _finite_or_none(timing.get("latency_max_ms"))},
         "deadline_misses": int(timing.get("deadline_misses", 0) or 0),
+        # lockstep flow control (nodes/plant.py): steps held while the recorder caught up
+        "recorder_holds": int(timing.get("recorder_holds", 0) or 0),
+        "recorder_hold_s": _finite_or_none(timing.get("recorder_hold_s", 0.0)),
     }
 
 

@@ -264,6 +264,10 @@ class SuiteNode(Node):
             "realtime_priority", 0, "realtime mode: SCHED_FIFO priority of every thread of this "
             "node's process (0 = normal scheduling)", integer=(0, 99))
 
+    def spin_once(self, executor, timeout_sec):
+        """One turn of :func:`run_node`'s loop (a node may wait on its own wait set)."""
+        executor.spin_once(timeout_sec=timeout_sec)
+
     def default_wait_for(self):
         return []
 
@@ -717,7 +721,7 @@ def run_node(factory, args=None) -> int:
         gc.freeze()
         try:
             while not node.done and stop["sig"] is None:
-                executor.spin_once(timeout_sec=0.1)
+                node.spin_once(executor, 0.1)
         except (ConfigError, ScenarioError) as exc:
             node.get_logger().error(str(exc))
             return EXIT_CONFIG

@@ -29,8 +29,17 @@ events on ``/diagnostics``, see :mod:`.common`):
   published on ``joint_states`` (no node would accept it); the last published one is the
   last good state.
 
+Recorder flow control (lockstep, ``recorder_window`` W, default 500 steps; 0 = off): the plant
+does not publish step k while the recorder's latched ``recorder_progress_topic`` (default
+``/recorder/progress``, see :mod:`.recorder`) says it has only the steps up to p < k - W: it
+holds the step until the progress catches up (the highest progress seen counts: a forged lower
+one cannot hold the loop), so a starved or stopped recorder slows the loop
+rather than losing messages (the publishers keep 1000 samples per topic for it). Without a
+recorder, or once its progress publisher has left the graph (it exited), nothing waits. Holds are
+counted (``recorder_holds``, ``recorder_hold_s`` in ``~/timing``).
+
 Timing (``~/timing``, sections step, steps_per_second, latency_p50_ms, latency_p99_ms,
-latency_max_ms, deadline_misses, latency_samples): latency is from publishing the state of step k
+latency_max_ms, deadline_misses, latency_samples, recorder_holds, recorder_hold_s): latency is from publishing the state of step k
 to receiving the command of step k (wall clock, measured here). A deadline miss is, in
 realtime, a period that ended without the command of its step (the plant held an older one);
 in lockstep, a step whose command took longer than T to come back.
@@ -78,6 +87,13 @@ class PlantNode(SuiteNode):
             "state_bound", 0.0, "stop the run (exit 5) when a state component leaves "
             "[-bound, bound] or becomes non-finite (0 = only non-finite)",
             floating=(0.0, float("inf"))) or None)
+        self.recorder_window = self.param(
+            "recorder_window", 500, "lockstep: hold a step while the recorder is more than this "
+            "many steps behind (its recorder_progress_topic); 0 = never wait for it",
+            integer=(0, 900))
+        self.progress_topic = self.param(
+            "recorder_progress_topic", "/recorder/progress", "latched step up to which the "
+            "recorder has everything (recorder_window)")
         self.watchdog = Watchdog(self.command_timeout if not self.lockstep else None)
         self.declare_safety(SAFETY_KINDS)
         self.sim = PlantSimulator(self.comp.plant, self.comp.x0, self.period, self.comp.substeps)
@@ -94,6 +110,10 @@ class PlantNode(SuiteNode):
         self.deadline_misses = 0
         self.started_wall = None
         self.waiting_since = None
+        self.recorder_progress = None         # latest step of recorder_progress_topic
+        self.held_since = None                # wall time the current step began to wait for it
+        self.recorder_holds = 0
+        self.recorder_hold_s = 0.0
         self.clock_pub = self.data_publisher(Clock, "/clock")
         self.state_pub = self.data_publisher(JointState, "joint_states")
         self.timing_pub = self.create_publisher(Float64MultiArray, "~/timing", LATCHED_QOS)
@@ -107,6 +127,10 @@ class PlantNode(SuiteNode):
         self.start_when_matched(self.start, links)
         if self.lockstep and self.step_timeout > 0:
             self.create_timer(min(1.0, self.step_timeout / 4), self.check_stall)
+        if self.lockstep and self.recorder_window:
+            self.progress_sub = self.create_subscription(
+                Float64MultiArray, self.progress_topic, self.on_progress, LATCHED_QOS)
+            self.create_timer(0.1, self.check_recorder)
 
     def default_wait_for(self):
         return ["joint_states=1"]
@@ -128,7 +152,22 @@ class PlantNode(SuiteNode):
         if not self.lockstep:
             self.create_timer(self.period, self.on_tick)
 
+    def recorder_behind(self):
+        """Whether step k must wait for the recorder (module docstring): it has reported, it is
+        more than recorder_window steps behind, and it is still there."""
+        return (self.recorder_progress is not None
+                and self.k - self.recorder_progress > self.recorder_window
+                and self.progress_sub.get_publisher_count() > 0)   # matched: no graph lag
+
     def publish_step(self):
+        if self.lockstep and self.recorder_window and self.recorder_behind():
+            if self.held_since is None:
+                self.held_since = time.monotonic()
+                self.recorder_holds += 1
+            return
+        if self.held_since is not None:
+            self.recorder_hold_s += time.monotonic() - self.held_since
+            self.held_since = None
         k = self.k
         self._status_step = k
         effort = self.last_applied if self.m == len(self.joints) else None
@@ -199,8 +238,34 @@ class PlantNode(SuiteNode):
             self.count_safety("zero_effort_steps")
         self.advance(self.u, self.v)
 
+    def on_progress(self, msg):
+        try:
+            step, _ = messages.parse_counters(msg)
+        except messages.Rejected as exc:
+            self.reject(self.progress_topic, exc)
+            return
+        # the highest seen: the recorder's own only grows, and a stale or forged lower one
+        # (another publisher on the topic) must not hold the loop
+        self.recorder_progress = max(step, self.recorder_progress if self.recorder_progress
+                                     is not None else step)
+        self.check_recorder()
+
+    def check_recorder(self):
+        """Publish a held step once the recorder caught up or left."""
+        if self.held_since is not None and not self.done and not self.recorder_behind():
+            self.publish_step()
+
     def check_stall(self):
         if self.done or self.waiting_since is None or self.k >= self.steps:
+            return
+        if self.held_since is not None:
+            if time.monotonic() - self.held_since > self.step_timeout:
+                self.get_logger().error(
+                    f"lockstep stall: the recorder has been at step {self.recorder_progress} "
+                    f"for {self.step_timeout} s; step {self.k} waits for it (recorder_window "
+                    f"{self.recorder_window})")
+                self.publish_timing()
+                self.finish(EXIT_STALL)
             return
         if time.monotonic() - self.waiting_since > self.step_timeout:
             missing = []
@@ -283,6 +348,7 @@ class PlantNode(SuiteNode):
             "latency_p50_ms": pct(50), "latency_p99_ms": pct(99),
             "latency_max_ms": float(lat.max()) if lat.size else float("nan"),
             "deadline_misses": float(self.deadline_misses), "latency_samples": float(lat.size),
+            "recorder_holds": float(self.recorder_holds), "recorder_hold_s": self.recorder_hold_s,
         }
 
     def publish_timing(self):
@@ -295,7 +361,9 @@ class PlantNode(SuiteNode):
         self.get_logger().info(
             f"done: {self.k} steps, {t['steps_per_second']:.1f} steps/s, latency p50 "
             f"{t['latency_p50_ms']:.2f} ms p99 {t['latency_p99_ms']:.2f} ms max "
-            f"{t['latency_max_ms']:.2f} ms, {int(t['deadline_misses'])} deadline misses")
+            f"{t['latency_max_ms']:.2f} ms, {int(t['deadline_misses'])} deadline misses"
+            + (f", held {self.recorder_holds} time(s) for the recorder "
+               f"({self.recorder_hold_s:.2f} s)" if self.recorder_holds else ""))
         self.finish()
 
     def on_signal(self, signum):

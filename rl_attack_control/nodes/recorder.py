@@ -24,6 +24,22 @@ metadata and sets the time base):
                     ``wall``: receive time; ``auto`` (default): sim in lockstep with a scenario
 ``metadata``        YAML mapping ``name: {key: value}`` of extra MCAP metadata records
 
+Lockstep flow control: with a scenario in lockstep the recorder publishes ``~/progress`` (latched
+Float64MultiArray, one section ``step``): the step up to which it has every suite data topic that
+has carried anything (the smallest of their latest steps), at least every
+``PROGRESS_STRIDE`` steps and every ``PROGRESS_PERIOD`` s while it moves. The plant does not run
+more than its ``recorder_window`` steps ahead of it, so a recorder that falls behind (starved of
+CPU, stopped) slows the loop down instead of losing messages: the publishers keep the last 1000
+samples of each topic for it, the window is well inside that.
+
+Spinning: the SingleThreadedExecutor (the default) builds its wait set in Python from every
+entity of the node on each wait, which cost this recorder more CPU than taking and writing
+the messages. The recorder waits on a wait set of its own holding only its subscriptions
+(rebuilt when one is added) and takes each ready topic's backlog with its MessageInfo; every
+``SERVICE_PERIOD`` s it hands one non-blocking turn to the executor for its timers, parameter
+services and anything else. ``executor: events`` spins the EventsExecutor instead (no
+MessageInfo there: the log's publish time is then the receive time).
+
 Counts received per topic are logged at the end and written as the ``recorder`` metadata record
 (with the senders' counts and ``complete``): ``received:<topic>`` every message written,
 ``accepted:<topic>`` those that count against the senders' ``sent:<node>:<topic>`` — with a
@@ -40,12 +56,14 @@ import time
 
 import yaml
 from rclpy.parameter import Parameter
+from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from std_msgs.msg import Float64MultiArray
 
 from .. import __version__, messages
 from ..core import wire
 from ..io import cdr
-from .common import (EXIT_ERROR, EXIT_OK, ConfigError, SuiteNode, console_main,
+from .common import (EXIT_ERROR, EXIT_OK, LATCHED_QOS, ConfigError, SuiteNode, console_main,
                      for_each_thread, run_node)
 
 F64 = "std_msgs/msg/Float64MultiArray"
@@ -58,8 +76,12 @@ KNOWN_TYPES = {
     wire.TAMPERED_JOINT_STATES: JOINT_STATE, wire.CONTROLLER_COMMANDS: F64, wire.INJECTED: F64,
     "/diagnostics": DIAGNOSTIC_ARRAY,
 }
-REALTIME_NICENESS = 10
+NICENESS = 10
 DRAIN_LIMIT = 1000     # messages taken per topic in one go (bounds a callback under a flood)
+SERVICE_PERIOD = 0.02  # s between the executor's turns (timers, parameter services)
+PROGRESS_STRIDE = 50   # steps between ~/progress publications, at the most
+PROGRESS_PERIOD = 0.02  # s: ~/progress also goes out this often while it moves
+STEPPED_KINDS = ("clock", "joint_state", "effort", "adversarial", "sectioned")
 BOOKKEEPING = ("/sent_counts", "/rejected", "/timing", "/safety")   # suffixes of latched node topics
 FINAL_BOOKKEEPING = ("/rejected", "/safety")   # the recorder waits for each done node's final ones
 
@@ -141,13 +163,22 @@ class RecorderNode(SuiteNode):
         self.types = {}
         self.kinds = {}           # topic -> what classify() parses (topic_kind)
         self.subs = {}
+        self._wait_set = None     # (wait set, [subscription handles], {handle pointer: topic})
+        self._next_service = 0.0
+        self.latest_step = {}     # suite data topic -> latest valid step received
+        self.progress = None      # step published on ~/progress
+        self._progress_at = 0.0
         self._classes = {}        # topic -> message class (for rclpy's deserializer)
         self.last_clock_ns = 0
         self.sent = {}            # node -> {topic: count}
         self.node_done = {}
         self.all_done_at = None
         own = self.get_fully_qualified_name().rstrip("/")
-        self.exclude |= {f"{own}/sent_counts", f"{own}/rejected"}
+        self.exclude |= {f"{own}/sent_counts", f"{own}/rejected", f"{own}/progress"}
+        self.progress_pub = None
+        if self.scenario is not None and self.lockstep:
+            self.progress_pub = self.create_publisher(Float64MultiArray, "~/progress", LATCHED_QOS)
+            self.create_timer(PROGRESS_PERIOD, self.report_progress)
         for topic in self.topics_param:
             self.add(topic, known_type(topic))
         if not self.topics_param:
@@ -169,11 +200,10 @@ class RecorderNode(SuiteNode):
                 self.add(topic, F64)
         self.create_timer(0.1, self.check_complete)
         self.niceness = self.param(
-            "niceness", REALTIME_NICENESS if not self.lockstep else 0,
-            "added to the recorder's nice value at start (default: "
-            f"{REALTIME_NICENESS} in realtime, so the control loop gets the CPU first and the "
-            "recorder catches up from the writers' 1 s of history; 0 in lockstep, where the loop "
-            "waits for no one but the recorder must keep up)", integer=(0, 19))
+            "niceness", NICENESS, "added to the recorder's nice value at start, so that the "
+            "control loop gets the CPU first and the recorder catches up from the writers' 1000 "
+            "samples of history (in lockstep the plant waits when it falls recorder_window steps "
+            "behind)", integer=(0, 19))
         if self.niceness:
             # every thread: DDS's and the MCAP writer's exist already, os.nice would miss them
             _, error = for_each_thread(lambda t: os.setpriority(
@@ -216,17 +246,46 @@ class RecorderNode(SuiteNode):
             # rclpy 7.1's EventsExecutor fails (SystemError) on callbacks that take a MessageInfo
             def callback(data, topic=topic):
                 self.on_message(topic, data, None)
+                self.report_progress()
         else:
+            # the executor's turn (spin_once) may find a message first
             def callback(data, info, topic=topic):
                 self.on_message(topic, data, info)
                 self.drain(topic)
+                self.report_progress()
 
         self.subs[topic] = self.create_subscription(cls, topic, callback, self.qos_for(topic), raw=True)
         self._classes[topic] = cls
+        self._wait_set = None
+
+    def spin_once(self, executor, timeout_sec):
+        """Wait on the recorder's own wait set of its subscriptions and take every ready topic's
+        backlog; every SERVICE_PERIOD s a non-blocking turn of the executor instead (module
+        docstring)."""
+        if self.executor_kind == "events":
+            executor.spin_once(timeout_sec=timeout_sec)
+            return
+        now = time.monotonic()
+        if now >= self._next_service:
+            self._next_service = now + SERVICE_PERIOD
+            executor.spin_once(timeout_sec=0)
+            return
+        if self._wait_set is None:
+            handles = [sub.handle for sub in self.subs.values()]
+            self._wait_set = (_rclpy.WaitSet(len(handles), 0, 0, 0, 0, 0, self.context.handle),
+                              handles, {sub.handle.pointer: t for t, sub in self.subs.items()})
+        wait_set, handles, topics = self._wait_set
+        # rcl_wait leaves only the ready entities in the set: they are added again every time
+        wait_set.clear_entities()
+        for handle in handles:
+            wait_set.add_subscription(handle)
+        wait_set.wait(int(min(timeout_sec, self._next_service - now) * 1e9))
+        for pointer in wait_set.get_ready_entities("subscription"):
+            self.drain(topics[pointer])
+        self.report_progress()
 
     def drain(self, topic):
-        """Take what else is waiting on ``topic`` now, each with its MessageInfo: the executor
-        dispatches one message per wait, and a wait costs more than the message."""
+        """Take what is waiting on ``topic`` now, each with its MessageInfo."""
         sub = self.subs.get(topic)
         if sub is None:
             return
@@ -236,6 +295,21 @@ class RecorderNode(SuiteNode):
             if got is None:
                 return
             self.on_message(topic, got[0], got[1])
+
+    def report_progress(self):
+        """Publish ``~/progress`` (module docstring) when it moved by PROGRESS_STRIDE steps, or
+        at all in the last PROGRESS_PERIOD s."""
+        if self.progress_pub is None or not self.latest_step:
+            return
+        step = min(self.latest_step.values())
+        if self.progress is not None and step <= self.progress:
+            return
+        now = time.monotonic()
+        if self.progress is not None and step - self.progress < PROGRESS_STRIDE \
+                and now - self._progress_at < PROGRESS_PERIOD:
+            return
+        self.progress, self._progress_at = step, now
+        self.progress_pub.publish(messages.sectioned_array([("step", step)]))
 
     def discover(self):
         wanted = set(self.topics_param)
@@ -344,6 +418,8 @@ class RecorderNode(SuiteNode):
         else:
             if step is not None:
                 self.steps_seen[topic].add(step)
+                if topic in KNOWN_TYPES and self.kinds[topic] in STEPPED_KINDS:
+                    self.latest_step[topic] = max(step, self.latest_step.get(topic, step))
             self.accepted[topic] = self.accepted.get(topic, 0) + 1
         if topic.endswith("/sent_counts") and msg is not None:
             self.on_counts(topic, msg)
