@@ -106,12 +106,20 @@ def test_plant_saturates_the_effort_it_applies(ros):
 def test_plant_holds_a_step_while_the_recorder_is_behind_and_not_once_it_left(ros):
     """Lockstep flow control (nodes/plant.py): with recorder_window 3 and a recorder (here this
     test) whose ~/progress says step p, the plant publishes states up to p + 3 and holds the
-    next; a higher progress releases it, a lower one (stale, forged) does not hold it back, and
-    once the progress publisher has left the graph the plant goes on without it."""
+    next; a higher progress releases it, a lower one (stale, forged) does not hold it back, one
+    of another scenario (its steps or period differ) is ignored, and once the progress publisher
+    has left the graph the plant goes on without it."""
     node = ros[0]
     topic = '/flow/recorder/progress'
+    steps = 20                                  # timing.duration 2.0 at T = 0.1
     progress = node.create_publisher(Float64MultiArray, topic, LATCHED_QOS)
-    progress.publish(messages.sectioned_array([('step', 0)]))
+
+    def report(step, **other):
+        sections = [('step', step), ('steps', steps), ('period', 0.1)]
+        progress.publish(messages.sectioned_array(
+            [(k, other.get(k, v)) for k, v in sections]))
+
+    report(0)
     peer, cmd, got = start_plant(ros, '/flow', '-p', 'recorder_window:=3',
                                  '-p', f'recorder_progress_topic:={topic}')
 
@@ -126,14 +134,56 @@ def test_plant_holds_a_step_while_the_recorder_is_behind_and_not_once_it_left(ro
     assert peer.spin_until(lambda: progress.get_subscription_count() >= 1, 10)
     peer.spin_until(lambda: False, 0.5)         # for the latched progress to reach the plant
     answer_until_held(3)                        # states 0..3 = progress 0 + window 3
-    progress.publish(messages.sectioned_array([('step', 2)]))
+    report(2, steps=steps + 1)                  # another scenario's recorder: ignored
+    assert not peer.spin_until(lambda: len(got) > 4, 0.5)
+    report(2, period=0.01)
+    assert not peer.spin_until(lambda: len(got) > 4, 0.5)
+    report(2)
     assert peer.spin_until(lambda: len(got) >= 5, 5), ros[2].log('plant')   # state 4 released
-    answer_until_held(5)
-    progress.publish(messages.sectioned_array([('step', 1)]))     # lower: the highest counts
-    assert not peer.spin_until(lambda: len(got) > 6, 1.0)
+    report(1)                                   # lower: the highest (2) still counts
+    answer_until_held(5)                        # so state 5 goes out, 6 is held
+    log = ros[2].log('plant')
+    assert 'ignoring /flow/recorder/progress: a recorder of 21 steps of 0.1 s' in log
+    assert 'a recorder of 20 steps of 0.01 s, this run has 20 of 0.1 s' in log
     node.destroy_publisher(progress)            # the recorder exits: nothing to wait for
     assert peer.spin_until(lambda: len(got) >= 7, 10), ros[2].log('plant')
     assert sorted(states_of(got)) == list(range(7))
+
+
+def test_recorder_progress_counts_only_the_topics_the_nodes_report_sending(ros, tmp_path):
+    """The recorder's ~/progress (nodes/recorder.py) is the latest step it has of every topic the
+    nodes' ~/sent_counts list: nothing before the first counts, and a stray valid message on a
+    topic no node sends (here /attacker/injected at step 2, in a run without attacker) does not
+    pin it there, which would hold the plant for ever. It carries the scenario's steps and
+    period."""
+    from rl_attack_control.core import wire
+    node, executor, procs, _ = ros
+    got = []
+    node.create_subscription(Float64MultiArray, '/prog/recorder/progress',
+                             lambda m: got.append(messages.parse_counters(m)), LATCHED_QOS)
+    states = node.create_publisher(JointState, wire.JOINT_STATES, CONTROL_QOS)
+    stray = node.create_publisher(Float64MultiArray, wire.INJECTED, CONTROL_QOS)
+    counts = node.create_publisher(Float64MultiArray, '/plant/sent_counts', LATCHED_QOS)
+    procs.start('recorder', node_command(
+        'recorder', '-r', '__ns:=/prog', '-p', f'scenario_file:={SCENARIO}',
+        '-p', 'overrides:=[timing.duration=2.0]', '-p', f'output:={tmp_path / "r.mcap"}'))
+    assert spin_until(executor, lambda: states.get_subscription_count() >= 1 and
+                      stray.get_subscription_count() >= 1, 30), procs.log('recorder')
+    spin_until(executor, lambda: False, 0.5)
+
+    def state(k):
+        states.publish(messages.joint_state_cdr(JOINTS, np.array([0.1, 0.0]), k, 0.1))
+
+    for k in range(5):
+        state(k)
+    stray.publish(messages.sectioned_cdr([('step', 2), ('x', [0.0])]))
+    assert not spin_until(executor, lambda: got, 1.0)          # no counts yet: no progress
+    counts.publish(messages.counters(4, {'done': 0.0, wire.JOINT_STATES: 5.0}))
+    assert spin_until(executor, lambda: got and got[-1][0] == 4, 10), (got, procs.log('recorder'))
+    for k in range(5, 10):
+        state(k)
+    assert spin_until(executor, lambda: got[-1][0] == 9, 10), got
+    assert got[-1][1] == {'steps': 20.0, 'period': 0.1}
 
 
 def test_plant_stops_the_run_when_the_state_leaves_its_bound(ros):

@@ -192,10 +192,10 @@ def test_a_stopped_recorder_holds_the_loop_instead_of_losing_messages(tmp_path):
     for o in overrides:
         cmd += ['--set', o]
     with rclpy_test_node('flow_watch') as (node, executor, _):
-        states, progress = [], []
+        states, progress = [], []     # steps
         node.create_subscription(
-            JointState, wire.JOINT_STATES, lambda m: states.append((time.monotonic(), wire.step_of(
-                m.header.stamp.sec * 10 ** 9 + m.header.stamp.nanosec, 0.001))),
+            JointState, wire.JOINT_STATES, lambda m: states.append(wire.step_of(
+                m.header.stamp.sec * 10 ** 9 + m.header.stamp.nanosec, 0.001)),
             QoSProfile(depth=10000, reliability=ReliabilityPolicy.RELIABLE))
         node.create_subscription(Float64MultiArray, wire.COMMANDS, lambda m: None,
                                  QoSProfile(depth=10000, reliability=ReliabilityPolicy.RELIABLE))
@@ -210,21 +210,19 @@ def test_a_stopped_recorder_holds_the_loop_instead_of_losing_messages(tmp_path):
             pid = child_pid(proc.pid, 'recorder')
             assert pid is not None and proc.poll() is None
             os.kill(pid, signal.SIGSTOP)
-            stopped = time.monotonic()
             try:
+                # every state and progress sent before SIGCONT is taken here (nothing after)
                 spin_until(executor, lambda: False, 1.5)
+                held_at = max(progress) + 500   # the recorder published nothing while stopped
+                reached = max(states)
             finally:
                 os.kill(pid, signal.SIGCONT)
-            during = [step for t, step in states if t > stopped]
-            settled = [step for t, step in states if t > stopped + 0.8]
         except BaseException:
             proc.kill()
             raise
         stdout, stderr = proc.communicate(timeout=120)
     assert proc.returncode == 0, stdout + stderr
-    held_at = max(progress) + 500           # the recorder published nothing while stopped
-    assert during and max(during) == held_at, (max(during, default=None), held_at)
-    assert not settled or set(settled) <= {held_at}, 'the plant moved on while held'
+    assert reached == held_at, (reached, held_at)
     got = json.loads(metrics_path.read_text())
     assert got['recorder']['complete'] is True and not got['recorder']['lost']
     assert got['timing']['recorder_holds'] >= 1 and got['timing']['recorder_hold_s'] > 0.5

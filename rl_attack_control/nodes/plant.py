@@ -33,10 +33,12 @@ Recorder flow control (lockstep, ``recorder_window`` W, default 500 steps; 0 = o
 does not publish step k while the recorder's latched ``recorder_progress_topic`` (default
 ``/recorder/progress``, see :mod:`.recorder`) says it has only the steps up to p < k - W: it
 holds the step until the progress catches up (the highest progress seen counts: a forged lower
-one cannot hold the loop), so a starved or stopped recorder slows the loop
+one cannot hold the loop; a progress whose ``steps`` or ``period`` section differs from this
+run's is another scenario's and is ignored), so a starved or stopped recorder slows the loop
 rather than losing messages (the publishers keep 1000 samples per topic for it). Without a
 recorder, or once its progress publisher has left the graph (it exited), nothing waits. Holds are
-counted (``recorder_holds``, ``recorder_hold_s`` in ``~/timing``).
+counted (``recorder_holds``, ``recorder_hold_s`` in ``~/timing``); a hold longer than
+``step_timeout`` is a stall (exit 4), the final step's included.
 
 Timing (``~/timing``, sections step, steps_per_second, latency_p50_ms, latency_p99_ms,
 latency_max_ms, deadline_misses, latency_samples, recorder_holds, recorder_hold_s): latency is from publishing the state of step k
@@ -240,9 +242,18 @@ class PlantNode(SuiteNode):
 
     def on_progress(self, msg):
         try:
-            step, _ = messages.parse_counters(msg)
+            step, other = messages.parse_counters(msg)
         except messages.Rejected as exc:
             self.reject(self.progress_topic, exc)
+            return
+        steps, period = other.get("steps"), other.get("period")
+        if (steps is not None and steps != self.steps) or \
+                (period is not None and period != self.period):
+            # a recorder of another scenario: its steps are not ours
+            self.warn_throttled(f"progress {steps} {period}", f"ignoring {self.progress_topic}: "
+                                f"a recorder of {steps if steps is None else f'{steps:g}'} steps "
+                                f"of {period if period is None else f'{period:g}'} s, this run "
+                                f"has {self.steps} of {self.period:g} s", every=10.0)
             return
         # the highest seen: the recorder's own only grows, and a stale or forged lower one
         # (another publisher on the topic) must not hold the loop
@@ -256,9 +267,9 @@ class PlantNode(SuiteNode):
             self.publish_step()
 
     def check_stall(self):
-        if self.done or self.waiting_since is None or self.k >= self.steps:
+        if self.done or self.waiting_since is None:
             return
-        if self.held_since is not None:
+        if self.held_since is not None:             # the final step too can wait for it
             if time.monotonic() - self.held_since > self.step_timeout:
                 self.get_logger().error(
                     f"lockstep stall: the recorder has been at step {self.recorder_progress} "
@@ -266,6 +277,8 @@ class PlantNode(SuiteNode):
                     f"{self.recorder_window})")
                 self.publish_timing()
                 self.finish(EXIT_STALL)
+            return
+        if self.k >= self.steps:
             return
         if time.monotonic() - self.waiting_since > self.step_timeout:
             missing = []
@@ -348,7 +361,9 @@ class PlantNode(SuiteNode):
             "latency_p50_ms": pct(50), "latency_p99_ms": pct(99),
             "latency_max_ms": float(lat.max()) if lat.size else float("nan"),
             "deadline_misses": float(self.deadline_misses), "latency_samples": float(lat.size),
-            "recorder_holds": float(self.recorder_holds), "recorder_hold_s": self.recorder_hold_s,
+            "recorder_holds": float(self.recorder_holds),
+            "recorder_hold_s": self.recorder_hold_s + (          # with a hold still open
+                time.monotonic() - self.held_since if self.held_since is not None else 0.0),
         }
 
     def publish_timing(self):

@@ -25,9 +25,12 @@ metadata and sets the time base):
 ``metadata``        YAML mapping ``name: {key: value}`` of extra MCAP metadata records
 
 Lockstep flow control: with a scenario in lockstep the recorder publishes ``~/progress`` (latched
-Float64MultiArray, one section ``step``): the step up to which it has every suite data topic that
-has carried anything (the smallest of their latest steps), at least every
-``PROGRESS_STRIDE`` steps and every ``PROGRESS_PERIOD`` s while it moves. The plant does not run
+Float64MultiArray, sections ``step``, ``steps``, ``period``): the step up to which it has every
+suite data topic the nodes report sending (``~/sent_counts``; the smallest of those topics'
+latest steps: a stray message on another topic cannot pin it), with the scenario's step count N
+and period T so that a plant of another scenario ignores it; at least every ``PROGRESS_STRIDE``
+steps and every ``PROGRESS_PERIOD`` s while it moves. Before the first counts it publishes
+nothing (and nothing waits for it). The plant does not run
 more than its ``recorder_window`` steps ahead of it, so a recorder that falls behind (starved of
 CPU, stopped) slows the loop down instead of losing messages: the publishers keep the last 1000
 samples of each topic for it, the window is well inside that.
@@ -37,7 +40,9 @@ entity of the node on each wait, which cost this recorder more CPU than taking a
 the messages. The recorder waits on a wait set of its own holding only its subscriptions
 (rebuilt when one is added) and takes each ready topic's backlog with its MessageInfo; every
 ``SERVICE_PERIOD`` s it hands one non-blocking turn to the executor for its timers, parameter
-services and anything else. ``executor: events`` spins the EventsExecutor instead (no
+services and anything else. A turn dispatches one ready entity (timers first, then the
+subscriptions that were ready, whose callbacks drain their topics), so a timer or service waits
+at most about (ready topics + 1) turns, about 0.1 s. ``executor: events`` spins the EventsExecutor instead (no
 MessageInfo there: the log's publish time is then the receive time).
 
 Counts received per topic are logged at the end and written as the ``recorder`` metadata record
@@ -78,7 +83,7 @@ KNOWN_TYPES = {
 }
 NICENESS = 10
 DRAIN_LIMIT = 1000     # messages taken per topic in one go (bounds a callback under a flood)
-SERVICE_PERIOD = 0.02  # s between the executor's turns (timers, parameter services)
+SERVICE_PERIOD = 0.01  # s between the executor's turns (timers, parameter services)
 PROGRESS_STRIDE = 50   # steps between ~/progress publications, at the most
 PROGRESS_PERIOD = 0.02  # s: ~/progress also goes out this often while it moves
 STEPPED_KINDS = ("clock", "joint_state", "effort", "adversarial", "sectioned")
@@ -101,9 +106,9 @@ def known_type(topic):
 class RecorderNode(SuiteNode):
     node_name = "recorder"
     needs_scenario = False
-    # the SingleThreadedExecutor hands each message its MessageInfo, so the log carries the DDS
-    # source timestamp (when the sender published), not the time the recorder got round to it;
-    # drain() takes each topic's backlog per wait, which keeps up with the EventsExecutor
+    # single_threaded: the recorder's own wait set takes each message with its MessageInfo, so
+    # the log carries the DDS source timestamp (when the sender published), not the time the
+    # recorder got round to it; the SingleThreadedExecutor serves timers and services (spin_once)
     default_executor = "single_threaded"
 
     def __init__(self):
@@ -166,6 +171,7 @@ class RecorderNode(SuiteNode):
         self._wait_set = None     # (wait set, [subscription handles], {handle pointer: topic})
         self._next_service = 0.0
         self.latest_step = {}     # suite data topic -> latest valid step received
+        self._progress_topics = None   # of those, the ones the nodes report sending (cached)
         self.progress = None      # step published on ~/progress
         self._progress_at = 0.0
         self._classes = {}        # topic -> message class (for rclpy's deserializer)
@@ -199,11 +205,14 @@ class RecorderNode(SuiteNode):
             if topic not in self.subs:
                 self.add(topic, F64)
         self.create_timer(0.1, self.check_complete)
+        # lockstep without flow control (no scenario: no ~/progress) must keep up on its own
         self.niceness = self.param(
-            "niceness", NICENESS, "added to the recorder's nice value at start, so that the "
-            "control loop gets the CPU first and the recorder catches up from the writers' 1000 "
-            "samples of history (in lockstep the plant waits when it falls recorder_window steps "
-            "behind)", integer=(0, 19))
+            "niceness", NICENESS if (self.progress_pub is not None or not self.lockstep) else 0,
+            "added to the recorder's nice value at start, so that the control loop gets the CPU "
+            "first and the recorder catches up from the writers' 1000 samples of history "
+            f"(default {NICENESS}; in lockstep the plant holds when the recorder falls "
+            "recorder_window steps behind its ~/progress; 0 in lockstep without a scenario, "
+            "where there is no ~/progress)", integer=(0, 19))
         if self.niceness:
             # every thread: DDS's and the MCAP writer's exist already, os.nice would miss them
             _, error = for_each_thread(lambda t: os.setpriority(
@@ -270,6 +279,9 @@ class RecorderNode(SuiteNode):
             self._next_service = now + SERVICE_PERIOD
             executor.spin_once(timeout_sec=0)
             return
+        if not self.subs:                 # rcl refuses an empty wait set
+            executor.spin_once(timeout_sec=timeout_sec)
+            return
         if self._wait_set is None:
             handles = [sub.handle for sub in self.subs.values()]
             self._wait_set = (_rclpy.WaitSet(len(handles), 0, 0, 0, 0, 0, self.context.handle),
@@ -299,9 +311,14 @@ class RecorderNode(SuiteNode):
     def report_progress(self):
         """Publish ``~/progress`` (module docstring) when it moved by PROGRESS_STRIDE steps, or
         at all in the last PROGRESS_PERIOD s."""
-        if self.progress_pub is None or not self.latest_step:
+        if self.progress_pub is None:
             return
-        step = min(self.latest_step.values())
+        if self._progress_topics is None:
+            sent = {t for counts in self.sent.values() for t, c in counts.items() if c > 0}
+            self._progress_topics = [t for t in self.latest_step if t in sent]
+        if not self._progress_topics:
+            return
+        step = min(self.latest_step[t] for t in self._progress_topics)
         if self.progress is not None and step <= self.progress:
             return
         now = time.monotonic()
@@ -309,7 +326,8 @@ class RecorderNode(SuiteNode):
                 and now - self._progress_at < PROGRESS_PERIOD:
             return
         self.progress, self._progress_at = step, now
-        self.progress_pub.publish(messages.sectioned_array([("step", step)]))
+        self.progress_pub.publish(messages.sectioned_array(
+            [("step", step), ("steps", self.steps), ("period", self.period)]))
 
     def discover(self):
         wanted = set(self.topics_param)
@@ -419,6 +437,8 @@ class RecorderNode(SuiteNode):
             if step is not None:
                 self.steps_seen[topic].add(step)
                 if topic in KNOWN_TYPES and self.kinds[topic] in STEPPED_KINDS:
+                    if topic not in self.latest_step:
+                        self._progress_topics = None
                     self.latest_step[topic] = max(step, self.latest_step.get(topic, step))
             self.accepted[topic] = self.accepted.get(topic, 0) + 1
         if topic.endswith("/sent_counts") and msg is not None:
@@ -438,7 +458,11 @@ class RecorderNode(SuiteNode):
             self.reject(topic, exc)
             return
         done = counts.pop("done", 0.0) >= 1.0
-        self.sent[node] = {t: int(c) for t, c in counts.items()}
+        sent = {t: int(c) for t, c in counts.items()}
+        if sent.keys() != self.sent.get(node, {}).keys() or \
+                any(c > 0 and not self.sent[node].get(t) for t, c in sent.items()):
+            self._progress_topics = None
+        self.sent[node] = sent
         if done:
             self.node_done[node] = True
             self.done_step[node] = step
