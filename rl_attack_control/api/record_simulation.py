@@ -195,7 +195,7 @@ class _Log:
 
     def put(self, topic, data: bytes, stamp_ns):
         """``data``: the message's CDR bytes, from the byte builders the nodes publish with."""
-        if topic not in self.writer.topics:
+        if not self.writer.has_topic(topic):
             self.writer.add_topic(topic, TOPIC_TYPES[topic], self.qos)
         self.writer.write(topic, data, stamp_ns, stamp_ns)
 

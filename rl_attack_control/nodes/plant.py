@@ -41,8 +41,8 @@ counted (``recorder_holds``, ``recorder_hold_s`` in ``~/timing``); a hold longer
 ``step_timeout`` is a stall (exit 4), the final step's included.
 
 Timing (``~/timing``, sections step, steps_per_second, latency_p50_ms, latency_p99_ms,
-latency_max_ms, deadline_misses, latency_samples, recorder_holds, recorder_hold_s): latency is from publishing the state of step k
-to receiving the command of step k (wall clock, measured here). A deadline miss is, in
+latency_max_ms, deadline_misses, latency_samples, recorder_holds, recorder_hold_s): latency is
+from publishing the state of step k to receiving the command of step k (wall clock, measured here). A deadline miss is, in
 realtime, a period that ended without the command of its step (the plant held an older one);
 in lockstep, a step whose command took longer than T to come back.
 """
@@ -155,14 +155,15 @@ class PlantNode(SuiteNode):
             self.create_timer(self.period, self.on_tick)
 
     def recorder_behind(self):
-        """Whether step k must wait for the recorder (module docstring): it has reported, it is
-        more than recorder_window steps behind, and it is still there."""
+        """Whether step k must wait for the recorder (module docstring): it has reported (only
+        possible in lockstep with a window: the progress subscription exists then), it is more
+        than recorder_window steps behind, and it is still there."""
         return (self.recorder_progress is not None
                 and self.k - self.recorder_progress > self.recorder_window
                 and self.progress_sub.get_publisher_count() > 0)   # matched: no graph lag
 
     def publish_step(self):
-        if self.lockstep and self.recorder_window and self.recorder_behind():
+        if self.recorder_behind():
             if self.held_since is None:
                 self.held_since = time.monotonic()
                 self.recorder_holds += 1
@@ -257,8 +258,8 @@ class PlantNode(SuiteNode):
             return
         # the highest seen: the recorder's own only grows, and a stale or forged lower one
         # (another publisher on the topic) must not hold the loop
-        self.recorder_progress = max(step, self.recorder_progress if self.recorder_progress
-                                     is not None else step)
+        if self.recorder_progress is None or step > self.recorder_progress:
+            self.recorder_progress = step
         self.check_recorder()
 
     def check_recorder(self):

@@ -30,8 +30,8 @@ suite data topic the nodes report sending (``~/sent_counts``; the smallest of th
 latest steps: a stray message on another topic cannot pin it), with the scenario's step count N
 and period T so that a plant of another scenario ignores it; at least every ``PROGRESS_STRIDE``
 steps and every ``PROGRESS_PERIOD`` s while it moves. Before the first counts it publishes
-nothing (and nothing waits for it). The plant does not run
-more than its ``recorder_window`` steps ahead of it, so a recorder that falls behind (starved of
+nothing (and nothing waits for it). The plant does not run more than its ``recorder_window``
+steps ahead of it, so a recorder that falls behind (starved of
 CPU, stopped) slows the loop down instead of losing messages: the publishers keep the last 1000
 samples of each topic for it, the window is well inside that.
 
@@ -42,8 +42,9 @@ the messages. The recorder waits on a wait set of its own holding only its subsc
 ``SERVICE_PERIOD`` s it hands one non-blocking turn to the executor for its timers, parameter
 services and anything else. A turn dispatches one ready entity (timers first, then the
 subscriptions that were ready, whose callbacks drain their topics), so a timer or service waits
-at most about (ready topics + 1) turns, about 0.1 s. ``executor: events`` spins the EventsExecutor instead (no
-MessageInfo there: the log's publish time is then the receive time).
+at most about (ready topics + 1) turns, about 0.1 s. ``executor: events`` spins the
+EventsExecutor instead (no MessageInfo there: the log's publish time is then the receive
+time).
 
 Counts received per topic are logged at the end and written as the ``recorder`` metadata record
 (with the senders' counts and ``complete``): ``received:<topic>`` every message written,
@@ -86,7 +87,6 @@ DRAIN_LIMIT = 1000     # messages taken per topic in one go (bounds a callback u
 SERVICE_PERIOD = 0.01  # s between the executor's turns (timers, parameter services)
 PROGRESS_STRIDE = 50   # steps between ~/progress publications, at the most
 PROGRESS_PERIOD = 0.02  # s: ~/progress also goes out this often while it moves
-STEPPED_KINDS = ("clock", "joint_state", "effort", "adversarial", "sectioned")
 BOOKKEEPING = ("/sent_counts", "/rejected", "/timing", "/safety")   # suffixes of latched node topics
 FINAL_BOOKKEEPING = ("/rejected", "/safety")   # the recorder waits for each done node's final ones
 
@@ -170,7 +170,7 @@ class RecorderNode(SuiteNode):
         self.subs = {}
         self._wait_set = None     # (wait set, [subscription handles], {handle pointer: topic})
         self._next_service = 0.0
-        self.latest_step = {}     # suite data topic -> latest valid step received
+        self.latest_step = {}     # stepped topic -> latest valid step received
         self._progress_topics = None   # of those, the ones the nodes report sending (cached)
         self.progress = None      # step published on ~/progress
         self._progress_at = 0.0
@@ -436,10 +436,9 @@ class RecorderNode(SuiteNode):
         else:
             if step is not None:
                 self.steps_seen[topic].add(step)
-                if topic in KNOWN_TYPES and self.kinds[topic] in STEPPED_KINDS:
-                    if topic not in self.latest_step:
-                        self._progress_topics = None
-                    self.latest_step[topic] = max(step, self.latest_step.get(topic, step))
+                if topic not in self.latest_step:
+                    self._progress_topics = None
+                self.latest_step[topic] = max(step, self.latest_step.get(topic, step))
             self.accepted[topic] = self.accepted.get(topic, 0) + 1
         if topic.endswith("/sent_counts") and msg is not None:
             self.on_counts(topic, msg)
@@ -458,11 +457,8 @@ class RecorderNode(SuiteNode):
             self.reject(topic, exc)
             return
         done = counts.pop("done", 0.0) >= 1.0
-        sent = {t: int(c) for t, c in counts.items()}
-        if sent.keys() != self.sent.get(node, {}).keys() or \
-                any(c > 0 and not self.sent[node].get(t) for t, c in sent.items()):
-            self._progress_topics = None
-        self.sent[node] = sent
+        self.sent[node] = {t: int(c) for t, c in counts.items()}
+        self._progress_topics = None          # about once a second per node: cheap to redo
         if done:
             self.node_done[node] = True
             self.done_step[node] = step
