@@ -186,6 +186,37 @@ def test_recorder_progress_counts_only_the_topics_the_nodes_report_sending(ros, 
     assert got[-1][1] == {'steps': 20.0, 'period': 0.1}
 
 
+def test_recorder_writes_what_had_arrived_before_it_was_stopped(ros, tmp_path):
+    """SIGTERM to a recorder that is behind (here: SIGSTOPped while 300 states arrive) still
+    logs every message DDS had delivered to it: it takes them before closing the file, so a run
+    stopped while the recorder runs at nice +10 loses no record."""
+    import os
+    import signal
+
+    from rl_attack_control.core import wire
+    from rl_attack_control.io.mcap_log import McapRunReader
+    node, executor, procs, _ = ros
+    out = tmp_path / 'r.mcap'
+    states = node.create_publisher(JointState, wire.JOINT_STATES, CONTROL_QOS)
+    recorder = procs.start('recorder', node_command(
+        'recorder', '-r', '__ns:=/term', '-p', f'scenario_file:={SCENARIO}',
+        '-p', 'overrides:=[timing.duration=100.0]', '-p', f'output:={out}'))
+    assert spin_until(executor, lambda: states.get_subscription_count() >= 1, 30), \
+        procs.log('recorder')
+    spin_until(executor, lambda: 'recording to' in procs.log('recorder'), 10)
+    os.kill(recorder.pid, signal.SIGSTOP)
+    try:
+        for k in range(300):
+            states.publish(messages.joint_state_cdr(JOINTS, np.array([0.1, 0.0]), k, 0.1))
+        spin_until(executor, lambda: False, 0.5)      # delivered to its reader (reliable)
+        os.kill(recorder.pid, signal.SIGTERM)
+    finally:
+        os.kill(recorder.pid, signal.SIGCONT)
+    assert procs.wait('recorder', 20) == 0, procs.log('recorder')
+    with McapRunReader(out) as reader:
+        assert reader.message_counts().get(wire.JOINT_STATES) == 300, procs.log('recorder')
+
+
 def test_plant_stops_the_run_when_the_state_leaves_its_bound(ros):
     _, _, procs, statuses = ros
     peer, cmd, got = start_plant(ros, '/bound', '-p', 'state_bound:=6.0')

@@ -533,6 +533,10 @@ class RecorderNode(SuiteNode):
                 "written but not counted: " + ", ".join(f"{t} {c}" for t, c in foreign.items()))
 
     def on_signal(self, signum):
+        # what DDS has delivered already is part of the run: take it before closing (a recorder
+        # at nice +10 can be some way behind when the run is stopped)
+        for topic in list(self.subs):
+            self.drain(topic)
         self.close(not self.expect_nodes or not self.missing() and
                    all(self.node_done.get(n) for n in self.expect_nodes))
         return EXIT_OK
