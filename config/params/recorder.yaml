@@ -17,6 +17,6 @@ recorder:
     # (SingleThreadedExecutor) serves timers and parameter services. events: the EventsExecutor,
     # which logs the receive time
     executor: single_threaded
-    # added to the nice value, so the control loop gets the CPU first (in lockstep the plant
-    # holds when the recorder falls recorder_window steps behind: nothing is lost)
-    niceness: 10
+    # added to the nice value, so the control loop gets the CPU first; default 10 in realtime,
+    # 0 in lockstep (a recorder behind when the nodes exit loses what it had not taken)
+    # niceness: 10

@@ -205,14 +205,14 @@ class RecorderNode(SuiteNode):
             if topic not in self.subs:
                 self.add(topic, F64)
         self.create_timer(0.1, self.check_complete)
-        # lockstep without flow control (no scenario: no ~/progress) must keep up on its own
+        # lockstep: nice 0. The flow control keeps a niced recorder from losing messages while
+        # the loop runs, but Fast DDS drops the samples a reader has not taken yet when their
+        # writer leaves: a recorder behind when the nodes exit (a stopped or killed run) loses them
         self.niceness = self.param(
-            "niceness", NICENESS if (self.progress_pub is not None or not self.lockstep) else 0,
+            "niceness", 0 if self.lockstep else NICENESS,
             "added to the recorder's nice value at start, so that the control loop gets the CPU "
-            "first and the recorder catches up from the writers' 1000 samples of history "
-            f"(default {NICENESS}; in lockstep the plant holds when the recorder falls "
-            "recorder_window steps behind its ~/progress; 0 in lockstep without a scenario, "
-            "where there is no ~/progress)", integer=(0, 19))
+            f"first (default {NICENESS} in realtime; 0 in lockstep, where a recorder still behind "
+            "when the nodes exit would lose what it had not taken)", integer=(0, 19))
         if self.niceness:
             # every thread: DDS's and the MCAP writer's exist already, os.nice would miss them
             _, error = for_each_thread(lambda t: os.setpriority(
@@ -533,8 +533,8 @@ class RecorderNode(SuiteNode):
                 "written but not counted: " + ", ".join(f"{t} {c}" for t, c in foreign.items()))
 
     def on_signal(self, signum):
-        # what DDS has delivered already is part of the run: take it before closing (a recorder
-        # at nice +10 can be some way behind when the run is stopped)
+        # what DDS has delivered already is part of the run: take it before closing (the
+        # recorder can be some way behind when the run is stopped)
         for topic in list(self.subs):
             self.drain(topic)
         self.close(not self.expect_nodes or not self.missing() and
