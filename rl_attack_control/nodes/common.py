@@ -113,6 +113,7 @@ LATCHED_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
                          durability=DurabilityPolicy.TRANSIENT_LOCAL)
 
 EXIT_OK, EXIT_ERROR, EXIT_CONFIG, EXIT_DISCOVERY, EXIT_STALL = 0, 1, 2, 3, 4
+STOP_LINGER = 0.5   # s a stopped node keeps its writers for the recorder (SuiteNode.on_signal)
 EXIT_UNSAFE = 5
 
 #: values of the ``executor`` parameter; see :func:`make_executor`
@@ -604,8 +605,15 @@ class SuiteNode(Node):
                                f"({len(done)} threads)")
 
     def on_signal(self, signum):
-        """Stopped by SIGINT/SIGTERM before the end; returns the exit code."""
+        """Stopped by SIGINT/SIGTERM before the end; returns the exit code.
+
+        The node keeps its writers for STOP_LINGER s before it exits: Fast DDS drops the samples
+        a reader has not taken yet once their writer is gone, so a recorder still working through
+        its backlog (it is stopped at the same time, or just after) would lose them. Nothing is
+        spun meanwhile: the node sends nothing new."""
         self.get_logger().info(f"stopped by signal {signal.Signals(signum).name}")
+        if self._pubs:
+            time.sleep(STOP_LINGER)
         return 128 + signum
 
 
