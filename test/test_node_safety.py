@@ -154,8 +154,8 @@ def test_recorder_progress_counts_only_the_topics_the_nodes_report_sending(ros, 
     """The recorder's ~/progress (nodes/recorder.py) is the latest step it has of every topic the
     nodes' ~/sent_counts list: nothing before the first counts, and a stray valid message on a
     topic no node sends (here /attacker/injected at step 2, in a run without attacker) does not
-    pin it there, which would hold the plant for ever. It carries the scenario's steps and
-    period."""
+    pin it there, which would hold the plant for ever; a gap holds it back until it is filled.
+    It carries the scenario's steps and period."""
     from rl_attack_control.core import wire
     node, executor, procs, _ = ros
     got = []
@@ -180,14 +180,16 @@ def test_recorder_progress_counts_only_the_topics_the_nodes_report_sending(ros, 
     assert not spin_until(executor, lambda: got, 1.0)          # no counts yet: no progress
     counts.publish(messages.counters(4, {'done': 0.0, wire.JOINT_STATES: 5.0}))
     assert spin_until(executor, lambda: got and got[-1][0] == 4, 10), (got, procs.log('recorder'))
-    for k in range(5, 10):
+    for k in range(6, 10):                      # step 5 lost in transport: a gap
         state(k)
+    assert not spin_until(executor, lambda: got[-1][0] > 4, 1.0), got
+    state(5)                                    # repaired
     assert spin_until(executor, lambda: got[-1][0] == 9, 10), got
     assert got[-1][1] == {'steps': 20.0, 'period': 0.1}
 
 
 def test_recorder_writes_what_had_arrived_before_it_was_stopped(ros, tmp_path):
-    """SIGTERM to a recorder that is behind (here: SIGSTOPped while 300 states arrive) still
+    """SIGTERM to a recorder that is behind (here: SIGSTOPped while 299 more states arrive) still
     logs every message DDS had delivered to it: it takes them before closing the file, so a run
     stopped while the recorder runs at nice +10 loses no record."""
     import os
@@ -198,15 +200,22 @@ def test_recorder_writes_what_had_arrived_before_it_was_stopped(ros, tmp_path):
     node, executor, procs, _ = ros
     out = tmp_path / 'r.mcap'
     states = node.create_publisher(JointState, wire.JOINT_STATES, CONTROL_QOS)
+    counts = node.create_publisher(Float64MultiArray, '/plant/sent_counts', LATCHED_QOS)
+    progress = []
+    node.create_subscription(Float64MultiArray, '/term/recorder/progress',
+                             lambda m: progress.append(messages.parse_counters(m)[0]), LATCHED_QOS)
     recorder = procs.start('recorder', node_command(
         'recorder', '-r', '__ns:=/term', '-p', f'scenario_file:={SCENARIO}',
         '-p', 'overrides:=[timing.duration=100.0]', '-p', f'output:={out}'))
     assert spin_until(executor, lambda: states.get_subscription_count() >= 1, 30), \
         procs.log('recorder')
-    spin_until(executor, lambda: 'recording to' in procs.log('recorder'), 10)
+    # step 0 first, until the recorder reports it: the link is matched on its side too
+    counts.publish(messages.counters(0, {'done': 0.0, wire.JOINT_STATES: 1.0}))
+    states.publish(messages.joint_state_cdr(JOINTS, np.array([0.1, 0.0]), 0, 0.1))
+    assert spin_until(executor, lambda: progress and progress[-1] == 0, 20), procs.log('recorder')
     os.kill(recorder.pid, signal.SIGSTOP)
     try:
-        for k in range(300):
+        for k in range(1, 300):
             states.publish(messages.joint_state_cdr(JOINTS, np.array([0.1, 0.0]), k, 0.1))
         spin_until(executor, lambda: False, 0.5)      # delivered to its reader (reliable)
         os.kill(recorder.pid, signal.SIGTERM)

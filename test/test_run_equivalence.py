@@ -211,8 +211,16 @@ def test_a_stopped_recorder_holds_the_loop_instead_of_losing_messages(tmp_path):
             assert pid is not None and proc.poll() is None
             os.kill(pid, signal.SIGSTOP)
             try:
-                # every state and progress sent before SIGCONT is taken here (nothing after)
                 spin_until(executor, lambda: False, 1.5)
+                # then until this test has taken every state sent so far (none for 0.5 s: the
+                # plant is held), so that nothing it reached is still queued here
+                quiet = {'n': -1, 'since': time.monotonic()}
+
+                def drained():
+                    if len(states) != quiet['n']:
+                        quiet['n'], quiet['since'] = len(states), time.monotonic()
+                    return time.monotonic() - quiet['since'] > 0.5
+                assert spin_until(executor, drained, 30), 'the plant never stopped'
                 held_at = max(progress) + 500   # the recorder published nothing while stopped
                 reached = max(states)
             finally:

@@ -26,8 +26,10 @@ metadata and sets the time base):
 
 Lockstep flow control: with a scenario in lockstep the recorder publishes ``~/progress`` (latched
 Float64MultiArray, sections ``step``, ``steps``, ``period``): the step up to which it has every
-suite data topic the nodes report sending (``~/sent_counts``; the smallest of those topics'
-latest steps: a stray message on another topic cannot pin it), with the scenario's step count N
+stepped topic the nodes report sending (``~/sent_counts``: a stray message on another topic
+cannot pin it), each topic's progress being the highest s with every step 0..s received — a gap
+(a sample lost in transport, not yet repaired) holds it back where the latest step would jump
+over it — with the scenario's step count N
 and period T so that a plant of another scenario ignores it; at least every ``PROGRESS_STRIDE``
 steps and every ``PROGRESS_PERIOD`` s while it moves. Before the first counts it publishes
 nothing (and nothing waits for it). The plant does not run more than its ``recorder_window``
@@ -84,6 +86,9 @@ KNOWN_TYPES = {
 }
 NICENESS = 10
 DRAIN_LIMIT = 1000     # messages taken per topic in one go (bounds a callback under a flood)
+SIGNAL_DRAIN = 2.0     # s: on SIGINT/SIGTERM, take arriving messages for at most this long...
+SIGNAL_QUIET = 0.3     # s: ...and stop once none came for this long (6 heartbeat periods:
+#                        a sample the transport dropped comes back by repair)
 SERVICE_PERIOD = 0.01  # s between the executor's turns (timers, parameter services)
 PROGRESS_STRIDE = 50   # steps between ~/progress publications, at the most
 PROGRESS_PERIOD = 0.02  # s: ~/progress also goes out this often while it moves
@@ -170,8 +175,8 @@ class RecorderNode(SuiteNode):
         self.subs = {}
         self._wait_set = None     # (wait set, [subscription handles], {handle pointer: topic})
         self._next_service = 0.0
-        self.latest_step = {}     # stepped topic -> latest valid step received
-        self._progress_topics = None   # of those, the ones the nodes report sending (cached)
+        self._progress_topics = None   # stepped topics the nodes report sending (cached)
+        self.contiguous = {}      # topic -> highest s with every step 0..s received
         self.progress = None      # step published on ~/progress
         self._progress_at = 0.0
         self._classes = {}        # topic -> message class (for rclpy's deserializer)
@@ -266,6 +271,7 @@ class RecorderNode(SuiteNode):
         self.subs[topic] = self.create_subscription(cls, topic, callback, self.qos_for(topic), raw=True)
         self._classes[topic] = cls
         self._wait_set = None
+        self._progress_topics = None
 
     def spin_once(self, executor, timeout_sec):
         """Wait on the recorder's own wait set of its subscriptions and take every ready topic's
@@ -297,16 +303,17 @@ class RecorderNode(SuiteNode):
         self.report_progress()
 
     def drain(self, topic):
-        """Take what is waiting on ``topic`` now, each with its MessageInfo."""
+        """Take what is waiting on ``topic`` now, each with its MessageInfo; returns how many."""
         sub = self.subs.get(topic)
         if sub is None:
-            return
-        for _ in range(DRAIN_LIMIT):
+            return 0
+        for taken in range(DRAIN_LIMIT):
             with sub.handle:
                 got = sub.handle.take_message(sub.msg_type, True)
             if got is None:
-                return
+                return taken
             self.on_message(topic, got[0], got[1])
+        return DRAIN_LIMIT
 
     def report_progress(self):
         """Publish ``~/progress`` (module docstring) when it moved by PROGRESS_STRIDE steps, or
@@ -315,11 +322,12 @@ class RecorderNode(SuiteNode):
             return
         if self._progress_topics is None:
             sent = {t for counts in self.sent.values() for t, c in counts.items() if c > 0}
-            self._progress_topics = [t for t in self.latest_step if t in sent]
+            self._progress_topics = [t for t in sent if self.kinds.get(t, "unstepped")
+                                     != "unstepped"]
         if not self._progress_topics:
             return
-        step = min(self.latest_step[t] for t in self._progress_topics)
-        if self.progress is not None and step <= self.progress:
+        step = min(self.contiguous.get(t, -1) for t in self._progress_topics)
+        if step < 0 or (self.progress is not None and step <= self.progress):
             return
         now = time.monotonic()
         if self.progress is not None and step - self.progress < PROGRESS_STRIDE \
@@ -435,10 +443,12 @@ class RecorderNode(SuiteNode):
             self.foreign[topic] = self.foreign.get(topic, 0) + 1
         else:
             if step is not None:
-                self.steps_seen[topic].add(step)
-                if topic not in self.latest_step:
-                    self._progress_topics = None
-                self.latest_step[topic] = max(step, self.latest_step.get(topic, step))
+                seen = self.steps_seen[topic]
+                seen.add(step)
+                top = self.contiguous.get(topic, -1)
+                while top + 1 in seen:
+                    top += 1
+                self.contiguous[topic] = top
             self.accepted[topic] = self.accepted.get(topic, 0) + 1
         if topic.endswith("/sent_counts") and msg is not None:
             self.on_counts(topic, msg)
@@ -533,10 +543,17 @@ class RecorderNode(SuiteNode):
                 "written but not counted: " + ", ".join(f"{t} {c}" for t, c in foreign.items()))
 
     def on_signal(self, signum):
-        # what DDS has delivered already is part of the run: take it before closing (the
-        # recorder can be some way behind when the run is stopped)
-        for topic in list(self.subs):
-            self.drain(topic)
+        # what DDS has delivered, or is still handing over from its receive threads, is part of
+        # the run: take it until nothing more comes for SIGNAL_QUIET s (at most SIGNAL_DRAIN s;
+        # the recorder can be some way behind when the run is stopped)
+        deadline = quiet_until = time.monotonic()
+        deadline += SIGNAL_DRAIN
+        quiet_until += SIGNAL_QUIET
+        while time.monotonic() < min(deadline, quiet_until):
+            if sum(self.drain(topic) for topic in list(self.subs)):
+                quiet_until = time.monotonic() + SIGNAL_QUIET
+            else:
+                time.sleep(0.01)
         self.close(not self.expect_nodes or not self.missing() and
                    all(self.node_done.get(n) for n in self.expect_nodes))
         return EXIT_OK
