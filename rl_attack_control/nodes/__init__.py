@@ -24,7 +24,8 @@ the root namespace; the attacker enters by remapping the controller only)::
 QoS: data and control links reliable, volatile, keep_last 1000 (:data:`.common.CONTROL_QOS`);
 bookkeeping (``~/sent_counts``, ``~/rejected``, ``/plant/timing``) reliable, transient_local,
 keep_last 1 (:data:`.common.LATCHED_QOS`). The recorder requests reliable (best effort when a
-publisher offers only that) with depth 1000, transient_local for bookkeeping topics.
+publisher offers only that) with depth 10000 (a flood from elsewhere shares that history),
+transient_local for bookkeeping topics.
 
 Lockstep step k: plant publishes /joint_states (stamp k T), then /clock -> [attacker: sensor
 chain -> /attacker/joint_states] -> controller: ``Controller.step(k, x)``, publishes the

@@ -86,6 +86,7 @@ KNOWN_TYPES = {
 }
 NICENESS = 10
 DRAIN_LIMIT = 1000     # messages taken per topic in one go (bounds a callback under a flood)
+RECORDER_DEPTH = 10000  # keep-last depth of the recorder's data subscriptions (qos_for)
 SIGNAL_DRAIN = 2.0     # s: on SIGINT/SIGTERM, take arriving messages for at most this long...
 SIGNAL_QUIET = 0.3     # s: ...and stop once none came for this long (6 heartbeat periods:
 #                        a sample the transport dropped comes back by repair)
@@ -236,7 +237,10 @@ class RecorderNode(SuiteNode):
                               durability=DurabilityPolicy.TRANSIENT_LOCAL)
         infos = self.get_publishers_info_by_topic(topic)
         reliable = all(i.qos_profile.reliability == ReliabilityPolicy.RELIABLE for i in infos)
-        return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
+        # a reader's keep-last history is shared by every writer on the topic: deep enough that
+        # a flood from elsewhere on the domain does not push the suite's messages out of it
+        # before they are taken (test_flood lost 325 of 1001 states once with 1000)
+        return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=RECORDER_DEPTH,
                           reliability=ReliabilityPolicy.RELIABLE if reliable
                           else ReliabilityPolicy.BEST_EFFORT,
                           durability=DurabilityPolicy.VOLATILE)
