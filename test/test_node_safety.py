@@ -150,6 +150,54 @@ def test_plant_holds_a_step_while_the_recorder_is_behind_and_not_once_it_left(ro
     assert sorted(states_of(got)) == list(range(7))
 
 
+@pytest.mark.parametrize('resumed', [True, False], ids=['reader_resumes', 'reader_stays_stopped'])
+def test_a_stopped_node_keeps_its_writers_until_its_readers_have_acknowledged(ros, tmp_path, resumed):
+    """nodes/common.py, SuiteNode.on_signal: a plant SIGINTed while a recorder is stopped
+    (SIGSTOP) with five of its states still to receive does not exit until the recorder has
+    acknowledged them; resumed, it gets them all. (A writer that leaves first may take them
+    with it: a stopped reader got 0 of 5, 300 of 300 and 0 of 3000 samples from a plain rclpy
+    writer that left without waiting.) A reader that never answers holds the plant
+    SIGNAL_ACK_TIMEOUT s, then it exits naming the topic."""
+    import os
+    import signal
+
+    from rl_attack_control.io.mcap_log import McapRunReader
+    from rl_attack_control.nodes.common import SIGNAL_ACK_TIMEOUT
+    node, executor, procs, _ = ros
+    ns = '/ack1' if resumed else '/ack2'
+    out = tmp_path / 'r.mcap'
+    recorder = procs.start('recorder', node_command(
+        'recorder', '-r', f'__ns:={ns}', '-p', f'topics:=[{ns}/joint_states]',
+        '-p', f'output:={out}'))
+    # the recorder subscribes once it sees the plant's publisher: the plant waits for it
+    peer, cmd, got = start_plant(ros, ns, '-p', 'wait_for_subscribers:=[joint_states=2]',
+                                 overrides=('timing.duration=10.0',))
+    for k in range(5):
+        cmd.publish(effort(0.1, k))
+        assert peer.spin_until(lambda: len(got) >= k + 2), procs.log('plant')
+    peer.spin_until(lambda: False, 0.5)     # states 0..5 reach the recorder
+    os.kill(recorder.pid, signal.SIGSTOP)
+    try:
+        for k in range(5, 10):
+            cmd.publish(effort(0.1, k))
+            assert peer.spin_until(lambda: len(got) >= k + 2), procs.log('plant')
+        procs.procs['plant'][0].send_signal(signal.SIGINT)
+        peer.spin_until(lambda: False, SIGNAL_ACK_TIMEOUT / 2)
+        assert procs.alive('plant'), procs.log('plant')
+        if resumed:
+            os.kill(recorder.pid, signal.SIGCONT)
+        assert procs.wait('plant', 10) == 130, procs.log('plant')
+    finally:
+        os.kill(recorder.pid, signal.SIGCONT)
+    warning = f'not every subscriber acknowledged within {SIGNAL_ACK_TIMEOUT} s: {ns}/joint_states'
+    assert (warning in procs.log('plant')) is not resumed, procs.log('plant')
+    recorder.send_signal(signal.SIGTERM)
+    assert procs.wait('recorder', 20) == 0, procs.log('recorder')
+    with McapRunReader(out) as reader:
+        logged = reader.message_counts().get(f'{ns}/joint_states')
+    assert logged == (11 if resumed else 6), procs.log('recorder')
+
+
 def test_recorder_progress_counts_only_the_topics_the_nodes_report_sending(ros, tmp_path):
     """The recorder's ~/progress (nodes/recorder.py) is the latest step it has of every topic the
     nodes' ~/sent_counts list: nothing before the first counts, and a stray valid message on a

@@ -113,7 +113,7 @@ LATCHED_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
                          durability=DurabilityPolicy.TRANSIENT_LOCAL)
 
 EXIT_OK, EXIT_ERROR, EXIT_CONFIG, EXIT_DISCOVERY, EXIT_STALL = 0, 1, 2, 3, 4
-STOP_LINGER = 0.5   # s a stopped node keeps its writers for the recorder (SuiteNode.on_signal)
+SIGNAL_ACK_TIMEOUT = 2.0   # s at most that a node stopped by a signal waits for acknowledgements
 EXIT_UNSAFE = 5
 
 #: values of the ``executor`` parameter; see :func:`make_executor`
@@ -562,20 +562,36 @@ class SuiteNode(Node):
         self._finishing = True
         try:
             self._publish_status(done=True)
-            deadline = Duration(seconds=self.ack_timeout)
-            extra = [self._safety_pub] if self._safety_pub is not None else []
-            for pub in [*self._pubs.values(), self._rejected_pub, self._counts_pub, *extra]:
-                t0 = time.monotonic()
-                ok = pub.wait_for_all_acked(deadline)
-                if time.monotonic() - t0 > 1.0:
-                    self.get_logger().debug(f"{pub.topic_name}: acknowledged after "
-                                            f"{time.monotonic() - t0:.2f} s")
-                if not ok:
-                    self.get_logger().warning(f"{pub.topic_name}: not every subscriber acknowledged "
-                                              f"within {self.ack_timeout} s")
+            self.wait_for_acknowledgements(self.ack_timeout)
         finally:
             self.exit_code = code
             self.done = True
+
+    def wait_for_acknowledgements(self, limit):
+        """Keep the writers until every reliable reader has acknowledged everything they sent, at
+        most ``limit`` s in all; warns naming each topic still unacknowledged. Returns True when
+        all were acknowledged.
+
+        A writer that leaves earlier may take its unacknowledged samples with it: a reader that
+        was behind (a recorder starved of CPU or stopped, a link matched on the writer's side
+        only) then never gets them (measured with a stopped reader: 0 of 5, 300 of 300, 0 of
+        3000). What the reader's DDS layer has acknowledged stays there for it after the writer
+        left, taken or not (3000 of 3000 taken after the writer was gone)."""
+        deadline = time.monotonic() + limit
+        extra = [self._safety_pub] if self._safety_pub is not None else []
+        late = []
+        for pub in [*self._pubs.values(), self._rejected_pub, self._counts_pub, *extra]:
+            t0 = time.monotonic()
+            left = max(0.0, deadline - t0)
+            if not pub.wait_for_all_acked(Duration(seconds=left)):
+                late.append(pub.topic_name)
+            elif time.monotonic() - t0 > 1.0:
+                self.get_logger().debug(f"{pub.topic_name}: acknowledged after "
+                                        f"{time.monotonic() - t0:.2f} s")
+        if late:
+            self.get_logger().warning(f"not every subscriber acknowledged within {limit} s: "
+                                      + ", ".join(late))
+        return not late
 
     def apply_realtime_priority(self):
         """``realtime_priority`` > 0 in realtime: SCHED_FIFO for every thread of the process.
@@ -607,13 +623,13 @@ class SuiteNode(Node):
     def on_signal(self, signum):
         """Stopped by SIGINT/SIGTERM before the end; returns the exit code.
 
-        The node keeps its writers for STOP_LINGER s before it exits: Fast DDS drops the samples
-        a reader has not taken yet once their writer is gone, so a recorder still working through
-        its backlog (it is stopped at the same time, or just after) would lose them. Nothing is
-        spun meanwhile: the node sends nothing new."""
+        The node publishes its counters (not done) and keeps its writers until every reliable
+        reader has acknowledged what they sent, at most SIGNAL_ACK_TIMEOUT s (and never more than
+        ``ack_timeout``): a recorder that is behind when the run is stopped would otherwise lose
+        what was still on its way. Nothing is spun meanwhile: the node sends nothing new."""
         self.get_logger().info(f"stopped by signal {signal.Signals(signum).name}")
-        if self._pubs:
-            time.sleep(STOP_LINGER)
+        self._publish_status()
+        self.wait_for_acknowledgements(min(self.ack_timeout, SIGNAL_ACK_TIMEOUT))
         return 128 + signum
 
 

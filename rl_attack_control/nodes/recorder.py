@@ -211,14 +211,14 @@ class RecorderNode(SuiteNode):
             if topic not in self.subs:
                 self.add(topic, F64)
         self.create_timer(0.1, self.check_complete)
-        # lockstep: nice 0. The flow control keeps a niced recorder from losing messages while
-        # the loop runs, but Fast DDS drops the samples a reader has not taken yet when their
-        # writer leaves: a recorder behind when the nodes exit (a stopped or killed run) loses them
+        # lockstep: nice 0. The flow control ties the loop to the recorder anyway (measured
+        # through run: no throughput difference), and a recorder that lags when the run is
+        # stopped holds every node until it has acknowledged what they sent (common.on_signal)
         self.niceness = self.param(
             "niceness", 0 if self.lockstep else NICENESS,
             "added to the recorder's nice value at start, so that the control loop gets the CPU "
-            f"first (default {NICENESS} in realtime; 0 in lockstep, where a recorder still behind "
-            "when the nodes exit would lose what it had not taken)", integer=(0, 19))
+            f"first (default {NICENESS} in realtime; 0 in lockstep, where the loop waits for the "
+            "recorder anyway)", integer=(0, 19))
         if self.niceness:
             # every thread: DDS's and the MCAP writer's exist already, os.nice would miss them
             _, error = for_each_thread(lambda t: os.setpriority(
