@@ -195,7 +195,8 @@ def test_a_stopped_node_keeps_its_writers_until_its_readers_have_acknowledged(ro
     assert procs.wait('recorder', 20) == 0, procs.log('recorder')
     with McapRunReader(out) as reader:
         logged = reader.message_counts().get(f'{ns}/joint_states')
-    assert logged == (11 if resumed else 6), procs.log('recorder')
+    # a writer gone, some of what it had not got acknowledged may still come through (above)
+    assert (logged == 11) if resumed else (6 <= logged <= 11), (logged, procs.log('recorder'))
 
 
 def test_recorder_progress_counts_only_the_topics_the_nodes_report_sending(ros, tmp_path):
