@@ -59,3 +59,61 @@ def test_simulate_cli_names_a_bad_key_and_exits_2(tmp_path):
                           capture_output=True, text=True, timeout=120)
     assert proc.returncode == 2
     assert "controller.gains.critc" in proc.stderr and "Traceback" not in proc.stderr
+
+
+@pytest.mark.parametrize("damping, duration", [(-1000.0, 20.0), (-200.0, 5.0)],
+                         ids=["state_overflows_to_inf", "state_huge_but_finite"])
+def test_a_diverged_simulate_is_not_a_success(tmp_path, damping, duration):
+    """A state that blows up (to inf at step 21, or to about 1e278 with every sample finite)
+    gives finite false and exit 1, not a run that looks fine with null errors; when the loop
+    had to stop, ``incomplete`` says at which step and why. No overflow warnings on stderr."""
+    out = tmp_path / "m.json"
+    proc = subprocess.run([sys.executable, "-m", "rl_attack_control.cli", "simulate",
+                           str(scenario_dir() / "paper_manipulator.yaml"),
+                           "--set", f"plant.damping={damping}", "--set", f"timing.duration={duration}",
+                           "--metrics", str(out)], capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 1, proc.stderr
+    assert "RuntimeWarning" not in proc.stderr
+    metrics = json.loads(out.read_text())
+    assert metrics["finite"] is False
+    if damping == -1000.0:
+        steps = metrics["steps"]
+        assert 0 < steps < 200
+        assert metrics["incomplete"] == {
+            "steps_logged": steps, "steps_expected": 200,
+            "reason": f"the plant state became non-finite at step {steps} (t = {steps * 0.1:g} s)"}
+    else:
+        assert metrics["steps"] == 50 and "incomplete" not in metrics
+
+
+def test_simulate_out_works_in_a_venv_that_was_only_activated(tmp_path):
+    """`. .venv/bin/activate` sets no AMENT_PREFIX_PATH: the .msg files of the schemas are then
+    found in the interpreter's own prefix (the README's simulate --out example)."""
+    import os
+    env = {k: v for k, v in os.environ.items() if k != "AMENT_PREFIX_PATH"}
+    out = tmp_path / "bias.mcap"
+    proc = subprocess.run([sys.executable, "-m", "rl_attack_control.cli", "simulate",
+                           str(scenario_dir() / "actuator_bias.yaml"), "--set", "timing.duration=1",
+                           "--out", str(out), "--metrics", str(tmp_path / "m.json")],
+                          capture_output=True, text=True, timeout=120, env=env)
+    assert proc.returncode == 0, proc.stderr
+    from rl_attack_control.io.mcap_log import McapRunReader
+    with McapRunReader(out) as reader:
+        assert reader.message_counts()["/joint_states"] == 11      # steps 0..10
+
+
+def test_simulate_refuses_one_file_for_log_and_metrics_and_keeps_stdout_json(tmp_path):
+    same = tmp_path / "run.x"
+    proc = subprocess.run([sys.executable, "-m", "rl_attack_control.cli", "simulate",
+                           str(scenario_dir() / "paper_manipulator.yaml"), "--set", "timing.duration=1",
+                           "--out", str(same), "--metrics", str(same)],
+                          capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 2 and "--out and --metrics are the same file" in proc.stderr
+    assert not same.exists()                                  # refused before anything ran
+    proc = subprocess.run([sys.executable, "-m", "rl_attack_control.cli", "simulate",
+                           str(scenario_dir() / "paper_manipulator.yaml"), "--set", "timing.duration=1",
+                           "--out", str(tmp_path / "run.mcap")],
+                          capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0, proc.stderr
+    assert json.loads(proc.stdout)["steps"] == 10             # stdout is the metrics alone
+    assert f"wrote {tmp_path / 'run.mcap'}" in proc.stderr

@@ -43,12 +43,14 @@ def weights_converged_at(times, weights):
     return float(times[last_out + 1])
 
 
+@np.errstate(over="ignore", invalid="ignore")   # a diverged run: finite says so, not a warning
 def compute_metrics(*, scenario_name, period, state_error, effort, weight_times, weights,
                     cost_weights, critic, actor, adversary):
     """SPEC §4 metrics from step arrays.
 
     state_error (N, n) and effort (N, m) at steps 0..N-1; weights (N+1, 3L) with their times;
     cost_weights (N, n, n) the state-space Q at each step; critic/actor/adversary: final weights.
+    ``finite`` is false when any of those, the rms error or the cost is not finite.
     """
     state_error = np.asarray(state_error, dtype=float)
     effort = np.asarray(effort, dtype=float)
@@ -56,8 +58,13 @@ def compute_metrics(*, scenario_name, period, state_error, effort, weight_times,
     late = state_error[steps // 2:] if steps > 1 else state_error
     cost_rate = (np.einsum("ki,kij,kj->k", state_error, cost_weights, state_error)
                  + np.einsum("ki,ki->k", effort, effort))
+    rms = np.sqrt(np.mean(state_error ** 2, axis=0))
+    cost = float(np.sum(cost_rate) * period)
+    # a state that stayed finite but grew past 1e154 overflows the squares: the run diverged all
+    # the same, and its error and cost are not numbers a user can compare
     finite = bool(np.all(np.isfinite(state_error)) and np.all(np.isfinite(effort))
-                  and np.all(np.isfinite(weights)))
+                  and np.all(np.isfinite(weights)) and np.all(np.isfinite(rms))
+                  and np.isfinite(cost))
 
     def listed(values):
         return [float(v) for v in np.asarray(values, dtype=float).reshape(-1)]
@@ -66,10 +73,10 @@ def compute_metrics(*, scenario_name, period, state_error, effort, weight_times,
         "scenario": scenario_name,
         "steps": int(steps),
         "duration": float(steps * period),
-        "rms_error": listed(np.sqrt(np.mean(state_error ** 2, axis=0))),
+        "rms_error": listed(rms),
         "rms_error_late": listed(np.sqrt(np.mean(late ** 2, axis=0))),
         "max_abs_error_late": listed(np.max(np.abs(late), axis=0)),
-        "cost": float(np.sum(cost_rate) * period),
+        "cost": cost,
         "weights_final": {"critic": listed(critic), "actor": listed(actor), "adversary": listed(adversary)},
         "weights_converged_at": weights_converged_at(weight_times, weights),
         "finite": finite,

@@ -97,6 +97,9 @@ def run_step(k, sim, controller, attacks, p):
     return measured, out, effort, v
 
 
+# overflow or NaN on the way to a diverged state is reported by the metrics (finite false,
+# incomplete), not by numpy warnings from deep inside the plant and the learning laws
+@np.errstate(over="ignore", invalid="ignore")
 def simulate(scenario: dict, observer=None):
     """Run a resolved scenario in-process. Returns ``(metrics, trace, components)``.
 
@@ -139,12 +142,22 @@ def simulate(scenario: dict, observer=None):
         trace.cost_weight.append(state_weight(Q, plant, x))
         sim.advance(effort, v)
         if not np.all(np.isfinite(sim.state)):
+            diverged_at = k + 1
             break
+    else:
+        diverged_at = None
     trace.critic.append(controller.critic)
     trace.actor.append(controller.actor)
     trace.adversary.append(controller.adversary)
     metrics = metrics_from_trace(scenario, trace, comp.period)
     metrics["weight_guard_events"] = controller.guard.events
+    if diverged_at is not None:
+        # the loop stops, as the plant node does (exit 5), and the run is not a success: the
+        # recorded steps are all finite, so finite must say what the state did
+        metrics["finite"] = False
+        metrics["incomplete"] = {"steps_logged": len(trace.time), "steps_expected": comp.steps,
+                                 "reason": f"the plant state became non-finite at step "
+                                           f"{diverged_at} (t = {diverged_at * comp.period:g} s)"}
     return metrics, trace, comp
 
 
