@@ -108,3 +108,42 @@ def test_fuzzed_scenarios_raise_only_scenario_errors(edits):
         validate(raw)
     except ScenarioError:
         pass
+
+
+@pytest.mark.parametrize("override, key", [
+    ("controller.probing=false", "controller.probing"), ("controller.probing=off", "controller.probing"),
+    ("controller.gains=0", "controller.gains"), ("controller.gains=[]", "controller.gains"),
+    ("timing=0", "timing"), ("timing=false", "timing")])
+def test_a_section_that_is_not_a_mapping_is_an_error_not_the_defaults(override, key):
+    """`probing: false` used to mean the default probing (0.5 until half the run): more of it."""
+    with pytest.raises(ScenarioError) as err:
+        load_scenario(scenario_dir() / "paper_manipulator.yaml", [override])
+    assert err.value.key == key and "expected a mapping" in str(err.value)
+    empty = load_scenario(scenario_dir() / "paper_manipulator.yaml", ["controller.probing="])
+    assert empty["controller"]["probing"]["amplitude"] == 0.5      # `probing:` = the defaults
+
+
+def test_numbers_in_exponent_form_are_numbers(tmp_path):
+    """YAML 1.1 reads 1e-3 (no dot) as a string; scenarios and --set take it as a float."""
+    s = load_scenario(scenario_dir() / "paper_manipulator.yaml",
+                      ["timing.period=1e-2", "controller.gamma=1E+1", "timing.duration=2e0"])
+    assert s["timing"]["period"] == 0.01 and s["controller"]["gamma"] == 10.0
+    assert s["timing"]["duration"] == 2.0
+    text = (scenario_dir() / "paper_manipulator.yaml").read_text()
+    path = tmp_path / "sci.yaml"
+    path.write_text(text + "\n" if "timing:" in text else text)
+    raw = yaml.safe_load(text)
+    raw["timing"]["period"] = "1e-1"
+    path.write_text(yaml.safe_dump(raw).replace("'1e-1'", "1e-1"))
+    assert load_scenario(path)["timing"]["period"] == 0.1
+    assert apply_override({}, "name=1e3")["name"] == 1000.0       # numbers, not strings
+    assert apply_override({}, "name=abc1e3")["name"] == "abc1e3"
+
+
+def test_a_file_that_is_not_text_or_a_source_that_is_not_a_mapping_is_named(tmp_path):
+    binary = tmp_path / "run.mcap"
+    binary.write_bytes(b"\x89MCAP0\r\n\x00\xff")
+    with pytest.raises(ScenarioError, match=r"run\.mcap is not a YAML text file"):
+        load_scenario(binary)
+    with pytest.raises(ScenarioError, match="must be a mapping at the top level, got list"):
+        load_scenario(["a"])

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import copy
 import math
+import re
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -31,6 +32,25 @@ class ScenarioError(ValueError):
     def __init__(self, key, message):
         self.key = key
         super().__init__(f"{key}: {message}" if key else message)
+
+
+# ---------------------------------------------------------------- YAML
+
+class _ScenarioLoader(yaml.SafeLoader):
+    """yaml.SafeLoader that also reads ``1e-3`` and ``2E+1`` as floats. PyYAML follows YAML 1.1,
+    where a float needs a dot, so the exponent form people write periods and gains in would be
+    the string '1e-3' (YAML 1.2 and every JSON reader take it as a number)."""
+
+
+_ScenarioLoader.add_implicit_resolver(
+    "tag:yaml.org,2002:float",
+    re.compile(r"^[-+]?[0-9][0-9_]*[eE][-+]?[0-9]+$"),
+    list("-+0123456789"))
+
+
+def parse_yaml(text: str):
+    """A scenario file's text or an override's value: safe YAML, exponent floats included."""
+    return yaml.load(text, Loader=_ScenarioLoader)
 
 
 # ---------------------------------------------------------------- value checks
@@ -105,6 +125,19 @@ def _mapping(value, key, allowed, required=()):
     return value
 
 
+def _section(spec, name, key):
+    """An optional sub-mapping: absent or empty (``probing:``) means the defaults; anything else
+    that is not a mapping (``probing: false``, ``timing: 0``) is an error, never the defaults."""
+    value = spec.get(name)
+    if value is None:
+        return {}
+    if not isinstance(value, dict):
+        raise ScenarioError(key, f"expected a mapping, got {value!r}"
+                                 + (" (to switch it off, set its amplitude to 0)"
+                                    if name == "probing" else ""))
+    return value
+
+
 def _names(value, key, count):
     if not isinstance(value, list) or not all(isinstance(v, str) and v for v in value):
         raise ScenarioError(key, f"expected a list of non-empty joint names, got {value!r}")
@@ -119,7 +152,7 @@ def _factory(spec, key):
     factory = spec.get("factory")
     if not isinstance(factory, str) or ":" not in factory:
         raise ScenarioError(f"{key}.factory", f"expected 'module:function', got {factory!r}")
-    args = spec.get("args", {}) or {}
+    args = {} if spec.get("args") is None else spec["args"]
     if not isinstance(args, dict):
         raise ScenarioError(f"{key}.args", f"expected a mapping of keyword arguments, got {args!r}")
     try:
@@ -319,13 +352,13 @@ def _check_controller(spec, plant_spec, plant, duration):
         if not np.allclose(Qm, Qm.T) or np.min(np.linalg.eigvalsh(Qm)) < 0:
             raise ScenarioError("controller.Q", "must be symmetric positive semi-definite")
         out["Q"] = Qm.tolist()
-    gains = spec.get("gains", {}) or {}
+    gains = _section(spec, "gains", "controller.gains")
     _mapping(gains, "controller.gains", GAIN_KEYS)
     defaults = DEFAULT_GAINS[out["law"]]
     out["gains"] = {name: _number(gains.get(name, defaults[name]), f"controller.gains.{name}", minimum=0.0)
                     for name in GAIN_KEYS}
     out["initial_weights"] = _check_weights(spec.get("initial_weights"), basis.size)
-    probing = spec.get("probing", {}) or {}
+    probing = _section(spec, "probing", "controller.probing")
     _mapping(probing, "controller.probing", PROBING_KEYS)
     out["probing"] = {
         "amplitude": _number(probing.get("amplitude", 0.5), "controller.probing.amplitude", minimum=0.0),
@@ -420,7 +453,7 @@ def validate(raw: dict) -> dict:
     if not isinstance(raw, dict):
         raise ScenarioError("", f"a scenario must be a mapping at the top level, got {type(raw).__name__}")
     _mapping(raw, "", TOP_KEYS, required=("plant", "controller"))
-    timing = raw.get("timing", {}) or {}
+    timing = _section(raw, "timing", "timing")
     _mapping(timing, "timing", TIMING_KEYS)
     period = _number(timing.get("period", 0.01), "timing.period", positive=True)
     duration = _number(timing.get("duration", 20.0), "timing.duration", positive=True)
@@ -449,7 +482,7 @@ def apply_override(raw: dict, assignment: str) -> dict:
         raise ScenarioError(assignment, "an override must look like key=value")
     path, text = assignment.split("=", 1)
     try:
-        value = yaml.safe_load(text)
+        value = parse_yaml(text)
     except yaml.YAMLError as exc:
         raise ScenarioError(path, f"value {text!r} is not valid YAML: {exc}") from None
     parts = path.strip().split(".")
@@ -488,14 +521,20 @@ def load_scenario(source, overrides=()) -> dict:
     """Read a scenario (a path, or an already parsed dict), apply ``--set`` overrides, validate."""
     if isinstance(source, dict):
         raw = copy.deepcopy(source)
+    elif not isinstance(source, (str, Path)):
+        raise ScenarioError("", f"a scenario must be a mapping at the top level, "
+                                f"got {type(source).__name__}")
     else:
         path = Path(source)
         try:
-            text = path.read_text()
+            text = path.read_text(encoding="utf-8")
         except OSError as exc:
             raise ScenarioError("", f"cannot read scenario {path}: {exc.strerror}") from None
+        except UnicodeDecodeError as exc:
+            raise ScenarioError("", f"{path} is not a YAML text file (not UTF-8 at byte "
+                                    f"{exc.start})") from None
         try:
-            raw = yaml.safe_load(text)
+            raw = parse_yaml(text)
         except yaml.YAMLError as exc:
             raise ScenarioError("", f"{path} is not valid YAML: {exc}") from None
         if isinstance(raw, dict) and not raw.get("name"):
