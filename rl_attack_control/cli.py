@@ -12,6 +12,12 @@ import sys
 
 from .core.scenario import ScenarioError, load_scenario
 
+DESCRIPTION = ("Online actor-critic-adversary learning of a tracking controller under attack: "
+               "simulate in one process, run the ROS 2 node suite, report on a log, replay it.")
+EPILOG = ("Metrics go to the --metrics file, else to stdout as JSON. Exit codes: 0 done, "
+          "1 the run diverged (metrics 'finite' false) or a node failed, 2 bad input (the "
+          "message names the key, file or option).")
+
 
 def _scenario_args(parser):
     parser.add_argument("scenario", help="scenario YAML file (SPEC §5)")
@@ -19,11 +25,13 @@ def _scenario_args(parser):
                         help="override a dotted scenario key, VALUE parsed as YAML "
                              "(e.g. --set attack.0.amplitude=0.5); repeatable")
     parser.add_argument("--out", metavar="RUN.mcap", help="write the run to this MCAP file")
-    parser.add_argument("--metrics", metavar="M.json", help="write the SPEC §4 metrics here")
+    parser.add_argument("--metrics", metavar="M.json",
+                        help="write the metrics JSON here (default: print it on stdout)")
 
 
 def build_parser():
-    parser = argparse.ArgumentParser(prog="rl-attack-control", description=__doc__.split("\n")[0])
+    parser = argparse.ArgumentParser(prog="rl-attack-control", description=DESCRIPTION,
+                                     epilog=EPILOG)
     sub = parser.add_subparsers(dest="verb", required=True)
     sim = sub.add_parser("simulate", help="the closed loop in one process, no ROS")
     _scenario_args(sim)
@@ -40,7 +48,7 @@ def build_parser():
     run.add_argument("--realtime-priority", type=int, default=0, metavar="P",
                      help="realtime mode: run the plant, controller and attacker under SCHED_FIFO "
                           "priority P (1-99; ros2_control uses 50) if the system allows it "
-                          "(default 0: normal scheduling)")
+                          "(default 0: normal scheduling; ignored in lockstep mode)")
     rep = sub.add_parser("report", help="metrics and figures from an MCAP log alone")
     rep.add_argument("mcap", help="RUN.mcap written by simulate --out or run")
     rep.add_argument("--metrics", metavar="M.json")
@@ -64,15 +72,28 @@ def cmd_simulate(args):
     if args.out:
         from .api.record_simulation import simulate_to_mcap
         metrics = simulate_to_mcap(scenario, args.out, command_line=sys.argv)
-        print(f"wrote {args.out}")
+        # on stderr when the metrics go to stdout, which then holds nothing but their JSON
+        print(f"wrote {args.out}", file=sys.stdout if args.metrics else sys.stderr)
     else:
         metrics, _, _ = simulate(scenario)
     emit_metrics(metrics, args.metrics)
     return 0 if metrics["finite"] else 1
 
 
+def same_file(a, b) -> bool:
+    """Whether two output paths name one file (so that one write would destroy the other)."""
+    if not a or not b:
+        return False
+    from pathlib import Path
+    return Path(a).expanduser().resolve() == Path(b).expanduser().resolve()
+
+
 def main(argv=None):
     args = build_parser().parse_args(argv)
+    if args.verb in ("simulate", "run") and same_file(args.out, args.metrics):
+        print(f"rl-attack-control: error: --out and --metrics are the same file ({args.out}): "
+              "the metrics would overwrite the log", file=sys.stderr)
+        return 2
     try:
         if args.verb == "simulate":
             return cmd_simulate(args)
@@ -89,6 +110,13 @@ def main(argv=None):
         print(f"rl-attack-control: scenario error: {exc}", file=sys.stderr)
         return 2
     except (OSError, ValueError) as exc:
+        print(f"rl-attack-control: error: {exc}", file=sys.stderr)
+        return 2
+    except LookupError as exc:
+        # the .msg files of a log's schemas not found (io/msgdefs.py): an environment problem
+        from .io.msgdefs import MessageDefinitionError
+        if not isinstance(exc, MessageDefinitionError):
+            raise
         print(f"rl-attack-control: error: {exc}", file=sys.stderr)
         return 2
     return 2

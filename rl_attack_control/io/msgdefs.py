@@ -15,7 +15,9 @@ a ``std::set``).
 
 The ``.msg`` files are found through the ament index
 (``ament_index_python.packages.get_package_share_directory``), so ``AMENT_PREFIX_PATH`` must
-include the prefix that holds ``share/<pkg>/msg/*.msg``. Results are cached.
+include the prefix that holds ``share/<pkg>/msg/*.msg``; failing that, this interpreter's own
+prefix is used when it is an ament prefix holding the package (ROS 2 from PyPI in a venv that was
+only activated). Results are cached.
 """
 
 from __future__ import annotations
@@ -24,6 +26,7 @@ import functools
 import json
 import os
 import re
+import sys
 
 __all__ = [
     'MessageDefinitionError',
@@ -78,9 +81,24 @@ def normalize_type_name(type_name: str) -> str:
     return f'{pkg}/{ns}/{name}'
 
 
+def _own_prefix_share(pkg: str) -> str | None:
+    """``<sys.prefix>/share/<pkg>`` when this interpreter's prefix is an ament prefix that has
+    ``pkg`` (a venv with ROS 2 from PyPI), whether or not AMENT_PREFIX_PATH names it: a user who
+    only activated the venv has it unset."""
+    marker = os.path.join(sys.prefix, 'share', 'ament_index', 'resource_index', 'packages', pkg)
+    share = os.path.join(sys.prefix, 'share', pkg)
+    return share if os.path.isfile(marker) and os.path.isdir(share) else None
+
+
 def _share_dir(pkg: str, type_name: str) -> str:
     from ament_index_python.packages import (PackageNotFoundError,
                                              get_package_share_directory)
+    try:
+        return get_package_share_directory(pkg)
+    except (PackageNotFoundError, LookupError, ValueError, OSError):
+        own = _own_prefix_share(pkg)
+        if own is not None:
+            return own
     try:
         return get_package_share_directory(pkg)
     except PackageNotFoundError:
