@@ -147,3 +147,32 @@ def test_a_file_that_is_not_text_or_a_source_that_is_not_a_mapping_is_named(tmp_
         load_scenario(binary)
     with pytest.raises(ScenarioError, match="must be a mapping at the top level, got list"):
         load_scenario(["a"])
+
+
+class _RaisingReference:
+    def state(self, t):
+        raise RuntimeError("reference boom")
+
+    def rate(self, t):
+        return [0.0, 0.0]
+
+
+class _RaisingBasis:
+    size = 3
+
+    def value(self, e):
+        return [0.0] * 3
+
+    def jacobian(self, e):
+        raise RuntimeError("basis boom")
+
+
+def test_a_python_reference_or_basis_that_raises_at_validation_is_named():
+    ref = {**MINIMAL, "reference": {"type": "python", "factory": f"{__name__}:_RaisingReference"}}
+    with pytest.raises(ScenarioError, match=r"^reference.factory: state\(0\) failed: RuntimeError: "
+                                            r"reference boom"):
+        load_scenario(ref)
+    basis = {**MINIMAL, "controller": {"basis": {"type": "python",
+                                                 "factory": f"{__name__}:_RaisingBasis"}}}
+    with pytest.raises(ScenarioError, match=r"^controller.basis.factory: jacobian\(0\) failed"):
+        load_scenario(basis)

@@ -148,6 +148,14 @@ def _names(value, key, count):
     return list(value)
 
 
+def _probe(method, argument, key, what):
+    """Call a user object's method once at validation, naming ``key`` if it raises."""
+    try:
+        return method(argument)
+    except Exception as exc:   # user code may raise anything
+        raise ScenarioError(key, f"{what} failed: {type(exc).__name__}: {exc}") from None
+
+
 def _factory(spec, key):
     factory = spec.get("factory")
     if not isinstance(factory, str) or ":" not in factory:
@@ -269,7 +277,8 @@ def _check_reference(spec, plant):
     for method in ("state", "rate"):
         if not callable(getattr(ref, method, None)):
             raise ScenarioError("reference.factory", f"the reference object has no method {method}(t)")
-        if np.shape(getattr(ref, method)(0.0)) != (plant.n,):
+        value = _probe(getattr(ref, method), 0.0, "reference.factory", f"{method}(0)")
+        if np.shape(value) != (plant.n,):
             raise ScenarioError("reference.factory", f"{method}(0) must have shape ({plant.n},)")
     return {"type": "python", "factory": spec["factory"], "args": dict(spec.get("args") or {})}, ref
 
@@ -298,7 +307,8 @@ def _check_basis(spec, dimension):
         if not hasattr(basis, attr):
             raise ScenarioError(f"{key}.factory", f"the basis object has no {attr!r}")
     probe = np.zeros(dimension)
-    if np.shape(basis.jacobian(probe)) != (basis.size, dimension):
+    if np.shape(_probe(basis.jacobian, probe, f"{key}.factory", "jacobian(0)")) \
+            != (basis.size, dimension):
         raise ScenarioError(f"{key}.factory", f"jacobian(e) must have shape ({basis.size}, {dimension})")
     return {"type": "python", "factory": spec["factory"], "args": dict(spec.get("args") or {})}, basis
 
