@@ -53,6 +53,9 @@ def build_parser():
     rep.add_argument("mcap", help="RUN.mcap written by simulate --out or run")
     rep.add_argument("--metrics", metavar="M.json")
     rep.add_argument("--plots", metavar="DIR", help="write PNG figures and index.html here")
+    rep.add_argument("--trust-log", action="store_true",
+                     help="allow the log's scenario to name Python code (type: python factories), "
+                          "which report then imports and calls; without it such a log is refused")
     rpl = sub.add_parser("replay", help="republish a log onto ROS topics with its recorded timing")
     rpl.add_argument("mcap")
     rpl.add_argument("--rate", type=float, default=1.0, help="playback speed factor (default 1.0)")

@@ -297,3 +297,56 @@ def test_report_on_a_run_log_equals_its_metrics(tmp_path):
     assert_metrics_equal(got, expected)
     with McapRunReader(out) as reader:
         assert reader.metadata()['run']['command'] == 'run'
+
+
+# ---------------------------------------------------------------------------- hostile or broken logs
+
+def report(capsys, *args):
+    """``rl-attack-control report ARGS`` in this process -> (exit code, stdout, stderr)."""
+    from rl_attack_control import cli as cli_module
+    capsys.readouterr()
+    rc = cli_module.main(['report', *(str(a) for a in args)])
+    out, err = capsys.readouterr()
+    return rc, out, err
+
+
+FACTORY_CALLS = []
+
+
+def counting_plant(**kwargs):
+    """A Python plant factory that records that it ran (what a log must not make report do)."""
+    from rl_attack_control.examples.vamvoudakis_lewis import make
+    FACTORY_CALLS.append(kwargs)
+    return make()
+
+
+def python_plant_log(tmp_path):
+    scenario = load_scenario(SCENARIOS / 'vl2010_nonlinear.yaml', ['timing.duration=0.3'])
+    scenario['plant']['factory'] = f'{__name__}:counting_plant'
+    scenario = load_scenario(scenario)
+    path = tmp_path / 'python_plant.mcap'
+    written = simulate_to_mcap(scenario, path)
+    return scenario, path, written
+
+
+def test_report_does_not_run_code_a_log_names(tmp_path, capsys):
+    """D3: a log is data; its scenario's Python factories are refused unless --trust-log."""
+    scenario, path, written = python_plant_log(tmp_path)
+    FACTORY_CALLS.clear()
+    rc, out, err = report(capsys, path)
+    assert rc == 2 and 'plant.factory' in err and '--trust-log' in err, err
+    assert FACTORY_CALLS == []
+    with pytest.raises(ValueError, match='plant.factory'):
+        metrics_from_mcap(path)
+    assert FACTORY_CALLS == []
+    # the reference's and the basis' factories are code too, wherever they are
+    from rl_attack_control.api.report import python_parts
+    raw = {'plant': {'type': 'linear'}, 'reference': {'type': 'python', 'factory': 'os:getcwd'},
+           'controller': {'basis': {'type': 'python', 'factory': 'os:getcwd'}}}
+    assert python_parts(raw) == ['reference.factory', 'controller.basis.factory']
+
+    rc, out, err = report(capsys, path, '--trust-log', '--metrics', tmp_path / 'm.json')
+    assert rc == 0 and FACTORY_CALLS, err
+    assert json.loads((tmp_path / 'm.json').read_text()) == json.loads(json.dumps(written))
+    # run computes its metrics with the scenario it ran: its own factories, trusted
+    assert metrics_from_mcap(path, scenario) == written

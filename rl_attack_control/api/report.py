@@ -93,7 +93,7 @@ from mcap.exceptions import McapError
 from .. import messages
 from ..core import wire
 from ..core.metrics import compute_metrics, state_weight
-from ..core.scenario import build_plant, load_scenario
+from ..core.scenario import ScenarioError, build_plant, load_scenario
 from ..io.mcap_log import McapRunReader
 
 TIMING = "/plant/timing"
@@ -141,7 +141,34 @@ class RunLog:
         return info.get("source") or self.metadata.get("run", {}).get("command") or "unknown"
 
 
-def scenario_from_metadata(metadata: dict, path="") -> dict:
+TRUST_OPTION = "--trust-log"
+
+
+def python_parts(raw, key="") -> list:
+    """Dotted keys (``plant.factory``, ``reference.factory``, ``controller.basis.factory``...)
+    of the parts of a raw scenario that name Python code (``type: python`` or a ``factory``),
+    anywhere in it: a schema that grows more of them is still covered."""
+    found = []
+    if isinstance(raw, dict):
+        if "factory" in raw or raw.get("type") == "python":
+            found.append(f"{key}.factory" if key else "factory")
+        for name, value in raw.items():
+            found += python_parts(value, f"{key}.{name}" if key else str(name))
+    elif isinstance(raw, list):
+        for i, value in enumerate(raw):
+            found += python_parts(value, f"{key}.{i}" if key else str(i))
+    return found
+
+
+def scenario_from_metadata(metadata: dict, path="", trust: bool = False) -> dict:
+    """The resolved scenario of a log's ``scenario`` metadata record (SPEC §3: the run's full
+    configuration is in the MCAP's metadata).
+
+    A log is data, perhaps from someone else: a scenario part that names Python code
+    (``type: python``, whose ``factory`` would be imported and called) is refused unless
+    ``trust`` (``report --trust-log``). Errors say they come from that record, not from a
+    scenario file of the user's."""
+    record = f"{path}: the log's 'scenario' metadata record"
     text = metadata.get("scenario", {}).get("yaml")
     if not text:
         raise ValueError(f"{path}: no 'scenario' metadata record with the resolved scenario "
@@ -149,8 +176,20 @@ def scenario_from_metadata(metadata: dict, path="") -> dict:
     try:
         raw = yaml.safe_load(text)
     except yaml.YAMLError as exc:
-        raise ValueError(f"{path}: the scenario metadata is not valid YAML: {exc}") from None
-    return load_scenario(raw)
+        raise ValueError(f"{record} is not valid YAML: {exc}") from None
+    if not isinstance(raw, dict):
+        # load_scenario would take a string for a file name to read: never from a log
+        raise ValueError(f"{record} is not a mapping (got {type(raw).__name__})")
+    if not trust:
+        code = python_parts(raw)
+        if code:
+            raise ValueError(
+                f"{record} names Python code to import and call ({', '.join(code)}); report does "
+                f"not run code a log names: pass {TRUST_OPTION} if you trust where the log came from")
+    try:
+        return load_scenario(raw)
+    except ScenarioError as exc:
+        raise ValueError(f"{record}: {exc}") from None
 
 
 def _effort(msg, size):
@@ -189,11 +228,12 @@ def _stack(rows, steps, width=None):
     return np.array([np.asarray(rows[k], dtype=float).reshape(-1) for k in range(steps)])
 
 
-def load_run(path, scenario: dict | None = None) -> RunLog:
-    """Read a run log into a :class:`RunLog` (``scenario``: default, the log's metadata)."""
+def load_run(path, scenario: dict | None = None, trust: bool = False) -> RunLog:
+    """Read a run log into a :class:`RunLog` (``scenario``: default, the log's metadata, with
+    Python factories only if ``trust``: see :func:`scenario_from_metadata`)."""
     path = Path(path)
     try:
-        return _load_run(path, scenario)
+        return _load_run(path, scenario, trust)
     except McapError as exc:
         raise ValueError(f"{path}: cannot read the log: {exc}") from None
 
@@ -283,12 +323,12 @@ def _realtime_effort(path, steps, reported, held_commands, m):
     return np.array(rows).reshape(steps, m), {"applied_effort_from": source}
 
 
-def _load_run(path: Path, scenario: dict | None) -> RunLog:
+def _load_run(path: Path, scenario: dict | None, trust: bool) -> RunLog:
     with McapRunReader(path) as reader:
         metadata = reader.metadata()
         counts = reader.message_counts()
         if scenario is None:
-            scenario = scenario_from_metadata(metadata, path)
+            scenario = scenario_from_metadata(metadata, path, trust)
         plant = build_plant(scenario["plant"])
         period = float(scenario["timing"]["period"])
         expected = int(round(scenario["timing"]["duration"] / period))
@@ -463,9 +503,10 @@ def metrics_from_run(log: RunLog) -> dict:
     return metrics
 
 
-def metrics_from_mcap(path, scenario: dict | None = None) -> dict:
-    """SPEC §4 metrics recomputed from a run log alone (``scenario``: default, its metadata)."""
-    return metrics_from_run(load_run(path, scenario))
+def metrics_from_mcap(path, scenario: dict | None = None, trust: bool = False) -> dict:
+    """SPEC §4 metrics recomputed from a run log alone (``scenario``: default, its metadata;
+    ``run`` passes the scenario it ran, so its Python factories are its own)."""
+    return metrics_from_run(load_run(path, scenario, trust))
 
 
 # ---------------------------------------------------------------------------- figures
@@ -781,7 +822,7 @@ figure {{ margin: 1.5em 0; }} figcaption {{ color: #444; }}
 def cmd_report(args) -> int:
     from .common import emit_metrics
 
-    log = load_run(args.mcap)
+    log = load_run(args.mcap, trust=getattr(args, "trust_log", False))
     metrics = metrics_from_run(log)
     emit_metrics(metrics, getattr(args, "metrics", None))
     if getattr(args, "plots", None):
