@@ -373,6 +373,67 @@ def test_truncated_file_yields_complete_prefix(tmp_path):
     assert last > 250
 
 
+
+def _chunked_log(path, steps=300):
+    with McapRunWriter(path, chunk_size=2048, metadata={'config': {'a': 'b'}}) as w:
+        w.add_topic('/joint_states', JS)
+        for k in range(steps):
+            w.write('/joint_states', serialize(_joint_state(k)), k * T)
+    with open(path, 'rb') as f:
+        from mcap.reader import make_reader
+        chunks = sorted(make_reader(f).get_summary().chunk_indexes, key=lambda c: c.chunk_start_offset)
+    return chunks
+
+
+def test_a_corrupted_chunk_is_reported_or_skipped(tmp_path):
+    """D5: a chunk whose bytes were altered (not cut): via the summary, one McapReadError
+    (not a KeyError or ZstdError); the linear scan skips that chunk and reads the others."""
+    from rl_attack_control.io.mcap_log import McapReadError
+
+    path = tmp_path / 'log.mcap'
+    chunks = _chunked_log(path)
+    bad = chunks[len(chunks) // 2]
+    data = bytearray(path.read_bytes())
+    middle = bad.chunk_start_offset + bad.chunk_length // 2
+    data[middle:middle + 8] = bytes(b ^ 0x5A for b in data[middle:middle + 8])
+    corrupted = tmp_path / 'corrupted.mcap'
+    corrupted.write_bytes(bytes(data))
+    with McapRunReader(corrupted) as r:
+        assert r.has_summary
+        with pytest.raises(McapReadError, match='corrupted.mcap'):
+            list(r.iter_raw())
+    with McapRunReader(corrupted, use_summary=False) as r:
+        ks = [round(m.log_time_ns / T) for m in r.iter_raw()]
+    first, last = round(bad.message_start_time / T), round(bad.message_end_time / T)
+    assert ks == [k for k in range(300) if not first <= k <= last]      # that chunk's, no more
+
+
+def test_the_scan_never_reads_more_than_the_file(tmp_path):
+    """D5: a corrupted record length (up to 2**64) must not become a read of that size."""
+    import io
+
+    from rl_attack_control.io.mcap_log import _scan_records, _scan_stream
+
+    path = tmp_path / 'log.mcap'
+    _chunked_log(path, steps=20)
+    good = path.read_bytes()
+    first = 8                                    # after the magic: walk to the first chunk
+    while good[first] != 0x06:
+        first += 9 + int.from_bytes(good[first + 1:first + 9], 'little')
+    data = good[:first + 1] + (2 ** 62).to_bytes(8, 'little') + good[first + 9:]
+    (tmp_path / 'huge.mcap').write_bytes(data)
+    assert [r for r in _scan_records(tmp_path / 'huge.mcap') if type(r).__name__ == 'Message'] == []
+
+    sizes = []
+
+    class Recording(io.BytesIO):
+        def read(self, size=-1):
+            sizes.append(size)
+            return super().read(size)
+    list(_scan_stream(Recording(data)))
+    assert max(sizes) <= len(data)
+
+
 SIGKILL_SCRIPT = r'''
 import os, signal, sys
 from sensor_msgs.msg import JointState

@@ -192,3 +192,66 @@ def test_recorder_block_counts_what_the_recorder_accepted():
     older = {k: v for k, v in record.items() if not k.startswith('accepted:')}   # older recorder
     assert recorder_block(older) == {'complete': True, 'received': 51, 'lost': {}}
     assert recorder_block({**record, 'complete': 'false'})['complete'] is False
+
+
+def copy_log(source, path, data=lambda rec: [rec.data], type_of=lambda topic, type_name: type_name):
+    """Copy ``source`` to ``path``: each message's bytes replaced by the list ``data(rec)``,
+    each topic's channel given the type ``type_of(topic, type)``."""
+    meta = {k: v for k, v in read_metadata(source).items() if k != 'rosbag2'}
+    with McapRunWriter(path, metadata=meta) as w:
+        for rec in read_raw(source, log_time_order=False):
+            w.add_topic(rec.topic, type_of(rec.topic, rec.type_name))
+            for raw in data(rec):
+                w.write(rec.topic, raw, rec.log_time_ns, rec.publish_time_ns)
+
+
+GARBAGE = b'\x00\x01\x00\x00\xff\xff\xff\x7f'     # a CDR header, then a sequence length of 2**31
+
+
+def test_undecodable_messages_are_skipped_and_counted(tmp_path):
+    """D4: bytes that are not CDR of the topic's type (anyone may publish them during `run`,
+    the recorder writes them) are counted in `unreadable_messages`, nothing else changes."""
+    scenario = load_scenario(SCENARIOS / 'paper_manipulator.yaml', CASES['paper_manipulator'])
+    clean, bad = tmp_path / 'clean.mcap', tmp_path / 'bad.mcap'
+    simulate_to_mcap(scenario, clean)
+    hit = {wire.JOINT_STATES: 3, wire.WEIGHTS: 1, wire.DIAGNOSTICS: 2, wire.COMMANDS: 5}
+
+    def data(rec):
+        if rec.topic in hit and rec.log_time_ns == 0:
+            return [GARBAGE] * hit[rec.topic] + [rec.data] + [b'']
+        return [rec.data]
+    copy_log(clean, bad, data)
+    got = metrics_from_mcap(bad)
+    assert got.pop('unreadable_messages') == {t: c + 1 for t, c in hit.items()}
+    assert got == metrics_from_mcap(clean)
+
+
+@pytest.mark.parametrize('topic, wrong', [(wire.JOINT_STATES, 'rosgraph_msgs/msg/Clock'),
+                                          (wire.REFERENCE, ARR), (wire.WEIGHTS, JS),
+                                          (wire.COMMANDS, JS)])
+def test_a_required_topic_of_the_wrong_type_is_named(tmp_path, capsys, topic, wrong):
+    scenario = load_scenario(SCENARIOS / 'paper_manipulator.yaml', ['timing.duration=0.5'])
+    clean, bad = tmp_path / 'clean.mcap', tmp_path / 'bad.mcap'
+    simulate_to_mcap(scenario, clean)
+    copy_log(clean, bad, type_of=lambda t, type_name: wrong if t == topic else type_name)
+    with pytest.raises(ValueError) as error:
+        metrics_from_mcap(bad)
+    text = str(error.value)
+    expected = JS if topic in (wire.JOINT_STATES, wire.REFERENCE) else ARR
+    assert topic in text and expected in text and wrong in text, text
+    from rl_attack_control import cli
+    assert cli.main(['report', str(bad)]) == 2
+    assert topic in capsys.readouterr().err
+
+
+def test_an_optional_topic_of_the_wrong_type_is_skipped(tmp_path):
+    scenario = load_scenario(SCENARIOS / 'paper_manipulator.yaml', ['timing.duration=0.5'])
+    clean, bad = tmp_path / 'clean.mcap', tmp_path / 'bad.mcap'
+    simulate_to_mcap(scenario, clean)
+    copy_log(clean, bad, type_of=lambda t, type_name: JS if t == wire.DIAGNOSTICS else type_name)
+    got = metrics_from_mcap(bad)
+    assert got.pop('unreadable_messages') == {wire.DIAGNOSTICS: 5}
+    expected = metrics_from_mcap(clean)
+    assert got.pop('weight_guard_events', None) is None
+    expected.pop('weight_guard_events')
+    assert got == expected

@@ -350,3 +350,23 @@ def test_report_does_not_run_code_a_log_names(tmp_path, capsys):
     assert json.loads((tmp_path / 'm.json').read_text()) == json.loads(json.dumps(written))
     # run computes its metrics with the scenario it ran: its own factories, trusted
     assert metrics_from_mcap(path, scenario) == written
+
+
+def test_report_on_corrupted_logs_never_tracebacks(tmp_path, capsys):
+    """D5: a log with altered bytes (anywhere: records, chunks, summary) gives metrics (of what
+    can still be read, the broken chunk skipped) or exit 2 naming the file, never a traceback."""
+    scenario = load_scenario(SCENARIOS / 'sensor_replay.yaml', CASES['sensor_replay'])
+    source = tmp_path / 'source.mcap'
+    simulate_to_mcap(scenario, source)
+    good = source.read_bytes()
+    outcomes = {}
+    for offset in range(8, len(good) - 8, len(good) // 40):
+        data = bytearray(good)
+        data[offset:offset + 8] = bytes(b ^ 0x5A for b in data[offset:offset + 8])
+        path = tmp_path / 'flip.mcap'
+        path.write_bytes(bytes(data))
+        rc, out, err = report(capsys, path)
+        assert rc in (0, 2), (offset, rc, err)
+        assert rc == 0 or err.startswith(f'rl-attack-control: error: {path}:'), (offset, err)
+        outcomes[rc] = outcomes.get(rc, 0) + 1
+    assert outcomes.get(0, 0) > 0

@@ -69,6 +69,14 @@ while the plant publishes ``/joint_states`` for every step. Then:
 
 A log with fewer steps than its scenario gets an ``incomplete`` entry.
 
+Broken logs (SPEC §3: a log must stay readable after a crash): a message whose bytes are not CDR
+of its topic's type is skipped and counted in ``unreadable_messages`` like a refused one; a
+channel of another type (or encoding) than the suite sends on a topic is an error for the
+state, reference, applied effort and weights topics (naming the topic and both types), and
+its messages are skipped and counted on the others. A file whose data cannot be read where
+its summary points (altered bytes) is read again by the linear scan, which skips the broken
+records and chunks; what it cannot read at all is a ``PATH: cannot read the log`` error.
+
 Figures (``--plots DIR``, matplotlib, Agg backend): PNGs and an ``index.html`` that gathers
 them with the metrics. ``states.png`` (x against x_d, the paper's Fig. 2; with a sensor attack
 also what the controller received), ``errors.png`` (x - x_d, Fig. 3), ``actor_weights.png``,
@@ -94,9 +102,14 @@ from .. import messages
 from ..core import wire
 from ..core.metrics import compute_metrics, state_weight
 from ..core.scenario import ScenarioError, build_plant, load_scenario
-from ..io.mcap_log import McapRunReader
+from ..io.mcap_log import McapReadError, McapRunReader, deserialize
+from ..io.msgdefs import normalize_type_name
+from .record_simulation import F64, TOPIC_TYPES as SUITE_TOPIC_TYPES
 
 TIMING = "/plant/timing"
+TOPIC_TYPES = {**SUITE_TOPIC_TYPES, TIMING: F64}
+# a lockstep step needs all four; without any of them there are no metrics
+REQUIRED = (wire.JOINT_STATES, wire.REFERENCE, wire.COMMANDS, wire.WEIGHTS)
 LINK_COLOURS = {"actuator": "tab:red", "sensor": "tab:orange", "beta": "tab:purple"}
 
 
@@ -232,10 +245,16 @@ def load_run(path, scenario: dict | None = None, trust: bool = False) -> RunLog:
     """Read a run log into a :class:`RunLog` (``scenario``: default, the log's metadata, with
     Python factories only if ``trust``: see :func:`scenario_from_metadata`)."""
     path = Path(path)
-    try:
-        return _load_run(path, scenario, trust)
-    except McapError as exc:
-        raise ValueError(f"{path}: cannot read the log: {exc}") from None
+    for use_summary in (True, False):
+        try:
+            return _load_run(path, scenario, trust, use_summary)
+        except McapReadError:
+            # the summary points at data that cannot be read (a corrupted file): read it again
+            # by the linear scan, which skips the records and chunks that are broken
+            continue
+        except McapError as exc:
+            raise ValueError(f"{path}: cannot read the log: {exc}") from None
+    raise AssertionError("unreachable: the linear scan raises no McapReadError")
 
 
 STEPPED = (wire.JOINT_STATES, wire.REFERENCE, wire.COMMANDS, wire.WEIGHTS, wire.DIAGNOSTICS,
@@ -323,8 +342,40 @@ def _realtime_effort(path, steps, reported, held_commands, m):
     return np.array(rows).reshape(steps, m), {"applied_effort_from": source}
 
 
-def _load_run(path: Path, scenario: dict | None, trust: bool) -> RunLog:
-    with McapRunReader(path) as reader:
+def _type_matches(found: str, expected: str) -> bool:
+    if found == expected:
+        return True
+    try:
+        return normalize_type_name(found) == expected      # 'pkg/Type' is 'pkg/msg/Type'
+    except (ValueError, LookupError):
+        return False
+
+
+def _readable_topics(path, reader, counts, skipped) -> list:
+    """The topics to read: those of the log that carry the type the suite sends on them (SPEC
+    §2) in CDR. A required topic without such a channel is an error naming both types; the
+    messages of another topic without one are skipped and counted."""
+    kinds = reader.channel_types()
+    wanted = []
+    for topic in STEPPED + (TIMING,):
+        if topic not in counts:
+            continue
+        expected = TOPIC_TYPES[topic]
+        if any(_type_matches(t, expected) and e == "cdr" for t, e in kinds.get(topic, ())):
+            wanted.append(topic)
+            continue
+        found = ", ".join(sorted({(t or "no schema") + ("" if e == "cdr" else f" ({e} encoding)")
+                                  for t, e in kinds.get(topic, ())}))
+        if topic in REQUIRED:
+            raise ValueError(f"{path}: {topic} should carry {expected} (cdr), the log's channel "
+                             f"has {found}")
+        if counts[topic]:
+            skipped[topic] = skipped.get(topic, 0) + counts[topic]
+    return wanted
+
+
+def _load_run(path: Path, scenario: dict | None, trust: bool, use_summary: bool) -> RunLog:
+    with McapRunReader(path, use_summary=use_summary) as reader:
         metadata = reader.metadata()
         counts = reader.message_counts()
         if scenario is None:
@@ -354,9 +405,18 @@ def _load_run(path: Path, scenario: dict | None, trust: bool) -> RunLog:
         skipped = {}
         realtime = is_realtime(scenario, metadata)
         floating = []      # realtime: untagged efforts, placed by publish time after the loop
-        wanted = [t for t in STEPPED + (TIMING,) if t in counts]
-        for order, rec in enumerate(reader.iter_messages(wanted)):
-            topic, msg = rec.topic, rec.msg
+        wanted = _readable_topics(path, reader, counts, skipped)
+        for order, rec in enumerate(reader.iter_raw(wanted)):
+            topic = rec.topic
+            try:
+                # the log is the wire: bytes that are not CDR of the topic's type (anyone may
+                # publish them, the recorder writes them) are skipped like a refused message
+                if not _type_matches(rec.type_name, TOPIC_TYPES[topic]):
+                    raise TypeError(rec.type_name)
+                msg = deserialize(rec.data, TOPIC_TYPES[topic])
+            except Exception:
+                skipped[topic] = skipped.get(topic, 0) + 1
+                continue
             try:
                 if topic == TIMING:
                     s = messages.parse_sectioned(msg, finite=False)

@@ -54,6 +54,7 @@ from rl_attack_control.io.msgdefs import message_definition, normalize_type_name
 __all__ = [
     'DEFAULT_CHUNK_SIZE',
     'DecodedMessage',
+    'McapReadError',
     'McapRunReader',
     'McapRunWriter',
     'RawMessage',
@@ -835,43 +836,64 @@ _RECORD_READERS = {
 }
 
 
+class McapReadError(McapError):
+    """A log that cannot be read where its summary says its data are (a corrupted file): the
+    underlying error (KeyError, zstandard's ZstdError, MemoryError, a CRC mismatch ...) as
+    one McapError, so a caller can fall back to the linear scan (``McapRunReader(path,
+    use_summary=False)``) or report it."""
+
+
 def _scan_records(path: Path) -> Iterator[Any]:
     """Complete top-level records (chunks broken up) of an MCAP file, in file order.
 
-    Stops silently at the end of data, at the first incomplete record (a file cut by a crash),
-    or at a chunk that fails to decompress or fails its CRC. Uses its own file handle.
+    Stops silently at the end of data and at the first incomplete record (a file cut by a
+    crash, or a length field larger than the rest of the file). Skips a record whose body does
+    not parse and a chunk that fails to decompress or fails its CRC (a corrupted file): the
+    record's length still frames it, so what follows is read. Uses its own file handle.
     """
     with open(path, 'rb') as f:
         yield from _scan_stream(f)
 
 
+def _stream_size(f) -> int:
+    try:
+        return os.fstat(f.fileno()).st_size
+    except (AttributeError, OSError, ValueError):   # not a real file (BytesIO)
+        here = f.tell()
+        size = f.seek(0, os.SEEK_END)
+        f.seek(here)
+        return size
+
+
 def _scan_stream(f) -> Iterator[Any]:
     if f.read(MAGIC_SIZE) != MCAP_MAGIC:
         raise McapError('not an MCAP file (bad magic)')
+    size = _stream_size(f)
     while True:
         head = f.read(9)
         if len(head) < 9:
             return
         opcode = head[0]
         length = int.from_bytes(head[1:], 'little')
+        if length > size - f.tell():
+            # truncated record (the writer died while writing it) or a corrupted length: never
+            # ask read() for more than the file holds (a corrupted one is up to 2**64 bytes)
+            return
         body = f.read(length)
         if len(body) < length:
-            return  # truncated record: the writer died while writing it
-        if opcode == Opcode.MESSAGE:
-            yield Message.read(ReadDataStream(BytesIO(body)), length)
-            continue
-        reader = _RECORD_READERS.get(opcode)
+            return
+        reader = Message.read if opcode == Opcode.MESSAGE else _RECORD_READERS.get(opcode)
         if reader is None:
             continue
         try:
-            record = reader(ReadDataStream(BytesIO(body)))
-        except Exception:
-            return
-        if isinstance(record, Chunk):
-            try:
-                inner = breakup_chunk(record, validate_crc=True)
-            except Exception:
-                return
+            if opcode == Opcode.MESSAGE:
+                record = reader(ReadDataStream(BytesIO(body)), length)
+            else:
+                record = reader(ReadDataStream(BytesIO(body)))
+            inner = breakup_chunk(record, validate_crc=True) if isinstance(record, Chunk) else None
+        except Exception:  # a corrupted body (any error of the parsers or of zstd/lz4): skip it
+            continue
+        if inner is not None:
             yield from inner
         else:
             yield record
@@ -880,9 +902,11 @@ def _scan_stream(f) -> Iterator[Any]:
 
 
 class McapRunReader:
-    """Read an MCAP run log, via its summary if valid, else by a tolerant linear scan."""
+    """Read an MCAP run log, via its summary if valid (and ``use_summary``), else by a tolerant
+    linear scan. Via the summary, chunk CRCs are checked and a file that cannot be read where
+    the summary points raises :class:`McapReadError`."""
 
-    def __init__(self, path: str | os.PathLike):
+    def __init__(self, path: str | os.PathLike, *, use_summary: bool = True):
         self._path = Path(os.fspath(path))
         try:
             self._f = open(self._path, 'rb')
@@ -895,9 +919,9 @@ class McapRunReader:
             if self._f.read(MAGIC_SIZE) != MCAP_MAGIC:
                 raise McapError(f'{self._path} is not an MCAP file (bad magic)')
             self._f.seek(0)
-            self._reader = SeekingReader(self._f)
+            self._reader = SeekingReader(self._f, validate_crcs=True)
             try:
-                self._summary = self._reader.get_summary()
+                self._summary = self._reader.get_summary() if use_summary else None
             except Exception:
                 self._summary = None
             if self._summary is not None and self._summary.statistics is None:
@@ -961,6 +985,18 @@ class McapRunReader:
         schemas, channels = self._schemas_channels()
         return {c.topic: self._type_of(schemas, c) for c in channels.values()}
 
+    def channel_types(self) -> dict[str, list[tuple[str, str]]]:
+        """topic -> ``(type name, message encoding)`` of each of its channels (a file may hold
+        several channels of one topic; a channel without schema has type name '')."""
+        schemas, channels = self._schemas_channels()
+        out: dict[str, list[tuple[str, str]]] = {}
+        for c in channels.values():
+            out.setdefault(c.topic, []).append((self._type_of(schemas, c), c.message_encoding))
+        return out
+
+    def _read_error(self, exc: BaseException) -> McapReadError:
+        return McapReadError(f'{self._path}: {type(exc).__name__}: {exc}')
+
     def channel_metadata(self) -> dict[str, dict[str, str]]:
         """topic -> channel metadata (``offered_qos_profiles``, ``topic_type_hash``)."""
         _, channels = self._schemas_channels()
@@ -981,7 +1017,10 @@ class McapRunReader:
     def metadata(self) -> dict[str, dict[str, str]]:
         """Metadata records, name -> dict (a later record of the same name wins)."""
         if self._summary is not None and self._summary.metadata_indexes:
-            records = list(self._reader.iter_metadata())
+            try:
+                records = list(self._reader.iter_metadata())
+            except Exception as exc:
+                raise self._read_error(exc) from exc
         else:
             records = self._scan()['metadata']
         return {m.name: dict(m.metadata) for m in records}
@@ -1000,13 +1039,20 @@ class McapRunReader:
         wanted = None if topics is None else set(topics)
         if self._summary is not None:
             schemas = self._summary.schemas
-            for schema, channel, message in self._reader.iter_messages(
-                    topics=None if wanted is None else list(wanted),
-                    log_time_order=log_time_order):
+            messages = self._reader.iter_messages(
+                topics=None if wanted is None else list(wanted), log_time_order=log_time_order)
+            while True:
+                # a corrupted file fails here in many ways (a KeyError for a channel id, a
+                # ZstdError, a CRC mismatch, a MemoryError for a corrupted size): one error type
+                try:
+                    schema, channel, message = next(messages)
+                except StopIteration:
+                    return
+                except Exception as exc:
+                    raise self._read_error(exc) from exc
                 yield RawMessage(channel.topic, schema.name if schema is not None else
                                  self._type_of(schemas, channel), message.log_time,
                                  message.publish_time, bytes(message.data))
-            return
         gen = self._iter_scan(wanted)
         if log_time_order:
             yield from sorted(gen, key=lambda m: m.log_time_ns)  # sorted() is stable
