@@ -301,15 +301,24 @@ def parse_diagnostics(msg) -> dict:
     return parse_sectioned(msg, wire.DIAGNOSTICS_SECTIONS)
 
 
-def weights_sections(step, critic, actor, adversary) -> list:
+def weights_sections(step, critic, actor, adversary, guard_events=None) -> list:
     """``/controller/weights``: sections step, critic, actor, adversary (the weights used at
-    step k, before its update; the controller's last message, step N, has the final weights)."""
-    return [("step", step), ("critic", critic), ("actor", actor), ("adversary", adversary)]
+    step k, before its update; the controller's last message, step N, has the final weights).
+
+    ``guard_events`` (the last message only): a trailing section with the weight guard's
+    interventions after the last update (SPEC §1.3, §4 ``weight_guard_events``). The
+    diagnostics of step k count those before step k's update, so without it a log cannot tell
+    whether the guard acted in the update of step N - 1; a trailing section leaves
+    :func:`parse_weights` (and older readers) unchanged."""
+    sections = [("step", step), ("critic", critic), ("actor", actor), ("adversary", adversary)]
+    if guard_events is not None:
+        sections.append(("guard_events", guard_events))
+    return sections
 
 
-def weights(step, critic, actor, adversary) -> Float64MultiArray:
+def weights(step, critic, actor, adversary, guard_events=None) -> Float64MultiArray:
     """``/controller/weights`` (:func:`weights_sections`) as a message."""
-    return sectioned_array(weights_sections(step, critic, actor, adversary))
+    return sectioned_array(weights_sections(step, critic, actor, adversary, guard_events))
 
 
 def parse_weights(msg) -> dict:

@@ -370,3 +370,54 @@ def test_report_on_corrupted_logs_never_tracebacks(tmp_path, capsys):
         assert rc == 0 or err.startswith(f'rl-attack-control: error: {path}:'), (offset, err)
         outcomes[rc] = outcomes.get(rc, 0) + 1
     assert outcomes.get(0, 0) > 0
+
+
+GUARDED = ['controller.max_weight_norm=0.001', 'timing.duration=3']   # the guard acts at the end
+
+
+def test_weight_guard_events_count_the_last_update(tmp_path):
+    """D8: the final weights message's guard_events section (after the last update) is what
+    `simulate` counts; the diagnostics of the last step count only the updates before it."""
+    from rl_attack_control.io.mcap_log import McapRunWriter, read_metadata, read_raw
+
+    scenario = load_scenario(SCENARIOS / 'paper_manipulator.yaml', GUARDED)
+    source = tmp_path / 'source.mcap'
+    written = simulate_to_mcap(scenario, source)
+    N, events = written['steps'], written['weight_guard_events']
+    log = load_run(source)
+    assert log.diagnostics['guard_events'][-1, 0] < events          # the guard acts at N - 1
+    meta = {k: v for k, v in read_metadata(source).items() if k != 'rosbag2'}
+    end = wire.stamp_of(N, scenario['timing']['period'])
+
+    def copy(path, guard_events, diagnostics=True):
+        """The log with its final weights message carrying ``guard_events`` (None: without)."""
+        with McapRunWriter(path, metadata=meta) as w:
+            for rec in read_raw(source, log_time_order=False):
+                if rec.topic == wire.DIAGNOSTICS and not diagnostics:
+                    continue
+                data = rec.data
+                if rec.topic == wire.WEIGHTS and rec.log_time_ns == end:
+                    data = messages.sectioned_cdr(messages.weights_sections(
+                        N, *(log.weights[w][-1] for w in ('critic', 'actor', 'adversary')),
+                        guard_events=guard_events))
+                w.add_topic(rec.topic, rec.type_name)
+                w.write(rec.topic, data, rec.log_time_ns, rec.publish_time_ns)
+        return metrics_from_mcap(path)
+
+    assert copy(tmp_path / 'final.mcap', events) == written
+    # a log written before the section existed: the last step's diagnostics, as before
+    assert copy(tmp_path / 'old.mcap', None)['weight_guard_events'] == \
+        log.diagnostics['guard_events'][-1, 0]
+    # without diagnostics the key is still there, null: the log cannot tell
+    got = copy(tmp_path / 'bare.mcap', None, diagnostics=False)
+    assert 'weight_guard_events' in got and got['weight_guard_events'] is None
+
+
+@pytest.mark.xfail(strict=True, reason='D8: the writers of the final /controller/weights message '
+                   '(api/record_simulation.py, nodes/controller.py end()) do not pass guard_events '
+                   'to messages.weights_sections yet')
+def test_report_weight_guard_events_equal_simulate(tmp_path):
+    scenario = load_scenario(SCENARIOS / 'paper_manipulator.yaml', GUARDED)
+    written = simulate_to_mcap(scenario, tmp_path / 'guard.mcap')
+    assert metrics_from_mcap(tmp_path / 'guard.mcap')['weight_guard_events'] == \
+        written['weight_guard_events']

@@ -19,8 +19,12 @@ weights W[k], W(end)       ``/controller/weights``: used at steps 0..N-1, then t
                            (step N)
 cost weight Q(x)           :func:`core.metrics.state_weight` with the plant of
                            :func:`core.scenario.build_plant`
-weight_guard_events        ``/controller/diagnostics`` of the last step (``guard_events``,
-                           cumulative before that step's update)
+weight_guard_events        the guard's interventions in the updates of the steps used: the
+                           ``guard_events`` section of the final ``/controller/weights``
+                           (after the last update), else ``/controller/diagnostics``
+                           ``guard_events`` of the step after the last one used (cumulative
+                           before that step's update), else of the last step (one update
+                           short: older logs); null without diagnostics
 timing                     ``/plant/timing`` (``run`` only; the last one in log order)
 recorder                   MCAP metadata record ``recorder`` (``run`` only): ``complete``,
                            ``received`` and the messages lost per topic (:func:`recorder_block`)
@@ -137,7 +141,7 @@ class RunLog:
     diagnostics: dict | None         # section -> (N, size)
     adversarial_input: np.ndarray | None  # (N, p)
     injected: dict | None            # section -> (N, size)
-    guard_events: int | None = None  # diagnostics ``guard_events`` of the last step
+    guard_events: int | None = None  # weight_guard_events (see :func:`_guard_events`)
     timing: dict | None = None
     recorder: dict | None = None
     counts: dict = field(default_factory=dict)
@@ -374,6 +378,26 @@ def _readable_topics(path, reader, counts, skipped) -> list:
     return wanted
 
 
+def _count(sections, label="guard_events"):
+    value = sections.get(label) if sections is not None else None
+    if value is None or value.size != 1 or not math.isfinite(value[0]):
+        return None
+    return int(value[0])
+
+
+def _guard_events(diags, weights, steps):
+    """The weight guard's interventions in the updates of steps 0..K-1 (K = ``steps``), as
+    ``simulate`` counts them (``controller.guard.events`` after the last update): the final
+    weights message's ``guard_events`` (step K = N), else the diagnostics of step K (they count
+    the updates before K's), else those of step K - 1, which miss K - 1's update (logs written
+    before the weights carried it); None without diagnostics."""
+    for value in (_count(weights.get(steps)), _count(diags.get(steps)),
+                  _count(diags.get(steps - 1))):
+        if value is not None:
+            return value
+    return None
+
+
 def _load_run(path: Path, scenario: dict | None, trust: bool, use_summary: bool) -> RunLog:
     with McapRunReader(path, use_summary=use_summary) as reader:
         metadata = reader.metadata()
@@ -477,7 +501,6 @@ def _load_run(path: Path, scenario: dict | None, trust: bool, use_summary: bool)
         return {lab: np.array([table[k][lab] for k in range(steps)]) for lab in labels}
 
     diagnostics = sections(diags)
-    last = diags.get(steps - 1)
     if commands and all(k in commands for k in range(steps)):
         command = _stack(commands, steps)
     elif diagnostics is not None and "effort" in diagnostics:
@@ -495,7 +518,7 @@ def _load_run(path: Path, scenario: dict | None, trust: bool, use_summary: bool)
         command=command, diagnostics=diagnostics,
         adversarial_input=_stack(adv, steps) if all(k in adv for k in range(steps)) else None,
         injected=sections(injected),
-        guard_events=int(last["guard_events"][0]) if last is not None else None, timing=timing,
+        guard_events=_guard_events(diags, weights, steps), timing=timing,
         recorder=recorder, counts=counts, skipped=skipped, realtime=realtime_info)
 
 
@@ -548,8 +571,8 @@ def metrics_from_run(log: RunLog) -> dict:
         state_error=log.state - log.reference, effort=log.effort, weight_times=log.weight_time,
         weights=weights, cost_weights=cost_weights, critic=log.weights["critic"][-1],
         actor=log.weights["actor"][-1], adversary=log.weights["adversary"][-1])
-    if log.guard_events is not None:
-        metrics["weight_guard_events"] = log.guard_events
+    # the key every verb writes (README), null when the log cannot tell
+    metrics["weight_guard_events"] = log.guard_events
     if log.steps < log.expected_steps:
         metrics["incomplete"] = {"steps_logged": log.steps, "steps_expected": log.expected_steps}
     if log.skipped:
