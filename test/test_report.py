@@ -421,3 +421,40 @@ def test_report_weight_guard_events_equal_simulate(tmp_path):
     written = simulate_to_mcap(scenario, tmp_path / 'guard.mcap')
     assert metrics_from_mcap(tmp_path / 'guard.mcap')['weight_guard_events'] == \
         written['weight_guard_events']
+
+
+def test_report_refuses_to_write_its_metrics_over_the_log(tmp_path, capsys):
+    """D9: `report X.mcap --metrics X.mcap` (any spelling of the same file) exits 2, log intact."""
+    scenario = load_scenario(SCENARIOS / 'paper_manipulator.yaml', ['timing.duration=0.5'])
+    path = tmp_path / 'run.mcap'
+    simulate_to_mcap(scenario, path)
+    before = path.read_bytes()
+    (tmp_path / 'link.mcap').symlink_to(path)
+    for target in (path, tmp_path / '.' / 'run.mcap', tmp_path / 'link.mcap'):
+        rc, out, err = report(capsys, path, '--metrics', target)
+        assert rc == 2 and '--metrics' in err, err
+        assert path.read_bytes() == before
+
+
+def test_report_warns_about_an_incomplete_log(tmp_path, capsys):
+    """D10: a log cut short gives the metrics of its steps (exit 0, `incomplete`) and one
+    warning line on stderr naming the steps logged and expected."""
+    from rl_attack_control.io.mcap_log import McapRunWriter, read_metadata, read_raw
+
+    scenario = load_scenario(SCENARIOS / 'paper_manipulator.yaml', ['timing.duration=2'])
+    source, cut = tmp_path / 'source.mcap', tmp_path / 'cut.mcap'
+    simulate_to_mcap(scenario, source)
+    rc, out, err = report(capsys, source)
+    assert rc == 0 and err == ''
+    meta = {k: v for k, v in read_metadata(source).items() if k != 'rosbag2'}
+    with McapRunWriter(cut, metadata=meta) as w:          # what a run stopped at 1.2 s leaves
+        for rec in read_raw(source):
+            if rec.log_time_ns < 1_200_000_000:
+                w.add_topic(rec.topic, rec.type_name)
+                w.write(rec.topic, rec.data, rec.log_time_ns)
+    rc, out, err = report(capsys, cut, '--metrics', tmp_path / 'm.json')
+    assert rc == 0, err
+    assert json.loads((tmp_path / 'm.json').read_text())['incomplete'] == \
+        {'steps_logged': 12, 'steps_expected': 20}
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and 'warning' in lines[0] and '12 of the 20 steps' in lines[0], err

@@ -902,12 +902,34 @@ figure {{ margin: 1.5em 0; }} figcaption {{ color: #444; }}
 
 # ---------------------------------------------------------------------------- the verb
 
+def _same_file(a, b) -> bool:
+    a, b = Path(a), Path(b)
+    try:
+        return a.samefile(b)                  # links and different spellings of one file
+    except OSError:
+        return a.resolve() == b.resolve()     # one of them does not exist (yet)
+
+
 def cmd_report(args) -> int:
+    """SPEC §4 ``report``: metrics (and figures) of a log; exit 0, 1 when not finite, 2 for
+    bad input (raised as ValueError/OSError, which the command line turns into exit 2)."""
+    import sys
+
     from .common import emit_metrics
 
+    metrics_path = getattr(args, "metrics", None)
+    if metrics_path and _same_file(metrics_path, args.mcap):
+        raise ValueError(f"--metrics {metrics_path} is the log being read: it would overwrite it")
     log = load_run(args.mcap, trust=getattr(args, "trust_log", False))
     metrics = metrics_from_run(log)
-    emit_metrics(metrics, getattr(args, "metrics", None))
+    incomplete = metrics.get("incomplete")
+    if incomplete:
+        # the metrics are those of the logged steps (rms_error_late: the second half of them):
+        # say so where a person sees it, not only in a key of the JSON
+        print(f"rl-attack-control: warning: {args.mcap} holds {incomplete['steps_logged']} of the "
+              f"{incomplete['steps_expected']} steps of its scenario (incomplete log); the metrics "
+              "are those of the logged steps", file=sys.stderr)
+    emit_metrics(metrics, metrics_path)
     if getattr(args, "plots", None):
         files = write_plots(log, metrics, args.plots)
         print(f"wrote {len(files)} files to {args.plots} (open {Path(args.plots) / 'index.html'})")
