@@ -458,3 +458,38 @@ def test_report_warns_about_an_incomplete_log(tmp_path, capsys):
         {'steps_logged': 12, 'steps_expected': 20}
     lines = err.strip().splitlines()
     assert len(lines) == 1 and 'warning' in lines[0] and '12 of the 20 steps' in lines[0], err
+
+
+def test_errors_of_a_logs_scenario_and_of_missing_steps_say_where(tmp_path, capsys):
+    """D12/D13: a broken embedded scenario is named as the log's 'scenario' metadata record (a
+    list or a number included: no traceback); a log without step 0 names the input lacking it
+    and what was refused."""
+    from rl_attack_control.io.mcap_log import McapRunWriter, read_metadata, read_raw
+
+    scenario = load_scenario(SCENARIOS / 'paper_manipulator.yaml', ['timing.duration=0.5'])
+    source = tmp_path / 'source.mcap'
+    simulate_to_mcap(scenario, source)
+    meta = {k: v for k, v in read_metadata(source).items() if k != 'rosbag2'}
+
+    def copy(name, scenario_yaml=None, drop=()):
+        path = tmp_path / name
+        record = dict(meta, scenario={**meta['scenario'], 'yaml': scenario_yaml}) \
+            if scenario_yaml is not None else meta
+        with McapRunWriter(path, metadata=record) as w:
+            for rec in read_raw(source):
+                if rec.topic not in drop:
+                    w.add_topic(rec.topic, rec.type_name)
+                    w.write(rec.topic, rec.data, rec.log_time_ns)
+        return report(capsys, path)
+
+    for text in ('- a\n', '3\n', 'some/scenario.yaml\n'):
+        rc, out, err = copy('list.mcap', text)
+        assert rc == 2 and "'scenario' metadata record is not a mapping" in err, err
+    rc, out, err = copy('newer.mcap', yaml.safe_dump({**scenario, 'newer_key': 1}))
+    assert rc == 2 and "'scenario' metadata record: newer_key" in err, err
+
+    rc, out, err = copy('noref.mcap', drop=(wire.REFERENCE,))
+    assert rc == 2 and f'step 0 on {wire.REFERENCE}' in err, err
+    renamed = {**scenario, 'plant': {**scenario['plant'], 'joints': ['elbow']}}
+    rc, out, err = copy('joints.mcap', yaml.safe_dump(renamed))
+    assert rc == 2 and f'step 0 on {wire.JOINT_STATES}' in err and f'{wire.JOINT_STATES} 6' in err, err

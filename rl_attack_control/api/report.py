@@ -398,6 +398,19 @@ def _guard_events(diags, weights, steps):
     return None
 
 
+def _no_complete_step(path, skipped, inputs) -> str:
+    """The error of a lockstep log without step 0: which input lacks it (the first, in the
+    loop's order), and the messages refused per topic (joint names or sizes that do not match
+    the log's scenario make every message of a topic refused)."""
+    missing = [topic for topic, table in inputs if 0 not in table]
+    text = (f"{path}: no complete step: no usable message of step 0 on {missing[0]}"
+            + (f" (nor on {', '.join(missing[1:])})" if missing[1:] else ""))
+    if skipped:
+        text += "; messages refused or undecodable: " + ", ".join(
+            f"{topic} {count}" for topic, count in sorted(skipped.items()))
+    return text
+
+
 def _load_run(path: Path, scenario: dict | None, trust: bool, use_summary: bool) -> RunLog:
     with McapRunReader(path, use_summary=use_summary) as reader:
         metadata = reader.metadata()
@@ -487,8 +500,9 @@ def _load_run(path: Path, scenario: dict | None, trust: bool, use_summary: bool)
                 and steps in weights:
             steps += 1
         if steps == 0:
-            raise ValueError(f"{path}: no complete step (state, reference, applied effort and "
-                             "weights of step 0) in the log")
+            raise ValueError(_no_complete_step(path, skipped, (
+                (wire.JOINT_STATES, states), (wire.REFERENCE, refs), (wire.COMMANDS, efforts),
+                (wire.WEIGHTS, weights))))
         applied, realtime_info = _stack(efforts, steps), None
     final = weights.get(steps, weights[steps - 1])
     weight_rows = [weights[k] for k in range(steps)] + [final]
