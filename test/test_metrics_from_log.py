@@ -251,7 +251,5 @@ def test_an_optional_topic_of_the_wrong_type_is_skipped(tmp_path):
     copy_log(clean, bad, type_of=lambda t, type_name: JS if t == wire.DIAGNOSTICS else type_name)
     got = metrics_from_mcap(bad)
     assert got.pop('unreadable_messages') == {wire.DIAGNOSTICS: 5}
-    expected = metrics_from_mcap(clean)
-    assert got.pop('weight_guard_events', None) is None
-    expected.pop('weight_guard_events')
-    assert got == expected
+    # weight_guard_events included: the final weights message carries it, diagnostics or not
+    assert got == metrics_from_mcap(clean)

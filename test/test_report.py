@@ -413,9 +413,6 @@ def test_weight_guard_events_count_the_last_update(tmp_path):
     assert 'weight_guard_events' in got and got['weight_guard_events'] is None
 
 
-@pytest.mark.xfail(strict=True, reason='D8: the writers of the final /controller/weights message '
-                   '(api/record_simulation.py, nodes/controller.py end()) do not pass guard_events '
-                   'to messages.weights_sections yet')
 def test_report_weight_guard_events_equal_simulate(tmp_path):
     scenario = load_scenario(SCENARIOS / 'paper_manipulator.yaml', GUARDED)
     written = simulate_to_mcap(scenario, tmp_path / 'guard.mcap')

@@ -287,5 +287,6 @@ def simulate_to_mcap(scenario: dict, path, command_line=None) -> dict:
             if attacked:
                 log.put(wire.TAMPERED_JOINT_STATES, final_msg, stamp)
         log.put(wire.WEIGHTS, messages.sectioned_cdr(messages.weights_sections(
-            final_step, trace.critic[-1], trace.actor[-1], trace.adversary[-1])), stamp)
+            final_step, trace.critic[-1], trace.actor[-1], trace.adversary[-1],
+            guard_events=comp.controller.guard.events)), stamp)
     return metrics

@@ -37,9 +37,12 @@ used is that of the earliest published message (publish time, then log order) th
 own parsers (:mod:`rl_attack_control.messages`) accept: a stale or duplicate copy of step k can
 only be sent after the real one was (it names a step the loop has passed), and the nodes accept
 the first valid message of a step in lockstep. Only when a step has no such message is a
-message refused for non-finite values alone (an effort, weights, diagnostics) used: a diverged
-``simulate`` log keeps its steps, and they make ``finite`` false. Messages the parsers refuse
-otherwise are skipped and counted in ``unreadable_messages``.
+message refused for non-finite values alone (an effort, weights, diagnostics) used: non-finite
+weights or efforts in a log make ``finite`` false. Messages the parsers refuse otherwise are
+skipped and counted in ``unreadable_messages``. A state that became non-finite is never in a
+log (the plant node stops before publishing it, ``simulate`` before recording it): such a log
+ends early and gets ``incomplete``; where ``simulate`` itself saw the divergence its metrics also
+say ``finite`` false.
 
 Lockstep: the steps used are 0..K-1 where K is the first step some input (state, reference,
 applied effort, weights) is missing for (N for a complete log): every link carries one message

@@ -188,7 +188,8 @@ class ControllerNode(SuiteNode):
         c = self.controller
         self._status_step = step
         self.send(self.weights_pub, messages.sectioned_cdr(
-            messages.weights_sections(step, c.critic, c.actor, c.adversary)))
+            messages.weights_sections(step, c.critic, c.actor, c.adversary,
+                                      guard_events=c.guard.events)))
         self.get_logger().info(f"done at step {step}; weight guard events: {c.guard.events}")
         self.finish()
 
