@@ -8,6 +8,7 @@
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 
 from .core.scenario import ScenarioError, load_scenario
@@ -96,6 +97,12 @@ def main(argv=None):
     if args.verb in ("simulate", "run") and same_file(args.out, args.metrics):
         print(f"rl-attack-control: error: --out and --metrics are the same file ({args.out}): "
               "the metrics would overwrite the log", file=sys.stderr)
+        return 2
+    metrics = getattr(args, "metrics", None)
+    if metrics and os.path.isdir(os.path.expanduser(metrics)):
+        # found now, not after the whole run
+        print(f"rl-attack-control: error: --metrics {metrics}: is a directory, not a file",
+              file=sys.stderr)
         return 2
     try:
         if args.verb == "simulate":

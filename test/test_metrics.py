@@ -117,3 +117,10 @@ def test_simulate_refuses_one_file_for_log_and_metrics_and_keeps_stdout_json(tmp
     assert proc.returncode == 0, proc.stderr
     assert json.loads(proc.stdout)["steps"] == 10             # stdout is the metrics alone
     assert f"wrote {tmp_path / 'run.mcap'}" in proc.stderr
+
+
+def test_a_metrics_path_that_is_a_directory_is_refused_before_the_run(tmp_path):
+    proc = subprocess.run([sys.executable, "-m", "rl_attack_control.cli", "simulate",
+                           str(scenario_dir() / "paper_manipulator.yaml"), "--metrics", str(tmp_path)],
+                          capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 2 and f"--metrics {tmp_path}: is a directory" in proc.stderr

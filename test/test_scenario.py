@@ -59,6 +59,8 @@ def test_python_factory_errors_are_named():
 
 
 def test_override_sets_nested_keys_and_list_items():
+    with pytest.raises(ScenarioError, match=r"attack.0: index out of range .*attack.0=VALUE appends one"):
+        apply_override({"attack": []}, "attack.0.start=2")
     raw = {"attack": [{"type": "bias", "amplitude": 1.0}]}
     apply_override(raw, "attack.0.amplitude=0.5")
     apply_override(raw, "timing.period=0.01")

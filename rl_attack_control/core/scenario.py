@@ -507,7 +507,8 @@ def apply_override(raw: dict, assignment: str) -> dict:
                 raise ScenarioError(here, "is a list: use an integer index")
             index = int(part)
             if index > len(node) or (index == len(node) and not last):
-                raise ScenarioError(here, f"index out of range (the list has {len(node)} items)")
+                raise ScenarioError(here, f"index out of range (the list has {len(node)} items; "
+                                          f"{'.'.join(parts[:depth])}.{len(node)}=VALUE appends one)")
             if last:
                 if index == len(node):
                     node.append(value)
