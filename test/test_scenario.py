@@ -138,8 +138,12 @@ def test_numbers_in_exponent_form_are_numbers(tmp_path):
     raw["timing"]["period"] = "1e-1"
     path.write_text(yaml.safe_dump(raw).replace("'1e-1'", "1e-1"))
     assert load_scenario(path)["timing"]["period"] == 0.1
-    assert apply_override({}, "name=1e3")["name"] == 1000.0       # numbers, not strings
-    assert apply_override({}, "name=abc1e3")["name"] == "abc1e3"
+    s = load_scenario(scenario_dir() / "paper_manipulator.yaml",
+                      ["name=1e3", "description=2e0", "plant.joints=[1e1]", "controller.Q=[[2e0]]"])
+    assert s["name"] == "1e3" and s["description"] == "2e0"      # text where text is wanted
+    assert s["plant"]["joints"] == ["1e1"] and s["controller"]["Q"] == [[2.0]]
+    with pytest.raises(ScenarioError, match="timing.period: expected a number, got 'e-3'"):
+        load_scenario(scenario_dir() / "paper_manipulator.yaml", ["timing.period=e-3"])
 
 
 def test_a_file_that_is_not_text_or_a_source_that_is_not_a_mapping_is_named(tmp_path):

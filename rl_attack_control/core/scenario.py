@@ -34,30 +34,25 @@ class ScenarioError(ValueError):
         super().__init__(f"{key}: {message}" if key else message)
 
 
-# ---------------------------------------------------------------- YAML
-
-class _ScenarioLoader(yaml.SafeLoader):
-    """yaml.SafeLoader that also reads ``1e-3`` and ``2E+1`` as floats. PyYAML follows YAML 1.1,
-    where a float needs a dot, so the exponent form people write periods and gains in would be
-    the string '1e-3' (YAML 1.2 and every JSON reader take it as a number)."""
-
-
-_ScenarioLoader.add_implicit_resolver(
-    "tag:yaml.org,2002:float",
-    re.compile(r"^[-+]?[0-9][0-9_]*[eE][-+]?[0-9]+$"),
-    list("-+0123456789"))
-
-
-def parse_yaml(text: str):
-    """A scenario file's text or an override's value: safe YAML, exponent floats included."""
-    return yaml.load(text, Loader=_ScenarioLoader)
-
-
 # ---------------------------------------------------------------- value checks
+
+#: ``1e-3``, ``2E+1``, ``1.5e3``: PyYAML follows YAML 1.1, where a float needs a dot, so the
+#: exponent form people write periods and gains in reaches a scenario as a string. Only the
+#: number checks below read it as a number; a name or a joint called ``1e3`` stays text.
+_EXPONENT_FLOAT = re.compile(r"^[-+]?[0-9][0-9_]*(\.[0-9_]*)?[eE][-+]?[0-9]+$")
+
+
+def _as_number(value):
+    if isinstance(value, str) and _EXPONENT_FLOAT.match(value.strip()):
+        return float(value.strip().replace("_", ""))
+    return value
+
+
 
 def _number(value, key, *, positive=False, minimum=None, maximum=None, allow_none=False):
     if value is None and allow_none:
         return None
+    value = _as_number(value)
     if isinstance(value, bool) or not isinstance(value, (int, float)):
         raise ScenarioError(key, f"expected a number, got {value!r}")
     value = float(value)
@@ -73,6 +68,7 @@ def _number(value, key, *, positive=False, minimum=None, maximum=None, allow_non
 
 
 def _integer(value, key, minimum=None):
+    value = _as_number(value)
     if isinstance(value, bool) or not isinstance(value, int):
         if isinstance(value, float) and value.is_integer():
             value = int(value)
@@ -492,7 +488,7 @@ def apply_override(raw: dict, assignment: str) -> dict:
         raise ScenarioError(assignment, "an override must look like key=value")
     path, text = assignment.split("=", 1)
     try:
-        value = parse_yaml(text)
+        value = yaml.safe_load(text)
     except yaml.YAMLError as exc:
         raise ScenarioError(path, f"value {text!r} is not valid YAML: {exc}") from None
     parts = path.strip().split(".")
@@ -545,7 +541,7 @@ def load_scenario(source, overrides=()) -> dict:
             raise ScenarioError("", f"{path} is not a YAML text file (not UTF-8 at byte "
                                     f"{exc.start})") from None
         try:
-            raw = parse_yaml(text)
+            raw = yaml.safe_load(text)
         except yaml.YAMLError as exc:
             raise ScenarioError("", f"{path} is not valid YAML: {exc}") from None
         if isinstance(raw, dict) and not raw.get("name"):
