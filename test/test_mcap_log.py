@@ -385,11 +385,9 @@ def _chunked_log(path, steps=300):
     return chunks
 
 
-def test_a_corrupted_chunk_is_reported_or_skipped(tmp_path):
-    """D5: a chunk whose bytes were altered (not cut): via the summary, one McapReadError
-    (not a KeyError or ZstdError); the linear scan skips that chunk and reads the others."""
-    from rl_attack_control.io.mcap_log import McapReadError
-
+def _log_with_a_corrupted_chunk(tmp_path):
+    """A 300-step log with 8 bytes in the middle of its middle chunk flipped: (path, that
+    chunk's index record)."""
     path = tmp_path / 'log.mcap'
     chunks = _chunked_log(path)
     bad = chunks[len(chunks) // 2]
@@ -398,6 +396,15 @@ def test_a_corrupted_chunk_is_reported_or_skipped(tmp_path):
     data[middle:middle + 8] = bytes(b ^ 0x5A for b in data[middle:middle + 8])
     corrupted = tmp_path / 'corrupted.mcap'
     corrupted.write_bytes(bytes(data))
+    return corrupted, bad
+
+
+def test_a_corrupted_chunk_is_reported_or_skipped(tmp_path):
+    """D5: a chunk whose bytes were altered (not cut): via the summary, one McapReadError
+    (not a KeyError or ZstdError); the linear scan skips that chunk and reads the others."""
+    from rl_attack_control.io.mcap_log import McapReadError
+
+    corrupted, bad = _log_with_a_corrupted_chunk(tmp_path)
     with McapRunReader(corrupted) as r:
         assert r.has_summary
         with pytest.raises(McapReadError, match='corrupted.mcap'):
@@ -406,6 +413,18 @@ def test_a_corrupted_chunk_is_reported_or_skipped(tmp_path):
         ks = [round(m.log_time_ns / T) for m in r.iter_raw()]
     first, last = round(bad.message_start_time / T), round(bad.message_end_time / T)
     assert ks == [k for k in range(300) if not first <= k <= last]      # that chunk's, no more
+
+
+def test_replay_reads_a_corrupted_log_record_by_record(tmp_path):
+    """replay (the verb and the node share replay_records) plays what is intact of a log whose
+    chunk CRC fails, as report does, instead of refusing the whole file."""
+    from rl_attack_control.api.replay import load_recording
+
+    corrupted, bad = _log_with_a_corrupted_chunk(tmp_path)
+    recording = load_recording(corrupted)
+    first, last = round(bad.message_start_time / T), round(bad.message_end_time / T)
+    assert [round(t / T) for t, _, _ in recording.records] == \
+        [k for k in range(300) if not first <= k <= last]
 
 
 def test_the_scan_never_reads_more_than_the_file(tmp_path):

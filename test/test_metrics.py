@@ -84,6 +84,20 @@ def test_a_diverged_simulate_is_not_a_success(tmp_path, damping, duration):
             "reason": f"the plant state became non-finite at step {steps} (t = {steps * 0.1:g} s)"}
     else:
         assert metrics["steps"] == 50 and "incomplete" not in metrics
+    # the same from the log of simulate --out, read back by report (the diverged state is not
+    # in the log; its stop record is), and no warnings there either
+    log = tmp_path / "run.mcap"
+    proc = subprocess.run([sys.executable, "-m", "rl_attack_control.cli", "simulate",
+                           str(scenario_dir() / "paper_manipulator.yaml"),
+                           "--set", f"plant.damping={damping}", "--set", f"timing.duration={duration}",
+                           "--out", str(log), "--metrics", str(tmp_path / "sim.json")],
+                          capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 1 and "RuntimeWarning" not in proc.stderr, proc.stderr
+    proc = subprocess.run([sys.executable, "-m", "rl_attack_control.cli", "report", str(log),
+                           "--metrics", str(tmp_path / "rep.json")],
+                          capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 1, proc.stderr
+    assert json.loads((tmp_path / "rep.json").read_text()) == metrics
 
 
 def test_simulate_out_works_in_a_venv_that_was_only_activated(tmp_path):
@@ -124,3 +138,46 @@ def test_a_metrics_path_that_is_a_directory_is_refused_before_the_run(tmp_path):
                            str(scenario_dir() / "paper_manipulator.yaml"), "--metrics", str(tmp_path)],
                           capture_output=True, text=True, timeout=120)
     assert proc.returncode == 2 and f"--metrics {tmp_path}: is a directory" in proc.stderr
+
+
+class JumpsToNaN:
+    """A pendulum-like plant whose state goes from ordinary values to NaN in one step (once
+    |x0| < 0.95): the last logged state is small, so only the log's stop record can tell."""
+
+    def f(self, x):
+        return np.array([x[1], np.nan if abs(x[0]) < 0.95 else -x[0]])
+
+    def g(self, x):
+        return np.array([[0.0], [1.0]])
+
+    def beta(self, x):
+        return np.array([[0.0], [1.0]])
+
+
+def jumps_to_nan():
+    return JumpsToNaN()
+
+
+def test_a_state_that_jumps_to_nan_makes_simulate_and_report_agree(tmp_path):
+    import os
+    from pathlib import Path
+    scenario = tmp_path / "nan.yaml"
+    scenario.write_text("plant: {type: python, factory: 'test_metrics:jumps_to_nan', x0: [1, 0]}\n"
+                        "controller: {basis: {type: quadratic}, error: state, feedforward: none}\n"
+                        "timing: {period: 0.01, duration: 1.0}\n")
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join(
+        [str(Path(__file__).parent), os.environ.get("PYTHONPATH", "")]))
+    log = tmp_path / "nan.mcap"
+
+    def cli(*args):
+        return subprocess.run([sys.executable, "-m", "rl_attack_control.cli", *args],
+                              capture_output=True, text=True, timeout=120, env=env, cwd=tmp_path)
+
+    proc = cli("simulate", str(scenario), "--out", str(log), "--metrics", "sim.json")
+    assert proc.returncode == 1, proc.stderr
+    sim = json.loads((tmp_path / "sim.json").read_text())
+    assert sim["finite"] is False and 0 < sim["steps"] < 100
+    assert sim["max_abs_error_late"][0] < 2.0        # nothing large before the jump
+    proc = cli("report", str(log), "--trust-log", "--metrics", "rep.json")
+    assert proc.returncode == 1, proc.stderr
+    assert json.loads((tmp_path / "rep.json").read_text()) == sim

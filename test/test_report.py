@@ -490,3 +490,20 @@ def test_errors_of_a_logs_scenario_and_of_missing_steps_say_where(tmp_path, caps
     renamed = {**scenario, 'plant': {**scenario['plant'], 'joints': ['elbow']}}
     rc, out, err = copy('joints.mcap', yaml.safe_dump(renamed))
     assert rc == 2 and f'step 0 on {wire.JOINT_STATES}' in err and f'{wire.JOINT_STATES} 6' in err, err
+
+
+def test_a_log_scenario_made_of_aliases_is_refused_at_once():
+    """YAML aliases: nine levels of ten aliases each (10**9 paths through a 500-byte record) and
+    a list that contains itself. The walk that looks for Python factories visits each container
+    once, so both are refused (the factory found, or the unknown key) instead of hanging or
+    overflowing the stack."""
+    from rl_attack_control.api.report import scenario_from_metadata
+    levels = ["a0: &a0 [x, x, x, x, x, x, x, x, x, x]"]
+    for i in range(1, 9):
+        levels.append(f"a{i}: &a{i} [" + ", ".join([f"*a{i - 1}"] * 10) + "]")
+    bomb = "\n".join(levels) + "\nplant: {type: python, factory: 'os:system', args: {command: x}}\n"
+    with pytest.raises(ValueError, match=r"names Python code to import and call \(plant.factory\)"):
+        scenario_from_metadata({"scenario": {"yaml": bomb}}, "x.mcap")
+    with pytest.raises(ValueError, match="a: unknown key"):
+        scenario_from_metadata({"scenario": {"yaml": "a: &r [*r]\nplant: {type: manipulator}\n"}},
+                               "x.mcap", trust=True)

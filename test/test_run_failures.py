@@ -203,6 +203,14 @@ def test_the_plant_stopping_for_safety_fails_the_run_with_its_reason(tmp_path):
     assert any('plant' in s.name and 'non-finite' in s.message for s in errors), errors
     with McapRunReader(out) as reader:
         assert reader.has_summary
+    # the non-finite state is never published; the plant's last /plant/timing says where it
+    # stopped, so the log's metrics are not those of a run that went well
+    from rl_attack_control.api.report import metrics_from_mcap
+    metrics = metrics_from_mcap(out)
+    assert metrics['finite'] is False
+    step = metrics['incomplete']['steps_logged']
+    assert metrics['incomplete']['reason'] == \
+        f'the plant state became non-finite at step {step} (t = {step * 0.1:g} s)'
 
 
 def test_gamma_below_the_bound_and_an_unwritable_out_exit_2_before_anything_runs(tmp_path):

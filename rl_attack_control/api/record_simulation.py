@@ -272,12 +272,19 @@ def simulate_to_mcap(scenario: dict, path, command_line=None) -> dict:
         steps_done = len(trace.time)
         final_step = steps_done
         stamp = wire.stamp_of(final_step, period)
+        reason = metrics.get("incomplete", {}).get("reason")
+        if reason is not None:
+            # the diverged state is not logged (the plant node never publishes one): the log
+            # says where the loop stopped, so that report's metrics say finite false as these do
+            writer.add_metadata("stop", {"step": str(steps_done), "state_non_finite": "true",
+                                         "reason": reason})
         if steps_done:
             # the plant's state after the last step: the same RK4 call PlantSimulator.advance made
-            final = rk4_step(comp.plant, np.asarray(trace.state[-1], dtype=float),
-                             np.asarray(trace.effort[-1], dtype=float),
-                             np.asarray(trace.adversarial_input[-1], dtype=float),
-                             comp.period, comp.substeps, True)
+            with np.errstate(over="ignore", invalid="ignore"):   # diverged: said by the metrics
+                final = rk4_step(comp.plant, np.asarray(trace.state[-1], dtype=float),
+                                 np.asarray(trace.effort[-1], dtype=float),
+                                 np.asarray(trace.adversarial_input[-1], dtype=float),
+                                 comp.period, comp.substeps, True)
         else:
             final = np.asarray(comp.x0, dtype=float)
         if np.all(np.isfinite(final)):

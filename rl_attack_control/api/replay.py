@@ -83,18 +83,15 @@ def load_recording(path, topics=None) -> Recording:
 
 
 def _load_recording(path, topics):
-    from ..io.mcap_log import McapRunReader
+    from ..io.mcap_log import replay_records
 
-    with McapRunReader(path) as reader:
-        types = reader.topics()
-        meta = reader.channel_metadata()
-        wanted = list(topics) if topics else None
-        if wanted:
-            unknown = [t for t in wanted if t not in types]
-            if unknown:
-                raise ValueError(f"{path}: no topic {', '.join(unknown)} in the log (it has "
-                                 f"{', '.join(sorted(types))})")
-        records = [(m.log_time_ns, m.topic, m.data) for m in reader.iter_raw(wanted)]
+    wanted = list(topics) if topics else None
+    types, meta, records = replay_records(path, wanted)
+    if wanted:
+        unknown = [t for t in wanted if t not in types]
+        if unknown:
+            raise ValueError(f"{path}: no topic {', '.join(unknown)} in the log (it has "
+                             f"{', '.join(sorted(types))})")
     if not records:
         raise ValueError(f"{path}: no messages{' on ' + ', '.join(wanted) if wanted else ''}")
     used = {t for _, t, _ in records}

@@ -109,6 +109,7 @@ from .. import messages
 from ..core import wire
 from ..core.metrics import compute_metrics, state_weight
 from ..core.scenario import ScenarioError, build_plant, load_scenario
+from ..core.simulation import divergence_reason
 from ..io.mcap_log import McapReadError, McapRunReader, deserialize
 from ..io.msgdefs import normalize_type_name
 from .record_simulation import F64, TOPIC_TYPES as SUITE_TOPIC_TYPES
@@ -167,16 +168,25 @@ TRUST_OPTION = "--trust-log"
 def python_parts(raw, key="") -> list:
     """Dotted keys (``plant.factory``, ``reference.factory``, ``controller.basis.factory``...)
     of the parts of a raw scenario that name Python code (``type: python`` or a ``factory``),
-    anywhere in it: a schema that grows more of them is still covered."""
-    found = []
-    if isinstance(raw, dict):
-        if "factory" in raw or raw.get("type") == "python":
-            found.append(f"{key}.factory" if key else "factory")
-        for name, value in raw.items():
-            found += python_parts(value, f"{key}.{name}" if key else str(name))
-    elif isinstance(raw, list):
-        for i, value in enumerate(raw):
-            found += python_parts(value, f"{key}.{i}" if key else str(i))
+    anywhere in it: a schema that grows more of them is still covered.
+
+    Each container is visited once: YAML aliases can make a 500-byte record a graph that a
+    plain recursive walk would take for ever on, or a cycle it would never leave."""
+    found, seen, todo = [], set(), [(key, raw)]
+    while todo:
+        where, node = todo.pop()
+        if not isinstance(node, (dict, list)) or id(node) in seen:
+            continue
+        seen.add(id(node))
+        if isinstance(node, dict):
+            if "factory" in node or node.get("type") == "python":
+                found.append(f"{where}.factory" if where else "factory")
+            items = node.items()
+        else:
+            items = enumerate(node)
+        # reversed onto the stack: the parts come out in the record's order
+        todo.extend(reversed([(f"{where}.{name}" if where else str(name), value)
+                              for name, value in items]))
     return found
 
 
@@ -578,6 +588,22 @@ def recorder_block(record: dict) -> dict:
     return {"complete": record.get("complete") == "true", "received": received, "lost": lost}
 
 
+def diverged_at(log: RunLog) -> int | None:
+    """The step whose plant state became non-finite, when the log says the loop stopped there:
+    the plant node's last ``/plant/timing`` (section ``state_non_finite``, its ``step``), or
+    ``simulate --out``'s ``stop`` metadata record; else None."""
+    timing = log.timing or {}
+    if timing.get("state_non_finite") == 1.0 and math.isfinite(timing.get("step", math.nan)):
+        return int(timing["step"])
+    record = log.metadata.get("stop", {})
+    if record.get("state_non_finite") == "true":
+        try:
+            return int(record["step"])
+        except (KeyError, ValueError):
+            return None
+    return None
+
+
 def metrics_from_run(log: RunLog) -> dict:
     """SPEC §4 metrics of a :class:`RunLog` (see the module docstring for the sources)."""
     Q = log.scenario["controller"]["Q"]
@@ -592,6 +618,13 @@ def metrics_from_run(log: RunLog) -> dict:
     metrics["weight_guard_events"] = log.guard_events
     if log.steps < log.expected_steps:
         metrics["incomplete"] = {"steps_logged": log.steps, "steps_expected": log.expected_steps}
+    stop = diverged_at(log)
+    if stop is not None:
+        # the non-finite state itself is never in a log: the writer said where the loop stopped
+        metrics["finite"] = False
+        metrics.setdefault("incomplete", {"steps_logged": log.steps,
+                                          "steps_expected": log.expected_steps})
+        metrics["incomplete"]["reason"] = divergence_reason(stop, log.period)
     if log.skipped:
         metrics["unreadable_messages"] = dict(log.skipped)
     if log.timing is not None:

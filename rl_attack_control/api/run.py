@@ -456,15 +456,17 @@ def cmd_run(args) -> int:
     # what the log holds that no parser accepts is what the nodes refused: suite_counters, below
     metrics.pop("unreadable_messages", None)
     metrics.setdefault("timing", {})["wall_seconds"] = wall
+    from mcap.exceptions import McapError
     try:
         for line in summary_lines(suite_counters(out)):
             print(f"  {line}", file=sys.stderr)
-    except (ValueError, OSError, LookupError):
+    except (ValueError, OSError, LookupError, McapError):   # the counters are a courtesy
         pass
     if os.environ.get("RL_ATTACK_CONTROL_KEEP_LOGS"):
         print(f"node logs: {workdir}", file=sys.stderr)
     else:
         shutil.rmtree(workdir, ignore_errors=True)
-    print(f"wrote {out}")
+    # on stderr when the metrics go to stdout, which then holds nothing but their JSON
+    print(f"wrote {out}", file=sys.stdout if args.metrics else sys.stderr)
     emit_metrics(metrics, args.metrics)
     return 0 if metrics["finite"] else 1

@@ -97,6 +97,12 @@ def run_step(k, sim, controller, attacks, p):
     return measured, out, effort, v
 
 
+def divergence_reason(step, period) -> str:
+    """``incomplete.reason`` of a run whose plant state became non-finite at ``step`` (the
+    same words from ``simulate`` and from ``report`` of its log or of a ``run`` log)."""
+    return f"the plant state became non-finite at step {step} (t = {step * period:g} s)"
+
+
 # overflow or NaN on the way to a diverged state is reported by the metrics (finite false,
 # incomplete), not by numpy warnings from deep inside the plant and the learning laws
 @np.errstate(over="ignore", invalid="ignore")
@@ -156,8 +162,7 @@ def simulate(scenario: dict, observer=None):
         # recorded steps are all finite, so finite must say what the state did
         metrics["finite"] = False
         metrics["incomplete"] = {"steps_logged": len(trace.time), "steps_expected": comp.steps,
-                                 "reason": f"the plant state became non-finite at step "
-                                           f"{diverged_at} (t = {diverged_at * comp.period:g} s)"}
+                                 "reason": divergence_reason(diverged_at, comp.period)}
     return metrics, trace, comp
 
 

@@ -1091,6 +1091,20 @@ def read_raw(path: str | os.PathLike, topics: Iterable[str] | str | None = None,
         yield from r.iter_raw(topics, log_time_order=log_time_order)
 
 
+def replay_records(path: str | os.PathLike, topics=None):
+    """``(types, channel metadata, [(log_time_ns, topic, cdr_bytes)])`` of a log, for replaying
+    it (``topics``: only these). A corrupted file (:class:`McapReadError` through its summary)
+    is read again record by record, skipping what is broken, as ``report`` does."""
+    def read(use_summary):
+        with McapRunReader(path, use_summary=use_summary) as reader:
+            return (reader.topics(), reader.channel_metadata(),
+                    [(m.log_time_ns, m.topic, m.data) for m in reader.iter_raw(topics)])
+    try:
+        return read(True)
+    except McapReadError:
+        return read(False)
+
+
 def read_messages(path: str | os.PathLike, topics: Iterable[str] | str | None = None, *,
                   log_time_order: bool = True) -> Iterator[DecodedMessage]:
     """Yield (topic, type_name, log_time_ns, publish_time_ns, ros_msg) of a run log."""

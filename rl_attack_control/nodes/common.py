@@ -194,6 +194,7 @@ class SuiteNode(Node):
         self._safety_dirty = False
         self._safety_pub = None
         self._diagnostics_pub = None
+        self._final_pubs = []      # a subclass's own bookkeeping writers, acknowledged at the end
         self._declare_common()
         self._load_scenario()
         self._rejected_pub = self.create_publisher(Float64MultiArray, "~/rejected", LATCHED_QOS)
@@ -580,7 +581,8 @@ class SuiteNode(Node):
         deadline = time.monotonic() + limit
         extra = [self._safety_pub] if self._safety_pub is not None else []
         late = []
-        for pub in [*self._pubs.values(), self._rejected_pub, self._counts_pub, *extra]:
+        for pub in [*self._pubs.values(), self._rejected_pub, self._counts_pub, *extra,
+                    *self._final_pubs]:
             t0 = time.monotonic()
             left = max(0.0, deadline - t0)
             if not pub.wait_for_all_acked(Duration(seconds=left)):
@@ -628,8 +630,11 @@ class SuiteNode(Node):
         ``ack_timeout``): a recorder that is behind when the run is stopped would otherwise lose
         what was still on its way. Nothing is spun meanwhile: the node sends nothing new."""
         self.get_logger().info(f"stopped by signal {signal.Signals(signum).name}")
-        self._publish_status()
-        self.wait_for_acknowledgements(min(self.ack_timeout, SIGNAL_ACK_TIMEOUT))
+        try:
+            self._publish_status()
+            self.wait_for_acknowledgements(min(self.ack_timeout, SIGNAL_ACK_TIMEOUT))
+        except Exception as exc:     # the exit code must still say "stopped by a signal"
+            self.get_logger().error(f"while publishing the final counters: {exc}")
         return 128 + signum
 
 

@@ -41,7 +41,8 @@ counted (``recorder_holds``, ``recorder_hold_s`` in ``~/timing``); a hold longer
 ``step_timeout`` is a stall (exit 4), the final step's included.
 
 Timing (``~/timing``, sections step, steps_per_second, latency_p50_ms, latency_p99_ms,
-latency_max_ms, deadline_misses, latency_samples, recorder_holds, recorder_hold_s): latency is
+latency_max_ms, deadline_misses, latency_samples, recorder_holds, recorder_hold_s, and
+state_non_finite = 1 in a run stopped because the state of that step was non-finite): latency is
 from publishing the state of step k to receiving the command of step k (wall clock, measured here). A deadline miss is, in
 realtime, a period that ended without the command of its step (the plant held an older one);
 in lockstep, a step whose command took longer than T to come back.
@@ -51,7 +52,6 @@ from __future__ import annotations
 import time
 
 import numpy as np
-from rclpy.duration import Duration
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
@@ -110,6 +110,7 @@ class PlantNode(SuiteNode):
         self.publish_wall = {}
         self.latencies = []
         self.deadline_misses = 0
+        self.stopped_non_finite = False   # stop_unsafe: the state itself was non-finite
         self.started_wall = None
         self.waiting_since = None
         self.recorder_progress = None         # latest step of recorder_progress_topic
@@ -119,6 +120,7 @@ class PlantNode(SuiteNode):
         self.clock_pub = self.data_publisher(Clock, "/clock")
         self.state_pub = self.data_publisher(JointState, "joint_states")
         self.timing_pub = self.create_publisher(Float64MultiArray, "~/timing", LATCHED_QOS)
+        self._final_pubs.append(self.timing_pub)
         self.loop_subscription(Float64MultiArray, "effort_controller/commands", self.on_command)
         self.loop_subscription(Float64MultiArray, "plant/adversarial_input", self.on_adversarial)
         self.command_topic = self.resolve_topic_name("effort_controller/commands")
@@ -203,6 +205,7 @@ class PlantNode(SuiteNode):
     def stop_unsafe(self, problem):
         """The state of step k left the bound: report and end the run (exit 5)."""
         self._status_step = self.k
+        self.stopped_non_finite = not np.all(np.isfinite(self.sim.state))
         self.count_safety("state_bound_exceeded")
         text = (f"stopping the run at step {self.k} (t = {self.k * self.period:g} s): {problem}; "
                 f"the last published state is step {self.k - 1}")
@@ -365,6 +368,9 @@ class PlantNode(SuiteNode):
             "recorder_holds": float(self.recorder_holds),
             "recorder_hold_s": self.recorder_hold_s + (          # with a hold still open
                 time.monotonic() - self.held_since if self.held_since is not None else 0.0),
+            # only in a run stopped because the state of the timing's step was non-finite: how
+            # report (and run's metrics) know the run diverged, that state being never published
+            **({"state_non_finite": 1.0} if self.stopped_non_finite else {}),
         }
 
     def publish_timing(self):
@@ -384,8 +390,10 @@ class PlantNode(SuiteNode):
 
     def on_signal(self, signum):
         if self.started_wall is not None:
-            self.publish_timing()
-            self.timing_pub.wait_for_all_acked(Duration(seconds=0.5))
+            try:
+                self.publish_timing()     # acknowledged with the rest (SuiteNode.on_signal)
+            except Exception as exc:
+                self.get_logger().error(f"while publishing the final timing: {exc}")
         return super().on_signal(signum)
 
 

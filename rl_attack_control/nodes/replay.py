@@ -43,7 +43,9 @@ class ReplayNode(SuiteNode):
 
     def __init__(self):
         super().__init__(self.node_name)
-        from ..io.mcap_log import McapRunReader, get_message_class
+        from mcap.exceptions import McapError
+
+        from ..io.mcap_log import get_message_class, replay_records
         self.input = self.param("input", "", "MCAP file to replay")
         self.rate = self.param("rate", 1.0, "playback speed factor", floating=(1e-3, 1e6))
         wanted = self.param("topics", [], "topics to replay (empty: all)",
@@ -52,11 +54,8 @@ class ReplayNode(SuiteNode):
         if not self.input:
             raise ConfigError("parameter 'input' (the MCAP file) is required")
         try:
-            with McapRunReader(self.input) as reader:
-                types = reader.topics()
-                meta = reader.channel_metadata()
-                records = [(m.log_time_ns, m.topic, m.data) for m in reader.iter_raw(wanted or None)]
-        except OSError as exc:
+            types, meta, records = replay_records(self.input, wanted or None)
+        except (OSError, McapError) as exc:
             raise ConfigError(f"cannot read {self.input}: {exc}") from None
         if not records:
             raise ConfigError(f"{self.input}: no messages{' on ' + ', '.join(wanted) if wanted else ''}")
