@@ -84,15 +84,9 @@ def cmd_simulate(args):
     return 0 if metrics["finite"] else 1
 
 
-def same_file(a, b) -> bool:
-    """Whether two output paths name one file (so that one write would destroy the other)."""
-    if not a or not b:
-        return False
-    from pathlib import Path
-    return Path(a).expanduser().resolve() == Path(b).expanduser().resolve()
-
-
 def main(argv=None):
+    from .api.common import same_file
+
     args = build_parser().parse_args(argv)
     if args.verb in ("simulate", "run") and same_file(args.out, args.metrics):
         print(f"rl-attack-control: error: --out and --metrics are the same file ({args.out}): "

@@ -36,6 +36,18 @@ def write_metrics(metrics: dict, path) -> Path:
     return path
 
 
+def same_file(a, b) -> bool:
+    """Whether two paths name one file (so that writing one would destroy the other): links
+    and other spellings included; False when either is unset."""
+    if not a or not b:
+        return False
+    a, b = Path(a).expanduser(), Path(b).expanduser()
+    try:
+        return a.samefile(b)
+    except OSError:
+        return a.resolve() == b.resolve()     # one of them does not exist (yet)
+
+
 def emit_metrics(metrics: dict, path=None) -> None:
     """What every verb does with its metrics: write them to ``path`` (and say so), or print them
     as JSON on stdout, non-finite numbers as null in both cases."""

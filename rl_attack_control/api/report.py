@@ -952,23 +952,15 @@ figure {{ margin: 1.5em 0; }} figcaption {{ color: #444; }}
 
 # ---------------------------------------------------------------------------- the verb
 
-def _same_file(a, b) -> bool:
-    a, b = Path(a), Path(b)
-    try:
-        return a.samefile(b)                  # links and different spellings of one file
-    except OSError:
-        return a.resolve() == b.resolve()     # one of them does not exist (yet)
-
-
 def cmd_report(args) -> int:
     """SPEC §4 ``report``: metrics (and figures) of a log; exit 0, 1 when not finite, 2 for
     bad input (raised as ValueError/OSError, which the command line turns into exit 2)."""
     import sys
 
-    from .common import emit_metrics
+    from .common import emit_metrics, same_file
 
     metrics_path = getattr(args, "metrics", None)
-    if metrics_path and _same_file(metrics_path, args.mcap):
+    if same_file(metrics_path, args.mcap):
         raise ValueError(f"--metrics {metrics_path} is the log being read: it would overwrite it")
     log = load_run(args.mcap, trust=getattr(args, "trust_log", False))
     metrics = metrics_from_run(log)
@@ -982,5 +974,7 @@ def cmd_report(args) -> int:
     emit_metrics(metrics, metrics_path)
     if getattr(args, "plots", None):
         files = write_plots(log, metrics, args.plots)
-        print(f"wrote {len(files)} files to {args.plots} (open {Path(args.plots) / 'index.html'})")
+        # on stderr when the metrics go to stdout, which then holds nothing but their JSON
+        print(f"wrote {len(files)} files to {args.plots} (open {Path(args.plots) / 'index.html'})",
+              file=sys.stdout if metrics_path else sys.stderr)
     return 0 if metrics["finite"] else 1
