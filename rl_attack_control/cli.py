@@ -16,8 +16,9 @@ from .core.scenario import ScenarioError, load_scenario
 DESCRIPTION = ("Online actor-critic-adversary learning of a tracking controller under attack: "
                "simulate in one process, run the ROS 2 node suite, report on a log, replay it.")
 EPILOG = ("Metrics go to the --metrics file, else to stdout as JSON. Exit codes: 0 done, "
-          "1 the run diverged (metrics 'finite' false) or a node failed, 2 bad input (the "
-          "message names the key, file or option).")
+          "1 the run diverged (metrics 'finite' false) or failed (a node, or a user's Python "
+          "plant, reference or basis raising at a step), 2 bad input (the message names the "
+          "key, file or option).")
 
 
 def _scenario_args(parser):
@@ -113,6 +114,12 @@ def main(argv=None):
     except ScenarioError as exc:
         print(f"rl-attack-control: scenario error: {exc}", file=sys.stderr)
         return 2
+    except RuntimeError as exc:
+        from .core.simulation import StepError
+        if not isinstance(exc, StepError):
+            raise
+        print(f"rl-attack-control: error: {exc}", file=sys.stderr)
+        return 1
     except (OSError, ValueError) as exc:
         print(f"rl-attack-control: error: {exc}", file=sys.stderr)
         return 2

@@ -181,3 +181,39 @@ def test_a_state_that_jumps_to_nan_makes_simulate_and_report_agree(tmp_path):
     proc = cli("report", str(log), "--trust-log", "--metrics", "rep.json")
     assert proc.returncode == 1, proc.stderr
     assert json.loads((tmp_path / "rep.json").read_text()) == sim
+
+
+class RaisesLater:
+    """A plant whose f raises once the state has swung below 0.9 (some steps into the run)."""
+
+    def f(self, x):
+        if abs(x[0]) < 0.9:
+            raise RuntimeError(f"plant model undefined at {x[0]:.3f}")
+        return np.array([x[1], -x[0]])
+
+    def g(self, x):
+        return np.array([[0.0], [1.0]])
+
+    def beta(self, x):
+        return np.array([[0.0], [1.0]])
+
+
+def raises_later():
+    return RaisesLater()
+
+
+def test_user_code_that_raises_mid_run_is_named_with_its_step(tmp_path):
+    import os
+    from pathlib import Path
+    scenario = tmp_path / "late.yaml"
+    scenario.write_text("plant: {type: python, factory: 'test_metrics:raises_later', x0: [1, 0]}\n"
+                        "controller: {basis: {type: quadratic}, error: state, feedforward: none}\n"
+                        "timing: {period: 0.01, duration: 2.0}\n")
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join(
+        [str(Path(__file__).parent), os.environ.get("PYTHONPATH", "")]))
+    proc = subprocess.run([sys.executable, "-m", "rl_attack_control.cli", "simulate", str(scenario)],
+                          capture_output=True, text=True, timeout=120, env=env)
+    assert proc.returncode == 1 and "Traceback" not in proc.stderr, proc.stderr
+    assert "rl-attack-control: error: the loop failed at step " in proc.stderr
+    assert "RuntimeError: plant model undefined at 0." in proc.stderr
+    assert "test_metrics.py:" in proc.stderr and "in f)" in proc.stderr

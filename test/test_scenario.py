@@ -182,3 +182,12 @@ def test_a_python_reference_or_basis_that_raises_at_validation_is_named():
                                                  "factory": f"{__name__}:_RaisingBasis"}}}
     with pytest.raises(ScenarioError, match=r"^controller.basis.factory: jacobian\(0\) failed"):
         load_scenario(basis)
+
+
+def test_a_duration_that_is_not_whole_periods_is_named():
+    """It was rounded without a word (period 0.3 s, duration 1 s: 3 steps, 0.9 s)."""
+    with pytest.raises(ScenarioError, match=r"^timing.duration: must be a whole number of periods "
+                                            r"of 0.3 s \(1 s is 3.333; use 0.9 or 1.2\)"):
+        load_scenario(MINIMAL, ["timing.period=0.3", "timing.duration=1"])
+    assert load_scenario(MINIMAL, ["timing.period=0.1", "timing.duration=0.3"])["timing"]["duration"] == 0.3
+    assert load_scenario(MINIMAL, ["timing.period=0.001", "timing.duration=8"])["timing"]["duration"] == 8.0

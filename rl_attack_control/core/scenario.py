@@ -465,6 +465,13 @@ def validate(raw: dict) -> dict:
     duration = _number(timing.get("duration", 20.0), "timing.duration", positive=True)
     if duration < period:
         raise ScenarioError("timing.duration", f"must be at least one period ({period} s)")
+    steps = duration / period
+    if abs(steps - round(steps)) > 1e-6 * max(1.0, steps):
+        # the loop runs whole periods: 1 s at 0.3 s would silently be 0.9 s
+        low, high = math.floor(steps) * period, math.ceil(steps) * period
+        raise ScenarioError("timing.duration", f"must be a whole number of periods of {period:g} s "
+                                               f"({duration:g} s is {steps:.4g}; use {low:.6g} or "
+                                               f"{high:.6g})")
     resolved = {
         "name": str(raw.get("name") or "scenario"),
         "description": str(raw.get("description") or ""),

@@ -97,6 +97,20 @@ def run_step(k, sim, controller, attacks, p):
     return measured, out, effort, v
 
 
+class StepError(RuntimeError):
+    """Code called by the loop (a user's Python plant, reference or basis, mostly) raised at a
+    step: the message names the step, the exception and where it was raised."""
+
+    def __init__(self, step, period, exc):
+        import traceback
+        frames = traceback.extract_tb(exc.__traceback__)
+        where = f" (raised at {frames[-1].filename}:{frames[-1].lineno}, in {frames[-1].name})" \
+            if frames else ""
+        super().__init__(f"the loop failed at step {step} (t = {step * period:g} s): "
+                         f"{type(exc).__name__}: {exc}{where}")
+        self.step = step
+
+
 def divergence_reason(step, period) -> str:
     """``incomplete.reason`` of a run whose plant state became non-finite at ``step`` (the
     same words from ``simulate`` and from ``report`` of its log or of a ``run`` log)."""
@@ -120,7 +134,10 @@ def simulate(scenario: dict, observer=None):
     effort_limit = scenario["controller"].get("effort_limit") or None
     for k in range(comp.steps):
         x = sim.state.copy()
-        measured, out, effort, v = run_step(k, sim, controller, attacks, plant.p)
+        try:
+            measured, out, effort, v = run_step(k, sim, controller, attacks, plant.p)
+        except Exception as exc:     # a Python plant, reference or basis of the user's
+            raise StepError(k, comp.period, exc) from exc
         if observer is not None:
             observer(k, x, measured, out, effort, v)
         if effort_limit is not None:
@@ -146,7 +163,10 @@ def simulate(scenario: dict, observer=None):
         trace.actor.append(out.actor)
         trace.adversary.append(out.adversary)
         trace.cost_weight.append(state_weight(Q, plant, x))
-        sim.advance(effort, v)
+        try:
+            sim.advance(effort, v)
+        except Exception as exc:
+            raise StepError(k, comp.period, exc) from exc
         if not np.all(np.isfinite(sim.state)):
             diverged_at = k + 1
             break
