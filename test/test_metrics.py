@@ -140,18 +140,25 @@ def test_a_metrics_path_that_is_a_directory_is_refused_before_the_run(tmp_path):
     assert proc.returncode == 2 and f"--metrics {tmp_path}: is a directory" in proc.stderr
 
 
-class JumpsToNaN:
-    """A pendulum-like plant whose state goes from ordinary values to NaN in one step (once
-    |x0| < 0.95): the last logged state is small, so only the log's stop record can tell."""
+class _Oscillator:
+    """x'' = -x with the input and the adversary on the rate: the test plants below change f."""
 
     def f(self, x):
-        return np.array([x[1], np.nan if abs(x[0]) < 0.95 else -x[0]])
+        return np.array([x[1], -x[0]])
 
     def g(self, x):
         return np.array([[0.0], [1.0]])
 
     def beta(self, x):
         return np.array([[0.0], [1.0]])
+
+
+class JumpsToNaN(_Oscillator):
+    """A plant whose state goes from ordinary values to NaN in one step (once |x0| < 0.95):
+    the last logged state is small, so only the log's stop record can tell."""
+
+    def f(self, x):
+        return np.array([x[1], np.nan if abs(x[0]) < 0.95 else -x[0]])
 
 
 def jumps_to_nan():
@@ -183,19 +190,13 @@ def test_a_state_that_jumps_to_nan_makes_simulate_and_report_agree(tmp_path):
     assert json.loads((tmp_path / "rep.json").read_text()) == sim
 
 
-class RaisesLater:
+class RaisesLater(_Oscillator):
     """A plant whose f raises once the state has swung below 0.9 (some steps into the run)."""
 
     def f(self, x):
         if abs(x[0]) < 0.9:
             raise RuntimeError(f"plant model undefined at {x[0]:.3f}")
-        return np.array([x[1], -x[0]])
-
-    def g(self, x):
-        return np.array([[0.0], [1.0]])
-
-    def beta(self, x):
-        return np.array([[0.0], [1.0]])
+        return super().f(x)
 
 
 def raises_later():
