@@ -165,21 +165,26 @@ def jumps_to_nan():
     return JumpsToNaN()
 
 
-def test_a_state_that_jumps_to_nan_makes_simulate_and_report_agree(tmp_path):
+def python_plant_cli(tmp_path, factory, duration):
+    """(scenario path, run the CLI with this test module importable) for a Python plant."""
     import os
     from pathlib import Path
-    scenario = tmp_path / "nan.yaml"
-    scenario.write_text("plant: {type: python, factory: 'test_metrics:jumps_to_nan', x0: [1, 0]}\n"
+    scenario = tmp_path / "python_plant.yaml"
+    scenario.write_text(f"plant: {{type: python, factory: 'test_metrics:{factory}', x0: [1, 0]}}\n"
                         "controller: {basis: {type: quadratic}, error: state, feedforward: none}\n"
-                        "timing: {period: 0.01, duration: 1.0}\n")
+                        f"timing: {{period: 0.01, duration: {duration}}}\n")
     env = dict(os.environ, PYTHONPATH=os.pathsep.join(
         [str(Path(__file__).parent), os.environ.get("PYTHONPATH", "")]))
-    log = tmp_path / "nan.mcap"
 
     def cli(*args):
         return subprocess.run([sys.executable, "-m", "rl_attack_control.cli", *args],
                               capture_output=True, text=True, timeout=120, env=env, cwd=tmp_path)
+    return scenario, cli
 
+
+def test_a_state_that_jumps_to_nan_makes_simulate_and_report_agree(tmp_path):
+    scenario, cli = python_plant_cli(tmp_path, "jumps_to_nan", 1.0)
+    log = tmp_path / "nan.mcap"
     proc = cli("simulate", str(scenario), "--out", str(log), "--metrics", "sim.json")
     assert proc.returncode == 1, proc.stderr
     sim = json.loads((tmp_path / "sim.json").read_text())
@@ -204,16 +209,8 @@ def raises_later():
 
 
 def test_user_code_that_raises_mid_run_is_named_with_its_step(tmp_path):
-    import os
-    from pathlib import Path
-    scenario = tmp_path / "late.yaml"
-    scenario.write_text("plant: {type: python, factory: 'test_metrics:raises_later', x0: [1, 0]}\n"
-                        "controller: {basis: {type: quadratic}, error: state, feedforward: none}\n"
-                        "timing: {period: 0.01, duration: 2.0}\n")
-    env = dict(os.environ, PYTHONPATH=os.pathsep.join(
-        [str(Path(__file__).parent), os.environ.get("PYTHONPATH", "")]))
-    proc = subprocess.run([sys.executable, "-m", "rl_attack_control.cli", "simulate", str(scenario)],
-                          capture_output=True, text=True, timeout=120, env=env)
+    scenario, cli = python_plant_cli(tmp_path, "raises_later", 2.0)
+    proc = cli("simulate", str(scenario))
     assert proc.returncode == 1 and "Traceback" not in proc.stderr, proc.stderr
     assert "rl-attack-control: error: the loop failed at step " in proc.stderr
     assert "RuntimeError: plant model undefined at 0." in proc.stderr
