@@ -450,8 +450,18 @@ def _check_attacks(specs, plant, period, duration):
         if kind == "worst_case":
             if link == "sensor" or (link == "actuator" and plant.m != plant.p):
                 raise ScenarioError(f"{key}.link", "worst_case injects v_hat: use link beta, or actuator when m == p")
+        magnitude = ATTACK_MAGNITUDE.get(kind)
+        if magnitude is not None and magnitude not in spec:
+            # its default (0, or a factor of 1) injects nothing: a run "under attack" that is not
+            raise ScenarioError(f"{key}.{magnitude}", f"is required: a {kind} attack without "
+                                                      f"it does nothing")
         out.append(item)
     return out
+
+
+#: the parameter without which an attack of that type is a no-op (its default is neutral)
+ATTACK_MAGNITUDE = {"bias": "amplitude", "ramp": "slope", "sinusoid": "amplitude",
+                    "noise": "amplitude", "scaling": "factor"}
 
 
 def validate(raw: dict) -> dict:
