@@ -4,7 +4,12 @@ Runs at import, before any test module imports rclpy, so that:
 - each pytest process talks on a DDS domain of its own (ROS_DOMAIN_ID, 1..100 picked from the
   pid unless already set, e.g. by `make test`), with discovery limited to this machine;
 - ament_index_python finds the message packages installed in this interpreter's prefix
-  (the venv is an ament prefix: share/ament_index).
+  (the venv is an ament prefix: share/ament_index);
+- the tests' own DDS writers have the suite's Fast DDS profile (a 50 ms heartbeat, as every
+  node has; Fast DDS reads it once, at the first participant). With the default 3 s, a sample
+  that a stopped recorder missed came back by repair only after the recorder's signal drain
+  (0.3 s without messages) had ended: test_recorder_writes_what_had_arrived_before_it_was_stopped
+  failed about 1 run in 8.
 """
 import os
 import random
@@ -18,6 +23,10 @@ _prefixes = [p for p in os.environ.get('AMENT_PREFIX_PATH', '').split(os.pathsep
 if sys.prefix not in _prefixes:
     os.environ['AMENT_PREFIX_PATH'] = os.pathsep.join([sys.prefix, *_prefixes])
 
+
+from rl_attack_control.nodes.common import ensure_fastdds_profile  # noqa: E402
+
+ensure_fastdds_profile()
 
 import pytest  # noqa: E402  (after the environment is set, before any test imports rclpy)
 

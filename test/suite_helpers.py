@@ -77,7 +77,8 @@ class Processes:
 def rclpy_test_node(name, procs_dir=None):
     """(node, executor, processes): a test node in an rclpy context of its own, spun by a
     SingleThreadedExecutor, and (with ``procs_dir``) a process group stopped afterwards, else
-    None. Everything is shut down on exit."""
+    None. Everything is shut down on exit. (Its writers have the suite's Fast DDS profile:
+    conftest.py.)"""
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
 
