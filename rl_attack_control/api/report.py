@@ -110,7 +110,7 @@ from ..core import wire
 from ..core.metrics import compute_metrics, state_weight
 from ..core.scenario import ScenarioError, build_plant, load_scenario
 from ..core.simulation import divergence_reason
-from ..io.mcap_log import McapReadError, McapRunReader, deserialize
+from ..io.mcap_log import McapRunReader, deserialize, read_tolerantly
 from ..io.msgdefs import normalize_type_name
 from .record_simulation import F64, TOPIC_TYPES as SUITE_TOPIC_TYPES
 
@@ -262,16 +262,10 @@ def load_run(path, scenario: dict | None = None, trust: bool = False) -> RunLog:
     """Read a run log into a :class:`RunLog` (``scenario``: default, the log's metadata, with
     Python factories only if ``trust``: see :func:`scenario_from_metadata`)."""
     path = Path(path)
-    for use_summary in (True, False):
-        try:
-            return _load_run(path, scenario, trust, use_summary)
-        except McapReadError:
-            # the summary points at data that cannot be read (a corrupted file): read it again
-            # by the linear scan, which skips the records and chunks that are broken
-            continue
-        except McapError as exc:
-            raise ValueError(f"{path}: cannot read the log: {exc}") from None
-    raise AssertionError("unreachable: the linear scan raises no McapReadError")
+    try:
+        return read_tolerantly(lambda use_summary: _load_run(path, scenario, trust, use_summary))
+    except McapError as exc:
+        raise ValueError(f"{path}: cannot read the log: {exc}") from None
 
 
 STEPPED = (wire.JOINT_STATES, wire.REFERENCE, wire.COMMANDS, wire.WEIGHTS, wire.DIAGNOSTICS,

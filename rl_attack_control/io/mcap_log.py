@@ -66,6 +66,8 @@ __all__ = [
     'read_messages',
     'read_metadata',
     'read_raw',
+    'read_tolerantly',
+    'replay_records',
     'serialize',
 ]
 
@@ -1091,18 +1093,24 @@ def read_raw(path: str | os.PathLike, topics: Iterable[str] | str | None = None,
         yield from r.iter_raw(topics, log_time_order=log_time_order)
 
 
-def replay_records(path: str | os.PathLike, topics=None):
-    """``(types, channel metadata, [(log_time_ns, topic, cdr_bytes)])`` of a log, for replaying
-    it (``topics``: only these). A corrupted file (:class:`McapReadError` through its summary)
-    is read again record by record, skipping what is broken, as ``report`` does."""
-    def read(use_summary):
-        with McapRunReader(path, use_summary=use_summary) as reader:
-            return (reader.topics(), reader.channel_metadata(),
-                    [(m.log_time_ns, m.topic, m.data) for m in reader.iter_raw(topics)])
+def read_tolerantly(read):
+    """``read(use_summary)``: first through the file's summary, and when that meets a
+    corrupted file (:class:`McapReadError`) once more by the linear scan, which skips the
+    broken records and chunks (``McapRunReader(path, use_summary=False)``)."""
     try:
         return read(True)
     except McapReadError:
         return read(False)
+
+
+def replay_records(path: str | os.PathLike, topics=None):
+    """``(types, channel metadata, [(log_time_ns, topic, cdr_bytes)])`` of a log, for replaying
+    it (``topics``: only these), read as :func:`read_tolerantly` does."""
+    def read(use_summary):
+        with McapRunReader(path, use_summary=use_summary) as reader:
+            return (reader.topics(), reader.channel_metadata(),
+                    [(m.log_time_ns, m.topic, m.data) for m in reader.iter_raw(topics)])
+    return read_tolerantly(read)
 
 
 def read_messages(path: str | os.PathLike, topics: Iterable[str] | str | None = None, *,
