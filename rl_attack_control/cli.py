@@ -70,15 +70,14 @@ def build_parser():
 
 
 def cmd_simulate(args):
-    from .api.common import emit_metrics
+    from .api.common import emit_metrics, say_wrote
     from .core.simulation import simulate
 
     scenario = load_scenario(args.scenario, args.overrides)
     if args.out:
         from .api.record_simulation import simulate_to_mcap
         metrics = simulate_to_mcap(scenario, args.out, command_line=sys.argv)
-        # on stderr when the metrics go to stdout, which then holds nothing but their JSON
-        print(f"wrote {args.out}", file=sys.stdout if args.metrics else sys.stderr)
+        say_wrote(args.out, args.metrics)
     else:
         metrics, _, _ = simulate(scenario)
     emit_metrics(metrics, args.metrics)

@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import json
 import math
+import sys
 from pathlib import Path
 
 
@@ -46,6 +47,12 @@ def same_file(a, b) -> bool:
         return a.samefile(b)
     except OSError:
         return a.resolve() == b.resolve()     # one of them does not exist (yet)
+
+
+def say_wrote(what: str, metrics_path=None) -> None:
+    """``wrote <what>`` for a file a verb wrote besides its metrics: on stdout when the metrics
+    go to a file, else on stderr, so that stdout then holds nothing but their JSON."""
+    print(f"wrote {what}", file=sys.stdout if metrics_path else sys.stderr)
 
 
 def emit_metrics(metrics: dict, path=None) -> None:

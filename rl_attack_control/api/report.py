@@ -951,7 +951,7 @@ def cmd_report(args) -> int:
     bad input (raised as ValueError/OSError, which the command line turns into exit 2)."""
     import sys
 
-    from .common import emit_metrics, same_file
+    from .common import emit_metrics, same_file, say_wrote
 
     metrics_path = getattr(args, "metrics", None)
     if same_file(metrics_path, args.mcap):
@@ -968,7 +968,6 @@ def cmd_report(args) -> int:
     emit_metrics(metrics, metrics_path)
     if getattr(args, "plots", None):
         files = write_plots(log, metrics, args.plots)
-        # on stderr when the metrics go to stdout, which then holds nothing but their JSON
-        print(f"wrote {len(files)} files to {args.plots} (open {Path(args.plots) / 'index.html'})",
-              file=sys.stdout if metrics_path else sys.stderr)
+        say_wrote(f"{len(files)} files to {args.plots} (open {Path(args.plots) / 'index.html'})",
+                  metrics_path)
     return 0 if metrics["finite"] else 1

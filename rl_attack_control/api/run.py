@@ -340,7 +340,7 @@ def check_output(out: Path):
 
 
 def cmd_run(args) -> int:
-    from .common import emit_metrics
+    from .common import emit_metrics, say_wrote
 
     scenario = load_scenario(args.scenario, args.overrides)
     attacked = bool(scenario["attack"])
@@ -466,7 +466,6 @@ def cmd_run(args) -> int:
         print(f"node logs: {workdir}", file=sys.stderr)
     else:
         shutil.rmtree(workdir, ignore_errors=True)
-    # on stderr when the metrics go to stdout, which then holds nothing but their JSON
-    print(f"wrote {out}", file=sys.stdout if args.metrics else sys.stderr)
+    say_wrote(out, args.metrics)
     emit_metrics(metrics, args.metrics)
     return 0 if metrics["finite"] else 1
