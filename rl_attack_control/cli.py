@@ -12,6 +12,8 @@ import os
 import sys
 
 from .core.scenario import ScenarioError, load_scenario
+from .core.simulation import StepError
+from .io.msgdefs import MessageDefinitionError
 
 DESCRIPTION = ("Online actor-critic-adversary learning of a tracking controller under attack: "
                "simulate in one process, run the ROS 2 node suite, report on a log, replay it.")
@@ -113,20 +115,11 @@ def main(argv=None):
     except ScenarioError as exc:
         print(f"rl-attack-control: scenario error: {exc}", file=sys.stderr)
         return 2
-    except RuntimeError as exc:
-        from .core.simulation import StepError
-        if not isinstance(exc, StepError):
-            raise
+    except StepError as exc:
         print(f"rl-attack-control: error: {exc}", file=sys.stderr)
         return 1
-    except (OSError, ValueError) as exc:
-        print(f"rl-attack-control: error: {exc}", file=sys.stderr)
-        return 2
-    except LookupError as exc:
-        # the .msg files of a log's schemas not found (io/msgdefs.py): an environment problem
-        from .io.msgdefs import MessageDefinitionError
-        if not isinstance(exc, MessageDefinitionError):
-            raise
+    # MessageDefinitionError: the .msg files of a log's schemas not found, an environment problem
+    except (OSError, ValueError, MessageDefinitionError) as exc:
         print(f"rl-attack-control: error: {exc}", file=sys.stderr)
         return 2
     return 2
