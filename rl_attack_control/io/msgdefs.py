@@ -95,19 +95,15 @@ def _share_dir(pkg: str, type_name: str) -> str:
                                              get_package_share_directory)
     try:
         return get_package_share_directory(pkg)
-    except (PackageNotFoundError, LookupError, ValueError, OSError):
-        own = _own_prefix_share(pkg)
-        if own is not None:
-            return own
-    try:
-        return get_package_share_directory(pkg)
     except PackageNotFoundError:
-        raise MessageDefinitionError(
-            f'package {pkg!r} (for message type {type_name!r}) is not in the ament index; '
-            f"AMENT_PREFIX_PATH={os.environ.get('AMENT_PREFIX_PATH', '')!r}") from None
+        problem = (f'package {pkg!r} (for message type {type_name!r}) is not in the ament index; '
+                   f"AMENT_PREFIX_PATH={os.environ.get('AMENT_PREFIX_PATH', '')!r}")
     except (LookupError, ValueError, OSError) as exc:
-        raise MessageDefinitionError(
-            f'cannot locate package {pkg!r} for message type {type_name!r}: {exc}') from None
+        problem = f'cannot locate package {pkg!r} for message type {type_name!r}: {exc}'
+    own = _own_prefix_share(pkg)
+    if own is None:
+        raise MessageDefinitionError(problem)
+    return own
 
 
 @functools.lru_cache(maxsize=None)
