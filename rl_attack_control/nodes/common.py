@@ -194,11 +194,12 @@ class SuiteNode(Node):
         self._safety_dirty = False
         self._safety_pub = None
         self._diagnostics_pub = None
-        self._final_pubs = []      # a subclass's own bookkeeping writers, acknowledged at the end
+        self._final_pubs = []      # bookkeeping writers (latched), acknowledged at the end too
         self._declare_common()
         self._load_scenario()
         self._rejected_pub = self.create_publisher(Float64MultiArray, "~/rejected", LATCHED_QOS)
         self._counts_pub = self.create_publisher(Float64MultiArray, "~/sent_counts", LATCHED_QOS)
+        self._final_pubs += [self._rejected_pub, self._counts_pub]
         self._status_timer = self.create_timer(self.status_period, self._publish_status)
 
     # ------------------------------------------------------------------ parameters
@@ -388,6 +389,7 @@ class SuiteNode(Node):
         self._safety = {k: 0 for k in kinds}
         self._safety_dirty = True
         self._safety_pub = self.create_publisher(Float64MultiArray, "~/safety", LATCHED_QOS)
+        self._final_pubs.append(self._safety_pub)
         self._diagnostics_pub = self.data_publisher(DiagnosticArray, "/diagnostics")
 
     def count_safety(self, kind, n=1, *, total=None):
@@ -579,10 +581,8 @@ class SuiteNode(Node):
         3000). What the reader's DDS layer has acknowledged stays there for it after the writer
         left, taken or not (3000 of 3000 taken after the writer was gone)."""
         deadline = time.monotonic() + limit
-        extra = [self._safety_pub] if self._safety_pub is not None else []
         late = []
-        for pub in [*self._pubs.values(), self._rejected_pub, self._counts_pub, *extra,
-                    *self._final_pubs]:
+        for pub in [*self._pubs.values(), *self._final_pubs]:
             t0 = time.monotonic()
             left = max(0.0, deadline - t0)
             if not pub.wait_for_all_acked(Duration(seconds=left)):
@@ -631,11 +631,16 @@ class SuiteNode(Node):
         what was still on its way. Nothing is spun meanwhile: the node sends nothing new."""
         self.get_logger().info(f"stopped by signal {signal.Signals(signum).name}")
         try:
-            self._publish_status()
+            self.publish_stop_status()
             self.wait_for_acknowledgements(min(self.ack_timeout, SIGNAL_ACK_TIMEOUT))
         except Exception as exc:     # the exit code must still say "stopped by a signal"
             self.get_logger().error(f"while publishing the final counters: {exc}")
         return 128 + signum
+
+    def publish_stop_status(self):
+        """What a node stopped by a signal publishes before it waits (its counters; a subclass
+        adds its own bookkeeping)."""
+        self._publish_status()
 
 
 #: Fast DDS writer profile: a 50 ms heartbeat period instead of the default 3 s, so that the

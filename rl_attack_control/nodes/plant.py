@@ -388,13 +388,10 @@ class PlantNode(SuiteNode):
                f"({self.recorder_hold_s:.2f} s)" if self.recorder_holds else ""))
         self.finish()
 
-    def on_signal(self, signum):
+    def publish_stop_status(self):
+        super().publish_stop_status()
         if self.started_wall is not None:
-            try:
-                self.publish_timing()     # acknowledged with the rest (SuiteNode.on_signal)
-            except Exception as exc:
-                self.get_logger().error(f"while publishing the final timing: {exc}")
-        return super().on_signal(signum)
+            self.publish_timing()
 
 
 def main(args=None):
