@@ -48,7 +48,6 @@ def _as_number(value):
     return value
 
 
-
 def _number(value, key, *, positive=False, minimum=None, maximum=None, allow_none=False):
     if value is None and allow_none:
         return None
