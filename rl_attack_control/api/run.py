@@ -17,8 +17,8 @@ What it does:
        attacker   --ros-args --params-file DIR/attacker.yaml                (with attacks)
        plant      --ros-args --params-file DIR/plant.yaml
 
-   on a private ``ROS_DOMAIN_ID`` (``--domain-id``, else ``$ROS_DOMAIN_ID``, else a random one in
-   1..101) with ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`` and, unless the caller set one, a
+   on a private ``ROS_DOMAIN_ID`` (``--domain-id``, else ``$ROS_DOMAIN_ID``, else a free one of
+   1..101 in a random order; one ``run`` a domain on a machine, see :func:`claim_domain`) with ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`` and, unless the caller set one, a
    Fast DDS profile file (``FASTRTPS_DEFAULT_PROFILES_FILE``) whose only setting is a 50 ms
    heartbeat period for reliable writers, so the final acknowledgements come at once instead
    of after Fast DDS's default 3 s; the environment variable ``RL_ATTACK_CONTROL_EXECUTOR``
@@ -172,12 +172,84 @@ def node_environment(domain_id: int, workdir: Path):
     return env
 
 
-def pick_domain_id(requested):
+#: the private domains ``run`` picks from when none is given
+PRIVATE_DOMAINS = range(1, 102)
+MAX_DOMAIN_ID = 232
+
+
+def domain_lock_path(domain_id: int) -> Path:
+    """One file per domain, shared by every user of the machine (DDS domains are too)."""
+    return Path(tempfile.gettempdir()) / f"rl_attack_control_domain_{int(domain_id)}.lock"
+
+
+def _try_lock(domain_id: int):
+    """An open, flock-ed descriptor of the domain's lock file, or None while another ``run``
+    holds it. The lock lasts as long as the descriptor: a ``run`` killed by SIGKILL frees it."""
+    import fcntl
+    path = domain_lock_path(domain_id)
+    try:
+        fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o666)
+    except PermissionError:           # another user's file: locking needs no write access
+        fd = os.open(path, os.O_RDONLY)
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except BlockingIOError:
+        os.close(fd)
+        return None
+    try:
+        os.ftruncate(fd, 0)
+        os.write(fd, f"{os.getpid()}\n".encode())
+    except OSError:
+        pass
+    return fd
+
+
+def _holder(domain_id: int) -> str:
+    """' (pid N)' of the run holding the domain, when its lock file names a live process."""
+    try:
+        pid = int(domain_lock_path(domain_id).read_text().strip())
+        os.kill(pid, 0)
+    except PermissionError:           # alive, another user's
+        pass
+    except (OSError, ValueError):
+        return ""
+    return f" (pid {pid})"
+
+
+def claim_domain(requested):
+    """``(domain_id, lock fd)`` for this run, so that two runs on one machine never share a
+    domain (their nodes would take each other's messages: a plant stepping on another run's
+    commands). A domain given by ``--domain-id`` or ``$ROS_DOMAIN_ID`` that another ``run``
+    holds is a ValueError naming it; without one, the first free private domain in a random
+    order (the lock file is :func:`domain_lock_path`; nodes started by hand take no lock)."""
+    source = "--domain-id"
+    if requested is None and os.environ.get("ROS_DOMAIN_ID"):
+        source, requested = "$ROS_DOMAIN_ID", os.environ["ROS_DOMAIN_ID"]
     if requested is not None:
-        return int(requested)
-    if os.environ.get("ROS_DOMAIN_ID"):
-        return int(os.environ["ROS_DOMAIN_ID"])
-    return random.Random(os.getpid() ^ time.time_ns()).randint(1, 101)
+        try:
+            domain_id = int(requested)
+        except ValueError:
+            raise ValueError(f"{source}: expected an integer 0..{MAX_DOMAIN_ID}, got "
+                             f"{requested!r}") from None
+        if not 0 <= domain_id <= MAX_DOMAIN_ID:
+            raise ValueError(f"{source}: expected 0..{MAX_DOMAIN_ID} (the domains Fast DDS can "
+                             f"map to ports), got {domain_id}")
+        fd = _try_lock(domain_id)
+        if fd is None:
+            raise ValueError(f"{source}: ROS_DOMAIN_ID={domain_id} is in use by another "
+                             f"rl-attack-control run{_holder(domain_id)}; two runs on one domain "
+                             f"would take each other's messages: give another --domain-id, or "
+                             f"unset ROS_DOMAIN_ID to get a free private one")
+        return domain_id, fd
+    order = list(PRIVATE_DOMAINS)
+    random.Random(os.getpid() ^ time.time_ns()).shuffle(order)
+    for domain_id in order:
+        fd = _try_lock(domain_id)
+        if fd is not None:
+            return domain_id, fd
+    raise ValueError(f"every private ROS_DOMAIN_ID ({PRIVATE_DOMAINS.start}.."
+                     f"{PRIVATE_DOMAINS.stop - 1}) is in use by another rl-attack-control run: "
+                     f"give one with --domain-id")
 
 
 # ---------------------------------------------------------------------------- processes
@@ -340,8 +412,6 @@ def check_output(out: Path):
 
 
 def cmd_run(args) -> int:
-    from .common import emit_metrics, say_wrote
-
     scenario = load_scenario(args.scenario, args.overrides)
     attacked = bool(scenario["attack"])
     out = (Path(args.out) if args.out else default_output(scenario)).resolve()
@@ -353,7 +423,16 @@ def cmd_run(args) -> int:
     if not 0 <= priority <= 99:
         raise ValueError(f"--realtime-priority: expected 0 (off) or a SCHED_FIFO priority 1..99, "
                          f"got {priority}")
-    domain_id = pick_domain_id(getattr(args, "domain_id", None))
+    domain_id, domain_lock = claim_domain(getattr(args, "domain_id", None))
+    try:
+        return _run_on_domain(args, scenario, attacked, out, executor, priority, domain_id)
+    finally:
+        os.close(domain_lock)
+
+
+def _run_on_domain(args, scenario, attacked, out, executor, priority, domain_id) -> int:
+    from .common import emit_metrics, say_wrote
+
     timeout = getattr(args, "timeout", None)
     workdir = Path(tempfile.mkdtemp(prefix="rl_attack_control_run_"))
     metadata = {"run": {"command": "run", "scenario_source": str(args.scenario),

@@ -1,0 +1,105 @@
+"""`rl-attack-control run` takes a DDS domain of its own (api/run.py ``claim_domain``): two runs on
+one machine never share a domain, whose nodes would take each other's messages.
+
+ROS-free: the lock files live in a temporary directory of the test's own.
+"""
+import os
+import signal
+import subprocess
+import sys
+import tempfile
+
+import pytest
+
+from rl_attack_control.api import run as run_api
+from suite_helpers import cli, SCENARIOS
+
+
+@pytest.fixture
+def lock_dir(tmp_path, monkeypatch):
+    monkeypatch.setattr(tempfile, 'tempdir', str(tmp_path))
+    monkeypatch.delenv('ROS_DOMAIN_ID', raising=False)
+    return tmp_path
+
+
+def test_a_given_domain_is_held_until_the_run_lets_it_go(lock_dir):
+    domain, fd = run_api.claim_domain(7)
+    assert domain == 7
+    assert (lock_dir / 'rl_attack_control_domain_7.lock').read_text().strip() == str(os.getpid())
+    with pytest.raises(ValueError) as err:
+        run_api.claim_domain(7)
+    message = str(err.value)
+    assert message.startswith('--domain-id: ROS_DOMAIN_ID=7 is in use by another '
+                              'rl-attack-control run')
+    assert f'(pid {os.getpid()})' in message
+    os.close(fd)
+    domain, fd = run_api.claim_domain(7)
+    os.close(fd)
+
+
+def test_ros_domain_id_from_the_environment_is_named_as_the_source(lock_dir, monkeypatch):
+    monkeypatch.setenv('ROS_DOMAIN_ID', '9')
+    domain, fd = run_api.claim_domain(None)
+    assert domain == 9
+    with pytest.raises(ValueError, match=r'^\$ROS_DOMAIN_ID: ROS_DOMAIN_ID=9 is in use'):
+        run_api.claim_domain(None)
+    os.close(fd)
+    for bad, text in (('x1', "expected an integer 0..232, got 'x1'"), ('300', 'got 300')):
+        monkeypatch.setenv('ROS_DOMAIN_ID', bad)
+        with pytest.raises(ValueError, match=r'^\$ROS_DOMAIN_ID: expected') as err:
+            run_api.claim_domain(None)
+        assert text in str(err.value)
+    with pytest.raises(ValueError, match=r'^--domain-id: expected 0..232'):
+        run_api.claim_domain(-1)
+
+
+def test_without_a_domain_each_run_gets_a_free_private_one(lock_dir, monkeypatch):
+    monkeypatch.setattr(run_api, 'PRIVATE_DOMAINS', range(1, 4))
+    claims = [run_api.claim_domain(None) for _ in range(3)]
+    assert sorted(d for d, _ in claims) == [1, 2, 3]
+    with pytest.raises(ValueError, match=r'^every private ROS_DOMAIN_ID \(1..3\) is in use'):
+        run_api.claim_domain(None)
+    os.close(claims[1][1])
+    domain, fd = run_api.claim_domain(None)
+    assert domain == claims[1][0]
+    for d, f in [claims[0], claims[2], (domain, fd)]:
+        os.close(f)
+
+
+def test_a_killed_run_frees_its_domain(lock_dir):
+    """The lock is the open descriptor: SIGKILL, with no chance to clean up, still frees it,
+    and the lock file it leaves behind names a dead pid, which is not shown as the holder."""
+    holder = subprocess.Popen(
+        [sys.executable, '-c',
+         'import sys, tempfile, time; tempfile.tempdir = sys.argv[1]\n'
+         'from rl_attack_control.api.run import claim_domain\n'
+         'claim_domain(11); print("held", flush=True); time.sleep(60)', str(lock_dir)],
+        stdout=subprocess.PIPE, text=True)
+    try:
+        assert holder.stdout.readline().strip() == 'held'
+        with pytest.raises(ValueError, match=rf'in use by another rl-attack-control run '
+                                             rf'\(pid {holder.pid}\)'):
+            run_api.claim_domain(11)
+    finally:
+        holder.send_signal(signal.SIGKILL)
+        holder.wait()
+    domain, fd = run_api.claim_domain(11)
+    os.close(fd)
+    assert run_api._holder(11) == f' (pid {os.getpid()})'
+    (lock_dir / 'rl_attack_control_domain_11.lock').write_text(f'{holder.pid}\n')
+    assert run_api._holder(11) == ''
+
+
+def test_run_refuses_a_domain_another_run_holds_before_starting_anything(lock_dir, tmp_path):
+    domain, fd = run_api.claim_domain(13)
+    try:
+        env = dict(os.environ, TMPDIR=str(lock_dir))
+        proc = subprocess.run(cli() + ['run', str(SCENARIOS / 'paper_manipulator.yaml'),
+                                       '--out', str(tmp_path / 'r.mcap'), '--domain-id', '13'],
+                              env=env, capture_output=True, text=True, timeout=60)
+    finally:
+        os.close(fd)
+    assert proc.returncode == 2, proc.stderr
+    assert 'ROS_DOMAIN_ID=13 is in use by another rl-attack-control run' in proc.stderr
+    assert 'run paper_manipulator:' not in proc.stderr          # no node was started
+    assert not (tmp_path / 'r.mcap').exists()
