@@ -109,8 +109,10 @@ def test_params_file_and_override_change_a_node(ros, tmp_path):
                                   '-p', 'joints:=[elbow]', '-r', 'joint_states:=/b/joint_states',
                                   '-r', '/clock:=/b/clock'))
     # the packaged params file, with -p overriding two of its values
+    # (its wait_for_subscribers counts the recorder too: here there is none)
     procs.start('c', node_command('plant', '--params-file', str(REPO / 'config/params/plant.yaml'),
                                   '-p', 'mode:=realtime', '-p', 'overrides:=[timing.duration=0.3]',
+                                  '-p', 'wait_for_subscribers:=[joint_states=1]',
                                   '-r', 'joint_states:=/c/joint_states', '-r', '/clock:=/c/clock'))
     for key in seen:
         assert spin_until(executor, lambda: not procs.alive(key), 30), procs.log(key)
@@ -173,3 +175,77 @@ def test_lockstep_plant_waits_for_the_controller_not_just_any_reader(ros):
     spin_until(executor, lambda: len(states) >= 6 and len(commands) >= 5, 10.0)
     assert [messages.step_from_stamp(m.header.stamp, 0.1) for m in states] == list(range(6))
     assert commands == list(range(5))
+
+
+@pytest.mark.parametrize('order', [('recorder', 'plant', 'controller'),
+                                   ('controller', 'plant', 'recorder')],
+                         ids=['recorder_first', 'recorder_last'])
+def test_the_shipped_params_files_started_by_hand_record_every_step(ros, tmp_path, order):
+    """README, the node suite: plant, controller and recorder started by hand with
+    config/params/*.yaml, in either order. The plant waits for the recorder as well as the
+    controller before step 0 (a plant that waited for one reader of joint_states, which the
+    recorder alone could be, lost the controller's step 0 or the recorder's first topics), and
+    the recorder stops by itself with a complete log."""
+    _, executor, procs = ros
+    out = tmp_path / 'hand.mcap'
+    overrides = '-p', 'overrides:=[timing.duration=2.0]'
+    extra = {'recorder': ('-p', f'output:={out}')}
+    for name in order:
+        procs.start(name, node_command(name, '--params-file', str(REPO / f'config/params/{name}.yaml'),
+                                       *overrides, *extra.get(name, ())))
+    for name in order:
+        assert spin_until(executor, lambda: not procs.alive(name), 60), procs.log(name)
+        assert procs.wait(name, 1) == 0, procs.log(name)
+    with McapRunReader(out) as reader:
+        counts = reader.message_counts()
+        record = reader.metadata()['recorder']
+    assert record['complete'] == 'true', record
+    for topic in (wire.JOINT_STATES, wire.CLOCK):
+        assert counts[topic] == 21, counts                       # steps 0..20
+    for topic in (wire.COMMANDS, wire.DIAGNOSTICS, wire.REFERENCE):
+        assert counts[topic] == 20, counts                       # steps 0..19
+    assert counts[wire.WEIGHTS] == 21, counts                    # and the final weights
+
+
+class _Endpoint:
+    def __init__(self, node_name, node_namespace='/'):
+        self.node_name, self.node_namespace = node_name, node_namespace
+
+
+class _Graph:
+    """What link_ready asks of its node: the endpoints the graph knows of."""
+
+    def __init__(self, readers, writers, matched):
+        self._readers, self._writers, self._matched = readers, writers, matched
+        self._links_ok = set()
+
+    def get_subscriptions_info_by_topic(self, topic):
+        return self._readers
+
+    def get_publishers_info_by_topic(self, topic):
+        return self._writers
+
+    @property
+    def publisher(self):
+        graph = self
+
+        class _Pub:
+            topic_name = '/joint_states'
+
+            def get_subscription_count(self):
+                return graph._matched
+        return _Pub()
+
+
+def test_a_reader_whose_node_is_not_known_yet_does_not_close_the_loop():
+    """nodes/common.py, SuiteNode.link_ready: rmw names the node of an endpoint whose node
+    information has not arrived _NODE_NAME_UNKNOWN_; an unknown reader (the recorder) and an
+    unknown writer of the answer (the controller) must not count as 'the reader that answers'."""
+    from rl_attack_control.nodes.common import SuiteNode, UNKNOWN_NODE_NAME
+    unknown = _Endpoint(UNKNOWN_NODE_NAME, '_NODE_NAMESPACE_UNKNOWN_')
+    graph = _Graph([unknown], [unknown], 1)
+    assert not SuiteNode.link_ready(graph, graph.publisher, wire.COMMANDS)
+    graph = _Graph([unknown, _Endpoint('controller')], [_Endpoint('controller')], 2)
+    assert SuiteNode.link_ready(graph, graph.publisher, wire.COMMANDS)
+    graph = _Graph([_Endpoint('recorder')], [_Endpoint('controller')], 1)
+    assert not SuiteNode.link_ready(graph, graph.publisher, wire.COMMANDS)

@@ -275,6 +275,40 @@ def test_recorder_writes_what_had_arrived_before_it_was_stopped(ros, tmp_path):
         assert reader.message_counts().get(wire.JOINT_STATES) == 300, procs.log('recorder')
 
 
+@pytest.mark.parametrize('stopped', ['plant', 'recorder'])
+def test_a_recorder_whose_expected_node_stopped_short_ends_incomplete(ros, tmp_path, stopped):
+    """nodes/recorder.py: an expected node that leaves the graph without reporting done (here
+    SIGTERMed at step 3 of 20) no longer keeps the recorder waiting for ever: finish_timeout s
+    later it closes the log incomplete and exits 1, naming the node. A recorder itself stopped
+    by a signal before its expected nodes were done exits 128 + signal (it was 0)."""
+    import os
+    import signal
+
+    from rl_attack_control.io.mcap_log import McapRunReader
+    node, executor, procs, _ = ros
+    ns = f'/gone_{stopped}'
+    out = tmp_path / 'r.mcap'
+    recorder = procs.start('recorder', node_command(
+        'recorder', '-r', f'__ns:={ns}', '-p', f'topics:=[{ns}/joint_states]',
+        '-p', f'expect_nodes:=[{ns}/plant]', '-p', 'finish_timeout:=1.0', '-p', f'output:={out}'))
+    peer, cmd, got = start_plant(ros, ns, '-p', 'wait_for_subscribers:=[joint_states=2]')
+    for k in range(3):
+        cmd.publish(effort(0.1, k))
+        assert peer.spin_until(lambda: len(got) >= k + 2), procs.log('plant')
+    if stopped == 'plant':
+        procs.procs['plant'][0].send_signal(signal.SIGTERM)
+        assert procs.wait('plant', 10) == 143, procs.log('plant')
+        assert procs.wait('recorder', 30) == 1, procs.log('recorder')
+        assert (f'{ns}/plant left the graph' in procs.log('recorder')
+                and 'closing the log incomplete' in procs.log('recorder')), procs.log('recorder')
+    else:
+        os.kill(recorder.pid, signal.SIGINT)
+        assert procs.wait('recorder', 20) == 130, procs.log('recorder')
+    with McapRunReader(out) as reader:
+        assert reader.metadata()['recorder']['complete'] == 'false'
+        assert reader.message_counts()[f'{ns}/joint_states'] == 4
+
+
 def test_plant_stops_the_run_when_the_state_leaves_its_bound(ros):
     _, _, procs, statuses = ros
     peer, cmd, got = start_plant(ros, '/bound', '-p', 'state_bound:=6.0')

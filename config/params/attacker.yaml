@@ -10,7 +10,10 @@ attacker:
                 "attack.0={type: bias, link: actuator, start: 5.0, amplitude: 2.0}"]
     mode: lockstep
     # use_diagnostics: false                  # default: true iff the scenario has worst_case
-    wait_for_subscribers: ["~/joint_states=1", "effort_controller/commands=1"]
+    # each tampered link: its consumer and the recorder (add /attacker to the recorder's
+    # expect_nodes). Without a recorder: ["~/joint_states=1", "effort_controller/commands=1"]
+    wait_for_subscribers: ["~/joint_states=2", "effort_controller/commands=2",
+                           "plant/adversarial_input=2", "~/injected=1"]
     discovery_timeout: 0.0
     status_period: 1.0
     # realtime mode: SCHED_FIFO priority of every thread (0 = normal scheduling); needs

@@ -8,8 +8,12 @@ controller:
     scenario_file: config/scenarios/paper_manipulator.yaml
     overrides: ["timing.duration=20.0"]
     mode: lockstep
-    # subscribe to joint_states once the command link has a matched subscriber (the plant)
-    wait_for_subscribers: ["effort_controller/commands=1"]
+    # subscribe to joint_states once each topic has this many matched subscriptions: the plant
+    # (or the attacker) and the recorder on the command, the recorder on the rest, so that it
+    # misses no step (as `rl-attack-control run` does; a worst_case attacker also reads
+    # ~/diagnostics: 2). Without a recorder: ["effort_controller/commands=1"]
+    wait_for_subscribers: ["effort_controller/commands=2", "~/diagnostics=1", "~/weights=1",
+                           "~/reference=1", "/diagnostics=1"]
     discovery_timeout: 0.0
     status_period: 1.0
     # safety (see `ros2 param describe /controller <name>`):

@@ -11,8 +11,10 @@ plant:
     # joints: [joint1]                        # default: the scenario's plant.joints
     # lockstep: wait for each step's plant/adversarial_input too (true when an attacker runs)
     expect_adversarial_input: false
-    # start stepping once joint_states has this many matched subscriptions (the controller)
-    wait_for_subscribers: ["joint_states=1"]
+    # start stepping once each topic has this many matched subscriptions: the controller (or the
+    # attacker) and the recorder, which must not miss step 0 (as `rl-attack-control run` does).
+    # Without a recorder: ["joint_states=1"]
+    wait_for_subscribers: ["joint_states=2", "/clock=1", "/diagnostics=1"]
     discovery_timeout: 0.0                    # s, 0 = wait forever
     step_timeout: 0.0                         # s, lockstep stall detection, 0 = wait forever
     status_period: 1.0                        # s between ~/sent_counts and ~/rejected

@@ -9,7 +9,7 @@ recorder:
     output: runs/recording.mcap
     topics: []                                # empty: every topic discovered
     exclude: ["/rosout", "/parameter_events"]
-    expect_nodes: ["/plant", "/controller"]
+    expect_nodes: ["/plant", "/controller"]        # with an attacker: add "/attacker"
     finish_timeout: 10.0
     time_source: auto                         # sim | wall | auto (sim in lockstep)
     # single_threaded: the recorder waits on its own wait set of its subscriptions and takes

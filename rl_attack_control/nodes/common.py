@@ -119,6 +119,8 @@ EXIT_UNSAFE = 5
 #: values of the ``executor`` parameter; see :func:`make_executor`
 EXECUTORS = ("events", "single_threaded")
 DEFAULT_EXECUTOR = "events"
+#: what the graph calls the node of an endpoint whose node information has not arrived yet
+UNKNOWN_NODE_NAME = "_NODE_NAME_UNKNOWN_"
 
 
 class ConfigError(ValueError):
@@ -479,8 +481,11 @@ class SuiteNode(Node):
         if pub.get_subscription_count() < max(1, len(readers)):
             return False
         if loop_topic is not None:
+            # an endpoint whose node is not known yet (rmw names it _NODE_NAME_UNKNOWN_) proves
+            # nothing: a recorder's reader and the controller's writer both unknown would match
             writers = {(i.node_name, i.node_namespace)
-                       for i in self.get_publishers_info_by_topic(loop_topic)}
+                       for i in self.get_publishers_info_by_topic(loop_topic)
+                       if i.node_name != UNKNOWN_NODE_NAME}
             if not any((i.node_name, i.node_namespace) in writers for i in readers):
                 return False
         self._links_ok.add(key)

@@ -17,8 +17,11 @@ metadata and sets the time base):
 ``expect_nodes``    nodes (e.g. /plant) whose ``~/sent_counts`` the recorder waits for: once each
                     has reported ``done`` and every data topic they report has been received as
                     many times as they sent it, the file is closed and the node exits 0; after
-                    ``finish_timeout`` s with messages still missing it closes anyway and exits 1.
-                    Empty: record until SIGINT/SIGTERM (exit 0 with a complete file)
+                    ``finish_timeout`` s with messages still missing it closes anyway and exits 1,
+                    as it does ``finish_timeout`` s after an expected node it had seen left the
+                    graph without reporting done (one not seen yet is waited for).
+                    Empty: record until SIGINT/SIGTERM (exit 0 with a complete file); a signal
+                    before the expected nodes were done is exit 128 + signal (file incomplete)
 ``time_source``     ``sim``: log time = the step time a message carries (JointState stamp, the
                     ``step`` section or ``step:<k>`` tag, /clock), else the latest /clock;
                     ``wall``: receive time; ``auto`` (default): sim in lockstep with a scenario
@@ -185,6 +188,9 @@ class RecorderNode(SuiteNode):
         self.sent = {}            # node -> {topic: count}
         self.node_done = {}
         self.all_done_at = None
+        self._seen_nodes = set()          # expected nodes seen in the graph (check_gone)
+        self._gone_since = {}
+        self._graph_checked = -1e9
         own = self.get_fully_qualified_name().rstrip("/")
         self.exclude |= {f"{own}/sent_counts", f"{own}/rejected", f"{own}/progress"}
         self.progress_pub = None
@@ -502,10 +508,38 @@ class RecorderNode(SuiteNode):
                     out[f"{topic} (final, step)"] = (have, step)
         return out
 
+    def check_gone(self, now):
+        """An expected node that was in the graph and left without reporting done (killed, or
+        stopped before its final counts reached us) cannot finish the log: after
+        ``finish_timeout`` s gone, close it incomplete (exit 1) instead of waiting for ever. A
+        node not seen yet is waited for: it may simply be started later."""
+        if now < self._graph_checked + 1.0:
+            return
+        self._graph_checked = now
+        present = {ns.rstrip("/") + "/" + name for name, ns in
+                   self.get_node_names_and_namespaces()}
+        for node in self.expect_nodes:
+            if self.node_done.get(node):
+                continue
+            if node in present or node not in self._seen_nodes:
+                if node in present:
+                    self._seen_nodes.add(node)
+                self._gone_since.pop(node, None)
+                continue
+            since = self._gone_since.setdefault(node, now)
+            if now - since > self.finish_timeout:
+                self.get_logger().error(
+                    f"{node} left the graph {now - since:.1f} s ago without reporting done "
+                    f"(finish_timeout {self.finish_timeout:g} s): closing the log incomplete")
+                self.close(False)
+                self.finish(EXIT_ERROR)
+                return
+
     def check_complete(self):
         if self.done or not self.expect_nodes:
             return
         if not all(self.node_done.get(n) for n in self.expect_nodes):
+            self.check_gone(time.monotonic())
             return
         now = time.monotonic()
         if self.all_done_at is None:
@@ -558,9 +592,12 @@ class RecorderNode(SuiteNode):
                 quiet_until = time.monotonic() + SIGNAL_QUIET
             else:
                 time.sleep(0.01)
-        self.close(not self.expect_nodes or not self.missing() and
-                   all(self.node_done.get(n) for n in self.expect_nodes))
-        return EXIT_OK
+        complete = not self.expect_nodes or not self.missing() and all(
+            self.node_done.get(n) for n in self.expect_nodes)
+        self.close(complete)
+        # recording until a signal is the normal end without expect_nodes; with them, a signal
+        # before they were done stopped the recording short, as 128 + signal says for any node
+        return EXIT_OK if complete else 128 + signum
 
     def destroy_node(self):
         try:
