@@ -374,12 +374,48 @@ def test_controller_reports_a_stale_state(ros, on_stale):
     else:
         assert len(commands) == 3
     count = len(got)
-    pub.publish(messages.joint_state(JOINTS, [3.5, 1.0], 30, 0.1))
-    assert peer.spin_until(lambda: any(messages.parse_effort(m, 1)[0] == 30 for m in got[count:]), 5)
+    # a plant that went on while silent: a few steps ahead (as far as the time since allows)
+    pub.publish(messages.joint_state(JOINTS, [3.5, 1.0], 6, 0.1))
+    assert peer.spin_until(lambda: any(messages.parse_effort(m, 1)[0] == 6 for m in got[count:]), 5)
     log = procs.log('controller')
     assert 'stale state: nothing new on' in log and 'resuming' in log
     levels = [s.level for s in statuses if 'controller' in s.name]
     assert levels[:2] == [DiagnosticStatus.WARN, DiagnosticStatus.OK]
+
+
+def test_realtime_controller_refuses_a_state_ahead_of_the_clock(ros):
+    """nodes/common.py, accept_state: in realtime one forged state stamped at step N (it would
+    end the run) or far ahead (the real states after it would all be stale) is dropped as
+    `future`; the controller goes on with the real states (it took the newest before)."""
+    node, executor, procs, _ = ros
+    ns = '/ahead'
+    peer = Peer(node, executor, ns, 'controller')
+    peer.listen(Float64MultiArray, f'{ns}/effort_controller/commands')
+    rejected = []
+    node.create_subscription(Float64MultiArray, f'{ns}/controller/rejected',
+                             lambda m: rejected.append(messages.parse_counters(m)[1]), LATCHED_QOS)
+    pub = node.create_publisher(JointState, f'{ns}/joint_states', CONTROL_QOS)
+    procs.start('controller', node_command('controller', *args(
+        ns, '-p', 'mode:=realtime', '-p', 'stale_timeout:=0.0',
+        overrides=('timing.duration=100.0',))))                  # N = 1000 steps of 0.1 s
+    got = peer.got[f'{ns}/effort_controller/commands']
+    assert peer.spin_until(lambda: pub.get_subscription_count() >= 1, 30), procs.log('controller')
+
+    def state(k):
+        pub.publish(messages.joint_state(JOINTS, [4.0, 2.0], k, 0.1))
+
+    state(0)
+    assert peer.spin_until(lambda: len(got) == 1), procs.log('controller')
+    for count, forged in enumerate((1000, 400), 1):      # one at a time: keep-last-1 in realtime
+        state(forged)
+        assert peer.spin_until(lambda: rejected and rejected[-1]['future'] == count, 5), \
+            procs.log('controller')
+    state(1)
+    assert peer.spin_until(lambda: len(got) == 2), procs.log('controller')
+    assert [messages.parse_effort(m, 1)[0] for m in got] == [0, 1]
+    assert procs.alive('controller')
+    log = procs.log('controller')
+    assert 'step 1000 is ahead of the clock' in log and 'done at step' not in log, log
 
 
 def test_controller_reports_the_weight_guard_and_the_effort_limit(ros):

@@ -60,6 +60,7 @@ stopped by SIGINT/SIGTERM before the run was done (after a clean shutdown).
 from __future__ import annotations
 
 import gc
+import math
 import os
 import signal
 import sys
@@ -119,6 +120,9 @@ EXIT_UNSAFE = 5
 #: values of the ``executor`` parameter; see :func:`make_executor`
 EXECUTORS = ("events", "single_threaded")
 DEFAULT_EXECUTOR = "events"
+#: realtime: how far (s) a state's step may run ahead of the wall-clock time since the last
+#: accepted state (covers a delivery held up by a stall of the machine, 30-140 ms seen here)
+REALTIME_LEAD = 0.5
 #: what the graph calls the node of an endpoint whose node information has not arrived yet
 UNKNOWN_NODE_NAME = "_NODE_NAME_UNKNOWN_"
 
@@ -452,7 +456,9 @@ class SuiteNode(Node):
     def accept_state(self, msg):
         """The state link of the controller and the attacker: parse a JointState
         (``self.state_topic``) and gate its step — lockstep: exactly ``self.next_state``;
-        realtime: anything newer than ``self.last_state`` up to N. Returns ``(step, x, effort)``
+        realtime: anything newer than ``self.last_state`` up to N, and no further ahead of it than
+        the time since it allows (``REALTIME_LEAD`` s of slack for delivery stalls; the first state
+        is taken as it comes). Returns ``(step, x, effort)``
         and advances ``last_state``/``next_state``, or None (the refusal counted; or the node is
         done and takes nothing more)."""
         if self.done:
@@ -465,7 +471,19 @@ class SuiteNode(Node):
         expected = self.next_state if self.lockstep else self.steps
         if not self.gate_step(self.state_topic, step, expected, self.last_state):
             return None
+        now = time.monotonic()
+        if not self.lockstep and self.last_state is not None:
+            # realtime: the plant's step cannot run ahead of the wall clock, so one forged
+            # state far ahead (step N would end the run) must not be taken for the newest
+            elapsed = now - self._last_state_at
+            limit = self.last_state + int(math.ceil((elapsed + REALTIME_LEAD) / self.period))
+            if step > limit:
+                self.reject(self.state_topic, messages.Rejected(
+                    "future", "header.stamp", f"step {step} is ahead of the clock: at most "
+                    f"{limit}, {elapsed:.3f} s after step {self.last_state}"))
+                return None
         self.last_state, self.next_state = step, step + 1
+        self._last_state_at = now
         self._status_step = step
         return step, x, effort
 
