@@ -24,6 +24,14 @@ def generate_launch_description():
     output = LaunchConfiguration('output')
     with_attacker = PythonExpression(["'", attacker, "'.lower() in ('1', 'true', 'yes')"])
     common = {'scenario_file': scenario_file, 'mode': mode}
+    # each writer waits for its consumer and the recorder before the first message, as
+    # `rl-attack-control run` does (config/params/*.yaml explain each count); a worst_case
+    # attack also needs the attacker on ~/diagnostics: give the controller its params file
+    plant_wait = {'wait_for_subscribers': ['joint_states=2', '/clock=1', '/diagnostics=1']}
+    controller_wait = {'wait_for_subscribers': ['effort_controller/commands=2', '~/diagnostics=1',
+                                                '~/weights=1', '~/reference=1', '/diagnostics=1']}
+    attacker_wait = {'wait_for_subscribers': ['~/joint_states=2', 'effort_controller/commands=2',
+                                              'plant/adversarial_input=2', '~/injected=1']}
     controller_remaps_attacked = [('joint_states', '/attacker/joint_states'),
                                   ('effort_controller/commands', '/controller/commands')]
     return LaunchDescription([
@@ -36,14 +44,20 @@ def generate_launch_description():
         DeclareLaunchArgument('output', default_value='runs/launch.mcap',
                               description='MCAP file the recorder writes'),
         Node(package=PACKAGE, executable='recorder', name='recorder', output='screen',
-             parameters=[common, {'output': output}]),
+             parameters=[common, {'output': output, 'expect_nodes': ['/plant', '/controller']}],
+             condition=IfCondition(PythonExpression(['not ', with_attacker]))),
+        Node(package=PACKAGE, executable='recorder', name='recorder', output='screen',
+             parameters=[common, {'output': output,
+                                  'expect_nodes': ['/plant', '/controller', '/attacker']}],
+             condition=IfCondition(with_attacker)),
         Node(package=PACKAGE, executable='controller', name='controller', output='screen',
-             parameters=[common], condition=IfCondition(PythonExpression(['not ', with_attacker]))),
+             parameters=[common, controller_wait],
+             condition=IfCondition(PythonExpression(['not ', with_attacker]))),
         Node(package=PACKAGE, executable='controller', name='controller', output='screen',
-             parameters=[common], remappings=controller_remaps_attacked,
+             parameters=[common, controller_wait], remappings=controller_remaps_attacked,
              condition=IfCondition(with_attacker)),
         Node(package=PACKAGE, executable='attacker', name='attacker', output='screen',
-             parameters=[common], condition=IfCondition(with_attacker)),
+             parameters=[common, attacker_wait], condition=IfCondition(with_attacker)),
         Node(package=PACKAGE, executable='plant', name='plant', output='screen',
-             parameters=[common, {'expect_adversarial_input': with_attacker}]),
+             parameters=[common, plant_wait, {'expect_adversarial_input': with_attacker}]),
     ])

@@ -99,7 +99,8 @@ def test_params_file_and_override_change_a_node(ros, tmp_path):
     params.write_text(yaml.safe_dump({'/**': {'ros__parameters': {
         'scenario_file': 'config/scenarios/paper_manipulator.yaml',     # relative: found from CWD
         'overrides': ['timing.period=0.05', 'timing.duration=0.5'],
-        'joints': ['shoulder'], 'mode': 'realtime'}}}))
+        'joints': ['shoulder'], 'mode': 'realtime',
+        'on_stale': 'hold'}}}))          # a controller parameter, in a file shared by nodes
     seen = {'a': [], 'b': [], 'c': []}
     for key in seen:
         node.create_subscription(JointState, f'/{key}/joint_states', seen[key].append, CONTROL_QOS)
@@ -123,6 +124,7 @@ def test_params_file_and_override_change_a_node(ros, tmp_path):
     assert [list(m.name) for m in seen['b']] == [['elbow']] * 11
     assert [list(m.name) for m in seen['c']] == [['joint1']] * 4          # 0.3 s / 0.1 s + final
     assert 'realtime run: 3 steps of 0.1 s' in procs.log('c')
+    assert "ignoring parameter 'on_stale': not a parameter of plant_a" in procs.log('a')
 
 
 def test_remap_moves_a_topic(ros):

@@ -469,6 +469,8 @@ CONFIG_ERRORS = {   # label: (node, parameters, text the error must contain)
     'recorder_unwritable': ('recorder', {'output': '/proc/rl_attack_control/run.mcap'},
                             '/proc/rl_attack_control/run.mcap'),
     'recorder_directory': ('recorder', {'output': '/tmp'}, '/tmp'),
+    'plant_typo': ('plant', {'comand_timeout': 2.0},
+                   "comand_timeout: not a parameter of plant; did you mean 'command_timeout'?"),
 }
 
 

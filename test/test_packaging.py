@@ -162,3 +162,21 @@ def test_installed_package_imports_from_install_tree(colcon_install, tmp_path):
     assert Path(where).resolve().is_relative_to(installed.resolve()), where
     xml_version = ET.parse(REPO / 'package.xml').getroot().findtext('version')
     assert version == xml_version
+
+
+def test_launch_file_compiles_and_starts_only_installed_executables():
+    """Issue 3: launch is not on PyPI, so the launch file is checked as source: it compiles,
+    and every launch_ros Node it makes is one of this package's console scripts."""
+    source = (REPO / 'launch' / 'suite.launch.py').read_text(encoding='utf-8')
+    tree = compile(source, 'suite.launch.py', 'exec', ast.PyCF_ONLY_AST)
+    compile(tree, 'suite.launch.py', 'exec')
+    scripts = set(EXECUTABLES)          # test_console_scripts_declared: each is in setup.py
+    started = []
+    for call in ast.walk(tree):
+        if isinstance(call, ast.Call) and getattr(call.func, 'id', None) == 'Node':
+            keywords = {k.arg: k.value for k in call.keywords}
+            assert isinstance(keywords['package'], ast.Name) and keywords['package'].id == 'PACKAGE'
+            started.append(keywords['executable'].value)
+    assert set(started) == {'plant', 'controller', 'attacker', 'recorder'}, started
+    assert set(started) <= scripts
+    assert "PACKAGE = 'rl_attack_control'" in source

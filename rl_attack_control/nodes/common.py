@@ -72,7 +72,8 @@ import rclpy
 import yaml
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 from rclpy.duration import Duration
-from rclpy.exceptions import ParameterException, ParameterUninitializedException
+from rclpy.exceptions import (InvalidParameterValueException, ParameterException,
+                              ParameterUninitializedException)
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
@@ -120,6 +121,8 @@ EXIT_UNSAFE = 5
 #: values of the ``executor`` parameter; see :func:`make_executor`
 EXECUTORS = ("events", "single_threaded")
 DEFAULT_EXECUTOR = "events"
+#: parameters rclpy or ROS tools handle themselves (quality-of-service overrides and the like)
+OTHER_PARAMETER_PREFIXES = ("qos_overrides.", "use_sim_time", "start_type_description_service")
 #: realtime: how far (s) a state's step may run ahead of the wall-clock time since the last
 #: accepted state (covers a delivery held up by a stall of the machine, 30-140 ms seen here)
 REALTIME_LEAD = 0.5
@@ -221,14 +224,19 @@ class SuiteNode(Node):
                 value = None
             return list(default) if value is None else value
         if isinstance(default, float):
-            # a double that also takes an integer (-p rate:=2), range-checked here
+            # a double that also takes an integer (-p rate:=2): rclpy checks the range of a
+            # double only, so it is checked here too; the descriptor keeps it for `param describe`
             desc.dynamic_typing = True
-            desc.floating_point_range = []
-            value = self.declare_parameter(name, default, desc).value
+            low, high = kw.get("floating") or (-float("inf"), float("inf"))
+            try:
+                value = self.declare_parameter(name, default, desc).value
+            except InvalidParameterValueException:
+                given = self._parameter_overrides.get(name)
+                value = given.value if given is not None else default
+                raise ConfigError(f"{name}: must be in [{low}, {high}], got {value}") from None
             if isinstance(value, bool) or not isinstance(value, (int, float)):
                 raise ConfigError(f"{name}: expected a number, got {value!r}")
             value = float(value)
-            low, high = kw.get("floating") or (-float("inf"), float("inf"))
             if not low <= value <= high:
                 raise ConfigError(f"{name}: must be in [{low}, {high}], got {value}")
             return value
@@ -660,6 +668,22 @@ class SuiteNode(Node):
             self.get_logger().error(f"while publishing the final counters: {exc}")
         return 128 + signum
 
+    def check_unknown_parameters(self):
+        """A value given (params file, ``-p``) for a parameter the node does not declare is a
+        ConfigError when it looks like a misspelt one (``comand_timeout``), else a warning: a
+        params file shared by several nodes (``/**``) may carry another node's parameters."""
+        import difflib
+        declared = set(self._parameters)
+        for name in sorted(set(self._parameter_overrides) - declared):
+            if name.startswith(OTHER_PARAMETER_PREFIXES):
+                continue
+            close = difflib.get_close_matches(name, declared, n=1, cutoff=0.8)
+            if close:
+                raise ConfigError(f"{name}: not a parameter of {self.get_name()}; did you mean "
+                                  f"{close[0]!r}? (`ros2 param list` names them all)")
+            self.get_logger().warning(f"ignoring parameter {name!r}: not a parameter of "
+                                      f"{self.get_name()} (another node's, in a shared file?)")
+
     def publish_stop_status(self):
         """What a node stopped by a signal publishes before it waits (its counters; a subclass
         adds its own bookkeeping)."""
@@ -768,6 +792,11 @@ def run_node(factory, args=None) -> int:
             print(f"[ERROR] [{getattr(factory, 'node_name', factory.__name__)}]: cannot start:\n"
                   + traceback.format_exc(), file=sys.stderr)
             return EXIT_ERROR
+        try:
+            node.check_unknown_parameters()
+        except ConfigError as exc:
+            print(f"[ERROR] [{node.get_name()}]: {exc}", file=sys.stderr)
+            return EXIT_CONFIG
         executor = make_executor(getattr(node, "executor_kind", DEFAULT_EXECUTOR), node)
         executor.add_node(node)
         node.apply_realtime_priority()

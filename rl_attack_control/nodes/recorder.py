@@ -477,6 +477,7 @@ class RecorderNode(SuiteNode):
             self.reject(topic, exc)
             return
         done = counts.pop("done", 0.0) >= 1.0
+        self._seen_nodes.add(node)        # it was there, even if it left between graph checks
         self.sent[node] = {t: int(c) for t, c in counts.items()}
         self._progress_topics = None          # about once a second per node: cheap to redo
         if done:
