@@ -48,7 +48,7 @@ STEP_TAG = "step:"
 
 #: why a message was refused (the keys of every node's ``~/rejected``)
 REASONS = ("empty", "malformed", "wrong_size", "non_finite", "joint_names",
-           "stale", "duplicate", "future")
+           "stale", "duplicate", "future", "unexpected")
 
 
 class Rejected(ValueError):

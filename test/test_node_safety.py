@@ -291,6 +291,10 @@ def test_a_recorder_whose_expected_node_stopped_short_ends_incomplete(ros, tmp_p
     recorder = procs.start('recorder', node_command(
         'recorder', '-r', f'__ns:={ns}', '-p', f'topics:=[{ns}/joint_states]',
         '-p', f'expect_nodes:=[{ns}/plant]', '-p', 'finish_timeout:=1.0', '-p', f'output:={out}'))
+    rejected_steps = []
+    node.create_subscription(Float64MultiArray, f'{ns}/plant/rejected',
+                             lambda m: rejected_steps.append(messages.parse_counters(m)[0]),
+                             LATCHED_QOS)
     peer, cmd, got = start_plant(ros, ns, '-p', 'wait_for_subscribers:=[joint_states=2]')
     for k in range(3):
         cmd.publish(effort(0.1, k))
@@ -298,6 +302,8 @@ def test_a_recorder_whose_expected_node_stopped_short_ends_incomplete(ros, tmp_p
     if stopped == 'plant':
         procs.procs['plant'][0].send_signal(signal.SIGTERM)
         assert procs.wait('plant', 10) == 143, procs.log('plant')
+        # its latched counters say where it stopped (they said step 0: nothing had changed)
+        assert peer.spin_until(lambda: rejected_steps and rejected_steps[-1] == 3, 5), rejected_steps
         assert procs.wait('recorder', 30) == 1, procs.log('recorder')
         assert (f'{ns}/plant left the graph' in procs.log('recorder')
                 and 'closing the log incomplete' in procs.log('recorder')), procs.log('recorder')
@@ -307,6 +313,26 @@ def test_a_recorder_whose_expected_node_stopped_short_ends_incomplete(ros, tmp_p
     with McapRunReader(out) as reader:
         assert reader.metadata()['recorder']['complete'] == 'false'
         assert reader.message_counts()[f'{ns}/joint_states'] == 4
+
+
+def test_plant_without_an_attacker_drops_adversarial_input(ros):
+    """nodes/plant.py: with expect_adversarial_input false (no attacker in the run) a valid
+    message on plant/adversarial_input is dropped as `unexpected` and v = 0 is applied, in
+    realtime as in lockstep (realtime applied it)."""
+    node, _, procs, _ = ros
+    ns = '/no_attacker'
+    rejected = []
+    node.create_subscription(Float64MultiArray, f'{ns}/plant/rejected',
+                             lambda m: rejected.append(messages.parse_counters(m)[1]), LATCHED_QOS)
+    adversary = node.create_publisher(Float64MultiArray, f'{ns}/plant/adversarial_input',
+                                      CONTROL_QOS)
+    peer, cmd, got = start_plant(ros, ns, '-p', 'mode:=realtime',
+                                 overrides=('timing.duration=30.0',))
+    assert peer.spin_until(lambda: adversary.get_subscription_count() >= 1), procs.log('plant')
+    adversary.publish(effort(50.0))
+    assert peer.spin_until(lambda: rejected and rejected[-1]['unexpected'] == 1, 5), \
+        procs.log('plant')
+    assert 'expect_adversarial_input is false' in procs.log('plant')
 
 
 def test_plant_stops_the_run_when_the_state_leaves_its_bound(ros):

@@ -359,11 +359,14 @@ class SuiteNode(Node):
     def sent_counts(self):
         return dict(self._sent)
 
-    def _publish_status(self, done=False):
-        if self._rejected_dirty or done:
+    def _publish_status(self, done=False, final=False):
+        """``~/rejected`` and ``~/safety`` when they changed, and on the last call (``done``,
+        or ``final`` when stopped by a signal) even if not, so that the latched copies carry
+        the step the node ended at; then ``~/sent_counts``."""
+        if self._rejected_dirty or done or final:
             self._rejected_pub.publish(messages.counters(self._status_step, self._rejected))
             self._rejected_dirty = False
-        if self._safety_pub is not None and (self._safety_dirty or done):
+        if self._safety_pub is not None and (self._safety_dirty or done or final):
             self._safety_pub.publish(messages.counters(self._status_step, self._safety))
             self._safety_dirty = False
         counts = {"done": 1.0 if done else 0.0}
@@ -687,7 +690,7 @@ class SuiteNode(Node):
     def publish_stop_status(self):
         """What a node stopped by a signal publishes before it waits (its counters; a subclass
         adds its own bookkeeping)."""
-        self._publish_status()
+        self._publish_status(final=True)
 
 
 #: Fast DDS writer profile: a 50 ms heartbeat period instead of the default 3 s, so that the

@@ -71,8 +71,9 @@ class PlantNode(SuiteNode):
     def __init__(self):
         super().__init__(self.node_name)
         self.expect_adv = self.param(
-            "expect_adversarial_input", False, "lockstep: also wait for each step's "
-            "plant/adversarial_input before advancing (true when an attacker runs)")
+            "expect_adversarial_input", False, "apply plant/adversarial_input (true when an "
+            "attacker runs; lockstep: wait for each step's before advancing); false: v = 0 and "
+            "a message there is dropped as unexpected")
         self.step_timeout = self.param(
             "step_timeout", 0.0, "lockstep: give up (exit 4) after waiting this many seconds for "
             "one step's inputs (0 = wait forever)", floating=(0.0, 3600.0))
@@ -346,6 +347,12 @@ class PlantNode(SuiteNode):
     def on_adversarial(self, msg):
         got = self._input(self.adv_topic, msg, self.p, self.last_v_step)
         if got is None:
+            return
+        if not self.expect_adv:
+            # no attacker in this run: lockstep applies v = 0 on every step, realtime alike
+            self.reject(self.adv_topic, messages.Rejected(
+                "unexpected", "data", "expect_adversarial_input is false (no attacker in this "
+                "run): v = 0 is applied"))
             return
         step, values = got
         self.last_v_step = step
