@@ -965,6 +965,13 @@ def cmd_report(args) -> int:
         print(f"rl-attack-control: warning: {args.mcap} holds {incomplete['steps_logged']} of the "
               f"{incomplete['steps_expected']} steps of its scenario (incomplete log); the metrics "
               "are those of the logged steps", file=sys.stderr)
+    recorder = metrics.get("recorder")
+    if recorder is not None and not recorder["complete"]:
+        lost = recorder["lost"]
+        detail = (": it lost " + ", ".join(f"{t} {c}" for t, c in lost.items()) if lost else
+                  ": its nodes did not all report they were done (stopped early?)")
+        print(f"rl-attack-control: warning: the recorder did not get everything the nodes sent"
+              f"{detail}; the metrics are those of what was logged", file=sys.stderr)
     emit_metrics(metrics, metrics_path)
     if getattr(args, "plots", None):
         files = write_plots(log, metrics, args.plots)
