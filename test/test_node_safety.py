@@ -335,6 +335,29 @@ def test_plant_without_an_attacker_drops_adversarial_input(ros):
     assert 'expect_adversarial_input is false' in procs.log('plant')
 
 
+def test_a_lockstep_plant_whose_controller_left_says_so(ros):
+    """nodes/plant.py, check_peers: a lockstep step waiting PEER_GRACE s for a command that
+    nothing publishes any more (its controller died) is reported, with step_timeout 0 too
+    (the wait was silent); once a publisher is back the step goes on."""
+    node, _, procs, statuses = ros
+    ns = '/left'
+    peer, cmd, got = start_plant(ros, ns)
+    cmd.publish(effort(0.1, 0))
+    assert peer.spin_until(lambda: len(got) >= 2), procs.log('plant')
+    node.destroy_publisher(cmd)
+    text = (f'nothing publishes {ns}/effort_controller/commands any more (its node left?): '
+            'step 1 for ever (step_timeout 0) waits for it')
+    assert peer.spin_until(lambda: text in procs.log('plant'), 10), procs.log('plant')
+    assert peer.spin_until(lambda: any(
+        s.level == DiagnosticStatus.WARN and 'nothing publishes' in s.message
+        for s in statuses if 'plant' in s.name), 5), statuses
+    back = node.create_publisher(Float64MultiArray, f'{ns}/effort_controller/commands',
+                                 CONTROL_QOS)
+    assert peer.spin_until(lambda: back.get_subscription_count() >= 1), procs.log('plant')
+    back.publish(effort(0.1, 1))
+    assert peer.spin_until(lambda: len(got) >= 3), procs.log('plant')
+
+
 def test_plant_stops_the_run_when_the_state_leaves_its_bound(ros):
     _, _, procs, statuses = ros
     peer, cmd, got = start_plant(ros, '/bound', '-p', 'state_bound:=6.0')

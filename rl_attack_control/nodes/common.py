@@ -126,6 +126,8 @@ OTHER_PARAMETER_PREFIXES = ("qos_overrides.", "use_sim_time", "start_type_descri
 #: realtime: how far (s) a state's step may run ahead of the wall-clock time since the last
 #: accepted state (covers a delivery held up by a stall of the machine, 30-140 ms seen here)
 REALTIME_LEAD = 0.5
+#: lockstep: s a node waits for a message before it checks that something still publishes it
+PEER_GRACE = 2.0
 #: what the graph calls the node of an endpoint whose node information has not arrived yet
 UNKNOWN_NODE_NAME = "_NODE_NAME_UNKNOWN_"
 
@@ -204,6 +206,7 @@ class SuiteNode(Node):
         self._safety_pub = None
         self._diagnostics_pub = None
         self._final_pubs = []      # bookkeeping writers (latched), acknowledged at the end too
+        self._last_state_at = -float("inf")     # monotonic time of the last accepted state
         self._declare_common()
         self._load_scenario()
         self._rejected_pub = self.create_publisher(Float64MultiArray, "~/rejected", LATCHED_QOS)
@@ -398,6 +401,18 @@ class SuiteNode(Node):
         self._warned[key] = now
         self.get_logger().warning(text)
         return True
+
+    def report_unpublished(self, topics, waiting):
+        """Lockstep: warn (every 30 s, and WARN on /diagnostics) for each of ``topics`` that no
+        node publishes any more while ``waiting`` (e.g. "step 12") waits for it: a peer that
+        died leaves a lockstep node waiting, which must not be silent."""
+        for topic in topics:
+            if self.count_publishers(topic):
+                continue
+            text = f"nothing publishes {topic} any more (its node left?): {waiting} waits for it"
+            if self.warn_throttled(("unpublished", topic), text, every=30.0) \
+                    and self._diagnostics_pub is not None:
+                self.report_status("WARN", text)
 
     # ------------------------------------------------------------------ safety
     def declare_safety(self, kinds):

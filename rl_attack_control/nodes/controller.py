@@ -47,7 +47,7 @@ from std_msgs.msg import Float64MultiArray
 
 from .. import messages
 from ..core.safety import Watchdog
-from .common import (ConfigError, SuiteNode, console_main,
+from .common import (PEER_GRACE, ConfigError, SuiteNode, console_main,
                      run_node)
 
 SAFETY_KINDS = ("saturated_steps", "guard_events", "stale_events", "stale_periods",
@@ -99,6 +99,17 @@ class ControllerNode(SuiteNode):
         if self.watchdog.enabled:
             # armed by the first state: before it, the plant has not started, nothing is stale
             self.create_timer(self.period, self.check_stale)
+        if self.lockstep:
+            self._waiting_since = time.monotonic()
+            self.create_timer(1.0, self.check_peers)
+
+    def check_peers(self):
+        """Lockstep: report a state that nothing publishes any more (the plant or attacker died:
+        the controller would wait for it for ever, silently)."""
+        if self.done or time.monotonic() - max(self._waiting_since, self._last_state_at) \
+                < PEER_GRACE:
+            return
+        self.report_unpublished([self.state_topic], f"step {self.next_state}")
 
     def check_stale(self):
         if self.done:

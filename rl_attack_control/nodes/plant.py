@@ -59,7 +59,7 @@ from std_msgs.msg import Float64MultiArray
 from .. import messages
 from ..core.safety import StateBound, Watchdog, saturate
 from ..core.simulation import PlantSimulator
-from .common import (EXIT_STALL, EXIT_UNSAFE, LATCHED_QOS, SuiteNode,
+from .common import (EXIT_STALL, EXIT_UNSAFE, LATCHED_QOS, PEER_GRACE, SuiteNode,
                      console_main, run_node)
 
 SAFETY_KINDS = ("saturated_steps", "command_timeouts", "zero_effort_steps", "state_bound_exceeded")
@@ -132,6 +132,8 @@ class PlantNode(SuiteNode):
         self.start_when_matched(self.start, links)
         if self.lockstep and self.step_timeout > 0:
             self.create_timer(min(1.0, self.step_timeout / 4), self.check_stall)
+        if self.lockstep:
+            self.create_timer(1.0, self.check_peers)
         if self.lockstep and self.recorder_window:
             self.progress_sub = self.create_subscription(
                 Float64MultiArray, self.progress_topic, self.on_progress, LATCHED_QOS)
@@ -270,6 +272,19 @@ class PlantNode(SuiteNode):
         """Publish a held step once the recorder caught up or left."""
         if self.held_since is not None and not self.done and not self.recorder_behind():
             self.publish_step()
+
+    def check_peers(self):
+        """Lockstep: a step waiting PEER_GRACE s for an input that nothing publishes any more
+        (the controller or attacker died) is reported, so that waiting is not silent."""
+        if self.done or self.waiting_since is None or self.held_since is not None \
+                or self.k >= self.steps or time.monotonic() - self.waiting_since < PEER_GRACE:
+            return
+        topics = [self.command_topic] if self.pending_u is None else []
+        if self.expect_adv and self.pending_v is None:
+            topics.append(self.adv_topic)
+        self.report_unpublished(topics, f"step {self.k}" + (
+            f" (step_timeout {self.step_timeout:g} s)" if self.step_timeout
+            else " for ever (step_timeout 0)"))
 
     def check_stall(self):
         if self.done or self.waiting_since is None:
