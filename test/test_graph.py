@@ -100,7 +100,8 @@ def test_params_file_and_override_change_a_node(ros, tmp_path):
         'scenario_file': 'config/scenarios/paper_manipulator.yaml',     # relative: found from CWD
         'overrides': ['timing.period=0.05', 'timing.duration=0.5'],
         'joints': ['shoulder'], 'mode': 'realtime',
-        'on_stale': 'hold'}}}))          # a controller parameter, in a file shared by nodes
+        'on_stale': 'hold',              # controller parameters, in a file shared by nodes
+        'stale_timeout': 0.5}}}))        # (one that resembles the plant's step_timeout)
     seen = {'a': [], 'b': [], 'c': []}
     for key in seen:
         node.create_subscription(JointState, f'/{key}/joint_states', seen[key].append, CONTROL_QOS)
@@ -124,7 +125,8 @@ def test_params_file_and_override_change_a_node(ros, tmp_path):
     assert [list(m.name) for m in seen['b']] == [['elbow']] * 11
     assert [list(m.name) for m in seen['c']] == [['joint1']] * 4          # 0.3 s / 0.1 s + final
     assert 'realtime run: 3 steps of 0.1 s' in procs.log('c')
-    assert "ignoring parameter 'on_stale': not a parameter of plant_a" in procs.log('a')
+    for name in ('on_stale', 'stale_timeout'):
+        assert f"ignoring parameter '{name}': not a parameter of plant_a" in procs.log('a')
 
 
 def test_remap_moves_a_topic(ros):
@@ -251,3 +253,30 @@ def test_a_reader_whose_node_is_not_known_yet_does_not_close_the_loop():
     assert SuiteNode.link_ready(graph, graph.publisher, wire.COMMANDS)
     graph = _Graph([_Endpoint('recorder')], [_Endpoint('controller')], 1)
     assert not SuiteNode.link_ready(graph, graph.publisher, wire.COMMANDS)
+
+
+def test_suite_parameters_lists_every_parameter_a_node_declares():
+    """nodes/common.py SUITE_PARAMETERS (what check_unknown_parameters takes for another node's
+    parameter rather than a misspelling) is the set of names the nodes pass to ``self.param``."""
+    import re
+
+    from rl_attack_control.nodes.common import SUITE_PARAMETERS
+    source = '\n'.join(p.read_text() for p in (REPO / 'rl_attack_control' / 'nodes').glob('*.py'))
+    declared = set(re.findall(r'self\.param\(\s*"([a-z_]+)"', source))
+    assert declared == SUITE_PARAMETERS, (declared ^ SUITE_PARAMETERS)
+
+
+def test_a_misspelt_recorder_parameter_leaves_an_existing_log_alone(tmp_path):
+    """A recorder refusing its parameters (exit 2) has not opened its output yet: a typo must
+    not truncate the log a previous run wrote there."""
+    import subprocess
+    from suite_helpers import environment
+    old = tmp_path / 'old.mcap'
+    old.write_bytes(b'a previous run')
+    proc = subprocess.run(node_command('recorder', '-p', f'output:={old}',
+                                       '-p', 'finish_timout:=1.0'),
+                          env=environment(), capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 2, proc.stderr
+    assert "finish_timout: not a parameter of recorder; did you mean 'finish_timeout'?" \
+        in proc.stderr
+    assert old.read_bytes() == b'a previous run'

@@ -356,6 +356,30 @@ def test_a_lockstep_plant_whose_controller_left_says_so(ros):
     assert peer.spin_until(lambda: back.get_subscription_count() >= 1), procs.log('plant')
     back.publish(effort(0.1, 1))
     assert peer.spin_until(lambda: len(got) >= 3), procs.log('plant')
+    assert peer.spin_until(lambda: any(          # and the WARN is cleared
+        s.level == DiagnosticStatus.OK and 'published again' in s.message
+        for s in statuses if 'plant' in s.name), 5), statuses
+
+
+def test_a_lockstep_attacker_waiting_for_a_controller_that_is_not_there_says_so(ros):
+    """nodes/attacker.py, check_peers: the man in the middle forwards state 0 and then waits
+    for the controller's command; with nothing publishing it, it says so after PEER_GRACE s
+    (with an attacker in between, the plant still sees a publisher of its commands)."""
+    node, executor, procs, _ = ros
+    ns = '/mitm'
+    peer = Peer(node, executor, ns, 'attacker')
+    peer.listen(JointState, f'{ns}/attacker/joint_states')
+    peer.listen(Float64MultiArray, f'{ns}/effort_controller/commands')
+    states = node.create_publisher(JointState, f'{ns}/joint_states', CONTROL_QOS)
+    procs.start('attacker', node_command('attacker', *args(
+        ns, overrides=('timing.duration=2.0',
+                       '"attack.0={type: bias, link: actuator, start: 0.5, amplitude: 1.0}"'))))
+    assert peer.spin_until(lambda: states.get_subscription_count() >= 1, 30), procs.log('attacker')
+    states.publish(messages.joint_state(JOINTS, [4.0, 2.0], 0, 0.1))
+    forwarded = peer.got[f'{ns}/attacker/joint_states']
+    assert peer.spin_until(lambda: forwarded), procs.log('attacker')
+    text = f'nothing publishes {ns}/controller/commands any more (its node left?): step 0'
+    assert peer.spin_until(lambda: text in procs.log('attacker'), 10), procs.log('attacker')
 
 
 def test_plant_stops_the_run_when_the_state_leaves_its_bound(ros):
@@ -435,7 +459,8 @@ def test_controller_reports_a_stale_state(ros, on_stale):
 def test_realtime_controller_refuses_a_state_ahead_of_the_clock(ros):
     """nodes/common.py, accept_state: in realtime one forged state stamped at step N (it would
     end the run) or far ahead (the real states after it would all be stale) is dropped as
-    `future`; the controller goes on with the real states (it took the newest before)."""
+    `future`, and forged states cannot walk the bound forward: it counts from the first state
+    (0.5 s of slack, REALTIME_LEAD); the controller goes on with the real states."""
     node, executor, procs, _ = ros
     ns = '/ahead'
     peer = Peer(node, executor, ns, 'controller')
@@ -453,6 +478,7 @@ def test_realtime_controller_refuses_a_state_ahead_of_the_clock(ros):
     def state(k):
         pub.publish(messages.joint_state(JOINTS, [4.0, 2.0], k, 0.1))
 
+    first_sent = time.monotonic()
     state(0)
     assert peer.spin_until(lambda: len(got) == 1), procs.log('controller')
     for count, forged in enumerate((1000, 400), 1):      # one at a time: keep-last-1 in realtime
@@ -462,6 +488,17 @@ def test_realtime_controller_refuses_a_state_ahead_of_the_clock(ros):
     state(1)
     assert peer.spin_until(lambda: len(got) == 2), procs.log('controller')
     assert [messages.parse_effort(m, 1)[0] for m in got] == [0, 1]
+    # forged states walking forward, each as far as 0.5 s beyond the last accepted one: the
+    # bound counts from the first state, so however many there are the controller never takes a
+    # step further than first + (time since + 0.5 s) / T (from the last, 20 of them got to 100)
+    for _ in range(20):
+        seen = (len(got), rejected[-1]['future'])
+        state(max(messages.parse_effort(m, 1)[0] for m in got) + 5)
+        assert peer.spin_until(lambda: (len(got), rejected[-1]['future']) != seen, 5), \
+            procs.log('controller')
+    elapsed = time.monotonic() - first_sent
+    taken = max(messages.parse_effort(m, 1)[0] for m in got)
+    assert taken <= math.ceil((elapsed + 0.5) / 0.1), (taken, elapsed)
     assert procs.alive('controller')
     log = procs.log('controller')
     assert 'step 1000 is ahead of the clock' in log and 'done at step' not in log, log

@@ -8,6 +8,7 @@ import signal
 import subprocess
 import sys
 import tempfile
+from pathlib import Path
 
 import pytest
 
@@ -17,9 +18,17 @@ from suite_helpers import cli, SCENARIOS
 
 @pytest.fixture
 def lock_dir(tmp_path, monkeypatch):
-    monkeypatch.setattr(tempfile, 'tempdir', str(tmp_path))
+    monkeypatch.setenv(run_api.LOCK_DIR_VARIABLE, str(tmp_path))
     monkeypatch.delenv('ROS_DOMAIN_ID', raising=False)
     return tmp_path
+
+
+def test_the_lock_files_are_machine_wide_whatever_tmpdir_says(monkeypatch, tmp_path):
+    """Runs with different $TMPDIR (a CI job's, pam_tmpdir) share the machine's DDS domains."""
+    monkeypatch.delenv(run_api.LOCK_DIR_VARIABLE, raising=False)
+    monkeypatch.setenv('TMPDIR', str(tmp_path))
+    monkeypatch.setattr(tempfile, 'tempdir', None)
+    assert run_api.domain_lock_path(5) == Path('/tmp/rl_attack_control_domain_5.lock')
 
 
 def test_a_given_domain_is_held_until_the_run_lets_it_go(lock_dir):
@@ -29,9 +38,9 @@ def test_a_given_domain_is_held_until_the_run_lets_it_go(lock_dir):
     with pytest.raises(ValueError) as err:
         run_api.claim_domain(7)
     message = str(err.value)
+    # (pytest is not an rl-attack-control process: its pid is not named as the holder)
     assert message.startswith('--domain-id: ROS_DOMAIN_ID=7 is in use by another '
-                              'rl-attack-control run')
-    assert f'(pid {os.getpid()})' in message
+                              'rl-attack-control run; ')
     os.close(fd)
     domain, fd = run_api.claim_domain(7)
     os.close(fd)
@@ -71,9 +80,9 @@ def test_a_killed_run_frees_its_domain(lock_dir):
     and the lock file it leaves behind names a dead pid, which is not shown as the holder."""
     holder = subprocess.Popen(
         [sys.executable, '-c',
-         'import sys, tempfile, time; tempfile.tempdir = sys.argv[1]\n'
+         'import time\n'
          'from rl_attack_control.api.run import claim_domain\n'
-         'claim_domain(11); print("held", flush=True); time.sleep(60)', str(lock_dir)],
+         'claim_domain(11); print("held", flush=True); time.sleep(60)'],
         stdout=subprocess.PIPE, text=True)
     try:
         assert holder.stdout.readline().strip() == 'held'
@@ -85,15 +94,15 @@ def test_a_killed_run_frees_its_domain(lock_dir):
         holder.wait()
     domain, fd = run_api.claim_domain(11)
     os.close(fd)
-    assert run_api._holder(11) == f' (pid {os.getpid()})'
-    (lock_dir / 'rl_attack_control_domain_11.lock').write_text(f'{holder.pid}\n')
-    assert run_api._holder(11) == ''
+    for stale in (holder.pid, os.getpid()):     # dead, and alive but no run (a reused pid)
+        (lock_dir / 'rl_attack_control_domain_11.lock').write_text(f'{stale}\n')
+        assert run_api._holder(11) == ''
 
 
 def test_run_refuses_a_domain_another_run_holds_before_starting_anything(lock_dir, tmp_path):
     domain, fd = run_api.claim_domain(13)
     try:
-        env = dict(os.environ, TMPDIR=str(lock_dir))
+        env = dict(os.environ)
         proc = subprocess.run(cli() + ['run', str(SCENARIOS / 'paper_manipulator.yaml'),
                                        '--out', str(tmp_path / 'r.mcap'), '--domain-id', '13'],
                               env=env, capture_output=True, text=True, timeout=60)

@@ -172,6 +172,13 @@ def test_nodes_do_not_outlive_a_killed_run(tmp_path, clock):
                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     pids = suite_pids(proc.pid)
     clock(30, proc)
+    # the domain stays claimed until the last node is gone, not only while run lives: every
+    # node holds the lock file open (api/run.py claim_domain)
+    from rl_attack_control.api.run import claim_domain, domain_lock_path
+    lock = str(domain_lock_path(int(os.environ['ROS_DOMAIN_ID'])))
+    for name, pid in pids.items():
+        fds = Path(f'/proc/{pid}/fd')
+        assert lock in {os.path.realpath(fd) for fd in fds.iterdir()}, name
     proc.kill()
     proc.wait(timeout=10)
     deadline = time.monotonic() + 20
@@ -179,6 +186,8 @@ def test_nodes_do_not_outlive_a_killed_run(tmp_path, clock):
         time.sleep(0.1)
     assert not any(alive(p) for p in pids.values()), {n: cmdline(p) for n, p in pids.items() if alive(p)}
     check_mcap(out, complete=False)
+    _, fd = claim_domain(int(os.environ['ROS_DOMAIN_ID']))       # free again
+    os.close(fd)
 
 
 def test_the_plant_stopping_for_safety_fails_the_run_with_its_reason(tmp_path):

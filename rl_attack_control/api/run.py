@@ -172,14 +172,18 @@ def node_environment(domain_id: int, workdir: Path):
     return env
 
 
+LOCK_DIR_VARIABLE = "RL_ATTACK_CONTROL_LOCK_DIR"
 #: the private domains ``run`` picks from when none is given
 PRIVATE_DOMAINS = range(1, 102)
 MAX_DOMAIN_ID = 232
 
 
 def domain_lock_path(domain_id: int) -> Path:
-    """One file per domain, shared by every user of the machine (DDS domains are too)."""
-    return Path(tempfile.gettempdir()) / f"rl_attack_control_domain_{int(domain_id)}.lock"
+    """One file per domain in ``/tmp`` whatever ``$TMPDIR`` says, shared by every user and job of
+    the machine (DDS domains are too); ``$RL_ATTACK_CONTROL_LOCK_DIR`` moves it (tests)."""
+    folder = os.environ.get(LOCK_DIR_VARIABLE) or ("/tmp" if os.path.isdir("/tmp")
+                                                   else tempfile.gettempdir())
+    return Path(folder) / f"rl_attack_control_domain_{int(domain_id)}.lock"
 
 
 def _try_lock(domain_id: int):
@@ -205,15 +209,15 @@ def _try_lock(domain_id: int):
 
 
 def _holder(domain_id: int) -> str:
-    """' (pid N)' of the run holding the domain, when its lock file names a live process."""
+    """' (pid N)' of the run holding the domain, when its lock file names a live process that
+    is one (a file another user owns may still name that user's earlier run)."""
     try:
         pid = int(domain_lock_path(domain_id).read_text().strip())
-        os.kill(pid, 0)
-    except PermissionError:           # alive, another user's
-        pass
+        command = Path(f"/proc/{pid}/cmdline").read_bytes()
     except (OSError, ValueError):
         return ""
-    return f" (pid {pid})"
+    return f" (pid {pid})" if b"rl-attack-control" in command or b"rl_attack_control" in command \
+        else ""
 
 
 def claim_domain(requested):
@@ -284,8 +288,9 @@ def describe_exit(code) -> str:
 class Suite:
     """The node processes of one run."""
 
-    def __init__(self, workdir: Path, env, commands):
+    def __init__(self, workdir: Path, env, commands, keep_fds=()):
         self.workdir, self.env, self.commands = workdir, env, commands
+        self.keep_fds = tuple(keep_fds)      # inherited by every node (the domain's lock)
         self.procs, self.logs, self.exit = {}, {}, {}
 
     def start(self):
@@ -296,7 +301,7 @@ class Suite:
             self.logs[name] = log
             self.procs[name] = subprocess.Popen(self.commands[name], env=self.env, stdout=log,
                                                 stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
-                                                start_new_session=True,
+                                                start_new_session=True, pass_fds=self.keep_fds,
                                                 preexec_fn=_die_with_parent)
 
     def poll(self):
@@ -425,12 +430,14 @@ def cmd_run(args) -> int:
                          f"got {priority}")
     domain_id, domain_lock = claim_domain(getattr(args, "domain_id", None))
     try:
-        return _run_on_domain(args, scenario, attacked, out, executor, priority, domain_id)
+        return _run_on_domain(args, scenario, attacked, out, executor, priority, domain_id,
+                              domain_lock)
     finally:
         os.close(domain_lock)
 
 
-def _run_on_domain(args, scenario, attacked, out, executor, priority, domain_id) -> int:
+def _run_on_domain(args, scenario, attacked, out, executor, priority, domain_id,
+                   domain_lock) -> int:
     from .common import emit_metrics, say_wrote
 
     timeout = getattr(args, "timeout", None)
@@ -446,7 +453,7 @@ def _run_on_domain(args, scenario, attacked, out, executor, priority, domain_id)
         path = workdir / f"{name}.yaml"
         path.write_text(yaml.safe_dump({name: {"ros__parameters": values}}, sort_keys=False))
         commands[name] = command_line(name, path, attacked)
-    suite = Suite(workdir, node_environment(domain_id, workdir), commands)
+    suite = Suite(workdir, node_environment(domain_id, workdir), commands, keep_fds=[domain_lock])
 
     stop = {"sig": None}
 

@@ -18,12 +18,14 @@ run reproduces ``simulate``. The final state (step N) is forwarded untouched and
 """
 from __future__ import annotations
 
+import time
+
 import numpy as np
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
 from .. import messages
-from .common import SuiteNode, console_main, run_node
+from .common import PEER_GRACE, SuiteNode, console_main, run_node
 
 
 class AttackerNode(SuiteNode):
@@ -50,6 +52,7 @@ class AttackerNode(SuiteNode):
         self.last_state = None
         self.next_command = 0
         self.last_command = None
+        self._moved_at = time.monotonic()     # last step forwarded (check_peers)
         self.sensor = {}          # step -> (true, out)
         self.commands = {}        # step -> effort
         self.v_hat = {}           # step -> v_hat
@@ -70,9 +73,23 @@ class AttackerNode(SuiteNode):
 
     def subscribe(self):
         self.loop_subscription(JointState, "joint_states", self.on_state)
+        if self.lockstep:
+            self._moved_at = time.monotonic()
+            self.create_timer(1.0, self.check_peers)
         links = sorted({a["link"] for a in self.scenario["attack"]})
         self.get_logger().info(f"{len(self.scenario['attack'])} attack(s) on {', '.join(links) or 'nothing'} "
                                f"({self.mode})")
+
+    def check_peers(self):
+        """Lockstep: report the link this step waits for when nothing publishes it any more
+        (the plant or the controller died): the man in the middle would wait silently too."""
+        if self.done:
+            return
+        stalled = time.monotonic() - max(self._moved_at, self._last_state_at) >= PEER_GRACE
+        waiting_command = self.last_state is not None and self.next_command <= self.last_state
+        topic = self.command_topic if waiting_command else self.state_topic
+        step = self.next_command if waiting_command else self.next_state
+        self.report_unpublished([topic] if stalled else [], f"step {step}")
 
     # ------------------------------------------------------------------ sensor link
     def on_state(self, msg):
@@ -155,6 +172,7 @@ class AttackerNode(SuiteNode):
         effort = self.chains["actuator"].apply(step, u, context)
         v = self.chains["beta"].apply(step, np.zeros(self.p), context)
         self.last_command, self.next_command = step, step + 1
+        self._moved_at = time.monotonic()
         x, measured = self.sensor.pop(step, (np.full(self.n, np.nan), np.full(self.n, np.nan)))
         for old in [s for s in self.sensor if s < step]:
             del self.sensor[old]

@@ -52,7 +52,8 @@ safety event a ``diagnostic_msgs/DiagnosticArray`` on ``/diagnostics`` (the topi
 rqt_robot_monitor and the diagnostic aggregator read), status name ``<node>: safety``, level
 WARN for a degraded loop (stale state, command timeout), ERROR for a stop, OK on recovery.
 
-Exit codes: 0 the run is done (or the recorder was stopped), 1 an error, 2 bad parameters or
+Exit codes: 0 the run is done (or a recorder without ``expect_nodes`` was stopped), 1 an error
+(a recorder whose expected node left without reporting done too), 2 bad parameters or
 scenario, 3 discovery timeout, 4 lockstep stall (``step_timeout``), 5 stopped for safety (the
 plant's state left ``state_bound`` or became non-finite), 128 + signal number when
 stopped by SIGINT/SIGTERM before the run was done (after a clean shutdown).
@@ -121,10 +122,21 @@ EXIT_UNSAFE = 5
 #: values of the ``executor`` parameter; see :func:`make_executor`
 EXECUTORS = ("events", "single_threaded")
 DEFAULT_EXECUTOR = "events"
+#: every parameter some node of the suite declares (test_graph keeps this in step with
+#: the ``self.param`` calls): a name of another node, in a params file shared by nodes, is not a
+#: misspelling of one of this node's
+SUITE_PARAMETERS = frozenset({
+    "ack_timeout", "command_timeout", "discovery_period", "discovery_timeout", "effort_limit",
+    "exclude", "executor", "expect_adversarial_input", "expect_nodes", "finish_timeout",
+    "input", "joints", "loop", "metadata", "mode", "niceness", "on_stale", "output",
+    "overrides", "rate", "realtime_priority", "recorder_progress_topic", "recorder_window",
+    "scenario", "scenario_file", "stale_timeout", "state_bound", "status_period",
+    "step_timeout", "time_source", "topics", "use_diagnostics", "wait_for_peers",
+    "wait_for_subscribers"})
 #: parameters rclpy or ROS tools handle themselves (quality-of-service overrides and the like)
 OTHER_PARAMETER_PREFIXES = ("qos_overrides.", "use_sim_time", "start_type_description_service")
-#: realtime: how far (s) a state's step may run ahead of the wall-clock time since the last
-#: accepted state (covers a delivery held up by a stall of the machine, 30-140 ms seen here)
+#: realtime: how far (s) a state's step may run ahead of the wall-clock time since the first
+#: accepted state (covers a first state held up by a stall of the machine, 30-140 ms seen here)
 REALTIME_LEAD = 0.5
 #: lockstep: s a node waits for a message before it checks that something still publishes it
 PEER_GRACE = 2.0
@@ -207,6 +219,9 @@ class SuiteNode(Node):
         self._diagnostics_pub = None
         self._final_pubs = []      # bookkeeping writers (latched), acknowledged at the end too
         self._last_state_at = -float("inf")     # monotonic time of the last accepted state
+        self._first_state = None                # realtime: (step, monotonic time) of the first
+        self._parameters_checked = False
+        self._unpublished = set()               # topics reported as without a publisher
         self._declare_common()
         self._load_scenario()
         self._rejected_pub = self.create_publisher(Float64MultiArray, "~/rejected", LATCHED_QOS)
@@ -402,17 +417,27 @@ class SuiteNode(Node):
         self.get_logger().warning(text)
         return True
 
-    def report_unpublished(self, topics, waiting):
+    def report_unpublished(self, topics, waiting=""):
         """Lockstep: warn (every 30 s, and WARN on /diagnostics) for each of ``topics`` that no
         node publishes any more while ``waiting`` (e.g. "step 12") waits for it: a peer that
-        died leaves a lockstep node waiting, which must not be silent."""
+        died leaves a lockstep node waiting, which must not be silent. A topic reported before
+        that has a publisher again, or is no longer waited for, is logged and reported OK."""
+        missing = set()
         for topic in topics:
             if self.count_publishers(topic):
                 continue
+            missing.add(topic)
             text = f"nothing publishes {topic} any more (its node left?): {waiting} waits for it"
             if self.warn_throttled(("unpublished", topic), text, every=30.0) \
                     and self._diagnostics_pub is not None:
                 self.report_status("WARN", text)
+        for topic in sorted(self._unpublished - missing):
+            text = f"{topic}: published again, or no longer waited for"
+            self.get_logger().info(text)
+            self._warned.pop(("unpublished", topic), None)
+            if self._diagnostics_pub is not None:
+                self.report_status("OK", text)
+        self._unpublished = missing
 
     # ------------------------------------------------------------------ safety
     def declare_safety(self, kinds):
@@ -482,9 +507,10 @@ class SuiteNode(Node):
     def accept_state(self, msg):
         """The state link of the controller and the attacker: parse a JointState
         (``self.state_topic``) and gate its step — lockstep: exactly ``self.next_state``;
-        realtime: anything newer than ``self.last_state`` up to N, and no further ahead of it than
-        the time since it allows (``REALTIME_LEAD`` s of slack for delivery stalls; the first state
-        is taken as it comes). Returns ``(step, x, effort)``
+        realtime: anything newer than ``self.last_state`` up to N, and no further ahead of the
+        first state than the time since it allows (``REALTIME_LEAD`` s of slack for a first state
+        that arrived late; the first state itself is taken as it comes, so that a node restarted
+        mid-run follows the plant). Returns ``(step, x, effort)``
         and advances ``last_state``/``next_state``, or None (the refusal counted; or the node is
         done and takes nothing more)."""
         if self.done:
@@ -498,15 +524,18 @@ class SuiteNode(Node):
         if not self.gate_step(self.state_topic, step, expected, self.last_state):
             return None
         now = time.monotonic()
-        if not self.lockstep and self.last_state is not None:
-            # realtime: the plant's step cannot run ahead of the wall clock, so one forged
-            # state far ahead (step N would end the run) must not be taken for the newest
-            elapsed = now - self._last_state_at
-            limit = self.last_state + int(math.ceil((elapsed + REALTIME_LEAD) / self.period))
+        if not self.lockstep:
+            # realtime: the plant steps at most once a period, so a state cannot be further
+            # from the first one than the time since allows; measured from the first, not the
+            # last accepted state, which forged states could walk forward 0.5 s at a time
+            if self._first_state is None:
+                self._first_state = (step, now)
+            first_step, first_at = self._first_state
+            limit = first_step + int(math.ceil((now - first_at + REALTIME_LEAD) / self.period))
             if step > limit:
                 self.reject(self.state_topic, messages.Rejected(
                     "future", "header.stamp", f"step {step} is ahead of the clock: at most "
-                    f"{limit}, {elapsed:.3f} s after step {self.last_state}"))
+                    f"{limit}, {now - first_at:.3f} s after the first state (step {first_step})"))
                 return None
         self.last_state, self.next_state = step, step + 1
         self._last_state_at = now
@@ -691,12 +720,15 @@ class SuiteNode(Node):
         ConfigError when it looks like a misspelt one (``comand_timeout``), else a warning: a
         params file shared by several nodes (``/**``) may carry another node's parameters."""
         import difflib
+        if self._parameters_checked:
+            return
+        self._parameters_checked = True
         declared = set(self._parameters)
         for name in sorted(set(self._parameter_overrides) - declared):
             if name.startswith(OTHER_PARAMETER_PREFIXES):
                 continue
             close = difflib.get_close_matches(name, declared, n=1, cutoff=0.8)
-            if close:
+            if close and name not in SUITE_PARAMETERS:
                 raise ConfigError(f"{name}: not a parameter of {self.get_name()}; did you mean "
                                   f"{close[0]!r}? (`ros2 param list` names them all)")
             self.get_logger().warning(f"ignoring parameter {name!r}: not a parameter of "

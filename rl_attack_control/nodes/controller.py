@@ -106,10 +106,10 @@ class ControllerNode(SuiteNode):
     def check_peers(self):
         """Lockstep: report a state that nothing publishes any more (the plant or attacker died:
         the controller would wait for it for ever, silently)."""
-        if self.done or time.monotonic() - max(self._waiting_since, self._last_state_at) \
-                < PEER_GRACE:
+        if self.done:
             return
-        self.report_unpublished([self.state_topic], f"step {self.next_state}")
+        waiting = time.monotonic() - max(self._waiting_since, self._last_state_at) >= PEER_GRACE
+        self.report_unpublished([self.state_topic] if waiting else [], f"step {self.next_state}")
 
     def check_stale(self):
         if self.done:

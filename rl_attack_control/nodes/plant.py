@@ -276,12 +276,14 @@ class PlantNode(SuiteNode):
     def check_peers(self):
         """Lockstep: a step waiting PEER_GRACE s for an input that nothing publishes any more
         (the controller or attacker died) is reported, so that waiting is not silent."""
-        if self.done or self.waiting_since is None or self.held_since is not None \
-                or self.k >= self.steps or time.monotonic() - self.waiting_since < PEER_GRACE:
+        if self.done:
             return
-        topics = [self.command_topic] if self.pending_u is None else []
-        if self.expect_adv and self.pending_v is None:
-            topics.append(self.adv_topic)
+        topics = []
+        if self.waiting_since is not None and self.held_since is None and self.k < self.steps \
+                and time.monotonic() - self.waiting_since >= PEER_GRACE:
+            topics = [self.command_topic] if self.pending_u is None else []
+            if self.expect_adv and self.pending_v is None:
+                topics.append(self.adv_topic)
         self.report_unpublished(topics, f"step {self.k}" + (
             f" (step_timeout {self.step_timeout:g} s)" if self.step_timeout
             else " for ever (step_timeout 0)"))

@@ -134,7 +134,8 @@ class RecorderNode(SuiteNode):
             "expect_nodes", [], "nodes whose ~/sent_counts end the recording",
             type_=Parameter.Type.STRING_ARRAY)]
         self.finish_timeout = self.param("finish_timeout", 10.0, "seconds to wait for missing "
-                                         "messages once every expected node is done",
+                                         "messages once every expected node is done, and for an "
+                                         "expected node that left without reporting done",
                                          floating=(0.0, 3600.0))
         self.discovery_period = self.param("discovery_period", 0.5, "seconds between topic scans "
                                            "when recording all topics", floating=(0.01, 60.0))
@@ -164,8 +165,19 @@ class RecorderNode(SuiteNode):
         info = metadata.setdefault("rl_attack_control", {})
         info.update({"recorder": self.get_fully_qualified_name(), "version": __version__,
                      "mode": self.mode, "time_source": time_source})
+        # lockstep: nice 0. The flow control ties the loop to the recorder anyway (measured
+        # through run: no throughput difference), and a recorder that lags when the run is
+        # stopped holds every node until it has acknowledged what they sent (common.on_signal)
+        self.niceness = self.param(
+            "niceness", 0 if self.lockstep else NICENESS,
+            "added to the recorder's nice value at start, so that the control loop gets the CPU "
+            f"first (default {NICENESS} in realtime; 0 in lockstep, where the loop waits for the "
+            "recorder anyway)", integer=(0, 19))
         if not str(self.output).strip():
             raise ConfigError("output: an MCAP path is required")
+        # every parameter is checked before the file is opened (truncated): a misspelt one must
+        # not cost an existing log
+        self.check_unknown_parameters()
         # an output that cannot be written fails here (exit 2, naming the path), not at the end
         self.writer = McapRunWriter(self.output, metadata=metadata)
         self.received = {}        # topic -> messages written
@@ -217,14 +229,6 @@ class RecorderNode(SuiteNode):
             if topic not in self.subs:
                 self.add(topic, F64)
         self.create_timer(0.1, self.check_complete)
-        # lockstep: nice 0. The flow control ties the loop to the recorder anyway (measured
-        # through run: no throughput difference), and a recorder that lags when the run is
-        # stopped holds every node until it has acknowledged what they sent (common.on_signal)
-        self.niceness = self.param(
-            "niceness", 0 if self.lockstep else NICENESS,
-            "added to the recorder's nice value at start, so that the control loop gets the CPU "
-            f"first (default {NICENESS} in realtime; 0 in lockstep, where the loop waits for the "
-            "recorder anyway)", integer=(0, 19))
         if self.niceness:
             # every thread: DDS's and the MCAP writer's exist already, os.nice would miss them
             _, error = for_each_thread(lambda t: os.setpriority(
