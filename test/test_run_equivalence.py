@@ -178,10 +178,9 @@ def test_a_stopped_recorder_holds_the_loop_instead_of_losing_messages(tmp_path):
     recorder_window (500) steps and holds there, where the loop would otherwise have run
     thousands of steps past what the publishers keep for the recorder; after SIGCONT the run
     completes, the log has every message and the metrics equal simulate's and count the hold."""
-    from rclpy.qos import QoSProfile, ReliabilityPolicy
+    from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
     from sensor_msgs.msg import JointState
     from std_msgs.msg import Float64MultiArray
-    from rl_attack_control.nodes.common import LATCHED_QOS
 
     path = SCENARIOS / 'paper_manipulator.yaml'
     overrides = ['timing.period=0.001', 'timing.duration=8.0']
@@ -199,9 +198,13 @@ def test_a_stopped_recorder_holds_the_loop_instead_of_losing_messages(tmp_path):
             QoSProfile(depth=10000, reliability=ReliabilityPolicy.RELIABLE))
         node.create_subscription(Float64MultiArray, wire.COMMANDS, lambda m: None,
                                  QoSProfile(depth=10000, reliability=ReliabilityPolicy.RELIABLE))
+        # every progress report, however late this test takes them: its view of the recorder
+        # can lag the plant's (under load it did by 1900 steps), so the hold is checked against
+        # the report the plant held on, not the latest this test had seen when it stopped it
         node.create_subscription(Float64MultiArray, '/recorder/progress',
                                  lambda m: progress.append(messages.parse_counters(m)[0]),
-                                 LATCHED_QOS)
+                                 QoSProfile(depth=10000, reliability=ReliabilityPolicy.RELIABLE,
+                                            durability=DurabilityPolicy.TRANSIENT_LOCAL))
         proc = subprocess.Popen(cmd, cwd=tmp_path, env=environment(), stdout=subprocess.PIPE,
                                 stderr=subprocess.PIPE, text=True)
         try:
@@ -221,7 +224,6 @@ def test_a_stopped_recorder_holds_the_loop_instead_of_losing_messages(tmp_path):
                         quiet['n'], quiet['since'] = len(states), time.monotonic()
                     return time.monotonic() - quiet['since'] > 0.5
                 assert spin_until(executor, drained, 30), 'the plant never stopped'
-                held_at = max(progress) + 500   # the recorder published nothing while stopped
                 reached = max(states)
             finally:
                 os.kill(pid, signal.SIGCONT)
@@ -229,8 +231,12 @@ def test_a_stopped_recorder_holds_the_loop_instead_of_losing_messages(tmp_path):
             proc.kill()
             raise
         stdout, stderr = proc.communicate(timeout=120)
+        spin_until(executor, lambda: False, 0.5)       # the last progress reports
     assert proc.returncode == 0, stdout + stderr
-    assert reached == held_at, (reached, held_at)
+    # held exactly recorder_window steps past a progress the recorder reported (the last one
+    # before it was stopped), far from the 8000 steps the loop would otherwise have run
+    assert reached - 500 in progress, (reached, sorted(set(progress))[:40])
+    assert reached < 8000 - 500
     got = json.loads(metrics_path.read_text())
     assert got['recorder']['complete'] is True and not got['recorder']['lost']
     assert got['timing']['recorder_holds'] >= 1 and got['timing']['recorder_hold_s'] > 0.5

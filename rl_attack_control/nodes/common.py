@@ -138,6 +138,8 @@ OTHER_PARAMETER_PREFIXES = ("qos_overrides.", "use_sim_time", "start_type_descri
 #: realtime: how far (s) a state's step may run ahead of the wall-clock time since the first
 #: accepted state (covers a first state held up by a stall of the machine, 30-140 ms seen here)
 REALTIME_LEAD = 0.5
+#: s a node's shutdown (executor, node, rclpy) may take before the process exits anyway
+TEARDOWN_TIMEOUT = 10.0
 #: lockstep: s a node waits for a message before it checks that something still publishes it
 PEER_GRACE = 2.0
 #: what the graph calls the node of an endpoint whose node information has not arrived yet
@@ -816,6 +818,16 @@ def make_executor(kind, node=None):
 
 def run_node(factory, args=None) -> int:
     """rclpy.init, build the node, spin until it is done or a signal arrives, shut down."""
+    held = {"node": None, "executor": None, "handlers": {}}
+    code = EXIT_ERROR
+    try:
+        code = _run_node(factory, args, held)
+        return code
+    finally:
+        _teardown(held, code)
+
+
+def _run_node(factory, args, held) -> int:
     stop = {"sig": None}
     ensure_fastdds_profile()
 
@@ -827,59 +839,80 @@ def run_node(factory, args=None) -> int:
     except Exception as exc:       # rcl's RCLError: a command line it cannot parse (-p, -r, ...)
         print(f"[ERROR] [{getattr(factory, 'node_name', factory.__name__)}]: bad command line "
               f"arguments: {exc}", file=sys.stderr)
-        rclpy.try_shutdown()
         return EXIT_CONFIG
-    old = {s: signal.signal(s, handler) for s in (signal.SIGINT, signal.SIGTERM)}
-    node = None
-    code = EXIT_OK
+    held["handlers"] = {s: signal.signal(s, handler) for s in (signal.SIGINT, signal.SIGTERM)}
     try:
-        try:
-            node = factory()
-        except (ConfigError, ScenarioError, ParameterException, OSError) as exc:
-            print(f"[ERROR] [{getattr(factory, 'node_name', factory.__name__)}]: {exc}", file=sys.stderr)
-            return EXIT_CONFIG
-        except Exception:
-            print(f"[ERROR] [{getattr(factory, 'node_name', factory.__name__)}]: cannot start:\n"
-                  + traceback.format_exc(), file=sys.stderr)
-            return EXIT_ERROR
-        try:
-            node.check_unknown_parameters()
-        except ConfigError as exc:
-            print(f"[ERROR] [{node.get_name()}]: {exc}", file=sys.stderr)
-            return EXIT_CONFIG
-        executor = make_executor(getattr(node, "executor_kind", DEFAULT_EXECUTOR), node)
-        executor.add_node(node)
-        node.apply_realtime_priority()
-        # Everything built so far (modules, the scenario, rclpy) lives as long as the node: keep
-        # it out of the cyclic collector, whose full collections would otherwise scan it all, a
-        # pause of tens of milliseconds in the middle of a control loop.
-        gc.collect()
-        gc.freeze()
-        try:
-            while not node.done and stop["sig"] is None:
-                node.spin_once(executor, 0.1)
-        except (ConfigError, ScenarioError) as exc:
-            node.get_logger().error(str(exc))
-            return EXIT_CONFIG
-        except Exception:
-            node.get_logger().error("unhandled error:\n" + traceback.format_exc())
-            return EXIT_ERROR
-        if node.done:
-            code = node.exit_code
-        else:
-            code = node.on_signal(stop["sig"])
-        return code
-    finally:
-        if node is not None:
+        node = held["node"] = factory()
+    except (ConfigError, ScenarioError, ParameterException, OSError) as exc:
+        print(f"[ERROR] [{getattr(factory, 'node_name', factory.__name__)}]: {exc}", file=sys.stderr)
+        return EXIT_CONFIG
+    except Exception:
+        print(f"[ERROR] [{getattr(factory, 'node_name', factory.__name__)}]: cannot start:\n"
+              + traceback.format_exc(), file=sys.stderr)
+        return EXIT_ERROR
+    try:
+        node.check_unknown_parameters()
+    except ConfigError as exc:
+        print(f"[ERROR] [{node.get_name()}]: {exc}", file=sys.stderr)
+        return EXIT_CONFIG
+    executor = held["executor"] = make_executor(
+        getattr(node, "executor_kind", DEFAULT_EXECUTOR), node)
+    executor.add_node(node)
+    node.apply_realtime_priority()
+    # Everything built so far (modules, the scenario, rclpy) lives as long as the node: keep
+    # it out of the cyclic collector, whose full collections would otherwise scan it all, a
+    # pause of tens of milliseconds in the middle of a control loop.
+    gc.collect()
+    gc.freeze()
+    try:
+        while not node.done and stop["sig"] is None:
+            node.spin_once(executor, 0.1)
+    except (ConfigError, ScenarioError) as exc:
+        node.get_logger().error(str(exc))
+        return EXIT_CONFIG
+    except Exception:
+        node.get_logger().error("unhandled error:\n" + traceback.format_exc())
+        return EXIT_ERROR
+    if node.done:
+        return node.exit_code
+    return node.on_signal(stop["sig"])
+
+
+def _teardown(held, code):
+    """Executor first, then the node, then rclpy. The EventsExecutor marks the node's entities
+    in use: a node destroyed under it was seen spinning at 100 % CPU in destroy_node for
+    minutes after SIGTERM, an orphan holding its run's domain. Whatever rclpy does, the process
+    ends within TEARDOWN_TIMEOUT s: everything of the run (the log, the counters) is done by
+    now."""
+    import threading
+
+    def give_up():
+        print(f"[ERROR] [{held['node'].get_name() if held['node'] is not None else 'node'}]: "
+              f"shutting down took more than {TEARDOWN_TIMEOUT:g} s: exiting", file=sys.stderr)
+        sys.stderr.flush()
+        os._exit(code)
+
+    watchdog = threading.Timer(TEARDOWN_TIMEOUT, give_up)
+    watchdog.daemon = True
+    watchdog.start()
+    try:
+        if held["executor"] is not None:
             try:
-                node.destroy_node()
+                held["executor"].shutdown()
+            except Exception:
+                pass
+        if held["node"] is not None:
+            try:
+                held["node"].destroy_node()
             except Exception:
                 pass
         rclpy.try_shutdown()
-        for s, h in old.items():
+        for s, h in held["handlers"].items():
             signal.signal(s, h)
         sys.stdout.flush()
         sys.stderr.flush()
+    finally:
+        watchdog.cancel()
 
 
 def console_main(factory, args=None):
