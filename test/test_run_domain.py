@@ -38,9 +38,8 @@ def test_a_given_domain_is_held_until_the_run_lets_it_go(lock_dir):
     with pytest.raises(ValueError) as err:
         run_api.claim_domain(7)
     message = str(err.value)
-    # (pytest is not an rl-attack-control process: its pid is not named as the holder)
     assert message.startswith('--domain-id: ROS_DOMAIN_ID=7 is in use by another '
-                              'rl-attack-control run; ')
+                              f'rl-attack-control run (pid {os.getpid()}: ')     # this process
     os.close(fd)
     domain, fd = run_api.claim_domain(7)
     os.close(fd)
@@ -76,8 +75,9 @@ def test_without_a_domain_each_run_gets_a_free_private_one(lock_dir, monkeypatch
 
 
 def test_a_killed_run_frees_its_domain(lock_dir):
-    """The lock is the open descriptor: SIGKILL, with no chance to clean up, still frees it,
-    and the lock file it leaves behind names a dead pid, which is not shown as the holder."""
+    """The lock is the open descriptor: SIGKILL, with no chance to clean up, still frees it.
+    The holder named is a process that has the file open (found in /proc/*/fd), never merely
+    the pid the file names."""
     holder = subprocess.Popen(
         [sys.executable, '-c',
          'import time\n'
@@ -87,16 +87,15 @@ def test_a_killed_run_frees_its_domain(lock_dir):
     try:
         assert holder.stdout.readline().strip() == 'held'
         with pytest.raises(ValueError, match=rf'in use by another rl-attack-control run '
-                                             rf'\(pid {holder.pid}\)'):
+                                             rf'\(pid {holder.pid}: '):
             run_api.claim_domain(11)
     finally:
         holder.send_signal(signal.SIGKILL)
         holder.wait()
     domain, fd = run_api.claim_domain(11)
     os.close(fd)
-    for stale in (holder.pid, os.getpid()):     # dead, and alive but no run (a reused pid)
-        (lock_dir / 'rl_attack_control_domain_11.lock').write_text(f'{stale}\n')
-        assert run_api._holder(11) == ''
+    # the file still names a pid, but nobody holds it open: no holder is named
+    assert run_api._holder(11) == ''
 
 
 def test_run_refuses_a_domain_another_run_holds_before_starting_anything(lock_dir, tmp_path):
@@ -112,3 +111,22 @@ def test_run_refuses_a_domain_another_run_holds_before_starting_anything(lock_di
     assert 'ROS_DOMAIN_ID=13 is in use by another rl-attack-control run' in proc.stderr
     assert 'run paper_manipulator:' not in proc.stderr          # no node was started
     assert not (tmp_path / 'r.mcap').exists()
+
+
+def test_a_planted_lock_file_is_refused_not_followed(lock_dir, monkeypatch):
+    """A symlink or a FIFO where a lock file should be (another user may plant them in /tmp)
+    is neither written through nor opened for ever: a requested domain is refused naming the
+    file, and a private domain is looked for elsewhere."""
+    victim = lock_dir / 'victim'
+    victim.write_text('precious')
+    os.symlink(victim, lock_dir / 'rl_attack_control_domain_3.lock')
+    os.mkfifo(lock_dir / 'rl_attack_control_domain_4.lock')
+    for domain in (3, 4):
+        with pytest.raises(ValueError, match=rf"^--domain-id: cannot take ROS_DOMAIN_ID={domain}'s "
+                                             rf"lock: .*rl_attack_control_domain_{domain}.lock"):
+            run_api.claim_domain(domain)
+    assert victim.read_text() == 'precious'
+    monkeypatch.setattr(run_api, 'PRIVATE_DOMAINS', range(3, 6))
+    domain, fd = run_api.claim_domain(None)
+    assert domain == 5
+    os.close(fd)

@@ -198,9 +198,11 @@ def test_a_stopped_recorder_holds_the_loop_instead_of_losing_messages(tmp_path):
             QoSProfile(depth=10000, reliability=ReliabilityPolicy.RELIABLE))
         node.create_subscription(Float64MultiArray, wire.COMMANDS, lambda m: None,
                                  QoSProfile(depth=10000, reliability=ReliabilityPolicy.RELIABLE))
-        # every progress report, however late this test takes them: its view of the recorder
-        # can lag the plant's (under load it did by 1900 steps), so the hold is checked against
-        # the report the plant held on, not the latest this test had seen when it stopped it
+        # the progress reports, however late this test takes them: its view of the recorder can
+        # lag the plant's (under load it did by 1900 steps), so the hold is checked against the
+        # report the plant held on, not the latest this test had seen when it stopped it (the
+        # writer keeps its last report only: on this machine's shared-memory transport nothing
+        # is lost in between)
         node.create_subscription(Float64MultiArray, '/recorder/progress',
                                  lambda m: progress.append(messages.parse_counters(m)[0]),
                                  QoSProfile(depth=10000, reliability=ReliabilityPolicy.RELIABLE,
@@ -225,6 +227,7 @@ def test_a_stopped_recorder_holds_the_loop_instead_of_losing_messages(tmp_path):
                     return time.monotonic() - quiet['since'] > 0.5
                 assert spin_until(executor, drained, 30), 'the plant never stopped'
                 reached = max(states)
+                seen_before = max(progress)     # all sent before the stop: the plant had them
             finally:
                 os.kill(pid, signal.SIGCONT)
         except BaseException:
@@ -235,7 +238,8 @@ def test_a_stopped_recorder_holds_the_loop_instead_of_losing_messages(tmp_path):
     assert proc.returncode == 0, stdout + stderr
     # held exactly recorder_window steps past a progress the recorder reported (the last one
     # before it was stopped), far from the 8000 steps the loop would otherwise have run
-    assert reached - 500 in progress, (reached, sorted(set(progress))[:40])
+    assert reached - 500 in progress and reached - 500 >= seen_before, \
+        (reached, seen_before, sorted(set(progress))[:40])
     assert reached < 8000 - 500
     got = json.loads(metrics_path.read_text())
     assert got['recorder']['complete'] is True and not got['recorder']['lost']

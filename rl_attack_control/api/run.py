@@ -186,38 +186,76 @@ def domain_lock_path(domain_id: int) -> Path:
     return Path(folder) / f"rl_attack_control_domain_{int(domain_id)}.lock"
 
 
+class _Unusable(Exception):
+    """A domain's lock file this process cannot use (another user's, private; not a file)."""
+
+
 def _try_lock(domain_id: int):
     """An open, flock-ed descriptor of the domain's lock file, or None while another ``run``
-    holds it. The lock lasts as long as the descriptor: a ``run`` killed by SIGKILL frees it."""
+    (or a node it started) holds it; _Unusable when the file cannot be used. The lock lasts as
+    long as a descriptor: ``run`` passes it to its nodes, so it is free once the last ends."""
     import fcntl
+    import stat
     path = domain_lock_path(domain_id)
+    # no symlinks (a planted one would have the pid written through it), no blocking open (a
+    # planted FIFO would hang)
+    flags = os.O_CREAT | os.O_NOFOLLOW | os.O_NONBLOCK | os.O_CLOEXEC
     try:
-        fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o666)
-    except PermissionError:           # another user's file: locking needs no write access
-        fd = os.open(path, os.O_RDONLY)
+        try:
+            fd = os.open(path, flags | os.O_RDWR, 0o666)
+        except PermissionError:       # another user's file: locking needs no write access
+            fd = os.open(path, (flags & ~os.O_CREAT) | os.O_RDONLY)
+    except OSError as exc:
+        raise _Unusable(f"{path}: {exc.strerror or exc}") from None
     try:
+        info = os.fstat(fd)
+        if not stat.S_ISREG(info.st_mode) or info.st_nlink != 1:
+            raise _Unusable(f"{path}: not a plain file")
+        mine = info.st_uid == os.geteuid()
+        if mine:
+            os.fchmod(fd, 0o666)      # whatever the umask: other users' runs must open it too
         fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
     except BlockingIOError:
         os.close(fd)
         return None
-    try:
-        os.ftruncate(fd, 0)
-        os.write(fd, f"{os.getpid()}\n".encode())
-    except OSError:
-        pass
+    except BaseException as exc:
+        os.close(fd)
+        if isinstance(exc, OSError):
+            raise _Unusable(f"{path}: {exc.strerror or exc}") from None
+        raise
+    if mine:
+        try:
+            os.ftruncate(fd, 0)
+            os.write(fd, f"{os.getpid()}\n".encode())
+        except OSError:
+            pass
     return fd
 
 
 def _holder(domain_id: int) -> str:
-    """' (pid N)' of the run holding the domain, when its lock file names a live process that
-    is one (a file another user owns may still name that user's earlier run)."""
+    """' (pid N: command)' of a process holding the domain's lock file open (``run`` or a node
+    of its), found through ``/proc/*/fd``; '' when none can be seen (another user's)."""
     try:
-        pid = int(domain_lock_path(domain_id).read_text().strip())
-        command = Path(f"/proc/{pid}/cmdline").read_bytes()
-    except (OSError, ValueError):
+        target = os.stat(domain_lock_path(domain_id))
+    except OSError:
         return ""
-    return f" (pid {pid})" if b"rl-attack-control" in command or b"rl_attack_control" in command \
-        else ""
+    for entry in sorted(Path("/proc").iterdir(), key=lambda p: (not p.name.isdigit(), p.name)):
+        if not entry.name.isdigit():
+            continue
+        try:
+            for fd in (entry / "fd").iterdir():
+                try:
+                    info = os.stat(fd)
+                except OSError:
+                    continue
+                if (info.st_dev, info.st_ino) == (target.st_dev, target.st_ino):
+                    command = (entry / "cmdline").read_bytes().split(b"\0")
+                    shown = " ".join(os.path.basename(c.decode(errors="replace"))
+                                     for c in command[:3] if c)
+                    return f" (pid {entry.name}: {shown})"
+        except OSError:
+            continue
+    return ""
 
 
 def claim_domain(requested):
@@ -238,7 +276,11 @@ def claim_domain(requested):
         if not 0 <= domain_id <= MAX_DOMAIN_ID:
             raise ValueError(f"{source}: expected 0..{MAX_DOMAIN_ID} (the domains Fast DDS can "
                              f"map to ports), got {domain_id}")
-        fd = _try_lock(domain_id)
+        try:
+            fd = _try_lock(domain_id)
+        except _Unusable as exc:
+            raise ValueError(f"{source}: cannot take ROS_DOMAIN_ID={domain_id}'s lock: {exc}; "
+                             f"give another --domain-id") from None
         if fd is None:
             raise ValueError(f"{source}: ROS_DOMAIN_ID={domain_id} is in use by another "
                              f"rl-attack-control run{_holder(domain_id)}; two runs on one domain "
@@ -248,7 +290,10 @@ def claim_domain(requested):
     order = list(PRIVATE_DOMAINS)
     random.Random(os.getpid() ^ time.time_ns()).shuffle(order)
     for domain_id in order:
-        fd = _try_lock(domain_id)
+        try:
+            fd = _try_lock(domain_id)
+        except _Unusable:
+            continue                  # someone else's private file: not ours to take
         if fd is not None:
             return domain_id, fd
     raise ValueError(f"every private ROS_DOMAIN_ID ({PRIVATE_DOMAINS.start}.."

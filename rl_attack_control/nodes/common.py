@@ -52,7 +52,7 @@ safety event a ``diagnostic_msgs/DiagnosticArray`` on ``/diagnostics`` (the topi
 rqt_robot_monitor and the diagnostic aggregator read), status name ``<node>: safety``, level
 WARN for a degraded loop (stale state, command timeout), ERROR for a stop, OK on recovery.
 
-Exit codes: 0 the run is done (or a recorder without ``expect_nodes`` was stopped), 1 an error
+Exit codes: 0 the run is done (or a recorder was stopped with its log complete), 1 an error
 (a recorder whose expected node left without reporting done too), 2 bad parameters or
 scenario, 3 discovery timeout, 4 lockstep stall (``step_timeout``), 5 stopped for safety (the
 plant's state left ``state_bound`` or became non-finite), 128 + signal number when
@@ -430,15 +430,13 @@ class SuiteNode(Node):
                 continue
             missing.add(topic)
             text = f"nothing publishes {topic} any more (its node left?): {waiting} waits for it"
-            if self.warn_throttled(("unpublished", topic), text, every=30.0) \
-                    and self._diagnostics_pub is not None:
-                self.report_status("WARN", text)
+            if self.warn_throttled(("unpublished", topic), text, every=30.0):
+                # a status of its own: its OK must not clear a safety WARN or ERROR
+                self.report_status("WARN", text, topic="peers")
         for topic in sorted(self._unpublished - missing):
             text = f"{topic}: published again, or no longer waited for"
             self.get_logger().info(text)
-            self._warned.pop(("unpublished", topic), None)
-            if self._diagnostics_pub is not None:
-                self.report_status("OK", text)
+            self.report_status("OK", text, topic="peers")
         self._unpublished = missing
 
     # ------------------------------------------------------------------ safety
@@ -462,17 +460,17 @@ class SuiteNode(Node):
     def safety(self):
         return dict(self._safety)
 
-    def report_status(self, level, message, values=None):
-        """One ``DiagnosticStatus`` on ``/diagnostics``: level 'OK' | 'WARN' | 'ERROR'; ``values``
-        become its key/value pairs (after the safety counts). Stamped with the step time when
-        the node has a scenario, else the wall clock."""
+    def report_status(self, level, message, values=None, topic="safety"):
+        """One ``DiagnosticStatus`` on ``/diagnostics``, named ``<node>: <topic>``: level 'OK' |
+        'WARN' | 'ERROR'; ``values`` become its key/value pairs (after the safety counts).
+        Stamped with the step time when the node has a scenario, else the wall clock."""
         from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
         if self._diagnostics_pub is None:
             return
         status = DiagnosticStatus()
         status.level = {"OK": DiagnosticStatus.OK, "WARN": DiagnosticStatus.WARN,
                         "ERROR": DiagnosticStatus.ERROR}[level]
-        status.name = f"{self.get_name()}: safety"
+        status.name = f"{self.get_name()}: {topic}"
         status.message = str(message)
         status.hardware_id = self.get_fully_qualified_name()
         pairs = {"step": self._status_step, **self._safety, **(values or {})}
@@ -736,6 +734,9 @@ class SuiteNode(Node):
             self.get_logger().warning(f"ignoring parameter {name!r}: not a parameter of "
                                       f"{self.get_name()} (another node's, in a shared file?)")
 
+    def close_outputs(self):
+        """Close what the node writes (its files), before rclpy is shut down; no-op here."""
+
     def publish_stop_status(self):
         """What a node stopped by a signal publishes before it waits (its counters; a subclass
         adds its own bookkeeping)."""
@@ -879,22 +880,38 @@ def _run_node(factory, args, held) -> int:
 
 
 def _teardown(held, code):
-    """Executor first, then the node, then rclpy. The EventsExecutor marks the node's entities
-    in use: a node destroyed under it was seen spinning at 100 % CPU in destroy_node for
-    minutes after SIGTERM, an orphan holding its run's domain. Whatever rclpy does, the process
-    ends within TEARDOWN_TIMEOUT s: everything of the run (the log, the counters) is done by
-    now."""
+    """The node's outputs (the recorder's MCAP) first, then the executor, the node, rclpy. The
+    EventsExecutor marks the node's entities in use: a node destroyed under it was seen
+    spinning at 100 % CPU in destroy_node for minutes after SIGTERM, an orphan holding its run's
+    domain. Whatever rclpy does, the process ends within TEARDOWN_TIMEOUT s of the outputs being
+    closed."""
+    import faulthandler
     import threading
 
+    node = held["node"]
+    name = "node"
+    if node is not None:
+        name = node.get_name()          # not once destruction has begun: it raises then
+        try:
+            node.close_outputs()        # files first, outside the time limit
+        except Exception as exc:
+            print(f"[ERROR] [{name}]: while closing its outputs: {exc}", file=sys.stderr)
+
     def give_up():
-        print(f"[ERROR] [{held['node'].get_name() if held['node'] is not None else 'node'}]: "
-              f"shutting down took more than {TEARDOWN_TIMEOUT:g} s: exiting", file=sys.stderr)
-        sys.stderr.flush()
-        os._exit(code)
+        try:
+            print(f"[ERROR] [{name}]: shutting down took more than {TEARDOWN_TIMEOUT:g} s: "
+                  f"exiting", file=sys.stderr)
+            sys.stdout.flush()
+            sys.stderr.flush()
+        finally:
+            os._exit(code)
 
     watchdog = threading.Timer(TEARDOWN_TIMEOUT, give_up)
     watchdog.daemon = True
     watchdog.start()
+    # and should a hang hold the GIL (the timer thread needs it): faulthandler's own C thread
+    # dumps the stacks and exits (code 1) a little later
+    faulthandler.dump_traceback_later(TEARDOWN_TIMEOUT + 2.0, exit=True)
     try:
         if held["executor"] is not None:
             try:
@@ -913,6 +930,7 @@ def _teardown(held, code):
         sys.stderr.flush()
     finally:
         watchdog.cancel()
+        faulthandler.cancel_dump_traceback_later()
 
 
 def console_main(factory, args=None):

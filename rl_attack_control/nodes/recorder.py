@@ -604,6 +604,9 @@ class RecorderNode(SuiteNode):
         # before they were done stopped the recording short, as 128 + signal says for any node
         return EXIT_OK if complete else 128 + signum
 
+    def close_outputs(self):
+        self.close(False)               # a no-op once the run closed it (complete or not)
+
     def destroy_node(self):
         try:
             self.close(False)
