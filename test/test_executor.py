@@ -54,3 +54,24 @@ def test_a_node_rejects_an_unknown_executor():
                                        '-p', 'executor:=multi'),
                           env=environment(), capture_output=True, text=True, timeout=60)
     assert proc.returncode == 2 and 'executor' in proc.stderr, proc.stdout + proc.stderr
+
+
+def test_a_shutdown_that_hangs_still_ends_the_process():
+    """nodes/common.py _teardown: whatever rclpy does when shutting down (a SIGTERMed
+    controller was once found spinning in destroy_node for minutes), the process exits
+    TEARDOWN_TIMEOUT s after its outputs were closed, with its exit code and a line saying so."""
+    import sys
+    code = (
+        'import time, rclpy\n'
+        'from rl_attack_control.nodes import common\n'
+        'common.TEARDOWN_TIMEOUT = 1.0\n'
+        'rclpy.try_shutdown = lambda *a, **k: time.sleep(60)\n'
+        'def factory():\n'
+        '    raise common.ConfigError("x: a bad parameter")\n'
+        'factory.node_name = "stuck"\n'
+        'raise SystemExit(common.run_node(factory, []))\n')
+    proc = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True,
+                          timeout=50)
+    assert proc.returncode == 2, proc.stderr
+    assert '[ERROR] [stuck]: x: a bad parameter' in proc.stderr
+    assert 'shutting down took more than 1 s: exiting' in proc.stderr
