@@ -109,7 +109,7 @@ from .. import messages
 from ..core import wire
 from ..core.metrics import compute_metrics, state_weight
 from ..core.scenario import ScenarioError, build_plant, load_scenario
-from ..core.simulation import divergence_reason
+from ..core.simulation import mark_diverged
 from ..io.mcap_log import McapRunReader, deserialize, read_tolerantly
 from ..io.msgdefs import normalize_type_name
 from .record_simulation import F64, TOPIC_TYPES as SUITE_TOPIC_TYPES
@@ -615,10 +615,7 @@ def metrics_from_run(log: RunLog) -> dict:
     stop = diverged_at(log)
     if stop is not None:
         # the non-finite state itself is never in a log: the writer said where the loop stopped
-        metrics["finite"] = False
-        metrics.setdefault("incomplete", {"steps_logged": log.steps,
-                                          "steps_expected": log.expected_steps})
-        metrics["incomplete"]["reason"] = divergence_reason(stop, log.period)
+        mark_diverged(metrics, stop, log.period, log.steps, log.expected_steps)
     if log.skipped:
         metrics["unreadable_messages"] = dict(log.skipped)
     if log.timing is not None:

@@ -117,6 +117,16 @@ def divergence_reason(step, period) -> str:
     return f"the plant state became non-finite at step {step} (t = {step * period:g} s)"
 
 
+def mark_diverged(metrics, step, period, steps_logged, steps_expected) -> None:
+    """A run whose plant state became non-finite at ``step`` is not a success, however finite
+    its recorded steps: ``finite`` false and ``incomplete`` with its ``reason`` (``simulate``
+    and ``report`` alike)."""
+    metrics["finite"] = False
+    metrics.setdefault("incomplete", {"steps_logged": steps_logged,
+                                      "steps_expected": steps_expected})
+    metrics["incomplete"]["reason"] = divergence_reason(step, period)
+
+
 # overflow or NaN on the way to a diverged state is reported by the metrics (finite false,
 # incomplete), not by numpy warnings from deep inside the plant and the learning laws
 @np.errstate(over="ignore", invalid="ignore")
@@ -178,11 +188,8 @@ def simulate(scenario: dict, observer=None):
     metrics = metrics_from_trace(scenario, trace, comp.period)
     metrics["weight_guard_events"] = controller.guard.events
     if diverged_at is not None:
-        # the loop stops, as the plant node does (exit 5), and the run is not a success: the
-        # recorded steps are all finite, so finite must say what the state did
-        metrics["finite"] = False
-        metrics["incomplete"] = {"steps_logged": len(trace.time), "steps_expected": comp.steps,
-                                 "reason": divergence_reason(diverged_at, comp.period)}
+        # the loop stops, as the plant node does (exit 5)
+        mark_diverged(metrics, diverged_at, comp.period, len(trace.time), comp.steps)
     return metrics, trace, comp
 
 
