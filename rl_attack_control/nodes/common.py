@@ -918,9 +918,9 @@ def _teardown(held, code):
                 held["executor"].shutdown()
             except Exception:
                 pass
-        if held["node"] is not None:
+        if node is not None:
             try:
-                held["node"].destroy_node()
+                node.destroy_node()
             except Exception:
                 pass
         rclpy.try_shutdown()

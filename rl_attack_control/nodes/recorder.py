@@ -605,13 +605,8 @@ class RecorderNode(SuiteNode):
         return EXIT_OK if complete else 128 + signum
 
     def close_outputs(self):
-        self.close(False)               # a no-op once the run closed it (complete or not)
-
-    def destroy_node(self):
-        try:
-            self.close(False)
-        finally:
-            return super().destroy_node()
+        # run_node calls it before destroying the node; a no-op once the run closed the log
+        self.close(False)
 
 
 def main(args=None):
