@@ -33,9 +33,13 @@ class Peer:
         self.node, self.executor, self.ns, self.name = node, executor, ns, name
         self.got = {}
         self.safety = None
+        self.rejected = []        # (step, counts) of each ~/rejected received
         self.statuses = []
         node.create_subscription(Float64MultiArray, f'{ns}/{name}/safety',
                                  lambda m: setattr(self, 'safety', messages.parse_counters(m)[1]),
+                                 LATCHED_QOS)
+        node.create_subscription(Float64MultiArray, f'{ns}/{name}/rejected',
+                                 lambda m: self.rejected.append(messages.parse_counters(m)),
                                  LATCHED_QOS)
 
     def listen(self, msg_type, topic):
@@ -291,10 +295,6 @@ def test_a_recorder_whose_expected_node_stopped_short_ends_incomplete(ros, tmp_p
     recorder = procs.start('recorder', node_command(
         'recorder', '-r', f'__ns:={ns}', '-p', f'topics:=[{ns}/joint_states]',
         '-p', f'expect_nodes:=[{ns}/plant]', '-p', 'finish_timeout:=1.0', '-p', f'output:={out}'))
-    rejected_steps = []
-    node.create_subscription(Float64MultiArray, f'{ns}/plant/rejected',
-                             lambda m: rejected_steps.append(messages.parse_counters(m)[0]),
-                             LATCHED_QOS)
     peer, cmd, got = start_plant(ros, ns, '-p', 'wait_for_subscribers:=[joint_states=2]')
     for k in range(3):
         cmd.publish(effort(0.1, k))
@@ -303,7 +303,8 @@ def test_a_recorder_whose_expected_node_stopped_short_ends_incomplete(ros, tmp_p
         procs.procs['plant'][0].send_signal(signal.SIGTERM)
         assert procs.wait('plant', 10) == 143, procs.log('plant')
         # its latched counters say where it stopped (they said step 0: nothing had changed)
-        assert peer.spin_until(lambda: rejected_steps and rejected_steps[-1] == 3, 5), rejected_steps
+        assert peer.spin_until(lambda: peer.rejected and peer.rejected[-1][0] == 3, 5), \
+            peer.rejected
         assert procs.wait('recorder', 30) == 1, procs.log('recorder')
         assert (f'{ns}/plant left the graph' in procs.log('recorder')
                 and 'closing the log incomplete' in procs.log('recorder')), procs.log('recorder')
@@ -321,17 +322,14 @@ def test_plant_without_an_attacker_drops_adversarial_input(ros):
     realtime as in lockstep (realtime applied it)."""
     node, _, procs, _ = ros
     ns = '/no_attacker'
-    rejected = []
-    node.create_subscription(Float64MultiArray, f'{ns}/plant/rejected',
-                             lambda m: rejected.append(messages.parse_counters(m)[1]), LATCHED_QOS)
     adversary = node.create_publisher(Float64MultiArray, f'{ns}/plant/adversarial_input',
                                       CONTROL_QOS)
     peer, cmd, got = start_plant(ros, ns, '-p', 'mode:=realtime',
                                  overrides=('timing.duration=30.0',))
     assert peer.spin_until(lambda: adversary.get_subscription_count() >= 1), procs.log('plant')
     adversary.publish(effort(50.0))
-    assert peer.spin_until(lambda: rejected and rejected[-1]['unexpected'] == 1, 5), \
-        procs.log('plant')
+    assert peer.spin_until(lambda: peer.rejected and peer.rejected[-1][1]['unexpected'] == 1,
+                           5), procs.log('plant')
     assert 'expect_adversarial_input is false' in procs.log('plant')
 
 
@@ -465,10 +463,10 @@ def test_realtime_controller_refuses_a_state_ahead_of_the_clock(ros):
     ns = '/ahead'
     peer = Peer(node, executor, ns, 'controller')
     peer.listen(Float64MultiArray, f'{ns}/effort_controller/commands')
-    rejected = []
-    node.create_subscription(Float64MultiArray, f'{ns}/controller/rejected',
-                             lambda m: rejected.append(messages.parse_counters(m)[1]), LATCHED_QOS)
     pub = node.create_publisher(JointState, f'{ns}/joint_states', CONTROL_QOS)
+
+    def future():
+        return peer.rejected[-1][1]['future'] if peer.rejected else None
     procs.start('controller', node_command('controller', *args(
         ns, '-p', 'mode:=realtime', '-p', 'stale_timeout:=0.0',
         overrides=('timing.duration=100.0',))))                  # N = 1000 steps of 0.1 s
@@ -483,8 +481,7 @@ def test_realtime_controller_refuses_a_state_ahead_of_the_clock(ros):
     assert peer.spin_until(lambda: len(got) == 1), procs.log('controller')
     for count, forged in enumerate((1000, 400), 1):      # one at a time: keep-last-1 in realtime
         state(forged)
-        assert peer.spin_until(lambda: rejected and rejected[-1]['future'] == count, 5), \
-            procs.log('controller')
+        assert peer.spin_until(lambda: future() == count, 5), procs.log('controller')
     state(1)
     assert peer.spin_until(lambda: len(got) == 2), procs.log('controller')
     assert [messages.parse_effort(m, 1)[0] for m in got] == [0, 1]
@@ -492,10 +489,9 @@ def test_realtime_controller_refuses_a_state_ahead_of_the_clock(ros):
     # bound counts from the first state, so however many there are the controller never takes a
     # step further than first + (time since + 0.5 s) / T (from the last, 20 of them got to 100)
     for _ in range(20):
-        seen = (len(got), rejected[-1]['future'])
+        seen = (len(got), future())
         state(max(messages.parse_effort(m, 1)[0] for m in got) + 5)
-        assert peer.spin_until(lambda: (len(got), rejected[-1]['future']) != seen, 5), \
-            procs.log('controller')
+        assert peer.spin_until(lambda: (len(got), future()) != seen, 5), procs.log('controller')
     elapsed = time.monotonic() - first_sent
     taken = max(messages.parse_effort(m, 1)[0] for m in got)
     assert taken <= math.ceil((elapsed + 0.5) / 0.1), (taken, elapsed)
