@@ -156,3 +156,18 @@ def child_pid(parent, node):
                 or part.endswith(name + b'.yaml') for part in cmdline):
             return int(entry.name)
     return None
+
+
+def copy_log(source, path, data=lambda rec: [rec.data], type_of=lambda topic, type_name: type_name,
+             metadata=None):
+    """Copy the MCAP ``source`` to ``path``: each message's bytes replaced by the list
+    ``data(rec)``, each topic's channel given the type ``type_of(topic, type)``, and the
+    metadata records in ``metadata`` replacing the source's of the same name."""
+    from rl_attack_control.io.mcap_log import McapRunWriter, read_metadata, read_raw
+    meta = {k: v for k, v in read_metadata(source).items() if k != 'rosbag2'}
+    meta.update(metadata or {})
+    with McapRunWriter(path, metadata=meta) as w:
+        for rec in read_raw(source, log_time_order=False):
+            w.add_topic(rec.topic, type_of(rec.topic, rec.type_name))
+            for raw in data(rec):
+                w.write(rec.topic, raw, rec.log_time_ns, rec.publish_time_ns)

@@ -19,7 +19,7 @@ from rl_attack_control.core import wire
 from rl_attack_control.core.scenario import load_scenario
 from rl_attack_control.core.simulation import simulate
 from rl_attack_control.io.mcap_log import McapRunWriter, read_metadata, read_raw, serialize
-from suite_helpers import SCENARIOS, assert_metrics_equal
+from suite_helpers import SCENARIOS, assert_metrics_equal, copy_log
 
 JS, ARR = 'sensor_msgs/msg/JointState', 'std_msgs/msg/Float64MultiArray'
 NAN = float('nan')
@@ -192,17 +192,6 @@ def test_recorder_block_counts_what_the_recorder_accepted():
     older = {k: v for k, v in record.items() if not k.startswith('accepted:')}   # older recorder
     assert recorder_block(older) == {'complete': True, 'received': 51, 'lost': {}}
     assert recorder_block({**record, 'complete': 'false'})['complete'] is False
-
-
-def copy_log(source, path, data=lambda rec: [rec.data], type_of=lambda topic, type_name: type_name):
-    """Copy ``source`` to ``path``: each message's bytes replaced by the list ``data(rec)``,
-    each topic's channel given the type ``type_of(topic, type)``."""
-    meta = {k: v for k, v in read_metadata(source).items() if k != 'rosbag2'}
-    with McapRunWriter(path, metadata=meta) as w:
-        for rec in read_raw(source, log_time_order=False):
-            w.add_topic(rec.topic, type_of(rec.topic, rec.type_name))
-            for raw in data(rec):
-                w.write(rec.topic, raw, rec.log_time_ns, rec.publish_time_ns)
 
 
 GARBAGE = b'\x00\x01\x00\x00\xff\xff\xff\x7f'     # a CDR header, then a sequence length of 2**31

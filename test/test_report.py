@@ -513,18 +513,14 @@ def test_report_warns_when_the_recorder_lost_messages(tmp_path, capsys):
     """A log whose steps are all there but whose recorder says it did not get everything the
     nodes sent (a realtime run loses the first states when the recorder matched late) gives
     one warning line naming what was lost; the metrics say so in `recorder`."""
-    from rl_attack_control.io.mcap_log import McapRunWriter, read_metadata, read_raw
+    from suite_helpers import copy_log
 
     scenario = load_scenario(SCENARIOS / 'paper_manipulator.yaml', ['timing.duration=2'])
     source, lossy = tmp_path / 'source.mcap', tmp_path / 'lossy.mcap'
     simulate_to_mcap(scenario, source)
-    meta = {k: v for k, v in read_metadata(source).items() if k != 'rosbag2'}
-    meta['recorder'] = {'complete': 'false', 'sent:/controller:/controller/diagnostics': '25',
-                        'accepted:/controller/diagnostics': '20'}
-    with McapRunWriter(lossy, metadata=meta) as w:
-        for rec in read_raw(source):
-            w.add_topic(rec.topic, rec.type_name)
-            w.write(rec.topic, rec.data, rec.log_time_ns)
+    copy_log(source, lossy, metadata={'recorder': {
+        'complete': 'false', 'sent:/controller:/controller/diagnostics': '25',
+        'accepted:/controller/diagnostics': '20'}})
     rc, out, err = report(capsys, lossy, '--metrics', tmp_path / 'm.json')
     assert rc == 0, err
     assert json.loads((tmp_path / 'm.json').read_text())['recorder']['lost'] == \
