@@ -239,7 +239,7 @@ def _holder(domain_id: int) -> str:
         target = os.stat(domain_lock_path(domain_id))
     except OSError:
         return ""
-    for entry in sorted(Path("/proc").iterdir(), key=lambda p: (not p.name.isdigit(), p.name)):
+    for entry in Path("/proc").iterdir():
         if not entry.name.isdigit():
             continue
         try:
