@@ -153,15 +153,18 @@ class ControllerNode(SuiteNode):
     def compute(self, step, x):
         out = self.controller.step(step, x)
         effort = self.check_safety(step, out)
-        diagnostics = messages.sectioned_cdr(messages.diagnostics_sections(out, effort))
+        # the command first: the plant waits for it; the rest only goes to observers, and is
+        # encoded after it (but a worst_case attacker needs step k's diagnostics with step k's
+        # command: in realtime it acts on the command as it comes, so there they go first)
+        def send_diagnostics():
+            self.send(self.diag_pub, messages.sectioned_cdr(
+                messages.diagnostics_sections(out, effort)))
+
         if self.diagnostics_first:
-            self.send(self.diag_pub, diagnostics)
-        # the command first: the plant waits for it; the rest only goes to observers (but a
-        # worst_case attacker needs step k's diagnostics with step k's command: in realtime it
-        # acts on the command as it comes, so there they go first)
+            send_diagnostics()
         self.send(self.command_pub, messages.effort_cdr(effort, step))
         if not self.diagnostics_first:
-            self.send(self.diag_pub, diagnostics)
+            send_diagnostics()
         self.send(self.weights_pub, messages.sectioned_cdr(
             messages.weights_sections(step, out.critic, out.actor, out.adversary)))
         self.send(self.reference_pub, messages.joint_state_cdr(self.joints, out.reference, step,
