@@ -18,7 +18,7 @@ from rl_attack_control.api.report import load_run, metrics_from_mcap
 from rl_attack_control.core import wire
 from rl_attack_control.core.scenario import load_scenario
 from rl_attack_control.core.simulation import simulate
-from rl_attack_control.io.mcap_log import McapRunReader, deserialize, serialize
+from rl_attack_control.io.mcap_log import McapRunReader, deserialize, read_messages, serialize
 from rl_attack_control.nodes.common import CONTROL_QOS
 from suite_helpers import cli, environment, run_cli, SCENARIOS
 
@@ -418,6 +418,36 @@ def test_report_weight_guard_events_equal_simulate(tmp_path):
     written = simulate_to_mcap(scenario, tmp_path / 'guard.mcap')
     assert metrics_from_mcap(tmp_path / 'guard.mcap')['weight_guard_events'] == \
         written['weight_guard_events']
+
+
+# an actuator bias the controller cannot cancel inside the torque limit: the plant clips
+CLIPPED = ['controller.effort_limit=12', 'attack.0.amplitude=30', 'timing.duration=3.0',
+           'attack.0.start=1.0', 'attack.0.stop=2.5']
+
+
+def test_a_clipped_effort_is_logged_and_costed_as_the_plant_applied_it(tmp_path):
+    """The cost is of the effort the plant applied (clipped to effort_limit), from the log as in
+    simulate; the plant's JointState effort field reports the clipped value, as the node does."""
+    scenario = load_scenario(SCENARIOS / 'actuator_bias.yaml', CLIPPED)
+    path = tmp_path / 'clipped.mcap'
+    written = simulate_to_mcap(scenario, path)
+    _, trace, _ = simulate(scenario)
+    applied = np.array(trace.effort)
+    tampered = {}
+    for rec in read_messages(path, [wire.COMMANDS]):
+        tampered[rec.msg.layout.dim[0].label] = np.array(rec.msg.data)
+    assert max(abs(v[0]) for v in tampered.values()) > 12          # the case clips
+    assert np.all(np.abs(applied) <= 12)
+    assert metrics_from_mcap(path) == written
+    log = load_run(path)
+    np.testing.assert_array_equal(log.effort, applied)
+    reported = {}
+    for rec in read_messages(path, [wire.JOINT_STATES]):
+        step, _, effort = messages.parse_joint_state(rec.msg, scenario['plant']['joints'], 2,
+                                                     scenario['timing']['period'])
+        reported[step] = effort
+    np.testing.assert_array_equal(np.array([reported[k + 1] for k in range(len(applied))]),
+                                  applied)
 
 
 def test_report_refuses_to_write_its_metrics_over_the_log(tmp_path, capsys):

@@ -46,7 +46,7 @@ def short_overrides(path):
 
 CASES = [(p, []) for p in sorted(SCENARIOS.glob('*.yaml'))] + [
     # an actuator attack past the torque limit: the plant clips what it receives
-    (SCENARIOS / 'actuator_bias.yaml', ['controller.effort_limit=12.0', 'attack.0.amplitude=15.0']),
+    (SCENARIOS / 'actuator_bias.yaml', ['controller.effort_limit=12.0', 'attack.0.amplitude=30.0']),
 ]
 
 

@@ -69,6 +69,7 @@ from .. import __version__, messages
 from ..core import wire
 from ..core.attacks import build_attacks
 from ..core.plants import rk4_step
+from ..core.safety import saturate
 from ..core.scenario import build_plant
 from ..core.simulation import simulate
 from ..io.mcap_log import McapRunWriter, qos_profile_yaml, serialize
@@ -239,6 +240,7 @@ def simulate_to_mcap(scenario: dict, path, command_line=None) -> dict:
     # the plant reports in JointState.effort the effort it held over the period that ended at
     # step k (zeros at k = 0), when it has one input per joint
     reports_effort = plant.m == len(joints)
+    effort_limit = scenario["controller"].get("effort_limit") or None
     held = {"effort": np.zeros(plant.m) if reports_effort else None}
 
     with McapRunWriter(path, metadata=simulation_metadata(scenario, command_line)) as writer:
@@ -265,7 +267,8 @@ def simulate_to_mcap(scenario: dict, path, command_line=None) -> dict:
                 log.put(wire.INJECTED, messages.sectioned_cdr(messages.injected_sections(
                     k, x, measured, out.effort, effort, v, dropped)), stamp)
             if reports_effort:
-                held["effort"] = np.array(effort, dtype=float)
+                # the plant node reports the effort it applied: clipped to the torque limit
+                held["effort"] = saturate(effort, effort_limit)[0]
 
         metrics, trace, comp = simulate(scenario, observer)
 

@@ -108,6 +108,7 @@ from mcap.exceptions import McapError
 from .. import messages
 from ..core import wire
 from ..core.metrics import compute_metrics, state_weight
+from ..core.safety import saturate
 from ..core.scenario import ScenarioError, build_plant, load_scenario
 from ..core.simulation import mark_diverged
 from ..io.mcap_log import McapRunReader, deserialize, read_tolerantly
@@ -510,7 +511,11 @@ def _load_run(path: Path, scenario: dict | None, trust: bool, use_summary: bool)
             raise ValueError(_no_complete_step(path, skipped, (
                 (wire.JOINT_STATES, states), (wire.REFERENCE, refs), (wire.COMMANDS, efforts),
                 (wire.WEIGHTS, weights))))
-        applied, realtime_info = _stack(efforts, steps), None
+        # what the plant applied: the command it took, clipped to the torque limit as the plant
+        # node clips it (only an actuator attack can push a command past the controller's own)
+        applied, _ = saturate(_stack(efforts, steps),
+                              scenario["controller"].get("effort_limit") or None)
+        realtime_info = None
     final = weights.get(steps, weights[steps - 1])
     weight_rows = [weights[k] for k in range(steps)] + [final]
     W = {name: np.array([r[name] for r in weight_rows]) for name in ("critic", "actor", "adversary")}
