@@ -22,6 +22,17 @@ def test_bias_only_inside_its_window():
     assert out[:, 0].tolist() == [1.0, 1.0, 2.5, 2.5, 1.0, 1.0]
 
 
+def test_a_window_holds_the_steps_inside_it():
+    """[start, stop) between two steps: from the first step at or after start (0.25 s -> 0.3 s,
+    not 0.2 s, before the attack began) to the last one before stop; replay records the same way."""
+    ch = chain({"type": "bias", "link": "actuator", "start": 0.25, "stop": 0.55, "amplitude": 1.0})
+    assert run(ch, [[0.0]] * 8)[:, 0].tolist() == [0, 0, 0, 1, 1, 1, 0, 0]
+    ch = chain({"type": "replay", "link": "sensor", "record_start": 0.05, "record_stop": 0.15,
+                "start": 0.4})
+    out = run(ch, [[float(k), 0.0] for k in range(7)])
+    assert out[:, 0].tolist() == [0, 1, 2, 3, 1, 1, 1]          # the sample of 0.1 s alone
+
+
 def test_ramp_grows_from_start():
     ch = chain({"type": "ramp", "link": "sensor", "start": 0.1, "slope": 2.0})
     out = run(ch, [[0.0, 0.0]] * 4)

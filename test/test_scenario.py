@@ -35,6 +35,12 @@ def error_key(raw, overrides=()):
     ("attack.0={type: worst_case, link: sensor}", "attack.0.link"),
     ("attack.0={type: replay, link: sensor, start: 1, record_start: 0, record_stop: 2}", "attack.0.record_stop"),
     ("attack.0={type: bias, link: sensor, colour: red}", "attack.0.colour"),
+    # windows of no step at T = 0.01 s (the default): the attack would never act
+    ("attack.0={type: bias, link: sensor, amplitude: 1, start: 1.001, stop: 1.009}", "attack.0.stop"),
+    ("attack.0={type: replay, link: sensor, start: 1, record_start: 0.101, record_stop: 0.109}",
+     "attack.0.record_start"),
+    ("attack.0={type: dos, link: actuator, burst_on: 0.004}", "attack.0.burst_on"),
+    ("attack.0={type: dos, link: sensor, burst_on: 0.1, components: [0]}", "attack.0.components"),
     ("attack.0={type: bias, link: actuator}", "attack.0.amplitude"),      # would do nothing
     ("attack.0={type: scaling, link: actuator}", "attack.0.factor"),
     ("attack.0={type: ramp, link: sensor}", "attack.0.slope"),

@@ -19,6 +19,13 @@ import numpy as np
 LINKS = ("actuator", "sensor", "beta")
 
 
+def first_step_at(t, period) -> int:
+    """The first control step k with ``k * period >= t`` (a window ``[start, stop)`` holds the
+    steps ``first_step_at(start) <= k < first_step_at(stop)``). The slack of 1e-9 of a period
+    keeps a time written as a multiple of the period on its step despite float rounding."""
+    return int(math.ceil(float(t) / period - 1e-9))
+
+
 class Attack:
     kind = "none"
 
@@ -28,8 +35,10 @@ class Attack:
         self.stop = math.inf if stop is None else float(stop)
         self.components = None if components is None else list(components)
         self.rng = rng
-        self._start_step = int(round(self.start / self.period))
-        self._stop_step = math.inf if stop is None else int(round(self.stop / self.period))
+        # a window is of the steps inside it: rounding to the nearest step started an attack at
+        # 0.25 s with T = 0.1 s at 0.2 s, before its start
+        self._start_step = first_step_at(self.start, self.period)
+        self._stop_step = math.inf if stop is None else first_step_at(self.stop, self.period)
 
     def active(self, k: int) -> bool:
         return self._start_step <= k < self._stop_step
@@ -139,8 +148,8 @@ class Replay(Attack):
     def __init__(self, *a, record_start=0.0, record_stop=None, **kw):
         super().__init__(*a, **kw)
         record_stop = self.start if record_stop is None else record_stop
-        self._rec = (int(round(float(record_start) / self.period)),
-                     int(round(float(record_stop) / self.period)))
+        self._rec = (first_step_at(record_start, self.period),
+                     first_step_at(record_stop, self.period))
         self.buffer = []
         self._played = 0
 

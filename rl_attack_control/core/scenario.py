@@ -405,6 +405,10 @@ def _check_attacks(specs, plant, period, duration):
         item["stop"] = _number(spec.get("stop"), f"{key}.stop", allow_none=True)
         if item["stop"] is not None and item["stop"] <= item["start"]:
             raise ScenarioError(f"{key}.stop", f"must be after start ({item['start']}), got {item['stop']}")
+        if item["stop"] is not None and attacks_mod.first_step_at(item["stop"], period) <= \
+                attacks_mod.first_step_at(item["start"], period):
+            raise ScenarioError(f"{key}.stop", f"the window [{item['start']:g}, {item['stop']:g}) s "
+                                               f"holds no control step (period {period:g} s)")
         if size == 0:
             raise ScenarioError(f"{key}.link", f"the plant has no {link} channel (size 0)")
         comps = spec.get("components")
@@ -416,6 +420,9 @@ def _check_attacks(specs, plant, period, duration):
                 raise ScenarioError(f"{key}.components", f"index out of range for the {link} link of size {size}")
         else:
             item["components"] = None
+        if kind == "dos" and item["components"] is not None:
+            raise ScenarioError(f"{key}.components", "a dos attack drops whole messages: it "
+                                                     "cannot spare some components of one")
         for name in params:
             if name not in spec:
                 continue
@@ -442,10 +449,17 @@ def _check_attacks(specs, plant, period, duration):
             rec_start = item.get("record_start", 0.0)
             if rec_stop > item["start"]:
                 raise ScenarioError(f"{key}.record_stop", "the recording must end before the replay starts")
-            if rec_stop - rec_start < period / 2:
-                raise ScenarioError(f"{key}.record_start", "the recording window holds no sample")
+            if attacks_mod.first_step_at(rec_stop, period) <= \
+                    attacks_mod.first_step_at(rec_start, period):
+                raise ScenarioError(f"{key}.record_start", f"the recording window [{rec_start:g}, "
+                                    f"{rec_stop:g}) s holds no sample (period {period:g} s)")
         if kind == "dos" and item.get("probability", 0.0) == 0.0 and item.get("burst_on", 0.0) == 0.0:
             raise ScenarioError(key, "a dos attack needs 'probability' > 0 or 'burst_on' > 0")
+        for name in ("burst_on", "burst_off") if kind == "dos" else ():
+            # bursts are whole steps (rounded): a shorter one would be no burst at all
+            if 0.0 < item.get(name, 0.0) < period / 2:
+                raise ScenarioError(f"{key}.{name}", f"must be 0 or at least half a control "
+                                                     f"period ({period:g} s), got {item[name]:g}")
         if kind == "worst_case":
             if link == "sensor" or (link == "actuator" and plant.m != plant.p):
                 raise ScenarioError(f"{key}.link", "worst_case injects v_hat: use link beta, or actuator when m == p")
