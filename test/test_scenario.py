@@ -25,6 +25,7 @@ def error_key(raw, overrides=()):
     ("controller.Q=[[1, 0], [0, 1]]", "controller.Q"),
     ("controller.initial_weights=[1, 2]", "controller.initial_weights"),
     ("timing.period=0", "timing.period"),
+    ("timing.duration=10000.005", "timing.duration"),    # half a period over, in a long run
     ("timing.substeps=1.5", "timing.substeps"),
     ("timing.mode=fast", "timing.mode"),
     ("attack.0={type: bias, link: actuator, amplitude: [1, 2]}", "attack.0.amplitude"),
@@ -200,3 +201,10 @@ def test_a_duration_that_is_not_whole_periods_is_named():
         load_scenario(MINIMAL, ["timing.period=0.3", "timing.duration=1"])
     assert load_scenario(MINIMAL, ["timing.period=0.1", "timing.duration=0.3"])["timing"]["duration"] == 0.3
     assert load_scenario(MINIMAL, ["timing.period=0.001", "timing.duration=8"])["timing"]["duration"] == 8.0
+
+
+def test_a_duration_between_periods_says_which_would_do():
+    with pytest.raises(ScenarioError) as info:
+        load_scenario(MINIMAL, ["timing.duration=10000.005"])
+    assert "1000000.5 periods; use 10000 or 10000.01" in str(info.value)
+    assert load_scenario(MINIMAL, ["timing.duration=10000.01"])["timing"]["duration"] == 10000.01

@@ -489,12 +489,14 @@ def validate(raw: dict) -> dict:
     if duration < period:
         raise ScenarioError("timing.duration", f"must be at least one period ({period} s)")
     steps = duration / period
-    if abs(steps - round(steps)) > 1e-6 * max(1.0, steps):
+    # float rounding of duration / period grows with the count (about 1e-16 of it); a tolerance
+    # that grew as 1e-6 of it let 10000.005 s at 0.01 s (half a period over) through as 10000 s
+    if abs(steps - round(steps)) > 1e-6 + 1e-12 * steps:
         # the loop runs whole periods: 1 s at 0.3 s would silently be 0.9 s
         low, high = math.floor(steps) * period, math.ceil(steps) * period
         raise ScenarioError("timing.duration", f"must be a whole number of periods of {period:g} s "
-                                               f"({duration:g} s is {steps:.4g}; use {low:.6g} or "
-                                               f"{high:.6g})")
+                                               f"({duration:.12g} s is {steps:.12g} periods; use "
+                                               f"{low:.12g} or {high:.12g})")
     resolved = {
         "name": str(raw.get("name") or "scenario"),
         "description": str(raw.get("description") or ""),
