@@ -25,7 +25,6 @@ def error_key(raw, overrides=()):
     ("controller.Q=[[1, 0], [0, 1]]", "controller.Q"),
     ("controller.initial_weights=[1, 2]", "controller.initial_weights"),
     ("timing.period=0", "timing.period"),
-    ("timing.duration=10000.005", "timing.duration"),    # half a period over, in a long run
     ("timing.substeps=1.5", "timing.substeps"),
     ("timing.mode=fast", "timing.mode"),
     ("attack.0={type: bias, link: actuator, amplitude: [1, 2]}", "attack.0.amplitude"),
@@ -197,14 +196,12 @@ def test_a_python_reference_or_basis_that_raises_at_validation_is_named():
 def test_a_duration_that_is_not_whole_periods_is_named():
     """It was rounded without a word (period 0.3 s, duration 1 s: 3 steps, 0.9 s)."""
     with pytest.raises(ScenarioError, match=r"^timing.duration: must be a whole number of periods "
-                                            r"of 0.3 s \(1 s is 3.333; use 0.9 or 1.2\)"):
+                                            r"of 0.3 s \(1 s is 3.333333333 periods; use 0.9 or 1.2\)"):
         load_scenario(MINIMAL, ["timing.period=0.3", "timing.duration=1"])
+    # the tolerance does not grow with the run: half a period over a million is refused
+    with pytest.raises(ScenarioError, match=r"is 1000000.5 periods; use 10000 or 10000.01\)"):
+        load_scenario(MINIMAL, ["timing.duration=10000.005"])
+    assert load_scenario(MINIMAL, ["timing.duration=10000.01"])["timing"]["duration"] == 10000.01
     assert load_scenario(MINIMAL, ["timing.period=0.1", "timing.duration=0.3"])["timing"]["duration"] == 0.3
     assert load_scenario(MINIMAL, ["timing.period=0.001", "timing.duration=8"])["timing"]["duration"] == 8.0
 
-
-def test_a_duration_between_periods_says_which_would_do():
-    with pytest.raises(ScenarioError) as info:
-        load_scenario(MINIMAL, ["timing.duration=10000.005"])
-    assert "1000000.5 periods; use 10000 or 10000.01" in str(info.value)
-    assert load_scenario(MINIMAL, ["timing.duration=10000.01"])["timing"]["duration"] == 10000.01

@@ -495,7 +495,7 @@ def validate(raw: dict) -> dict:
         # the loop runs whole periods: 1 s at 0.3 s would silently be 0.9 s
         low, high = math.floor(steps) * period, math.ceil(steps) * period
         raise ScenarioError("timing.duration", f"must be a whole number of periods of {period:g} s "
-                                               f"({duration:.12g} s is {steps:.12g} periods; use "
+                                               f"({duration:.12g} s is {steps:.10g} periods; use "
                                                f"{low:.12g} or {high:.12g})")
     resolved = {
         "name": str(raw.get("name") or "scenario"),
