@@ -1,5 +1,6 @@
 """SPEC §4 metrics on hand-made arrays, and the CLI's metrics file."""
 import json
+import re
 import subprocess
 import sys
 
@@ -215,3 +216,69 @@ def test_user_code_that_raises_mid_run_is_named_with_its_step(tmp_path):
     assert "rl-attack-control: error: the loop failed at step " in proc.stderr
     assert "RuntimeError: plant model undefined at 0." in proc.stderr
     assert "test_metrics.py:" in proc.stderr and "in f)" in proc.stderr
+
+
+class ShrinksLater(_Oscillator):
+    """f of the right shape at x0, of one value once the state has swung below 0.9: numpy
+    broadcast it into the state, and the run ended with exit 0 on the wrong dynamics."""
+
+    def f(self, x):
+        return np.array([x[1]]) if abs(x[0]) < 0.9 else super().f(x)
+
+
+class ShortReferenceLater:
+    def state(self, t):
+        return np.zeros(2) if t == 0 else np.zeros(1)
+
+    def rate(self, t):
+        return np.zeros(2)
+
+
+class JacobianChangesShape:
+    """A quadratic basis of e (2 values: 3 terms) whose Jacobian loses a row after step 0."""
+
+    size = 3
+
+    def value(self, e):
+        return np.array([e[0] ** 2, e[0] * e[1], e[1] ** 2])
+
+    def jacobian(self, e):
+        rows = [[2 * e[0], 0.0], [e[1], e[0]], [0.0, 2 * e[1]]]
+        return np.array(rows if not np.any(e) else rows[:2])
+
+
+def shrinks_later():
+    return ShrinksLater()
+
+
+def short_reference_later():
+    return ShortReferenceLater()
+
+
+def jacobian_changes_shape():
+    return JacobianChangesShape()
+
+
+@pytest.mark.parametrize("section, message", [
+    ({"plant": {"type": "python", "factory": "test_metrics:shrinks_later", "x0": [1, 0]}},
+     "plant.factory: f(x) returned shape (1,), expected (2,)"),
+    ({"reference": {"type": "python", "factory": "test_metrics:short_reference_later"}},
+     "reference.factory: state(t) returned shape (1,), expected (2,)"),
+    ({"controller": {"basis": {"type": "python", "factory": "test_metrics:jacobian_changes_shape"},
+                     "error": "state", "feedforward": "none"}},
+     "controller.basis.factory: jacobian(e) returned shape (2, 2), expected (3, 2)"),
+])
+def test_user_objects_are_held_to_their_shapes_at_every_step(section, message):
+    """Checked at x0 and t = 0 only, a shape that changed later was broadcast silently (f), or
+    failed at the end naming no key (the reference), or deep inside our own code (g, the basis)."""
+    from rl_attack_control.core.scenario import load_scenario
+    from rl_attack_control.core.simulation import StepError, simulate
+    raw = {"plant": {"type": "python", "factory": "test_metrics:_oscillator", "x0": [1, 0]},
+           "controller": {"basis": {"type": "quadratic"}, "error": "state", "feedforward": "none"},
+           "timing": {"period": 0.01, "duration": 2.0}, **section}
+    with pytest.raises(StepError, match=r"the loop failed at step \d+ .*" + re.escape(message)):
+        simulate(load_scenario(raw))
+
+
+def _oscillator():
+    return _Oscillator()

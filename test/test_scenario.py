@@ -22,6 +22,7 @@ def error_key(raw, overrides=()):
     ("plant.type=pendulum", "plant.type"),
     ("controller.law=gradient", "controller.law"),
     ("controller.basis.width=-1", "controller.basis.width"),
+    ("controller.basis.centres=[]", "controller.basis.centres"),     # an empty basis learns nothing
     ("controller.Q=[[1, 0], [0, 1]]", "controller.Q"),
     ("controller.initial_weights=[1, 2]", "controller.initial_weights"),
     ("timing.period=0", "timing.period"),

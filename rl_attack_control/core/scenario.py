@@ -209,15 +209,65 @@ class PythonPlant:
         if b.ndim != 2 or b.shape[0] != n:
             raise ScenarioError(f"{key}.factory", f"beta(x0) has shape {b.shape}, expected ({n}, p)")
         self.n, self.m, self.p = n, g.shape[1], b.shape[1]
+        self.key = key
 
+    # the shapes are checked at every call, not only at x0: numpy would broadcast an f of the
+    # wrong size into the state silently, and a g of another shape fails deep inside xdot
     def f(self, x):
-        return np.asarray(self.obj.f(x), dtype=float)
+        return _shaped(self.obj.f(x), (self.n,), f"{self.key}.factory: f(x)")
 
     def g(self, x):
-        return np.asarray(self.obj.g(x), dtype=float)
+        return _shaped(self.obj.g(x), (self.n, self.m), f"{self.key}.factory: g(x)")
 
     def beta(self, x):
-        return np.asarray(self.obj.beta(x), dtype=float)
+        return _shaped(self.obj.beta(x), (self.n, self.p), f"{self.key}.factory: beta(x)")
+
+
+def _shaped(value, shape, what):
+    """``value`` as a float array of ``shape``; else a ValueError naming ``what`` (the loop
+    reports it with the step, :class:`~.simulation.StepError`)."""
+    arr = np.asarray(value, dtype=float)
+    if arr.shape != shape:
+        raise ValueError(f"{what} returned shape {arr.shape}, expected {shape}")
+    return arr
+
+
+class PythonReference:
+    """A user's reference object (SPEC §5), its ``state(t)`` and ``rate(t)`` checked to be (n,)
+    at every call."""
+
+    def __init__(self, obj, n):
+        self.obj, self.n = obj, n
+
+    def state(self, t):
+        return _shaped(self.obj.state(t), (self.n,), "reference.factory: state(t)")
+
+    def rate(self, t):
+        return _shaped(self.obj.rate(t), (self.n,), "reference.factory: rate(t)")
+
+
+class PythonBasis:
+    """A user's basis object (SPEC §5), ``value(e)`` checked to be (L,) and ``jacobian(e)``
+    (L, len(e)) at every call; its ``scalar_jacobian``, if it has one, (L,) as well."""
+
+    def __init__(self, obj):
+        self.obj, self.size = obj, int(obj.size)
+        if callable(getattr(obj, "scalar_jacobian", None)):
+            self.scalar_jacobian = self._scalar_jacobian
+
+    def value(self, e):
+        return _shaped(self.obj.value(e), (self.size,), "controller.basis.factory: value(e)")
+
+    def jacobian(self, e):
+        return _shaped(self.obj.jacobian(e), (self.size, np.size(e)),
+                       "controller.basis.factory: jacobian(e)")
+
+    def _scalar_jacobian(self, e):
+        column = self.obj.scalar_jacobian(e)
+        if len(column) != self.size:
+            raise ValueError(f"controller.basis.factory: scalar_jacobian(e) returned "
+                             f"{len(column)} values, expected {self.size}")
+        return column
 
 
 def _check_plant(spec):
@@ -275,7 +325,8 @@ def _check_reference(spec, plant):
         value = _probe(getattr(ref, method), 0.0, "reference.factory", f"{method}(0)")
         if np.shape(value) != (plant.n,):
             raise ScenarioError("reference.factory", f"{method}(0) must have shape ({plant.n},)")
-    return {"type": "python", "factory": spec["factory"], "args": dict(spec.get("args") or {})}, ref
+    return ({"type": "python", "factory": spec["factory"], "args": dict(spec.get("args") or {})},
+            PythonReference(ref, plant.n))
 
 
 def _check_basis(spec, dimension):
@@ -295,17 +346,24 @@ def _check_basis(spec, dimension):
                                   _number(centres["stop"], f"{key}.centres.stop"), count)
         else:
             centres = _array(centres, f"{key}.centres", ndim=1)
+            if centres.size == 0:
+                raise ScenarioError(f"{key}.centres", "expected at least one centre, got []")
         width = _number(spec.get("width", 1.0), f"{key}.width", positive=True)
         return {"type": "gaussian", "centres": centres.tolist(), "width": width}, GaussianBasis(centres, width)
     basis = _factory(spec, key)
     for attr in ("size", "value", "jacobian"):
         if not hasattr(basis, attr):
             raise ScenarioError(f"{key}.factory", f"the basis object has no {attr!r}")
+    if isinstance(basis.size, bool) or not isinstance(basis.size, (int, np.integer)) \
+            or basis.size < 1:
+        raise ScenarioError(f"{key}.factory", f"the basis size must be a positive integer, "
+                                              f"got {basis.size!r}")
     probe = np.zeros(dimension)
     if np.shape(_probe(basis.jacobian, probe, f"{key}.factory", "jacobian(0)")) \
             != (basis.size, dimension):
         raise ScenarioError(f"{key}.factory", f"jacobian(e) must have shape ({basis.size}, {dimension})")
-    return {"type": "python", "factory": spec["factory"], "args": dict(spec.get("args") or {})}, basis
+    return ({"type": "python", "factory": spec["factory"], "args": dict(spec.get("args") or {})},
+            PythonBasis(basis))
 
 
 def _check_weights(spec, size):
@@ -621,7 +679,7 @@ def build_reference(spec, plant):
         return PaperReference()
     if spec["type"] == "zero":
         return ZeroReference(plant.n)
-    return _factory(spec, "reference")
+    return PythonReference(_factory(spec, "reference"), plant.n)
 
 
 def build_basis(spec, dimension):
@@ -629,7 +687,7 @@ def build_basis(spec, dimension):
         return GaussianBasis(spec["centres"], spec["width"])
     if spec["type"] == "quadratic":
         return QuadraticBasis(dimension)
-    return _factory(spec, "controller.basis")
+    return PythonBasis(_factory(spec, "controller.basis"))
 
 
 def build(scenario: dict) -> Components:
