@@ -11,7 +11,7 @@ import argparse
 import os
 import sys
 
-from .core.scenario import ScenarioError, load_scenario
+from .core.scenario import ScenarioError
 from .core.simulation import StepError
 from .io.msgdefs import MessageDefinitionError
 
@@ -72,10 +72,10 @@ def build_parser():
 
 
 def cmd_simulate(args):
-    from .api.common import emit_metrics, say_wrote
+    from .api.common import emit_metrics, load_scenario_saying, say_wrote
     from .core.simulation import simulate
 
-    scenario = load_scenario(args.scenario, args.overrides)
+    scenario = load_scenario_saying(args.scenario, args.overrides)
     if args.out:
         from .api.record_simulation import simulate_to_mcap
         metrics = simulate_to_mcap(scenario, args.out, command_line=sys.argv)

@@ -206,3 +206,22 @@ def test_a_duration_that_is_not_whole_periods_is_named():
     assert load_scenario(MINIMAL, ["timing.period=0.1", "timing.duration=0.3"])["timing"]["duration"] == 0.3
     assert load_scenario(MINIMAL, ["timing.period=0.001", "timing.duration=8"])["timing"]["duration"] == 8.0
 
+
+
+def test_settings_the_run_would_ignore_are_noted():
+    """`gains.coupling` under the paper's law and `filter_gain` without the filtered error
+    changed nothing and said nothing; `simulate` and `run` now warn (a note, not an error)."""
+    notes = []
+    load_scenario(scenario_dir() / "paper_literal.yaml", ["controller.gains.coupling=50"], notes)
+    assert notes == ["controller.gains.coupling: 50 has no effect with law 'paper' (its updates "
+                     "have no coupling terms)"]
+    notes = []
+    load_scenario(MINIMAL, ["controller.error=state", "controller.feedforward=none",
+                            "controller.filter_gain=3"], notes)
+    assert [n.split(":")[0] for n in notes] == ["controller.filter_gain"]
+    # a resolved scenario writes every default out: fed back in, it notes nothing
+    for path in scenario_dir().glob("*.yaml"):
+        notes = []
+        load_scenario(load_scenario(path), (), notes)
+        load_scenario(path, (), notes)
+        assert notes == [], path.name

@@ -19,6 +19,17 @@ def scenario_dir() -> Path:
         return here
 
 
+def load_scenario_saying(source, overrides=()) -> dict:
+    """:func:`~..core.scenario.load_scenario` for a verb: a setting the scenario gives but the
+    run will not use is said on stderr (``rl-attack-control: warning: <key>: ...``)."""
+    from ..core.scenario import load_scenario
+    notes = []
+    scenario = load_scenario(source, overrides, notes)
+    for note in notes:
+        print(f"rl-attack-control: warning: {note}", file=sys.stderr)
+    return scenario
+
+
 def _clean(value):
     if isinstance(value, float) and not math.isfinite(value):
         return None

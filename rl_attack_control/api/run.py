@@ -61,7 +61,7 @@ from pathlib import Path
 import yaml
 
 from ..core import wire
-from ..core.scenario import load_scenario
+from .common import load_scenario_saying
 from ..nodes.common import EXECUTORS, FASTDDS_PROFILE, PROFILE_VARIABLES
 
 NODES = ("recorder", "controller", "attacker", "plant")
@@ -462,7 +462,7 @@ def check_output(out: Path):
 
 
 def cmd_run(args) -> int:
-    scenario = load_scenario(args.scenario, args.overrides)
+    scenario = load_scenario_saying(args.scenario, args.overrides)
     attacked = bool(scenario["attack"])
     out = (Path(args.out) if args.out else default_output(scenario)).resolve()
     check_output(out)

@@ -614,8 +614,30 @@ def apply_override(raw: dict, assignment: str) -> dict:
     return raw
 
 
-def load_scenario(source, overrides=()) -> dict:
-    """Read a scenario (a path, or an already parsed dict), apply ``--set`` overrides, validate."""
+def ineffective_settings(raw, resolved) -> list:
+    """Settings the user gave that the resolved scenario does not use: ``["key: why", ...]``.
+    Not errors (a scenario may keep a key for when it switches law or error), but a run that
+    ignored them should say so; a value equal to the default is not reported, so a resolved
+    scenario (which writes every default out) fed back in reports nothing."""
+    given = raw.get("controller") if isinstance(raw, dict) else None
+    if not isinstance(given, dict):
+        return []
+    c = resolved["controller"]
+    notes = []
+    gains = given.get("gains")
+    if c["law"] == "paper" and isinstance(gains, dict) and "coupling" in gains \
+            and c["gains"]["coupling"] != DEFAULT_GAINS["paper"]["coupling"]:
+        notes.append(f"controller.gains.coupling: {c['gains']['coupling']:g} has no effect with "
+                     f"law 'paper' (its updates have no coupling terms)")
+    if c["error"] != "filtered" and "filter_gain" in given and c["filter_gain"] != 1.0:
+        notes.append(f"controller.filter_gain: has no effect with error '{c['error']}' (it is "
+                     f"the Lambda of error 'filtered')")
+    return notes
+
+
+def load_scenario(source, overrides=(), notes=None) -> dict:
+    """Read a scenario (a path, or an already parsed dict), apply ``--set`` overrides, validate.
+    ``notes``, if a list, receives :func:`ineffective_settings`."""
     if isinstance(source, dict):
         raw = copy.deepcopy(source)
     elif not isinstance(source, (str, Path)):
@@ -642,7 +664,10 @@ def load_scenario(source, overrides=()) -> dict:
         if not isinstance(raw, dict):
             break
         apply_override(raw, assignment)
-    return validate(raw)
+    resolved = validate(raw)
+    if notes is not None:
+        notes.extend(ineffective_settings(raw, resolved))
+    return resolved
 
 
 # ---------------------------------------------------------------- building objects
