@@ -76,6 +76,9 @@ def cmd_simulate(args):
     from .core.simulation import simulate
 
     scenario = load_scenario_saying(args.scenario, args.overrides)
+    if scenario["timing"]["mode"] == "realtime":
+        print("rl-attack-control: warning: timing.mode: 'realtime' is for run; simulate steps in "
+              "lockstep (as run does in its default mode)", file=sys.stderr)
     if args.out:
         from .api.record_simulation import simulate_to_mcap
         metrics = simulate_to_mcap(scenario, args.out, command_line=sys.argv)

@@ -10,8 +10,9 @@ step with a true state, holds the controller's latest earlier values over the st
 /joint_states k + 1 (else the held command) and reports a `realtime` block. A lockstep log
 with the same gaps still stops at the first one.
 
-The realtime logs are made synthetically (a `simulate --out` log of a realtime scenario, copied
-without the controller's messages of some steps), plus one real `run` in realtime mode.
+The realtime logs are made synthetically (a `simulate --out` log of a realtime scenario, its
+metadata made the recorder's, copied without the controller's messages of some steps), plus one
+real `run` in realtime mode.
 Plain pytest, no rclpy.init.
 """
 import json
@@ -52,11 +53,16 @@ def copy_log(source, path, period, *, skip=(), topics=CONTROLLER_TOPICS, effort=
     """Copy the log ``source`` to ``path`` without the messages of ``topics`` of the steps
     ``skip`` (the final weights, step N, are kept); ``effort``: None keeps the /joint_states
     effort field, a dict {step: values} replaces it at those steps, 'strip' empties it;
-    ``metadata``: {record: {key: value}} merged into the copied records; ``extra``: (topic,
-    type, CDR bytes, publish time) written after the message of the same log time."""
+    ``metadata``: {record: {key: value}} merged into the copied records (a value None removes
+    the key); ``extra``: (topic, type, CDR bytes, publish time) written after the message of
+    the same log time."""
     meta = {k: dict(v) for k, v in read_metadata(source).items() if k != 'rosbag2'}
     for record, values in (metadata or {}).items():
-        meta.setdefault(record, {}).update(values)
+        for key, value in values.items():
+            if value is None:
+                meta.setdefault(record, {}).pop(key, None)
+            else:
+                meta.setdefault(record, {})[key] = value
     with McapRunWriter(path, metadata=meta) as w:
         for rec in read_raw(source, log_time_order=False):
             k = step_of(rec, period)
@@ -76,6 +82,16 @@ def copy_log(source, path, period, *, skip=(), topics=CONTROLLER_TOPICS, effort=
                 if rec.topic == wire.JOINT_STATES and publish_ns - rec.publish_time_ns == 1:
                     w.add_topic(topic, type_name)
                     w.write(topic, extra_data, publish_ns, publish_ns)
+
+
+def realtime_stand_in(scenario, path):
+    """The log a realtime run of ``scenario`` would write had every step come in its period:
+    ``simulate``'s, its metadata made the recorder's (report reads a log of ``simulate`` as
+    lockstep whatever the scenario's mode)."""
+    simulated = path.with_name(path.stem + '.simulated.mcap')
+    simulate_to_mcap(scenario, simulated)
+    copy_log(simulated, path, scenario['timing']['period'],
+             metadata={'rl_attack_control': {'source': None, 'mode': 'realtime'}})
 
 
 def held_index(k, skip=SKIPPED):
@@ -107,7 +123,7 @@ def realtime_log(request, tmp_path_factory):
     scenario = realtime_scenario(name)
     assert scenario['timing']['mode'] == 'realtime'
     full, gaps = tmp / 'full.mcap', tmp / 'gaps.mcap'
-    simulate_to_mcap(scenario, full)
+    realtime_stand_in(scenario, full)
     clean = load_run(full)
     assert clean.steps == N
     u = clean.effort
@@ -192,7 +208,8 @@ def test_the_same_gaps_in_a_lockstep_log_still_end_it(tmp_path):
     scenario = realtime_scenario('paper_manipulator', 'lockstep')
     full, gaps = tmp_path / 'full.mcap', tmp_path / 'gaps.mcap'
     simulate_to_mcap(scenario, full)
-    copy_log(full, gaps, scenario['timing']['period'], skip=(5, 6))
+    copy_log(full, gaps, scenario['timing']['period'], skip=(5, 6),
+             metadata={'rl_attack_control': {'source': None}})       # as the recorder writes it
     got = metrics_from_mcap(gaps)
     assert got['steps'] == 5 and got['incomplete'] == {'steps_logged': 5, 'steps_expected': N}
     assert 'realtime' not in got
@@ -205,7 +222,7 @@ def test_the_recorders_mode_makes_a_log_realtime(tmp_path):
     full, gaps = tmp_path / 'full.mcap', tmp_path / 'gaps.mcap'
     simulate_to_mcap(scenario, full)
     copy_log(full, gaps, scenario['timing']['period'], skip=(5, 6),
-             metadata={'rl_attack_control': {'mode': 'realtime'}})
+             metadata={'rl_attack_control': {'source': None, 'mode': 'realtime'}})
     got = metrics_from_mcap(gaps)
     assert got['steps'] == N and got['realtime']['held_steps'] == 2
 
@@ -216,7 +233,7 @@ def test_without_the_effort_field_the_held_command_is_applied(tmp_path):
     scenario = realtime_scenario('paper_manipulator')
     T = scenario['timing']['period']
     full, gaps = tmp_path / 'full.mcap', tmp_path / 'gaps.mcap'
-    simulate_to_mcap(scenario, full)
+    realtime_stand_in(scenario, full)
     clean = load_run(full)
     untagged = serialize(messages.effort_array([3.0]))
     copy_log(full, gaps, T, skip=SKIPPED, effort='strip',

@@ -450,6 +450,16 @@ def test_a_clipped_effort_is_logged_and_costed_as_the_plant_applied_it(tmp_path)
                                   applied)
 
 
+def test_a_simulated_log_of_a_realtime_scenario_reports_as_simulate_did(tmp_path):
+    """simulate steps in lockstep whatever timing.mode says, and says so; report of its log
+    added a `realtime` block simulate's metrics did not have (SPEC §4: the same keys)."""
+    log, metrics = tmp_path / 'rt.mcap', tmp_path / 'sim.json'
+    proc = run_cli('simulate', SCENARIOS / 'actuator_bias.yaml', '--set', 'timing.mode=realtime',
+                   '--set', 'timing.duration=2', '--out', log, '--metrics', metrics)
+    assert "warning: timing.mode: 'realtime' is for run; simulate steps in lockstep" in proc.stderr
+    assert metrics_from_mcap(log) == json.loads(metrics.read_text())
+
+
 def test_report_refuses_to_write_its_metrics_over_the_log(tmp_path, capsys):
     """D9: `report X.mcap --metrics X.mcap` (any spelling of the same file) exits 2, log intact."""
     scenario = load_scenario(SCENARIOS / 'paper_manipulator.yaml', ['timing.duration=0.5'])

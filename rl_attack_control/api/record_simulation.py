@@ -103,7 +103,9 @@ def simulation_metadata(scenario: dict, command_line=None) -> dict:
         run["command_line"] = json.dumps([str(a) for a in command_line])
     return {
         "rl_attack_control": {"version": __version__, "source": "simulate",
-                              "mode": str(scenario["timing"]["mode"]), "time_source": "sim"},
+                              # simulate steps in lockstep whatever timing.mode says (that
+                              # is run's choice): report reads the log as the lockstep run it is
+                              "mode": "lockstep", "time_source": "sim"},
         "scenario": {"name": str(scenario["name"]),
                      "yaml": yaml.safe_dump(scenario, sort_keys=False)},
         "run": run,

@@ -279,9 +279,12 @@ SECTIONED = {wire.WEIGHTS: (messages.parse_weights, ("step", "critic", "actor", 
 
 def is_realtime(scenario: dict, metadata: dict) -> bool:
     """Whether a log is a realtime run: its scenario's ``timing.mode``, or the ``mode`` the
-    recorder wrote in the ``rl_attack_control`` metadata record."""
-    return (scenario["timing"].get("mode") == "realtime"
-            or metadata.get("rl_attack_control", {}).get("mode") == "realtime")
+    recorder wrote in the ``rl_attack_control`` metadata record; never a log of ``simulate``,
+    which steps in lockstep whatever its scenario's mode."""
+    written = metadata.get("rl_attack_control", {})
+    if written.get("source") == "simulate":
+        return False
+    return scenario["timing"].get("mode") == "realtime" or written.get("mode") == "realtime"
 
 
 def _keep_earliest(table, step, rank, value, last):
