@@ -225,3 +225,12 @@ def test_settings_the_run_would_ignore_are_noted():
         load_scenario(load_scenario(path), (), notes)
         load_scenario(path, (), notes)
         assert notes == [], path.name
+
+
+def test_a_q_with_a_rounding_size_negative_eigenvalue_is_accepted():
+    """The outer product of [1.3, 0.9] as floats has an eigenvalue of -1.1e-16: it is PSD."""
+    Q = "controller.Q=[[1.6900000000000002, 1.1700000000000002], [1.1700000000000002, 0.81]]"
+    game = scenario_dir() / "manipulator_game.yaml"
+    assert load_scenario(game, [Q])["controller"]["Q"][0][1] == 1.1700000000000002
+    with pytest.raises(ScenarioError, match="controller.Q: must be symmetric positive semi"):
+        load_scenario(game, ["controller.Q=[[1, 0], [0, -1e-6]]"])

@@ -412,7 +412,10 @@ def _check_controller(spec, plant_spec, plant, duration):
         out["Q"] = _choice(Q, "controller.Q", ("identity", "ggT"))
     else:
         Qm = _array(Q, "controller.Q", ndim=2, shape=(dimension, dimension))
-        if not np.allclose(Qm, Qm.T) or np.min(np.linalg.eigvalsh(Qm)) < 0:
+        # an eigenvalue of rounding size below zero (an outer product computed in floats) is
+        # zero: the tolerance is relative to Q's largest eigenvalue
+        if not np.allclose(Qm, Qm.T) or np.min(np.linalg.eigvalsh(Qm)) < \
+                -1e-12 * max(1.0, float(np.max(np.abs(np.linalg.eigvalsh(Qm))))):
             raise ScenarioError("controller.Q", "must be symmetric positive semi-definite")
         out["Q"] = Qm.tolist()
     gains = _section(spec, "gains", "controller.gains")
