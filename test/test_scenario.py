@@ -234,3 +234,15 @@ def test_a_q_with_a_rounding_size_negative_eigenvalue_is_accepted():
     assert load_scenario(game, [Q])["controller"]["Q"][0][1] == 1.1700000000000002
     with pytest.raises(ScenarioError, match="controller.Q: must be symmetric positive semi"):
         load_scenario(game, ["controller.Q=[[1, 0], [0, -1e-6]]"])
+
+
+def test_a_key_given_twice_is_an_error_naming_it_and_both_lines(tmp_path):
+    path = tmp_path / "twice.yaml"
+    path.write_text("plant: {type: manipulator, x0: [1, 0]}\ncontroller:\n  basis: {type: quadratic}\n"
+                    "  delta: 3\n  delta: 0\n")
+    with pytest.raises(ScenarioError, match=r"^controller.delta: is given twice \(lines 4 and 5\)"):
+        load_scenario(path)
+    path.write_text("plant: {type: manipulator, x0: [1, 0]}\ncontroller: {basis: {type: quadratic}}\n"
+                    "attack:\n  - {type: bias, link: sensor, amplitude: 1, amplitude: 2}\n")
+    with pytest.raises(ScenarioError, match=r"^attack.0.amplitude: is given twice"):
+        load_scenario(path)

@@ -617,6 +617,25 @@ def apply_override(raw: dict, assignment: str) -> dict:
     return raw
 
 
+def _check_unique_keys(node, key=""):
+    """A key given twice in one mapping of a YAML node tree is an error naming its dotted key
+    and both lines (PyYAML keeps the last one without a word: ``delta: 3`` then ``delta: 0``
+    ran with 0)."""
+    if isinstance(node, yaml.MappingNode):
+        seen = {}
+        for key_node, value_node in node.value:
+            name = str(key_node.value) if isinstance(key_node, yaml.ScalarNode) else "?"
+            full = f"{key}.{name}" if key else name
+            line = key_node.start_mark.line + 1
+            if name in seen:
+                raise ScenarioError(full, f"is given twice (lines {seen[name]} and {line})")
+            seen[name] = line
+            _check_unique_keys(value_node, full)
+    elif isinstance(node, yaml.SequenceNode):
+        for index, item in enumerate(node.value):
+            _check_unique_keys(item, f"{key}.{index}" if key else str(index))
+
+
 def ineffective_settings(raw, resolved) -> list:
     """Settings the user gave that the resolved scenario does not use: ``["key: why", ...]``.
     Not errors (a scenario may keep a key for when it switches law or error), but a run that
@@ -656,6 +675,7 @@ def load_scenario(source, overrides=(), notes=None) -> dict:
             raise ScenarioError("", f"{path} is not a YAML text file (not UTF-8 at byte "
                                     f"{exc.start})") from None
         try:
+            _check_unique_keys(yaml.compose(text, Loader=yaml.SafeLoader))
             raw = yaml.safe_load(text)
         except yaml.YAMLError as exc:
             raise ScenarioError("", f"{path} is not valid YAML: {exc}") from None
