@@ -25,6 +25,7 @@ def error_key(raw, overrides=()):
     ("controller.basis.centres=[]", "controller.basis.centres"),     # an empty basis learns nothing
     ("controller.Q=[[1, 0], [0, 1]]", "controller.Q"),
     ("controller.initial_weights=[1, 2]", "controller.initial_weights"),
+    ("controller.initial_weights=1e300", "controller.initial_weights"),    # beyond the guard's norm
     ("timing.period=0", "timing.period"),
     ("timing.substeps=1.5", "timing.substeps"),
     ("timing.mode=fast", "timing.mode"),
