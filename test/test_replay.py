@@ -75,6 +75,66 @@ def test_load_recording_and_qos(short_log):
         load_recording(short_log, ['/nope'])
 
 
+def test_a_player_that_cannot_keep_up_still_lets_go_and_an_infinite_rate_is_refused():
+    """At a rate beyond what the publisher keeps up with, a looping replay stayed inside
+    publish_due for ever (SIGTERM went unseen); at rate inf every message was due at once."""
+    records = [(k * 1_000_000, '/a', b'') for k in range(10)]
+    sent = []
+    player = Player(records, lambda topic, data: sent.append(data), rate=1e6, loop=True)
+    player.start(0.0)
+    assert player.publish_due(1e9) and len(sent) == Player.BURST      # returns, more is due
+    assert player.next_due() < 1e9
+    for rate in (float('inf'), float('nan'), -1.0):
+        with pytest.raises(ValueError, match='--rate must be a finite number > 0'):
+            Player(records, print, rate=rate)
+
+
+def _foreign_log(path, with_ok=True):
+    """A log of three topics only one of which replays: JSON on /json, a type no package here
+    has on /foo, CDR JointState on /ok (one message each; ``with_ok`` False: without /ok)."""
+    from mcap.writer import Writer
+    from rl_attack_control.io.mcap_log import serialize
+    from sensor_msgs.msg import JointState
+
+    with open(path, 'wb') as f:
+        w = Writer(f)
+        w.start(profile='ros2')
+        json_schema = w.register_schema('std_msgs/msg/Float64', 'jsonschema', b'{}')
+        foo = w.register_schema('my_pkg/msg/Foo', 'ros2msg', b'float64 x')
+        state = w.register_schema('sensor_msgs/msg/JointState', 'ros2msg', b'')
+        topics = [('/json', json_schema, 'json', b'{"data": 1.0}'),
+                  ('/foo', foo, 'cdr', b'\x00\x01\x00\x00' + bytes(8))]
+        if with_ok:
+            topics.append(('/ok', state, 'cdr', serialize(JointState(name=['j'], position=[1.0]))))
+        for topic, schema, encoding, data in topics:
+            channel = w.register_channel(topic, encoding, schema)
+            w.add_message(channel, log_time=1, publish_time=1, data=data)
+        w.finish()
+
+
+def test_topics_that_cannot_be_replayed_as_they_are_are_skipped_and_named(tmp_path):
+    """replay published any channel's bytes on a publisher of its topic's last type: JSON as
+    CDR, and a type not installed here ended it with a traceback."""
+    path = tmp_path / 'foreign.mcap'
+    _foreign_log(path)
+    rec = load_recording(path)
+    assert rec.topics == ['/ok'] and len(rec.records) == 1
+    assert rec.skipped == {'/foo': 'type my_pkg/msg/Foo is not installed here',
+                           '/json': 'message encoding json, not cdr'}
+    with pytest.raises(ValueError, match=r'cannot replay /json: message encoding json, not cdr'):
+        load_recording(path, ['/json', '/ok'])
+    _foreign_log(tmp_path / 'only_foreign.mcap', with_ok=False)
+    with pytest.raises(ValueError, match=r'no messages to replay; not replayable: /foo: type'):
+        load_recording(tmp_path / 'only_foreign.mcap')
+
+
+def test_an_offer_of_system_default_reliability_is_replayed_reliable():
+    from rclpy.qos import ReliabilityPolicy
+    for text in ('- reliability: system_default\n', '- reliability: 0\n', '- {}\n', 'x: ['):
+        assert qos_from_offered(text).reliability == ReliabilityPolicy.RELIABLE, text
+    assert qos_from_offered('- reliability: 2\n').reliability == ReliabilityPolicy.BEST_EFFORT
+
+
 # ---------------------------------------------------------------------------- over DDS
 
 @pytest.fixture
@@ -162,3 +222,36 @@ def test_replay_loop_stops_cleanly_on_sigint(short_log, listener):
     assert 'stopped by SIGINT' in err and 'Traceback' not in err
     steps = [int(m.data[0]) for _, m in got[wire.WEIGHTS]]
     assert steps[:STEPS + 2] == list(range(STEPS + 1)) + [0]
+
+
+def test_a_looping_replay_faster_than_it_can_publish_stops_on_sigterm(short_log, listener):
+    executor, got = listener
+    proc = _start_replay(short_log, '--rate', '100000', '--loop')
+    try:
+        assert spin_until(executor, lambda: len(got[wire.JOINT_STATES]) > 5 * STEPS, 60.0)
+        proc.send_signal(signal.SIGTERM)
+        out, err = proc.communicate(timeout=15)
+    finally:
+        _stop(proc)
+    assert proc.returncode == 0 and 'stopped by SIGTERM' in err, err
+
+
+def test_the_replay_node_republishes_the_log(short_log, listener):
+    """The node (ros2 run rl_attack_control replay) plays what the verb plays."""
+    import sys
+    executor, got = listener
+    wait = f'["{wire.JOINT_STATES}=1", "{wire.WEIGHTS}=1"]'
+    cmd = [sys.executable, '-m', 'rl_attack_control.nodes.replay', '--ros-args',
+           '-p', f'input:={short_log}', '-p', 'rate:=4.0',
+           '-p', f'topics:=["{wire.JOINT_STATES}", "{wire.WEIGHTS}"]',
+           '-p', f'wait_for_subscribers:={wait}']
+    proc = subprocess.Popen(cmd, env=environment(), stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, start_new_session=True)
+    try:
+        done = spin_until(executor, lambda: all(len(v) >= STEPS + 1 for v in got.values()), 60.0)
+        out, err = proc.communicate(timeout=30)
+    finally:
+        _stop(proc)
+    assert done and proc.returncode == 0, err
+    assert [int(m.data[0]) for _, m in got[wire.WEIGHTS]] == list(range(STEPS + 1))
+    assert f'done: {2 * (STEPS + 1)} messages' in err

@@ -19,6 +19,7 @@ The pieces are shared with the ``replay`` node (:mod:`rl_attack_control.nodes.re
 """
 from __future__ import annotations
 
+import math
 import signal
 import statistics
 import sys
@@ -47,7 +48,9 @@ def qos_from_offered(text):
         profiles = [profiles]
     if isinstance(profiles, list) and profiles and isinstance(profiles[0], dict):
         first = profiles[0]
-        reliable = str(first.get("reliability", "reliable")).lower() in ("reliable", "1")
+        # what an offer of best_effort (2) did not promise is the only thing not to promise:
+        # system_default (0) is reliable in every Jazzy rmw, and so is anything unreadable
+        reliable = str(first.get("reliability", "reliable")).lower() not in ("best_effort", "2")
         latched = str(first.get("durability", "volatile")).lower() in ("transient_local", "1")
     return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1 if latched else 100,
                       reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
@@ -63,6 +66,7 @@ class Recording:
     records: list
     types: dict
     offered_qos: dict
+    skipped: dict = None        # topic -> why it is not replayed (not CDR, type not installed)
 
     @property
     def topics(self):
@@ -82,21 +86,55 @@ def load_recording(path, topics=None) -> Recording:
         raise ValueError(f"{path}: cannot read the log: {exc}") from None
 
 
+def replayable_type(channels):
+    """``(type name, None)`` of a topic whose channels (``[(type, encoding), ...]``) can be
+    republished as they are — every one CDR of one installed message type — else
+    ``(None, why not)``."""
+    from ..io.mcap_log import get_message_class
+
+    encodings = sorted({encoding for _, encoding in channels})
+    types = sorted({type_name for type_name, _ in channels})
+    if encodings != ["cdr"]:
+        return None, f"message encoding {', '.join(encodings)}, not cdr"
+    if len(types) != 1 or not types[0]:
+        return None, ("a channel without a schema" if "" in types else
+                      f"channels of several types ({', '.join(types)})")
+    try:
+        get_message_class(types[0])
+    except LookupError:
+        return None, f"type {types[0]} is not installed here"
+    return types[0], None
+
+
 def _load_recording(path, topics):
     from ..io.mcap_log import replay_records
 
     wanted = list(topics) if topics else None
-    types, meta, records = replay_records(path, wanted)
+    channels, meta, records = replay_records(path, wanted)
     if wanted:
-        unknown = [t for t in wanted if t not in types]
+        unknown = [t for t in wanted if t not in channels]
         if unknown:
             raise ValueError(f"{path}: no topic {', '.join(unknown)} in the log (it has "
-                             f"{', '.join(sorted(types))})")
+                             f"{', '.join(sorted(channels))})")
+    types, skipped = {}, {}
+    for topic in sorted(channels if wanted is None else wanted):
+        type_name, why = replayable_type(channels[topic])
+        if type_name is None:
+            skipped[topic] = why
+        else:
+            types[topic] = type_name
+    if wanted and skipped:
+        raise ValueError(f"{path}: cannot replay " + "; ".join(
+            f"{topic}: {why}" for topic, why in skipped.items()))
+    records = [r for r in records if r[1] in types]
     if not records:
-        raise ValueError(f"{path}: no messages{' on ' + ', '.join(wanted) if wanted else ''}")
+        where = ' on ' + ', '.join(wanted) if wanted else ''
+        also = ("; not replayable: " + "; ".join(f"{t}: {why}" for t, why in skipped.items())
+                if skipped else "")
+        raise ValueError(f"{path}: no messages to replay{where}{also}")
     used = {t for _, t, _ in records}
     return Recording(str(path), records, {t: types[t] for t in used},
-                     {t: meta.get(t, {}).get("offered_qos_profiles") for t in used})
+                     {t: meta.get(t, {}).get("offered_qos_profiles") for t in used}, skipped)
 
 
 class Player:
@@ -104,10 +142,12 @@ class Player:
     :meth:`start` once, then :meth:`publish_due` whenever it likes (a timer, or sleeping until
     :meth:`next_due`); it returns False once everything (every pass, unless looping) is out."""
 
+    #: messages one :meth:`publish_due` sends at most, so that a caller that cannot keep up
+    #: with the rate still gets control back (to see a signal) between bursts
+    BURST = 1000
+
     def __init__(self, records, send, rate=1.0, loop=False):
-        rate = float(rate)
-        if not rate > 0:
-            raise ValueError(f"--rate must be > 0, got {rate}")
+        rate = check_rate(rate)
         if not records:
             raise ValueError("nothing to replay")
         self.records, self.send, self.rate, self.loop = records, send, rate, bool(loop)
@@ -132,8 +172,9 @@ class Player:
         return self.t0 + self.passes * self.pass_length + self.offsets[self.index]
 
     def publish_due(self, now: float) -> bool:
-        """Send every message due at ``now``; False when the replay is over."""
-        while True:
+        """Send the messages due at ``now`` (at most :data:`BURST`: call again while
+        :meth:`next_due` is past); False when the replay is over."""
+        for _ in range(self.BURST):
             due = self.next_due()
             if due is None:
                 return False
@@ -149,6 +190,16 @@ class Player:
                     return False
                 self.index = 0
                 self.passes += 1
+        return True
+
+
+def check_rate(rate) -> float:
+    """The playback speed factor, a finite number > 0 (at an infinite one every message of
+    a pass is due at once, and a looping replay never lets go of the loop)."""
+    rate = float(rate)
+    if not (rate > 0 and math.isfinite(rate)):
+        raise ValueError(f"--rate must be a finite number > 0, got {rate}")
+    return rate
 
 
 def _wait_for_subscribers(pubs, count, stop, timeout=WAIT_TIMEOUT):
@@ -175,10 +226,10 @@ def cmd_replay(args) -> int:
 
     from ..io.mcap_log import get_message_class
 
-    rate = float(getattr(args, "rate", 1.0))
-    if not rate > 0:
-        raise ValueError(f"--rate must be > 0, got {rate}")
+    rate = check_rate(getattr(args, "rate", 1.0))
     recording = load_recording(args.mcap, getattr(args, "topics", None))
+    for topic, why in (recording.skipped or {}).items():
+        print(f"rl-attack-control replay: warning: not replaying {topic}: {why}", file=sys.stderr)
     loop = bool(getattr(args, "loop", False))
     wait_count = int(getattr(args, "wait_for_subscribers", 0) or 0)
 

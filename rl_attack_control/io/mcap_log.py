@@ -1104,11 +1104,12 @@ def read_tolerantly(read):
 
 
 def replay_records(path: str | os.PathLike, topics=None):
-    """``(types, channel metadata, [(log_time_ns, topic, cdr_bytes)])`` of a log, for replaying
-    it (``topics``: only these), read as :func:`read_tolerantly` does."""
+    """``(channel types, channel metadata, [(log_time_ns, topic, cdr_bytes)])`` of a log, for
+    replaying it (``topics``: only these), read as :func:`read_tolerantly` does; the channel
+    types as :meth:`McapRunReader.channel_types` gives them (type and encoding per channel)."""
     def read(use_summary):
         with McapRunReader(path, use_summary=use_summary) as reader:
-            return (reader.topics(), reader.channel_metadata(),
+            return (reader.channel_types(), reader.channel_metadata(),
                     [(m.log_time_ns, m.topic, m.data) for m in reader.iter_raw(topics)])
     return read_tolerantly(read)
 

@@ -8,33 +8,19 @@ unchanged), on a publisher of the recorded type whose QoS follows the recorded
 Parameters: ``input`` (the MCAP file, required), ``rate`` (playback speed factor, default 1),
 ``topics`` (only these; default all), ``loop`` (start again at the end), and the common
 ``wait_for_subscribers`` / ``discovery_timeout`` (keys: the recorded topic names). The node exits
-0 at the end of the log (never, with ``loop``).
+0 at the end of the log (never, with ``loop``). What it replays, and how, is the ``replay``
+verb's (:mod:`rl_attack_control.api.replay`: :func:`~..api.replay.load_recording`, which skips
+a topic that is not CDR of one installed type with a warning, and
+:class:`~..api.replay.Player`, whose ``--loop`` pass starts one typical spacing after the last
+message).
 """
 from __future__ import annotations
 
 import time
 
-import yaml
 from rclpy.parameter import Parameter
-from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from .common import ConfigError, SuiteNode, console_main, run_node
-
-
-def qos_from_offered(text):
-    """A subscriber-compatible publisher QoS from rosbag2 ``offered_qos_profiles`` YAML."""
-    reliable, latched = True, False
-    try:
-        profiles = yaml.safe_load(text or "") or []
-    except yaml.YAMLError:
-        profiles = []
-    if isinstance(profiles, list) and profiles:
-        first = profiles[0] if isinstance(profiles[0], dict) else {}
-        reliable = str(first.get("reliability", "reliable")) in ("reliable", "1")
-        latched = str(first.get("durability", "volatile")) in ("transient_local", "1")
-    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1 if latched else 100,
-                      reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
-                      durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE)
 
 
 class ReplayNode(SuiteNode):
@@ -45,7 +31,8 @@ class ReplayNode(SuiteNode):
         super().__init__(self.node_name)
         from mcap.exceptions import McapError
 
-        from ..io.mcap_log import get_message_class, replay_records
+        from ..api.replay import Player, load_recording
+        from ..io.mcap_log import get_message_class
         self.input = self.param("input", "", "MCAP file to replay")
         self.rate = self.param("rate", 1.0, "playback speed factor", floating=(1e-3, 1e6))
         wanted = self.param("topics", [], "topics to replay (empty: all)",
@@ -54,41 +41,31 @@ class ReplayNode(SuiteNode):
         if not self.input:
             raise ConfigError("parameter 'input' (the MCAP file) is required")
         try:
-            types, meta, records = replay_records(self.input, wanted or None)
-        except (OSError, McapError) as exc:
-            raise ConfigError(f"cannot read {self.input}: {exc}") from None
-        if not records:
-            raise ConfigError(f"{self.input}: no messages{' on ' + ', '.join(wanted) if wanted else ''}")
-        self.records = records
-        self.pubs = {}
-        for topic in sorted({t for _, t, _ in records}):
-            qos = qos_from_offered(meta.get(topic, {}).get("offered_qos_profiles"))
-            self.pubs[topic] = self.data_publisher(get_message_class(types[topic]), topic, qos)
-        self.index = 0
-        self.t0 = None
+            recording = load_recording(self.input, wanted or None)
+        except (OSError, McapError, ValueError) as exc:
+            raise ConfigError(f"cannot replay {self.input}: {exc}") from None
+        for topic, why in (recording.skipped or {}).items():
+            self.get_logger().warning(f"not replaying {topic}: {why}")
+        self.recording = recording
+        self.pubs = {topic: self.data_publisher(get_message_class(recording.types[topic]),
+                                                topic, recording.qos(topic))
+                     for topic in recording.topics}
+        self.player = Player(recording.records,
+                             lambda topic, data: self.send(self.pubs[topic], data),
+                             self.rate, self.loop)
         self.start_when_matched(self.begin)
 
     def begin(self):
-        self.get_logger().info(f"replaying {len(self.records)} messages from {self.input} "
-                               f"at {self.rate}x")
-        self.t0 = time.monotonic()
+        self.get_logger().info(f"replaying {len(self.recording.records)} messages from "
+                               f"{self.input} at {self.rate}x")
+        self.player.start(time.monotonic())
         self.create_timer(0.001, self.tick)
 
     def tick(self):
-        if self.done or self.t0 is None:
+        if self.done:
             return
-        base = self.records[0][0]
-        elapsed = (time.monotonic() - self.t0) * self.rate
-        while self.index < len(self.records):
-            stamp, topic, data = self.records[self.index]
-            if (stamp - base) * 1e-9 > elapsed:
-                return
-            self.send(self.pubs[topic], data)
-            self.index += 1
-        if self.loop:
-            self.index, self.t0 = 0, time.monotonic()
-        else:
-            self.get_logger().info(f"done: {self.index} messages")
+        if not self.player.publish_due(time.monotonic()):
+            self.get_logger().info(f"done: {self.player.sent} messages")
             self.finish()
 
 
