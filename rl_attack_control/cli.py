@@ -8,7 +8,9 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
 import os
+import signal
 import sys
 
 from .core.scenario import ScenarioError
@@ -79,14 +81,48 @@ def cmd_simulate(args):
     if scenario["timing"]["mode"] == "realtime":
         print("rl-attack-control: warning: timing.mode: 'realtime' is for run; simulate steps in "
               "lockstep (as run does in its default mode)", file=sys.stderr)
+    try:
+        with _signals_stop():
+            if args.out:
+                from .api.record_simulation import simulate_to_mcap
+                metrics = simulate_to_mcap(scenario, args.out, command_line=sys.argv)
+            else:
+                metrics, _, _ = simulate(scenario)
+    except _Stopped as stop:
+        # the log's writer has closed it on the way out (summary and all): report reads it as
+        # the incomplete run it is
+        name = signal.Signals(stop.signum).name
+        print(f"rl-attack-control: simulate stopped by {name}"
+              + (f"; {args.out} holds the steps done so far" if args.out else ""), file=sys.stderr)
+        return 128 + stop.signum
     if args.out:
-        from .api.record_simulation import simulate_to_mcap
-        metrics = simulate_to_mcap(scenario, args.out, command_line=sys.argv)
         say_wrote(args.out, args.metrics)
-    else:
-        metrics, _, _ = simulate(scenario)
     emit_metrics(metrics, args.metrics)
     return 0 if metrics["finite"] else 1
+
+
+class _Stopped(BaseException):
+    """SIGINT or SIGTERM during ``simulate`` (a BaseException, as KeyboardInterrupt is, so that
+    no ``except Exception`` on the way takes it for an error of the loop)."""
+
+    def __init__(self, signum):
+        super().__init__(signum)
+        self.signum = signum
+
+
+@contextlib.contextmanager
+def _signals_stop():
+    """SIGINT and SIGTERM raise :class:`_Stopped` in the main thread while the block runs (a
+    SIGTERM ended the process where it stood and left an MCAP without its summary)."""
+    def stop(signum, _frame):
+        raise _Stopped(signum)
+
+    old = {s: signal.signal(s, stop) for s in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        yield
+    finally:
+        for s, handler in old.items():
+            signal.signal(s, handler)
 
 
 def main(argv=None):

@@ -748,3 +748,34 @@ def test_write_errors_surface_naming_the_path(tmp_path):
     with pytest.raises(OSError, match='fails.mcap'):
         w.close()
     assert w.close() is False  # reported once; the file is not valid
+
+
+@pytest.mark.parametrize('signum', [signal.SIGTERM, signal.SIGINT])
+def test_simulate_out_stopped_by_a_signal_closes_its_log(tmp_path, signum):
+    """SPEC §3: a log survives SIGINT/SIGTERM with a valid summary. `simulate --out` ended on
+    SIGTERM without one (rosbags and mcap_ros2 refused the file) and printed a traceback on
+    SIGINT; it now closes the log, says so, and exits 128 + signal."""
+    from mcap.reader import make_reader
+    scenario = Path(__file__).resolve().parents[1] / 'config' / 'scenarios' / 'sensor_replay.yaml'
+    out = tmp_path / 'stopped.mcap'
+    proc = subprocess.Popen(
+        [sys.executable, '-m', 'rl_attack_control.cli', 'simulate', str(scenario),
+         '--set', 'timing.duration=1000000', '--out', str(out)],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        deadline = time.monotonic() + 60
+        while (not out.exists() or out.stat().st_size < 200_000) and time.monotonic() < deadline:
+            time.sleep(0.05)
+        proc.send_signal(signum)
+        _, err = proc.communicate(timeout=30)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 128 + signum, err
+    assert 'Traceback' not in err and f'simulate stopped by {signum.name}' in err
+    with open(out, 'rb') as f:
+        summary = make_reader(f).get_summary()
+    assert summary is not None and summary.statistics.message_count > 1000
+    from rosbags.highlevel import AnyReader
+    with AnyReader([out]) as reader:
+        assert sum(1 for _ in reader.messages()) == summary.statistics.message_count
