@@ -411,8 +411,15 @@ def test_a_corrupted_chunk_is_reported_or_skipped(tmp_path):
             list(r.iter_raw())
     with McapRunReader(corrupted, use_summary=False) as r:
         ks = [round(m.log_time_ns / T) for m in r.iter_raw()]
+        skipped = r.corrupted()
     first, last = round(bad.message_start_time / T), round(bad.message_end_time / T)
     assert ks == [k for k in range(300) if not first <= k <= last]      # that chunk's, no more
+    # and the reader says so: what it skipped, and (the summary still counts them) how much
+    assert skipped == {'records': 1, 'bytes': bad.chunk_length, 'messages_read': len(ks),
+                       'messages_in_summary': 300}
+    for use_summary in (True, False):                 # the intact log: nothing to say
+        with McapRunReader(tmp_path / 'log.mcap', use_summary=use_summary) as r:
+            assert len(list(r.iter_raw())) == 300 and r.corrupted() is None
 
 
 def test_replay_reads_a_corrupted_log_record_by_record(tmp_path):
@@ -421,10 +428,16 @@ def test_replay_reads_a_corrupted_log_record_by_record(tmp_path):
     from rl_attack_control.api.replay import load_recording
 
     corrupted, bad = _log_with_a_corrupted_chunk(tmp_path)
+    from rl_attack_control.api.replay import recording_warnings
+
     recording = load_recording(corrupted)
     first, last = round(bad.message_start_time / T), round(bad.message_end_time / T)
     assert [round(t / T) for t, _, _ in recording.records] == \
         [k for k in range(300) if not first <= k <= last]
+    # it played them without a word: the warning says what is missing
+    assert recording_warnings(recording) == [
+        f'{corrupted}: 1 corrupted record(s) ({bad.chunk_length} bytes) skipped: '
+        f'{last - first + 1} of the 300 messages its summary counts are lost']
 
 
 def test_the_scan_never_reads_more_than_the_file(tmp_path):

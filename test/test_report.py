@@ -369,7 +369,36 @@ def test_report_on_corrupted_logs_never_tracebacks(tmp_path, capsys):
         assert rc in (0, 2), (offset, rc, err)
         assert rc == 0 or err.startswith(f'rl-attack-control: error: {path}:'), (offset, err)
         outcomes[rc] = outcomes.get(rc, 0) + 1
+        if rc == 0 and 'corrupted_log' in json.loads(out):
+            assert 'corrupted record(s)' in err, err           # said, not only counted
     assert outcomes.get(0, 0) > 0
+
+
+def test_report_says_what_a_corrupted_chunk_took(tmp_path, capsys):
+    """A chunk that fails its CRC is skipped; the steps after it were read without a word but
+    "holds N of the M steps", as if the recorder had stopped there."""
+    from mcap.reader import make_reader
+    scenario = load_scenario(SCENARIOS / 'paper_manipulator.yaml', ['timing.duration=60'])
+    source, path = tmp_path / 'source.mcap', tmp_path / 'corrupted.mcap'
+    simulate_to_mcap(scenario, source)
+    with open(source, 'rb') as f:
+        summary = make_reader(f).get_summary()
+    chunks = sorted(summary.chunk_indexes, key=lambda c: c.chunk_start_offset)
+    assert len(chunks) >= 3
+    bad = chunks[len(chunks) // 2]
+    data = bytearray(source.read_bytes())
+    middle = bad.chunk_start_offset + bad.chunk_length // 2
+    data[middle:middle + 8] = bytes(b ^ 0x5A for b in data[middle:middle + 8])
+    path.write_bytes(bytes(data))
+    rc, out, err = report(capsys, path)
+    assert rc == 0, err
+    got = json.loads(out)['corrupted_log']
+    lost = summary.statistics.message_count - got['messages_read']
+    assert got == {'records': 1, 'bytes': bad.chunk_length,
+                   'messages_read': got['messages_read'],
+                   'messages_in_summary': summary.statistics.message_count} and lost > 0
+    assert (f'{path}: 1 corrupted record(s) ({bad.chunk_length} bytes) skipped: {lost} of the '
+            f'{summary.statistics.message_count} messages its summary counts are lost') in err
 
 
 GUARDED = ['controller.max_weight_norm=0.001', 'timing.duration=3']   # the guard acts at the end

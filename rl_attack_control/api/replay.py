@@ -67,6 +67,7 @@ class Recording:
     types: dict
     offered_qos: dict
     skipped: dict = None        # topic -> why it is not replayed (not CDR, type not installed)
+    corrupted: dict = None      # McapRunReader.corrupted(): broken records the scan skipped
 
     @property
     def topics(self):
@@ -110,7 +111,7 @@ def _load_recording(path, topics):
     from ..io.mcap_log import replay_records
 
     wanted = list(topics) if topics else None
-    channels, meta, records = replay_records(path, wanted)
+    channels, meta, records, corrupted = replay_records(path, wanted)
     if wanted:
         unknown = [t for t in wanted if t not in channels]
         if unknown:
@@ -134,7 +135,18 @@ def _load_recording(path, topics):
         raise ValueError(f"{path}: no messages to replay{where}{also}")
     used = {t for _, t, _ in records}
     return Recording(str(path), records, {t: types[t] for t in used},
-                     {t: meta.get(t, {}).get("offered_qos_profiles") for t in used}, skipped)
+                     {t: meta.get(t, {}).get("offered_qos_profiles") for t in used}, skipped,
+                     corrupted)
+
+
+def recording_warnings(recording) -> list:
+    """What a replay of ``recording`` leaves out, one line each (the verb prints them, the node
+    logs them)."""
+    lines = [f"not replaying {topic}: {why}" for topic, why in (recording.skipped or {}).items()]
+    if recording.corrupted:
+        from .common import corrupted_text
+        lines.append(corrupted_text(recording.path, recording.corrupted))
+    return lines
 
 
 class Player:
@@ -228,8 +240,8 @@ def cmd_replay(args) -> int:
 
     rate = check_rate(getattr(args, "rate", 1.0))
     recording = load_recording(args.mcap, getattr(args, "topics", None))
-    for topic, why in (recording.skipped or {}).items():
-        print(f"rl-attack-control replay: warning: not replaying {topic}: {why}", file=sys.stderr)
+    for line in recording_warnings(recording):
+        print(f"rl-attack-control replay: warning: {line}", file=sys.stderr)
     loop = bool(getattr(args, "loop", False))
     wait_count = int(getattr(args, "wait_for_subscribers", 0) or 0)
 

@@ -151,6 +151,7 @@ class RunLog:
     recorder: dict | None = None
     counts: dict = field(default_factory=dict)
     skipped: dict = field(default_factory=dict)   # topic -> messages that could not be parsed
+    corrupted: dict | None = None   # McapRunReader.corrupted(): broken records a scan skipped
     realtime: dict | None = None     # realtime logs: the metrics' ``realtime`` block
 
     @property
@@ -409,16 +410,20 @@ def _guard_events(diags, weights, steps):
     return None
 
 
-def _no_complete_step(path, skipped, inputs) -> str:
+def _no_complete_step(path, skipped, inputs, corrupted=None) -> str:
     """The error of a lockstep log without step 0: which input lacks it (the first, in the
-    loop's order), and the messages refused per topic (joint names or sizes that do not match
-    the log's scenario make every message of a topic refused)."""
+    loop's order), the messages refused per topic (joint names or sizes that do not match
+    the log's scenario make every message of a topic refused), and the corrupted records
+    skipped (step 0 may have been in one)."""
+    from .common import corrupted_text
     missing = [topic for topic, table in inputs if 0 not in table]
     text = (f"{path}: no complete step: no usable message of step 0 on {missing[0]}"
             + (f" (nor on {', '.join(missing[1:])})" if missing[1:] else ""))
     if skipped:
         text += "; messages refused or undecodable: " + ", ".join(
             f"{topic} {count}" for topic, count in sorted(skipped.items()))
+    if corrupted:
+        text += "; " + corrupted_text(path, corrupted).split(": ", 1)[1]
     return text
 
 
@@ -487,6 +492,7 @@ def _load_run(path: Path, scenario: dict | None, trust: bool, use_summary: bool)
             _place_by_publish_time(found, floating, expected)
         states, refs, efforts, weights, diags, measured, commands, adv, injected = (
             {k: v for k, (_, v) in found[t].items()} for t in STEPPED)
+        corrupted = reader.corrupted()
     reported = {k: e for k, (_, e) in states.items()}      # the plant's effort field, or None
     states = {k: x for k, (x, _) in states.items()}
 
@@ -513,7 +519,7 @@ def _load_run(path: Path, scenario: dict | None, trust: bool, use_summary: bool)
         if steps == 0:
             raise ValueError(_no_complete_step(path, skipped, (
                 (wire.JOINT_STATES, states), (wire.REFERENCE, refs), (wire.COMMANDS, efforts),
-                (wire.WEIGHTS, weights))))
+                (wire.WEIGHTS, weights)), corrupted))
         # what the plant applied: the command it took, clipped to the torque limit as the plant
         # node clips it (only an actuator attack can push a command past the controller's own)
         applied, _ = saturate(_stack(efforts, steps),
@@ -548,7 +554,8 @@ def _load_run(path: Path, scenario: dict | None, trust: bool, use_summary: bool)
         adversarial_input=_stack(adv, steps) if all(k in adv for k in range(steps)) else None,
         injected=sections(injected),
         guard_events=_guard_events(diags, weights, steps), timing=timing,
-        recorder=recorder, counts=counts, skipped=skipped, realtime=realtime_info)
+        recorder=recorder, counts=counts, skipped=skipped, realtime=realtime_info,
+        corrupted=corrupted)
 
 
 # ---------------------------------------------------------------------------- metrics
@@ -626,6 +633,8 @@ def metrics_from_run(log: RunLog) -> dict:
         mark_diverged(metrics, stop, log.period, log.steps, log.expected_steps)
     if log.skipped:
         metrics["unreadable_messages"] = dict(log.skipped)
+    if log.corrupted:
+        metrics["corrupted_log"] = dict(log.corrupted)
     if log.timing is not None:
         metrics["timing"] = timing_block(log.timing)
     if log.recorder is not None:
@@ -956,7 +965,7 @@ def cmd_report(args) -> int:
     bad input (raised as ValueError/OSError, which the command line turns into exit 2)."""
     import sys
 
-    from .common import emit_metrics, same_file, say_wrote
+    from .common import corrupted_text, emit_metrics, same_file, say_wrote
 
     metrics_path = getattr(args, "metrics", None)
     if same_file(metrics_path, args.mcap):
@@ -970,6 +979,9 @@ def cmd_report(args) -> int:
         print(f"rl-attack-control: warning: {args.mcap} holds {incomplete['steps_logged']} of the "
               f"{incomplete['steps_expected']} steps of its scenario (incomplete log); the metrics "
               "are those of the logged steps", file=sys.stderr)
+    if log.corrupted:
+        print(f"rl-attack-control: warning: {corrupted_text(args.mcap, log.corrupted)}; the "
+              "metrics are those of what could be read", file=sys.stderr)
     recorder = metrics.get("recorder")
     if recorder is not None and not recorder["complete"]:
         lost = recorder["lost"]

@@ -845,13 +845,22 @@ class McapReadError(McapError):
     use_summary=False)``) or report it."""
 
 
+class CorruptedRecord(NamedTuple):
+    """What :func:`_scan_stream` yields for a record it skips as broken (its body does not
+    parse, a chunk fails to decompress or its CRC): where it is and how long."""
+
+    offset: int
+    length: int
+
+
 def _scan_records(path: Path) -> Iterator[Any]:
     """Complete top-level records (chunks broken up) of an MCAP file, in file order.
 
     Stops silently at the end of data and at the first incomplete record (a file cut by a
     crash, or a length field larger than the rest of the file). Skips a record whose body does
     not parse and a chunk that fails to decompress or fails its CRC (a corrupted file): the
-    record's length still frames it, so what follows is read. Uses its own file handle.
+    record's length still frames it, so what follows is read; a :class:`CorruptedRecord` is
+    yielded in its place, for the reader to count. Uses its own file handle.
     """
     with open(path, 'rb') as f:
         yield from _scan_stream(f)
@@ -881,6 +890,7 @@ def _scan_stream(f) -> Iterator[Any]:
             # truncated record (the writer died while writing it) or a corrupted length: never
             # ask read() for more than the file holds (a corrupted one is up to 2**64 bytes)
             return
+        offset = f.tell() - 9
         body = f.read(length)
         if len(body) < length:
             return
@@ -894,6 +904,7 @@ def _scan_stream(f) -> Iterator[Any]:
                 record = reader(ReadDataStream(BytesIO(body)))
             inner = breakup_chunk(record, validate_crc=True) if isinstance(record, Chunk) else None
         except Exception:  # a corrupted body (any error of the parsers or of zstd/lz4): skip it
+            yield CorruptedRecord(offset, 9 + length)
             continue
         if inner is not None:
             yield from inner
@@ -917,6 +928,7 @@ class McapRunReader:
                           f'{exc.strerror or exc}', str(self._path)) from exc
         self._summary = None
         self._scan_cache: dict[str, Any] | None = None
+        self._corrupted: dict[int, int] = {}     # offset -> length of each skipped record
         try:
             if self._f.read(MAGIC_SIZE) != MCAP_MAGIC:
                 raise McapError(f'{self._path} is not an MCAP file (bad magic)')
@@ -967,6 +979,8 @@ class McapRunReader:
                     metadata.append(rec)
                 elif isinstance(rec, Message):
                     counts[rec.channel_id] = counts.get(rec.channel_id, 0) + 1
+                elif isinstance(rec, CorruptedRecord):
+                    self._corrupted[rec.offset] = rec.length
             self._scan_cache = {'schemas': schemas, 'channels': channels,
                                 'metadata': metadata, 'counts': counts}
         return self._scan_cache
@@ -1015,6 +1029,23 @@ class McapRunReader:
         for cid, ch in channels.items():
             out[ch.topic] = out.get(ch.topic, 0) + int(per.get(cid, 0))
         return out
+
+    def corrupted(self) -> dict[str, Any] | None:
+        """What a scan of the file skipped as broken so far: ``{"records", "bytes",
+        "messages_read", "messages_in_summary"}`` (the messages the scan found, and those the
+        file's summary statistics count if they can still be read, else None: the difference is
+        what was lost), or None if the file was read through its summary or nothing was
+        skipped."""
+        if not self._corrupted:
+            return None
+        try:
+            stats = self._reader.get_summary().statistics
+            total = int(stats.message_count) if stats is not None else None
+        except Exception:
+            total = None
+        return {'records': len(self._corrupted), 'bytes': sum(self._corrupted.values()),
+                'messages_read': sum(self._scan()['counts'].values()),
+                'messages_in_summary': total}
 
     def metadata(self) -> dict[str, dict[str, str]]:
         """Metadata records, name -> dict (a later record of the same name wins)."""
@@ -1069,6 +1100,8 @@ class McapRunReader:
                 schemas[rec.id] = rec
             elif isinstance(rec, Channel):
                 channels[rec.id] = rec
+            elif isinstance(rec, CorruptedRecord):
+                self._corrupted[rec.offset] = rec.length
             elif isinstance(rec, Message):
                 ch = channels.get(rec.channel_id)
                 if ch is None:
@@ -1104,13 +1137,14 @@ def read_tolerantly(read):
 
 
 def replay_records(path: str | os.PathLike, topics=None):
-    """``(channel types, channel metadata, [(log_time_ns, topic, cdr_bytes)])`` of a log, for
-    replaying it (``topics``: only these), read as :func:`read_tolerantly` does; the channel
-    types as :meth:`McapRunReader.channel_types` gives them (type and encoding per channel)."""
+    """``(channel types, channel metadata, [(log_time_ns, topic, cdr_bytes)], corrupted)`` of a
+    log, for replaying it (``topics``: only these), read as :func:`read_tolerantly` does; the
+    channel types as :meth:`McapRunReader.channel_types` gives them (type and encoding per
+    channel), ``corrupted`` as :meth:`McapRunReader.corrupted`."""
     def read(use_summary):
         with McapRunReader(path, use_summary=use_summary) as reader:
-            return (reader.channel_types(), reader.channel_metadata(),
-                    [(m.log_time_ns, m.topic, m.data) for m in reader.iter_raw(topics)])
+            records = [(m.log_time_ns, m.topic, m.data) for m in reader.iter_raw(topics)]
+            return reader.channel_types(), reader.channel_metadata(), records, reader.corrupted()
     return read_tolerantly(read)
 
 

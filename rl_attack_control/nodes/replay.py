@@ -31,7 +31,7 @@ class ReplayNode(SuiteNode):
         super().__init__(self.node_name)
         from mcap.exceptions import McapError
 
-        from ..api.replay import Player, load_recording
+        from ..api.replay import Player, load_recording, recording_warnings
         from ..io.mcap_log import get_message_class
         self.input = self.param("input", "", "MCAP file to replay")
         self.rate = self.param("rate", 1.0, "playback speed factor", floating=(1e-3, 1e6))
@@ -44,8 +44,8 @@ class ReplayNode(SuiteNode):
             recording = load_recording(self.input, wanted or None)
         except (OSError, McapError, ValueError) as exc:
             raise ConfigError(f"cannot replay {self.input}: {exc}") from None
-        for topic, why in (recording.skipped or {}).items():
-            self.get_logger().warning(f"not replaying {topic}: {why}")
+        for line in recording_warnings(recording):
+            self.get_logger().warning(line)
         self.recording = recording
         self.pubs = {topic: self.data_publisher(get_message_class(recording.types[topic]),
                                                 topic, recording.qos(topic))
