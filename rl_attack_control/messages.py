@@ -122,8 +122,14 @@ def parse_sectioned(msg: Float64MultiArray, expected=None, *, finite=True) -> di
 
     ``expected``: the labels that must be present, in this order (extra trailing ones allowed).
     """
-    dims = list(msg.layout.dim)
-    data = np.asarray(msg.data, dtype=float)
+    try:
+        dims = list(msg.layout.dim)
+        data = np.asarray(msg.data, dtype=float)
+    except (AttributeError, TypeError, ValueError):
+        # another type on a topic the suite reads (a robot's own latched /safety Bool): the
+        # recorder subscribes to whatever type the graph offers there
+        raise Rejected("malformed", "type", f"not a Float64MultiArray: {type(msg).__name__}") \
+            from None
     if not dims and data.size == 0:
         raise Rejected("empty", "layout.dim", "no sections and no data")
     if not dims:
@@ -365,6 +371,8 @@ def counters(step, counts: dict) -> Float64MultiArray:
 
 
 def parse_counters(msg) -> tuple[int, dict]:
-    sections = parse_sectioned(msg, ("step",), finite=False)
+    """``(step, {name: value})`` of a counters message (``~/sent_counts``, ``~/rejected``,
+    ``~/safety``, the recorder's progress); every value finite."""
+    sections = parse_sectioned(msg, ("step",))
     step = section_step(sections)
     return step, {k: float(v[0]) for k, v in sections.items() if k != "step" and v.size == 1}

@@ -279,6 +279,49 @@ def test_recorder_writes_what_had_arrived_before_it_was_stopped(ros, tmp_path):
         assert reader.message_counts().get(wire.JOINT_STATES) == 300, procs.log('recorder')
 
 
+def test_the_recorder_survives_bookkeeping_it_cannot_read(ros, tmp_path):
+    """A latched Bool on a topic named like the suite's bookkeeping (a robot's own /safety) and
+    NaN or fractional counts on ~/sent_counts each ended the recorder with a traceback, the rest
+    of the run unrecorded. Now: refused and counted (the counts), or recorded and not read as
+    bookkeeping (another type), and recording goes on."""
+    from std_msgs.msg import Bool
+
+    from rl_attack_control.core import wire
+    from rl_attack_control.io.mcap_log import McapRunReader
+    node, executor, procs, _ = ros
+    out = tmp_path / 'r.mcap'
+    peer = Peer(node, executor, '/book', 'recorder')
+    states = node.create_publisher(JointState, wire.JOINT_STATES, CONTROL_QOS)
+    counts = node.create_publisher(Float64MultiArray, '/plant/sent_counts', LATCHED_QOS)
+    foreign = {topic: node.create_publisher(Bool, topic, LATCHED_QOS)
+               for topic in ('/safety', '/robot/rejected', '/robot/sent_counts')}
+    recorder = procs.start('recorder', node_command(
+        'recorder', '-r', '__ns:=/book', '-p', f'scenario_file:={SCENARIO}',
+        '-p', 'overrides:=[timing.duration=100.0]', '-p', f'output:={out}',
+        '-p', 'status_period:=0.05'))
+    assert spin_until(executor, lambda: states.get_subscription_count() >= 1 and all(
+        p.get_subscription_count() >= 1 for p in foreign.values()), 30), procs.log('recorder')
+    for k in range(3):
+        states.publish(messages.joint_state_cdr(JOINTS, np.array([0.1, 0.0]), k, 0.1))
+    for pub in foreign.values():
+        pub.publish(Bool(data=True))
+    counts.publish(messages.counters(2, {'done': 0.0, wire.JOINT_STATES: float('nan')}))
+    spin_until(executor, lambda: False, 0.5)
+    counts.publish(messages.counters(2, {'done': 0.0, wire.JOINT_STATES: 2.5}))
+    for k in range(3, 6):
+        states.publish(messages.joint_state_cdr(JOINTS, np.array([0.1, 0.0]), k, 0.1))
+    assert peer.spin_until(lambda: peer.rejected and sum(
+        peer.rejected[-1][1].get(key, 0) for key in ('malformed', 'non_finite')) >= 2, 20), \
+        (peer.rejected[-1:], procs.log('recorder'))
+    assert procs.alive('recorder'), procs.log('recorder')
+    recorder.send_signal(__import__('signal').SIGTERM)
+    assert procs.wait('recorder', 20) == 0, procs.log('recorder')
+    assert 'Traceback' not in procs.log('recorder')
+    with McapRunReader(out) as reader:
+        got = reader.message_counts()
+    assert got.get(wire.JOINT_STATES) == 6 and all(got.get(t) == 1 for t in foreign), got
+
+
 @pytest.mark.parametrize('stopped', ['plant', 'recorder'])
 def test_a_recorder_whose_expected_node_stopped_short_ends_incomplete(ros, tmp_path, stopped):
     """nodes/recorder.py: an expected node that leaves the graph without reporting done (here

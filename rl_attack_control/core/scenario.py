@@ -435,13 +435,14 @@ def _check_controller(spec, plant_spec, plant, duration):
     out["max_weight_norm"] = _number(spec.get("max_weight_norm", 1.0e3), "controller.max_weight_norm",
                                      positive=True)
     for name, weights in out["initial_weights"].items():
-        # the guard scales a vector back to the bound: one that starts beyond it (or whose
-        # norm overflows) it could only keep as it is, counting an event every step
+        # the guard scales an update beyond max_weight_norm back onto the ball, but one whose
+        # norm overflows it can only refuse, keeping the old value: initial weights like that
+        # were kept for the whole run, an event counted every step
         with np.errstate(over="ignore"):
-            norm = float(np.linalg.norm(weights))
-        if not norm <= out["max_weight_norm"]:
-            raise ScenarioError("controller.initial_weights", f"the {name} weights have norm "
-                                f"{norm:g}, beyond max_weight_norm {out['max_weight_norm']:g}")
+            norm = float(np.asarray(weights) @ np.asarray(weights))
+        if not math.isfinite(norm):
+            raise ScenarioError("controller.initial_weights", f"the {name} weights' squared norm "
+                                f"overflows (not a number the weight guard can scale back)")
     out["effort_limit"] = _number(spec.get("effort_limit"), "controller.effort_limit", positive=True,
                                   allow_none=True)
     # SPEC §1.6: where the error dynamics are a linear game, gamma must exceed its H-infinity

@@ -480,6 +480,11 @@ class RecorderNode(SuiteNode):
         except messages.Rejected as exc:
             self.reject(topic, exc)
             return
+        bad = [t for t, c in counts.items() if c < 0 or not float(c).is_integer()]
+        if bad:
+            self.reject(topic, messages.Rejected("malformed", f"data[{bad[0]}]", "a count must "
+                                                 f"be a whole number >= 0, got {counts[bad[0]]}"))
+            return
         done = counts.pop("done", 0.0) >= 1.0
         self._seen_nodes.add(node)        # it was there, even if it left between graph checks
         self.sent[node] = {t: int(c) for t, c in counts.items()}
