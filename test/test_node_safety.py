@@ -596,6 +596,9 @@ CONFIG_ERRORS = {   # label: (node, parameters, text the error must contain)
     'recorder_directory': ('recorder', {'output': '/tmp'}, '/tmp'),
     'plant_typo': ('plant', {'comand_timeout': 2.0},
                    "comand_timeout: not a parameter of plant; did you mean 'command_timeout'?"),
+    # it froze the node without a word (its timers on a /clock the plant starts only later)
+    'plant_sim_time': ('plant', {'use_sim_time': True}, 'use_sim_time: not supported'),
+    'recorder_sim_time': ('recorder', {'use_sim_time': True}, 'use_sim_time: not supported'),
 }
 
 
@@ -631,6 +634,25 @@ def test_misconfigured_node_exits_2_naming_the_key(config_runs, label):
     assert CONFIG_ERRORS[label][2] in log, log
     assert 'discovery complete' not in log and 'recording to' not in log   # nothing ran
     assert 'Traceback' not in log
+
+
+def test_use_sim_time_set_at_runtime_is_refused(ros):
+    """SetParameters use_sim_time=true answered successful and froze a running plant."""
+    from rcl_interfaces.msg import Parameter as ParameterMsg, ParameterType, ParameterValue
+    from rcl_interfaces.srv import SetParameters
+    node, executor, procs, _ = ros
+    peer, cmd, got = start_plant(ros, '/simtime')
+    client = node.create_client(SetParameters, '/simtime/plant/set_parameters')
+    assert client.wait_for_service(timeout_sec=10)
+    future = client.call_async(SetParameters.Request(parameters=[ParameterMsg(
+        name='use_sim_time', value=ParameterValue(type=ParameterType.PARAMETER_BOOL,
+                                                  bool_value=True))]))
+    assert spin_until(executor, future.done, 10)
+    result = future.result().results[0]
+    assert not result.successful and 'not supported' in result.reason
+    n = len(got)
+    cmd.publish(effort(0.0, 0))                  # the plant still steps
+    assert peer.spin_until(lambda: len(got) > n, 10), procs.log('plant')
 
 
 def test_a_command_line_rcl_cannot_parse_exits_2(tmp_path):

@@ -135,6 +135,11 @@ SUITE_PARAMETERS = frozenset({
     "wait_for_subscribers"})
 #: parameters rclpy or ROS tools handle themselves (quality-of-service overrides and the like)
 OTHER_PARAMETER_PREFIXES = ("qos_overrides.", "use_sim_time", "start_type_description_service")
+#: why use_sim_time true is refused (at start: exit 2; at runtime: the set fails)
+SIM_TIME_REFUSED = ("not supported: the suite's timers (status, watchdogs, realtime periods) run "
+                    "on the wall clock, and lockstep time is the step each message carries "
+                    "(SPEC §2); /clock is published for other nodes. On /clock they would wait "
+                    "for a clock the plant only starts once they are up")
 #: realtime: how far (s) a state's step may run ahead of the wall-clock time since the first
 #: accepted state (covers a first state held up by a stall of the machine, 30-140 ms seen here)
 REALTIME_LEAD = 0.5
@@ -201,6 +206,7 @@ class SuiteNode(Node):
 
     def __init__(self, name):
         super().__init__(name)
+        self.add_on_set_parameters_callback(self._refuse_sim_time)
         self.done = False
         self.exit_code = EXIT_OK
         self._finishing = False
@@ -723,6 +729,8 @@ class SuiteNode(Node):
         if self._parameters_checked:
             return
         self._parameters_checked = True
+        if self.get_parameter("use_sim_time").value is True:
+            raise ConfigError(f"use_sim_time: {SIM_TIME_REFUSED}")
         declared = set(self._parameters)
         for name in sorted(set(self._parameter_overrides) - declared):
             if name.startswith(OTHER_PARAMETER_PREFIXES):
@@ -733,6 +741,15 @@ class SuiteNode(Node):
                                   f"{close[0]!r}? (`ros2 param list` names them all)")
             self.get_logger().warning(f"ignoring parameter {name!r}: not a parameter of "
                                       f"{self.get_name()} (another node's, in a shared file?)")
+
+    def _refuse_sim_time(self, parameters):
+        """rclpy's own ``use_sim_time`` is not read-only like the suite's parameters: set true
+        at runtime it switched the node's timers to /clock and froze it without a word."""
+        from rcl_interfaces.msg import SetParametersResult
+        for parameter in parameters:
+            if parameter.name == "use_sim_time" and parameter.value is not False:
+                return SetParametersResult(successful=False, reason=SIM_TIME_REFUSED)
+        return SetParametersResult(successful=True)
 
     def close_outputs(self):
         """Close what the node writes (its files), before rclpy is shut down; no-op here."""
