@@ -123,6 +123,8 @@ def diagnostics_kinds(good):
         ('nan_v_hat', edit(nan_v_hat), 'non_finite'),
         ('v_hat_wrong_size', edit(wrong_v_hat), 'wrong_size'),
         ('duplicate', lambda: good(1), 'duplicate'),
+        ('stale', lambda: good(0), 'stale'),
+        ('future', lambda: good(2), 'future'),          # beyond the last state forwarded (1)
     ]
 
 

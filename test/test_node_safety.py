@@ -543,6 +543,69 @@ def test_realtime_controller_refuses_a_state_ahead_of_the_clock(ros):
     assert 'step 1000 is ahead of the clock' in log and 'done at step' not in log, log
 
 
+def test_realtime_controller_refuses_a_negative_first_state(ros):
+    """The first state is taken as it comes (a restarted node follows the plant), but one
+    stamped before 0 made the controller answer step -50 and refuse every real state as
+    future: it is stale."""
+    node, executor, procs, _ = ros
+    ns = '/negative'
+    peer = Peer(node, executor, ns, 'controller')
+    peer.listen(Float64MultiArray, f'{ns}/effort_controller/commands')
+    pub = node.create_publisher(JointState, f'{ns}/joint_states', CONTROL_QOS)
+    procs.start('controller', node_command('controller', *args(
+        ns, '-p', 'mode:=realtime', '-p', 'stale_timeout:=0.0')))
+    got = peer.got[f'{ns}/effort_controller/commands']
+    assert peer.spin_until(lambda: pub.get_subscription_count() >= 1, 30), procs.log('controller')
+    forged = messages.joint_state(JOINTS, [4.0, 2.0], 0, 0.1)
+    forged.header.stamp.sec = -5
+    pub.publish(forged)
+    assert peer.spin_until(lambda: peer.rejected and peer.rejected[-1][1]['stale'] == 1, 10), \
+        procs.log('controller')
+    pub.publish(messages.joint_state(JOINTS, [4.0, 2.0], 0, 0.1))
+    assert peer.spin_until(lambda: len(got) == 1), procs.log('controller')
+    assert messages.parse_effort(got[0], 1)[0] == 0
+
+
+def test_realtime_attacker_refuses_commands_and_diagnostics_of_steps_it_has_not_forwarded(ros):
+    """One command stamped step 10**6 before the first state made every real command stale for
+    the run; diagnostics far ahead stayed worst_case's v_hat for good (realtime) or piled up
+    (lockstep). Both are `future` now, and the real ones go through."""
+    node, executor, procs, _ = ros
+    ns = '/prestate'
+    peer = Peer(node, executor, ns, 'attacker')
+    peer.listen(Float64MultiArray, f'{ns}/effort_controller/commands')
+    peer.listen(JointState, f'{ns}/attacker/joint_states')
+    states = node.create_publisher(JointState, f'{ns}/joint_states', CONTROL_QOS)
+    commands = node.create_publisher(Float64MultiArray, f'{ns}/controller/commands', CONTROL_QOS)
+    diagnostics = node.create_publisher(Float64MultiArray, f'{ns}/controller/diagnostics',
+                                        CONTROL_QOS)
+    worst_case = SCENARIOS / 'worst_case.yaml'            # T = 0.1 s, v = v_hat on beta
+    procs.start('attacker', node_command(
+        'attacker', '-r', f'__ns:={ns}', '-p', f'scenario_file:={worst_case}',
+        '-p', 'overrides:=[timing.duration=100.0, attack.0.start=0.0]', '-p', 'mode:=realtime',
+        '-p', 'status_period:=0.05', '-p', 'wait_for_peers:=false'))
+    assert peer.spin_until(lambda: all(
+        p.get_subscription_count() >= 1 for p in (states, commands, diagnostics)), 30), \
+        procs.log('attacker')
+
+    def future():
+        return peer.rejected[-1][1]['future'] if peer.rejected else 0
+    commands.publish(effort(0.3, 10 ** 6))
+    assert peer.spin_until(lambda: future() == 1, 10), procs.log('attacker')
+    states.publish(messages.joint_state(JOINTS, [4.0, 2.0], 0, 0.1))
+    assert peer.spin_until(lambda: peer.got[f'{ns}/attacker/joint_states'], 10), \
+        procs.log('attacker')
+    reference = build(load_scenario(worst_case, ['timing.duration=100.0'])).controller
+    far = messages.diagnostics(reference.step(0, np.array([4.0, 2.0])))
+    far.data = [1e6] + list(far.data)[1:]              # the step section: step 10**6
+    diagnostics.publish(far)
+    assert peer.spin_until(lambda: future() == 2, 10), procs.log('attacker')
+    commands.publish(effort(0.3, 0))
+    sent = peer.got[f'{ns}/effort_controller/commands']
+    assert peer.spin_until(lambda: sent, 10), procs.log('attacker')
+    assert messages.parse_effort(sent[0], 1)[0] == 0
+
+
 def test_controller_reports_the_weight_guard_and_the_effort_limit(ros):
     """manipulator_game starts from weights of norm sqrt(3): with max_weight_norm 1.5 the guard
     scales them back in the very first update."""

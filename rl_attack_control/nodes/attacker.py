@@ -119,6 +119,12 @@ class AttackerNode(SuiteNode):
         except messages.Rejected as exc:
             self.reject(self.command_topic, exc)
             return
+        if not self.lockstep and self.last_state is None:
+            # realtime, before any state: a command of step 10**6 accepted now made every real
+            # one stale for the rest of the run
+            self.reject(self.command_topic, messages.Rejected(
+                "future", "layout.dim[0].label", "no state has been forwarded yet"))
+            return
         if step is None:                      # an untagged command belongs to the latest state
             step = self.last_state if self.last_state is not None else 0
         expected = self.next_command if self.lockstep else self.last_state
@@ -144,9 +150,22 @@ class AttackerNode(SuiteNode):
         except messages.Rejected as exc:
             self.reject(self.diag_topic, exc)
             return
-        if step in self.v_hat or (self.last_command is not None and step <= self.last_command):
+        if step in self.v_hat or step == self.last_command:
             self.reject(self.diag_topic, messages.Rejected("duplicate", "data[step]",
                                                            f"step {step} already has diagnostics"))
+            return
+        if step < 0 or (self.last_command is not None and step < self.last_command):
+            self.reject(self.diag_topic, messages.Rejected(
+                "stale", "data[step]", f"step {step} is older than the last command's, "
+                f"{self.last_command}" if step >= 0 else f"step {step} is before step 0"))
+            return
+        if self.last_state is None or step > self.last_state:
+            # the controller answers states this node forwarded: diagnostics of a later step are
+            # forged (one far ahead stayed the realtime worst_case's v_hat for good; in lockstep
+            # a flood of them grew the buffer without bound)
+            self.reject(self.diag_topic, messages.Rejected(
+                "future", "data[step]", f"step {step} is beyond the last state forwarded, "
+                f"{self.last_state}"))
             return
         self.v_hat[step] = v_hat
         if not self.lockstep:

@@ -494,6 +494,11 @@ class SuiteNode(Node):
 
         Returns True to accept, else counts the rejection and returns False."""
         try:
+            if step < 0:
+                # a realtime node takes its first state as it comes: a negative one made it
+                # expect steps the plant would never publish
+                raise messages.Rejected("stale", "header.stamp", f"step {step} is before the "
+                                        "run's first step, 0")
             if last is not None and step == last:
                 raise messages.Rejected("duplicate", "header.stamp", f"step {step} was already received")
             if last is not None and step < last:
