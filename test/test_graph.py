@@ -266,17 +266,33 @@ def test_suite_parameters_lists_every_parameter_a_node_declares():
     assert declared == SUITE_PARAMETERS, (declared ^ SUITE_PARAMETERS)
 
 
-def test_a_misspelt_recorder_parameter_leaves_an_existing_log_alone(tmp_path):
+@pytest.mark.parametrize('param, message', [
+    ('finish_timout:=1.0', "finish_timout: not a parameter of recorder; did you mean "
+                           "'finish_timeout'?"),
+    # a node name that is none failed with a traceback after truncating the log; a topic name
+    # that is none was never recorded, without a word
+    ('expect_nodes:=[/plant, /my controller]', "expect_nodes: '/my controller' is not a node name"),
+    ('topics:=[/joint_states, bad topic]', "topics: 'bad topic' is not a topic name"),
+])
+def test_a_bad_recorder_parameter_leaves_an_existing_log_alone(tmp_path, param, message):
     """A recorder refusing its parameters (exit 2) has not opened its output yet: a typo must
     not truncate the log a previous run wrote there."""
     import subprocess
     from suite_helpers import environment
     old = tmp_path / 'old.mcap'
     old.write_bytes(b'a previous run')
-    proc = subprocess.run(node_command('recorder', '-p', f'output:={old}',
-                                       '-p', 'finish_timout:=1.0'),
+    proc = subprocess.run(node_command('recorder', '-p', f'output:={old}', '-p', param),
                           env=environment(), capture_output=True, text=True, timeout=60)
-    assert proc.returncode == 2, proc.stderr
-    assert "finish_timout: not a parameter of recorder; did you mean 'finish_timeout'?" \
-        in proc.stderr
+    assert proc.returncode == 2 and message in proc.stderr, proc.stderr
+    assert 'Traceback' not in proc.stderr
     assert old.read_bytes() == b'a previous run'
+
+
+def test_a_topic_parameter_that_is_no_topic_name_exits_2():
+    import subprocess
+    from suite_helpers import environment
+    proc = subprocess.run(node_command('plant', '-p', f'scenario_file:={SCENARIOS}/paper_manipulator.yaml',
+                                       '-p', 'recorder_progress_topic:=bad topic'),
+                          env=environment(), capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 2 and 'Traceback' not in proc.stderr, proc.stderr
+    assert 'bad topic' in proc.stderr

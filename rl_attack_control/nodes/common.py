@@ -73,8 +73,8 @@ import rclpy
 import yaml
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 from rclpy.duration import Duration
-from rclpy.exceptions import (InvalidParameterValueException, ParameterException,
-                              ParameterUninitializedException)
+from rclpy.exceptions import (InvalidParameterValueException, NameValidationException,
+                              ParameterException, ParameterUninitializedException)
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
@@ -866,7 +866,10 @@ def _run_node(factory, args, held) -> int:
     held["handlers"] = {s: signal.signal(s, handler) for s in (signal.SIGINT, signal.SIGTERM)}
     try:
         node = held["node"] = factory()
-    except (ConfigError, ScenarioError, ParameterException, OSError) as exc:
+    # NameValidationException: a topic parameter (recorder_progress_topic, a remap target)
+    # that is no valid ROS name
+    except (ConfigError, ScenarioError, ParameterException, NameValidationException,
+            OSError) as exc:
         print(f"[ERROR] [{getattr(factory, 'node_name', factory.__name__)}]: {exc}", file=sys.stderr)
         return EXIT_CONFIG
     except Exception:

@@ -66,6 +66,7 @@ import os
 import time
 
 import yaml
+from rclpy.exceptions import NameValidationException
 from rclpy.parameter import Parameter
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -175,9 +176,10 @@ class RecorderNode(SuiteNode):
             "recorder anyway)", integer=(0, 19))
         if not str(self.output).strip():
             raise ConfigError("output: an MCAP path is required")
-        # every parameter is checked before the file is opened (truncated): a misspelt one must
-        # not cost an existing log
+        # every parameter is checked before the file is opened (truncated): a misspelt one, or
+        # a name that is none, must not cost an existing log
         self.check_unknown_parameters()
+        self.check_names()
         # an output that cannot be written fails here (exit 2, naming the path), not at the end
         self.writer = McapRunWriter(self.output, metadata=metadata)
         self.received = {}        # topic -> messages written
@@ -361,6 +363,27 @@ class RecorderNode(SuiteNode):
             self.add(topic, types[0])
 
     # ------------------------------------------------------------------ messages
+    def check_names(self):
+        """``topics``, ``exclude`` and ``expect_nodes`` hold valid ROS names (a topic that is
+        none was never recorded, without a word; a node name that is none failed after the
+        output had been truncated)."""
+        from rclpy.validate_namespace import validate_namespace
+        from rclpy.validate_node_name import validate_node_name
+        for key, names in (("topics", self.topics_param), ("exclude", sorted(self.exclude))):
+            for name in names:
+                try:
+                    self.resolve_topic_name(name)
+                # rcl's RCLError (a RuntimeError) for a name it cannot expand
+                except (NameValidationException, RuntimeError) as exc:
+                    raise ConfigError(f"{key}: {name!r} is not a topic name: {exc}") from None
+        for name in self.expect_nodes:
+            namespace, _, base = name.rpartition("/")
+            try:
+                validate_namespace(namespace or "/")
+                validate_node_name(base)
+            except NameValidationException as exc:
+                raise ConfigError(f"expect_nodes: {name!r} is not a node name: {exc}") from None
+
     def decode(self, topic, data):
         """The message (None if the bytes are not one): the suite's own types through
         :mod:`..io.cdr` (views, several times cheaper than rclpy's Python messages), the rest
