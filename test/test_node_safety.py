@@ -107,6 +107,26 @@ def test_plant_saturates_the_effort_it_applies(ros):
     assert 'clipped to the effort limit 1.5' in procs.log('plant')
 
 
+def test_lockstep_plant_says_a_controller_restarted_mid_run_cannot_join(ros):
+    """A controller restarted mid-run waits for state 0, the plant for command k: the run
+    stalled for good and nothing said so. A new writer of the command link while a step past 0
+    waits is an ERROR naming it."""
+    node, executor, procs, statuses = ros
+    peer, cmd, got = start_plant(ros, '/joined')
+    for k in range(3):
+        cmd.publish(effort(0.1, k))
+        assert peer.spin_until(lambda: len(got) >= k + 2), procs.log('plant')
+    peer.spin_until(lambda: False, 1.5)           # the plant has seen the loop move with cmd
+    node.destroy_publisher(cmd)
+    restarted = node.create_publisher(Float64MultiArray, '/joined/effort_controller/commands',
+                                      CONTROL_QOS)
+    assert peer.spin_until(lambda: any(
+        s.level == DiagnosticStatus.ERROR and 'appeared while step 3 waits' in s.message
+        for s in statuses), 10), procs.log('plant')
+    assert 'cannot join a lockstep run' in procs.log('plant')
+    assert restarted.get_subscription_count() == 1 and procs.alive('plant')
+
+
 def test_plant_holds_a_step_while_the_recorder_is_behind_and_not_once_it_left(ros):
     """Lockstep flow control (nodes/plant.py): with recorder_window 3 and a recorder (here this
     test) whose ~/progress says step p, the plant publishes states up to p + 3 and holds the

@@ -230,6 +230,7 @@ class SuiteNode(Node):
         self._first_state = None                # realtime: (step, monotonic time) of the first
         self._parameters_checked = False
         self._unpublished = set()               # topics reported as without a publisher
+        self._writers = {}                      # topic -> writer gids while the loop moved
         self._declare_common()
         self._load_scenario()
         self._rejected_pub = self.create_publisher(Float64MultiArray, "~/rejected", LATCHED_QOS)
@@ -444,6 +445,30 @@ class SuiteNode(Node):
             self.get_logger().info(text)
             self.report_status("OK", text, topic="peers")
         self._unpublished = missing
+
+    def report_joiners(self, topics, progressed, waiting):
+        """Lockstep: a writer of one of ``topics`` that appeared while the loop stood still
+        (``progressed`` false since the last call) at ``waiting`` (e.g. "step 12", a step past
+        0) is a node restarted mid-run: it starts from step 0 and waits for a state that was
+        sent before it existed, the loop stalls for good. Said as an ERROR (every 30 s) instead
+        of the silence there was; the writers are learnt while the loop moves."""
+        for topic in topics:
+            gids = {bytes(i.endpoint_gid) for i in self.get_publishers_info_by_topic(topic)
+                    if i.node_name != UNKNOWN_NODE_NAME}
+            if progressed or topic not in self._writers:
+                self._writers[topic] = gids
+                continue
+            new = gids - self._writers[topic]
+            if not new:
+                continue
+            names = sorted({f"{i.node_namespace.rstrip('/')}/{i.node_name}"
+                            for i in self.get_publishers_info_by_topic(topic)
+                            if bytes(i.endpoint_gid) in new})
+            text = (f"a new publisher of {topic} ({', '.join(names)}) appeared while {waiting} "
+                    f"waits: a node restarted mid-run cannot join a lockstep run (it starts "
+                    f"from step 0); restart the run")
+            if self.warn_throttled(("joined", topic), text, every=30.0):
+                self.report_status("ERROR", text, topic="peers")
 
     # ------------------------------------------------------------------ safety
     def declare_safety(self, kinds):

@@ -133,6 +133,7 @@ class PlantNode(SuiteNode):
         if self.lockstep and self.step_timeout > 0:
             self.create_timer(min(1.0, self.step_timeout / 4), self.check_stall)
         if self.lockstep:
+            self._k_checked = None
             self.create_timer(1.0, self.check_peers)
         if self.lockstep and self.recorder_window:
             self.progress_sub = self.create_subscription(
@@ -287,6 +288,10 @@ class PlantNode(SuiteNode):
         self.report_unpublished(topics, f"step {self.k}" + (
             f" (step_timeout {self.step_timeout:g} s)" if self.step_timeout
             else " for ever (step_timeout 0)"))
+        if self.k > 0 and self.k < self.steps:
+            inputs = [self.command_topic] + ([self.adv_topic] if self.expect_adv else [])
+            self.report_joiners(inputs, self.k != self._k_checked, f"step {self.k}")
+        self._k_checked = self.k
 
     def check_stall(self):
         if self.done or self.waiting_since is None:
