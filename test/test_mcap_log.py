@@ -363,7 +363,7 @@ def test_truncated_file_yields_complete_prefix(tmp_path):
     last = -1
     for cut, p in _truncated_copies(path, tmp_path, range(8, size, max(1, size // 97))):
         with McapRunReader(p) as r:
-            assert not r.has_summary
+            assert not r.has_summary and not r.closed_cleanly()
             ks = [round(m.log_time_ns / T) for m in r.iter_raw()]
         assert ks == list(range(len(ks)))  # a prefix, in order, no gaps
         assert len(ks) >= last  # more bytes never give fewer messages
@@ -438,6 +438,14 @@ def test_replay_reads_a_corrupted_log_record_by_record(tmp_path):
     assert recording_warnings(recording) == [
         f'{corrupted}: 1 corrupted record(s) ({bad.chunk_length} bytes) skipped: '
         f'{last - first + 1} of the 300 messages its summary counts are lost']
+    assert recording.closed                       # read by scan, but its summary is there
+    # a file its writer never closed (cut) replays what it holds, and says so
+    cut = tmp_path / 'cut.mcap'
+    cut.write_bytes((tmp_path / 'log.mcap').read_bytes()[:6000])
+    truncated = load_recording(cut)
+    assert not truncated.closed and recording_warnings(truncated) == [
+        f'{cut} has no summary (its writer did not close it: killed?): replaying the '
+        f'{len(truncated.records)} messages it holds']
 
 
 def test_the_scan_never_reads_more_than_the_file(tmp_path):

@@ -68,6 +68,7 @@ class Recording:
     offered_qos: dict
     skipped: dict = None        # topic -> why it is not replayed (not CDR, type not installed)
     corrupted: dict = None      # McapRunReader.corrupted(): broken records the scan skipped
+    closed: bool = True         # the file has its summary (a killed writer leaves none)
 
     @property
     def topics(self):
@@ -111,7 +112,7 @@ def _load_recording(path, topics):
     from ..io.mcap_log import replay_records
 
     wanted = list(topics) if topics else None
-    channels, meta, records, corrupted = replay_records(path, wanted)
+    channels, meta, records, corrupted, closed = replay_records(path, wanted)
     if wanted:
         unknown = [t for t in wanted if t not in channels]
         if unknown:
@@ -136,7 +137,7 @@ def _load_recording(path, topics):
     used = {t for _, t, _ in records}
     return Recording(str(path), records, {t: types[t] for t in used},
                      {t: meta.get(t, {}).get("offered_qos_profiles") for t in used}, skipped,
-                     corrupted)
+                     corrupted, closed)
 
 
 def recording_warnings(recording) -> list:
@@ -146,6 +147,9 @@ def recording_warnings(recording) -> list:
     if recording.corrupted:
         from .common import corrupted_text
         lines.append(corrupted_text(recording.path, recording.corrupted))
+    if not recording.closed:
+        lines.append(f"{recording.path} has no summary (its writer did not close it: killed?): "
+                     f"replaying the {len(recording.records)} messages it holds")
     return lines
 
 

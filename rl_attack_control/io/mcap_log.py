@@ -1030,6 +1030,17 @@ class McapRunReader:
             out[ch.topic] = out.get(ch.topic, 0) + int(per.get(cid, 0))
         return out
 
+    def closed_cleanly(self) -> bool:
+        """Whether the file ends with a readable summary (its writer closed it), however it is
+        being read (a file read by scan because a chunk is corrupted may still have one)."""
+        if self._summary is not None:
+            return True
+        try:
+            summary = self._reader.get_summary()
+        except Exception:
+            return False
+        return summary is not None and summary.statistics is not None
+
     def corrupted(self) -> dict[str, Any] | None:
         """What a scan of the file skipped as broken so far: ``{"records", "bytes",
         "messages_read", "messages_in_summary"}`` (the messages the scan found, and those the
@@ -1137,14 +1148,16 @@ def read_tolerantly(read):
 
 
 def replay_records(path: str | os.PathLike, topics=None):
-    """``(channel types, channel metadata, [(log_time_ns, topic, cdr_bytes)], corrupted)`` of a
-    log, for replaying it (``topics``: only these), read as :func:`read_tolerantly` does; the
-    channel types as :meth:`McapRunReader.channel_types` gives them (type and encoding per
-    channel), ``corrupted`` as :meth:`McapRunReader.corrupted`."""
+    """``(channel types, channel metadata, [(log_time_ns, topic, cdr_bytes)], corrupted,
+    closed)`` of a log, for replaying it (``topics``: only these), read as
+    :func:`read_tolerantly` does; the channel types as :meth:`McapRunReader.channel_types`
+    gives them (type and encoding per channel), ``corrupted`` and ``closed`` as
+    :meth:`McapRunReader.corrupted` and :meth:`McapRunReader.closed_cleanly`."""
     def read(use_summary):
         with McapRunReader(path, use_summary=use_summary) as reader:
             records = [(m.log_time_ns, m.topic, m.data) for m in reader.iter_raw(topics)]
-            return reader.channel_types(), reader.channel_metadata(), records, reader.corrupted()
+            return (reader.channel_types(), reader.channel_metadata(), records,
+                    reader.corrupted(), reader.closed_cleanly())
     return read_tolerantly(read)
 
 
