@@ -282,3 +282,71 @@ def test_user_objects_are_held_to_their_shapes_at_every_step(section, message):
 
 def _oscillator():
     return _Oscillator()
+
+
+CALLS = {"sample": 0, "parts": 0}
+
+
+class CountingPaperReference:
+    """The paper's reference as a user's object, its fast ``sample`` counted."""
+
+    def __init__(self):
+        from rl_attack_control.core.references import PaperReference
+        self.inner = PaperReference()
+
+    def state(self, t):
+        return self.inner.state(t)
+
+    def rate(self, t):
+        return self.inner.rate(t)
+
+    def sample(self, t):
+        CALLS["sample"] += 1
+        return self.inner.sample(t)
+
+
+class CountingGaussianBasis:
+    """The paper's RBFs as a user's basis, its scalar kernel hook counted."""
+
+    def __init__(self):
+        import numpy
+        from rl_attack_control.core.bases import GaussianBasis
+        self.inner = GaussianBasis(numpy.linspace(-4.0, 4.0, 12), 1.0)
+        self.size = self.inner.size
+
+    def value(self, e):
+        return self.inner.value(e)
+
+    def jacobian(self, e):
+        return self.inner.jacobian(e)
+
+    def scalar_jacobian_parts(self):
+        CALLS["parts"] += 1
+        return self.inner.scalar_jacobian_parts()
+
+
+def counting_paper_reference():
+    return CountingPaperReference()
+
+
+def counting_gaussian_basis():
+    return CountingGaussianBasis()
+
+
+def test_the_shape_checks_keep_a_user_objects_fast_paths():
+    """Wrapped for the shape checks, a user's reference lost its ``sample`` and a basis its
+    ``scalar_jacobian_parts`` (the scalar kernel's hooks): both are forwarded, and the run is
+    the built-in objects' run bit for bit."""
+    from rl_attack_control.core.scenario import load_scenario
+    from rl_attack_control.core.simulation import simulate
+    from suite_helpers import SCENARIOS
+    overrides = ['timing.duration=2']
+    builtin, _, _ = simulate(load_scenario(SCENARIOS / 'paper_manipulator.yaml', overrides))
+    CALLS.update(sample=0, parts=0)
+    user = load_scenario(SCENARIOS / 'paper_manipulator.yaml', overrides + [
+        'reference={type: python, factory: "test_metrics:counting_paper_reference"}',
+        'controller.basis={type: python, factory: "test_metrics:counting_gaussian_basis"}'])
+    got, _, _ = simulate(user)
+    assert CALLS["sample"] >= 20 and CALLS["parts"] >= 1, CALLS
+    assert {k: v for k, v in got.items() if k != 'scenario'} == \
+        {k: v for k, v in builtin.items() if k != 'scenario'}

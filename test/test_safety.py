@@ -22,6 +22,30 @@ def test_saturate():
     assert values.tolist() == [0.5, -1.0] and not hit
 
 
+def test_weight_guard():
+    from rl_attack_control.core.controller import WeightGuard
+    guard = WeightGuard(max_norm=5.0)
+    inside = np.array([3.0, 0.0])
+    assert guard.apply(inside, np.array([0.0, 4.0])).tolist() == [0.0, 4.0] and guard.events == 0
+    assert guard.apply(inside, np.array([0.0, 10.0])).tolist() == [0.0, 5.0]       # scaled back
+    assert guard.apply(inside, np.array([math.nan, 1.0])) is inside                 # kept
+    # kept, but onto the ball: initial weights of 1e150 made every update overflow and stayed
+    outside = np.array([0.0, 1e150])
+    assert guard.apply(outside, np.array([math.inf, 0.0])).tolist() == [0.0, 5.0]
+    assert guard.events == 3
+
+
+def test_huge_initial_weights_are_brought_onto_the_ball():
+    from rl_attack_control.core.simulation import simulate
+    scenario = load_scenario(scenario_dir() / 'paper_literal.yaml',
+                             ['controller.initial_weights=1e150', 'timing.duration=1'])
+    metrics, _, _ = simulate(scenario)
+    bound = scenario['controller']['max_weight_norm']
+    for name in ('critic', 'actor', 'adversary'):
+        assert np.linalg.norm(metrics['weights_final'][name]) <= bound * (1 + 1e-12), name
+    assert metrics['weight_guard_events'] >= 1
+
+
 def test_state_bound():
     assert StateBound(None).violation([1e300, -1e300]) is None
     assert 'non-finite' in StateBound(None).violation([0.0, math.nan])

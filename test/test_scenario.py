@@ -42,6 +42,9 @@ def error_key(raw, overrides=()):
     ("attack.0={type: replay, link: sensor, start: 1, record_start: 0.101, record_stop: 0.109}",
      "attack.0.record_start"),
     ("attack.0={type: dos, link: actuator, burst_on: 0.004}", "attack.0.burst_on"),
+    # half a period rounds to 0 (round half to even), as the attack rounds it: no burst
+    ("attack.0={type: dos, link: actuator, burst_on: 0.005}", "attack.0.burst_on"),
+    ("attack.0={type: delay, link: sensor, delay: 0.005}", "attack.0.delay"),
     ("attack.0={type: dos, link: sensor, burst_on: 0.1, components: [0]}", "attack.0.components"),
     ("attack.0={type: bias, link: actuator}", "attack.0.amplitude"),      # would do nothing
     ("attack.0={type: scaling, link: actuator}", "attack.0.factor"),
@@ -246,4 +249,18 @@ def test_a_key_given_twice_is_an_error_naming_it_and_both_lines(tmp_path):
     path.write_text("plant: {type: manipulator, x0: [1, 0]}\ncontroller: {basis: {type: quadratic}}\n"
                     "attack:\n  - {type: bias, link: sensor, amplitude: 1, amplitude: 2}\n")
     with pytest.raises(ScenarioError, match=r"^attack.0.amplitude: is given twice"):
+        load_scenario(path)
+
+
+@pytest.mark.parametrize("text", ["extra: &a [*a]\n",
+                                  "a: &a [x, x]\n" + "".join(
+                                      f"{chr(98 + i)}: &{chr(98 + i)} [{', '.join(['*' + chr(97 + i)] * 10)}]\n"
+                                      for i in range(9))])
+def test_yaml_aliases_are_walked_once(tmp_path, text):
+    """The duplicate-key walk followed every alias: a self-referencing one recursed until
+    RecursionError, nine levels of ten aliases ran for minutes. Each node is seen once."""
+    path = tmp_path / "aliases.yaml"
+    path.write_text("plant: {type: manipulator, x0: [1, 0]}\ncontroller: {basis: {type: quadratic}}\n"
+                    + text)
+    with pytest.raises(ScenarioError, match="unknown key"):
         load_scenario(path)

@@ -26,6 +26,12 @@ def first_step_at(t, period) -> int:
     return int(math.ceil(float(t) / period - 1e-9))
 
 
+def whole_steps(duration, period) -> int:
+    """A duration (a delay, a dos burst) in whole control steps, rounded to the nearest (the
+    scenario check refuses one that rounds to none)."""
+    return int(round(float(duration) / period))
+
+
 class Attack:
     kind = "none"
 
@@ -173,7 +179,7 @@ class Delay(Attack):
 
     def __init__(self, *a, delay=0.0, **kw):
         super().__init__(*a, **kw)
-        self.delay_steps = int(round(float(delay) / self.period))
+        self.delay_steps = whole_steps(delay, self.period)
         self.history = []
 
     def observe(self, k, s):
@@ -198,8 +204,8 @@ class DenialOfService(Attack):
     def __init__(self, *a, probability=0.0, burst_on=0.0, burst_off=0.0, **kw):
         super().__init__(*a, **kw)
         self.probability = float(probability)
-        self._on = int(round(float(burst_on) / self.period))
-        self._off = int(round(float(burst_off) / self.period))
+        self._on = whole_steps(burst_on, self.period)
+        self._off = whole_steps(burst_off, self.period)
         self.last = None
         self.dropped = 0
 

@@ -87,8 +87,10 @@ class ScalarControlStep(ControlStep):
 
 @dataclass
 class WeightGuard:
-    """Bounded-norm guard (SPEC §1.3): a vector whose update is non-finite keeps its old value,
-    one whose norm exceeds ``max_norm`` is scaled back onto the ball. Every intervention counts."""
+    """Bounded-norm guard (SPEC §1.3): a vector whose update is non-finite keeps its old value
+    (scaled onto the ball if it lies outside it: initial weights of 1e150 made every update
+    overflow, and were kept as they were for the run), one whose norm exceeds ``max_norm`` is
+    scaled back onto the ball. Every intervention counts."""
 
     max_norm: float = 1.0e3
     events: int = 0
@@ -100,7 +102,10 @@ class WeightGuard:
             return new
         self.events += 1
         if not math.isfinite(norm2):
-            return old
+            old2 = float(old @ old)
+            if old2 <= self.max_norm * self.max_norm or not math.isfinite(old2):
+                return old
+            return old * (self.max_norm / math.sqrt(old2))
         return new * (self.max_norm / math.sqrt(norm2))
 
 

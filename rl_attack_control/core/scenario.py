@@ -238,6 +238,16 @@ class PythonReference:
 
     def __init__(self, obj, n):
         self.obj, self.n = obj, n
+        if callable(getattr(obj, "sample", None)):
+            self.sample = self._sample
+
+    def _sample(self, t):
+        # the fast path of references.py (floats, no arrays), when the object offers it
+        x_d, xd_dot = self.obj.sample(t)
+        if len(x_d) != self.n or len(xd_dot) != self.n:
+            raise ValueError(f"reference.factory: sample(t) returned {len(x_d)} and "
+                             f"{len(xd_dot)} values, expected {self.n} and {self.n}")
+        return x_d, xd_dot
 
     def state(self, t):
         return _shaped(self.obj.state(t), (self.n,), "reference.factory: state(t)")
@@ -252,8 +262,22 @@ class PythonBasis:
 
     def __init__(self, obj):
         self.obj, self.size = obj, int(obj.size)
+        # the scalar kernel's hot paths (bases.py), when the object offers them
         if callable(getattr(obj, "scalar_jacobian", None)):
             self.scalar_jacobian = self._scalar_jacobian
+        if callable(getattr(obj, "scalar_jacobian_parts", None)):
+            self.scalar_jacobian_parts = self._scalar_jacobian_parts
+
+    def _scalar_jacobian_parts(self, *args, **kwargs):
+        column, factor = self.obj.scalar_jacobian_parts(*args, **kwargs)
+
+        def checked(e):
+            values = column(e)
+            if len(values) != self.size:
+                raise ValueError(f"controller.basis.factory: scalar_jacobian_parts' column "
+                                 f"returned {len(values)} values, expected {self.size}")
+            return values
+        return checked, factor
 
     def value(self, e):
         return _shaped(self.obj.value(e), (self.size,), "controller.basis.factory: value(e)")
@@ -413,7 +437,7 @@ def _check_controller(spec, plant_spec, plant, duration):
     else:
         Qm = _array(Q, "controller.Q", ndim=2, shape=(dimension, dimension))
         # an eigenvalue of rounding size below zero (an outer product computed in floats) is
-        # zero: the tolerance is relative to Q's largest eigenvalue
+        # zero: the tolerance is 1e-12 of Q's largest eigenvalue, and 1e-12 for a Q below 1
         if not np.allclose(Qm, Qm.T) or np.min(np.linalg.eigvalsh(Qm)) < \
                 -1e-12 * max(1.0, float(np.max(np.abs(np.linalg.eigvalsh(Qm))))):
             raise ScenarioError("controller.Q", "must be symmetric positive semi-definite")
@@ -512,8 +536,9 @@ def _check_attacks(specs, plant, period, duration):
                 item[name] = _number(value, f"{key}.{name}", minimum=0.0)
             else:
                 item[name] = _number(value, f"{key}.{name}")
-        if kind == "delay" and item.get("delay", 0.0) < period / 2:
-            raise ScenarioError(f"{key}.delay", f"must be at least half a control period ({period} s)")
+        if kind == "delay" and attacks_mod.whole_steps(item.get("delay", 0.0), period) < 1:
+            raise ScenarioError(f"{key}.delay", f"must round to at least one control period "
+                                                f"({period:g} s), got {item.get('delay', 0.0):g}")
         if kind == "replay":
             rec_stop = item.get("record_stop", item["start"])
             rec_start = item.get("record_start", 0.0)
@@ -526,10 +551,12 @@ def _check_attacks(specs, plant, period, duration):
         if kind == "dos" and item.get("probability", 0.0) == 0.0 and item.get("burst_on", 0.0) == 0.0:
             raise ScenarioError(key, "a dos attack needs 'probability' > 0 or 'burst_on' > 0")
         for name in ("burst_on", "burst_off") if kind == "dos" else ():
-            # bursts are whole steps (rounded): a shorter one would be no burst at all
-            if 0.0 < item.get(name, 0.0) < period / 2:
-                raise ScenarioError(f"{key}.{name}", f"must be 0 or at least half a control "
-                                                     f"period ({period:g} s), got {item[name]:g}")
+            # bursts are whole steps (rounded as the attack rounds them): a shorter one would
+            # be no burst at all
+            if item.get(name, 0.0) > 0.0 and attacks_mod.whole_steps(item[name], period) < 1:
+                raise ScenarioError(f"{key}.{name}", f"must be 0 or round to at least one "
+                                                     f"control period ({period:g} s), got "
+                                                     f"{item[name]:g}")
         if kind == "worst_case":
             if link == "sensor" or (link == "actuator" and plant.m != plant.p):
                 raise ScenarioError(f"{key}.link", "worst_case injects v_hat: use link beta, or actuator when m == p")
@@ -626,10 +653,15 @@ def apply_override(raw: dict, assignment: str) -> dict:
     return raw
 
 
-def _check_unique_keys(node, key=""):
+def _check_unique_keys(node, key="", seen_nodes=None):
     """A key given twice in one mapping of a YAML node tree is an error naming its dotted key
     and both lines (PyYAML keeps the last one without a word: ``delta: 3`` then ``delta: 0``
-    ran with 0)."""
+    ran with 0). Each node is visited once: an alias is the node it names (a self-referencing
+    one would recurse for ever, nested ones multiply the walk)."""
+    seen_nodes = set() if seen_nodes is None else seen_nodes
+    if id(node) in seen_nodes:
+        return
+    seen_nodes.add(id(node))
     if isinstance(node, yaml.MappingNode):
         seen = {}
         for key_node, value_node in node.value:
@@ -639,10 +671,10 @@ def _check_unique_keys(node, key=""):
             if name in seen:
                 raise ScenarioError(full, f"is given twice (lines {seen[name]} and {line})")
             seen[name] = line
-            _check_unique_keys(value_node, full)
+            _check_unique_keys(value_node, full, seen_nodes)
     elif isinstance(node, yaml.SequenceNode):
         for index, item in enumerate(node.value):
-            _check_unique_keys(item, f"{key}.{index}" if key else str(index))
+            _check_unique_keys(item, f"{key}.{index}" if key else str(index), seen_nodes)
 
 
 def ineffective_settings(raw, resolved) -> list:
