@@ -115,6 +115,9 @@ def _signals_stop():
     """SIGINT and SIGTERM raise :class:`_Stopped` in the main thread while the block runs (a
     SIGTERM ended the process where it stood and left an MCAP without its summary)."""
     def stop(signum, _frame):
+        # once: a second signal must not interrupt the log's writer while it closes the file
+        for s in old:
+            signal.signal(s, signal.SIG_IGN)
         raise _Stopped(signum)
 
     old = {s: signal.signal(s, stop) for s in (signal.SIGINT, signal.SIGTERM)}

@@ -107,19 +107,23 @@ def test_plant_saturates_the_effort_it_applies(ros):
     assert 'clipped to the effort limit 1.5' in procs.log('plant')
 
 
-def test_lockstep_plant_says_a_controller_restarted_mid_run_cannot_join(ros):
+@pytest.mark.parametrize('respawn', ['slow', 'fast'])
+def test_lockstep_plant_says_a_controller_restarted_mid_run_cannot_join(ros, respawn):
     """A controller restarted mid-run waits for state 0, the plant for command k: the run
     stalled for good and nothing said so. A new writer of the command link while a step past 0
-    waits is an ERROR naming it."""
+    waits is an ERROR naming it, also when it replaced the old one between two of the plant's
+    checks (a launch file's respawn)."""
     node, executor, procs, statuses = ros
-    peer, cmd, got = start_plant(ros, '/joined')
+    peer, cmd, got = start_plant(ros, f'/joined_{respawn}')
+    peer.spin_until(lambda: False, 1.2)           # a check of the plant's sees the first writer
     for k in range(3):
         cmd.publish(effort(0.1, k))
         assert peer.spin_until(lambda: len(got) >= k + 2), procs.log('plant')
-    peer.spin_until(lambda: False, 1.5)           # the plant has seen the loop move with cmd
+    if respawn == 'slow':
+        peer.spin_until(lambda: False, 1.5)       # the plant has seen the loop move with cmd
     node.destroy_publisher(cmd)
-    restarted = node.create_publisher(Float64MultiArray, '/joined/effort_controller/commands',
-                                      CONTROL_QOS)
+    restarted = node.create_publisher(Float64MultiArray,
+                                      f'/joined_{respawn}/effort_controller/commands', CONTROL_QOS)
     assert peer.spin_until(lambda: any(
         s.level == DiagnosticStatus.ERROR and 'appeared while step 3 waits' in s.message
         for s in statuses), 10), procs.log('plant')

@@ -32,13 +32,17 @@ def load_scenario_saying(source, overrides=()) -> dict:
 
 def corrupted_text(path, corrupted) -> str:
     """One line on what a scan of ``path`` skipped as broken (:meth:`McapRunReader.corrupted`)."""
+    return f"{path}: {corrupted_detail(corrupted)}"
+
+
+def corrupted_detail(corrupted) -> str:
+    """:func:`corrupted_text` without the path."""
     lost = ""
     if corrupted.get("messages_in_summary") is not None:
         missing = corrupted["messages_in_summary"] - corrupted["messages_read"]
         lost = (f": {missing} of the {corrupted['messages_in_summary']} messages its summary "
                 f"counts are lost")
-    return (f"{path}: {corrupted['records']} corrupted record(s) ({corrupted['bytes']} bytes) "
-            f"skipped{lost}")
+    return f"{corrupted['records']} corrupted record(s) ({corrupted['bytes']} bytes) skipped{lost}"
 
 
 def _clean(value):

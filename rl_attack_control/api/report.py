@@ -415,7 +415,7 @@ def _no_complete_step(path, skipped, inputs, corrupted=None) -> str:
     loop's order), the messages refused per topic (joint names or sizes that do not match
     the log's scenario make every message of a topic refused), and the corrupted records
     skipped (step 0 may have been in one)."""
-    from .common import corrupted_text
+    from .common import corrupted_detail
     missing = [topic for topic, table in inputs if 0 not in table]
     text = (f"{path}: no complete step: no usable message of step 0 on {missing[0]}"
             + (f" (nor on {', '.join(missing[1:])})" if missing[1:] else ""))
@@ -423,7 +423,7 @@ def _no_complete_step(path, skipped, inputs, corrupted=None) -> str:
         text += "; messages refused or undecodable: " + ", ".join(
             f"{topic} {count}" for topic, count in sorted(skipped.items()))
     if corrupted:
-        text += "; " + corrupted_text(path, corrupted).split(": ", 1)[1]
+        text += "; " + corrupted_detail(corrupted)
     return text
 
 

@@ -25,6 +25,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
 from .. import messages
+from ..core.attacks import first_step_at
 from .common import PEER_GRACE, SuiteNode, console_main, run_node
 
 
@@ -44,7 +45,7 @@ class AttackerNode(SuiteNode):
         for i, attack in enumerate(self.scenario["attack"]):
             # core.scenario rejects impossible windows (stop <= start, replay windows); a window
             # that opens after the run ends is legal (a shortened run) but worth a word
-            if int(round(attack["start"] / self.period)) >= self.steps:
+            if first_step_at(attack["start"], self.period) >= self.steps:
                 self.get_logger().warning(
                     f"attack.{i} ({attack['type']} on {attack['link']}) never acts: it starts at "
                     f"{attack['start']:g} s, the run ends at {duration:g} s")
@@ -91,8 +92,8 @@ class AttackerNode(SuiteNode):
         topic = self.command_topic if waiting_command else self.state_topic
         step = self.next_command if waiting_command else self.next_state
         self.report_unpublished([topic] if stalled else [], f"step {step}")
-        if waiting_command and step > 0:
-            self.report_joiners([self.command_topic], step != self._step_checked, f"step {step}")
+        self.report_joiners([self.command_topic], step != self._step_checked, f"step {step}",
+                            armed=waiting_command and step > 0)
         self._step_checked = step
 
     # ------------------------------------------------------------------ sensor link

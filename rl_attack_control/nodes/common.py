@@ -231,6 +231,7 @@ class SuiteNode(Node):
         self._parameters_checked = False
         self._unpublished = set()               # topics reported as without a publisher
         self._writers = {}                      # topic -> writer gids while the loop moved
+        self._seen_writers = {}                 # topic -> writer gids at the last check
         self._declare_common()
         self._load_scenario()
         self._rejected_pub = self.create_publisher(Float64MultiArray, "~/rejected", LATCHED_QOS)
@@ -446,17 +447,22 @@ class SuiteNode(Node):
             self.report_status("OK", text, topic="peers")
         self._unpublished = missing
 
-    def report_joiners(self, topics, progressed, waiting):
+    def report_joiners(self, topics, progressed, waiting, armed=True):
         """Lockstep: a writer of one of ``topics`` that appeared while the loop stood still
         (``progressed`` false since the last call) at ``waiting`` (e.g. "step 12", a step past
         0) is a node restarted mid-run: it starts from step 0 and waits for a state that was
         sent before it existed, the loop stalls for good. Said as an ERROR (every 30 s) instead
-        of the silence there was; the writers are learnt while the loop moves."""
+        of the silence there was; the writers are learnt while the loop moves, or while the
+        caller is not ``armed`` (no step past 0 waits)."""
         for topic in topics:
             gids = {bytes(i.endpoint_gid) for i in self.get_publishers_info_by_topic(topic)
                     if i.node_name != UNKNOWN_NODE_NAME}
-            if progressed or topic not in self._writers:
-                self._writers[topic] = gids
+            previous = self._seen_writers.get(topic, gids)
+            self._seen_writers[topic] = gids
+            if progressed or not armed or topic not in self._writers:
+                # a writer is learnt once it was there at two checks while the loop moved: one
+                # that replaced a dead one between two checks (a fast respawn) is not
+                self._writers[topic] = gids & previous
                 continue
             new = gids - self._writers[topic]
             if not new:

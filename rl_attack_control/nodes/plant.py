@@ -288,9 +288,9 @@ class PlantNode(SuiteNode):
         self.report_unpublished(topics, f"step {self.k}" + (
             f" (step_timeout {self.step_timeout:g} s)" if self.step_timeout
             else " for ever (step_timeout 0)"))
-        if self.k > 0 and self.k < self.steps:
-            inputs = [self.command_topic] + ([self.adv_topic] if self.expect_adv else [])
-            self.report_joiners(inputs, self.k != self._k_checked, f"step {self.k}")
+        inputs = [self.command_topic] + ([self.adv_topic] if self.expect_adv else [])
+        self.report_joiners(inputs, self.k != self._k_checked, f"step {self.k}",
+                            armed=0 < self.k < self.steps)
         self._k_checked = self.k
 
     def check_stall(self):
