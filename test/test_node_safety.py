@@ -426,16 +426,23 @@ def test_a_lockstep_plant_whose_controller_left_says_so(ros):
         for s in statuses if 'plant' in s.name), 5), statuses
 
 
+def attacker_peer(ros, ns):
+    """This test as an attacker's plant and controller in ``ns``: a peer listening to what it
+    forwards (states, commands) and the publisher of its true states."""
+    node, executor, _, _ = ros
+    peer = Peer(node, executor, ns, 'attacker')
+    peer.listen(JointState, f'{ns}/attacker/joint_states')
+    peer.listen(Float64MultiArray, f'{ns}/effort_controller/commands')
+    return peer, node.create_publisher(JointState, f'{ns}/joint_states', CONTROL_QOS)
+
+
 def test_a_lockstep_attacker_waiting_for_a_controller_that_is_not_there_says_so(ros):
     """nodes/attacker.py, check_peers: the man in the middle forwards state 0 and then waits
     for the controller's command; with nothing publishing it, it says so after PEER_GRACE s
     (with an attacker in between, the plant still sees a publisher of its commands)."""
     node, executor, procs, _ = ros
     ns = '/mitm'
-    peer = Peer(node, executor, ns, 'attacker')
-    peer.listen(JointState, f'{ns}/attacker/joint_states')
-    peer.listen(Float64MultiArray, f'{ns}/effort_controller/commands')
-    states = node.create_publisher(JointState, f'{ns}/joint_states', CONTROL_QOS)
+    peer, states = attacker_peer(ros, ns)
     procs.start('attacker', node_command('attacker', *args(
         ns, overrides=('timing.duration=2.0',
                        '"attack.0={type: bias, link: actuator, start: 0.5, amplitude: 1.0}"'))))
@@ -596,10 +603,7 @@ def test_realtime_attacker_refuses_commands_and_diagnostics_of_steps_it_has_not_
     (lockstep). Both are `future` now, and the real ones go through."""
     node, executor, procs, _ = ros
     ns = '/prestate'
-    peer = Peer(node, executor, ns, 'attacker')
-    peer.listen(Float64MultiArray, f'{ns}/effort_controller/commands')
-    peer.listen(JointState, f'{ns}/attacker/joint_states')
-    states = node.create_publisher(JointState, f'{ns}/joint_states', CONTROL_QOS)
+    peer, states = attacker_peer(ros, ns)
     commands = node.create_publisher(Float64MultiArray, f'{ns}/controller/commands', CONTROL_QOS)
     diagnostics = node.create_publisher(Float64MultiArray, f'{ns}/controller/diagnostics',
                                         CONTROL_QOS)
