@@ -17,6 +17,11 @@
   <exec_depend>rosgraph_msgs</exec_depend>
   <exec_depend>diagnostic_msgs</exec_depend>
   <exec_depend>builtin_interfaces</exec_depend>
+  <exec_depend>rcl_interfaces</exec_depend>
+  <exec_depend>ament_index_python</exec_depend>
+  <exec_depend>rosidl_parser</exec_depend>
+  <exec_depend>rosidl_runtime_py</exec_depend>
+  <!-- mcap (the MCAP writer/reader, PyPI) has no rosdep key: pip install mcap (README) -->
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>

@@ -36,7 +36,19 @@ def test_package_xml_is_format_3_ament_python():
     assert root.findtext('export/build_type') == 'ament_python'
     assert root.findtext('license') == 'Apache-2.0'
     exec_deps = {e.text for e in root.findall('exec_depend')}
-    assert {'rclpy', 'std_msgs', 'sensor_msgs', 'rosgraph_msgs'} <= exec_deps
+    # every ROS package the code imports (colcon installs none of them; rosdep needs them here)
+    imported = set()
+    for path in (REPO / PACKAGE).rglob('*.py'):
+        for node in ast.walk(ast.parse(path.read_text(encoding='utf-8'))):
+            if isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
+                imported.add(node.module.split('.')[0])
+            elif isinstance(node, ast.Import):
+                imported |= {alias.name.split('.')[0] for alias in node.names}
+    ros = {'rclpy', 'std_msgs', 'sensor_msgs', 'rosgraph_msgs', 'diagnostic_msgs',
+           'builtin_interfaces', 'rcl_interfaces', 'ament_index_python', 'rosidl_parser',
+           'rosidl_runtime_py', 'launch', 'launch_ros'}
+    assert imported & ros <= exec_deps, sorted((imported & ros) - exec_deps)
+    assert {'numpy', 'yaml'} <= imported and {'python3-numpy', 'python3-yaml'} <= exec_deps
 
 
 def test_versions_agree():

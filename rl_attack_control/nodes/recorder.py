@@ -123,7 +123,14 @@ class RecorderNode(SuiteNode):
 
     def __init__(self):
         super().__init__(self.node_name)
-        from ..io.mcap_log import McapRunWriter, get_message_class
+        try:
+            from ..io.mcap_log import McapRunWriter, get_message_class
+        except ModuleNotFoundError as exc:
+            if not (exc.name or "").startswith("mcap"):
+                raise
+            # colcon does not install PyPI requirements and rosdep has no key for mcap
+            raise ConfigError(f"the Python package {exc.name!r} is not installed: "
+                              "pip install mcap (see README, ROS install)") from None
         self._get_class = get_message_class
         stamp = _dt.datetime.now(_dt.timezone.utc).strftime("%Y%m%dT%H%M%SZ")
         self.output = self.param("output", f"runs/recording_{stamp}.mcap", "MCAP file to write")
