@@ -154,6 +154,10 @@ def main(argv=None):
         if args.verb == "replay":
             from .api.replay import cmd_replay
             return cmd_replay(args)
+    except KeyboardInterrupt:
+        # Ctrl-C where a verb has no handler of its own (loading the scenario, reading a log)
+        print("rl-attack-control: interrupted", file=sys.stderr)
+        return 130
     except ScenarioError as exc:
         print(f"rl-attack-control: scenario error: {exc}", file=sys.stderr)
         return 2

@@ -164,6 +164,30 @@ def test_a_signal_to_run_stops_everything_cleanly(tmp_path, clock, sig):
     assert counts[wire.JOINT_STATES] < 50001, counts
 
 
+def test_ctrl_c_while_the_metrics_are_computed_says_where_the_complete_log_is(tmp_path):
+    """After the nodes are done `run` reads the log for its metrics (seconds, for a long run);
+    Ctrl-C then printed a 40-line KeyboardInterrupt traceback and left the node-log folder."""
+    out = tmp_path / 'late.mcap'
+    proc = subprocess.Popen(run_command(SCENARIO, out, ['timing.period=0.001',
+                                                        'timing.duration=10']),
+                            cwd=tmp_path, env=environment(), stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)
+    try:
+        suite_pids(proc.pid)
+        while children(proc.pid) and proc.poll() is None:     # the nodes finishing
+            time.sleep(0.01)
+        proc.send_signal(signal.SIGINT)
+        stdout, stderr = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    if proc.returncode == 0:
+        pytest.skip('the metrics were done before the signal (a fast machine)')
+    assert proc.returncode == 130 and 'Traceback' not in stderr, stderr
+    assert f'interrupted while computing the metrics; the run is complete in {out}' in stderr
+    check_mcap(out, complete=True)
+
+
 def test_nodes_do_not_outlive_a_killed_run(tmp_path, clock):
     """SIGKILL to `run` itself (no chance to clean up): every node gets SIGTERM from the kernel
     (PR_SET_PDEATHSIG) and shuts down cleanly; the recorder still closes the MCAP."""

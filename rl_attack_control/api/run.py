@@ -483,8 +483,6 @@ def cmd_run(args) -> int:
 
 def _run_on_domain(args, scenario, attacked, out, executor, priority, domain_id,
                    domain_lock) -> int:
-    from .common import emit_metrics, say_wrote
-
     timeout = getattr(args, "timeout", None)
     workdir = Path(tempfile.mkdtemp(prefix="rl_attack_control_run_"))
     metadata = {"run": {"command": "run", "scenario_source": str(args.scenario),
@@ -573,6 +571,23 @@ def _run_on_domain(args, scenario, attacked, out, executor, priority, domain_id,
             return 128 + stop["sig"]
         return 1
 
+    # the nodes are done and the log is closed: Ctrl-C (or SIGTERM) while the metrics are
+    # computed (about 10 s for 20 000 steps) stops that, not the run, and says where the log is
+    old_term = signal.signal(signal.SIGTERM, signal.default_int_handler)
+    try:
+        return _finish_run(args, scenario, out, workdir, wall)
+    except KeyboardInterrupt:
+        shutil.rmtree(workdir, ignore_errors=True)
+        print(f"rl-attack-control run: interrupted while computing the metrics; the run is "
+              f"complete in {out} (rl-attack-control report {out})", file=sys.stderr)
+        return 130
+    finally:
+        signal.signal(signal.SIGTERM, old_term)
+
+
+def _finish_run(args, scenario, out, workdir, wall) -> int:
+    """The metrics of a finished run, from its log (SPEC §4), its counters, and the output."""
+    from .common import emit_metrics, say_wrote
     from .report import metrics_from_mcap
 
     try:
