@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import argparse
 import contextlib
-import os
 import signal
 import sys
 
@@ -45,9 +44,9 @@ def build_parser():
     _scenario_args(run)
     run.add_argument("--domain-id", type=int, default=None,
                      help="ROS_DOMAIN_ID for the run (default: $ROS_DOMAIN_ID, else a private one)")
-    run.add_argument("--timeout", type=float, default=None,
+    run.add_argument("--timeout", type=_positive_seconds, default=None, metavar="S",
                      help="give up if the run has not finished after this many wall-clock seconds")
-    run.add_argument("--observers", type=int, default=0, metavar="N",
+    run.add_argument("--observers", type=_count, default=0, metavar="N",
                      help="before the first step, wait until N subscribers outside the suite (a "
                           "detector, rqt, ros2 topic echo) have matched every control link "
                           "(default 0)")
@@ -71,6 +70,31 @@ def build_parser():
                      help="before starting, wait (up to 30 s) until every replayed topic has N "
                           "subscribers (default 0: start at once)")
     return parser
+
+
+def _positive_seconds(text):
+    """argparse type of --timeout: a finite number of seconds > 0 (0 or less stopped the nodes
+    as they started; nan meant no timeout)."""
+    import math
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected seconds, got {text!r}") from None
+    if not (value > 0 and math.isfinite(value)):
+        raise argparse.ArgumentTypeError(f"expected a finite number of seconds > 0, got {text}")
+    return value
+
+
+def _count(text):
+    """argparse type of --observers: a whole number >= 0 (-5 took the recorder out of the
+    plant's wait)."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"expected a number >= 0, got {value}")
+    return value
 
 
 def cmd_simulate(args):
@@ -101,6 +125,14 @@ def cmd_simulate(args):
     return 0 if metrics["finite"] else 1
 
 
+def _os_error_text(exc: OSError) -> str:
+    """An OSError without its ``[Errno N]`` prefix: our own carry the whole message in
+    strerror; the system's name the file and say what is wrong with it."""
+    if not exc.strerror:
+        return str(exc)
+    return f"{exc.filename}: {exc.strerror}" if exc.filename else exc.strerror
+
+
 class _Stopped(BaseException):
     """SIGINT or SIGTERM during ``simulate`` (a BaseException, as KeyboardInterrupt is, so that
     no ``except Exception`` on the way takes it for an error of the loop)."""
@@ -129,18 +161,21 @@ def _signals_stop():
 
 
 def main(argv=None):
-    from .api.common import same_file
+    from .api.common import check_writable, same_file
 
     args = build_parser().parse_args(argv)
     if args.verb in ("simulate", "run") and same_file(args.out, args.metrics):
         print(f"rl-attack-control: error: --out and --metrics are the same file ({args.out}): "
               "the metrics would overwrite the log", file=sys.stderr)
         return 2
-    metrics = getattr(args, "metrics", None)
-    if metrics and os.path.isdir(os.path.expanduser(metrics)):
-        # found now, not after the whole run
-        print(f"rl-attack-control: error: --metrics {metrics}: is a directory, not a file",
-              file=sys.stderr)
+    try:
+        if getattr(args, "metrics", None) and args.verb in ("simulate", "run", "report"):
+            # found now, not after the whole run
+            check_writable(args.metrics, "--metrics")
+        if args.verb == "simulate" and args.out:
+            check_writable(args.out, "--out", regular=True)
+    except OSError as exc:
+        print(f"rl-attack-control: error: {_os_error_text(exc)}", file=sys.stderr)
         return 2
     try:
         if args.verb == "simulate":
@@ -165,7 +200,10 @@ def main(argv=None):
         print(f"rl-attack-control: error: {exc}", file=sys.stderr)
         return 1
     # MessageDefinitionError: the .msg files of a log's schemas not found, an environment problem
-    except (OSError, ValueError, MessageDefinitionError) as exc:
+    except OSError as exc:
+        print(f"rl-attack-control: error: {_os_error_text(exc)}", file=sys.stderr)
+        return 2
+    except (ValueError, MessageDefinitionError) as exc:
         print(f"rl-attack-control: error: {exc}", file=sys.stderr)
         return 2
     return 2

@@ -260,4 +260,20 @@ def test_gamma_below_the_bound_and_an_unwritable_out_exit_2_before_anything_runs
     proc = subprocess.run(run_command(SCENARIO, tmp_path), cwd=tmp_path, env=environment(),
                           capture_output=True, text=True, timeout=60)
     assert proc.returncode == 2 and 'is a directory' in proc.stderr, proc.stderr
+    # found before the run, not after it (the node logs gone), and said without [Errno N]
+    a_file = tmp_path / 'a_file'
+    a_file.write_text('')
+    for extra, said in ((['--metrics', f'{a_file}/m.json'], f'--metrics {a_file}/m.json: cannot '
+                         f'create the directory {a_file}: File exists'),
+                        (['--metrics', '/proc/m.json'], '--metrics /proc/m.json: cannot be written'),
+                        (['--out', '/dev/null'], '--out /dev/null: not a regular file')):
+        cmd = run_command(SCENARIO, tmp_path / 'y.mcap') + extra
+        proc = subprocess.run(cmd, cwd=tmp_path, env=environment(), capture_output=True,
+                              text=True, timeout=60)
+        assert proc.returncode == 2 and said in proc.stderr, proc.stderr
+        assert 'ROS_DOMAIN_ID' not in proc.stderr and '[Errno' not in proc.stderr
+    for extra in (['--timeout', '0'], ['--timeout', 'nan'], ['--observers', '-5']):
+        proc = subprocess.run(run_command(SCENARIO, tmp_path / 'y.mcap') + extra, cwd=tmp_path,
+                              env=environment(), capture_output=True, text=True, timeout=60)
+        assert proc.returncode == 2 and f'argument {extra[0]}' in proc.stderr, proc.stderr
     assert time.monotonic() - started < 30

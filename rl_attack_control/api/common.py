@@ -55,6 +55,40 @@ def _clean(value):
     return value
 
 
+def check_writable(path, option, *, regular=False) -> None:
+    """``path`` (given as ``option``) can be written before anything runs: its directory is
+    made, and it is no directory, not under a file, not read-only, and (``regular``) no device
+    or FIFO where a file is wanted (``--out /dev/null`` ran the whole suite, then failed).
+    Raises OSError naming the option and the path (exit 2)."""
+    import errno
+    import os
+    import stat
+    path = Path(path).expanduser()
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise OSError(exc.errno, f"{option} {path}: cannot create the directory {path.parent}: "
+                                 f"{exc.strerror or exc}") from None
+    if path.is_dir():
+        raise OSError(errno.EISDIR, f"{option} {path}: is a directory")
+    if regular and path.exists() and not stat.S_ISREG(path.stat().st_mode):
+        raise OSError(errno.EINVAL, f"{option} {path}: not a regular file")
+    if not os.access(path.parent, os.W_OK | os.X_OK) or \
+            (path.exists() and not os.access(path, os.W_OK)):
+        raise OSError(errno.EACCES, f"{option} {path}: not writable (permission denied)")
+    # access() says yes where the file system says no (/proc, a read-only mount as root): ask
+    # it, without truncating what is there
+    existed = path.exists()
+    try:
+        with open(path, "a"):
+            pass
+    except OSError as exc:
+        raise OSError(exc.errno, f"{option} {path}: cannot be written: "
+                                 f"{exc.strerror or exc}") from None
+    if not existed:
+        path.unlink(missing_ok=True)
+
+
 def write_metrics(metrics: dict, path) -> Path:
     """Write SPEC §4 metrics as JSON (non-finite numbers become null, JSON has no NaN)."""
     path = Path(path)

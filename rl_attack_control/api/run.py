@@ -46,7 +46,6 @@ kept in the temporary directory (printed) when something failed or when the envi
 from __future__ import annotations
 
 import datetime as _dt
-import errno
 import json
 import os
 import random
@@ -61,7 +60,7 @@ from pathlib import Path
 import yaml
 
 from ..core import wire
-from .common import load_scenario_saying
+from .common import check_writable, load_scenario_saying
 from ..nodes.common import EXECUTORS, FASTDDS_PROFILE, PROFILE_VARIABLES
 
 NODES = ("recorder", "controller", "attacker", "plant")
@@ -448,24 +447,11 @@ def default_output(scenario):
     return Path("runs") / f"{scenario['name']}_{stamp}.mcap"
 
 
-def check_output(out: Path):
-    """The MCAP path must be writable before anything starts (OSError naming it: exit 2)."""
-    try:
-        out.parent.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise OSError(exc.errno, f"--out {out}: cannot create the directory {out.parent}: "
-                                 f"{exc.strerror or exc}") from None
-    if out.is_dir():
-        raise OSError(errno.EISDIR, f"--out {out}: is a directory")
-    if not os.access(out.parent, os.W_OK | os.X_OK) or (out.exists() and not os.access(out, os.W_OK)):
-        raise OSError(errno.EACCES, f"--out {out}: not writable (permission denied)")
-
-
 def cmd_run(args) -> int:
     scenario = load_scenario_saying(args.scenario, args.overrides)
     attacked = bool(scenario["attack"])
     out = (Path(args.out) if args.out else default_output(scenario)).resolve()
-    check_output(out)
+    check_writable(out, "--out", regular=True)
     executor = os.environ.get(EXECUTOR_VARIABLE) or None
     if executor is not None and executor not in EXECUTORS:
         raise ValueError(f"{EXECUTOR_VARIABLE}={executor!r}: expected one of {', '.join(EXECUTORS)}")
