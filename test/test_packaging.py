@@ -192,3 +192,32 @@ def test_launch_file_compiles_and_starts_only_installed_executables():
     assert set(started) == {'plant', 'controller', 'attacker', 'recorder'}, started
     assert set(started) <= scripts
     assert "PACKAGE = 'rl_attack_control'" in source
+
+
+def test_run_from_an_install_finds_its_executables_and_scenarios(colcon_install, tmp_path):
+    """`run` from a colcon install, started anywhere: the nodes are the install's
+    lib/rl_attack_control executables (not whatever `controller` sits next to the Python),
+    and `config/scenarios/x.yaml` is found in its share directory, as the nodes find it."""
+    installed = _installed_package_dir(colcon_install)
+    env = dict(os.environ)
+    env['AMENT_PREFIX_PATH'] = os.pathsep.join([str(colcon_install), sys.prefix])
+    env['PYTHONPATH'] = str(installed.parent)
+    code = (
+        'from rl_attack_control.api.run import executable\n'
+        'from rl_attack_control.api.common import find_scenario\n'
+        'print(executable("plant")[0])\n'
+        'print(find_scenario("config/scenarios/paper_manipulator.yaml"))\n'
+    )
+    proc = subprocess.run([sys.executable, '-c', code], cwd=tmp_path, env=env,
+                          capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0, proc.stderr
+    exe, scenario = proc.stdout.split()
+    assert Path(exe) == colcon_install / 'lib' / PACKAGE / 'plant'
+    assert Path(scenario) == colcon_install / 'share' / PACKAGE / 'config' / 'scenarios' / \
+        'paper_manipulator.yaml'
+    # somebody else's executable of the same name is not taken for the node
+    from rl_attack_control.api.run import _is_ours
+    foreign = tmp_path / 'controller'
+    foreign.write_text('#!/bin/sh\necho another package\n')
+    assert not _is_ours(foreign, 'controller')
+    assert _is_ours(colcon_install / 'lib' / PACKAGE / 'controller', 'controller')

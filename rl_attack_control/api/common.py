@@ -19,11 +19,43 @@ def scenario_dir() -> Path:
         return here
 
 
+PACKAGE = "rl_attack_control"
+
+
+def package_prefix():
+    """The ament prefix the package is installed in (a colcon install), or None."""
+    try:
+        from ament_index_python.packages import get_package_prefix
+        return Path(get_package_prefix(PACKAGE))
+    except Exception:           # not installed through an ament index, or no ament here
+        return None
+
+
+def find_scenario(path) -> Path:
+    """A scenario path as given, else relative to the working directory, the package's share
+    directory (a colcon install: ``config/scenarios/x.yaml`` from anywhere), the source tree.
+    A path found nowhere is returned as given (its reader then says it does not exist)."""
+    candidate = Path(path).expanduser()
+    if candidate.is_absolute() or candidate.exists():
+        return candidate
+    places = []
+    prefix = package_prefix()
+    if prefix is not None:
+        places.append(prefix / "share" / PACKAGE / candidate)
+    places.append(Path(__file__).resolve().parents[2] / candidate)
+    for place in places:
+        if place.is_file():
+            return place
+    return candidate
+
+
 def load_scenario_saying(source, overrides=()) -> dict:
     """:func:`~..core.scenario.load_scenario` for a verb: a setting the scenario gives but the
     run will not use is said on stderr (``rl-attack-control: warning: <key>: ...``)."""
     from ..core.scenario import load_scenario
     notes = []
+    if isinstance(source, (str, Path)):
+        source = find_scenario(source)
     scenario = load_scenario(source, overrides, notes)
     for note in notes:
         print(f"rl-attack-control: warning: {note}", file=sys.stderr)

@@ -139,11 +139,30 @@ def node_parameters(scenario: dict, attacked: bool, mcap_path: Path, metadata: d
 
 
 def executable(name: str):
-    """``<venv>/bin/<name>`` if installed as a console script next to this Python, else -m."""
-    script = Path(sys.executable).parent / name
-    if script.is_file() and os.access(script, os.X_OK):
-        return [str(script)]
+    """The node's executable: ``lib/rl_attack_control/<name>`` of the package's ament prefix
+    (what ``ros2 run`` starts), else the console script next to this Python (a venv) if it is
+    ours, else ``python -m``. A system Python's ``/usr/bin/controller`` is somebody else's."""
+    from .common import package_prefix
+    prefix = package_prefix()
+    candidates = [] if prefix is None else [prefix / "lib" / "rl_attack_control" / name]
+    candidates.append(Path(sys.executable).parent / name)
+    for script in candidates:
+        if script.is_file() and os.access(script, os.X_OK) and _is_ours(script, name):
+            return [str(script)]
     return [sys.executable, "-m", f"rl_attack_control.nodes.{name}"]
+
+
+def _is_ours(script: Path, name: str) -> bool:
+    """Whether an executable is this package's entry point for node ``name``: a console
+    script names its module (pip) or its distribution (setuptools' entry-point scripts, as
+    colcon installs them) in its first lines."""
+    try:
+        with open(script, "rb") as f:
+            head = f.read(4096)
+    except OSError:
+        return False
+    return f"rl_attack_control.nodes.{name}".encode() in head or (
+        b"rl-attack-control" in head and name.encode() in head)
 
 
 def command_line(name: str, params_file: Path, attacked: bool):

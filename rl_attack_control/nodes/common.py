@@ -156,21 +156,16 @@ class ConfigError(ValueError):
 
 
 def resolve_scenario_path(path: str) -> Path:
-    """A scenario path as given, else relative to CWD, the package share dir, the source tree."""
-    candidate = Path(path).expanduser()
-    if candidate.is_absolute():
-        return candidate
-    tried = [Path.cwd() / candidate]
-    try:
-        from ament_index_python.packages import get_package_share_directory
-        tried.append(Path(get_package_share_directory(PACKAGE)) / candidate)
-    except Exception:
-        pass
-    tried.append(Path(__file__).resolve().parents[2] / candidate)
-    for place in tried:
-        if place.is_file():
-            return place
-    places = list(dict.fromkeys(str(p.parent) for p in tried))
+    """A scenario path as given, else relative to CWD, the package share dir, the source tree
+    (:func:`..api.common.find_scenario`); ConfigError naming where it looked."""
+    from ..api.common import find_scenario, package_prefix
+    found = find_scenario(path)
+    if found.is_file():
+        return found
+    places = [str(Path.cwd())]
+    if package_prefix() is not None:
+        places.append(str(package_prefix() / "share" / PACKAGE))
+    places.append(str(Path(__file__).resolve().parents[2]))
     raise ConfigError(f"scenario_file {path!r} not found (looked in: {', '.join(places)})")
 
 
