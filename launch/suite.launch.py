@@ -39,8 +39,11 @@ def generate_launch_description():
                               default_value='config/scenarios/paper_manipulator.yaml',
                               description='scenario YAML (relative: CWD, then the share dir)'),
         DeclareLaunchArgument('attacker', default_value='false',
-                              description='start the attacker between controller and plant'),
-        DeclareLaunchArgument('mode', default_value='lockstep', description='lockstep | realtime'),
+                              description='start the attacker between controller and plant '
+                                          '(needed for a scenario with attacks: the plant warns '
+                                          'when it runs one without)'),
+        DeclareLaunchArgument('mode', default_value='',
+                              description="lockstep | realtime ('': the scenario's timing.mode)"),
         DeclareLaunchArgument('output', default_value='runs/launch.mcap',
                               description='MCAP file the recorder writes'),
         Node(package=PACKAGE, executable='recorder', name='recorder', output='screen',

@@ -746,6 +746,19 @@ def test_use_sim_time_set_at_runtime_is_refused(ros):
     assert peer.spin_until(lambda: len(got) > n, 10), procs.log('plant')
 
 
+def test_a_plant_of_an_attacked_scenario_without_its_attacker_says_it_is_not_attacked(ros):
+    """A launch without attacker:=true ran actuator_bias unattacked, the log named the
+    scenario, the numbers were the clean run's, and nothing said so."""
+    _, _, procs, _ = ros
+    procs.start('plant', node_command(
+        'plant', '-r', '__ns:=/unattacked', '-p',
+        f'scenario_file:={SCENARIOS / "actuator_bias.yaml"}', '-p', 'wait_for_peers:=false'))
+    assert spin_until(ros[1], lambda: 'NOT under attack' in procs.log('plant'), 20), \
+        procs.log('plant')
+    assert 'the scenario has 1 attack(s) but expect_adversarial_input is false' in \
+        procs.log('plant')
+
+
 def test_a_command_line_rcl_cannot_parse_exits_2(tmp_path):
     procs = Processes(tmp_path)
     try:

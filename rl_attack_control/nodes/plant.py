@@ -74,6 +74,14 @@ class PlantNode(SuiteNode):
             "expect_adversarial_input", False, "apply plant/adversarial_input (true when an "
             "attacker runs; lockstep: wait for each step's before advancing); false: v = 0 and "
             "a message there is dropped as unexpected")
+        if self.scenario["attack"] and not self.expect_adv:
+            # a launch file or params file that forgot the attacker runs the scenario unattacked
+            # under its name: the log says actuator_bias, the numbers are the clean run's
+            self.get_logger().warning(
+                f"the scenario has {len(self.scenario['attack'])} attack(s) but "
+                "expect_adversarial_input is false: no attacker in this run, so it is NOT under "
+                "attack (start the attacker and set expect_adversarial_input:=true; launch: "
+                "attacker:=true)")
         self.step_timeout = self.param(
             "step_timeout", 0.0, "lockstep: give up (exit 4) after waiting this many seconds for "
             "one step's inputs (0 = wait forever)", floating=(0.0, 3600.0))
