@@ -152,7 +152,10 @@ def _signals_stop():
             signal.signal(s, signal.SIG_IGN)
         raise _Stopped(signum)
 
-    old = {s: signal.signal(s, stop) for s in (signal.SIGINT, signal.SIGTERM)}
+    old = {signal.SIGINT: signal.getsignal(signal.SIGINT),
+           signal.SIGTERM: signal.getsignal(signal.SIGTERM)}
+    for s in old:
+        signal.signal(s, stop)
     try:
         yield
     finally:

@@ -350,3 +350,24 @@ def test_the_shape_checks_keep_a_user_objects_fast_paths():
     assert CALLS["sample"] >= 20 and CALLS["parts"] >= 1, CALLS
     assert {k: v for k, v in got.items() if k != 'scenario'} == \
         {k: v for k, v in builtin.items() if k != 'scenario'}
+
+
+def test_the_output_checks_touch_no_existing_target(tmp_path):
+    """check_writable (the --out and --metrics checks before a run) probes with a file of its
+    own: a dangling link stays a link, a FIFO is not opened (it blocked, or handed its reader
+    an end of file), /dev/stdout passes, a directory where the file system refuses does not."""
+    import os
+    from rl_attack_control.api.common import check_writable
+    link = tmp_path / 'link.json'
+    link.symlink_to(tmp_path / 'target.json')
+    check_writable(link, '--metrics')
+    assert link.is_symlink() and not (tmp_path / 'target.json').exists()
+    fifo = tmp_path / 'fifo'
+    os.mkfifo(fifo)
+    check_writable(fifo, '--metrics')                      # would block if it opened it
+    with pytest.raises(OSError, match='--out .*fifo: not a regular file'):
+        check_writable(fifo, '--out', regular=True)
+    check_writable('/dev/stdout', '--metrics')
+    with pytest.raises(OSError, match='--metrics /proc/m.json: '):
+        check_writable('/proc/m.json', '--metrics')
+    assert sorted(p.name for p in tmp_path.iterdir()) == ['fifo', 'link.json']

@@ -89,12 +89,16 @@ def _clean(value):
 
 def check_writable(path, option, *, regular=False) -> None:
     """``path`` (given as ``option``) can be written before anything runs: its directory is
-    made, and it is no directory, not under a file, not read-only, and (``regular``) no device
-    or FIFO where a file is wanted (``--out /dev/null`` ran the whole suite, then failed).
+    made, and it is no directory; an existing file must be writable, and (``regular``) a
+    regular file, not a device or FIFO (``--out /dev/null`` ran the whole suite, then failed);
+    a new one must be creatable there, which is asked of the file system with a temporary file
+    beside it (``os.access`` says yes in /proc). An existing target itself is never opened
+    (a FIFO would block or see an end of file), and nothing is left behind.
     Raises OSError naming the option and the path (exit 2)."""
     import errno
     import os
     import stat
+    import tempfile
     path = Path(path).expanduser()
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
@@ -103,22 +107,21 @@ def check_writable(path, option, *, regular=False) -> None:
                                  f"{exc.strerror or exc}") from None
     if path.is_dir():
         raise OSError(errno.EISDIR, f"{option} {path}: is a directory")
-    if regular and path.exists() and not stat.S_ISREG(path.stat().st_mode):
-        raise OSError(errno.EINVAL, f"{option} {path}: not a regular file")
-    if not os.access(path.parent, os.W_OK | os.X_OK) or \
-            (path.exists() and not os.access(path, os.W_OK)):
-        raise OSError(errno.EACCES, f"{option} {path}: not writable (permission denied)")
-    # access() says yes where the file system says no (/proc, a read-only mount as root): ask
-    # it, without truncating what is there
-    existed = path.exists()
+    if path.exists():
+        if not stat.S_ISREG(path.stat().st_mode):
+            if regular:
+                raise OSError(errno.EINVAL, f"{option} {path}: not a regular file")
+            return                                # /dev/stdout, a FIFO: written as it is
+        if not os.access(path, os.W_OK):
+            raise OSError(errno.EACCES, f"{option} {path}: not writable (permission denied)")
+        return
+    where = path.resolve().parent if os.path.lexists(path) else path.parent   # a dangling link
     try:
-        with open(path, "a"):
+        with tempfile.TemporaryFile(dir=where):
             pass
     except OSError as exc:
         raise OSError(exc.errno, f"{option} {path}: cannot be written: "
                                  f"{exc.strerror or exc}") from None
-    if not existed:
-        path.unlink(missing_ok=True)
 
 
 def write_metrics(metrics: dict, path) -> Path:

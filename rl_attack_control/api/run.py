@@ -144,7 +144,11 @@ def executable(name: str):
     ours, else ``python -m``. A system Python's ``/usr/bin/controller`` is somebody else's."""
     from .common import package_prefix
     prefix = package_prefix()
-    candidates = [] if prefix is None else [prefix / "lib" / "rl_attack_control" / name]
+    here = Path(__file__).resolve()
+    # a sourced colcon install's executables only when this code is that install's (a venv
+    # beside a sourced workspace runs its own nodes, not the workspace's older ones)
+    candidates = [] if prefix is None or not here.is_relative_to(prefix.resolve()) else \
+        [prefix / "lib" / "rl_attack_control" / name]
     candidates.append(Path(sys.executable).parent / name)
     for script in candidates:
         if script.is_file() and os.access(script, os.X_OK) and _is_ours(script, name):
@@ -162,7 +166,7 @@ def _is_ours(script: Path, name: str) -> bool:
     except OSError:
         return False
     return f"rl_attack_control.nodes.{name}".encode() in head or (
-        b"rl-attack-control" in head and name.encode() in head)
+        (b"rl-attack-control" in head or b"rl_attack_control" in head) and name.encode() in head)
 
 
 def command_line(name: str, params_file: Path, attacked: bool):
@@ -545,10 +549,45 @@ def _run_on_domain(args, scenario, attacked, out, executor, priority, domain_id,
             suite.poll()
             suite.stop()
         suite.close()
+        # from here on a signal interrupts what is left (the metrics, the report of a failure)
+        for s in old:
+            signal.signal(s, _raise_interrupted)
+    try:
+        if failure is None and stop["sig"] is not None:     # after the nodes were all done
+            raise _Interrupted(stop["sig"])
+        return _after_run(args, scenario, out, workdir, started, failure, failed, suite, stop)
+    except _Interrupted as exc:
+        if failure is None:
+            shutil.rmtree(workdir, ignore_errors=True)
+            print(f"rl-attack-control run: interrupted by {signal.Signals(exc.signum).name} "
+                  f"while computing the metrics; the run is complete in {out} "
+                  f"(rl-attack-control report {out})", file=sys.stderr)
+        else:
+            print(f"rl-attack-control run: interrupted by {signal.Signals(exc.signum).name}; "
+                  f"node logs: {workdir}", file=sys.stderr)
+        return 128 + exc.signum
+    finally:
         for s, h in old.items():
             signal.signal(s, h)
-    wall = time.monotonic() - started
 
+
+class _Interrupted(BaseException):
+    """SIGINT or SIGTERM once the nodes have stopped (BaseException: no ``except Exception``
+    of the metrics' code takes it for an error)."""
+
+    def __init__(self, signum):
+        super().__init__(signum)
+        self.signum = signum
+
+
+def _raise_interrupted(signum, _frame):
+    raise _Interrupted(signum)
+
+
+def _after_run(args, scenario, out, workdir, started, failure, failed, suite, stop) -> int:
+    """What ``run`` says and writes once its nodes have stopped: the failure and the node logs,
+    or the metrics of the complete log (:func:`_finish_run`)."""
+    wall = time.monotonic() - started
     if failure is not None:
         print(f"rl-attack-control run: {failure}", file=sys.stderr)
         for name, code in failed.items():
@@ -576,18 +615,7 @@ def _run_on_domain(args, scenario, attacked, out, executor, priority, domain_id,
             return 128 + stop["sig"]
         return 1
 
-    # the nodes are done and the log is closed: Ctrl-C (or SIGTERM) while the metrics are
-    # computed (about 10 s for 20 000 steps) stops that, not the run, and says where the log is
-    old_term = signal.signal(signal.SIGTERM, signal.default_int_handler)
-    try:
-        return _finish_run(args, scenario, out, workdir, wall)
-    except KeyboardInterrupt:
-        shutil.rmtree(workdir, ignore_errors=True)
-        print(f"rl-attack-control run: interrupted while computing the metrics; the run is "
-              f"complete in {out} (rl-attack-control report {out})", file=sys.stderr)
-        return 130
-    finally:
-        signal.signal(signal.SIGTERM, old_term)
+    return _finish_run(args, scenario, out, workdir, wall)
 
 
 def _finish_run(args, scenario, out, workdir, wall) -> int:

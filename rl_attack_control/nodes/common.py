@@ -455,9 +455,9 @@ class SuiteNode(Node):
             previous = self._seen_writers.get(topic, gids)
             self._seen_writers[topic] = gids
             if progressed or not armed or topic not in self._writers:
-                # a writer is learnt once it was there at two checks while the loop moved: one
-                # that replaced a dead one between two checks (a fast respawn) is not
-                self._writers[topic] = gids & previous
+                # a writer that replaced a known one between two checks (a fast respawn) is
+                # not learnt; one that came while the others stayed (the loop's first) is
+                self._writers[topic] = gids & previous if previous - gids else gids
                 continue
             new = gids - self._writers[topic]
             if not new:
