@@ -236,10 +236,12 @@ def test_a_stopped_recorder_holds_the_loop_instead_of_losing_messages(tmp_path):
         stdout, stderr = proc.communicate(timeout=120)
         spin_until(executor, lambda: False, 0.5)       # the last progress reports
     assert proc.returncode == 0, stdout + stderr
-    # held exactly recorder_window steps past a progress the recorder reported (the last one
-    # before it was stopped), far from the 8000 steps the loop would otherwise have run
-    assert reached - 500 in progress and reached - 500 >= seen_before, \
-        (reached, seen_before, sorted(set(progress))[:40])
+    # held exactly recorder_window steps past a progress the recorder reported, far from the
+    # 8000 steps the loop would otherwise have run. Which report the plant had last when the
+    # recorder stopped is the transport's business, so no bound on it: the plant's view lagged
+    # this test's by 20 steps once (held at 981 + 500 where this test had seen 1001), and this
+    # test's lagged the plant's by 1900 under load
+    assert reached - 500 in progress, (reached, seen_before, sorted(set(progress))[:40])
     assert reached < 8000 - 500
     got = json.loads(metrics_path.read_text())
     assert got['recorder']['complete'] is True and not got['recorder']['lost']
