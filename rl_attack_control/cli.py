@@ -8,7 +8,6 @@
 from __future__ import annotations
 
 import argparse
-import contextlib
 import signal
 import sys
 
@@ -98,7 +97,8 @@ def _count(text):
 
 
 def cmd_simulate(args):
-    from .api.common import emit_metrics, load_scenario_saying, say_wrote
+    from .api.common import Interrupted, emit_metrics, load_scenario_saying, say_wrote, \
+        signals_interrupt
     from .core.simulation import simulate
 
     scenario = load_scenario_saying(args.scenario, args.overrides)
@@ -106,13 +106,13 @@ def cmd_simulate(args):
         print("rl-attack-control: warning: timing.mode: 'realtime' is for run; simulate steps in "
               "lockstep (as run does in its default mode)", file=sys.stderr)
     try:
-        with _signals_stop():
+        with signals_interrupt():
             if args.out:
                 from .api.record_simulation import simulate_to_mcap
                 metrics = simulate_to_mcap(scenario, args.out, command_line=sys.argv)
             else:
                 metrics, _, _ = simulate(scenario)
-    except _Stopped as stop:
+    except Interrupted as stop:
         # the log's writer has closed it on the way out (summary and all): report reads it as
         # the incomplete run it is
         name = signal.Signals(stop.signum).name
@@ -131,36 +131,6 @@ def _os_error_text(exc: OSError) -> str:
     if not exc.strerror:
         return str(exc)
     return f"{exc.filename}: {exc.strerror}" if exc.filename else exc.strerror
-
-
-class _Stopped(BaseException):
-    """SIGINT or SIGTERM during ``simulate`` (a BaseException, as KeyboardInterrupt is, so that
-    no ``except Exception`` on the way takes it for an error of the loop)."""
-
-    def __init__(self, signum):
-        super().__init__(signum)
-        self.signum = signum
-
-
-@contextlib.contextmanager
-def _signals_stop():
-    """SIGINT and SIGTERM raise :class:`_Stopped` in the main thread while the block runs (a
-    SIGTERM ended the process where it stood and left an MCAP without its summary)."""
-    def stop(signum, _frame):
-        # once: a second signal must not interrupt the log's writer while it closes the file
-        for s in old:
-            signal.signal(s, signal.SIG_IGN)
-        raise _Stopped(signum)
-
-    old = {signal.SIGINT: signal.getsignal(signal.SIGINT),
-           signal.SIGTERM: signal.getsignal(signal.SIGTERM)}
-    for s in old:
-        signal.signal(s, stop)
-    try:
-        yield
-    finally:
-        for s, handler in old.items():
-            signal.signal(s, handler)
 
 
 def main(argv=None):

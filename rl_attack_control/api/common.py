@@ -1,8 +1,10 @@
 """Shared helpers of the verbs: metrics files and the packaged scenario directory."""
 from __future__ import annotations
 
+import contextlib
 import json
 import math
+import signal
 import sys
 from pathlib import Path
 
@@ -31,21 +33,27 @@ def package_prefix():
         return None
 
 
+def scenario_places() -> list:
+    """Where a relative scenario path is looked for, in order: the working directory, the
+    package's share directory (a colcon install: ``config/scenarios/x.yaml`` from anywhere),
+    the source tree."""
+    places = [Path.cwd()]
+    prefix = package_prefix()
+    if prefix is not None:
+        places.append(prefix / "share" / PACKAGE)
+    places.append(Path(__file__).resolve().parents[2])
+    return places
+
+
 def find_scenario(path) -> Path:
-    """A scenario path as given, else relative to the working directory, the package's share
-    directory (a colcon install: ``config/scenarios/x.yaml`` from anywhere), the source tree.
+    """A scenario path as given, else in the first of :func:`scenario_places` that holds it.
     A path found nowhere is returned as given (its reader then says it does not exist)."""
     candidate = Path(path).expanduser()
     if candidate.is_absolute() or candidate.exists():
         return candidate
-    places = []
-    prefix = package_prefix()
-    if prefix is not None:
-        places.append(prefix / "share" / PACKAGE / candidate)
-    places.append(Path(__file__).resolve().parents[2] / candidate)
-    for place in places:
-        if place.is_file():
-            return place
+    for place in scenario_places()[1:]:          # [0], the working directory: tried above
+        if (place / candidate).is_file():
+            return place / candidate
     return candidate
 
 
@@ -75,6 +83,39 @@ def corrupted_detail(corrupted) -> str:
         lost = (f": {missing} of the {corrupted['messages_in_summary']} messages its summary "
                 f"counts are lost")
     return f"{corrupted['records']} corrupted record(s) ({corrupted['bytes']} bytes) skipped{lost}"
+
+
+class Interrupted(BaseException):
+    """SIGINT or SIGTERM as :func:`signals_interrupt` raises it (a BaseException, as
+    KeyboardInterrupt is, so that no ``except Exception`` on the way takes it for an error)."""
+
+    def __init__(self, signum):
+        super().__init__(signum)
+        self.signum = signum
+
+
+@contextlib.contextmanager
+def signals_interrupt():
+    """While the block runs, SIGINT and SIGTERM raise :class:`Interrupted` in the main thread
+    (a SIGTERM would end the process where it stood: an MCAP without its summary, a traceback
+    for SIGINT). Once: after the first, both are ignored, so that a second cannot interrupt
+    the cleanup the first began (a log's writer closing its file). The handlers before the
+    block are restored after it."""
+    old = {signal.SIGINT: signal.getsignal(signal.SIGINT),
+           signal.SIGTERM: signal.getsignal(signal.SIGTERM)}
+
+    def interrupt(signum, _frame):
+        for s in old:
+            signal.signal(s, signal.SIG_IGN)
+        raise Interrupted(signum)
+
+    for s in old:
+        signal.signal(s, interrupt)
+    try:
+        yield
+    finally:
+        for s, handler in old.items():
+            signal.signal(s, handler)
 
 
 def _clean(value):

@@ -60,7 +60,7 @@ from pathlib import Path
 import yaml
 
 from ..core import wire
-from .common import check_writable, load_scenario_saying
+from .common import Interrupted, check_writable, load_scenario_saying, signals_interrupt
 from ..nodes.common import EXECUTORS, FASTDDS_PROFILE, PROFILE_VARIABLES
 
 NODES = ("recorder", "controller", "attacker", "plant")
@@ -142,13 +142,13 @@ def executable(name: str):
     """The node's executable: ``lib/rl_attack_control/<name>`` of the package's ament prefix
     (what ``ros2 run`` starts), else the console script next to this Python (a venv) if it is
     ours, else ``python -m``. A system Python's ``/usr/bin/controller`` is somebody else's."""
-    from .common import package_prefix
+    from .common import PACKAGE, package_prefix
     prefix = package_prefix()
     here = Path(__file__).resolve()
     # a sourced colcon install's executables only when this code is that install's (a venv
     # beside a sourced workspace runs its own nodes, not the workspace's older ones)
     candidates = [] if prefix is None or not here.is_relative_to(prefix.resolve()) else \
-        [prefix / "lib" / "rl_attack_control" / name]
+        [prefix / "lib" / PACKAGE / name]
     candidates.append(Path(sys.executable).parent / name)
     for script in candidates:
         if script.is_file() and os.access(script, os.X_OK) and _is_ours(script, name):
@@ -549,14 +549,14 @@ def _run_on_domain(args, scenario, attacked, out, executor, priority, domain_id,
             suite.poll()
             suite.stop()
         suite.close()
-        # from here on a signal interrupts what is left (the metrics, the report of a failure)
-        for s in old:
-            signal.signal(s, _raise_interrupted)
     try:
-        if failure is None and stop["sig"] is not None:     # after the nodes were all done
-            raise _Interrupted(stop["sig"])
-        return _after_run(args, scenario, out, workdir, started, failure, failed, suite, stop)
-    except _Interrupted as exc:
+        # from here on a signal interrupts what is left (the metrics, the report of a failure);
+        # one that came once the nodes were all done is in stop
+        with signals_interrupt():
+            if failure is None and stop["sig"] is not None:
+                raise Interrupted(stop["sig"])
+            return _after_run(args, scenario, out, workdir, started, failure, failed, suite, stop)
+    except Interrupted as exc:
         if failure is None:
             shutil.rmtree(workdir, ignore_errors=True)
             print(f"rl-attack-control run: interrupted by {signal.Signals(exc.signum).name} "
@@ -569,19 +569,6 @@ def _run_on_domain(args, scenario, attacked, out, executor, priority, domain_id,
     finally:
         for s, h in old.items():
             signal.signal(s, h)
-
-
-class _Interrupted(BaseException):
-    """SIGINT or SIGTERM once the nodes have stopped (BaseException: no ``except Exception``
-    of the metrics' code takes it for an error)."""
-
-    def __init__(self, signum):
-        super().__init__(signum)
-        self.signum = signum
-
-
-def _raise_interrupted(signum, _frame):
-    raise _Interrupted(signum)
 
 
 def _after_run(args, scenario, out, workdir, started, failure, failed, suite, stop) -> int:

@@ -223,6 +223,14 @@ class PythonPlant:
         return _shaped(self.obj.beta(x), (self.n, self.p), f"{self.key}.factory: beta(x)")
 
 
+def _counted(values, size, what):
+    """``values`` (a sequence of floats: the scalar kernel's fast paths) if it has ``size``
+    of them; else a ValueError naming ``what``, as :func:`_shaped` for arrays."""
+    if len(values) != size:
+        raise ValueError(f"{what} returned {len(values)} values, expected {size}")
+    return values
+
+
 def _shaped(value, shape, what):
     """``value`` as a float array of ``shape``; else a ValueError naming ``what`` (the loop
     reports it with the step, :class:`~.simulation.StepError`)."""
@@ -244,10 +252,8 @@ class PythonReference:
     def _sample(self, t):
         # the fast path of references.py (floats, no arrays), when the object offers it
         x_d, xd_dot = self.obj.sample(t)
-        if len(x_d) != self.n or len(xd_dot) != self.n:
-            raise ValueError(f"reference.factory: sample(t) returned {len(x_d)} and "
-                             f"{len(xd_dot)} values, expected {self.n} and {self.n}")
-        return x_d, xd_dot
+        return (_counted(x_d, self.n, "reference.factory: sample(t)[0]"),
+                _counted(xd_dot, self.n, "reference.factory: sample(t)[1]"))
 
     def state(self, t):
         return _shaped(self.obj.state(t), (self.n,), "reference.factory: state(t)")
@@ -272,11 +278,8 @@ class PythonBasis:
         column, factor = self.obj.scalar_jacobian_parts(*args, **kwargs)
 
         def checked(e):
-            values = column(e)
-            if len(values) != self.size:
-                raise ValueError(f"controller.basis.factory: scalar_jacobian_parts' column "
-                                 f"returned {len(values)} values, expected {self.size}")
-            return values
+            return _counted(column(e), self.size,
+                            "controller.basis.factory: scalar_jacobian_parts' column")
         return checked, factor
 
     def value(self, e):
@@ -287,11 +290,8 @@ class PythonBasis:
                        "controller.basis.factory: jacobian(e)")
 
     def _scalar_jacobian(self, e):
-        column = self.obj.scalar_jacobian(e)
-        if len(column) != self.size:
-            raise ValueError(f"controller.basis.factory: scalar_jacobian(e) returned "
-                             f"{len(column)} values, expected {self.size}")
-        return column
+        return _counted(self.obj.scalar_jacobian(e), self.size,
+                        "controller.basis.factory: scalar_jacobian(e)")
 
 
 def _check_plant(spec):
@@ -438,8 +438,9 @@ def _check_controller(spec, plant_spec, plant, duration):
         Qm = _array(Q, "controller.Q", ndim=2, shape=(dimension, dimension))
         # an eigenvalue of rounding size below zero (an outer product computed in floats) is
         # zero: the tolerance is 1e-12 of Q's largest eigenvalue, and 1e-12 for a Q below 1
-        if not np.allclose(Qm, Qm.T) or np.min(np.linalg.eigvalsh(Qm)) < \
-                -1e-12 * max(1.0, float(np.max(np.abs(np.linalg.eigvalsh(Qm))))):
+        eigenvalues = np.linalg.eigvalsh(Qm)
+        if not np.allclose(Qm, Qm.T) or \
+                np.min(eigenvalues) < -1e-12 * max(1.0, float(np.max(np.abs(eigenvalues)))):
             raise ScenarioError("controller.Q", "must be symmetric positive semi-definite")
         out["Q"] = Qm.tolist()
     gains = _section(spec, "gains", "controller.gains")
@@ -463,7 +464,8 @@ def _check_controller(spec, plant_spec, plant, duration):
         # norm overflows it can only refuse, keeping the old value: initial weights like that
         # were kept for the whole run, an event counted every step
         with np.errstate(over="ignore"):
-            norm = float(np.asarray(weights) @ np.asarray(weights))
+            vector = np.asarray(weights)
+            norm = float(vector @ vector)
         if not math.isfinite(norm):
             raise ScenarioError("controller.initial_weights", f"the {name} weights' squared norm "
                                 f"overflows (not a number the weight guard can scale back)")

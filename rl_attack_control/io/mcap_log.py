@@ -929,6 +929,7 @@ class McapRunReader:
         self._summary = None
         self._scan_cache: dict[str, Any] | None = None
         self._corrupted: dict[int, int] = {}     # offset -> length of each skipped record
+        self._stored, self._stored_read = None, False     # _stored_summary, read once
         try:
             if self._f.read(MAGIC_SIZE) != MCAP_MAGIC:
                 raise McapError(f'{self._path} is not an MCAP file (bad magic)')
@@ -1030,16 +1031,26 @@ class McapRunReader:
             out[ch.topic] = out.get(ch.topic, 0) + int(per.get(cid, 0))
         return out
 
+    def _stored_summary(self):
+        """The file's summary with its statistics, read once, whether or not the file is read
+        through it (a file read by scan because a chunk is corrupted may still have one); None
+        when there is none (a killed writer) or it cannot be read."""
+        if self._summary is not None:
+            return self._summary
+        if not self._stored_read:
+            self._stored_read = True
+            try:
+                summary = self._reader.get_summary()
+            except Exception:
+                summary = None
+            if summary is not None and summary.statistics is not None:
+                self._stored = summary
+        return self._stored
+
     def closed_cleanly(self) -> bool:
         """Whether the file ends with a readable summary (its writer closed it), however it is
-        being read (a file read by scan because a chunk is corrupted may still have one)."""
-        if self._summary is not None:
-            return True
-        try:
-            summary = self._reader.get_summary()
-        except Exception:
-            return False
-        return summary is not None and summary.statistics is not None
+        being read."""
+        return self._stored_summary() is not None
 
     def corrupted(self) -> dict[str, Any] | None:
         """What a scan of the file skipped as broken so far: ``{"records", "bytes",
@@ -1049,11 +1060,8 @@ class McapRunReader:
         skipped."""
         if not self._corrupted:
             return None
-        try:
-            stats = self._reader.get_summary().statistics
-            total = int(stats.message_count) if stats is not None else None
-        except Exception:
-            total = None
+        summary = self._stored_summary()
+        total = int(summary.statistics.message_count) if summary is not None else None
         return {'records': len(self._corrupted), 'bytes': sum(self._corrupted.values()),
                 'messages_read': sum(self._scan()['counts'].values()),
                 'messages_in_summary': total}

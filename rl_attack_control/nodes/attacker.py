@@ -76,7 +76,6 @@ class AttackerNode(SuiteNode):
         self.loop_subscription(JointState, "joint_states", self.on_state)
         if self.lockstep:
             self._moved_at = time.monotonic()
-            self._step_checked = None
             self.create_timer(1.0, self.check_peers)
         links = sorted({a["link"] for a in self.scenario["attack"]})
         self.get_logger().info(f"{len(self.scenario['attack'])} attack(s) on {', '.join(links) or 'nothing'} "
@@ -92,9 +91,7 @@ class AttackerNode(SuiteNode):
         topic = self.command_topic if waiting_command else self.state_topic
         step = self.next_command if waiting_command else self.next_state
         self.report_unpublished([topic] if stalled else [], f"step {step}")
-        self.report_joiners([self.command_topic], step != self._step_checked, f"step {step}",
-                            armed=waiting_command and step > 0)
-        self._step_checked = step
+        self.report_joiners([self.command_topic], step, armed=waiting_command and step > 0)
 
     # ------------------------------------------------------------------ sensor link
     def on_state(self, msg):

@@ -158,15 +158,12 @@ class ConfigError(ValueError):
 def resolve_scenario_path(path: str) -> Path:
     """A scenario path as given, else relative to CWD, the package share dir, the source tree
     (:func:`..api.common.find_scenario`); ConfigError naming where it looked."""
-    from ..api.common import find_scenario, package_prefix
+    from ..api.common import find_scenario, scenario_places
     found = find_scenario(path)
     if found.is_file():
         return found
-    places = [str(Path.cwd())]
-    if package_prefix() is not None:
-        places.append(str(package_prefix() / "share" / PACKAGE))
-    places.append(str(Path(__file__).resolve().parents[2]))
-    raise ConfigError(f"scenario_file {path!r} not found (looked in: {', '.join(places)})")
+    places = ", ".join(str(p) for p in scenario_places())
+    raise ConfigError(f"scenario_file {path!r} not found (looked in: {places})")
 
 
 def descriptor(description, *, read_only=True, floating=None, integer=None, constraints=""):
@@ -227,6 +224,7 @@ class SuiteNode(Node):
         self._unpublished = set()               # topics reported as without a publisher
         self._writers = {}                      # topic -> writer gids while the loop moved
         self._seen_writers = {}                 # topic -> writer gids at the last check
+        self._joiners_step = None               # the step report_joiners last saw waiting
         self._declare_common()
         self._load_scenario()
         self._rejected_pub = self.create_publisher(Float64MultiArray, "~/rejected", LATCHED_QOS)
@@ -442,16 +440,19 @@ class SuiteNode(Node):
             self.report_status("OK", text, topic="peers")
         self._unpublished = missing
 
-    def report_joiners(self, topics, progressed, waiting, armed=True):
-        """Lockstep: a writer of one of ``topics`` that appeared while the loop stood still
-        (``progressed`` false since the last call) at ``waiting`` (e.g. "step 12", a step past
-        0) is a node restarted mid-run: it starts from step 0 and waits for a state that was
-        sent before it existed, the loop stalls for good. Said as an ERROR (every 30 s) instead
-        of the silence there was; the writers are learnt while the loop moves, or while the
-        caller is not ``armed`` (no step past 0 waits)."""
+    def report_joiners(self, topics, step, armed=True):
+        """Lockstep: a writer of one of ``topics`` that appeared while the loop stood still at
+        ``step`` (the step the caller waits on, the same as at the last call) is a node
+        restarted mid-run: it starts from step 0 and waits for a state that was sent before it
+        existed, the loop stalls for good. Said as an ERROR (every 30 s) instead of the silence
+        there was; the writers are learnt while the loop moves, or while the caller is not
+        ``armed`` (no step past 0 waits)."""
+        progressed = step != self._joiners_step
+        self._joiners_step = step
         for topic in topics:
-            gids = {bytes(i.endpoint_gid) for i in self.get_publishers_info_by_topic(topic)
-                    if i.node_name != UNKNOWN_NODE_NAME}
+            infos = [i for i in self.get_publishers_info_by_topic(topic)
+                     if i.node_name != UNKNOWN_NODE_NAME]
+            gids = {bytes(i.endpoint_gid) for i in infos}
             previous = self._seen_writers.get(topic, gids)
             self._seen_writers[topic] = gids
             if progressed or not armed or topic not in self._writers:
@@ -462,12 +463,11 @@ class SuiteNode(Node):
             new = gids - self._writers[topic]
             if not new:
                 continue
-            names = sorted({f"{i.node_namespace.rstrip('/')}/{i.node_name}"
-                            for i in self.get_publishers_info_by_topic(topic)
+            names = sorted({f"{i.node_namespace.rstrip('/')}/{i.node_name}" for i in infos
                             if bytes(i.endpoint_gid) in new})
-            text = (f"a new publisher of {topic} ({', '.join(names)}) appeared while {waiting} "
-                    f"waits: a node restarted mid-run cannot join a lockstep run (it starts "
-                    f"from step 0); restart the run")
+            text = (f"a new publisher of {topic} ({', '.join(names)}) appeared while step "
+                    f"{step} waits: a node restarted mid-run cannot join a lockstep run (it "
+                    f"starts from step 0); restart the run")
             if self.warn_throttled(("joined", topic), text, every=30.0):
                 self.report_status("ERROR", text, topic="peers")
 

@@ -141,7 +141,6 @@ class PlantNode(SuiteNode):
         if self.lockstep and self.step_timeout > 0:
             self.create_timer(min(1.0, self.step_timeout / 4), self.check_stall)
         if self.lockstep:
-            self._k_checked = None
             self.create_timer(1.0, self.check_peers)
         if self.lockstep and self.recorder_window:
             self.progress_sub = self.create_subscription(
@@ -297,9 +296,7 @@ class PlantNode(SuiteNode):
             f" (step_timeout {self.step_timeout:g} s)" if self.step_timeout
             else " for ever (step_timeout 0)"))
         inputs = [self.command_topic] + ([self.adv_topic] if self.expect_adv else [])
-        self.report_joiners(inputs, self.k != self._k_checked, f"step {self.k}",
-                            armed=0 < self.k < self.steps)
-        self._k_checked = self.k
+        self.report_joiners(inputs, self.k, armed=0 < self.k < self.steps)
 
     def check_stall(self):
         if self.done or self.waiting_since is None:
