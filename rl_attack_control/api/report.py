@@ -55,11 +55,16 @@ controller skips stale states and some steps have no reference, weights, diagnos
 while the plant publishes ``/joint_states`` for every step. Then:
 
 - the steps used are 0..K-1 where K is the first step without a true state (``/joint_states``);
-- every other stepped topic (reference, weights, diagnostics, the commands on both sides of an
+- the controller publishes its observer topics (reference, weights, diagnostics) at its
+  ``state_publish_rate`` (default 50 Hz, nodes/controller.py), its command every step it
+  answers. The reference x_d(kT) of a step without a reference message is the scenario's
+  reference evaluated at kT (the function the controller evaluates, so the error and cost
+  metrics are exact);
+- every other stepped topic (weights, diagnostics, the commands on both sides of an
   attacker, the tampered state, the adversarial input, the attacker's record) is held over the
   steps it has no message for: a missing step takes the latest earlier step's value, the steps
   before its first message the first one (zero-order hold); the final weights are those of
-  step N, else the held ones;
+  step N, else the held ones (so ``weights_converged_at`` is known to a publishing period);
 - an untagged effort message (no ``step:<k>`` label, e.g. the controller's zero effort on a
   stale state) is the plant's input from when it is sent: it belongs to the step of the latest
   ``/joint_states`` published before it (none before the first);
@@ -68,9 +73,10 @@ while the plant publishes ``/joint_states`` for every step. Then:
   clipped value) where it has m values (the plant reports it when m equals the number of
   joints), else the held command of step k;
 - the metrics get a ``realtime`` block (realtime logs only, so lockstep keys are unchanged):
-  ``controller_steps`` (steps with a message on each of the controller's own topics in the
-  log: reference, weights, diagnostics and its command), ``held_steps`` (the others: some of
-  their values were held; the two add up to ``steps``) and ``applied_effort_from``
+  ``controller_steps`` (steps with the controller's own command in the log: those it
+  answered), ``held_steps`` (the others, whose command was held; the two add up to
+  ``steps``), ``observer_steps`` (steps with a reference, weights and diagnostics message:
+  about ``state_publish_rate`` x duration) and ``applied_effort_from``
   (``joint_states`` | ``commands``, or ``joint_states+commands`` when only some steps had the
   effort field, as in a log cut short, whose last step has no next state).
 
@@ -108,8 +114,9 @@ from mcap.exceptions import McapError
 from .. import messages
 from ..core import wire
 from ..core.metrics import compute_metrics, state_weight
+from ..core.references import sample
 from ..core.safety import saturate
-from ..core.scenario import ScenarioError, build_plant, load_scenario
+from ..core.scenario import ScenarioError, build_plant, build_reference, load_scenario
 from ..core.simulation import mark_diverged
 from ..io.mcap_log import McapRunReader, deserialize, read_tolerantly
 from ..io.msgdefs import normalize_type_name
@@ -338,6 +345,19 @@ def _realtime_steps(path, states, expected, refs, weights):
     return steps
 
 
+def _scenario_reference(refs, steps, scenario, plant, period):
+    """Realtime: x_d(kT) of the steps without a ``/controller/reference`` message (published at
+    the controller's ``state_publish_rate``, or skipped), from the scenario's reference, the
+    function the controller evaluates: the error and cost stay exact where a held value would
+    lag by up to a publishing period."""
+    reference = build_reference(scenario["reference"], plant)
+    filled = dict(refs)
+    for k in range(steps):
+        if k not in filled:
+            filled[k] = np.array(sample(reference, k * period)[0], dtype=float)
+    return filled
+
+
 def _realtime_effort(path, steps, reported, held_commands, m):
     """Realtime applied effort u[k]: the effort field of the true state of step k + 1 (what the
     plant held over period k), else the held command of step k. -> (rows, ``applied_effort_from``
@@ -498,19 +518,20 @@ def _load_run(path: Path, scenario: dict | None, trust: bool, use_summary: bool)
 
     if realtime:
         steps = _realtime_steps(path, states, expected, refs, weights)
+        observed = set(range(steps)).intersection(refs, weights, diags)
+        refs = _scenario_reference(refs, steps, scenario, plant, period)
         held = {}                                          # topic -> the steps filled by holding
-        refs, weights, diags, efforts, measured, commands, adv, injected = (
+        weights, diags, efforts, measured, commands, adv, injected = (
             _hold(table, steps, held, topic) for table, topic in (
-                (refs, wire.REFERENCE), (weights, wire.WEIGHTS), (diags, wire.DIAGNOSTICS),
+                (weights, wire.WEIGHTS), (diags, wire.DIAGNOSTICS),
                 (efforts, wire.COMMANDS), (measured, wire.TAMPERED_JOINT_STATES),
                 (commands, wire.CONTROLLER_COMMANDS), (adv, wire.ADVERSARIAL_INPUT),
                 (injected, wire.INJECTED)))
         applied, realtime_info = _realtime_effort(path, steps, reported, efforts, m)
-        own = (wire.REFERENCE, wire.WEIGHTS, wire.DIAGNOSTICS,
-               wire.CONTROLLER_COMMANDS if commands else wire.COMMANDS)
-        held_steps = len(set().union(*(held.get(t, set()) for t in own)))
+        own = wire.CONTROLLER_COMMANDS if commands else wire.COMMANDS
+        held_steps = len(held.get(own, ()))
         realtime_info = {"controller_steps": steps - held_steps, "held_steps": held_steps,
-                         **realtime_info}
+                         "observer_steps": len(observed), **realtime_info}
     else:
         steps = 0
         while steps < expected and steps in states and steps in refs and steps in efforts \

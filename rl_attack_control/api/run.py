@@ -88,6 +88,17 @@ def run_topics(attacked: bool):
     return [t for t in topics if t], nodes
 
 
+#: how far below the loop's SCHED_FIFO priority the recorder runs (run --realtime-priority)
+RECORDER_PRIORITY_BELOW = 10
+
+
+def recorder_priority(loop_priority: int) -> int:
+    """The recorder's SCHED_FIFO priority under a loop at ``loop_priority`` (0: none)."""
+    if loop_priority <= 1:
+        return 0
+    return max(1, int(loop_priority) - RECORDER_PRIORITY_BELOW)
+
+
 def node_parameters(scenario: dict, attacked: bool, mcap_path: Path, metadata: dict,
                     executor: str | None = None, observers: int = 0,
                     realtime_priority: int = 0):
@@ -99,7 +110,8 @@ def node_parameters(scenario: dict, attacked: bool, mcap_path: Path, metadata: d
     top of the suite's, before the first step (``run --observers``). ``realtime_priority``: the
     loop nodes' (plant, controller, attacker) ``realtime_priority`` parameter (``run
     --realtime-priority``; SCHED_FIFO in realtime mode, see nodes/common.py); the recorder then
-    keeps its normal priority (niceness 0) so that it still gets the CPU the loop leaves."""
+    runs under SCHED_FIFO :data:`RECORDER_PRIORITY_BELOW` below them (:func:`recorder_priority`),
+    niceness 0, so that it gets the CPU the loop leaves before anything else on the machine."""
     text = yaml.safe_dump(scenario, sort_keys=False)
     mode = scenario["timing"]["mode"]
     common = {"scenario": text, "mode": mode, "discovery_timeout": 60.0}
@@ -108,13 +120,17 @@ def node_parameters(scenario: dict, attacked: bool, mcap_path: Path, metadata: d
         loop["executor"] = executor
     if realtime_priority:
         loop["realtime_priority"] = int(realtime_priority)
-        common = dict(common, niceness=0)   # the recorder
+        # the recorder: SCHED_FIFO below the loop, so that the loop preempts it and nothing
+        # else on the machine does (a recorder starved of CPU lost a fifth of every topic)
+        common = dict(common, niceness=0, realtime_priority=recorder_priority(realtime_priority))
     topics, nodes = run_topics(attacked)
     link = 2 + int(observers)            # a control link's readers: its consumer, the recorder, ...
     # how many subscriptions each publisher must have matched before the run starts
     # (the recorder subscribes to everything; see nodes/common.py for the causal chain)
+    # /clock: the recorder, in lockstep (a realtime plant publishes none)
+    clock = ["/clock=1"] if mode == "lockstep" else []
     if attacked:
-        plant_wait = [f"joint_states={link}", "/clock=1", "/diagnostics=1"]   # attacker, recorder
+        plant_wait = [f"joint_states={link}", *clock, "/diagnostics=1"]   # attacker, recorder
         worst = any(a["type"] == "worst_case" for a in scenario["attack"])
         controller_wait = [f"effort_controller/commands={link}",  # -> /controller/commands: attacker, recorder
                            f"~/diagnostics={2 if worst else 1}",  # the attacker reads it for worst_case
@@ -122,7 +138,7 @@ def node_parameters(scenario: dict, attacked: bool, mcap_path: Path, metadata: d
         attacker_wait = [f"~/joint_states={link}", f"effort_controller/commands={link}",
                          f"plant/adversarial_input={link}", "~/injected=1"]
     else:
-        plant_wait = [f"joint_states={link}", "/clock=1", "/diagnostics=1"]   # controller, recorder
+        plant_wait = [f"joint_states={link}", *clock, "/diagnostics=1"]   # controller, recorder
         controller_wait = [f"effort_controller/commands={link}", "~/diagnostics=1", "~/weights=1",
                            "~/reference=1", "/diagnostics=1"]
         attacker_wait = []

@@ -39,6 +39,10 @@ DIAGNOSTICS = "/controller/diagnostics"
 TAMPERED_JOINT_STATES = "/attacker/joint_states"
 CONTROLLER_COMMANDS = "/controller/commands"
 INJECTED = "/attacker/injected"
+#: the loop's own links, states and commands (the rest is for observers): a realtime recorder
+#: must never lose these, and the error and cost metrics are computed from them
+CONTROL_LINKS = (JOINT_STATES, COMMANDS, ADVERSARIAL_INPUT, TAMPERED_JOINT_STATES,
+                 CONTROLLER_COMMANDS)
 
 DIAGNOSTICS_SECTIONS = ("step", "residual", "u_hat", "v_hat", "feedforward", "probing", "error",
                         "state_error", "effort", "guard_events", "saturated")

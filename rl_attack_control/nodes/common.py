@@ -130,9 +130,9 @@ SUITE_PARAMETERS = frozenset({
     "exclude", "executor", "expect_adversarial_input", "expect_nodes", "finish_timeout",
     "input", "joints", "loop", "metadata", "mode", "niceness", "on_stale", "output",
     "overrides", "rate", "realtime_priority", "recorder_progress_topic", "recorder_window",
-    "scenario", "scenario_file", "stale_timeout", "state_bound", "status_period",
-    "step_timeout", "time_source", "topics", "use_diagnostics", "wait_for_peers",
-    "wait_for_subscribers"})
+    "scenario", "scenario_file", "stale_timeout", "state_bound", "state_publish_rate",
+    "status_period", "step_timeout", "time_source", "topics", "use_diagnostics",
+    "wait_for_peers", "wait_for_subscribers"})
 #: parameters rclpy or ROS tools handle themselves (quality-of-service overrides and the like)
 OTHER_PARAMETER_PREFIXES = ("qos_overrides.", "use_sim_time", "start_type_description_service")
 #: why use_sim_time true is refused (at start: exit 2; at runtime: the set fails)

@@ -11,6 +11,16 @@ CDR bytes built by :mod:`..io.cdr` and states come in raw (``SuiteNode.loop_subs
 On the JointState of step N (the plant's final state) it publishes ``~/weights`` of step N
 with the final weights and exits 0.
 
+Observer topics in realtime (``state_publish_rate``, Hz, default 50; 0 = every step): as
+ros2_control's controllers publish their state topics at a ``state_publish_rate`` rather than at
+the loop's rate, ``~/weights``, ``~/reference`` and ``~/diagnostics`` go out on step 0 and then
+on the first step at least 1 / (rate T) steps after the last one published (every step when the
+period is longer than 1 / rate); the command goes out every step, and the final weights (step
+N) always. With a ``worst_case`` attack in the scenario ``~/diagnostics`` goes out every step
+whatever the rate: its attacker reads the controller's v_hat from them (SPEC §2), and a v_hat
+up to 1 / rate s old would weaken the attack without a word. Lockstep: every topic every step
+(the parameter is ignored), so a lockstep log stays equal to ``simulate``'s.
+
 Lockstep: only the expected step is accepted (old, duplicate and future stamps are rejected and
 counted); realtime: any step newer than the last one.
 
@@ -39,6 +49,7 @@ Safety (counts on ``~/safety``, events on ``/diagnostics``, see :mod:`.common`):
 """
 from __future__ import annotations
 
+import math
 import time
 
 import numpy as np
@@ -50,9 +61,19 @@ from ..core.safety import Watchdog
 from .common import (PEER_GRACE, ConfigError, SuiteNode, console_main,
                      run_node)
 
+#: Hz of the observer topics in realtime (JointTrajectoryController's state_publish_rate default)
+DEFAULT_STATE_PUBLISH_RATE = 50.0
 SAFETY_KINDS = ("saturated_steps", "guard_events", "stale_events", "stale_periods",
                 "non_finite_efforts")
 STALE_ACTIONS = ("zero", "hold")
+
+
+def observer_stride(rate, period, lockstep):
+    """Steps between two publications of the observer topics: every step in lockstep or at
+    rate 0, else the whole number of periods that keeps them at or above ``rate``."""
+    if lockstep or rate <= 0.0:
+        return 1
+    return max(1, int(math.floor(1.0 / (rate * period) + 1e-9)))
 
 
 class ControllerNode(SuiteNode):
@@ -83,6 +104,13 @@ class ControllerNode(SuiteNode):
         self.next_state = 0
         self.last_state = None
         self.diagnostics_first = any(a["type"] == "worst_case" for a in self.scenario["attack"])
+        self.state_publish_rate = self.param(
+            "state_publish_rate", DEFAULT_STATE_PUBLISH_RATE, "realtime: Hz at which ~/weights, "
+            "~/reference and ~/diagnostics are published (0 = every step; ~/diagnostics every "
+            "step with a worst_case attack; lockstep: every step)", floating=(0.0, 1e6))
+        self.observer_stride = observer_stride(self.state_publish_rate, self.period,
+                                               self.lockstep)
+        self.next_observed = 0    # the first step whose observer topics go out
         self.diag_pub = self.data_publisher(Float64MultiArray, "~/diagnostics")
         self.weights_pub = self.data_publisher(Float64MultiArray, "~/weights")
         self.reference_pub = self.data_publisher(JointState, "~/reference")
@@ -96,6 +124,12 @@ class ControllerNode(SuiteNode):
     def subscribe(self):
         self.loop_subscription(JointState, "joint_states", self.on_state)
         self.get_logger().info(f"listening on {self.state_topic} ({self.mode})")
+        if self.observer_stride > 1:
+            every = ("; ~/diagnostics every step (a worst_case attack reads its v_hat)"
+                     if self.diagnostics_first else "")
+            self.get_logger().info(
+                f"~/weights, ~/reference and ~/diagnostics every {self.observer_stride} steps "
+                f"(state_publish_rate {self.state_publish_rate:g} Hz){every}")
         if self.watchdog.enabled:
             # armed by the first state: before it, the plant has not started, nothing is stale
             self.create_timer(self.period, self.check_stale)
@@ -160,9 +194,14 @@ class ControllerNode(SuiteNode):
             self.send(self.diag_pub, messages.sectioned_cdr(
                 messages.diagnostics_sections(out, effort)))
 
+        observed = step >= self.next_observed
+        if observed:
+            self.next_observed = step + self.observer_stride
         if self.diagnostics_first:
             send_diagnostics()
         self.send(self.command_pub, messages.effort_cdr(effort, step))
+        if not observed:
+            return
         if not self.diagnostics_first:
             send_diagnostics()
         self.send(self.weights_pub, messages.sectioned_cdr(

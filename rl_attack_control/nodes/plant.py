@@ -1,7 +1,7 @@
 """``plant`` node: the plant of eq. (1), integrated by :class:`core.simulation.PlantSimulator`.
 
-Publishes ``joint_states`` (true state, stamp k T), ``/clock`` (k T), and at the end
-``~/timing``; subscribes ``effort_controller/commands`` (m efforts, joint order) and
+Publishes ``joint_states`` (true state, stamp k T), ``/clock`` (k T; lockstep only), and at the
+end ``~/timing``; subscribes ``effort_controller/commands`` (m efforts, joint order) and
 ``plant/adversarial_input`` (p values of the beta(x) v channel).
 
 Lockstep (default): the plant owns simulated time. It publishes /clock and joint_states of
@@ -126,7 +126,8 @@ class PlantNode(SuiteNode):
         self.held_since = None                # wall time the current step began to wait for it
         self.recorder_holds = 0
         self.recorder_hold_s = 0.0
-        self.clock_pub = self.data_publisher(Clock, "/clock")
+        # realtime runs on the wall clock, which needs no /clock: one write and delivery less
+        self.clock_pub = self.data_publisher(Clock, "/clock") if self.lockstep else None
         self.state_pub = self.data_publisher(JointState, "joint_states")
         self.timing_pub = self.create_publisher(Float64MultiArray, "~/timing", LATCHED_QOS)
         self._final_pubs.append(self.timing_pub)
@@ -191,7 +192,8 @@ class PlantNode(SuiteNode):
         # the state first: it is what the loop waits for; /clock only goes to observers
         self.publish_wall[k] = time.monotonic()
         self.send(self.state_pub, state)
-        self.send(self.clock_pub, messages.clock_cdr(k, self.period))
+        if self.clock_pub is not None:
+            self.send(self.clock_pub, messages.clock_cdr(k, self.period))
         self.waiting_since = self.publish_wall[k]
         if k >= self.steps:
             self.end()

@@ -51,13 +51,27 @@ at most about (ready topics + 1) turns, about 0.1 s. ``executor: events`` spins 
 EventsExecutor instead (no MessageInfo there: the log's publish time is then the receive
 time).
 
+Realtime: the control links (``core.wire.CONTROL_LINKS``, states and commands) come first.
+Of the ready topics of a wait, those are taken before the observer topics (``/clock``, the
+controller's reference, weights and diagnostics, the attacker's record, ``/diagnostics``), and
+``run --realtime-priority P`` runs the recorder under SCHED_FIFO below the loop
+(``realtime_priority``, see :mod:`.common`), so that the other processes of a loaded machine
+cannot starve it. When every expected node is done and only observer topics miss messages, the
+recorder does not wait ``finish_timeout`` s for them once the nodes have left the graph (what
+they sent and no reader acknowledged went with them): it closes the log (``complete`` false,
+``control_links_complete`` true), warns naming the observer topics and their losses and exits 0,
+so that ``run`` computes the metrics (they need the states and commands whole, see
+:mod:`..api.report`). A control link with a loss is exit 1, as in lockstep, where every loss is.
+
 Counts received per topic are logged at the end and written as the ``recorder`` metadata record
 (with the senders' counts and ``complete``): ``received:<topic>`` every message written,
 ``accepted:<topic>`` those that count against the senders' ``sent:<node>:<topic>`` — with a
 scenario, a message that carries a step counts once per step 0..N and only if the suite's parsers
 accept it, so a flood of malformed, stale, duplicate or future messages from elsewhere on the domain
 (still written: the log is the wire) neither fakes completeness nor hides a loss —
-``foreign:<topic>`` the rest. In sim time a foreign message is logged at the latest /clock.
+``foreign:<topic>`` the rest, ``lost:<topic>`` what the senders sent that the recorder did
+not count (sent - accepted, where positive) and ``control_links_complete`` whether the control
+links lost nothing. In sim time a foreign message is logged at the latest /clock.
 """
 from __future__ import annotations
 
@@ -99,10 +113,17 @@ PROGRESS_STRIDE = 50   # steps between ~/progress publications, at the most
 PROGRESS_PERIOD = 0.02  # s: ~/progress also goes out this often while it moves
 BOOKKEEPING = ("/sent_counts", "/rejected", "/timing", "/safety")   # suffixes of latched node topics
 FINAL_BOOKKEEPING = ("/rejected", "/safety")   # the recorder waits for each done node's final ones
+OBSERVER_GRACE = 1.0   # s: only observer topics missing, every expected node gone this long: close
 
 
 def is_bookkeeping(topic):
     return topic.endswith(BOOKKEEPING)
+
+
+def is_control_link(topic):
+    """A topic of the loop itself (``wire.CONTROL_LINKS``), the rest being for observers; a key
+    of :meth:`RecorderNode.missing` names its topic first."""
+    return topic.split(" ", 1)[0] in wire.CONTROL_LINKS
 
 
 def known_type(topic):
@@ -211,6 +232,7 @@ class RecorderNode(SuiteNode):
         self.all_done_at = None
         self._seen_nodes = set()          # expected nodes seen in the graph (check_gone)
         self._gone_since = {}
+        self._all_gone_at = None          # every expected node out of the graph since (nodes_gone)
         self._graph_checked = -1e9
         own = self.get_fully_qualified_name().rstrip("/")
         self.exclude |= {f"{own}/sent_counts", f"{own}/rejected", f"{own}/progress"}
@@ -321,8 +343,10 @@ class RecorderNode(SuiteNode):
         for handle in handles:
             wait_set.add_subscription(handle)
         wait_set.wait(int(min(timeout_sec, self._next_service - now) * 1e9))
-        for pointer in wait_set.get_ready_entities("subscription"):
-            self.drain(topics[pointer])
+        ready = [topics[p] for p in wait_set.get_ready_entities("subscription")]
+        # the control links first: short of CPU, the observer topics are the ones to fall behind
+        for topic in sorted(ready, key=lambda t: not is_control_link(t)):
+            self.drain(topic)
         self.report_progress()
 
     def drain(self, topic):
@@ -524,14 +548,17 @@ class RecorderNode(SuiteNode):
             self.done_step[node] = step
 
     # ------------------------------------------------------------------ completion
-    def missing(self):
+    def wanted(self):
+        """topic -> messages the nodes report sending on it (their latest ~/sent_counts)."""
         want = {}
         for counts in self.sent.values():
             for topic, count in counts.items():
-                if is_bookkeeping(topic) or topic not in self.subs:
-                    continue
-                want[topic] = want.get(topic, 0) + count
-        out = {t: (self.accepted.get(t, 0), c) for t, c in want.items()
+                if not is_bookkeeping(topic) and topic in self.subs:
+                    want[topic] = want.get(topic, 0) + count
+        return want
+
+    def missing(self):
+        out = {t: (self.accepted.get(t, 0), c) for t, c in self.wanted().items()
                if self.accepted.get(t, 0) < c}
         # a done node's final ~/rejected and ~/safety (published just before its final
         # ~/sent_counts, on other writers, so they may arrive after it): step >= its done step
@@ -588,21 +615,49 @@ class RecorderNode(SuiteNode):
         if not missing:
             self.close(True)
             self.finish(EXIT_OK)
+        elif not self.lockstep and not any(is_control_link(t) for t in missing) \
+                and (self.nodes_gone(now) or now - self.all_done_at > self.finish_timeout):
+            self.get_logger().warning(
+                "the control links are complete; observer topics lost messages (received/"
+                "sent): " + ", ".join(f"{t} {have}/{want}" for t, (have, want) in missing.items()))
+            self.close(False)
+            self.finish(EXIT_OK)
         elif now - self.all_done_at > self.finish_timeout:
             self.get_logger().error("messages missing after every node was done: " + ", ".join(
                 f"{t} {have}/{want}" for t, (have, want) in missing.items()))
             self.close(False)
             self.finish(EXIT_ERROR)
 
+    def nodes_gone(self, now):
+        """Every expected node has been out of the graph for OBSERVER_GRACE s (what it sent
+        and no reader acknowledged has gone with its writers: nothing more can come)."""
+        present = {ns.rstrip("/") + "/" + name for name, ns in
+                   self.get_node_names_and_namespaces()}
+        if any(node in present for node in self.expect_nodes):
+            self._all_gone_at = None
+            return False
+        if self._all_gone_at is None:
+            self._all_gone_at = now
+        return now - self._all_gone_at >= OBSERVER_GRACE
+
+    def lost(self):
+        """topic -> messages its senders sent that the recorder did not count as theirs."""
+        return {t: c - self.accepted.get(t, 0) for t, c in sorted(self.wanted().items())
+                if c > self.accepted.get(t, 0)}
+
     def close(self, complete):
         if self.writer.closed:
             return
-        record = {"complete": str(bool(complete)).lower()}
+        lost = self.lost()
+        record = {"complete": str(bool(complete)).lower(),
+                  "control_links_complete": str(not any(map(is_control_link, lost))).lower()}
         for topic, count in sorted(self.received.items()):
             record[f"received:{topic}"] = str(count)
             record[f"accepted:{topic}"] = str(self.accepted.get(topic, 0))
             if self.foreign.get(topic):
                 record[f"foreign:{topic}"] = str(self.foreign[topic])
+        for topic, count in lost.items():
+            record[f"lost:{topic}"] = str(count)
         for node, counts in sorted(self.sent.items()):
             for topic, count in sorted(counts.items()):
                 record[f"sent:{node}:{topic}"] = str(count)
