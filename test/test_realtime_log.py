@@ -139,7 +139,7 @@ def test_a_complete_realtime_log_gives_the_lockstep_metrics(realtime_log, tmp_pa
     lockstep = tmp_path / 'lockstep.mcap'
     written = simulate_to_mcap(realtime_scenario(scenario['name'], 'lockstep'), lockstep)
     got = metrics_from_mcap(full)
-    assert got.pop('realtime') == {'controller_steps': N, 'held_steps': 0,
+    assert got.pop('realtime') == {'controller_steps': N, 'held_steps': 0, 'observer_steps': N,
                                    'applied_effort_from': 'joint_states'}
     assert got == metrics_from_mcap(lockstep) == written
     assert 'realtime' not in written
@@ -152,7 +152,8 @@ def test_skipped_steps_are_held(realtime_log):
     assert np.array_equal(log.state, clean.state)                 # every true state is used
     hold = [held_index(k) for k in range(N)]
     assert hold[0] == 1 and hold[5:8] == [4, 4, 4] and hold[13] == 12
-    assert np.array_equal(log.reference, clean.reference[hold])
+    # the reference is not held: x_d(kT) of the scenario, what the controller computes
+    assert np.array_equal(log.reference, clean.reference)
     for name in ('critic', 'actor', 'adversary'):
         assert np.array_equal(log.weights[name][:N], clean.weights[name][hold])
         assert np.array_equal(log.weights[name][N], clean.weights[name][N])   # final ones kept
@@ -182,6 +183,7 @@ def test_realtime_metrics_use_the_held_values(realtime_log):
     scenario, _, clean, gaps, applied = realtime_log
     got = metrics_from_mcap(gaps)
     assert got['realtime'] == {'controller_steps': N - len(SKIPPED), 'held_steps': len(SKIPPED),
+                               'observer_steps': N - len(SKIPPED),
                                'applied_effort_from': 'joint_states'}
     assert got['steps'] == N and 'incomplete' not in got and got['finite'] is True
     # the metrics of the held arrays, built here from the complete log
@@ -194,13 +196,43 @@ def test_realtime_metrics_use_the_held_values(realtime_log):
     Q = scenario['controller']['Q']
     expected = compute_metrics(
         scenario_name=scenario['name'], period=clean.period,
-        state_error=clean.state - clean.reference[hold], effort=u,
+        state_error=clean.state - clean.reference, effort=u,
         weight_times=clean.weight_time, weights=np.hstack([W['critic'], W['actor'], W['adversary']]),
         cost_weights=np.array([state_weight(Q, clean.plant, x) for x in clean.state]),
         critic=W['critic'][-1], actor=W['actor'][-1], adversary=W['adversary'][-1])
     for key, value in expected.items():
         assert got[key] == value, key
     assert got['cost'] != metrics_from_mcap(realtime_log[1])['cost']
+
+
+OBSERVER_TOPICS = (wire.REFERENCE, wire.WEIGHTS, wire.DIAGNOSTICS)
+
+
+def test_decimated_observer_topics_keep_error_and_cost_exact(realtime_log, tmp_path):
+    """The controller's state_publish_rate: reference, weights and diagnostics only every 4th
+    step, every command. The error and cost metrics are those of the complete log, bit for
+    bit (x_d(kT) comes from the scenario's reference); the weights are held in between, the
+    final ones kept."""
+    scenario, full, clean, _, _ = realtime_log
+    decimated = tmp_path / 'decimated.mcap'
+    published = [k for k in range(N) if k % 4 == 0]
+    copy_log(full, decimated, scenario['timing']['period'],
+             skip=[k for k in range(N) if k not in published], topics=OBSERVER_TOPICS)
+    log = load_run(decimated)
+    assert np.array_equal(log.reference, clean.reference)
+    assert np.array_equal(log.command, clean.command) and np.array_equal(log.effort, clean.effort)
+    hold = [max(j for j in published if j <= k) for k in range(N)]
+    for name in ('critic', 'actor', 'adversary'):
+        assert np.array_equal(log.weights[name][:N], clean.weights[name][hold])
+        assert np.array_equal(log.weights[name][N], clean.weights[name][N])
+    got, complete = metrics_from_mcap(decimated), metrics_from_mcap(full)
+    assert got.pop('realtime') == {'controller_steps': N, 'held_steps': 0,
+                                   'observer_steps': len(published),
+                                   'applied_effort_from': 'joint_states'}
+    complete.pop('realtime')
+    for key in ('rms_error', 'rms_error_late', 'max_abs_error_late', 'cost', 'weights_final',
+                'steps', 'finite', 'weight_guard_events'):
+        assert got[key] == complete[key], key
 
 
 def test_the_same_gaps_in_a_lockstep_log_still_end_it(tmp_path):
@@ -244,7 +276,10 @@ def test_without_the_effort_field_the_held_command_is_applied(tmp_path):
     expected[13] = 3.0                      # sent after the state of step 13, none tagged 13
     assert np.array_equal(log.effort, expected)
     got = metrics_from_mcap(gaps)
-    assert got['realtime'] == {'controller_steps': N - len(SKIPPED), 'held_steps': len(SKIPPED),
+    # step 13 has a command (the untagged one), none of its observer topics
+    assert got['realtime'] == {'controller_steps': N - len(SKIPPED) + 1,
+                               'held_steps': len(SKIPPED) - 1,
+                               'observer_steps': N - len(SKIPPED),
                                'applied_effort_from': 'commands'}
 
 
@@ -263,8 +298,10 @@ def test_plots_of_a_realtime_log(realtime_log, tmp_path):
 # ---------------------------------------------------------------------------- a real run
 
 def test_realtime_run_computes_its_metrics(tmp_path):
-    """`run` in realtime at 500 Hz: exit 0, every step has its true state, and the steps the
-    controller answered are those the log holds all of its messages for."""
+    """`run` in realtime at 500 Hz: exit 0, every step has its true state, the steps the
+    controller answered are those the log holds its command for, and its observer topics are
+    decimated to its state_publish_rate (50 Hz: every 10th step at the most), each the same
+    steps, with the final weights (step N); no /clock (wall time)."""
     path = SCENARIOS / 'paper_manipulator.yaml'
     overrides = ['timing.mode=realtime', 'timing.period=0.002', 'timing.duration=2']
     out, metrics_path = tmp_path / 'run.mcap', tmp_path / 'metrics.json'
@@ -279,6 +316,7 @@ def test_realtime_run_computes_its_metrics(tmp_path):
     assert block['applied_effort_from'] == 'joint_states'
 
     answered = {}                               # topic -> the steps it has a message for
+    untagged = 0                                # the controller's zero efforts on a stale state
     with McapRunReader(out) as reader:
         for rec in reader.iter_messages([wire.REFERENCE, wire.WEIGHTS, wire.DIAGNOSTICS,
                                          wire.COMMANDS]):
@@ -286,8 +324,21 @@ def test_realtime_run_computes_its_metrics(tmp_path):
                 step = messages.parse_joint_state(rec.msg, ['joint1'], 2, 0.002)[0]
             elif rec.topic == wire.COMMANDS:
                 step = messages.parse_effort(rec.msg, 1)[0]    # None: an untagged zero effort
+                untagged += step is None
             else:
                 step = messages.section_step(messages.parse_sectioned(rec.msg, finite=False))
             answered.setdefault(rec.topic, set()).add(step)
     assert len(answered) == 4
-    assert block['controller_steps'] == len(set(range(steps)).intersection(*answered.values()))
+    # an untagged effort counts for the step the plant was at when it was sent
+    tagged = len(answered[wire.COMMANDS] & set(range(steps)))
+    assert tagged <= block['controller_steps'] <= tagged + untagged
+    assert steps in answered[wire.WEIGHTS]                  # the final weights
+    answered[wire.WEIGHTS].discard(steps)
+    observed = answered[wire.REFERENCE]
+    assert observed == answered[wire.WEIGHTS] == answered[wire.DIAGNOSTICS]
+    assert block['observer_steps'] == len(observed)
+    assert min(observed) <= 10 and np.diff(sorted(observed)).min() >= 10, sorted(observed)
+    # at 50 Hz a gap longer than 0.1 s would be a skipped publication, not a stall
+    assert len(observed) >= 0.5 * 2 * 50, sorted(observed)
+    with McapRunReader(out) as reader:
+        assert reader.message_counts().get(wire.CLOCK, 0) == 0

@@ -545,7 +545,7 @@ def _load_run(path: Path, scenario: dict | None, trust: bool, use_summary: bool)
         # node clips it (only an actuator attack can push a command past the controller's own)
         applied, _ = saturate(_stack(efforts, steps),
                               scenario["controller"].get("effort_limit") or None)
-        realtime_info = None
+        realtime_info, held = None, {}
     final = weights.get(steps, weights[steps - 1])
     weight_rows = [weights[k] for k in range(steps)] + [final]
     W = {name: np.array([r[name] for r in weight_rows]) for name in ("critic", "actor", "adversary")}
@@ -559,7 +559,7 @@ def _load_run(path: Path, scenario: dict | None, trust: bool, use_summary: bool)
     diagnostics = sections(diags)
     if commands and all(k in commands for k in range(steps)):
         command = _stack(commands, steps)
-    elif diagnostics is not None and "effort" in diagnostics:
+    elif diagnostics is not None and "effort" in diagnostics and wire.DIAGNOSTICS not in held:
         command = diagnostics["effort"]
     else:
         command = _stack(efforts, steps)
@@ -603,7 +603,9 @@ def recorder_block(record: dict) -> dict:
     """The metrics' ``recorder`` block from the MCAP's ``recorder`` metadata record:
     ``complete``, ``received`` (messages the recorder wrote) and ``lost`` {topic: what the nodes
     sent (``sent:<node>:<topic>``) - what the recorder counted as theirs (``accepted:<topic>``,
-    else ``received:<topic>`` for logs of older recorders), where positive}."""
+    else ``received:<topic>`` for logs of older recorders), where positive} and
+    ``control_links_complete`` (none of those is a state or command topic, ``wire.CONTROL_LINKS``:
+    the losses are the observers', the error and cost metrics are exact)."""
     sent, counted, received = {}, {}, 0
     for key, value in record.items():
         if key.startswith("sent:"):
@@ -615,7 +617,8 @@ def recorder_block(record: dict) -> dict:
             received += int(value)
             counted.setdefault(key[len("received:"):], int(value))
     lost = {t: c - counted.get(t, 0) for t, c in sorted(sent.items()) if c > counted.get(t, 0)}
-    return {"complete": record.get("complete") == "true", "received": received, "lost": lost}
+    return {"complete": record.get("complete") == "true", "received": received, "lost": lost,
+            "control_links_complete": not any(t in wire.CONTROL_LINKS for t in lost)}
 
 
 def diverged_at(log: RunLog) -> int | None:

@@ -465,6 +465,18 @@ def suite_counters(path) -> dict:
     return out
 
 
+def observer_loss_warning(recorder: dict | None) -> str:
+    """What a run whose recorder lost only observer messages (the control links complete: the
+    recorder exits 0 then, in realtime) says about it; '' when nothing was lost."""
+    if not recorder or not recorder.get("lost"):
+        return ""
+    lost = ", ".join(f"{t} {c}" for t, c in recorder["lost"].items())
+    if not recorder.get("control_links_complete", False):
+        return f"the recorder lost messages of the control links: {lost}"
+    return (f"the recorder lost messages of observer topics (the states and commands are "
+            f"complete, the metrics exact): {lost}")
+
+
 def summary_lines(counters: dict) -> list:
     """Human-readable lines for the non-zero counts of :func:`suite_counters`."""
     lines = []
@@ -637,6 +649,9 @@ def _finish_run(args, scenario, out, workdir, wall) -> int:
         return 1
     # what the log holds that no parser accepts is what the nodes refused: suite_counters, below
     metrics.pop("unreadable_messages", None)
+    warning = observer_loss_warning(metrics.get("recorder"))
+    if warning:
+        print(f"rl-attack-control run: warning: {warning}", file=sys.stderr)
     metrics.setdefault("timing", {})["wall_seconds"] = wall
     from mcap.exceptions import McapError
     try:
