@@ -38,15 +38,23 @@ Parts (each printed as it finishes; ``--json`` writes everything):
     factor of two within minutes. The rounds are repeated (``--repeats``, default 3): read the
     median and the spread, not one number.
 
-(c) **realtime.** The same scenario with ``timing.mode=realtime`` at 100, 500 and 1000 Hz
-    (``--rates``), ``--duration`` seconds each (default 60, the issue's figure; ``make bench``
-    passes ``LOOP_RATE_DURATION`` = 10 s to keep the suite short), recorder on: loop latency
-    p50/p99/max (plant: state published -> that step's command received) and deadline misses
-    (periods that ended without their command). Goal: 1 kHz with p99 <= 1 ms and no misses.
-    **Realtime floor**, measured before each rate: the ping-pong (+ listener) with the ping sent
-    from a timer at that rate instead of on each answer (``--timer-rate``), so latency and misses
-    are counted exactly as the plant counts them, with no control, plant or recording work: what
-    rclpy, DDS and this machine's scheduler allow at that rate.
+(c) **realtime** (issue 14). The same scenario with ``timing.mode=realtime`` at 100, 500 and
+    1000 Hz (``--rates``), ``--duration`` seconds each (default 20; ``make bench`` passes
+    ``LOOP_RATE_DURATION`` = 10 s to keep the suite short), recorder on, with normal scheduling
+    and with ``run --realtime-priority P`` (``--realtime-priority``, default 50), ``--repeats``
+    rounds (default 3): loop latency p50/p99/max (plant: state published -> that step's command
+    received), deadline misses (periods that ended without their command) and whether the
+    recorder got the control links whole (the metrics' ``recorder.control_links_complete``; a
+    run whose recorder lost a state or a command fails, and is timed from the plant's record in
+    its log). **Realtime floor**, measured right before each run with the same scheduling: the
+    ping-pong (+ listener) with the ping sent from a timer at that rate instead of on each
+    answer (``--timer-rate``), so latency and misses are counted exactly as the plant counts
+    them, with no control, plant or recording work: what rclpy, DDS and this machine's scheduler
+    allow at that rate. The table (:func:`realtime_table`) gives each figure's median over the
+    rounds and its range; ``--write`` puts it into docs/performance.md between
+    ``<!-- loop-rate:begin -->`` and ``<!-- loop-rate:end -->``. Goal (:func:`realtime_goal`): at
+    1 kHz under the priority, the control links complete in every run, p99 <= 1 ms and deadline
+    misses <= the floor's + 1 % of the steps, in the medians.
 
 (d) **executors.** The ping-pongs and lockstep runs are measured with the EventsExecutor
     (``rclpy.experimental``, the nodes' default) and the SingleThreadedExecutor (``--executors``);
@@ -73,6 +81,9 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 SCENARIO = ROOT / "config" / "scenarios" / "paper_manipulator.yaml"
 WARMUP = 200
+PERFORMANCE = ROOT / "docs" / "performance.md"
+TABLE_BEGIN, TABLE_END = "<!-- loop-rate:begin -->", "<!-- loop-rate:end -->"
+GOAL_RATE, GOAL_P99_MS, GOAL_EXTRA_MISSES = 1000, 1.0, 0.01
 
 
 # ---------------------------------------------------------------------------- ping-pong roles
@@ -316,7 +327,10 @@ def suite_run(executor: str, overrides, domain_id: int, timeout: float, priority
         proc = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=timeout + 60,
                               cwd=tmp)
         if proc.returncode == 0 and metrics.is_file():
-            return json.loads(metrics.read_text())["timing"]
+            got = json.loads(metrics.read_text())
+            recorder = got.get("recorder", {})
+            return dict(got["timing"], lost=recorder.get("lost", {}),
+                        control_links_complete=recorder.get("control_links_complete", True))
         missing = [ln.strip() for ln in proc.stderr.splitlines() if "missing" in ln]
         timing = plant_timing(out) if out.is_file() else None
         if timing is None:
@@ -326,6 +340,7 @@ def suite_run(executor: str, overrides, domain_id: int, timeout: float, priority
         # the plant's own timing record is in the (closed, incomplete) MCAP
         timing["failed"] = (missing[0].split("]: ", 1)[-1] if missing
                             else f"exit {proc.returncode}")
+        timing["control_links_complete"] = False
         return timing
 
 
@@ -438,6 +453,9 @@ def fifo_allowed(priority):
 
 
 def realtime(args, domain_id):
+    """``--repeats`` rounds of every rate, each with normal scheduling and under the priority,
+    each run right after its floor. -> {key: [{"floor": ..., executor: ...}, ...]}, key
+    ``<rate>`` or ``<rate>@fifo<P>``."""
     out = {}
     priorities = [0]
     if args.realtime_priority:
@@ -446,39 +464,126 @@ def realtime(args, domain_id):
         else:
             print(f"SCHED_FIFO {args.realtime_priority} is not allowed here: realtime runs with "
                   "normal scheduling only", flush=True)
-    for rate in args.rates:
-        for prio in priorities:
-            key = str(rate) if not prio else f"{rate}@fifo{prio}"
-            sched = "normal scheduling" if not prio else f"SCHED_FIFO {prio}"
-            floor = pingpong("events", 0, domain_id, listener=True, timer_rate=rate,
-                             duration=args.duration, timeout=60 + 2 * args.duration, fifo=prio)
-            out.setdefault(key, {})["floor"] = floor
-            if "error" in floor:
-                print(f"realtime floor {rate} Hz ({sched}): FAILED ({floor['error']})", flush=True)
-            else:
-                lat = floor["latency_ms"]
-                print(f"realtime floor {rate:5d} Hz ({sched}, timer ping-pong + listener, "
-                      f"{args.duration:g} s): latency p50 {lat['p50']:.3f} p99 {lat['p99']:.3f} "
-                      f"max {lat['max']:.3f} ms, deadline misses {floor['deadline_misses']} of "
-                      f"{floor['periods']}, {floor['steps_per_second']:.1f} periods/s", flush=True)
-            for exe in args.realtime_executors:
-                t = suite_run(exe, ["timing.mode=realtime", f"timing.period={1.0 / rate!r}",
-                                    f"timing.duration={args.duration}"], domain_id,
-                              timeout=120 + 2 * args.duration, priority=prio)
-                out[key][exe] = t
-                if "error" in t:
-                    print(f"realtime {rate} Hz ({exe}, {sched}): FAILED ({t['error']})",
+    for round_ in range(args.repeats):
+        for rate in args.rates:
+            for prio in priorities:
+                key = str(rate) if not prio else f"{rate}@fifo{prio}"
+                sched = "normal scheduling" if not prio else f"SCHED_FIFO {prio}"
+                entry = {"floor": pingpong("events", 0, domain_id, listener=True,
+                                           timer_rate=rate, duration=args.duration,
+                                           timeout=60 + 2 * args.duration, fifo=prio)}
+                floor = entry["floor"]
+                if "error" in floor:
+                    print(f"[{round_ + 1}] realtime floor {rate} Hz ({sched}): FAILED "
+                          f"({floor['error']})", flush=True)
+                else:
+                    lat = floor["latency_ms"]
+                    print(f"[{round_ + 1}] realtime floor {rate:5d} Hz ({sched}, timer ping-pong "
+                          f"+ listener, {args.duration:g} s): latency p50 {lat['p50']:.3f} p99 "
+                          f"{lat['p99']:.3f} max {lat['max']:.3f} ms, deadline misses "
+                          f"{floor['deadline_misses']} of {floor['periods']}", flush=True)
+                for exe in args.realtime_executors:
+                    t = suite_run(exe, ["timing.mode=realtime", f"timing.period={1.0 / rate!r}",
+                                        f"timing.duration={args.duration}"], domain_id,
+                                  timeout=120 + 2 * args.duration, priority=prio)
+                    entry[exe] = t
+                    if "error" in t:
+                        print(f"[{round_ + 1}] realtime {rate} Hz ({exe}, {sched}): FAILED "
+                              f"({t['error']})", flush=True)
+                        continue
+                    lat = t["latency_ms"]
+                    steps = int(round(args.duration * rate))
+                    lost = t.get("lost") or {}
+                    print(f"[{round_ + 1}] realtime {rate:5d} Hz ({exe}, {sched}, "
+                          f"{args.duration:g} s): latency p50 {fmt(lat['p50'], '.3f')} p99 "
+                          f"{fmt(lat['p99'], '.3f')} max {fmt(lat['max'], '.3f')} ms, deadline "
+                          f"misses {t['deadline_misses']} of {steps}, "
+                          f"{fmt(t.get('steps_per_second'), '.1f')} steps/s"
+                          + (f", recorder lost {lost}" if lost else "")
+                          + (f" [run failed: {t['failed']}]" if "failed" in t else ""),
                           flush=True)
-                    continue
-                lat = t["latency_ms"]
-                steps = int(round(args.duration * rate))
-                print(f"realtime {rate:5d} Hz ({exe}, {sched}, {args.duration:g} s): latency p50 "
-                      f"{fmt(lat['p50'], '.3f')} p99 {fmt(lat['p99'], '.3f')} max "
-                      f"{fmt(lat['max'], '.3f')} ms, deadline misses "
-                      f"{t['deadline_misses']} of {steps}, "
-                      f"{fmt(t.get('steps_per_second'), '.1f')} steps/s"
-                      + (f" [run failed: {t['failed']}]" if "failed" in t else ""), flush=True)
+                out.setdefault(key, []).append(entry)
     return out
+
+
+def spread(values, spec):
+    """'median (min-max)' of the values that are there, '-' without any."""
+    values = [v for v in values if v is not None]
+    if not values:
+        return "-"
+    median = format(statistics.median(values), spec)
+    if len(values) == 1:
+        return median
+    return f"{median} ({format(min(values), spec)}–{format(max(values), spec)})"
+
+
+def _figures(entries, part):
+    """(p50s, p99s, misses, steps/s) of one part ("floor" or an executor) over the rounds."""
+    runs = [e.get(part) or {} for e in entries]
+    runs = [r for r in runs if "error" not in r and r.get("latency_ms")]
+    lat = [r["latency_ms"] for r in runs]
+    return ([v["p50"] for v in lat], [v["p99"] for v in lat],
+            [r.get("deadline_misses") for r in runs], [r.get("steps_per_second") for r in runs])
+
+
+def realtime_table(results, duration, executor="events"):
+    """The realtime table of docs/performance.md: one row a rate and scheduling, each figure
+    the median over the rounds and its range."""
+    lines = [f"Realtime, recorder on, {duration:g} s a run; median (range) over the rounds; the "
+             "floor is the timer-driven ping-pong measured right before each run.",
+             "",
+             "| rate | scheduling | rounds | floor p50 / p99 ms | floor misses | `run` p50 / p99 "
+             "ms | `run` misses | `run` steps/s | control links complete |",
+             "|---|---|---|---|---|---|---|---|---|"]
+    for key, entries in results.items():
+        rate, _, prio = key.partition("@fifo")
+        steps = int(round(duration * int(rate)))
+        f50, f99, fmiss, _ = _figures(entries, "floor")
+        r50, r99, rmiss, rsps = _figures(entries, executor)
+        complete = sum(1 for e in entries if (e.get(executor) or {}).get("control_links_complete"))
+        label = f"{int(rate) // 1000} kHz" if int(rate) >= 1000 else f"{rate} Hz"
+        lines.append(
+            f"| {label} | {'SCHED_FIFO ' + prio if prio else 'normal'} | {len(entries)} | "
+            f"{spread(f50, '.2f')} / {spread(f99, '.2f')} | {spread(fmiss, '.0f')} of {steps} | "
+            f"{spread(r50, '.2f')} / {spread(r99, '.2f')} | {spread(rmiss, '.0f')} | "
+            f"{spread(rsps, '.1f')} | {complete} of {len(entries)} |")
+    return lines
+
+
+def realtime_goal(results, duration, priority, executor="events"):
+    """Whether the issue's goal is met at 1 kHz under ``priority``, and a line saying so."""
+    entries = results.get(f"{GOAL_RATE}@fifo{priority}")
+    if not entries:
+        return None, f"goal: no 1 kHz run under SCHED_FIFO {priority}"
+    steps = int(round(duration * GOAL_RATE))
+    _, f99, fmiss, _ = _figures(entries, "floor")
+    _, r99, rmiss, _ = _figures(entries, executor)
+    complete = sum(1 for e in entries if (e.get(executor) or {}).get("control_links_complete"))
+    if not r99 or not fmiss or not rmiss:
+        return False, "goal: not met (no timed run, or no floor)"
+    p99, misses = statistics.median(r99), statistics.median(rmiss)
+    allowed = statistics.median(fmiss) + GOAL_EXTRA_MISSES * steps
+    met = complete == len(entries) and p99 <= GOAL_P99_MS and misses <= allowed
+    return met, (f"goal at 1 kHz, SCHED_FIFO {priority}: control links complete in {complete} of "
+                 f"{len(entries)} runs (all), p99 {p99:.2f} ms (<= {GOAL_P99_MS:g}), misses "
+                 f"{misses:g} (<= floor {statistics.median(fmiss):g} + 1 % = {allowed:g}): "
+                 + ("met" if met else "NOT met"))
+
+
+def write_table(lines, path=PERFORMANCE):
+    """Put ``lines`` between the loop-rate markers of ``path`` (a section of its own, appended,
+    when the file has no markers yet; the file is created when missing)."""
+    block = "\n".join([TABLE_BEGIN, *lines, TABLE_END])
+    text = path.read_text() if path.is_file() else "# Performance\n"
+    if TABLE_BEGIN in text and TABLE_END in text:
+        head, rest = text.split(TABLE_BEGIN, 1)
+        _, tail = rest.split(TABLE_END, 1)
+        text = head + block + tail
+    else:
+        text = text.rstrip("\n") + "\n\n## Realtime loop rate (benchmarks/loop_rate.py)\n\n" \
+            + block + "\n"
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(text)
 
 
 def summary(rounds):
@@ -508,12 +613,13 @@ def summary(rounds):
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=" ".join(__doc__.split("\n\n")[0].split()))
     parser.add_argument("--duration", type=float,
-                        default=float(os.environ.get("LOOP_RATE_DURATION", 60.0)),
-                        help="seconds of each realtime run (default 60, or $LOOP_RATE_DURATION)")
+                        default=float(os.environ.get("LOOP_RATE_DURATION", 20.0)),
+                        help="seconds of each realtime run (default 20, or $LOOP_RATE_DURATION)")
     parser.add_argument("--lockstep-duration", type=float, default=5.0,
                         help="simulated seconds of each lockstep run at T = 1 ms (default 5)")
     parser.add_argument("--round-trips", type=int, default=3000)
-    parser.add_argument("--repeats", type=int, default=3, help="rounds of (ping-pong, lockstep)")
+    parser.add_argument("--repeats", type=int, default=3,
+                        help="rounds of (ping-pong, lockstep) and of the realtime runs")
     parser.add_argument("--executors", nargs="+", default=["events", "single_threaded"],
                         choices=["events", "single_threaded"])
     parser.add_argument("--realtime-executors", nargs="+", default=["events"],
@@ -523,6 +629,9 @@ def main(argv=None) -> int:
                         choices=["variants", "lockstep", "realtime"],
                         help="parts to leave out")
     parser.add_argument("--json", metavar="OUT.json", help="write every figure here")
+    parser.add_argument("--write", action="store_true",
+                        help=f"put the realtime table into {PERFORMANCE.relative_to(ROOT)} "
+                             f"between {TABLE_BEGIN} and {TABLE_END}")
     # internal: one process of a ping-pong
     parser.add_argument("--role", choices=["ping", "pong", "listener"], help=argparse.SUPPRESS)
     parser.add_argument("--executor", default="events", help=argparse.SUPPRESS)
@@ -561,6 +670,18 @@ def main(argv=None) -> int:
             print(line, flush=True)
     if "realtime" not in args.skip:
         results["realtime"] = realtime(args, domain_id)
+        exe = args.realtime_executors[0]
+        table = realtime_table(results["realtime"], args.duration, exe)
+        met, goal = realtime_goal(results["realtime"], args.duration, args.realtime_priority, exe)
+        results["realtime_goal"] = {"met": met, "text": goal}
+        print("\n".join(["", *table, "", goal]), flush=True)
+        if args.write:
+            stamp = time.strftime("%Y-%m-%d", time.gmtime())
+            write_table(table + ["", f"{goal}. Measured {stamp}, {os.cpu_count()} CPU(s), "
+                                 f"load {os.getloadavg()[0]:.2f} at the end, rclpy "
+                                 f"{rclpy_version}: `python benchmarks/loop_rate.py "
+                                 + " ".join(argv if argv is not None else sys.argv[1:]) + "`."])
+            print(f"wrote the table into {PERFORMANCE}")
     if args.json:
         Path(args.json).write_text(json.dumps(results, indent=2))
         print(f"wrote {args.json}")

@@ -208,6 +208,20 @@ def test_realtime_metrics_use_the_held_values(realtime_log):
 OBSERVER_TOPICS = (wire.REFERENCE, wire.WEIGHTS, wire.DIAGNOSTICS)
 
 
+def test_observer_topics_go_out_at_the_state_publish_rate_or_above():
+    """The controller's stride between two publications of its observer topics: the whole
+    number of periods that keeps them at or above state_publish_rate; every step in lockstep
+    (a lockstep log equals simulate's), at rate 0, or when the period is longer than 1 / rate."""
+    from rl_attack_control.nodes.controller import observer_stride
+    assert observer_stride(50.0, 0.001, False) == 20
+    assert observer_stride(50.0, 0.002, False) == 10
+    assert observer_stride(30.0, 0.001, False) == 33            # 30.3 Hz, not 29.4
+    assert observer_stride(50.0, 0.01, False) == 2
+    assert observer_stride(50.0, 0.1, False) == 1
+    assert observer_stride(0.0, 0.001, False) == 1
+    assert observer_stride(50.0, 0.001, True) == 1
+
+
 def test_decimated_observer_topics_keep_error_and_cost_exact(realtime_log, tmp_path):
     """The controller's state_publish_rate: reference, weights and diagnostics only every 4th
     step, every command. The error and cost metrics are those of the complete log, bit for

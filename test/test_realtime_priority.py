@@ -1,9 +1,11 @@
 """Scheduling of the node suite in realtime mode (issue 3: 1 kHz with p99 <= 1 ms).
 
 `run --realtime-priority P` runs every thread of the plant and controller (and attacker) under
-SCHED_FIFO P, as ros2_control's controller_manager runs its loop, and leaves the recorder at
-normal priority; without it, the recorder lowers its own priority by 10 in realtime so that the
-loop gets the CPU first. Lockstep ignores both. Checked on the live processes of a run.
+SCHED_FIFO P, as ros2_control's controller_manager runs its loop, and the recorder under
+SCHED_FIFO P - 10 (issue 14: below the loop, above everything else on the machine, so that the
+other processes cannot starve it of the control links); without it, the recorder lowers its own
+priority by 10 in realtime so that the loop gets the CPU first. Lockstep ignores both. Checked on
+the live processes of a run.
 """
 import json
 import os
@@ -38,6 +40,17 @@ def policies(pid):
     return out
 
 
+def fifo_priorities(pid):
+    """SCHED_FIFO / SCHED_OTHER priority of every thread of process ``pid``."""
+    out = set()
+    for task in os.listdir(f'/proc/{pid}/task'):
+        try:
+            out.add(os.sched_getparam(int(task)).sched_priority)
+        except OSError:
+            pass
+    return out
+
+
 def nice_values(pid):
     """Nice value of every thread of process ``pid`` (Linux keeps one per thread)."""
     out = set()
@@ -51,7 +64,8 @@ def nice_values(pid):
 
 def observe_run(tmp_path, *extra):
     """Start a 3 s realtime run at 100 Hz, and once its nodes are up read their scheduling:
-    {node: (thread policies, thread nice values)}; returns (that, metrics)."""
+    {node: (thread policies, thread nice values, thread priorities)}; returns (that,
+    metrics)."""
     out, metrics = tmp_path / 'run.mcap', tmp_path / 'metrics.json'
     cmd = cli() + ['run', str(SCENARIOS / 'paper_manipulator.yaml'), '--out', str(out),
                    '--metrics', str(metrics), '--domain-id', os.environ['ROS_DOMAIN_ID'],
@@ -72,7 +86,7 @@ def observe_run(tmp_path, *extra):
         time.sleep(1.5)
         for node, pid in pids.items():
             try:
-                seen[node] = (policies(pid), nice_values(pid))
+                seen[node] = (policies(pid), nice_values(pid), fifo_priorities(pid))
             except OSError:
                 pass
         stdout, stderr = proc.communicate(timeout=120)
@@ -90,8 +104,9 @@ def test_realtime_priority_puts_every_loop_thread_under_fifo(tmp_path):
     assert set(seen) == {'plant', 'controller', 'recorder'}, seen
     for node in ('plant', 'controller'):
         assert seen[node][0] == {os.SCHED_FIFO}, (node, seen[node])
-    # the recorder keeps normal scheduling and its normal priority: the loop leaves it the CPU
-    assert seen['recorder'][0] == {os.SCHED_OTHER} and seen['recorder'][1] == {0}, seen
+    # the recorder: SCHED_FIFO too, every thread of it, at 10 (20 - 10), niceness 0
+    assert seen['recorder'][0] == {os.SCHED_FIFO} and seen['recorder'][1] == {0}, seen
+    assert seen['recorder'][2] == {10} and seen['plant'][2] == {20}, seen
     assert metrics['steps'] == 300
 
 
@@ -112,12 +127,13 @@ def test_run_refuses_a_priority_out_of_range(tmp_path):
     assert proc.returncode == 2 and '--realtime-priority' in proc.stderr, proc.stderr
 
 
-def test_params_files_carry_the_priority_to_the_loop_nodes_only(tmp_path):
+def test_params_files_carry_the_priority_to_the_loop_nodes_and_below_to_the_recorder(tmp_path):
     scenario = load_scenario(SCENARIOS / 'actuator_bias.yaml', ['timing.mode=realtime'])
     params = run_api.node_parameters(scenario, True, tmp_path / 'x.mcap', {}, None, 0, 50)
     for node in ('plant', 'controller', 'attacker'):
         assert params[node]['realtime_priority'] == 50
-    assert 'realtime_priority' not in params['recorder'] and params['recorder']['niceness'] == 0
+    assert params['recorder']['realtime_priority'] == 40 and params['recorder']['niceness'] == 0
+    assert run_api.recorder_priority(5) == 1 and run_api.recorder_priority(1) == 0
     plain = run_api.node_parameters(scenario, True, tmp_path / 'x.mcap', {})
     assert all('realtime_priority' not in v for v in plain.values())
     assert 'niceness' not in plain['recorder']
@@ -157,3 +173,15 @@ def test_realtime_worst_case_attack_gets_the_controllers_diagnostics(tmp_path):
             injected.append(np.abs(s['actuator_out'] - s['actuator_true']).max()
                             + np.abs(s['beta_out']).max())
     assert max(injected) > 0, 'the worst_case attack injected nothing'
+    # its v_hat is every step's: the controller does not decimate the diagnostics a worst_case
+    # attack reads (at 100 Hz its state_publish_rate of 50 Hz would send every other step)
+    diagnosed, commanded = set(), set()
+    with McapRunReader(out) as reader:
+        for rec in reader.iter_messages([wire.DIAGNOSTICS, wire.CONTROLLER_COMMANDS]):
+            if rec.topic == wire.DIAGNOSTICS:
+                diagnosed.add(messages.section_step(messages.parse_sectioned(rec.msg,
+                                                                             finite=False)))
+            else:
+                commanded.add(messages.parse_effort(rec.msg, 1)[0])
+    commanded.discard(None)
+    assert commanded and diagnosed == commanded, sorted(commanded ^ diagnosed)[:20]

@@ -121,7 +121,7 @@ def node_parameters(scenario: dict, attacked: bool, mcap_path: Path, metadata: d
     if realtime_priority:
         loop["realtime_priority"] = int(realtime_priority)
         # the recorder: SCHED_FIFO below the loop, so that the loop preempts it and nothing
-        # else on the machine does (a recorder starved of CPU lost a fifth of every topic)
+        # else on the machine does (a starved recorder loses whole stretches of every topic)
         common = dict(common, niceness=0, realtime_priority=recorder_priority(realtime_priority))
     topics, nodes = run_topics(attacked)
     link = 2 + int(observers)            # a control link's readers: its consumer, the recorder, ...

@@ -29,6 +29,10 @@ from ..core.attacks import first_step_at
 from .common import PEER_GRACE, SuiteNode, console_main, run_node
 
 
+#: realtime: steps by which the v_hat used may trail the command before the attacker warns
+V_HAT_LAG = 5
+
+
 class AttackerNode(SuiteNode):
     node_name = "attacker"
 
@@ -187,6 +191,12 @@ class AttackerNode(SuiteNode):
         if self.use_diagnostics:
             latest = self.v_hat.pop(step, None) if self.lockstep else \
                 (self.v_hat[max(self.v_hat)] if self.v_hat else None)
+            if not self.lockstep and self.v_hat and step - max(self.v_hat) > V_HAT_LAG:
+                # the controller sends its diagnostics every step only for a worst_case
+                # scenario of its own (its state_publish_rate otherwise): say it, not just weaken
+                self.warn_throttled("v_hat_lag", f"the latest v_hat is of step {max(self.v_hat)}, "
+                                    f"{step - max(self.v_hat)} steps before the command of step "
+                                    f"{step}: the controller's diagnostics come decimated", 5.0)
         else:
             latest = None
         context = {"v_hat": latest}
