@@ -96,6 +96,7 @@ def role_main(args) -> int:
     from sensor_msgs.msg import JointState
     from std_msgs.msg import Float64MultiArray
 
+    from rl_attack_control.api.run import recorder_priority
     from rl_attack_control.nodes.common import (CONTROL_QOS, ensure_fastdds_profile,
                                                 for_each_thread, make_executor)
 
@@ -104,8 +105,10 @@ def role_main(args) -> int:
     node = rclpy.create_node(f"loop_rate_{args.role}")
     executor = make_executor(args.executor)
     executor.add_node(node)
-    if args.fifo and args.role != "listener":      # as the nodes' realtime_priority does
-        param = os.sched_param(args.fifo)
+    # as the nodes' realtime_priority does; the listener, like run's recorder, below them
+    priority = recorder_priority(args.fifo) if args.role == "listener" else args.fifo
+    if priority:
+        param = os.sched_param(priority)
         _, error = for_each_thread(lambda t: os.sched_setscheduler(t, os.SCHED_FIFO, param))
         if error is not None:
             raise error
@@ -280,8 +283,8 @@ def pingpong(executor: str, round_trips: int, domain_id: int, listener=False, pa
              timeout=120.0, timer_rate=0, duration=0.0, fifo=0) -> dict:
     """Run one ping-pong (2 or 3 processes); returns ping's JSON result. With ``timer_rate``
     the ping is sent from a timer at that rate for ``duration`` s (the realtime floor); with
-    ``fifo`` ping and pong run under SCHED_FIFO at that priority (the listener, like the
-    recorder, does not)."""
+    ``fifo`` ping and pong run under SCHED_FIFO at that priority, the listener, like run's
+    recorder, below it (:func:`rl_attack_control.api.run.recorder_priority`)."""
     env = env_for_children(domain_id)
     me = [sys.executable, str(Path(__file__).resolve()), "--executor", executor,
           "--round-trips", str(round_trips), "--pattern", pattern, "--timeout", str(timeout),

@@ -128,6 +128,9 @@ class PlantNode(SuiteNode):
         self.recorder_hold_s = 0.0
         # realtime runs on the wall clock, which needs no /clock: one write and delivery less
         self.clock_pub = self.data_publisher(Clock, "/clock") if self.lockstep else None
+        if self.clock_pub is None:
+            # a params file or launch file shared with lockstep may still wait for its readers
+            self.wait_for.pop("/clock", None)
         self.state_pub = self.data_publisher(JointState, "joint_states")
         self.timing_pub = self.create_publisher(Float64MultiArray, "~/timing", LATCHED_QOS)
         self._final_pubs.append(self.timing_pub)
