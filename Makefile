@@ -46,7 +46,7 @@ demo: setup
 	$(VENV)/bin/rl-attack-control run config/scenarios/paper_manipulator.yaml --out runs/demo.mcap --metrics runs/demo_metrics.json
 	$(VENV)/bin/rl-attack-control report runs/demo.mcap --metrics runs/demo_report/metrics.json --plots runs/demo_report
 
-# benchmarks/loop_rate.py: realtime runs of 10 s here (its own default is the issue's 60 s)
+# benchmarks/loop_rate.py: realtime runs of 10 s here (its own default is 20 s)
 bench: export LOOP_RATE_DURATION ?= 10
 bench: setup
 	@shopt -s nullglob; scripts=(benchmarks/*.py); \
