@@ -188,10 +188,16 @@ def test_recorder_block_counts_what_the_recorder_accepted():
               'sent:/controller:/controller/weights': '21', 'received:/controller/weights': '21',
               'accepted:/controller/weights': '21'}
     assert recorder_block(record) == {'complete': True, 'received': 51,
-                                      'lost': {'/joint_states': 1}}
+                                      'lost': {'/joint_states': 1},
+                                      'control_links_complete': False}
     older = {k: v for k, v in record.items() if not k.startswith('accepted:')}   # older recorder
-    assert recorder_block(older) == {'complete': True, 'received': 51, 'lost': {}}
+    assert recorder_block(older) == {'complete': True, 'received': 51, 'lost': {},
+                                     'control_links_complete': True}
     assert recorder_block({**record, 'complete': 'false'})['complete'] is False
+    # a loss of the observer topics only: the states and commands are whole
+    observers = {**record, 'accepted:/joint_states': '21', 'accepted:/controller/weights': '3'}
+    assert recorder_block(observers)['lost'] == {'/controller/weights': 18}
+    assert recorder_block(observers)['control_links_complete'] is True
 
 
 GARBAGE = b'\x00\x01\x00\x00\xff\xff\xff\x7f'     # a CDR header, then a sequence length of 2**31

@@ -291,7 +291,8 @@ def test_report_on_a_run_log_equals_its_metrics(tmp_path):
     ran = json.loads(metrics_path.read_text())
     got = metrics_from_mcap(out)
     assert_metrics_equal(got, ran, skip=('wall_seconds',))
-    assert got['recorder'] == {'complete': True, 'received': got['recorder']['received'], 'lost': {}}
+    assert got['recorder'] == {'complete': True, 'received': got['recorder']['received'], 'lost': {},
+                               'control_links_complete': True}
     assert got['timing']['steps_per_second'] > 0
     expected, _, _ = simulate(load_scenario(SCENARIOS / 'actuator_dos.yaml', overrides))
     assert_metrics_equal(got, expected)
