@@ -48,7 +48,7 @@ setup(
     tests_require=['pytest'],
     entry_points={
         'console_scripts': [
-            'rl-attack-control = rl_attack_control.cli:main',
+            'rl-attack-control = rl_attack_control.cli.main:main',
             'plant = rl_attack_control.nodes.plant:main',
             'controller = rl_attack_control.nodes.controller:main',
             'attacker = rl_attack_control.nodes.attacker:main',

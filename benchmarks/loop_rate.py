@@ -85,8 +85,8 @@ def role_main(args) -> int:
     from sensor_msgs.msg import JointState
     from std_msgs.msg import Float64MultiArray
 
-    from rl_attack_control.nodes.common import (CONTROL_QOS, ensure_fastdds_profile,
-                                                for_each_thread, make_executor)
+    from rl_attack_control.nodes.base import (CONTROL_QOS, ensure_fastdds_profile,
+                                              for_each_thread, make_executor)
 
     ensure_fastdds_profile()
     rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
@@ -334,7 +334,7 @@ def suite_without_recorder(executor: str, duration: float, domain_id: int, timeo
     recorder costs the loop. Steps/s from the plant's final log line."""
     import re
 
-    from rl_attack_control.api.run import executable
+    from rl_attack_control.orchestration.suite import executable
     env = env_for_children(domain_id)
     args = ["--ros-args", "-p", f"scenario_file:={SCENARIO}", "-p",
             f"overrides:=[timing.period=0.001,timing.duration={duration}]", "-p",
@@ -359,8 +359,8 @@ def suite_without_recorder(executor: str, duration: float, domain_id: int, timeo
 def plant_timing(path: Path):
     """The ``/plant/timing`` record of a run log, in the metrics' ``timing`` layout, or None."""
     try:
-        from rl_attack_control import messages
-        from rl_attack_control.io.mcap_log import read_messages
+        from rl_attack_control.protocol import messages
+        from rl_attack_control.io.mcap.reader import read_messages
         timing = None
         for rec in read_messages(path, ["/plant/timing"]):
             s = messages.parse_sectioned(rec.msg, finite=False)

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import sys
 
-from rl_attack_control.api.common import scenario_dir
+from rl_attack_control.io.scenarios import scenario_dir
 from rl_attack_control.core.scenario import load_scenario
 from rl_attack_control.core.simulation import simulate
 

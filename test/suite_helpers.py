@@ -163,7 +163,8 @@ def copy_log(source, path, data=lambda rec: [rec.data], type_of=lambda topic, ty
     """Copy the MCAP ``source`` to ``path``: each message's bytes replaced by the list
     ``data(rec)``, each topic's channel given the type ``type_of(topic, type)``, and the
     metadata records in ``metadata`` replacing the source's of the same name."""
-    from rl_attack_control.io.mcap_log import McapRunWriter, read_metadata, read_raw
+    from rl_attack_control.io.mcap.reader import read_metadata, read_raw
+    from rl_attack_control.io.mcap.writer import McapRunWriter
     meta = {k: v for k, v in read_metadata(source).items() if k != 'rosbag2'}
     meta.update(metadata or {})
     with McapRunWriter(path, metadata=meta) as w:

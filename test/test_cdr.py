@@ -23,9 +23,9 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
-from rl_attack_control import messages
-from rl_attack_control.api.record_simulation import canonical_cdr
-from rl_attack_control.io import cdr
+from rl_attack_control.protocol import messages
+from rl_attack_control.protocol.serialization import canonical_cdr
+from rl_attack_control.protocol import cdr
 
 SETTINGS = settings(deadline=None, max_examples=250,
                     suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])

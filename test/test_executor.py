@@ -5,9 +5,9 @@ from pathlib import Path
 
 import pytest
 
-from rl_attack_control.api import run as run_api
+from rl_attack_control.orchestration import suite as run_api
 from rl_attack_control.core.scenario import load_scenario
-from rl_attack_control.nodes.common import DEFAULT_EXECUTOR, EXECUTORS, make_executor
+from rl_attack_control.nodes.base import DEFAULT_EXECUTOR, EXECUTORS, make_executor
 from suite_helpers import SCENARIOS, environment, node_command
 
 

@@ -13,7 +13,7 @@ import math
 import numpy as np
 import pytest
 
-from rl_attack_control.api.common import scenario_dir
+from rl_attack_control.io.scenarios import scenario_dir
 from rl_attack_control.core import simulation
 from rl_attack_control.core.bases import GaussianBasis, QuadraticBasis, scalar_jacobian_parts
 from rl_attack_control.core.controller import ControlStep, ScalarControlStep

@@ -20,12 +20,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from rl_attack_control import messages
-from rl_attack_control.api import run as run_api
-from rl_attack_control.core import wire
+from rl_attack_control.protocol import messages
+from rl_attack_control.orchestration import suite as run_api
+from rl_attack_control.protocol import wire
 from rl_attack_control.core.scenario import load_scenario
 from rl_attack_control.core.simulation import simulate
-from rl_attack_control.io.mcap_log import McapRunReader
+from rl_attack_control.io.mcap.reader import McapRunReader
 from suite_helpers import assert_metrics_equal, cli, environment, SCENARIOS
 
 HERE = Path(__file__).resolve().parent

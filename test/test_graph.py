@@ -12,12 +12,12 @@ import rclpy
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
-from rl_attack_control import messages
-from rl_attack_control.api import run as run_api
-from rl_attack_control.core import wire
+from rl_attack_control.protocol import messages
+from rl_attack_control.orchestration import suite as run_api
+from rl_attack_control.protocol import wire
 from rl_attack_control.core.scenario import load_scenario
-from rl_attack_control.io.mcap_log import McapRunReader
-from rl_attack_control.nodes.common import CONTROL_QOS
+from rl_attack_control.io.mcap.reader import McapRunReader
+from rl_attack_control.nodes.base import CONTROL_QOS
 from suite_helpers import REPO, SCENARIOS, node_command, spin_until
 
 F64 = 'std_msgs/msg/Float64MultiArray'
@@ -245,7 +245,7 @@ def test_a_reader_whose_node_is_not_known_yet_does_not_close_the_loop():
     """nodes/common.py, SuiteNode.link_ready: rmw names the node of an endpoint whose node
     information has not arrived _NODE_NAME_UNKNOWN_; an unknown reader (the recorder) and an
     unknown writer of the answer (the controller) must not count as 'the reader that answers'."""
-    from rl_attack_control.nodes.common import SuiteNode, UNKNOWN_NODE_NAME
+    from rl_attack_control.nodes.base import SuiteNode, UNKNOWN_NODE_NAME
     unknown = _Endpoint(UNKNOWN_NODE_NAME, '_NODE_NAMESPACE_UNKNOWN_')
     graph = _Graph([unknown], [unknown], 1)
     assert not SuiteNode.link_ready(graph, graph.publisher, wire.COMMANDS)
@@ -260,7 +260,7 @@ def test_suite_parameters_lists_every_parameter_a_node_declares():
     parameter rather than a misspelling) is the set of names the nodes pass to ``self.param``."""
     import re
 
-    from rl_attack_control.nodes.common import SUITE_PARAMETERS
+    from rl_attack_control.nodes.base import SUITE_PARAMETERS
     source = '\n'.join(p.read_text() for p in (REPO / 'rl_attack_control' / 'nodes').glob('*.py'))
     declared = set(re.findall(r'self\.param\(\s*"([a-z_]+)"', source))
     assert declared == SUITE_PARAMETERS, (declared ^ SUITE_PARAMETERS)

@@ -6,7 +6,7 @@ import scipy.linalg
 from rl_attack_control.core.bases import QuadraticBasis
 from rl_attack_control.core.scenario import load_scenario
 from rl_attack_control.core.simulation import simulate
-from rl_attack_control.api.common import scenario_dir
+from rl_attack_control.io.scenarios import scenario_dir
 
 
 def game_riccati(A, B, K, Q, gamma):

@@ -14,11 +14,11 @@ import pytest
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
-from rl_attack_control import messages
-from rl_attack_control.core import wire
+from rl_attack_control.protocol import messages
+from rl_attack_control.protocol import wire
 from rl_attack_control.core.scenario import build, load_scenario
 from rl_attack_control.core.simulation import PlantSimulator
-from rl_attack_control.nodes.common import CONTROL_QOS, LATCHED_QOS
+from rl_attack_control.nodes.base import CONTROL_QOS, LATCHED_QOS
 from suite_helpers import SCENARIOS, node_command, rclpy_test_node, spin_until
 
 SCENARIO = SCENARIOS / 'worst_case.yaml'          # an attack that reads the controller's v_hat

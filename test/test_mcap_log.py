@@ -23,10 +23,12 @@ from sensor_msgs.msg import JointState  # noqa: E402
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension  # noqa: E402
 
 from rl_attack_control import __version__  # noqa: E402
-from rl_attack_control.io import msgdefs  # noqa: E402
-from rl_attack_control.io.mcap_log import (  # noqa: E402
-    McapRunReader, McapRunWriter, normalize_qos_yaml, qos_profile_yaml, qos_profiles_yaml,
-    read_messages, read_metadata, read_raw, serialize)
+from rl_attack_control.io.mcap import msgdefs  # noqa: E402
+from rl_attack_control.io.mcap.qos_yaml import (normalize_qos_yaml, qos_profile_yaml,
+                                                qos_profiles_yaml)
+from rl_attack_control.io.mcap.reader import McapRunReader, read_messages, read_metadata, read_raw
+from rl_attack_control.io.mcap.writer import McapRunWriter
+from rl_attack_control.protocol.serialization import serialize
 
 JS, ARR, CLK = 'sensor_msgs/msg/JointState', 'std_msgs/msg/Float64MultiArray', \
     'rosgraph_msgs/msg/Clock'
@@ -402,7 +404,7 @@ def _log_with_a_corrupted_chunk(tmp_path):
 def test_a_corrupted_chunk_is_reported_or_skipped(tmp_path):
     """D5: a chunk whose bytes were altered (not cut): via the summary, one McapReadError
     (not a KeyError or ZstdError); the linear scan skips that chunk and reads the others."""
-    from rl_attack_control.io.mcap_log import McapReadError
+    from rl_attack_control.io.mcap.reader import McapReadError
 
     corrupted, bad = _log_with_a_corrupted_chunk(tmp_path)
     with McapRunReader(corrupted) as r:
@@ -425,10 +427,10 @@ def test_a_corrupted_chunk_is_reported_or_skipped(tmp_path):
 def test_replay_reads_a_corrupted_log_record_by_record(tmp_path):
     """replay (the verb and the node share replay_records) plays what is intact of a log whose
     chunk CRC fails, as report does, instead of refusing the whole file."""
-    from rl_attack_control.api.replay import load_recording
+    from rl_attack_control.nodes.player import load_recording
 
     corrupted, bad = _log_with_a_corrupted_chunk(tmp_path)
-    from rl_attack_control.api.replay import recording_warnings
+    from rl_attack_control.nodes.player import recording_warnings
 
     recording = load_recording(corrupted)
     first, last = round(bad.message_start_time / T), round(bad.message_end_time / T)
@@ -452,7 +454,7 @@ def test_the_scan_never_reads_more_than_the_file(tmp_path):
     """D5: a corrupted record length (up to 2**64) must not become a read of that size."""
     import io
 
-    from rl_attack_control.io.mcap_log import _scan_records, _scan_stream
+    from rl_attack_control.io.mcap.reader import _scan_records, _scan_stream
 
     path = tmp_path / 'log.mcap'
     _chunked_log(path, steps=20)

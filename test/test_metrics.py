@@ -7,7 +7,7 @@ import sys
 import numpy as np
 import pytest
 
-from rl_attack_control.api.common import scenario_dir
+from rl_attack_control.io.scenarios import scenario_dir
 from rl_attack_control.core.metrics import compute_metrics, weights_converged_at
 
 KEYS = {"scenario", "steps", "duration", "rms_error", "rms_error_late", "max_abs_error_late", "cost",
@@ -112,7 +112,7 @@ def test_simulate_out_works_in_a_venv_that_was_only_activated(tmp_path):
                            "--out", str(out), "--metrics", str(tmp_path / "m.json")],
                           capture_output=True, text=True, timeout=120, env=env)
     assert proc.returncode == 0, proc.stderr
-    from rl_attack_control.io.mcap_log import McapRunReader
+    from rl_attack_control.io.mcap.reader import McapRunReader
     with McapRunReader(out) as reader:
         assert reader.message_counts()["/joint_states"] == 11      # steps 0..10
 
@@ -357,7 +357,7 @@ def test_the_output_checks_touch_no_existing_target(tmp_path):
     own: a dangling link stays a link, a FIFO is not opened (it blocked, or handed its reader
     an end of file), /dev/stdout passes, a directory where the file system refuses does not."""
     import os
-    from rl_attack_control.api.common import check_writable
+    from rl_attack_control.io.files import check_writable
     link = tmp_path / 'link.json'
     link.symlink_to(tmp_path / 'target.json')
     check_writable(link, '--metrics')

@@ -12,13 +12,15 @@ import numpy as np
 import pytest
 from sensor_msgs.msg import JointState
 
-from rl_attack_control import messages
-from rl_attack_control.api.record_simulation import simulate_to_mcap
-from rl_attack_control.api.report import load_run, metrics_from_mcap, recorder_block
-from rl_attack_control.core import wire
+from rl_attack_control.protocol import messages
+from rl_attack_control.io.simulated_run import simulate_to_mcap
+from rl_attack_control.analysis.runlog import load_run, metrics_from_mcap, recorder_block
+from rl_attack_control.protocol import wire
 from rl_attack_control.core.scenario import load_scenario
 from rl_attack_control.core.simulation import simulate
-from rl_attack_control.io.mcap_log import McapRunWriter, read_metadata, read_raw, serialize
+from rl_attack_control.io.mcap.reader import read_metadata, read_raw
+from rl_attack_control.io.mcap.writer import McapRunWriter
+from rl_attack_control.protocol.serialization import serialize
 from suite_helpers import SCENARIOS, assert_metrics_equal, copy_log
 
 JS, ARR = 'sensor_msgs/msg/JointState', 'std_msgs/msg/Float64MultiArray'
@@ -228,7 +230,7 @@ def test_a_required_topic_of_the_wrong_type_is_named(tmp_path, capsys, topic, wr
     text = str(error.value)
     expected = JS if topic in (wire.JOINT_STATES, wire.REFERENCE) else ARR
     assert topic in text and expected in text and wrong in text, text
-    from rl_attack_control import cli
+    from rl_attack_control.cli import main as cli
     assert cli.main(['report', str(bad)]) == 2
     assert topic in capsys.readouterr().err
 

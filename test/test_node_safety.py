@@ -16,10 +16,10 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
-from rl_attack_control import messages
+from rl_attack_control.protocol import messages
 from rl_attack_control.core.scenario import build, load_scenario
 from rl_attack_control.core.simulation import PlantSimulator
-from rl_attack_control.nodes.common import CONTROL_QOS, LATCHED_QOS
+from rl_attack_control.nodes.base import CONTROL_QOS, LATCHED_QOS
 from suite_helpers import SCENARIOS, Processes, node_command, rclpy_test_node, spin_until
 
 SCENARIO = SCENARIOS / 'paper_manipulator.yaml'
@@ -189,8 +189,8 @@ def test_a_stopped_node_keeps_its_writers_until_its_readers_have_acknowledged(ro
     import os
     import signal
 
-    from rl_attack_control.io.mcap_log import McapRunReader
-    from rl_attack_control.nodes.common import SIGNAL_ACK_TIMEOUT
+    from rl_attack_control.io.mcap.reader import McapRunReader
+    from rl_attack_control.nodes.base import SIGNAL_ACK_TIMEOUT
     node, executor, procs, _ = ros
     ns = '/ack1' if resumed else '/ack2'
     out = tmp_path / 'r.mcap'
@@ -233,7 +233,7 @@ def test_recorder_progress_counts_only_the_topics_the_nodes_report_sending(ros, 
     topic no node sends (here /attacker/injected at step 2, in a run without attacker) does not
     pin it there, which would hold the plant for ever; a gap holds it back until it is filled.
     It carries the scenario's steps and period."""
-    from rl_attack_control.core import wire
+    from rl_attack_control.protocol import wire
     node, executor, procs, _ = ros
     got = []
     node.create_subscription(Float64MultiArray, '/prog/recorder/progress',
@@ -272,8 +272,8 @@ def test_recorder_writes_what_had_arrived_before_it_was_stopped(ros, tmp_path):
     import os
     import signal
 
-    from rl_attack_control.core import wire
-    from rl_attack_control.io.mcap_log import McapRunReader
+    from rl_attack_control.protocol import wire
+    from rl_attack_control.io.mcap.reader import McapRunReader
     node, executor, procs, _ = ros
     out = tmp_path / 'r.mcap'
     states = node.create_publisher(JointState, wire.JOINT_STATES, CONTROL_QOS)
@@ -310,8 +310,8 @@ def test_the_recorder_survives_bookkeeping_it_cannot_read(ros, tmp_path):
     bookkeeping (another type), and recording goes on."""
     from std_msgs.msg import Bool
 
-    from rl_attack_control.core import wire
-    from rl_attack_control.io.mcap_log import McapRunReader
+    from rl_attack_control.protocol import wire
+    from rl_attack_control.io.mcap.reader import McapRunReader
     node, executor, procs, _ = ros
     out = tmp_path / 'r.mcap'
     peer = Peer(node, executor, '/book', 'recorder')
@@ -355,7 +355,7 @@ def test_a_recorder_whose_expected_node_stopped_short_ends_incomplete(ros, tmp_p
     import os
     import signal
 
-    from rl_attack_control.io.mcap_log import McapRunReader
+    from rl_attack_control.io.mcap.reader import McapRunReader
     node, executor, procs, _ = ros
     ns = f'/gone_{stopped}'
     out = tmp_path / 'r.mcap'

@@ -1,7 +1,7 @@
 """The paper's scenario (SPEC §1.5), recommended settings versus the literal law (issue 2)."""
 import pytest
 
-from rl_attack_control.api.common import scenario_dir
+from rl_attack_control.io.scenarios import scenario_dir
 from rl_attack_control.core.scenario import load_scenario
 from rl_attack_control.core.simulation import simulate
 

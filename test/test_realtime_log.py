@@ -21,14 +21,15 @@ import os
 import numpy as np
 import pytest
 
-from rl_attack_control import messages
-from rl_attack_control.api.record_simulation import simulate_to_mcap
-from rl_attack_control.api.report import load_run, metrics_from_mcap, write_plots
-from rl_attack_control.core import wire
+from rl_attack_control.protocol import messages
+from rl_attack_control.io.simulated_run import simulate_to_mcap
+from rl_attack_control.analysis.runlog import load_run, metrics_from_mcap, write_plots
+from rl_attack_control.protocol import wire
 from rl_attack_control.core.metrics import compute_metrics, state_weight
 from rl_attack_control.core.scenario import load_scenario
-from rl_attack_control.io.mcap_log import (McapRunReader, McapRunWriter, deserialize,
-                                           read_metadata, read_raw, serialize)
+from rl_attack_control.io.mcap.reader import McapRunReader, read_metadata, read_raw
+from rl_attack_control.io.mcap.writer import McapRunWriter
+from rl_attack_control.protocol.serialization import deserialize, serialize
 from suite_helpers import SCENARIOS, run_cli
 
 N = 20                                           # T = 0.1 s, 2 s

@@ -14,11 +14,11 @@ import time
 import numpy as np
 import pytest
 
-from rl_attack_control import messages
-from rl_attack_control.api import run as run_api
-from rl_attack_control.core import wire
+from rl_attack_control.protocol import messages
+from rl_attack_control.orchestration import suite as run_api
+from rl_attack_control.protocol import wire
 from rl_attack_control.core.scenario import load_scenario
-from rl_attack_control.io.mcap_log import McapRunReader
+from rl_attack_control.io.mcap.reader import McapRunReader
 from suite_helpers import SCENARIOS, child_pid, cli, environment, node_command
 
 

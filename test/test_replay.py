@@ -12,11 +12,11 @@ import time
 import numpy as np
 import pytest
 
-from rl_attack_control.api.record_simulation import simulate_to_mcap
-from rl_attack_control.api.replay import Player, load_recording, qos_from_offered
-from rl_attack_control.core import wire
+from rl_attack_control.io.simulated_run import simulate_to_mcap
+from rl_attack_control.nodes.player import Player, load_recording, qos_from_offered
+from rl_attack_control.protocol import wire
 from rl_attack_control.core.scenario import load_scenario
-from rl_attack_control.io.mcap_log import read_messages
+from rl_attack_control.io.mcap.reader import read_messages
 from suite_helpers import cli, environment, rclpy_test_node, SCENARIOS, spin_until
 
 PERIOD = 0.1
@@ -93,7 +93,7 @@ def _foreign_log(path, with_ok=True):
     """A log of three topics only one of which replays: JSON on /json, a type no package here
     has on /foo, CDR JointState on /ok (one message each; ``with_ok`` False: without /ok)."""
     from mcap.writer import Writer
-    from rl_attack_control.io.mcap_log import serialize
+    from rl_attack_control.protocol.serialization import serialize
     from sensor_msgs.msg import JointState
 
     with open(path, 'wb') as f:

@@ -12,14 +12,17 @@ import numpy as np
 import pytest
 import yaml
 
-from rl_attack_control import __version__, messages
-from rl_attack_control.api.record_simulation import canonical_cdr, simulate_to_mcap
-from rl_attack_control.api.report import load_run, metrics_from_mcap
-from rl_attack_control.core import wire
+from rl_attack_control import __version__
+from rl_attack_control.protocol import messages
+from rl_attack_control.io.simulated_run import simulate_to_mcap
+from rl_attack_control.protocol.serialization import canonical_cdr
+from rl_attack_control.analysis.runlog import load_run, metrics_from_mcap
+from rl_attack_control.protocol import wire
 from rl_attack_control.core.scenario import load_scenario
 from rl_attack_control.core.simulation import simulate
-from rl_attack_control.io.mcap_log import McapRunReader, deserialize, read_messages, serialize
-from rl_attack_control.nodes.common import CONTROL_QOS
+from rl_attack_control.io.mcap.reader import McapRunReader, read_messages
+from rl_attack_control.protocol.serialization import deserialize, serialize
+from rl_attack_control.nodes.base import CONTROL_QOS
 from suite_helpers import cli, environment, run_cli, SCENARIOS
 
 JS, ARR, CLK = 'sensor_msgs/msg/JointState', 'std_msgs/msg/Float64MultiArray', 'rosgraph_msgs/msg/Clock'
@@ -233,7 +236,8 @@ def test_report_plots(simulated, tmp_path):
 def test_report_of_a_doctored_log(tmp_path):
     """A non-finite applied effort makes `finite` false (the step is kept); a truncated log gives
     the metrics of the steps it holds, marked incomplete."""
-    from rl_attack_control.io.mcap_log import McapRunWriter, read_metadata, read_raw
+    from rl_attack_control.io.mcap.reader import read_metadata, read_raw
+    from rl_attack_control.io.mcap.writer import McapRunWriter
 
     scenario = load_scenario(SCENARIOS / 'paper_manipulator.yaml', ['timing.duration=2'])
     source = tmp_path / 'source.mcap'
@@ -303,7 +307,7 @@ def test_report_on_a_run_log_equals_its_metrics(tmp_path):
 
 def report(capsys, *args):
     """``rl-attack-control report ARGS`` in this process -> (exit code, stdout, stderr)."""
-    from rl_attack_control import cli as cli_module
+    from rl_attack_control.cli import main as cli_module
     capsys.readouterr()
     rc = cli_module.main(['report', *(str(a) for a in args)])
     out, err = capsys.readouterr()
@@ -340,7 +344,7 @@ def test_report_does_not_run_code_a_log_names(tmp_path, capsys):
         metrics_from_mcap(path)
     assert FACTORY_CALLS == []
     # the reference's and the basis' factories are code too, wherever they are
-    from rl_attack_control.api.report import python_parts
+    from rl_attack_control.analysis.runlog import python_parts
     raw = {'plant': {'type': 'linear'}, 'reference': {'type': 'python', 'factory': 'os:getcwd'},
            'controller': {'basis': {'type': 'python', 'factory': 'os:getcwd'}}}
     assert python_parts(raw) == ['reference.factory', 'controller.basis.factory']
@@ -407,7 +411,8 @@ GUARDED = ['controller.max_weight_norm=0.001', 'timing.duration=3']   # the guar
 def test_weight_guard_events_count_the_last_update(tmp_path):
     """D8: the final weights message's guard_events section (after the last update) is what
     `simulate` counts; the diagnostics of the last step count only the updates before it."""
-    from rl_attack_control.io.mcap_log import McapRunWriter, read_metadata, read_raw
+    from rl_attack_control.io.mcap.reader import read_metadata, read_raw
+    from rl_attack_control.io.mcap.writer import McapRunWriter
 
     scenario = load_scenario(SCENARIOS / 'paper_manipulator.yaml', GUARDED)
     source = tmp_path / 'source.mcap'
@@ -505,7 +510,8 @@ def test_report_refuses_to_write_its_metrics_over_the_log(tmp_path, capsys):
 def test_report_warns_about_an_incomplete_log(tmp_path, capsys):
     """D10: a log cut short gives the metrics of its steps (exit 0, `incomplete`) and one
     warning line on stderr naming the steps logged and expected."""
-    from rl_attack_control.io.mcap_log import McapRunWriter, read_metadata, read_raw
+    from rl_attack_control.io.mcap.reader import read_metadata, read_raw
+    from rl_attack_control.io.mcap.writer import McapRunWriter
 
     scenario = load_scenario(SCENARIOS / 'paper_manipulator.yaml', ['timing.duration=2'])
     source, cut = tmp_path / 'source.mcap', tmp_path / 'cut.mcap'
@@ -530,7 +536,8 @@ def test_errors_of_a_logs_scenario_and_of_missing_steps_say_where(tmp_path, caps
     """D12/D13: a broken embedded scenario is named as the log's 'scenario' metadata record (a
     list or a number included: no traceback); a log without step 0 names the input lacking it
     and what was refused."""
-    from rl_attack_control.io.mcap_log import McapRunWriter, read_metadata, read_raw
+    from rl_attack_control.io.mcap.reader import read_metadata, read_raw
+    from rl_attack_control.io.mcap.writer import McapRunWriter
 
     scenario = load_scenario(SCENARIOS / 'paper_manipulator.yaml', ['timing.duration=0.5'])
     source = tmp_path / 'source.mcap'
@@ -566,7 +573,7 @@ def test_a_log_scenario_made_of_aliases_is_refused_at_once():
     a list that contains itself. The walk that looks for Python factories visits each container
     once, so both are refused (the factory found, or the unknown key) instead of hanging or
     overflowing the stack."""
-    from rl_attack_control.api.report import scenario_from_metadata
+    from rl_attack_control.analysis.runlog import scenario_from_metadata
     levels = ["a0: &a0 [x, x, x, x, x, x, x, x, x, x]"]
     for i in range(1, 9):
         levels.append(f"a{i}: &a{i} [" + ", ".join([f"*a{i - 1}"] * 10) + "]")

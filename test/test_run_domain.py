@@ -12,7 +12,7 @@ from pathlib import Path
 
 import pytest
 
-from rl_attack_control.api import run as run_api
+from rl_attack_control.orchestration import suite as run_api
 from suite_helpers import cli, SCENARIOS
 
 

@@ -15,11 +15,11 @@ import time
 import numpy as np
 import pytest
 
-from rl_attack_control import messages
-from rl_attack_control.core import wire
+from rl_attack_control.protocol import messages
+from rl_attack_control.protocol import wire
 from rl_attack_control.core.scenario import load_scenario
 from rl_attack_control.core.simulation import simulate
-from rl_attack_control.io.mcap_log import McapRunReader, read_messages, read_raw
+from rl_attack_control.io.mcap.reader import McapRunReader, read_messages, read_raw
 from suite_helpers import (assert_metrics_equal, child_pid, cli, environment, rclpy_test_node,
                            spin_until, SCENARIOS)
 
@@ -107,7 +107,7 @@ def test_run_equals_simulate(path, extra, tmp_path):
     # and the log is the one `simulate --out` writes: byte for byte, with the same log times,
     # on every topic both have (simulate writes no node bookkeeping topics)
     try:
-        from rl_attack_control.api.record_simulation import simulate_to_mcap
+        from rl_attack_control.io.simulated_run import simulate_to_mcap
     except ImportError:
         return
     sim_out = tmp_path / 'simulate.mcap'

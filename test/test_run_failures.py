@@ -21,8 +21,8 @@ from diagnostic_msgs.msg import DiagnosticStatus
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
 
-from rl_attack_control.core import wire
-from rl_attack_control.io.mcap_log import McapRunReader
+from rl_attack_control.protocol import wire
+from rl_attack_control.io.mcap.reader import McapRunReader
 from suite_helpers import cli, environment, rclpy_test_node, SCENARIOS
 
 SCENARIO = SCENARIOS / 'paper_manipulator.yaml'
@@ -199,7 +199,7 @@ def test_nodes_do_not_outlive_a_killed_run(tmp_path, clock):
     clock(30, proc)
     # the domain stays claimed until the last node is gone, not only while run lives: every
     # node holds the lock file open (api/run.py claim_domain)
-    from rl_attack_control.api.run import claim_domain, domain_lock_path
+    from rl_attack_control.orchestration.suite import claim_domain, domain_lock_path
     lock = str(domain_lock_path(int(os.environ['ROS_DOMAIN_ID'])))
     for name, pid in pids.items():
         fds = Path(f'/proc/{pid}/fd')
@@ -231,7 +231,7 @@ def test_the_plant_stopping_for_safety_fails_the_run_with_its_reason(tmp_path):
     assert proc.returncode == 1, proc.stderr
     assert 'plant exit code 5' in proc.stderr
     assert 'stopping the run at step' in proc.stderr and 'non-finite' in proc.stderr
-    from rl_attack_control.io.mcap_log import read_messages
+    from rl_attack_control.io.mcap.reader import read_messages
     errors = [s for rec in read_messages(out, ['/diagnostics']) for s in rec.msg.status
               if s.level == DiagnosticStatus.ERROR]
     assert any('plant' in s.name and 'non-finite' in s.message for s in errors), errors
@@ -239,7 +239,7 @@ def test_the_plant_stopping_for_safety_fails_the_run_with_its_reason(tmp_path):
         assert reader.has_summary
     # the non-finite state is never published; the plant's last /plant/timing says where it
     # stopped, so the log's metrics are not those of a run that went well
-    from rl_attack_control.api.report import metrics_from_mcap
+    from rl_attack_control.analysis.runlog import metrics_from_mcap
     metrics = metrics_from_mcap(out)
     assert metrics['finite'] is False
     step = metrics['incomplete']['steps_logged']

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 import scipy.linalg
 
-from rl_attack_control.api.common import scenario_dir
+from rl_attack_control.io.scenarios import scenario_dir
 from rl_attack_control.core.safety import (StateBound, Watchdog, attenuation_bound, error_game,
                                            game_riccati, matrix_sign, saturate)
 from rl_attack_control.core.scenario import ScenarioError, build, load_scenario

@@ -3,7 +3,7 @@ import pytest
 import yaml
 from hypothesis import given, settings, strategies as st
 
-from rl_attack_control.api.common import scenario_dir
+from rl_attack_control.io.scenarios import scenario_dir
 from rl_attack_control.core.scenario import ScenarioError, apply_override, load_scenario, validate
 
 MINIMAL = {"plant": {"type": "manipulator", "x0": [4.0, 2.0]}, "reference": {"type": "paper"},

@@ -24,9 +24,9 @@ import numpy as np
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
-from .. import messages
+from ..protocol import messages
 from ..core.attacks import first_step_at
-from .common import PEER_GRACE, SuiteNode, console_main, run_node
+from .base import PEER_GRACE, SuiteNode, console_main, run_node
 
 
 class AttackerNode(SuiteNode):

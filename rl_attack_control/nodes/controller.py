@@ -45,10 +45,9 @@ import numpy as np
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
-from .. import messages
+from ..protocol import messages
 from ..core.safety import Watchdog
-from .common import (PEER_GRACE, ConfigError, SuiteNode, console_main,
-                     run_node)
+from .base import PEER_GRACE, ConfigError, SuiteNode, console_main, run_node
 
 SAFETY_KINDS = ("saturated_steps", "guard_events", "stale_events", "stale_periods",
                 "non_finite_efforts")

@@ -56,11 +56,11 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
-from .. import messages
+from ..protocol import messages
 from ..core.safety import StateBound, Watchdog, saturate
 from ..core.simulation import PlantSimulator
-from .common import (EXIT_STALL, EXIT_UNSAFE, LATCHED_QOS, PEER_GRACE, SuiteNode,
-                     console_main, run_node)
+from .base import (EXIT_STALL, EXIT_UNSAFE, LATCHED_QOS, PEER_GRACE, SuiteNode, console_main,
+                   run_node)
 
 SAFETY_KINDS = ("saturated_steps", "command_timeouts", "zero_effort_steps", "state_bound_exceeded")
 

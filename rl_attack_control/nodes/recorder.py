@@ -72,11 +72,12 @@ from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from std_msgs.msg import Float64MultiArray
 
-from .. import __version__, messages
-from ..core import wire
-from ..io import cdr
-from .common import (EXIT_ERROR, EXIT_OK, LATCHED_QOS, ConfigError, SuiteNode, console_main,
-                     for_each_thread, run_node)
+from .. import __version__
+from ..protocol import messages
+from ..protocol import wire
+from ..protocol import cdr
+from .base import (EXIT_ERROR, EXIT_OK, LATCHED_QOS, ConfigError, SuiteNode, console_main,
+                   for_each_thread, run_node)
 
 F64 = "std_msgs/msg/Float64MultiArray"
 JOINT_STATE = "sensor_msgs/msg/JointState"
@@ -124,7 +125,8 @@ class RecorderNode(SuiteNode):
     def __init__(self):
         super().__init__(self.node_name)
         try:
-            from ..io.mcap_log import McapRunWriter, get_message_class
+            from ..io.mcap.writer import McapRunWriter
+            from ..protocol.serialization import get_message_class
         except ModuleNotFoundError as exc:
             if not (exc.name or "").startswith("mcap"):
                 raise
@@ -468,7 +470,7 @@ class RecorderNode(SuiteNode):
         if self.writer.closed:
             return
         if not self.writer.has_topic(topic):
-            from ..io.mcap_log import qos_profiles_yaml
+            from ..io.mcap.qos_yaml import qos_profiles_yaml
             infos = self.get_publishers_info_by_topic(topic)
             offered = qos_profiles_yaml([i.qos_profile for i in infos]) if infos else None
             self.writer.add_topic(topic, self.types[topic], offered)

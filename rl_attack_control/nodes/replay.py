@@ -20,7 +20,7 @@ import time
 
 from rclpy.parameter import Parameter
 
-from .common import ConfigError, SuiteNode, console_main, run_node
+from .base import ConfigError, SuiteNode, console_main, run_node
 
 
 class ReplayNode(SuiteNode):
@@ -31,8 +31,8 @@ class ReplayNode(SuiteNode):
         super().__init__(self.node_name)
         from mcap.exceptions import McapError
 
-        from ..api.replay import Player, load_recording, recording_warnings
-        from ..io.mcap_log import get_message_class
+        from .player import Player, load_recording, recording_warnings
+        from ..protocol.serialization import get_message_class
         self.input = self.param("input", "", "MCAP file to replay")
         self.rate = self.param("rate", 1.0, "playback speed factor", floating=(1e-3, 1e6))
         wanted = self.param("topics", [], "topics to replay (empty: all)",

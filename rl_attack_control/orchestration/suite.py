@@ -59,9 +59,11 @@ from pathlib import Path
 
 import yaml
 
-from ..core import wire
-from .common import Interrupted, check_writable, load_scenario_saying, signals_interrupt
-from ..nodes.common import EXECUTORS, FASTDDS_PROFILE, PROFILE_VARIABLES
+from ..protocol import wire
+from ..io.files import check_writable
+from ..io.scenarios import load_scenario_saying
+from .signals import Interrupted, signals_interrupt
+from ..nodes.base import EXECUTORS, FASTDDS_PROFILE, PROFILE_VARIABLES
 
 NODES = ("recorder", "controller", "attacker", "plant")
 START_ORDER = ("recorder", "controller", "attacker", "plant")
@@ -142,7 +144,7 @@ def executable(name: str):
     """The node's executable: ``lib/rl_attack_control/<name>`` of the package's ament prefix
     (what ``ros2 run`` starts), else the console script next to this Python (a venv) if it is
     ours, else ``python -m``. A system Python's ``/usr/bin/controller`` is somebody else's."""
-    from .common import PACKAGE, package_prefix
+    from ..io.scenarios import PACKAGE, package_prefix
     prefix = package_prefix()
     here = Path(__file__).resolve()
     # a sourced colcon install's executables only when this code is that install's (a venv
@@ -427,8 +429,8 @@ def suite_counters(path) -> dict:
     {node: {reason: count}} and ``safety`` {node: {kind: count}} (each node's latest
     ``~/rejected`` / ``~/safety``: counts only grow, so the one with the highest step and total),
     and ``foreign`` {topic: messages the recorder wrote that no suite node sent}."""
-    from .. import messages
-    from ..io.mcap_log import McapRunReader
+    from ..protocol import messages
+    from ..io.mcap.reader import McapRunReader
 
     best = {"rejected": {}, "safety": {}}
     topics = [f"/{n}/{kind}" for n in ("plant", "controller", "attacker") for kind in best]
@@ -587,7 +589,7 @@ def _after_run(args, scenario, out, workdir, started, failure, failed, suite, st
         print(f"  node logs: {workdir}", file=sys.stderr)
         if out.exists():
             try:
-                from ..io.mcap_log import McapRunReader
+                from ..io.mcap.reader import McapRunReader
                 with McapRunReader(out) as reader:
                     closed = "with its summary" if reader.has_summary else "without a summary"
             except Exception as exc:          # a damaged file: say so, keep the exit code
@@ -607,8 +609,8 @@ def _after_run(args, scenario, out, workdir, started, failure, failed, suite, st
 
 def _finish_run(args, scenario, out, workdir, wall) -> int:
     """The metrics of a finished run, from its log (SPEC §4), its counters, and the output."""
-    from .common import emit_metrics, say_wrote
-    from .report import metrics_from_mcap
+    from ..io.files import emit_metrics, say_wrote
+    from ..analysis.runlog import metrics_from_mcap
 
     try:
         metrics = metrics_from_mcap(out, scenario)

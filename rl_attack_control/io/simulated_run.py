@@ -65,30 +65,21 @@ import json
 import numpy as np
 import yaml
 
-from .. import __version__, messages
-from ..core import wire
+from .. import __version__
+from ..protocol import messages
+from ..protocol import wire
 from ..core.attacks import build_attacks
 from ..core.plants import rk4_step
 from ..core.safety import saturate
 from ..core.scenario import build_plant
 from ..core.simulation import simulate
-from ..io.mcap_log import McapRunWriter, qos_profile_yaml, serialize
-
-JOINT_STATE = "sensor_msgs/msg/JointState"
-F64 = "std_msgs/msg/Float64MultiArray"
-CLOCK = "rosgraph_msgs/msg/Clock"
-
-TOPIC_TYPES = {
-    wire.CLOCK: CLOCK, wire.JOINT_STATES: JOINT_STATE, wire.TAMPERED_JOINT_STATES: JOINT_STATE,
-    wire.DIAGNOSTICS: F64, wire.WEIGHTS: F64, wire.REFERENCE: JOINT_STATE,
-    wire.CONTROLLER_COMMANDS: F64, wire.COMMANDS: F64, wire.ADVERSARIAL_INPUT: F64,
-    wire.INJECTED: F64,
-}
+from .mcap.qos_yaml import qos_profile_yaml
+from .mcap.writer import McapRunWriter
 
 
 def data_topic_qos_yaml() -> str:
     """``offered_qos_profiles`` of the nodes' data topics (their CONTROL_QOS)."""
-    from ..nodes.common import CONTROL_QOS
+    from ..nodes.base import CONTROL_QOS
     reliability = CONTROL_QOS.reliability.name.lower()
     durability = CONTROL_QOS.durability.name.lower()
     history = CONTROL_QOS.history.name.lower()
@@ -112,83 +103,6 @@ def simulation_metadata(scenario: dict, command_line=None) -> dict:
     }
 
 
-_PRIMITIVE_SIZES = {
-    "boolean": 1, "octet": 1, "char": 1, "uint8": 1, "int8": 1,
-    "int16": 2, "uint16": 2, "wchar": 2,
-    "int32": 4, "uint32": 4, "float": 4,
-    "int64": 8, "uint64": 8, "double": 8,
-}
-
-
-def zero_cdr_padding(data: bytes, msg_class) -> bytes:
-    """``data`` (plain little/big-endian CDR of a ``msg_class`` message, with its 4-byte
-    encapsulation header) in the form the DDS path gives it: every alignment padding byte zero,
-    the message ended at its last field, padded with zeros to a multiple of 4 bytes (rclpy's
-    serializer may append 4 more). The values are untouched; the result decodes alike."""
-    from rosidl_parser.definition import (AbstractNestedType, AbstractString, AbstractWString,
-                                          Array, BasicType, NamespacedType)
-
-    from ..io.mcap_log import get_message_class
-
-    buf = bytearray(data)
-    if len(buf) < 4 or buf[0] != 0 or buf[1] not in (0, 1):
-        raise ValueError(f"not plain CDR (encapsulation {bytes(buf[:4]).hex()})")
-    little = buf[1] == 1
-    pos = 4                      # alignment is relative to the end of the encapsulation header
-
-    def align(size):
-        nonlocal pos
-        pad = (-(pos - 4)) % size
-        buf[pos:pos + pad] = bytes(pad)
-        pos += pad
-
-    def uint32():
-        nonlocal pos
-        align(4)
-        value = int.from_bytes(buf[pos:pos + 4], "little" if little else "big")
-        pos += 4
-        return value
-
-    def element(t):
-        nonlocal pos
-        if isinstance(t, BasicType):
-            size = _PRIMITIVE_SIZES.get(t.typename)
-            if size is None:
-                raise ValueError(f"unsupported CDR primitive {t.typename!r}")
-            align(size)
-            pos += size
-        elif isinstance(t, AbstractWString):
-            raise ValueError("wstring fields are not supported")
-        elif isinstance(t, AbstractString):
-            length = uint32()        # includes the terminating NUL
-            pos += length
-        elif isinstance(t, Array):
-            for _ in range(t.size):
-                element(t.value_type)
-        elif isinstance(t, AbstractNestedType):       # bounded or unbounded sequence
-            for _ in range(uint32()):
-                element(t.value_type)
-        elif isinstance(t, NamespacedType):
-            message(get_message_class("/".join([*t.namespaces, t.name])))
-        else:
-            raise ValueError(f"unsupported field type {t!r}")
-
-    def message(cls):
-        for t in cls.SLOT_TYPES:
-            element(t)
-
-    message(msg_class)
-    if pos > len(buf):
-        raise ValueError(f"CDR data ends at byte {len(buf)}, the message needs {pos}")
-    end = pos + (-pos) % 4
-    return bytes(buf[:pos]) + bytes(end - pos)
-
-
-def canonical_cdr(msg) -> bytes:
-    """CDR bytes of ``msg`` as the nodes send them: :func:`serialize`, padding zeroed."""
-    return zero_cdr_padding(serialize(msg), type(msg))
-
-
 class _Log:
     """Writes serialized messages, registering each topic (with the nodes' QoS) on first use."""
 
@@ -199,7 +113,7 @@ class _Log:
     def put(self, topic, data: bytes, stamp_ns):
         """``data``: the message's CDR bytes, from the byte builders the nodes publish with."""
         if not self.writer.has_topic(topic):
-            self.writer.add_topic(topic, TOPIC_TYPES[topic], self.qos)
+            self.writer.add_topic(topic, wire.TOPIC_TYPES[topic], self.qos)
         self.writer.write(topic, data, stamp_ns, stamp_ns)
 
 

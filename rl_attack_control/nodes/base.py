@@ -82,8 +82,8 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from rclpy.signals import SignalHandlerOptions
 from std_msgs.msg import Float64MultiArray
 
-from .. import messages
-from ..io import cdr
+from ..protocol import messages
+from ..protocol import cdr
 from ..core.scenario import ScenarioError, build, load_scenario
 
 PACKAGE = "rl_attack_control"
@@ -158,7 +158,7 @@ class ConfigError(ValueError):
 def resolve_scenario_path(path: str) -> Path:
     """A scenario path as given, else relative to CWD, the package share dir, the source tree
     (:func:`..api.common.find_scenario`); ConfigError naming where it looked."""
-    from ..api.common import find_scenario, scenario_places
+    from ..io.scenarios import find_scenario, scenario_places
     found = find_scenario(path)
     if found.is_file():
         return found

@@ -11,9 +11,9 @@ import argparse
 import signal
 import sys
 
-from .core.scenario import ScenarioError
-from .core.simulation import StepError
-from .io.msgdefs import MessageDefinitionError
+from ..core.scenario import ScenarioError
+from ..core.simulation import StepError
+from ..protocol.serialization import MessageDefinitionError
 
 DESCRIPTION = ("Online actor-critic-adversary learning of a tracking controller under attack: "
                "simulate in one process, run the ROS 2 node suite, report on a log, replay it.")
@@ -97,9 +97,10 @@ def _count(text):
 
 
 def cmd_simulate(args):
-    from .api.common import Interrupted, emit_metrics, load_scenario_saying, say_wrote, \
-        signals_interrupt
-    from .core.simulation import simulate
+    from ..io.files import emit_metrics, say_wrote
+    from ..io.scenarios import load_scenario_saying
+    from ..orchestration.signals import Interrupted, signals_interrupt
+    from ..core.simulation import simulate
 
     scenario = load_scenario_saying(args.scenario, args.overrides)
     if scenario["timing"]["mode"] == "realtime":
@@ -108,7 +109,7 @@ def cmd_simulate(args):
     try:
         with signals_interrupt():
             if args.out:
-                from .api.record_simulation import simulate_to_mcap
+                from ..io.simulated_run import simulate_to_mcap
                 metrics = simulate_to_mcap(scenario, args.out, command_line=sys.argv)
             else:
                 metrics, _, _ = simulate(scenario)
@@ -134,7 +135,7 @@ def _os_error_text(exc: OSError) -> str:
 
 
 def main(argv=None):
-    from .api.common import check_writable, same_file
+    from ..io.files import check_writable, same_file
 
     args = build_parser().parse_args(argv)
     if args.verb in ("simulate", "run") and same_file(args.out, args.metrics):
@@ -154,13 +155,13 @@ def main(argv=None):
         if args.verb == "simulate":
             return cmd_simulate(args)
         if args.verb == "run":
-            from .api.run import cmd_run
+            from ..orchestration.suite import cmd_run
             return cmd_run(args)
         if args.verb == "report":
-            from .api.report import cmd_report
+            from ..analysis.runlog import cmd_report
             return cmd_report(args)
         if args.verb == "replay":
-            from .api.replay import cmd_replay
+            from .replay import cmd_replay
             return cmd_replay(args)
     except KeyboardInterrupt:
         # Ctrl-C where a verb has no handler of its own (loading the scenario, reading a log)

@@ -28,6 +28,9 @@ import os
 import re
 import sys
 
+from ...protocol.serialization import (MessageDefinitionError, normalize_type_name,
+                                      split_type_name)
+
 __all__ = [
     'MessageDefinitionError',
     'PRIMITIVE_TYPES',
@@ -53,32 +56,9 @@ PRIMITIVE_TYPES = frozenset({
     'time', 'duration',
 })
 
-_TYPE_RE = re.compile(r'^([A-Za-z][A-Za-z0-9_]*)/(?:(msg|srv|action)/)?([A-Za-z][A-Za-z0-9_]*)$')
 _NAME_RE = re.compile(r'^[A-Za-z][A-Za-z0-9_]*$')
 # field type token: base type, optional string bound, optional array suffix
 _FIELD_TYPE_RE = re.compile(r'^([A-Za-z][A-Za-z0-9_/]*)(<=\d+)?(\[[^\]]*\])?$')
-
-
-class MessageDefinitionError(LookupError):
-    """A message type name is malformed, or its .msg file cannot be found."""
-
-
-def split_type_name(type_name: str) -> tuple[str, str, str]:
-    """``'sensor_msgs/msg/JointState'`` or ``'sensor_msgs/JointState'`` -> (pkg, 'msg', Type)."""
-    if not isinstance(type_name, str):
-        raise MessageDefinitionError(f'message type name must be a str, got {type_name!r}')
-    m = _TYPE_RE.match(type_name.strip())
-    if m is None:
-        raise MessageDefinitionError(
-            f"message type name {type_name!r} is not of the form 'pkg/msg/Type' or 'pkg/Type'")
-    pkg, ns, name = m.group(1), m.group(2) or 'msg', m.group(3)
-    return pkg, ns, name
-
-
-def normalize_type_name(type_name: str) -> str:
-    """Canonical ROS 2 name ``'pkg/msg/Type'`` (accepts ``'pkg/Type'``)."""
-    pkg, ns, name = split_type_name(type_name)
-    return f'{pkg}/{ns}/{name}'
 
 
 def _own_prefix_share(pkg: str) -> str | None:

@@ -92,7 +92,7 @@ def replayable_type(channels):
     """``(type name, None)`` of a topic whose channels (``[(type, encoding), ...]``) can be
     republished as they are — every one CDR of one installed message type — else
     ``(None, why not)``."""
-    from ..io.mcap_log import get_message_class
+    from ..protocol.serialization import get_message_class
 
     encodings = sorted({encoding for _, encoding in channels})
     types = sorted({type_name for type_name, _ in channels})
@@ -109,7 +109,7 @@ def replayable_type(channels):
 
 
 def _load_recording(path, topics):
-    from ..io.mcap_log import replay_records
+    from ..io.mcap.reader import replay_records
 
     wanted = list(topics) if topics else None
     channels, meta, records, corrupted, closed = replay_records(path, wanted)
@@ -145,7 +145,7 @@ def recording_warnings(recording) -> list:
     logs them)."""
     lines = [f"not replaying {topic}: {why}" for topic, why in (recording.skipped or {}).items()]
     if recording.corrupted:
-        from .common import corrupted_text
+        from ..io.mcap.reader import corrupted_text
         lines.append(corrupted_text(recording.path, recording.corrupted))
     if not recording.closed:
         lines.append(f"{recording.path} has no summary (its writer did not close it: killed?): "
@@ -240,7 +240,7 @@ def cmd_replay(args) -> int:
     from rclpy.qos import ReliabilityPolicy
     from rclpy.signals import SignalHandlerOptions
 
-    from ..io.mcap_log import get_message_class
+    from ..protocol.serialization import get_message_class
 
     rate = check_rate(getattr(args, "rate", 1.0))
     recording = load_recording(args.mcap, getattr(args, "topics", None))

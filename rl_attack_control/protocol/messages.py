@@ -40,8 +40,8 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
-from .core import wire
-from .io import cdr
+from . import wire
+from . import cdr
 
 NS = 10 ** 9
 STEP_TAG = "step:"

@@ -105,15 +105,16 @@ import numpy as np
 import yaml
 from mcap.exceptions import McapError
 
-from .. import messages
-from ..core import wire
+from ..protocol import messages
+from ..protocol import wire
 from ..core.metrics import compute_metrics, state_weight
 from ..core.safety import saturate
 from ..core.scenario import ScenarioError, build_plant, load_scenario
 from ..core.simulation import mark_diverged
-from ..io.mcap_log import McapRunReader, deserialize, read_tolerantly
-from ..io.msgdefs import normalize_type_name
-from .record_simulation import F64, TOPIC_TYPES as SUITE_TOPIC_TYPES
+from ..io.mcap.reader import McapRunReader, read_tolerantly
+from ..protocol.serialization import deserialize
+from ..protocol.serialization import normalize_type_name
+from ..protocol.wire import F64, TOPIC_TYPES as SUITE_TOPIC_TYPES
 
 TIMING = "/plant/timing"
 TOPIC_TYPES = {**SUITE_TOPIC_TYPES, TIMING: F64}
@@ -415,7 +416,7 @@ def _no_complete_step(path, skipped, inputs, corrupted=None) -> str:
     loop's order), the messages refused per topic (joint names or sizes that do not match
     the log's scenario make every message of a topic refused), and the corrupted records
     skipped (step 0 may have been in one)."""
-    from .common import corrupted_detail
+    from ..io.mcap.reader import corrupted_detail
     missing = [topic for topic, table in inputs if 0 not in table]
     text = (f"{path}: no complete step: no usable message of step 0 on {missing[0]}"
             + (f" (nor on {', '.join(missing[1:])})" if missing[1:] else ""))
@@ -965,7 +966,8 @@ def cmd_report(args) -> int:
     bad input (raised as ValueError/OSError, which the command line turns into exit 2)."""
     import sys
 
-    from .common import corrupted_text, emit_metrics, same_file, say_wrote
+    from ..io.files import emit_metrics, same_file, say_wrote
+    from ..io.mcap.reader import corrupted_text
 
     metrics_path = getattr(args, "metrics", None)
     if same_file(metrics_path, args.mcap):

@@ -93,3 +93,16 @@ def step_of(stamp_ns: int, period: float) -> int:
 def stamp_of(step: int, period: float) -> int:
     """Nanoseconds of step k's stamp (k T)."""
     return int(round(step * period * 1e9))
+
+
+# ROS message type of every data topic of the loop
+JOINT_STATE = 'sensor_msgs/msg/JointState'
+F64 = 'std_msgs/msg/Float64MultiArray'
+CLOCK_TYPE = 'rosgraph_msgs/msg/Clock'
+
+TOPIC_TYPES = {
+    CLOCK: CLOCK_TYPE, JOINT_STATES: JOINT_STATE, TAMPERED_JOINT_STATES: JOINT_STATE,
+    DIAGNOSTICS: F64, WEIGHTS: F64, REFERENCE: JOINT_STATE,
+    CONTROLLER_COMMANDS: F64, COMMANDS: F64, ADVERSARIAL_INPUT: F64,
+    INJECTED: F64,
+}

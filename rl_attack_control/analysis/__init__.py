@@ -1,0 +1,1 @@
+"""Reading a run log as steps (alignment) and the metrics of SPEC §4 from it."""

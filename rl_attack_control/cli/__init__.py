@@ -1,0 +1,1 @@
+"""``rl-attack-control``: one thin module per verb over the library; nothing imports these."""

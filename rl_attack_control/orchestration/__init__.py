@@ -1,0 +1,1 @@
+"""The node suite as processes: parameters, executables, ROS domain locks, supervision."""

@@ -1,0 +1,1 @@
+"""What crosses the wire: topic names and types, message building and parsing, CDR bytes."""
