@@ -1,6 +1,8 @@
 # rl_attack_control: developer and CI entry points.
 #   make setup  - .venv with the pinned requirements and the package (editable)
-#   make test   - the test suite, on a ROS domain of its own, localhost discovery only
+#   make test   - the test suite (test/unit and test/integration), on a ROS domain of its own,
+#                 localhost discovery only
+#   make test-unit - test/unit alone: no ROS processes, under a minute
 #   make demo   - the paper's scenario through the ROS node suite, then its report
 #   make bench  - the benchmark scripts in benchmarks/
 #   make clean  - build and run products (make distclean also removes .venv)
@@ -24,7 +26,7 @@ export ROS_AUTOMATIC_DISCOVERY_RANGE := LOCALHOST
 # The venv is an ament prefix (share/ament_index): message packages are found there.
 export AMENT_PREFIX_PATH := $(abspath $(VENV))$(if $(AMENT_PREFIX_PATH),:$(AMENT_PREFIX_PATH))
 
-.PHONY: setup test demo bench clean distclean
+.PHONY: setup test test-unit demo bench clean distclean
 
 setup: $(STAMP)
 
@@ -40,6 +42,9 @@ $(STAMP): requirements.txt requirements-test.txt setup.py setup.cfg package.xml 
 test: setup
 	@echo "ROS_DOMAIN_ID=$(ROS_DOMAIN_ID) ROS_AUTOMATIC_DISCOVERY_RANGE=$(ROS_AUTOMATIC_DISCOVERY_RANGE)"
 	$(VPY) -m pytest -q test
+
+test-unit: setup
+	$(VPY) -m pytest -q test/unit
 
 demo: setup
 	@mkdir -p runs

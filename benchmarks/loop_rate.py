@@ -85,8 +85,9 @@ def role_main(args) -> int:
     from sensor_msgs.msg import JointState
     from std_msgs.msg import Float64MultiArray
 
-    from rl_attack_control.nodes.base import (CONTROL_QOS, ensure_fastdds_profile,
-                                              for_each_thread, make_executor)
+    from rl_attack_control.nodes.process import (ensure_fastdds_profile, for_each_thread,
+                                                 make_executor)
+    from rl_attack_control.protocol.qos import CONTROL_QOS
 
     ensure_fastdds_profile()
     rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
@@ -334,7 +335,7 @@ def suite_without_recorder(executor: str, duration: float, domain_id: int, timeo
     recorder costs the loop. Steps/s from the plant's final log line."""
     import re
 
-    from rl_attack_control.orchestration.suite import executable
+    from rl_attack_control.orchestration.executables import executable
     env = env_for_children(domain_id)
     args = ["--ros-args", "-p", f"scenario_file:={SCENARIO}", "-p",
             f"overrides:=[timing.period=0.001,timing.duration={duration}]", "-p",

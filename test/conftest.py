@@ -24,7 +24,7 @@ if sys.prefix not in _prefixes:
     os.environ['AMENT_PREFIX_PATH'] = os.pathsep.join([sys.prefix, *_prefixes])
 
 
-from rl_attack_control.nodes.base import ensure_fastdds_profile  # noqa: E402
+from rl_attack_control.nodes.process import ensure_fastdds_profile  # noqa: E402
 
 ensure_fastdds_profile()
 

@@ -1,4 +1,4 @@
-"""``rl-attack-control``: the command line of SPEC §4.
+"""``rl-attack-control``: the command line of SPEC §4 (the parser and the dispatcher).
 
     rl-attack-control simulate SCENARIO.yaml [--set key=value]... [--out RUN.mcap] [--metrics M.json]
     rl-attack-control run      SCENARIO.yaml [--set key=value]... [--out RUN.mcap] [--metrics M.json]
@@ -8,11 +8,13 @@
 from __future__ import annotations
 
 import argparse
-import signal
+import importlib
+import math
 import sys
 
 from ..core.scenario import ScenarioError
 from ..core.simulation import StepError
+from ..io.files import check_writable, same_file
 from ..protocol.serialization import MessageDefinitionError
 
 DESCRIPTION = ("Online actor-critic-adversary learning of a tracking controller under attack: "
@@ -74,7 +76,6 @@ def build_parser():
 def _positive_seconds(text):
     """argparse type of --timeout: a finite number of seconds > 0 (0 or less stopped the nodes
     as they started; nan meant no timeout)."""
-    import math
     try:
         value = float(text)
     except ValueError:
@@ -96,36 +97,6 @@ def _count(text):
     return value
 
 
-def cmd_simulate(args):
-    from ..io.files import emit_metrics, say_wrote
-    from ..io.scenarios import load_scenario_saying
-    from ..orchestration.signals import Interrupted, signals_interrupt
-    from ..core.simulation import simulate
-
-    scenario = load_scenario_saying(args.scenario, args.overrides)
-    if scenario["timing"]["mode"] == "realtime":
-        print("rl-attack-control: warning: timing.mode: 'realtime' is for run; simulate steps in "
-              "lockstep (as run does in its default mode)", file=sys.stderr)
-    try:
-        with signals_interrupt():
-            if args.out:
-                from ..io.simulated_run import simulate_to_mcap
-                metrics = simulate_to_mcap(scenario, args.out, command_line=sys.argv)
-            else:
-                metrics, _, _ = simulate(scenario)
-    except Interrupted as stop:
-        # the log's writer has closed it on the way out (summary and all): report reads it as
-        # the incomplete run it is
-        name = signal.Signals(stop.signum).name
-        print(f"rl-attack-control: simulate stopped by {name}"
-              + (f"; {args.out} holds the steps done so far" if args.out else ""), file=sys.stderr)
-        return 128 + stop.signum
-    if args.out:
-        say_wrote(args.out, args.metrics)
-    emit_metrics(metrics, args.metrics)
-    return 0 if metrics["finite"] else 1
-
-
 def _os_error_text(exc: OSError) -> str:
     """An OSError without its ``[Errno N]`` prefix: our own carry the whole message in
     strerror; the system's name the file and say what is wrong with it."""
@@ -135,8 +106,6 @@ def _os_error_text(exc: OSError) -> str:
 
 
 def main(argv=None):
-    from ..io.files import check_writable, same_file
-
     args = build_parser().parse_args(argv)
     if args.verb in ("simulate", "run") and same_file(args.out, args.metrics):
         print(f"rl-attack-control: error: --out and --metrics are the same file ({args.out}): "
@@ -152,17 +121,9 @@ def main(argv=None):
         print(f"rl-attack-control: error: {_os_error_text(exc)}", file=sys.stderr)
         return 2
     try:
-        if args.verb == "simulate":
-            return cmd_simulate(args)
-        if args.verb == "run":
-            from ..orchestration.suite import cmd_run
-            return cmd_run(args)
-        if args.verb == "report":
-            from ..analysis.runlog import cmd_report
-            return cmd_report(args)
-        if args.verb == "replay":
-            from .replay import cmd_replay
-            return cmd_replay(args)
+        # the verb's module on first use: simulate and report never load rclpy and DDS
+        verb = importlib.import_module(f".{args.verb}", __package__)
+        return getattr(verb, f"cmd_{args.verb}")(args)
     except KeyboardInterrupt:
         # Ctrl-C where a verb has no handler of its own (loading the scenario, reading a log)
         print("rl-attack-control: interrupted", file=sys.stderr)

@@ -79,7 +79,7 @@ from .mcap.writer import McapRunWriter
 
 def data_topic_qos_yaml() -> str:
     """``offered_qos_profiles`` of the nodes' data topics (their CONTROL_QOS)."""
-    from ..nodes.base import CONTROL_QOS
+    from ..protocol.qos import CONTROL_QOS
     reliability = CONTROL_QOS.reliability.name.lower()
     durability = CONTROL_QOS.durability.name.lower()
     history = CONTROL_QOS.history.name.lower()

@@ -26,7 +26,8 @@ from std_msgs.msg import Float64MultiArray
 
 from ..protocol import messages
 from ..core.attacks import first_step_at
-from .base import PEER_GRACE, SuiteNode, console_main, run_node
+from .base import PEER_GRACE, SuiteNode
+from .process import console_main, run_node
 
 
 class AttackerNode(SuiteNode):

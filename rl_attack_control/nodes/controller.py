@@ -47,7 +47,9 @@ from std_msgs.msg import Float64MultiArray
 
 from ..protocol import messages
 from ..core.safety import Watchdog
-from .base import PEER_GRACE, ConfigError, SuiteNode, console_main, run_node
+from .base import PEER_GRACE, SuiteNode
+from .parameters import ConfigError
+from .process import console_main, run_node
 
 SAFETY_KINDS = ("saturated_steps", "guard_events", "stale_events", "stale_periods",
                 "non_finite_efforts")

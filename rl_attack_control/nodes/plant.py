@@ -59,8 +59,9 @@ from std_msgs.msg import Float64MultiArray
 from ..protocol import messages
 from ..core.safety import StateBound, Watchdog, saturate
 from ..core.simulation import PlantSimulator
-from .base import (EXIT_STALL, EXIT_UNSAFE, LATCHED_QOS, PEER_GRACE, SuiteNode, console_main,
-                   run_node)
+from ..protocol.qos import LATCHED_QOS
+from .base import PEER_GRACE, SuiteNode
+from .process import EXIT_STALL, EXIT_UNSAFE, console_main, run_node
 
 SAFETY_KINDS = ("saturated_steps", "command_timeouts", "zero_effort_steps", "state_bound_exceeded")
 

@@ -1,4 +1,5 @@
-"""``rl-attack-control replay RUN.mcap [--rate R] [--topics T ...] [--loop]``: republish a log.
+"""Replaying a log: what ``rl-attack-control replay`` (:mod:`..cli.replay`) and the ``replay``
+node (:mod:`.replay`) republish, and when.
 
 Every recorded message goes out as recorded: its raw CDR bytes (rclpy's ``Publisher.publish``
 takes serialized bytes and sends them unchanged), on a publisher of the recorded type whose QoS
@@ -13,21 +14,24 @@ end the reliable publishers wait (up to 5 s) for their subscribers' acknowledgem
 SIGINT / SIGTERM (Ctrl-C) stop the playback between two messages; the node and the ROS
 context are shut down cleanly and the command exits 0, printing how far it got.
 
-The pieces are shared with the ``replay`` node (:mod:`rl_attack_control.nodes.replay`):
+The pieces:
 :func:`load_recording` (records, types and QoS of a log), :func:`qos_from_offered` and
 :class:`Player` (what is due when; the caller supplies the clock and the send function).
 """
 from __future__ import annotations
 
 import math
-import signal
 import statistics
 import sys
-import threading
 import time
 from dataclasses import dataclass
 
 import yaml
+from mcap.exceptions import McapError
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+from ..io.mcap.reader import corrupted_text, replay_records
+from ..protocol.serialization import get_message_class
 
 WAIT_TIMEOUT = 30.0      # s: --wait-for-subscribers gives up (and starts anyway) after this
 ACK_TIMEOUT = 5.0        # s: at the end, for reliable subscribers to acknowledge
@@ -37,8 +41,6 @@ def qos_from_offered(text):
     """A publisher QoS from rosbag2 ``offered_qos_profiles`` YAML that every subscriber the
     original publisher matched also matches: the recorded reliability and durability (the first
     profile's; reliable / volatile when absent or unreadable), keep_last 100 (1 when latched)."""
-    from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
-
     reliable, latched = True, False
     try:
         profiles = yaml.safe_load(text or "") or []
@@ -80,8 +82,6 @@ class Recording:
 
 def load_recording(path, topics=None) -> Recording:
     """Read the messages to replay (``topics``: only these; unknown names are an error)."""
-    from mcap.exceptions import McapError
-
     try:
         return _load_recording(path, topics)
     except McapError as exc:
@@ -92,8 +92,6 @@ def replayable_type(channels):
     """``(type name, None)`` of a topic whose channels (``[(type, encoding), ...]``) can be
     republished as they are — every one CDR of one installed message type — else
     ``(None, why not)``."""
-    from ..protocol.serialization import get_message_class
-
     encodings = sorted({encoding for _, encoding in channels})
     types = sorted({type_name for type_name, _ in channels})
     if encodings != ["cdr"]:
@@ -109,8 +107,6 @@ def replayable_type(channels):
 
 
 def _load_recording(path, topics):
-    from ..io.mcap.reader import replay_records
-
     wanted = list(topics) if topics else None
     channels, meta, records, corrupted, closed = replay_records(path, wanted)
     if wanted:
@@ -145,7 +141,6 @@ def recording_warnings(recording) -> list:
     logs them)."""
     lines = [f"not replaying {topic}: {why}" for topic, why in (recording.skipped or {}).items()]
     if recording.corrupted:
-        from ..io.mcap.reader import corrupted_text
         lines.append(corrupted_text(recording.path, recording.corrupted))
     if not recording.closed:
         lines.append(f"{recording.path} has no summary (its writer did not close it: killed?): "
@@ -218,7 +213,7 @@ def check_rate(rate) -> float:
     return rate
 
 
-def _wait_for_subscribers(pubs, count, stop, timeout=WAIT_TIMEOUT):
+def wait_for_subscribers(pubs, count, stop, timeout=WAIT_TIMEOUT):
     deadline = time.monotonic() + timeout
     while not stop.is_set():
         missing = {t: p.get_subscription_count() for t, p in pubs.items()
@@ -234,63 +229,3 @@ def _wait_for_subscribers(pubs, count, stop, timeout=WAIT_TIMEOUT):
     return False
 
 
-def cmd_replay(args) -> int:
-    import rclpy
-    from rclpy.duration import Duration
-    from rclpy.qos import ReliabilityPolicy
-    from rclpy.signals import SignalHandlerOptions
-
-    from ..protocol.serialization import get_message_class
-
-    rate = check_rate(getattr(args, "rate", 1.0))
-    recording = load_recording(args.mcap, getattr(args, "topics", None))
-    for line in recording_warnings(recording):
-        print(f"rl-attack-control replay: warning: {line}", file=sys.stderr)
-    loop = bool(getattr(args, "loop", False))
-    wait_count = int(getattr(args, "wait_for_subscribers", 0) or 0)
-
-    stop = threading.Event()
-    caught = {}
-
-    def handler(signum, _frame):
-        caught["sig"] = signum
-        stop.set()
-
-    old = {s: signal.signal(s, handler) for s in (signal.SIGINT, signal.SIGTERM)}
-    context = rclpy.Context()
-    rclpy.init(context=context, signal_handler_options=SignalHandlerOptions.NO)
-    node = None
-    player = None
-    try:
-        node = rclpy.create_node("replay", context=context)
-        pubs = {topic: node.create_publisher(get_message_class(recording.types[topic]), topic,
-                                             recording.qos(topic))
-                for topic in recording.topics}
-        player = Player(recording.records, lambda topic, data: pubs[topic].publish(data), rate, loop)
-        print(f"replaying {len(recording.records)} messages on {len(pubs)} topics from "
-              f"{args.mcap} at {rate:g}x{' (looping)' if loop else ''}", file=sys.stderr)
-        if wait_count > 0:
-            _wait_for_subscribers(pubs, wait_count, stop)
-        player.start(time.monotonic())
-        while not stop.is_set():
-            if not player.publish_due(time.monotonic()):
-                break
-            due = player.next_due()
-            stop.wait(max(0.0, min(0.1, due - time.monotonic())))
-        if not stop.is_set():
-            for pub in pubs.values():
-                if pub.qos_profile.reliability == ReliabilityPolicy.RELIABLE:
-                    pub.wait_for_all_acked(Duration(seconds=ACK_TIMEOUT))
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown(context=context)
-        for s, h in old.items():
-            signal.signal(s, h)
-    sent = player.sent if player is not None else 0
-    if "sig" in caught:
-        print(f"replay stopped by {signal.Signals(caught['sig']).name} after {sent} messages",
-              file=sys.stderr)
-    else:
-        print(f"replayed {sent} messages", file=sys.stderr)
-    return 0

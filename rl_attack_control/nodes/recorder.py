@@ -76,8 +76,10 @@ from .. import __version__
 from ..protocol import messages
 from ..protocol import wire
 from ..protocol import cdr
-from .base import (EXIT_ERROR, EXIT_OK, LATCHED_QOS, ConfigError, SuiteNode, console_main,
-                   for_each_thread, run_node)
+from ..protocol.qos import LATCHED_QOS
+from .base import SuiteNode
+from .parameters import ConfigError
+from .process import EXIT_ERROR, EXIT_OK, console_main, for_each_thread, run_node
 
 F64 = "std_msgs/msg/Float64MultiArray"
 JOINT_STATE = "sensor_msgs/msg/JointState"

@@ -9,18 +9,23 @@ Parameters: ``input`` (the MCAP file, required), ``rate`` (playback speed factor
 ``topics`` (only these; default all), ``loop`` (start again at the end), and the common
 ``wait_for_subscribers`` / ``discovery_timeout`` (keys: the recorded topic names). The node exits
 0 at the end of the log (never, with ``loop``). What it replays, and how, is the ``replay``
-verb's (:mod:`rl_attack_control.api.replay`: :func:`~..api.replay.load_recording`, which skips
+verb's (:mod:`.player`: :func:`~.player.load_recording`, which skips
 a topic that is not CDR of one installed type with a warning, and
-:class:`~..api.replay.Player`, whose ``--loop`` pass starts one typical spacing after the last
+:class:`~.player.Player`, whose ``--loop`` pass starts one typical spacing after the last
 message).
 """
 from __future__ import annotations
 
 import time
 
+from mcap.exceptions import McapError
 from rclpy.parameter import Parameter
 
-from .base import ConfigError, SuiteNode, console_main, run_node
+from ..protocol.serialization import get_message_class
+from .base import SuiteNode
+from .parameters import ConfigError
+from .player import Player, load_recording, recording_warnings
+from .process import console_main, run_node
 
 
 class ReplayNode(SuiteNode):
@@ -29,10 +34,6 @@ class ReplayNode(SuiteNode):
 
     def __init__(self):
         super().__init__(self.node_name)
-        from mcap.exceptions import McapError
-
-        from .player import Player, load_recording, recording_warnings
-        from ..protocol.serialization import get_message_class
         self.input = self.param("input", "", "MCAP file to replay")
         self.rate = self.param("rate", 1.0, "playback speed factor", floating=(1e-3, 1e6))
         wanted = self.param("topics", [], "topics to replay (empty: all)",

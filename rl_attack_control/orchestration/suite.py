@@ -1,4 +1,4 @@
-"""``rl-attack-control run``: the node suite as separate processes over DDS, recorded to MCAP.
+"""The node suite of ``rl-attack-control run`` as separate processes over DDS, recorded to MCAP.
 
 What it does:
 
@@ -45,10 +45,10 @@ kept in the temporary directory (printed) when something failed or when the envi
 """
 from __future__ import annotations
 
+import ctypes
 import datetime as _dt
 import json
 import os
-import random
 import shutil
 import signal
 import subprocess
@@ -59,270 +59,20 @@ from pathlib import Path
 
 import yaml
 
-from ..protocol import wire
 from ..io.files import check_writable
 from ..io.scenarios import load_scenario_saying
+from ..nodes.parameters import EXECUTORS
+from .domains import claim_domain
+from .executables import command_line, node_environment
+from .params import START_ORDER, node_parameters
 from .signals import Interrupted, signals_interrupt
-from ..nodes.base import EXECUTORS, FASTDDS_PROFILE, PROFILE_VARIABLES
 
-NODES = ("recorder", "controller", "attacker", "plant")
-START_ORDER = ("recorder", "controller", "attacker", "plant")
-CONTROLLER_REMAPS = {"joint_states": wire.TAMPERED_JOINT_STATES,
-                     "effort_controller/commands": wire.CONTROLLER_COMMANDS}
 EXECUTOR_VARIABLE = "RL_ATTACK_CONTROL_EXECUTOR"   # 'events' | 'single_threaded' for every node
 LINGER = 20.0          # s: once one node has exited 0, the others must follow within this
 STOP_GRACE = 5.0       # s: SIGINT to exit, before SIGKILL
 
 
 # ---------------------------------------------------------------------------- graph
-
-def run_topics(attacked: bool):
-    """Every topic a run records."""
-    topics = [wire.CLOCK, wire.JOINT_STATES, wire.COMMANDS, wire.REFERENCE, wire.WEIGHTS,
-              wire.DIAGNOSTICS, wire.ADVERSARIAL_INPUT if attacked else None,
-              wire.TAMPERED_JOINT_STATES if attacked else None,
-              wire.CONTROLLER_COMMANDS if attacked else None, wire.INJECTED if attacked else None,
-              "/plant/timing", "/diagnostics"]
-    nodes = ["/plant", "/controller"] + (["/attacker"] if attacked else [])
-    for node in nodes:
-        topics += [f"{node}/sent_counts", f"{node}/rejected"]
-    topics += ["/plant/safety", "/controller/safety"]
-    return [t for t in topics if t], nodes
-
-
-def node_parameters(scenario: dict, attacked: bool, mcap_path: Path, metadata: dict,
-                    executor: str | None = None, observers: int = 0,
-                    realtime_priority: int = 0):
-    """ROS parameters of each node of a run (the contents of the generated params files).
-    ``executor`` sets the loop nodes' ``executor`` parameter (None: the nodes' default; the
-    recorder always keeps its own, see nodes/recorder.py).
-    ``observers``: subscribers outside the suite (a detector, rqt, ``ros2 topic echo``) that every
-    control link (plant/controller/attacker state and command publishers) must have matched, on
-    top of the suite's, before the first step (``run --observers``). ``realtime_priority``: the
-    loop nodes' (plant, controller, attacker) ``realtime_priority`` parameter (``run
-    --realtime-priority``; SCHED_FIFO in realtime mode, see nodes/common.py); the recorder then
-    keeps its normal priority (niceness 0) so that it still gets the CPU the loop leaves."""
-    text = yaml.safe_dump(scenario, sort_keys=False)
-    mode = scenario["timing"]["mode"]
-    common = {"scenario": text, "mode": mode, "discovery_timeout": 60.0}
-    loop = dict(common)                  # plant, controller, attacker
-    if executor is not None:
-        loop["executor"] = executor
-    if realtime_priority:
-        loop["realtime_priority"] = int(realtime_priority)
-        common = dict(common, niceness=0)   # the recorder
-    topics, nodes = run_topics(attacked)
-    link = 2 + int(observers)            # a control link's readers: its consumer, the recorder, ...
-    # how many subscriptions each publisher must have matched before the run starts
-    # (the recorder subscribes to everything; see nodes/common.py for the causal chain)
-    if attacked:
-        plant_wait = [f"joint_states={link}", "/clock=1", "/diagnostics=1"]   # attacker, recorder
-        worst = any(a["type"] == "worst_case" for a in scenario["attack"])
-        controller_wait = [f"effort_controller/commands={link}",  # -> /controller/commands: attacker, recorder
-                           f"~/diagnostics={2 if worst else 1}",  # the attacker reads it for worst_case
-                           "~/weights=1", "~/reference=1", "/diagnostics=1"]
-        attacker_wait = [f"~/joint_states={link}", f"effort_controller/commands={link}",
-                         f"plant/adversarial_input={link}", "~/injected=1"]
-    else:
-        plant_wait = [f"joint_states={link}", "/clock=1", "/diagnostics=1"]   # controller, recorder
-        controller_wait = [f"effort_controller/commands={link}", "~/diagnostics=1", "~/weights=1",
-                           "~/reference=1", "/diagnostics=1"]
-        attacker_wait = []
-    params = {
-        "plant": dict(loop, wait_for_subscribers=plant_wait, expect_adversarial_input=attacked,
-                      step_timeout=60.0),
-        "controller": dict(loop, wait_for_subscribers=controller_wait),
-        "recorder": dict(common, output=str(mcap_path), topics=topics, expect_nodes=nodes,
-                         finish_timeout=10.0, metadata=yaml.safe_dump(metadata)),
-    }
-    if attacked:
-        params["attacker"] = dict(loop, wait_for_subscribers=attacker_wait)
-    return params
-
-
-def executable(name: str):
-    """The node's executable: ``lib/rl_attack_control/<name>`` of the package's ament prefix
-    (what ``ros2 run`` starts), else the console script next to this Python (a venv) if it is
-    ours, else ``python -m``. A system Python's ``/usr/bin/controller`` is somebody else's."""
-    from ..io.scenarios import PACKAGE, package_prefix
-    prefix = package_prefix()
-    here = Path(__file__).resolve()
-    # a sourced colcon install's executables only when this code is that install's (a venv
-    # beside a sourced workspace runs its own nodes, not the workspace's older ones)
-    candidates = [] if prefix is None or not here.is_relative_to(prefix.resolve()) else \
-        [prefix / "lib" / PACKAGE / name]
-    candidates.append(Path(sys.executable).parent / name)
-    for script in candidates:
-        if script.is_file() and os.access(script, os.X_OK) and _is_ours(script, name):
-            return [str(script)]
-    return [sys.executable, "-m", f"rl_attack_control.nodes.{name}"]
-
-
-def _is_ours(script: Path, name: str) -> bool:
-    """Whether an executable is this package's entry point for node ``name``: a console
-    script names its module (pip) or its distribution (setuptools' entry-point scripts, as
-    colcon installs them) in its first lines."""
-    try:
-        with open(script, "rb") as f:
-            head = f.read(4096)
-    except OSError:
-        return False
-    return f"rl_attack_control.nodes.{name}".encode() in head or (
-        (b"rl-attack-control" in head or b"rl_attack_control" in head) and name.encode() in head)
-
-
-def command_line(name: str, params_file: Path, attacked: bool):
-    cmd = executable(name) + ["--ros-args", "--params-file", str(params_file)]
-    if name == "controller" and attacked:
-        for src, dst in CONTROLLER_REMAPS.items():
-            cmd += ["-r", f"{src}:={dst}"]
-    return cmd
-
-
-def node_environment(domain_id: int, workdir: Path):
-    env = dict(os.environ)
-    if not any(env.get(v) for v in PROFILE_VARIABLES):
-        profile = workdir / "fastdds.xml"
-        profile.write_text(FASTDDS_PROFILE)
-        env["FASTRTPS_DEFAULT_PROFILES_FILE"] = str(profile)
-    env["ROS_DOMAIN_ID"] = str(domain_id)
-    env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
-    prefixes = [p for p in env.get("AMENT_PREFIX_PATH", "").split(os.pathsep) if p]
-    if sys.prefix not in prefixes:
-        env["AMENT_PREFIX_PATH"] = os.pathsep.join([sys.prefix, *prefixes])
-    env["PYTHONUNBUFFERED"] = "1"
-    env["RCUTILS_COLORIZED_OUTPUT"] = "0"
-    env.setdefault("RCUTILS_CONSOLE_OUTPUT_FORMAT", "[{severity}] [{name}]: {message}")
-    return env
-
-
-LOCK_DIR_VARIABLE = "RL_ATTACK_CONTROL_LOCK_DIR"
-#: the private domains ``run`` picks from when none is given
-PRIVATE_DOMAINS = range(1, 102)
-MAX_DOMAIN_ID = 232
-
-
-def domain_lock_path(domain_id: int) -> Path:
-    """One file per domain in ``/tmp`` whatever ``$TMPDIR`` says, shared by every user and job of
-    the machine (DDS domains are too); ``$RL_ATTACK_CONTROL_LOCK_DIR`` moves it (tests)."""
-    folder = os.environ.get(LOCK_DIR_VARIABLE) or ("/tmp" if os.path.isdir("/tmp")
-                                                   else tempfile.gettempdir())
-    return Path(folder) / f"rl_attack_control_domain_{int(domain_id)}.lock"
-
-
-class _Unusable(Exception):
-    """A domain's lock file this process cannot use (another user's, private; not a file)."""
-
-
-def _try_lock(domain_id: int):
-    """An open, flock-ed descriptor of the domain's lock file, or None while another ``run``
-    (or a node it started) holds it; _Unusable when the file cannot be used. The lock lasts as
-    long as a descriptor: ``run`` passes it to its nodes, so it is free once the last ends."""
-    import fcntl
-    import stat
-    path = domain_lock_path(domain_id)
-    # no symlinks (a planted one would have the pid written through it), no blocking open (a
-    # planted FIFO would hang)
-    flags = os.O_CREAT | os.O_NOFOLLOW | os.O_NONBLOCK | os.O_CLOEXEC
-    try:
-        try:
-            fd = os.open(path, flags | os.O_RDWR, 0o666)
-        except PermissionError:       # another user's file: locking needs no write access
-            fd = os.open(path, (flags & ~os.O_CREAT) | os.O_RDONLY)
-    except OSError as exc:
-        raise _Unusable(f"{path}: {exc.strerror or exc}") from None
-    try:
-        info = os.fstat(fd)
-        if not stat.S_ISREG(info.st_mode) or info.st_nlink != 1:
-            raise _Unusable(f"{path}: not a plain file")
-        mine = info.st_uid == os.geteuid()
-        if mine:
-            os.fchmod(fd, 0o666)      # whatever the umask: other users' runs must open it too
-        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-    except BlockingIOError:
-        os.close(fd)
-        return None
-    except BaseException as exc:
-        os.close(fd)
-        if isinstance(exc, OSError):
-            raise _Unusable(f"{path}: {exc.strerror or exc}") from None
-        raise
-    if mine:
-        try:
-            os.ftruncate(fd, 0)
-            os.write(fd, f"{os.getpid()}\n".encode())
-        except OSError:
-            pass
-    return fd
-
-
-def _holder(domain_id: int) -> str:
-    """' (pid N: command)' of a process holding the domain's lock file open (``run`` or a node
-    of its), found through ``/proc/*/fd``; '' when none can be seen (another user's)."""
-    try:
-        target = os.stat(domain_lock_path(domain_id))
-    except OSError:
-        return ""
-    for entry in Path("/proc").iterdir():
-        if not entry.name.isdigit():
-            continue
-        try:
-            for fd in (entry / "fd").iterdir():
-                try:
-                    info = os.stat(fd)
-                except OSError:
-                    continue
-                if (info.st_dev, info.st_ino) == (target.st_dev, target.st_ino):
-                    command = (entry / "cmdline").read_bytes().split(b"\0")
-                    shown = " ".join(os.path.basename(c.decode(errors="replace"))
-                                     for c in command[:3] if c)
-                    return f" (pid {entry.name}: {shown})"
-        except OSError:
-            continue
-    return ""
-
-
-def claim_domain(requested):
-    """``(domain_id, lock fd)`` for this run, so that two runs on one machine never share a
-    domain (their nodes would take each other's messages: a plant stepping on another run's
-    commands). A domain given by ``--domain-id`` or ``$ROS_DOMAIN_ID`` that another ``run``
-    holds is a ValueError naming it; without one, the first free private domain in a random
-    order (the lock file is :func:`domain_lock_path`; nodes started by hand take no lock)."""
-    source = "--domain-id"
-    if requested is None and os.environ.get("ROS_DOMAIN_ID"):
-        source, requested = "$ROS_DOMAIN_ID", os.environ["ROS_DOMAIN_ID"]
-    if requested is not None:
-        try:
-            domain_id = int(requested)
-        except ValueError:
-            raise ValueError(f"{source}: expected an integer 0..{MAX_DOMAIN_ID}, got "
-                             f"{requested!r}") from None
-        if not 0 <= domain_id <= MAX_DOMAIN_ID:
-            raise ValueError(f"{source}: expected 0..{MAX_DOMAIN_ID} (the domains Fast DDS can "
-                             f"map to ports), got {domain_id}")
-        try:
-            fd = _try_lock(domain_id)
-        except _Unusable as exc:
-            raise ValueError(f"{source}: cannot take ROS_DOMAIN_ID={domain_id}'s lock: {exc}; "
-                             f"give another --domain-id") from None
-        if fd is None:
-            raise ValueError(f"{source}: ROS_DOMAIN_ID={domain_id} is in use by another "
-                             f"rl-attack-control run{_holder(domain_id)}; two runs on one domain "
-                             f"would take each other's messages: give another --domain-id, or "
-                             f"unset ROS_DOMAIN_ID to get a free private one")
-        return domain_id, fd
-    order = list(PRIVATE_DOMAINS)
-    random.Random(os.getpid() ^ time.time_ns()).shuffle(order)
-    for domain_id in order:
-        try:
-            fd = _try_lock(domain_id)
-        except _Unusable:
-            continue                  # someone else's private file: not ours to take
-        if fd is not None:
-            return domain_id, fd
-    raise ValueError(f"every private ROS_DOMAIN_ID ({PRIVATE_DOMAINS.start}.."
-                     f"{PRIVATE_DOMAINS.stop - 1}) is in use by another rl-attack-control run: "
-                     f"give one with --domain-id")
 
 
 # ---------------------------------------------------------------------------- processes
@@ -331,7 +81,6 @@ def _die_with_parent():
     """In the child before exec (Linux): SIGTERM it when ``run`` dies, even by SIGKILL, so no node
     outlives the command (the nodes shut down cleanly on SIGTERM; the recorder closes its file)."""
     try:
-        import ctypes
         libc = ctypes.CDLL(None, use_errno=True)
         libc.prctl(1, int(signal.SIGTERM), 0, 0, 0)        # PR_SET_PDEATHSIG
     except Exception:
@@ -472,7 +221,8 @@ def default_output(scenario):
     return Path("runs") / f"{scenario['name']}_{stamp}.mcap"
 
 
-def cmd_run(args) -> int:
+def run_suite(args) -> int:
+    """``run``'s work (the module docstring); returns its exit code."""
     scenario = load_scenario_saying(args.scenario, args.overrides)
     attacked = bool(scenario["attack"])
     out = (Path(args.out) if args.out else default_output(scenario)).resolve()
@@ -610,7 +360,7 @@ def _after_run(args, scenario, out, workdir, started, failure, failed, suite, st
 def _finish_run(args, scenario, out, workdir, wall) -> int:
     """The metrics of a finished run, from its log (SPEC §4), its counters, and the output."""
     from ..io.files import emit_metrics, say_wrote
-    from ..analysis.runlog import metrics_from_mcap
+    from ..analysis.metrics import metrics_from_mcap
 
     try:
         metrics = metrics_from_mcap(out, scenario)

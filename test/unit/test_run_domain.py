@@ -12,63 +12,63 @@ from pathlib import Path
 
 import pytest
 
-from rl_attack_control.orchestration import suite as run_api
+from rl_attack_control.orchestration import domains
 from suite_helpers import cli, SCENARIOS
 
 
 @pytest.fixture
 def lock_dir(tmp_path, monkeypatch):
-    monkeypatch.setenv(run_api.LOCK_DIR_VARIABLE, str(tmp_path))
+    monkeypatch.setenv(domains.LOCK_DIR_VARIABLE, str(tmp_path))
     monkeypatch.delenv('ROS_DOMAIN_ID', raising=False)
     return tmp_path
 
 
 def test_the_lock_files_are_machine_wide_whatever_tmpdir_says(monkeypatch, tmp_path):
     """Runs with different $TMPDIR (a CI job's, pam_tmpdir) share the machine's DDS domains."""
-    monkeypatch.delenv(run_api.LOCK_DIR_VARIABLE, raising=False)
+    monkeypatch.delenv(domains.LOCK_DIR_VARIABLE, raising=False)
     monkeypatch.setenv('TMPDIR', str(tmp_path))
     monkeypatch.setattr(tempfile, 'tempdir', None)
-    assert run_api.domain_lock_path(5) == Path('/tmp/rl_attack_control_domain_5.lock')
+    assert domains.domain_lock_path(5) == Path('/tmp/rl_attack_control_domain_5.lock')
 
 
 def test_a_given_domain_is_held_until_the_run_lets_it_go(lock_dir):
-    domain, fd = run_api.claim_domain(7)
+    domain, fd = domains.claim_domain(7)
     assert domain == 7
     assert (lock_dir / 'rl_attack_control_domain_7.lock').read_text().strip() == str(os.getpid())
     with pytest.raises(ValueError) as err:
-        run_api.claim_domain(7)
+        domains.claim_domain(7)
     message = str(err.value)
     assert message.startswith('--domain-id: ROS_DOMAIN_ID=7 is in use by another '
                               f'rl-attack-control run (pid {os.getpid()}: ')     # this process
     os.close(fd)
-    domain, fd = run_api.claim_domain(7)
+    domain, fd = domains.claim_domain(7)
     os.close(fd)
 
 
 def test_ros_domain_id_from_the_environment_is_named_as_the_source(lock_dir, monkeypatch):
     monkeypatch.setenv('ROS_DOMAIN_ID', '9')
-    domain, fd = run_api.claim_domain(None)
+    domain, fd = domains.claim_domain(None)
     assert domain == 9
     with pytest.raises(ValueError, match=r'^\$ROS_DOMAIN_ID: ROS_DOMAIN_ID=9 is in use'):
-        run_api.claim_domain(None)
+        domains.claim_domain(None)
     os.close(fd)
     for bad, text in (('x1', "expected an integer 0..232, got 'x1'"), ('300', 'got 300')):
         monkeypatch.setenv('ROS_DOMAIN_ID', bad)
         with pytest.raises(ValueError, match=r'^\$ROS_DOMAIN_ID: expected') as err:
-            run_api.claim_domain(None)
+            domains.claim_domain(None)
         assert text in str(err.value)
     with pytest.raises(ValueError, match=r'^--domain-id: expected 0..232'):
-        run_api.claim_domain(-1)
+        domains.claim_domain(-1)
 
 
 def test_without_a_domain_each_run_gets_a_free_private_one(lock_dir, monkeypatch):
-    monkeypatch.setattr(run_api, 'PRIVATE_DOMAINS', range(1, 4))
-    claims = [run_api.claim_domain(None) for _ in range(3)]
+    monkeypatch.setattr(domains, 'PRIVATE_DOMAINS', range(1, 4))
+    claims = [domains.claim_domain(None) for _ in range(3)]
     assert sorted(d for d, _ in claims) == [1, 2, 3]
     with pytest.raises(ValueError, match=r'^every private ROS_DOMAIN_ID \(1..3\) is in use'):
-        run_api.claim_domain(None)
+        domains.claim_domain(None)
     os.close(claims[1][1])
-    domain, fd = run_api.claim_domain(None)
+    domain, fd = domains.claim_domain(None)
     assert domain == claims[1][0]
     for d, f in [claims[0], claims[2], (domain, fd)]:
         os.close(f)
@@ -81,25 +81,25 @@ def test_a_killed_run_frees_its_domain(lock_dir):
     holder = subprocess.Popen(
         [sys.executable, '-c',
          'import time\n'
-         'from rl_attack_control.api.run import claim_domain\n'
+         'from rl_attack_control.orchestration.domains import claim_domain\n'
          'claim_domain(11); print("held", flush=True); time.sleep(60)'],
         stdout=subprocess.PIPE, text=True)
     try:
         assert holder.stdout.readline().strip() == 'held'
         with pytest.raises(ValueError, match=rf'in use by another rl-attack-control run '
                                              rf'\(pid {holder.pid}: '):
-            run_api.claim_domain(11)
+            domains.claim_domain(11)
     finally:
         holder.send_signal(signal.SIGKILL)
         holder.wait()
-    domain, fd = run_api.claim_domain(11)
+    domain, fd = domains.claim_domain(11)
     os.close(fd)
     # the file still names a pid, but nobody holds it open: no holder is named
-    assert run_api._holder(11) == ''
+    assert domains._holder(11) == ''
 
 
 def test_run_refuses_a_domain_another_run_holds_before_starting_anything(lock_dir, tmp_path):
-    domain, fd = run_api.claim_domain(13)
+    domain, fd = domains.claim_domain(13)
     try:
         env = dict(os.environ)
         proc = subprocess.run(cli() + ['run', str(SCENARIOS / 'paper_manipulator.yaml'),
@@ -124,9 +124,9 @@ def test_a_planted_lock_file_is_refused_not_followed(lock_dir, monkeypatch):
     for domain in (3, 4):
         with pytest.raises(ValueError, match=rf"^--domain-id: cannot take ROS_DOMAIN_ID={domain}'s "
                                              rf"lock: .*rl_attack_control_domain_{domain}.lock"):
-            run_api.claim_domain(domain)
+            domains.claim_domain(domain)
     assert victim.read_text() == 'precious'
-    monkeypatch.setattr(run_api, 'PRIVATE_DOMAINS', range(3, 6))
-    domain, fd = run_api.claim_domain(None)
+    monkeypatch.setattr(domains, 'PRIVATE_DOMAINS', range(3, 6))
+    domain, fd = domains.claim_domain(None)
     assert domain == 5
     os.close(fd)

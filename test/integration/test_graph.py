@@ -13,11 +13,11 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
 from rl_attack_control.protocol import messages
-from rl_attack_control.orchestration import suite as run_api
+from rl_attack_control.orchestration import executables, params as run_params
 from rl_attack_control.protocol import wire
 from rl_attack_control.core.scenario import load_scenario
 from rl_attack_control.io.mcap.reader import McapRunReader
-from rl_attack_control.nodes.base import CONTROL_QOS
+from rl_attack_control.protocol.qos import CONTROL_QOS
 from suite_helpers import REPO, SCENARIOS, node_command, spin_until
 
 F64 = 'std_msgs/msg/Float64MultiArray'
@@ -32,13 +32,13 @@ def test_attacked_suite_graph_then_run_to_the_end(ros, tmp_path):
     scenario = load_scenario(SCENARIOS / 'worst_case.yaml',
                              ['timing.duration=1.0', 'attack.0.start=0.3'])
     out = tmp_path / 'graph.mcap'
-    params = run_api.node_parameters(scenario, True, out, {'run': {'command': 'test_graph'}})
+    params = run_params.node_parameters(scenario, True, out, {'run': {'command': 'test_graph'}})
     # hold the plant at step 0 until this test subscribes too (a third /joint_states reader)
     params['plant']['wait_for_subscribers'] = ['joint_states=3', '/clock=1']
     for name in ('recorder', 'controller', 'attacker', 'plant'):
         path = tmp_path / f'{name}.yaml'
         path.write_text(yaml.safe_dump({name: {'ros__parameters': params[name]}}))
-        procs.start(name, run_api.command_line(name, path, attacked=True))
+        procs.start(name, executables.command_line(name, path, attacked=True))
 
     expected = {  # topic: (type, publishers, subscribers)
         wire.JOINT_STATES: (JS, 1, 2),                  # plant -> attacker, recorder
@@ -245,7 +245,8 @@ def test_a_reader_whose_node_is_not_known_yet_does_not_close_the_loop():
     """nodes/common.py, SuiteNode.link_ready: rmw names the node of an endpoint whose node
     information has not arrived _NODE_NAME_UNKNOWN_; an unknown reader (the recorder) and an
     unknown writer of the answer (the controller) must not count as 'the reader that answers'."""
-    from rl_attack_control.nodes.base import SuiteNode, UNKNOWN_NODE_NAME
+    from rl_attack_control.nodes.base import SuiteNode
+    from rl_attack_control.nodes.peers import UNKNOWN_NODE_NAME
     unknown = _Endpoint(UNKNOWN_NODE_NAME, '_NODE_NAMESPACE_UNKNOWN_')
     graph = _Graph([unknown], [unknown], 1)
     assert not SuiteNode.link_ready(graph, graph.publisher, wire.COMMANDS)
@@ -260,7 +261,7 @@ def test_suite_parameters_lists_every_parameter_a_node_declares():
     parameter rather than a misspelling) is the set of names the nodes pass to ``self.param``."""
     import re
 
-    from rl_attack_control.nodes.base import SUITE_PARAMETERS
+    from rl_attack_control.nodes.parameters import SUITE_PARAMETERS
     source = '\n'.join(p.read_text() for p in (REPO / 'rl_attack_control' / 'nodes').glob('*.py'))
     declared = set(re.findall(r'self\.param\(\s*"([a-z_]+)"', source))
     assert declared == SUITE_PARAMETERS, (declared ^ SUITE_PARAMETERS)

@@ -1,13 +1,15 @@
 """The nodes' ``executor`` parameter (issue 3): 'events' (rclpy.experimental.EventsExecutor, the
 default) or 'single_threaded'; `run` passes RL_ATTACK_CONTROL_EXECUTOR to every node."""
 import subprocess
+import sys
 from pathlib import Path
 
 import pytest
 
-from rl_attack_control.orchestration import suite as run_api
+from rl_attack_control.orchestration import params as run_params
 from rl_attack_control.core.scenario import load_scenario
-from rl_attack_control.nodes.base import DEFAULT_EXECUTOR, EXECUTORS, make_executor
+from rl_attack_control.nodes.parameters import DEFAULT_EXECUTOR, EXECUTORS
+from rl_attack_control.nodes.process import make_executor
 from suite_helpers import SCENARIOS, environment, node_command
 
 
@@ -28,7 +30,7 @@ def test_executor_names_and_default():
 @pytest.mark.parametrize('executor', [None, 'single_threaded', 'events'])
 def test_run_puts_the_executor_in_every_loop_nodes_params_file(executor, tmp_path):
     scenario = load_scenario(SCENARIOS / 'actuator_bias.yaml')
-    params = run_api.node_parameters(scenario, True, tmp_path / 'x.mcap', {}, executor)
+    params = run_params.node_parameters(scenario, True, tmp_path / 'x.mcap', {}, executor)
     assert set(params) == {'plant', 'controller', 'attacker', 'recorder'}
     for node in ('plant', 'controller', 'attacker'):
         values = params[node]
@@ -40,8 +42,8 @@ def test_run_puts_the_executor_in_every_loop_nodes_params_file(executor, tmp_pat
 def test_run_rejects_an_unknown_executor(tmp_path):
     env = environment()
     env['RL_ATTACK_CONTROL_EXECUTOR'] = 'multi'
-    cli = Path(run_api.sys.executable).parent / 'rl-attack-control'
-    cmd = [str(cli)] if cli.is_file() else [run_api.sys.executable, '-m', 'rl_attack_control.cli']
+    cli = Path(sys.executable).parent / 'rl-attack-control'
+    cmd = [str(cli)] if cli.is_file() else [sys.executable, '-m', 'rl_attack_control.cli']
     proc = subprocess.run(cmd + ['run', str(SCENARIOS / 'paper_manipulator.yaml'), '--out',
                                  str(tmp_path / 'run.mcap')], env=env, capture_output=True,
                           text=True, timeout=60)
@@ -57,19 +59,19 @@ def test_a_node_rejects_an_unknown_executor():
 
 
 def test_a_shutdown_that_hangs_still_ends_the_process():
-    """nodes/common.py _teardown: whatever rclpy does when shutting down (a SIGTERMed
+    """nodes/process.py _teardown: whatever rclpy does when shutting down (a SIGTERMed
     controller was once found spinning in destroy_node for minutes), the process exits
     TEARDOWN_TIMEOUT s after its outputs were closed, with its exit code and a line saying so."""
     import sys
     code = (
         'import time, rclpy\n'
-        'from rl_attack_control.nodes import common\n'
-        'common.TEARDOWN_TIMEOUT = 1.0\n'
+        'from rl_attack_control.nodes import parameters, process\n'
+        'process.TEARDOWN_TIMEOUT = 1.0\n'
         'rclpy.try_shutdown = lambda *a, **k: time.sleep(60)\n'
         'def factory():\n'
-        '    raise common.ConfigError("x: a bad parameter")\n'
+        '    raise parameters.ConfigError("x: a bad parameter")\n'
         'factory.node_name = "stuck"\n'
-        'raise SystemExit(common.run_node(factory, []))\n')
+        'raise SystemExit(process.run_node(factory, []))\n')
     proc = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True,
                           timeout=50)
     assert proc.returncode == 2, proc.stderr

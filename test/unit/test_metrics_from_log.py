@@ -14,7 +14,8 @@ from sensor_msgs.msg import JointState
 
 from rl_attack_control.protocol import messages
 from rl_attack_control.io.simulated_run import simulate_to_mcap
-from rl_attack_control.analysis.runlog import load_run, metrics_from_mcap, recorder_block
+from rl_attack_control.analysis.metrics import metrics_from_mcap, recorder_block
+from rl_attack_control.analysis.runlog import load_run
 from rl_attack_control.protocol import wire
 from rl_attack_control.core.scenario import load_scenario
 from rl_attack_control.core.simulation import simulate

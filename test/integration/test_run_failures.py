@@ -199,7 +199,7 @@ def test_nodes_do_not_outlive_a_killed_run(tmp_path, clock):
     clock(30, proc)
     # the domain stays claimed until the last node is gone, not only while run lives: every
     # node holds the lock file open (api/run.py claim_domain)
-    from rl_attack_control.orchestration.suite import claim_domain, domain_lock_path
+    from rl_attack_control.orchestration.domains import claim_domain, domain_lock_path
     lock = str(domain_lock_path(int(os.environ['ROS_DOMAIN_ID'])))
     for name, pid in pids.items():
         fds = Path(f'/proc/{pid}/fd')
@@ -239,7 +239,7 @@ def test_the_plant_stopping_for_safety_fails_the_run_with_its_reason(tmp_path):
         assert reader.has_summary
     # the non-finite state is never published; the plant's last /plant/timing says where it
     # stopped, so the log's metrics are not those of a run that went well
-    from rl_attack_control.analysis.runlog import metrics_from_mcap
+    from rl_attack_control.analysis.metrics import metrics_from_mcap
     metrics = metrics_from_mcap(out)
     assert metrics['finite'] is False
     step = metrics['incomplete']['steps_logged']

@@ -28,7 +28,7 @@ from rl_attack_control.core.simulation import simulate
 from rl_attack_control.io.mcap.reader import McapRunReader
 from suite_helpers import assert_metrics_equal, cli, environment, SCENARIOS
 
-HERE = Path(__file__).resolve().parent
+HERE = Path(__file__).resolve().parents[1]
 
 
 def first_valid(path, topic, parse):

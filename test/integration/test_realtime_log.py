@@ -23,7 +23,9 @@ import pytest
 
 from rl_attack_control.protocol import messages
 from rl_attack_control.io.simulated_run import simulate_to_mcap
-from rl_attack_control.analysis.runlog import load_run, metrics_from_mcap, write_plots
+from rl_attack_control.analysis.metrics import metrics_from_mcap
+from rl_attack_control.analysis.runlog import load_run
+from rl_attack_control.report.figures import write_plots
 from rl_attack_control.protocol import wire
 from rl_attack_control.core.metrics import compute_metrics, state_weight
 from rl_attack_control.core.scenario import load_scenario

@@ -12,7 +12,7 @@ from pathlib import Path
 
 import pytest
 
-REPO = Path(__file__).resolve().parents[1]
+REPO = Path(__file__).resolve().parents[2]
 VENV = REPO / '.venv'
 if not os.environ.get('AMENT_PREFIX_PATH') and (VENV / 'share' / 'ament_index').is_dir():
     os.environ['AMENT_PREFIX_PATH'] = str(VENV)
@@ -479,7 +479,8 @@ def test_the_scan_never_reads_more_than_the_file(tmp_path):
 SIGKILL_SCRIPT = r'''
 import os, signal, sys
 from sensor_msgs.msg import JointState
-from rl_attack_control.io.mcap_log import McapRunWriter, serialize
+from rl_attack_control.io.mcap.writer import McapRunWriter
+from rl_attack_control.protocol.serialization import serialize
 w = McapRunWriter(sys.argv[1], chunk_size=8192, flush_interval=None,
                   metadata={'config': {'run': 'sigkill'}})
 w.add_topic('/joint_states', 'sensor_msgs/msg/JointState')
@@ -537,7 +538,8 @@ SIGTERM_SCRIPT = r'''
 import os, signal, sys, json
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
-from rl_attack_control.io.mcap_log import McapRunWriter, serialize
+from rl_attack_control.io.mcap.writer import McapRunWriter
+from rl_attack_control.protocol.serialization import serialize
 mode = sys.argv[2]
 w = McapRunWriter(sys.argv[1], chunk_size=4096, metadata={'config': {'run': 'sigterm'}})
 w.add_topic('/joint_states', 'sensor_msgs/msg/JointState')
@@ -739,7 +741,7 @@ def test_unclosed_writer_is_closed_at_interpreter_exit(tmp_path):
     path = tmp_path / 'atexit.mcap'
     script = ("import sys\n"
               "from rosgraph_msgs.msg import Clock\n"
-              "from rl_attack_control.io.mcap_log import McapRunWriter, serialize\n"
+              "from rl_attack_control.io.mcap.writer import McapRunWriter\nfrom rl_attack_control.protocol.serialization import serialize\n"
               "w = McapRunWriter(sys.argv[1])\n"
               "w.add_topic('/clock', 'rosgraph_msgs/msg/Clock')\n"
               "for k in range(100):\n"
@@ -779,7 +781,7 @@ def test_simulate_out_stopped_by_a_signal_closes_its_log(tmp_path, signum):
     SIGTERM without one (rosbags and mcap_ros2 refused the file) and printed a traceback on
     SIGINT; it now closes the log, says so, and exits 128 + signal."""
     from mcap.reader import make_reader
-    scenario = Path(__file__).resolve().parents[1] / 'config' / 'scenarios' / 'sensor_replay.yaml'
+    scenario = Path(__file__).resolve().parents[2] / 'config' / 'scenarios' / 'sensor_replay.yaml'
     out = tmp_path / 'stopped.mcap'
     proc = subprocess.Popen(
         [sys.executable, '-m', 'rl_attack_control.cli', 'simulate', str(scenario),

@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 
 from rl_attack_control.protocol import messages
-from rl_attack_control.orchestration import suite as run_api
+from rl_attack_control.orchestration import params as run_params, suite as run_api
 from rl_attack_control.protocol import wire
 from rl_attack_control.core.scenario import load_scenario
 from rl_attack_control.io.mcap.reader import McapRunReader
@@ -114,11 +114,11 @@ def test_run_refuses_a_priority_out_of_range(tmp_path):
 
 def test_params_files_carry_the_priority_to_the_loop_nodes_only(tmp_path):
     scenario = load_scenario(SCENARIOS / 'actuator_bias.yaml', ['timing.mode=realtime'])
-    params = run_api.node_parameters(scenario, True, tmp_path / 'x.mcap', {}, None, 0, 50)
+    params = run_params.node_parameters(scenario, True, tmp_path / 'x.mcap', {}, None, 0, 50)
     for node in ('plant', 'controller', 'attacker'):
         assert params[node]['realtime_priority'] == 50
     assert 'realtime_priority' not in params['recorder'] and params['recorder']['niceness'] == 0
-    plain = run_api.node_parameters(scenario, True, tmp_path / 'x.mcap', {})
+    plain = run_params.node_parameters(scenario, True, tmp_path / 'x.mcap', {})
     assert all('realtime_priority' not in v for v in plain.values())
     assert 'niceness' not in plain['recorder']
 

@@ -14,7 +14,7 @@ from std_msgs.msg import Float64MultiArray
 from rl_attack_control.protocol import messages
 from rl_attack_control.core.scenario import build, load_scenario
 from rl_attack_control.core.simulation import PlantSimulator
-from rl_attack_control.nodes.base import CONTROL_QOS, LATCHED_QOS
+from rl_attack_control.protocol.qos import CONTROL_QOS, LATCHED_QOS
 from suite_helpers import SCENARIOS, node_command, spin_until
 
 SCENARIO = SCENARIOS / 'paper_manipulator.yaml'

@@ -16,13 +16,14 @@ from rl_attack_control import __version__
 from rl_attack_control.protocol import messages
 from rl_attack_control.io.simulated_run import simulate_to_mcap
 from rl_attack_control.protocol.serialization import canonical_cdr
-from rl_attack_control.analysis.runlog import load_run, metrics_from_mcap
+from rl_attack_control.analysis.metrics import metrics_from_mcap
+from rl_attack_control.analysis.runlog import load_run
 from rl_attack_control.protocol import wire
 from rl_attack_control.core.scenario import load_scenario
 from rl_attack_control.core.simulation import simulate
 from rl_attack_control.io.mcap.reader import McapRunReader, read_messages
 from rl_attack_control.protocol.serialization import deserialize, serialize
-from rl_attack_control.nodes.base import CONTROL_QOS
+from rl_attack_control.protocol.qos import CONTROL_QOS
 from suite_helpers import cli, environment, run_cli, SCENARIOS
 
 JS, ARR, CLK = 'sensor_msgs/msg/JointState', 'std_msgs/msg/Float64MultiArray', 'rosgraph_msgs/msg/Clock'

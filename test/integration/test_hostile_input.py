@@ -18,7 +18,7 @@ from rl_attack_control.protocol import messages
 from rl_attack_control.protocol import wire
 from rl_attack_control.core.scenario import build, load_scenario
 from rl_attack_control.core.simulation import PlantSimulator
-from rl_attack_control.nodes.base import CONTROL_QOS, LATCHED_QOS
+from rl_attack_control.protocol.qos import CONTROL_QOS, LATCHED_QOS
 from suite_helpers import SCENARIOS, node_command, rclpy_test_node, spin_until
 
 SCENARIO = SCENARIOS / 'worst_case.yaml'          # an attack that reads the controller's v_hat
