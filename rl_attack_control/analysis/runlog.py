@@ -95,13 +95,11 @@ import numpy as np
 import yaml
 from mcap.exceptions import McapError
 
-from ..protocol import messages
-from ..protocol import wire
+from ..protocol import messages, wire
 from ..core.safety import saturate
 from ..core.scenario import ScenarioError, build_plant, load_scenario
-from ..io.mcap.reader import McapRunReader, read_tolerantly
-from ..protocol.serialization import deserialize
-from ..protocol.serialization import normalize_type_name
+from ..io.mcap.reader import McapRunReader, corrupted_detail, read_tolerantly
+from ..protocol.serialization import deserialize, normalize_type_name
 from ..protocol.wire import F64, TOPIC_TYPES as SUITE_TOPIC_TYPES
 
 TIMING = "/plant/timing"
@@ -403,7 +401,6 @@ def _no_complete_step(path, skipped, inputs, corrupted=None) -> str:
     loop's order), the messages refused per topic (joint names or sizes that do not match
     the log's scenario make every message of a topic refused), and the corrupted records
     skipped (step 0 may have been in one)."""
-    from ..io.mcap.reader import corrupted_detail
     missing = [topic for topic, table in inputs if 0 not in table]
     text = (f"{path}: no complete step: no usable message of step 0 on {missing[0]}"
             + (f" (nor on {', '.join(missing[1:])})" if missing[1:] else ""))

@@ -13,6 +13,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+import traceback
+
 import numpy as np
 
 from .metrics import compute_metrics, state_weight
@@ -102,7 +104,6 @@ class StepError(RuntimeError):
     step: the message names the step, the exception and where it was raised."""
 
     def __init__(self, step, period, exc):
-        import traceback
         frames = traceback.extract_tb(exc.__traceback__)
         where = f" (raised at {frames[-1].filename}:{frames[-1].lineno}, in {frames[-1].name})" \
             if frames else ""

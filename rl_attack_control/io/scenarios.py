@@ -12,7 +12,7 @@ def scenario_dir() -> Path:
     here = Path(__file__).resolve().parents[2] / "config" / "scenarios"
     if here.is_dir():
         return here
-    try:
+    try:        # ament_index_python: only where the package is installed through ament
         from ament_index_python.packages import get_package_share_directory
         return Path(get_package_share_directory("rl_attack_control")) / "config" / "scenarios"
     except Exception:
@@ -24,7 +24,7 @@ PACKAGE = "rl_attack_control"
 
 def package_prefix():
     """The ament prefix the package is installed in (a colcon install), or None."""
-    try:
+    try:        # ament_index_python: only where the package is installed through ament
         from ament_index_python.packages import get_package_prefix
         return Path(get_package_prefix(PACKAGE))
     except Exception:           # not installed through an ament index, or no ament here

@@ -66,8 +66,8 @@ import numpy as np
 import yaml
 
 from .. import __version__
-from ..protocol import messages
-from ..protocol import wire
+from ..protocol import messages, wire
+from ..protocol.qos import CONTROL_QOS
 from ..core.attacks import build_attacks
 from ..core.plants import rk4_step
 from ..core.safety import saturate
@@ -79,7 +79,6 @@ from .mcap.writer import McapRunWriter
 
 def data_topic_qos_yaml() -> str:
     """``offered_qos_profiles`` of the nodes' data topics (their CONTROL_QOS)."""
-    from ..protocol.qos import CONTROL_QOS
     reliability = CONTROL_QOS.reliability.name.lower()
     durability = CONTROL_QOS.durability.name.lower()
     history = CONTROL_QOS.history.name.lower()

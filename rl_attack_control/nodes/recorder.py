@@ -70,20 +70,20 @@ from rclpy.exceptions import NameValidationException
 from rclpy.parameter import Parameter
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.serialization import deserialize_message
+from rclpy.validate_namespace import validate_namespace
+from rclpy.validate_node_name import validate_node_name
 from std_msgs.msg import Float64MultiArray
 
 from .. import __version__
-from ..protocol import messages
-from ..protocol import wire
-from ..protocol import cdr
+from ..protocol import cdr, messages, wire
+from ..io.mcap.qos_yaml import qos_profiles_yaml
 from ..protocol.qos import LATCHED_QOS
+from ..protocol.wire import CLOCK_TYPE as CLOCK, F64, JOINT_STATE
 from .base import SuiteNode
 from .parameters import ConfigError
 from .process import EXIT_ERROR, EXIT_OK, console_main, for_each_thread, run_node
 
-F64 = "std_msgs/msg/Float64MultiArray"
-JOINT_STATE = "sensor_msgs/msg/JointState"
-CLOCK = "rosgraph_msgs/msg/Clock"
 DIAGNOSTIC_ARRAY = "diagnostic_msgs/msg/DiagnosticArray"
 KNOWN_TYPES = {
     wire.JOINT_STATES: JOINT_STATE, wire.COMMANDS: F64, wire.ADVERSARIAL_INPUT: F64,
@@ -126,6 +126,7 @@ class RecorderNode(SuiteNode):
 
     def __init__(self):
         super().__init__(self.node_name)
+        # imported here: colcon installs no PyPI requirements, and mcap may be missing
         try:
             from ..io.mcap.writer import McapRunWriter
             from ..protocol.serialization import get_message_class
@@ -378,8 +379,6 @@ class RecorderNode(SuiteNode):
         """``topics``, ``exclude`` and ``expect_nodes`` hold valid ROS names (a topic that is
         none was never recorded, without a word; a node name that is none failed after the
         output had been truncated)."""
-        from rclpy.validate_namespace import validate_namespace
-        from rclpy.validate_node_name import validate_node_name
         for key, names in (("topics", self.topics_param), ("exclude", sorted(self.exclude))):
             for name in names:
                 try:
@@ -405,7 +404,6 @@ class RecorderNode(SuiteNode):
                 return fast(data)
             except cdr.CdrError:
                 return None
-        from rclpy.serialization import deserialize_message
         try:
             return deserialize_message(data, self._classes[topic])
         except Exception:
@@ -472,7 +470,6 @@ class RecorderNode(SuiteNode):
         if self.writer.closed:
             return
         if not self.writer.has_topic(topic):
-            from ..io.mcap.qos_yaml import qos_profiles_yaml
             infos = self.get_publishers_info_by_topic(topic)
             offered = qos_profiles_yaml([i.qos_profile for i in infos]) if infos else None
             self.writer.add_topic(topic, self.types[topic], offered)

@@ -58,10 +58,15 @@ import time
 from pathlib import Path
 
 import yaml
+from mcap.exceptions import McapError
 
-from ..io.files import check_writable
+from ..analysis.metrics import metrics_from_mcap
+
+from ..io.files import check_writable, emit_metrics, say_wrote
+from ..io.mcap.reader import McapRunReader
 from ..io.scenarios import load_scenario_saying
 from ..nodes.parameters import EXECUTORS
+from ..protocol import messages
 from .domains import claim_domain
 from .executables import command_line, node_environment
 from .params import START_ORDER, node_parameters
@@ -178,8 +183,6 @@ def suite_counters(path) -> dict:
     {node: {reason: count}} and ``safety`` {node: {kind: count}} (each node's latest
     ``~/rejected`` / ``~/safety``: counts only grow, so the one with the highest step and total),
     and ``foreign`` {topic: messages the recorder wrote that no suite node sent}."""
-    from ..protocol import messages
-    from ..io.mcap.reader import McapRunReader
 
     best = {"rejected": {}, "safety": {}}
     topics = [f"/{n}/{kind}" for n in ("plant", "controller", "attacker") for kind in best]
@@ -339,7 +342,6 @@ def _after_run(args, scenario, out, workdir, started, failure, failed, suite, st
         print(f"  node logs: {workdir}", file=sys.stderr)
         if out.exists():
             try:
-                from ..io.mcap.reader import McapRunReader
                 with McapRunReader(out) as reader:
                     closed = "with its summary" if reader.has_summary else "without a summary"
             except Exception as exc:          # a damaged file: say so, keep the exit code
@@ -359,8 +361,6 @@ def _after_run(args, scenario, out, workdir, started, failure, failed, suite, st
 
 def _finish_run(args, scenario, out, workdir, wall) -> int:
     """The metrics of a finished run, from its log (SPEC §4), its counters, and the output."""
-    from ..io.files import emit_metrics, say_wrote
-    from ..analysis.metrics import metrics_from_mcap
 
     try:
         metrics = metrics_from_mcap(out, scenario)
@@ -374,7 +374,6 @@ def _finish_run(args, scenario, out, workdir, wall) -> int:
     # what the log holds that no parser accepts is what the nodes refused: suite_counters, below
     metrics.pop("unreadable_messages", None)
     metrics.setdefault("timing", {})["wall_seconds"] = wall
-    from mcap.exceptions import McapError
     try:
         for line in summary_lines(suite_counters(out)):
             print(f"  {line}", file=sys.stderr)

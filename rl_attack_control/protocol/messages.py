@@ -40,8 +40,7 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
-from . import wire
-from . import cdr
+from . import cdr, wire
 
 NS = 10 ** 9
 STEP_TAG = "step:"

@@ -40,7 +40,7 @@ def normalize_type_name(type_name: str) -> str:
 
 def serialize(msg: Any) -> bytes:
     """CDR bytes of a ROS message, exactly what rclpy publishes (``serialize_message``)."""
-    from rclpy.serialization import serialize_message
+    from rclpy.serialization import serialize_message    # rclpy on first use (module docstring)
     return bytes(serialize_message(msg))
 
 
@@ -71,7 +71,7 @@ def get_message_class(type_name: str) -> type:
 
 def deserialize(data: bytes, type_name: str) -> Any:
     """Decode CDR bytes into an instance of the ROS message class of ``type_name``."""
-    from rclpy.serialization import deserialize_message
+    from rclpy.serialization import deserialize_message    # rclpy on first use
     return deserialize_message(bytes(data), get_message_class(type_name))
 
 
@@ -89,6 +89,7 @@ def zero_cdr_padding(data: bytes, msg_class) -> bytes:
     encapsulation header) in the form the DDS path gives it: every alignment padding byte zero,
     the message ended at its last field, padded with zeros to a multiple of 4 bytes (rclpy's
     serializer may append 4 more). The values are untouched; the result decodes alike."""
+    # rosidl on first use (module docstring)
     from rosidl_parser.definition import (AbstractNestedType, AbstractString, AbstractWString,
                                           Array, BasicType, NamespacedType)
 

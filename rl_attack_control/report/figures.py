@@ -70,7 +70,7 @@ def _legend(ax, ncol=1):
 
 def _finish(fig, path):
     fig.savefig(path, dpi=110)
-    import matplotlib.pyplot as plt
+    import matplotlib.pyplot as plt      # loaded by write_plots already: heavy, only --plots
     plt.close(fig)
     return path
 

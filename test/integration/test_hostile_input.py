@@ -14,8 +14,7 @@ import pytest
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
-from rl_attack_control.protocol import messages
-from rl_attack_control.protocol import wire
+from rl_attack_control.protocol import messages, wire
 from rl_attack_control.core.scenario import build, load_scenario
 from rl_attack_control.core.simulation import PlantSimulator
 from rl_attack_control.protocol.qos import CONTROL_QOS, LATCHED_QOS

@@ -15,8 +15,7 @@ import time
 import numpy as np
 import pytest
 
-from rl_attack_control.protocol import messages
-from rl_attack_control.protocol import wire
+from rl_attack_control.protocol import messages, wire
 from rl_attack_control.core.scenario import load_scenario
 from rl_attack_control.core.simulation import simulate
 from rl_attack_control.io.mcap.reader import McapRunReader, read_messages, read_raw

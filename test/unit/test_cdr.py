@@ -16,8 +16,7 @@ import tracemalloc
 import numpy as np
 import pytest
 from builtin_interfaces.msg import Time
-from hypothesis import HealthCheck, given, settings
-from hypothesis import strategies as st
+from hypothesis import given, HealthCheck, settings, strategies as st
 from rclpy.serialization import deserialize_message, serialize_message
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState

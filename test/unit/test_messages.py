@@ -7,8 +7,7 @@ from rclpy.serialization import deserialize_message, serialize_message
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
-from rl_attack_control.protocol import messages
-from rl_attack_control.protocol import wire
+from rl_attack_control.protocol import messages, wire
 from rl_attack_control.core.scenario import build, load_scenario
 from suite_helpers import SCENARIOS
 

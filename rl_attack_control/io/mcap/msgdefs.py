@@ -28,6 +28,8 @@ import os
 import re
 import sys
 
+from ament_index_python.packages import PackageNotFoundError, get_package_share_directory
+
 from ...protocol.serialization import (MessageDefinitionError, normalize_type_name,
                                       split_type_name)
 
@@ -71,8 +73,6 @@ def _own_prefix_share(pkg: str) -> str | None:
 
 
 def _share_dir(pkg: str, type_name: str) -> str:
-    from ament_index_python.packages import (PackageNotFoundError,
-                                             get_package_share_directory)
     try:
         return get_package_share_directory(pkg)
     except PackageNotFoundError:
