@@ -4,7 +4,7 @@ do on this machine, and what realtime mode holds at 100, 500 and 1000 Hz.
 Parts (each printed as it finishes; ``--json`` writes everything):
 
 (a) **ping-pong floor.** Two processes of this script, spun exactly as the nodes are
-    (:func:`rl_attack_control.nodes.common.make_executor`, ``spin_once(timeout_sec=0.1)`` in a
+    (:func:`rl_attack_control.nodes.process.make_executor`, ``spin_once(timeout_sec=0.1)`` in a
     loop), the control links' QoS (``CONTROL_QOS``: reliable, volatile, keep_last) and message
     types: ``ping`` publishes a JointState (as the plant publishes ``joint_states``), ``pong``
     answers each with a Float64MultiArray (as the controller answers with its command), and the

@@ -34,7 +34,7 @@ A ``run`` log is the wire: the recorder writes everything published on the run's
 may hold messages no node accepted (a flood of malformed, non-finite, stale, duplicate or future
 ones, from anyone on the domain). For each topic and step k (0..N; others are ignored) the value
 used is that of the earliest published message (publish time, then log order) that the suite's
-own parsers (:mod:`rl_attack_control.messages`) accept: a stale or duplicate copy of step k can
+own parsers (:mod:`rl_attack_control.protocol.messages`) accept: a stale or duplicate copy of step k can
 only be sent after the real one was (it names a step the loop has passed), and the nodes accept
 the first valid message of a step in lockstep. Only when a step has no such message is a
 message refused for non-finite values alone (an effort, weights, diagnostics) used: non-finite

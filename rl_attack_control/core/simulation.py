@@ -99,6 +99,15 @@ def run_step(k, sim, controller, attacks, p):
     return measured, out, effort, v
 
 
+#: the attacked links, in the order of :func:`dropped_counts`
+LINKS = ("sensor", "actuator", "beta")
+
+
+def dropped_counts(attacks) -> list:
+    """The messages each link's attack chain has dropped so far (DoS), in :data:`LINKS` order."""
+    return [getattr(attacks[link], "dropped", 0) for link in LINKS]
+
+
 class StepError(RuntimeError):
     """Code called by the loop (a user's Python plant, reference or basis, mostly) raised at a
     step: the message names the step, the exception and where it was raised."""
@@ -134,8 +143,9 @@ def mark_diverged(metrics, step, period, steps_logged, steps_expected) -> None:
 def simulate(scenario: dict, observer=None):
     """Run a resolved scenario in-process. Returns ``(metrics, trace, components)``.
 
-    ``observer(k, x, measured, out, effort, v)``, if given, sees every step (used to write the
-    MCAP of ``simulate --out`` with the same topics as ``run``).
+    ``observer(k, x, measured, out, effort, v, dropped)``, if given, sees every step (used to
+    write the MCAP of ``simulate --out`` with the same topics as ``run``); ``dropped`` is
+    :func:`dropped_counts` of the attack chains after step k.
     """
     comp = build(scenario)
     plant, controller, attacks = comp.plant, comp.controller, comp.attacks
@@ -150,7 +160,7 @@ def simulate(scenario: dict, observer=None):
         except Exception as exc:     # a Python plant, reference or basis of the user's
             raise StepError(k, comp.period, exc) from exc
         if observer is not None:
-            observer(k, x, measured, out, effort, v)
+            observer(k, x, measured, out, effort, v, dropped_counts(attacks))
         if effort_limit is not None:
             # the plant node clips what it receives (an actuator's torque limit): only an
             # actuator attack can push a command past the controller's own saturation

@@ -2,8 +2,8 @@
 
 :func:`simulate_to_mcap` runs :func:`rl_attack_control.core.simulation.simulate` with an
 observer that writes, at every step, the messages the node suite publishes for that step, built
-with :mod:`rl_attack_control.messages` and serialized with
-:func:`rl_attack_control.io.mcap_log.serialize` (the CDR bytes rclpy sends), so that a
+with :mod:`rl_attack_control.protocol.messages` and serialized with
+:func:`rl_attack_control.protocol.serialization.serialize` (the CDR bytes rclpy sends), so that a
 simulated log and a lockstep ``run`` log of the same scenario carry the same topics, types and
 message bytes, and ``report`` reads both alike. Per step k (log time = publish time = k T), in
 the order the nodes publish them::
@@ -34,24 +34,23 @@ Differences from a ``run`` log, by design:
 - publish time equals log time (the simulated stamp), where ``run`` records the DDS source
   timestamp (wall clock);
 - channel QoS metadata is the QoS the nodes offer on their data topics
-  (:data:`rl_attack_control.nodes.common.CONTROL_QOS`: reliable, volatile, keep_last 1000, as
-  :func:`~rl_attack_control.io.mcap_log.qos_profile_yaml` writes it), where ``run`` records what
+  (:data:`rl_attack_control.protocol.qos.CONTROL_QOS`: reliable, volatile, keep_last 1000, as
+  :func:`~rl_attack_control.io.mcap.qos_yaml.qos_profile_yaml` writes it), where ``run`` records what
   DDS reports for the remote publishers (history ``unknown``, depth 0);
 - if the state becomes non-finite (``simulate`` stops), the non-finite state is not written (the
   plant node would not publish it either) but the final weights still are, so ``report``
   recomputes the same metrics as ``simulate``.
 
-Bytes: every message is built by the byte builders of :mod:`rl_attack_control.messages`
-(``*_cdr``, on :mod:`rl_attack_control.io.cdr`), the ones the nodes publish, so the logged bytes
+Bytes: every message is built by the byte builders of :mod:`rl_attack_control.protocol.messages`
+(``*_cdr``, on :mod:`rl_attack_control.protocol.cdr`), the ones the nodes publish, so the logged bytes
 equal a ``run``'s bytes and the same scenario always gives the same file contents. They equal
-:func:`canonical_cdr` of the message objects: rclpy's ``serialize_message`` (what
-:func:`~rl_attack_control.io.mcap_log.serialize` returns) leaves the CDR alignment padding
-uninitialised (heap garbage); :func:`canonical_cdr` zeroes it (``test/test_cdr.py``).
+:func:`~..protocol.serialization.canonical_cdr` of the message objects: rclpy's ``serialize_message`` (what
+:func:`~rl_attack_control.protocol.serialization.serialize` returns) leaves the CDR alignment padding
+uninitialised (heap garbage); :func:`~rl_attack_control.protocol.serialization.canonical_cdr` zeroes it
+(``test/unit/test_cdr.py``).
 
-The DoS drop counts of ``/attacker/injected`` are read from a second set of attack chains built
-from the same scenario and seed and fed the same signals as ``simulate``'s (the observer does
-not see ``simulate``'s own chains); their outputs are checked against what ``simulate`` applied,
-bit for bit.
+The DoS drop counts of ``/attacker/injected`` are those of ``simulate``'s own attack chains,
+which it hands to the observer after each step (:func:`..core.simulation.dropped_counts`).
 
 Metadata records (the names the recorder node uses for ``run``): ``rl_attack_control``
 (``version``, ``source: simulate``, ``mode``, ``time_source: sim``, plus the writer's own),
@@ -68,7 +67,6 @@ import yaml
 from .. import __version__
 from ..protocol import messages, wire
 from ..protocol.qos import CONTROL_QOS
-from ..core.attacks import build_attacks
 from ..core.plants import rk4_step
 from ..core.safety import saturate
 from ..core.scenario import build_plant
@@ -116,30 +114,6 @@ class _Log:
         self.writer.write(topic, data, stamp_ns, stamp_ns)
 
 
-class _AttackerReplica:
-    """The attacker's chains, rebuilt from the scenario and fed what ``simulate`` fed its own
-    (same order of calls as :func:`core.simulation.run_step`), for the cumulative drop counts."""
-
-    def __init__(self, scenario, period):
-        self.chains = build_attacks(scenario["attack"], period, scenario["seed"])
-
-    def step(self, k, x, measured, u, effort, v, v_hat, p):
-        sensor, actuator, beta = self.chains["sensor"], self.chains["actuator"], self.chains["beta"]
-        m_out = sensor.apply(k, x) if sensor.attacks else x
-        e_out, v_out = u, np.zeros(p)
-        if actuator.attacks or beta.attacks:
-            context = {"v_hat": v_hat}
-            e_out = actuator.apply(k, u, context)
-            v_out = beta.apply(k, v_out, context)
-        for name, mine, theirs in (("sensor", m_out, measured), ("actuator", e_out, effort),
-                                   ("beta", v_out, v)):
-            if not np.array_equal(np.asarray(mine), np.asarray(theirs), equal_nan=True):
-                raise RuntimeError(f"attack replica diverged from simulate on the {name} link at "
-                                   f"step {k}: {np.asarray(mine).tolist()} != "
-                                   f"{np.asarray(theirs).tolist()}")
-        return [self.chains[link].dropped for link in ("sensor", "actuator", "beta")]
-
-
 def simulate_to_mcap(scenario: dict, path, command_line=None) -> dict:
     """Run ``scenario`` (resolved, as :func:`load_scenario` returns it) in-process and write the
     MCAP log of the module docstring to ``path``. Returns ``simulate``'s SPEC §4 metrics.
@@ -150,7 +124,6 @@ def simulate_to_mcap(scenario: dict, path, command_line=None) -> dict:
     joints = list(scenario["plant"]["joints"])
     attacked = bool(scenario["attack"])
     command_topic = wire.CONTROLLER_COMMANDS if attacked else wire.COMMANDS
-    replica = _AttackerReplica(scenario, period) if attacked else None
     plant = build_plant(scenario["plant"])
     # the plant reports in JointState.effort the effort it held over the period that ended at
     # step k (zeros at k = 0), when it has one input per joint
@@ -161,7 +134,7 @@ def simulate_to_mcap(scenario: dict, path, command_line=None) -> dict:
     with McapRunWriter(path, metadata=simulation_metadata(scenario, command_line)) as writer:
         log = _Log(writer)
 
-        def observer(k, x, measured, out, effort, v):
+        def observer(k, x, measured, out, effort, v, dropped):
             stamp = wire.stamp_of(k, period)
             log.put(wire.CLOCK, messages.clock_cdr(k, period), stamp)
             log.put(wire.JOINT_STATES,
@@ -175,8 +148,6 @@ def simulate_to_mcap(scenario: dict, path, command_line=None) -> dict:
             log.put(wire.REFERENCE, messages.joint_state_cdr(joints, out.reference, k, period), stamp)
             log.put(command_topic, messages.effort_cdr(out.effort, k), stamp)
             if attacked:
-                p = np.asarray(v).size
-                dropped = replica.step(k, x, measured, out.effort, effort, v, out.v_hat, p)
                 log.put(wire.COMMANDS, messages.effort_cdr(effort, k), stamp)
                 log.put(wire.ADVERSARIAL_INPUT, messages.effort_cdr(v, k), stamp)
                 log.put(wire.INJECTED, messages.sectioned_cdr(messages.injected_sections(

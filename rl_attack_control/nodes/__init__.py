@@ -1,9 +1,12 @@
 """The ROS 2 node suite (SPEC §2): thin rclpy shells around :mod:`rl_attack_control.core`.
 
 One module per executable, each with ``main(args=None)``: :mod:`.plant`, :mod:`.controller`,
-:mod:`.attacker`, :mod:`.recorder`, :mod:`.replay`. Shared machinery (parameters, QoS,
-validation counters, discovery waits, clean shutdown, exit codes) is in :mod:`.common`; message
-layouts are in :mod:`rl_attack_control.messages`; topic names in :mod:`..core.wire`.
+:mod:`.attacker`, :mod:`.recorder`, :mod:`.replay`. What they share: :mod:`.base` (``SuiteNode``:
+publishing, counting, validation), :mod:`.parameters`, :mod:`.discovery` (discovery waits,
+acknowledgements), :mod:`.peers` and :mod:`.step_gate` (plain classes, no rclpy),
+:mod:`.diagnostics` (safety counts, ``/diagnostics``), :mod:`.process` (executor, clean shutdown,
+exit codes), :mod:`.player` (what a replay publishes when). Message layouts are in
+:mod:`rl_attack_control.protocol.messages`; topic names in :mod:`..protocol.wire`.
 
 Topics (names in code are relative, so ``--ros-args -r`` remaps them; absolute names below for
 the root namespace; the attacker enters by remapping the controller only)::
@@ -21,9 +24,9 @@ the root namespace; the attacker enters by remapping the controller only)::
     recorder    (MCAP file)                                 every topic of the run, raw
     every node  ~/sent_counts, ~/rejected
 
-QoS: data and control links reliable, volatile, keep_last 1000 (:data:`.common.CONTROL_QOS`);
+QoS: data and control links reliable, volatile, keep_last 1000 (:data:`..protocol.qos.CONTROL_QOS`);
 bookkeeping (``~/sent_counts``, ``~/rejected``, ``/plant/timing``) reliable, transient_local,
-keep_last 1 (:data:`.common.LATCHED_QOS`). The recorder requests reliable (best effort when a
+keep_last 1 (:data:`..protocol.qos.LATCHED_QOS`). The recorder requests reliable (best effort when a
 publisher offers only that) with depth 10000 (a flood from elsewhere shares that history),
 transient_local for bookkeeping topics.
 

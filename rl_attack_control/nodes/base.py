@@ -38,7 +38,7 @@ Parameters common to every node (all declared with a descriptor, all read-only):
 
 Bookkeeping topics of every node (reliable, transient_local, depth 1: a late ``ros2 topic echo``
 sees the latest): ``~/rejected`` — sections ``step`` then one count per reason of
-:data:`rl_attack_control.messages.REASONS`; ``~/sent_counts`` — sections ``step``, ``done``
+:data:`rl_attack_control.protocol.messages.REASONS`; ``~/sent_counts`` — sections ``step``, ``done``
 (1 on the node's last message) then one count per data topic it publishes (resolved name).
 
 DDS: unless ``FASTRTPS_DEFAULT_PROFILES_FILE`` (or ``FASTDDS_DEFAULT_PROFILES_FILE``) is set, each
@@ -175,7 +175,7 @@ class SuiteNode(DeclaresParameters, Discovers, ReportsSafety, Node):
         return pub
 
     def send(self, pub, msg):
-        """Publish a message object or its CDR bytes (:mod:`..io.cdr`, the loop's hot path) and
+        """Publish a message object or its CDR bytes (:mod:`..protocol.cdr`, the loop's hot path) and
         count it."""
         pub.publish(msg)
         self._sent[self._topic_of[pub]] += 1
@@ -183,7 +183,7 @@ class SuiteNode(DeclaresParameters, Discovers, ReportsSafety, Node):
     def loop_subscription(self, msg_type, name, callback):
         """A control-link subscription (:data:`INPUT_QOS` in lockstep, :data:`LATEST_INPUT_QOS`
         in realtime) that takes the serialized message (``raw=True``) and decodes it with
-        :mod:`..io.cdr` into a view the parsers of :mod:`..messages` accept: rclpy's own
+        :mod:`..protocol.cdr` into a view the parsers of :mod:`..protocol.messages` accept: rclpy's own
         conversion to a Python message costs several times more. Bytes that are not a CDR
         message of ``msg_type`` are counted ``malformed`` (field ``cdr.<field>``) and dropped."""
         qos = INPUT_QOS if self.lockstep else LATEST_INPUT_QOS

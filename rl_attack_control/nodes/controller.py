@@ -7,14 +7,14 @@ and publishes, in this order, ``effort_controller/commands`` (remapped to
 (residual, u_hat, v_hat, ...), ``~/weights`` (the weights used at step k) and ``~/reference``
 (x_d(kT) as a JointState): the command first, since the loop waits for it (the diagnostics
 before it when a ``worst_case`` attack reads them, as its attacker needs both). Messages go out as
-CDR bytes built by :mod:`..io.cdr` and states come in raw (``SuiteNode.loop_subscription``).
+CDR bytes built by :mod:`..protocol.cdr` and states come in raw (``SuiteNode.loop_subscription``).
 On the JointState of step N (the plant's final state) it publishes ``~/weights`` of step N
 with the final weights and exits 0.
 
 Lockstep: only the expected step is accepted (old, duplicate and future stamps are rejected and
 counted); realtime: any step newer than the last one.
 
-Safety (counts on ``~/safety``, events on ``/diagnostics``, see :mod:`.common`):
+Safety (counts on ``~/safety``, events on ``/diagnostics``, see :mod:`.diagnostics`):
 
 - ``effort_limit`` (default: the scenario's ``controller.effort_limit``; 0 = none): the command
   is clipped (core ``Controller.effort_limit``; diagnostics ``saturated`` = 1 on that step).

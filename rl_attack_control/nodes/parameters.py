@@ -47,7 +47,7 @@ class ConfigError(ValueError):
 
 def resolve_scenario_path(path: str) -> Path:
     """A scenario path as given, else relative to CWD, the package share dir, the source tree
-    (:func:`..api.common.find_scenario`); ConfigError naming where it looked."""
+    (:func:`..io.scenarios.find_scenario`); ConfigError naming where it looked."""
     found = find_scenario(path)
     if found.is_file():
         return found

@@ -12,7 +12,7 @@ the JointState of step N. Realtime: a wall-clock timer at 1/T advances the plant
 command and adversarial input it has (held, zeros before the first).
 
 Safety (parameters ``effort_limit``, ``command_timeout``, ``state_bound``; counts on ``~/safety``,
-events on ``/diagnostics``, see :mod:`.common`):
+events on ``/diagnostics``, see :mod:`.diagnostics`):
 
 - every effort the plant applies is clipped to ``[-effort_limit, effort_limit]`` (default: the
   scenario's ``controller.effort_limit``; 0 = no limit), as an actuator's torque limit; the

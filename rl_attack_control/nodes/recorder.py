@@ -1,7 +1,7 @@
 """``recorder`` node: every topic of the run, as raw CDR, into one MCAP file (SPEC §3).
 
 Raw subscriptions (``raw=True``: the bytes as received, never re-serialized) written with
-:class:`rl_attack_control.io.mcap_log.McapRunWriter`; channel metadata carries the QoS profiles
+:class:`rl_attack_control.io.mcap.writer.McapRunWriter`; channel metadata carries the QoS profiles
 the publishers offered (as rosbag2 does).
 
 Parameters (besides the common ones; a scenario is optional here, it only goes into the MCAP
@@ -12,7 +12,7 @@ metadata and sets the time base):
                     message could be lost
 ``topics``          topics to record; empty = every topic discovered (minus ``exclude``),
                     re-scanned every ``discovery_period`` s, and the suite's own topics
-                    (core.wire, the nodes' bookkeeping) subscribed from the start
+                    (protocol.wire, the nodes' bookkeeping) subscribed from the start
 ``exclude``         topics never recorded (default /rosout, /parameter_events)
 ``expect_nodes``    nodes (e.g. /plant) whose ``~/sent_counts`` the recorder waits for: once each
                     has reported ``done`` and every data topic they report has been received as
@@ -396,7 +396,7 @@ class RecorderNode(SuiteNode):
 
     def decode(self, topic, data):
         """The message (None if the bytes are not one): the suite's own types through
-        :mod:`..io.cdr` (views, several times cheaper than rclpy's Python messages), the rest
+        :mod:`..protocol.cdr` (views, several times cheaper than rclpy's Python messages), the rest
         through rclpy."""
         fast = cdr.DECODERS.get(self.types[topic])
         if fast is not None:

@@ -6,7 +6,7 @@ What it does:
 2. write one ROS params file per node into a temporary directory, each holding the resolved
    scenario as the ``scenario`` string parameter, plus the discovery expectations of the graph
    (``wait_for_subscribers``: how many subscriptions each publisher must have matched before the
-   run starts, see :mod:`rl_attack_control.nodes.common`);
+   run starts, see :mod:`rl_attack_control.nodes.base`);
 3. start, as separate processes (``<venv>/bin/<node>`` when installed as console scripts, else
    ``python -m rl_attack_control.nodes.<node>``)::
 
@@ -29,7 +29,7 @@ What it does:
    run is done (plant: after the final state; controller/attacker: on the final state;
    recorder: when every node's final ``~/sent_counts`` has been matched by what it received);
 5. read the MCAP back and compute the SPEC §4 metrics from it with ``report``'s
-   :func:`~rl_attack_control.api.report.metrics_from_mcap` (true state from /joint_states, x_d
+   :func:`~rl_attack_control.analysis.metrics.metrics_from_mcap` (true state from /joint_states, x_d
    from /controller/reference, the applied effort from /effort_controller/commands, the weights
    from /controller/weights; of several messages for one step, the earliest published one the
    nodes' parsers accept), plus the ``timing`` block measured by the plant (/plant/timing) and

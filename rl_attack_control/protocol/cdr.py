@@ -12,13 +12,13 @@ each primitive aligned to its size relative to the end of the header, every padd
 the message ended at its last field and padded with zeros to a multiple of 4 bytes. An empty
 float64 sequence is its length alone (no alignment for elements that are not there). The bytes
 equal rclpy's ``serialize_message`` with its padding zeroed
-(:func:`rl_attack_control.api.record_simulation.zero_cdr_padding`), which ``test/test_cdr.py``
+(:func:`rl_attack_control.protocol.serialization.zero_cdr_padding`), which ``test/unit/test_cdr.py``
 checks, and decode back with ``deserialize_message`` to the same message.
 
 Decoding accepts little- and big-endian plain CDR (what any ROS 2 RMW sends for these types) and
 returns light read-only views with the attributes of the message classes (``msg.header.stamp.sec``,
 ``msg.layout.dim[0].label``, ``msg.position`` ...), so the parsers of
-:mod:`rl_attack_control.messages` take either. Anything else (a truncated buffer, a length
+:mod:`rl_attack_control.protocol.messages` take either. Anything else (a truncated buffer, a length
 running past the end, a string without its NUL or not UTF-8, another encapsulation) raises
 :class:`CdrError` naming the field, never an IndexError or a huge allocation.
 """

@@ -5,7 +5,7 @@ unchanged (CDR carries IEEE doubles bit for bit), and time is the integer step i
 ``k = wire.step_of(stamp_ns, T)`` with ``stamp_ns = sec * 10**9 + nanosec`` computed in integers,
 never a float rebuilt from seconds.
 
-Message layouts (topic names: :mod:`rl_attack_control.core.wire`):
+Message layouts (topic names: :mod:`rl_attack_control.protocol.wire`):
 
 ``sensor_msgs/JointState`` (``/joint_states``, ``/attacker/joint_states``, ``/controller/reference``)
     ``header.stamp`` = k T, ``name`` = the joints, ``position``/``velocity`` =
@@ -84,7 +84,7 @@ def clock(step: int, period: float) -> Clock:
 
 
 def clock_cdr(step: int, period: float) -> bytes:
-    """:func:`clock` as CDR bytes (:mod:`.io.cdr`), what the plant publishes."""
+    """:func:`clock` as CDR bytes (:mod:`.cdr`), what the plant publishes."""
     return cdr.encode_clock(divmod(wire.stamp_of(step, period), NS))
 
 
@@ -110,7 +110,7 @@ def sectioned_array(sections) -> Float64MultiArray:
 
 
 def sectioned_cdr(sections) -> bytes:
-    """:func:`sectioned_array` as CDR bytes (:mod:`.io.cdr`)."""
+    """:func:`sectioned_array` as CDR bytes (:mod:`.cdr`)."""
     labels, sizes, data = wire.pack_sections(sections)
     return cdr.encode_float64_multi_array(
         data, [(str(label), int(size), int(size)) for label, size in zip(labels, sizes)])
@@ -165,7 +165,7 @@ def effort_array(values, step=None) -> Float64MultiArray:
 
 
 def effort_cdr(values, step=None) -> bytes:
-    """:func:`effort_array` as CDR bytes (:mod:`.io.cdr`)."""
+    """:func:`effort_array` as CDR bytes (:mod:`.cdr`)."""
     data = np.asarray(values, dtype=float).reshape(-1)
     dims = () if step is None else [(f"{STEP_TAG}{int(step)}", data.size, data.size)]
     return cdr.encode_float64_multi_array(data, dims)
@@ -213,7 +213,7 @@ def joint_state(joints, x, step: int, period: float, effort=None) -> JointState:
 
 
 def joint_state_cdr(joints, x, step: int, period: float, effort=None) -> bytes:
-    """:func:`joint_state` as CDR bytes (:mod:`.io.cdr`), what the plant and attacker publish."""
+    """:func:`joint_state` as CDR bytes (:mod:`.cdr`), what the plant and attacker publish."""
     position, velocity = wire.state_to_joints(x, joints)
     return cdr.encode_joint_state(divmod(wire.stamp_of(step, period), NS), joints, position,
                                   velocity, () if effort is None else effort)

@@ -203,8 +203,8 @@ def test_run_from_an_install_finds_its_executables_and_scenarios(colcon_install,
     env['AMENT_PREFIX_PATH'] = os.pathsep.join([str(colcon_install), sys.prefix])
     env['PYTHONPATH'] = str(installed.parent)
     code = (
-        'from rl_attack_control.api.run import executable\n'
-        'from rl_attack_control.api.common import find_scenario\n'
+        'from rl_attack_control.orchestration.executables import executable\n'
+        'from rl_attack_control.io.scenarios import find_scenario\n'
         'print(executable("plant")[0])\n'
         'print(find_scenario("config/scenarios/paper_manipulator.yaml"))\n'
     )

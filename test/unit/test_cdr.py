@@ -1,9 +1,9 @@
-"""rl_attack_control.io.cdr: plain CDR of JointState, Float64MultiArray and Clock without rclpy.
+"""rl_attack_control.protocol.cdr: plain CDR of JointState, Float64MultiArray and Clock without rclpy.
 
 The contract (the module's docstring): the encoders give rclpy's ``serialize_message`` with its
 padding zeroed (``canonical_cdr``); the decoders read little- and big-endian plain CDR, whatever
 its padding bytes and trailing bytes, into read-only views the parsers of
-:mod:`rl_attack_control.messages` treat exactly as the message objects; anything else is a
+:mod:`rl_attack_control.protocol.messages` treat exactly as the message objects; anything else is a
 :class:`cdr.CdrError` naming the field, never another exception or a huge allocation.
 
 Besides rclpy, the bytes are checked against :func:`reference_cdr`, a second CDR writer written

@@ -1,4 +1,4 @@
-"""rl_attack_control.messages: core numbers <-> ROS messages, exact, with named rejections."""
+"""rl_attack_control.protocol.messages: core numbers <-> ROS messages, exact, with named rejections."""
 import math
 
 import numpy as np
