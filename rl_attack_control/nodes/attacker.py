@@ -37,9 +37,7 @@ class AttackerNode(SuiteNode):
         super().__init__(self.node_name)
         self.chains = self.comp.attacks
         worst = any(a["type"] == "worst_case" for a in self.scenario["attack"])
-        self.use_diagnostics = self.param(
-            "use_diagnostics", worst, "wait for controller/diagnostics of each step and pass its "
-            "v_hat to the attacks (default: true when the scenario has a worst_case attack)")
+        self.use_diagnostics = self.declare("use_diagnostics", worst)
         if worst and not self.use_diagnostics:
             self.get_logger().warning("worst_case attack without use_diagnostics: it injects nothing")
         duration = self.scenario["timing"]["duration"]

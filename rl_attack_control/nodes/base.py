@@ -93,6 +93,7 @@ class SuiteNode(DeclaresParameters, Discovers, ReportsSafety, Node):
 
     def __init__(self, name):
         super().__init__(name)
+        self.spec_node = name               # whose parameter spec (its code name, not a remap)
         self.add_on_set_parameters_callback(self._refuse_sim_time)
         self.done = False
         self.exit_code = EXIT_OK

@@ -63,18 +63,10 @@ class ControllerNode(SuiteNode):
         super().__init__(self.node_name)
         self.controller = self.comp.controller
         limit = self.scenario["controller"].get("effort_limit")
-        effort_limit = self.param(
-            "effort_limit", float(limit or 0.0), "clip the commanded effort to [-limit, limit] "
-            "(default: the scenario's controller.effort_limit; 0 = no limit)",
-            floating=(0.0, float("inf")))
+        effort_limit = self.declare("effort_limit", float(limit or 0.0))
         self.controller.effort_limit = effort_limit or None
-        self.stale_timeout = self.param(
-            "stale_timeout", 5.0 * self.period, "realtime: seconds without a new valid state "
-            "before the state is stale (default 5 control periods; 0 = never)",
-            floating=(0.0, 3600.0))
-        self.on_stale = self.param("on_stale", "zero", "realtime, stale state: 'zero' publishes a "
-                                   "zero effort every period, 'hold' publishes nothing",
-                                   constraints=" | ".join(STALE_ACTIONS))
+        self.stale_timeout = self.declare("stale_timeout", 5.0 * self.period)
+        self.on_stale = self.declare("on_stale")
         if self.on_stale not in STALE_ACTIONS:
             raise ConfigError(f"on_stale: expected one of {', '.join(STALE_ACTIONS)}, "
                               f"got {self.on_stale!r}")

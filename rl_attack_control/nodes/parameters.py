@@ -11,27 +11,11 @@ from rclpy.exceptions import InvalidParameterValueException, ParameterUninitiali
 from rclpy.parameter import Parameter
 
 from ..io.scenarios import find_scenario, scenario_places
+from .parameter_spec import OTHER_PARAMETER_PREFIXES, SUITE_PARAMETERS, node_specs
 
 #: values of the ``executor`` parameter; see :func:`.process.make_executor`
 EXECUTORS = ("events", "single_threaded")
 DEFAULT_EXECUTOR = "events"
-
-
-#: every parameter some node of the suite declares (test_graph keeps this in step with
-#: the ``self.param`` calls): a name of another node, in a params file shared by nodes, is not a
-#: misspelling of one of this node's
-SUITE_PARAMETERS = frozenset({
-    "ack_timeout", "command_timeout", "discovery_period", "discovery_timeout", "effort_limit",
-    "exclude", "executor", "expect_adversarial_input", "expect_nodes", "finish_timeout",
-    "input", "joints", "loop", "metadata", "mode", "niceness", "on_stale", "output",
-    "overrides", "rate", "realtime_priority", "recorder_progress_topic", "recorder_window",
-    "scenario", "scenario_file", "stale_timeout", "state_bound", "status_period",
-    "step_timeout", "time_source", "topics", "use_diagnostics", "wait_for_peers",
-    "wait_for_subscribers"})
-
-
-#: parameters rclpy or ROS tools handle themselves (quality-of-service overrides and the like)
-OTHER_PARAMETER_PREFIXES = ("qos_overrides.", "use_sim_time", "start_type_description_service")
 
 
 #: why use_sim_time true is refused (at start: exit 2; at runtime: the set fails)
@@ -81,7 +65,24 @@ def parse_counts(entries, what="wait_for_subscribers"):
 
 
 class DeclaresParameters:
-    """The parameter side of :class:`.base.SuiteNode` (a mixin over rclpy's Node)."""
+    """The parameter side of :class:`.base.SuiteNode` (a mixin over rclpy's Node): each
+    parameter is declared from its spec (:mod:`.parameter_spec`, by the node's code name)."""
+
+    def declare(self, name, default=None):
+        """Declare parameter ``name`` of this node's spec; ``default``: the value computed at
+        start for a spec without a fixed default (read it from the spec otherwise)."""
+        spec = node_specs(self.spec_node)[name]
+        kw = {}
+        if spec.range is not None:
+            kw["floating" if spec.type == "double" else "integer"] = spec.range
+        if spec.constraints:
+            kw["constraints"] = spec.constraints
+        if spec.type == "string[]":
+            kw["type_"] = Parameter.Type.STRING_ARRAY
+        value = spec.default if default is None else default
+        if value is None:
+            raise TypeError(f"parameter {name}: its spec has no default, the node must give one")
+        return self.param(name, value, spec.description, **kw)
 
     def param(self, name, default, description, **kw):
         """Declare a parameter; list defaults may be empty (typed by ``type_``)."""
@@ -114,43 +115,21 @@ class DeclaresParameters:
         return self.declare_parameter(name, default, desc).value
 
     def _declare_common(self):
-        self.scenario_text = self.param(
-            "scenario", "", "resolved scenario as a YAML string (yaml.safe_dump of load_scenario); "
-            "takes precedence over scenario_file")
-        self.scenario_file = self.param(
-            "scenario_file", "", "scenario YAML file; relative paths are looked up in the CWD, "
-            "the package share directory, then the source tree")
-        self.overrides = self.param("overrides", [], "'key=value' overrides applied to "
-                                    "scenario_file, as --set", type_=Parameter.Type.STRING_ARRAY)
-        self.joints_param = self.param("joints", [], "joint names, in state order "
-                                       "(default: the scenario's plant.joints)",
-                                       type_=Parameter.Type.STRING_ARRAY)
-        self.mode_param = self.param("mode", "", "'lockstep' or 'realtime' (default: the scenario's "
-                                     "timing.mode)", constraints="lockstep | realtime | empty")
-        self.wait_for = parse_counts(self.param(
-            "wait_for_subscribers", self.default_wait_for(),
-            "'topic=count': wait until each of these publishers has matched count subscriptions "
-            "before the first message", type_=Parameter.Type.STRING_ARRAY))
-        self.discovery_timeout = self.param("discovery_timeout", 0.0, "seconds to wait for "
-                                            "wait_for_subscribers (0 = forever)",
-                                            floating=(0.0, 3600.0))
-        self.status_period = self.param("status_period", 1.0, "seconds between ~/sent_counts and "
-                                        "~/rejected publications", floating=(0.01, 60.0))
-        self.wait_for_peers = self.param(
-            "wait_for_peers", True, "lockstep: before the first message on a reply link, wait until "
-            "every reader the graph knows of is matched and one of them is the node that answers")
-        self.ack_timeout = self.param("ack_timeout", 5.0, "seconds to wait, at the end, for "
-                                      "reliable subscribers to acknowledge", floating=(0.0, 60.0))
-        self.executor_kind = self.param(
-            "executor", self.default_executor, "executor that spins this node: 'events' "
-            "(rclpy.experimental.EventsExecutor) or 'single_threaded' (SingleThreadedExecutor)",
-            constraints=" | ".join(EXECUTORS))
+        self.scenario_text = self.declare("scenario")
+        self.scenario_file = self.declare("scenario_file")
+        self.overrides = self.declare("overrides")
+        self.joints_param = self.declare("joints")
+        self.mode_param = self.declare("mode")
+        self.wait_for = parse_counts(self.declare("wait_for_subscribers", self.default_wait_for()))
+        self.discovery_timeout = self.declare("discovery_timeout")
+        self.status_period = self.declare("status_period")
+        self.wait_for_peers = self.declare("wait_for_peers")
+        self.ack_timeout = self.declare("ack_timeout")
+        self.executor_kind = self.declare("executor", self.default_executor)
         if self.executor_kind not in EXECUTORS:
             raise ConfigError(f"executor: expected one of {', '.join(EXECUTORS)}, "
                               f"got {self.executor_kind!r}")
-        self.realtime_priority = self.param(
-            "realtime_priority", 0, "realtime mode: SCHED_FIFO priority of every thread of this "
-            "node's process (0 = normal scheduling)", integer=(0, 99))
+        self.realtime_priority = self.declare("realtime_priority")
 
     def check_unknown_parameters(self):
         """A value given (params file, ``-p``) for a parameter the node does not declare is a

@@ -71,10 +71,7 @@ class PlantNode(SuiteNode):
 
     def __init__(self):
         super().__init__(self.node_name)
-        self.expect_adv = self.param(
-            "expect_adversarial_input", False, "apply plant/adversarial_input (true when an "
-            "attacker runs; lockstep: wait for each step's before advancing); false: v = 0 and "
-            "a message there is dropped as unexpected")
+        self.expect_adv = self.declare("expect_adversarial_input")
         if self.scenario["attack"] and not self.expect_adv:
             # a launch file or params file that forgot the attacker runs the scenario unattacked
             # under its name: the log says actuator_bias, the numbers are the clean run's
@@ -83,29 +80,13 @@ class PlantNode(SuiteNode):
                 "expect_adversarial_input is false: no attacker in this run, so it is NOT under "
                 "attack (start the attacker and set expect_adversarial_input:=true; launch: "
                 "attacker:=true)")
-        self.step_timeout = self.param(
-            "step_timeout", 0.0, "lockstep: give up (exit 4) after waiting this many seconds for "
-            "one step's inputs (0 = wait forever)", floating=(0.0, 3600.0))
+        self.step_timeout = self.declare("step_timeout")
         limit = self.scenario["controller"].get("effort_limit")
-        self.effort_limit = self.param(
-            "effort_limit", float(limit or 0.0), "clip every applied effort to [-limit, limit] "
-            "(default: the scenario's controller.effort_limit; 0 = no limit)",
-            floating=(0.0, float("inf"))) or None
-        self.command_timeout = self.param(
-            "command_timeout", 10.0 * self.period, "realtime: apply zero effort after this many "
-            "seconds without a valid command (default 10 control periods; 0 = never)",
-            floating=(0.0, 3600.0))
-        self.state_bound = StateBound(self.param(
-            "state_bound", 0.0, "stop the run (exit 5) when a state component leaves "
-            "[-bound, bound] or becomes non-finite (0 = only non-finite)",
-            floating=(0.0, float("inf"))) or None)
-        self.recorder_window = self.param(
-            "recorder_window", 500, "lockstep: hold a step while the recorder is more than this "
-            "many steps behind (its recorder_progress_topic); 0 = never wait for it",
-            integer=(0, 900))
-        self.progress_topic = self.param(
-            "recorder_progress_topic", "/recorder/progress", "latched step up to which the "
-            "recorder has everything (recorder_window)")
+        self.effort_limit = self.declare("effort_limit", float(limit or 0.0)) or None
+        self.command_timeout = self.declare("command_timeout", 10.0 * self.period)
+        self.state_bound = StateBound(self.declare("state_bound") or None)
+        self.recorder_window = self.declare("recorder_window")
+        self.progress_topic = self.declare("recorder_progress_topic")
         self.watchdog = Watchdog(self.command_timeout if not self.lockstep else None)
         self.declare_safety(SAFETY_KINDS)
         self.sim = PlantSimulator(self.comp.plant, self.comp.x0, self.period, self.comp.substeps)

@@ -67,7 +67,6 @@ import time
 
 import yaml
 from rclpy.exceptions import NameValidationException
-from rclpy.parameter import Parameter
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.serialization import deserialize_message
@@ -81,6 +80,7 @@ from ..io.mcap.qos_yaml import qos_profiles_yaml
 from ..protocol.qos import LATCHED_QOS
 from ..protocol.wire import CLOCK_TYPE as CLOCK, F64, JOINT_STATE
 from .base import SuiteNode
+from .parameter_spec import NICENESS
 from .parameters import ConfigError
 from .process import EXIT_ERROR, EXIT_OK, console_main, for_each_thread, run_node
 
@@ -91,7 +91,6 @@ KNOWN_TYPES = {
     wire.TAMPERED_JOINT_STATES: JOINT_STATE, wire.CONTROLLER_COMMANDS: F64, wire.INJECTED: F64,
     "/diagnostics": DIAGNOSTIC_ARRAY,
 }
-NICENESS = 10
 DRAIN_LIMIT = 1000     # messages taken per topic in one go (bounds a callback under a flood)
 RECORDER_DEPTH = 10000  # keep-last depth of the recorder's data subscriptions (qos_for)
 SIGNAL_DRAIN = 2.0     # s: on SIGINT/SIGTERM, take arriving messages for at most this long...
@@ -138,23 +137,14 @@ class RecorderNode(SuiteNode):
                               "pip install mcap (see README, ROS install)") from None
         self._get_class = get_message_class
         stamp = _dt.datetime.now(_dt.timezone.utc).strftime("%Y%m%dT%H%M%SZ")
-        self.output = self.param("output", f"runs/recording_{stamp}.mcap", "MCAP file to write")
-        self.topics_param = self.param("topics", [], "topics to record (empty: all discovered)",
-                                       type_=Parameter.Type.STRING_ARRAY)
-        self.exclude = set(self.param("exclude", ["/rosout", "/parameter_events"],
-                                      "topics never recorded", type_=Parameter.Type.STRING_ARRAY))
-        self.expect_nodes = [n if n.startswith("/") else "/" + n for n in self.param(
-            "expect_nodes", [], "nodes whose ~/sent_counts end the recording",
-            type_=Parameter.Type.STRING_ARRAY)]
-        self.finish_timeout = self.param("finish_timeout", 10.0, "seconds to wait for missing "
-                                         "messages once every expected node is done, and for an "
-                                         "expected node that left without reporting done",
-                                         floating=(0.0, 3600.0))
-        self.discovery_period = self.param("discovery_period", 0.5, "seconds between topic scans "
-                                           "when recording all topics", floating=(0.01, 60.0))
-        time_source = self.param("time_source", "auto", "log time: sim | wall | auto",
-                                 constraints="sim | wall | auto")
-        extra = self.param("metadata", "", "YAML mapping of extra MCAP metadata records")
+        self.output = self.declare("output", f'runs/recording_{stamp}.mcap')
+        self.topics_param = self.declare("topics")
+        self.exclude = set(self.declare("exclude"))
+        self.expect_nodes = [n if n.startswith("/") else "/" + n for n in self.declare("expect_nodes")]
+        self.finish_timeout = self.declare("finish_timeout")
+        self.discovery_period = self.declare("discovery_period")
+        time_source = self.declare("time_source")
+        extra = self.declare("metadata")
         if time_source not in ("sim", "wall", "auto"):
             raise ConfigError(f"time_source: expected sim, wall or auto, got {time_source!r}")
         if time_source == "auto":
@@ -181,11 +171,7 @@ class RecorderNode(SuiteNode):
         # lockstep: nice 0. The flow control ties the loop to the recorder anyway (measured
         # through run: no throughput difference), and a recorder that lags when the run is
         # stopped holds every node until it has acknowledged what they sent (common.on_signal)
-        self.niceness = self.param(
-            "niceness", 0 if self.lockstep else NICENESS,
-            "added to the recorder's nice value at start, so that the control loop gets the CPU "
-            f"first (default {NICENESS} in realtime; 0 in lockstep, where the loop waits for the "
-            "recorder anyway)", integer=(0, 19))
+        self.niceness = self.declare("niceness", 0 if self.lockstep else NICENESS)
         if not str(self.output).strip():
             raise ConfigError("output: an MCAP path is required")
         # every parameter is checked before the file is opened (truncated): a misspelt one, or

@@ -19,7 +19,6 @@ from __future__ import annotations
 import time
 
 from mcap.exceptions import McapError
-from rclpy.parameter import Parameter
 
 from ..protocol.serialization import get_message_class
 from .base import SuiteNode
@@ -34,11 +33,10 @@ class ReplayNode(SuiteNode):
 
     def __init__(self):
         super().__init__(self.node_name)
-        self.input = self.param("input", "", "MCAP file to replay")
-        self.rate = self.param("rate", 1.0, "playback speed factor", floating=(1e-3, 1e6))
-        wanted = self.param("topics", [], "topics to replay (empty: all)",
-                            type_=Parameter.Type.STRING_ARRAY)
-        self.loop = self.param("loop", False, "start again at the end of the log")
+        self.input = self.declare("input")
+        self.rate = self.declare("rate")
+        wanted = self.declare("topics")
+        self.loop = self.declare("loop")
         if not self.input:
             raise ConfigError("parameter 'input' (the MCAP file) is required")
         try:

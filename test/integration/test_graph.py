@@ -257,13 +257,13 @@ def test_a_reader_whose_node_is_not_known_yet_does_not_close_the_loop():
 
 
 def test_suite_parameters_lists_every_parameter_a_node_declares():
-    """nodes/common.py SUITE_PARAMETERS (what check_unknown_parameters takes for another node's
-    parameter rather than a misspelling) is the set of names the nodes pass to ``self.param``."""
+    """nodes/parameter_spec.py SUITE_PARAMETERS (what check_unknown_parameters takes for another
+    node's parameter rather than a misspelling) is the set of names the nodes declare."""
     import re
 
     from rl_attack_control.nodes.parameters import SUITE_PARAMETERS
     source = '\n'.join(p.read_text() for p in (REPO / 'rl_attack_control' / 'nodes').glob('*.py'))
-    declared = set(re.findall(r'self\.param\(\s*"([a-z_]+)"', source))
+    declared = set(re.findall(r'self\.declare\(\s*"([a-z_]+)"', source))
     assert declared == SUITE_PARAMETERS, (declared ^ SUITE_PARAMETERS)
 
 
