@@ -1,5 +1,7 @@
 """A run log read as steps: the alignment of its messages to steps 0..N, from the log alone.
 
+One concern, the alignment (lockstep and realtime, broken logs), hence its length.
+
 :func:`load_run` reads a log written by ``simulate --out`` or ``run`` (its own reader, so a
 log cut short by a crash is read up to its last complete chunk) into per-step arrays;
 :func:`metrics_from_mcap` recomputes the SPEC §4 metrics from them with

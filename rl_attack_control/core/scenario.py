@@ -1,5 +1,7 @@
 """Scenario files, SPEC §5: load, override (``--set``), validate, fill defaults, build objects.
 
+One concern, the scenario schema (every key of SPEC §5 and its check), hence its length.
+
 One schema feeds both the in-process simulation and the nodes: ``load_scenario`` returns a
 plain, fully resolved dict (every default written out), which ``run`` hands to each node as
 YAML, and ``build`` turns such a dict into the core objects. Every error is a

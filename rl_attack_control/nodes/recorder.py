@@ -1,5 +1,8 @@
 """``recorder`` node: every topic of the run, as raw CDR, into one MCAP file (SPEC §3).
 
+One concern, the recorder node (its discovery, wait set, flow control and completion), hence
+its length.
+
 Raw subscriptions (``raw=True``: the bytes as received, never re-serialized) written with
 :class:`rl_attack_control.io.mcap.writer.McapRunWriter`; channel metadata carries the QoS profiles
 the publishers offered (as rosbag2 does).
