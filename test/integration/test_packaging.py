@@ -19,7 +19,7 @@ PACKAGE = 'rl_attack_control'
 COLCON = Path(sys.executable).parent / 'colcon'
 
 EXECUTABLES = {
-    'rl-attack-control': 'rl_attack_control.cli',
+    'rl-attack-control': 'rl_attack_control.cli.main',
     'plant': 'rl_attack_control.nodes.plant',
     'controller': 'rl_attack_control.nodes.controller',
     'attacker': 'rl_attack_control.nodes.attacker',
@@ -216,7 +216,7 @@ def test_run_from_an_install_finds_its_executables_and_scenarios(colcon_install,
     assert Path(scenario) == colcon_install / 'share' / PACKAGE / 'config' / 'scenarios' / \
         'paper_manipulator.yaml'
     # somebody else's executable of the same name is not taken for the node
-    from rl_attack_control.orchestration.suite import _is_ours
+    from rl_attack_control.orchestration.executables import _is_ours
     foreign = tmp_path / 'controller'
     foreign.write_text('#!/bin/sh\necho another package\n')
     assert not _is_ours(foreign, 'controller')
