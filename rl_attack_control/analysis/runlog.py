@@ -423,95 +423,124 @@ def _load_run(path: Path, scenario: dict | None, trust: bool, use_summary: bool)
         plant = build_plant(scenario["plant"])
         period = float(scenario["timing"]["period"])
         expected = int(round(scenario["timing"]["duration"] / period))
-        joints = list(scenario["plant"]["joints"])
-        n, m = plant.n, plant.m
-
-        def parse(topic, msg):
-            """-> (step or None, value, accepted by the suite's parsers)."""
-            if topic in (wire.JOINT_STATES, wire.REFERENCE, wire.TAMPERED_JOINT_STATES):
-                step, x, effort = messages.parse_joint_state(msg, joints, n, period)
-                # the true state keeps its effort field: a realtime run's applied effort
-                return step, ((x, effort) if topic == wire.JOINT_STATES else x), True
-            if topic in (wire.COMMANDS, wire.CONTROLLER_COMMANDS, wire.ADVERSARIAL_INPUT):
-                return _effort(msg, plant.p if topic == wire.ADVERSARIAL_INPUT else m)
-            return _stepped_sections(msg, *SECTIONED[topic])
-
-        # topic -> step -> ((not accepted, publish time, order), value): the log is the wire,
-        # so it may hold foreign, stale, duplicate or malformed copies of a step; of the
-        # messages of a step the suite's parsers accept, the earliest published wins
-        found = {t: {} for t in STEPPED}
-        timing = None
-        untagged = dict.fromkeys((wire.COMMANDS, wire.CONTROLLER_COMMANDS, wire.ADVERSARIAL_INPUT), 0)
-        skipped = {}
         realtime = is_realtime(scenario, metadata)
-        floating = []      # realtime: untagged efforts, placed by publish time after the loop
-        wanted = _readable_topics(path, reader, counts, skipped)
-        for order, rec in enumerate(reader.iter_raw(wanted)):
-            topic = rec.topic
-            try:
-                # the log is the wire: bytes that are not CDR of the topic's type (anyone may
-                # publish them, the recorder writes them) are skipped like a refused message
-                if not _type_matches(rec.type_name, TOPIC_TYPES[topic]):
-                    raise TypeError(rec.type_name)
-                msg = deserialize(rec.data, TOPIC_TYPES[topic])
-            except Exception:
-                skipped[topic] = skipped.get(topic, 0) + 1
-                continue
-            try:
-                if topic == TIMING:
-                    s = messages.parse_sectioned(msg, finite=False)
-                    timing = {k: float(v[0]) for k, v in s.items() if v.size == 1}
-                    continue
-                step, value, accepted = parse(topic, msg)
-            except messages.Rejected:
-                skipped[topic] = skipped.get(topic, 0) + 1
-                continue
-            rank = (not accepted, rec.publish_time_ns, order)
-            if step is None and realtime:     # untagged: the step the plant is at when sent
-                floating.append((topic, rank, value))
-                continue
-            if step is None:                  # an untagged effort: the step its receiver awaits
-                step = untagged[topic]
-                if accepted:
-                    untagged[topic] += 1
-            _keep_earliest(found[topic], step, rank, value, expected)
-        if floating:
-            _place_by_publish_time(found, floating, expected)
-        states, refs, efforts, weights, diags, measured, commands, adv, injected = (
-            {k: v for k, (_, v) in found[t].items()} for t in STEPPED)
+        found, timing, skipped = _read_steps(path, reader, counts, scenario, plant, period,
+                                             expected, realtime)
         corrupted = reader.corrupted()
-    reported = {k: e for k, (_, e) in states.items()}      # the plant's effort field, or None
-    states = {k: x for k, (x, _) in states.items()}
-
+    tables = {t: {k: v for k, (_, v) in found[t].items()} for t in STEPPED}
     if realtime:
-        steps = _realtime_steps(path, states, expected, refs, weights)
-        held = {}                                          # topic -> the steps filled by holding
-        refs, weights, diags, efforts, measured, commands, adv, injected = (
-            _hold(table, steps, held, topic) for table, topic in (
-                (refs, wire.REFERENCE), (weights, wire.WEIGHTS), (diags, wire.DIAGNOSTICS),
-                (efforts, wire.COMMANDS), (measured, wire.TAMPERED_JOINT_STATES),
-                (commands, wire.CONTROLLER_COMMANDS), (adv, wire.ADVERSARIAL_INPUT),
-                (injected, wire.INJECTED)))
-        applied, realtime_info = _realtime_effort(path, steps, reported, efforts, m)
-        own = (wire.REFERENCE, wire.WEIGHTS, wire.DIAGNOSTICS,
-               wire.CONTROLLER_COMMANDS if commands else wire.COMMANDS)
-        held_steps = len(set().union(*(held.get(t, set()) for t in own)))
-        realtime_info = {"controller_steps": steps - held_steps, "held_steps": held_steps,
-                         **realtime_info}
+        steps, applied, realtime_info = _align_realtime(path, tables, expected, plant.m)
     else:
-        steps = 0
-        while steps < expected and steps in states and steps in refs and steps in efforts \
-                and steps in weights:
-            steps += 1
-        if steps == 0:
-            raise ValueError(_no_complete_step(path, skipped, (
-                (wire.JOINT_STATES, states), (wire.REFERENCE, refs), (wire.COMMANDS, efforts),
-                (wire.WEIGHTS, weights)), corrupted))
-        # what the plant applied: the command it took, clipped to the torque limit as the plant
-        # node clips it (only an actuator attack can push a command past the controller's own)
-        applied, _ = saturate(_stack(efforts, steps),
-                              scenario["controller"].get("effort_limit") or None)
+        steps, applied = _align_lockstep(path, tables, expected, scenario, skipped, corrupted)
         realtime_info = None
+    return _run_log(path, scenario, metadata, plant, period, expected, steps, tables, applied,
+                    timing, counts, skipped, realtime_info, corrupted)
+
+
+def _read_steps(path, reader, counts, scenario, plant, period, expected, realtime):
+    """Every message of the stepped topics, by topic and step: (found, timing, skipped), where
+    found is topic -> step -> (rank, value) and skipped counts the messages refused per topic."""
+    joints = list(scenario["plant"]["joints"])
+    n, m = plant.n, plant.m
+
+    def parse(topic, msg):
+        """-> (step or None, value, accepted by the suite's parsers)."""
+        if topic in (wire.JOINT_STATES, wire.REFERENCE, wire.TAMPERED_JOINT_STATES):
+            step, x, effort = messages.parse_joint_state(msg, joints, n, period)
+            # the true state keeps its effort field: a realtime run's applied effort
+            return step, ((x, effort) if topic == wire.JOINT_STATES else x), True
+        if topic in (wire.COMMANDS, wire.CONTROLLER_COMMANDS, wire.ADVERSARIAL_INPUT):
+            return _effort(msg, plant.p if topic == wire.ADVERSARIAL_INPUT else m)
+        return _stepped_sections(msg, *SECTIONED[topic])
+
+    # topic -> step -> ((not accepted, publish time, order), value): the log is the wire,
+    # so it may hold foreign, stale, duplicate or malformed copies of a step; of the
+    # messages of a step the suite's parsers accept, the earliest published wins
+    found = {t: {} for t in STEPPED}
+    timing = None
+    untagged = dict.fromkeys((wire.COMMANDS, wire.CONTROLLER_COMMANDS, wire.ADVERSARIAL_INPUT), 0)
+    skipped = {}
+    floating = []      # realtime: untagged efforts, placed by publish time after the loop
+    wanted = _readable_topics(path, reader, counts, skipped)
+    for order, rec in enumerate(reader.iter_raw(wanted)):
+        topic = rec.topic
+        try:
+            # the log is the wire: bytes that are not CDR of the topic's type (anyone may
+            # publish them, the recorder writes them) are skipped like a refused message
+            if not _type_matches(rec.type_name, TOPIC_TYPES[topic]):
+                raise TypeError(rec.type_name)
+            msg = deserialize(rec.data, TOPIC_TYPES[topic])
+        except Exception:
+            skipped[topic] = skipped.get(topic, 0) + 1
+            continue
+        try:
+            if topic == TIMING:
+                s = messages.parse_sectioned(msg, finite=False)
+                timing = {k: float(v[0]) for k, v in s.items() if v.size == 1}
+                continue
+            step, value, accepted = parse(topic, msg)
+        except messages.Rejected:
+            skipped[topic] = skipped.get(topic, 0) + 1
+            continue
+        rank = (not accepted, rec.publish_time_ns, order)
+        if step is None and realtime:     # untagged: the step the plant is at when sent
+            floating.append((topic, rank, value))
+            continue
+        if step is None:                  # an untagged effort: the step its receiver awaits
+            step = untagged[topic]
+            if accepted:
+                untagged[topic] += 1
+        _keep_earliest(found[topic], step, rank, value, expected)
+    if floating:
+        _place_by_publish_time(found, floating, expected)
+    return found, timing, skipped
+
+
+def _align_realtime(path, tables, expected, m):
+    """Realtime (module docstring): the steps used, the applied effort and the ``realtime``
+    block; the tables' missing steps are held (zero-order hold), in place."""
+    states = tables[wire.JOINT_STATES]
+    reported = {k: e for k, (_, e) in states.items()}      # the plant's effort field, or None
+    tables[wire.JOINT_STATES] = states = {k: x for k, (x, _) in states.items()}
+    refs, weights = tables[wire.REFERENCE], tables[wire.WEIGHTS]
+    steps = _realtime_steps(path, states, expected, refs, weights)
+    held = {}                                              # topic -> the steps filled by holding
+    for topic in (wire.REFERENCE, wire.WEIGHTS, wire.DIAGNOSTICS, wire.COMMANDS,
+                  wire.TAMPERED_JOINT_STATES, wire.CONTROLLER_COMMANDS, wire.ADVERSARIAL_INPUT,
+                  wire.INJECTED):
+        tables[topic] = _hold(tables[topic], steps, held, topic)
+    applied, realtime_info = _realtime_effort(path, steps, reported, tables[wire.COMMANDS], m)
+    own = (wire.REFERENCE, wire.WEIGHTS, wire.DIAGNOSTICS,
+           wire.CONTROLLER_COMMANDS if tables[wire.CONTROLLER_COMMANDS] else wire.COMMANDS)
+    held_steps = len(set().union(*(held.get(t, set()) for t in own)))
+    return steps, applied, {"controller_steps": steps - held_steps, "held_steps": held_steps,
+                            **realtime_info}
+
+
+def _align_lockstep(path, tables, expected, scenario, skipped, corrupted):
+    """Lockstep (module docstring): the steps used and the applied effort."""
+    tables[wire.JOINT_STATES] = states = {k: x for k, (x, _) in tables[wire.JOINT_STATES].items()}
+    refs, efforts, weights = tables[wire.REFERENCE], tables[wire.COMMANDS], tables[wire.WEIGHTS]
+    steps = 0
+    while steps < expected and steps in states and steps in refs and steps in efforts \
+            and steps in weights:
+        steps += 1
+    if steps == 0:
+        raise ValueError(_no_complete_step(path, skipped, (
+            (wire.JOINT_STATES, states), (wire.REFERENCE, refs), (wire.COMMANDS, efforts),
+            (wire.WEIGHTS, weights)), corrupted))
+    # what the plant applied: the command it took, clipped to the torque limit as the plant
+    # node clips it (only an actuator attack can push a command past the controller's own)
+    applied, _ = saturate(_stack(efforts, steps),
+                          scenario["controller"].get("effort_limit") or None)
+    return steps, applied
+
+
+def _run_log(path, scenario, metadata, plant, period, expected, steps, tables, applied,
+             timing, counts, skipped, realtime_info, corrupted) -> RunLog:
+    """The :class:`RunLog` of the aligned tables (steps 0..steps-1)."""
+    states, refs, efforts, weights, diags, measured, commands, adv, injected = (
+        tables[t] for t in STEPPED)
     final = weights.get(steps, weights[steps - 1])
     weight_rows = [weights[k] for k in range(steps)] + [final]
     W = {name: np.array([r[name] for r in weight_rows]) for name in ("critic", "actor", "adversary")}
@@ -543,13 +572,3 @@ def _load_run(path: Path, scenario: dict | None, trust: bool, use_summary: bool)
         guard_events=_guard_events(diags, weights, steps), timing=timing,
         recorder=recorder, counts=counts, skipped=skipped, realtime=realtime_info,
         corrupted=corrupted)
-
-
-# ---------------------------------------------------------------------------- metrics
-
-
-# ---------------------------------------------------------------------------- figures
-
-
-# ---------------------------------------------------------------------------- the verb
-
