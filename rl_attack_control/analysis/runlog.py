@@ -320,16 +320,16 @@ def _hold(table, steps, held, topic):
     return filled
 
 
-def _realtime_steps(path, states, expected, refs, weights):
-    """Realtime: the steps are those with a true state, consecutive from 0 (at most N)."""
+def _realtime_steps(path, states, expected, weights):
+    """Realtime: the steps are those with a true state, consecutive from 0 (at most N). The
+    weights need one message at least; the reference none (:func:`_scenario_reference`)."""
     steps = 0
     while steps < expected and steps in states:
         steps += 1
     if steps == 0:
         raise ValueError(f"{path}: no true state of step 0 ({wire.JOINT_STATES}) in the log")
-    for topic, table in ((wire.REFERENCE, refs), (wire.WEIGHTS, weights)):
-        if not table:
-            raise ValueError(f"{path}: no {topic} message in the log")
+    if not weights:
+        raise ValueError(f"{path}: no {wire.WEIGHTS} message in the log")
     return steps
 
 
@@ -525,7 +525,7 @@ def _align_realtime(path, tables, expected, scenario, plant, period):
     reported = {k: e for k, (_, e) in states.items()}      # the plant's effort field, or None
     tables[wire.JOINT_STATES] = states = {k: x for k, (x, _) in states.items()}
     refs, weights = tables[wire.REFERENCE], tables[wire.WEIGHTS]
-    steps = _realtime_steps(path, states, expected, refs, weights)
+    steps = _realtime_steps(path, states, expected, weights)
     observed = set(range(steps)).intersection(refs, weights, tables[wire.DIAGNOSTICS])
     tables[wire.REFERENCE] = _scenario_reference(refs, steps, scenario, plant, period)
     held = {}                                              # topic -> the steps filled by holding

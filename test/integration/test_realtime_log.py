@@ -252,6 +252,20 @@ def test_decimated_observer_topics_keep_error_and_cost_exact(realtime_log, tmp_p
         assert got[key] == complete[key], key
 
 
+def test_a_realtime_log_without_any_reference_message_still_has_exact_errors(realtime_log,
+                                                                             tmp_path):
+    """Every /controller/reference lost (an observer topic): x_d(kT) is the scenario's."""
+    scenario, full, clean, _, _ = realtime_log
+    unreferenced = tmp_path / 'unreferenced.mcap'
+    copy_log(full, unreferenced, scenario['timing']['period'], skip=range(N),
+             topics=(wire.REFERENCE,))
+    assert np.array_equal(load_run(unreferenced).reference, clean.reference)
+    got, complete = metrics_from_mcap(unreferenced), metrics_from_mcap(full)
+    assert got['realtime']['observer_steps'] == 0
+    for key in ('rms_error', 'rms_error_late', 'max_abs_error_late', 'cost'):
+        assert got[key] == complete[key], key
+
+
 def test_the_same_gaps_in_a_lockstep_log_still_end_it(tmp_path):
     """Lockstep: every link carries one message a step, a gap is a loss: the steps end there."""
     scenario = realtime_scenario('paper_manipulator', 'lockstep')
