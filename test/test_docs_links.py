@@ -63,3 +63,18 @@ def test_the_anchor_rule_matches_github():
     page = REPO / 'docs' / 'cli.md'
     assert '--set-and-scenario-errors' in anchors(page)
     assert '7-studies-rl-attack-control-study' in anchors(REPO / 'docs' / 'SPEC.md')
+
+
+REPO_PATH = re.compile(r'`((?:test|benchmarks|config|launch|docs|rl_attack_control)/[^`\s]*)`')
+
+
+@pytest.mark.parametrize('page', PAGES, ids=lambda p: str(p.relative_to(REPO)))
+def test_named_repository_paths_exist(page):
+    """A file or folder of the repository named in a code span (`test/test_cdr.py`) exists;
+    a pattern (`config/params/<node>.yaml`, `benchmarks/*.py`) matches something."""
+    missing = []
+    for name in REPO_PATH.findall(FENCE.sub('', page.read_text(encoding='utf-8'))):
+        pattern = re.sub(r'<[^>]+>', '*', name.rstrip('/'))
+        if not any(REPO.glob(pattern)):
+            missing.append(name)
+    assert not missing, f'{page.name} names paths that do not exist: {missing}'
