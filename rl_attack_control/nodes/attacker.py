@@ -24,9 +24,10 @@ import numpy as np
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
-from .. import messages
+from ..protocol import messages
 from ..core.attacks import first_step_at
-from .common import PEER_GRACE, SuiteNode, console_main, run_node
+from .base import PEER_GRACE, SuiteNode
+from .process import console_main, run_node
 
 
 class AttackerNode(SuiteNode):
@@ -36,9 +37,7 @@ class AttackerNode(SuiteNode):
         super().__init__(self.node_name)
         self.chains = self.comp.attacks
         worst = any(a["type"] == "worst_case" for a in self.scenario["attack"])
-        self.use_diagnostics = self.param(
-            "use_diagnostics", worst, "wait for controller/diagnostics of each step and pass its "
-            "v_hat to the attacks (default: true when the scenario has a worst_case attack)")
+        self.use_diagnostics = self.declare("use_diagnostics", worst)
         if worst and not self.use_diagnostics:
             self.get_logger().warning("worst_case attack without use_diagnostics: it injects nothing")
         duration = self.scenario["timing"]["duration"]
