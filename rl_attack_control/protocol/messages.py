@@ -141,9 +141,11 @@ def parse_sectioned(msg: Float64MultiArray, expected=None, *, finite=True) -> di
         raise Rejected("malformed", "layout.dim",
                        f"expected sections {list(expected)}, got {labels}")
     if finite and not np.all(np.isfinite(data)):
-        bad = [lab for lab, part in wire.unpack_sections(labels, sizes, data).items()
-               if not np.all(np.isfinite(part))]
-        raise Rejected("non_finite", f"data[{bad[0]}]", "contains NaN or inf")
+        # walk the sections by position: a label given twice would hide the first in a dict
+        ends = np.cumsum(sizes)
+        bad = next(lab for lab, end, size in zip(labels, ends, sizes)
+                   if not np.all(np.isfinite(data[end - size:end])))
+        raise Rejected("non_finite", f"data[{bad}]", "contains NaN or inf")
     return wire.unpack_sections(labels, sizes, data)
 
 

@@ -619,3 +619,13 @@ def test_embedded_nul_is_encoded_as_rclpy_does():
     raw[raw.index(b'ab\x00') + 1] = 0                 # 'a\0\0': a NUL inside the string
     theirs = deserialize_message(bytes(raw), JointState).name
     assert cdr.decode_joint_state(bytes(raw)).name == theirs == ['a']
+
+
+def test_a_non_finite_section_hidden_by_a_repeated_label_is_rejected():
+    msg = Float64MultiArray()
+    msg.layout.dim = [MultiArrayDimension(label='a', size=1, stride=1),
+                      MultiArrayDimension(label='a', size=1, stride=1)]
+    msg.data = [float('nan'), 1.0]
+    with pytest.raises(messages.Rejected) as info:
+        messages.parse_sectioned(msg)
+    assert info.value.reason == 'non_finite'
