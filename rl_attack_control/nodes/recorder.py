@@ -339,8 +339,10 @@ class RecorderNode(SuiteNode):
             wait_set.add_subscription(handle)
         wait_set.wait(int(min(timeout_sec, self._next_service - now) * 1e9))
         ready = [topics[p] for p in wait_set.get_ready_entities("subscription")]
-        # the control links first: short of CPU, the observer topics are the ones to fall behind
-        for topic in sorted(ready, key=lambda t: not is_control_link(t)):
+        if not self.lockstep:
+            # the control links first: short of CPU, the observer topics are to fall behind
+            ready.sort(key=lambda t: not is_control_link(t))
+        for topic in ready:
             self.drain(topic)
         self.report_progress()
 
