@@ -80,8 +80,9 @@ def test_paper_law_is_gradient_descent_on_the_squared_residual():
 
 
 def test_synchronous_law_at_the_hji_solution():
-    """At the exact solution (phi = 0, Wa = Wv = Wc) the critic is at rest and the actor and
-    adversary move only by their D1 / E1 stabilising terms (VL 2010's law has that bias)."""
+    """At the game's solution from scipy's Riccati solver (Wa = Wv = Wc = P) the Bellman
+    residual vanishes and the critic is at rest (the actor and adversary rates: the finite
+    difference and hand-computed tests below)."""
     plant = Manipulator()
     form = TrackingFormulation(plant, PaperReference(), "state", "model")
     basis = QuadraticBasis(2)
@@ -96,13 +97,64 @@ def test_synchronous_law_at_the_hji_solution():
     law = SynchronousLaw(critic=10.0, actor=2.0, adversary=3.0, coupling=1.0)
     critic_dot, actor_dot, adversary_dot = law.rates(pol, terms, (W, W, W), gamma)
     assert np.allclose(critic_dot, 0, atol=1e-9)
+
+
+def test_synchronous_law_against_finite_differences_of_the_policies():
+    """VL 2010's tuning written with what the policies give, differentiated numerically (not
+    the law's own matrices): sigma = dphi/dWc, D1 = 4 (du/dWa)'(du/dWa), E1 = 4 gamma^2
+    (dv/dWv)'(dv/dWv); m = sigma / (sigma'sigma + 1)^2 and
+    Wc_dot = -a1 m phi, Wa_dot = -a2 {F2 (Wa - Wc) - D1 Wa m'Wc / 4},
+    Wv_dot = -a3 {F2 (Wv - Wc) + E1 Wv m'Wc / 4}; at three different weight vectors, so that the
+    coupling terms act."""
+    terms = random_terms(ne=2, m=2, p=1)
+    basis = GaussianBasis(np.linspace(-4, 4, 12), 1.3)
     dS = basis.jacobian(terms.error)
-    sigma = dS @ pol.closed_loop_drift
-    m_w = (sigma / (sigma @ sigma + 1) ** 2) @ W
-    D1 = dS @ terms.input_gain @ terms.input_gain.T @ dS.T
-    E1 = dS @ terms.adversary_gain @ terms.adversary_gain.T @ dS.T / gamma ** 2
-    assert np.allclose(actor_dot, 2.0 * 0.25 * D1 @ W * m_w)
-    assert np.allclose(adversary_dot, -3.0 * 0.25 * E1 @ W * m_w)
+    weights = [rng.normal(size=12) for _ in range(3)]
+    delta, gamma, Q = 0.6, 2.5, np.diag([2.0, 1.0])
+    a1, a2, a3, f2 = 10.0, 2.0, 3.0, 0.7
+    law = SynchronousLaw(critic=a1, actor=a2, adversary=a3, coupling=f2)
+    pol = policies(terms, dS, weights, delta, gamma, Q)
+    critic_dot, actor_dot, adversary_dot = law.rates(pol, terms, weights, gamma)
+
+    def of(which, field):
+        def fun(w):
+            ws = list(weights)
+            ws[which] = w
+            return np.atleast_1d(getattr(policies(terms, dS, ws, delta, gamma, Q), field))
+        return numeric_jacobian(fun, weights[which])
+
+    sigma = of(0, 'residual')[0]
+    du, dv = of(1, 'u_hat'), of(2, 'v_hat')
+    D1, E1 = 4 * du.T @ du, 4 * gamma ** 2 * dv.T @ dv
+    Wc, Wa, Wv = weights
+    m = sigma / (sigma @ sigma + 1) ** 2
+    assert np.allclose(critic_dot, -a1 * m * pol.residual, atol=1e-7)
+    assert np.allclose(actor_dot, -a2 * (f2 * (Wa - Wc) - 0.25 * D1 @ Wa * (m @ Wc)), atol=1e-7)
+    assert np.allclose(adversary_dot, -a3 * (f2 * (Wv - Wc) + 0.25 * E1 @ Wv * (m @ Wc)),
+                       atol=1e-7)
+
+
+def test_synchronous_law_by_hand_on_a_scalar_game():
+    """S(e) = e^2 at e = 0.5 (dS = 1), F = 0.2, G = 2, K = 1, delta = 0, gamma = 2, Q = 1,
+    Wc = 1, Wa = 0.5, Wv = 2, gains 10 / 2 / 3, coupling 1, worked on paper:
+    u = -G dS Wa / 2 = -0.5, v = K dS Wv / (2 gamma^2) = 0.25, J_e = dS Wc = 1,
+    F + G u + K v = -0.55, phi = 0.25 + 0.25 - 4 * 0.0625 - 0.55 = -0.3, sigma = -0.55,
+    m = -0.55 / 1.3025^2; D1 Wa = 4 * 0.5 = 2, E1 Wv = 0.25 * 2 = 0.5."""
+    terms = ErrorTerms(np.array([0.5]), np.array([0.5]), np.array([0.2]), np.array([[2.0]]),
+                       np.array([[1.0]]), np.zeros(1), np.zeros(1))
+    basis = QuadraticBasis(1)
+    dS = basis.jacobian(terms.error)
+    assert dS.tolist() == [[1.0]]
+    weights = (np.array([1.0]), np.array([0.5]), np.array([2.0]))
+    pol = policies(terms, dS, weights, 0.0, 2.0, np.eye(1))
+    assert pol.u_hat.tolist() == [-0.5] and pol.v_hat.tolist() == [0.25]
+    assert pol.residual == pytest.approx(-0.3, abs=1e-15)
+    law = SynchronousLaw(critic=10.0, actor=2.0, adversary=3.0, coupling=1.0)
+    critic_dot, actor_dot, adversary_dot = law.rates(pol, terms, weights, 2.0)
+    m = -0.55 / 1.3025 ** 2
+    assert critic_dot == pytest.approx([-10 * m * -0.3], rel=1e-12)        # -0.9726
+    assert actor_dot == pytest.approx([-2 * ((0.5 - 1) - 0.25 * 2 * m)], rel=1e-12)      # 0.6758
+    assert adversary_dot == pytest.approx([-3 * ((2 - 1) + 0.25 * 0.5 * m)], rel=1e-12)  # -2.8784
 
 
 def test_model_feedforward_leaves_the_double_integrator():
