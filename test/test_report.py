@@ -279,8 +279,9 @@ def test_report_errors_are_clean(tmp_path):
 # ---------------------------------------------------------------------------- a `run` log
 
 def test_report_on_a_run_log_equals_its_metrics(tmp_path):
-    """`report` on the MCAP of `rl-attack-control run` gives the run's own metrics JSON (except
-    the wall-clock duration, which is not in the log), and simulate's."""
+    """`rl-attack-control run` writes simulate's metrics (computed in this test by `simulate`,
+    not from the run's log), and `report` of its MCAP gives them again, with the run's timing
+    and recorder blocks (the wall-clock duration is not in the log)."""
     overrides = CASES['actuator_dos']
     out, metrics_path = tmp_path / 'run.mcap', tmp_path / 'run.json'
     args = ['run', SCENARIOS / 'actuator_dos.yaml', '--out', out, '--metrics', metrics_path,
@@ -289,14 +290,20 @@ def test_report_on_a_run_log_equals_its_metrics(tmp_path):
         args += ['--set', override]
     run_cli(*args, cwd=tmp_path, timeout=120)
     ran = json.loads(metrics_path.read_text())
-    got = metrics_from_mcap(out)
-    assert_metrics_equal(got, ran, skip=('wall_seconds',))
-    assert got['recorder'] == {'complete': True, 'received': got['recorder']['received'], 'lost': {}}
-    assert got['timing']['steps_per_second'] > 0
     expected, _, _ = simulate(load_scenario(SCENARIOS / 'actuator_dos.yaml', overrides))
-    assert_metrics_equal(got, expected)
+    assert_metrics_equal(ran, expected)
+    reported_path = tmp_path / 'report.json'
+    run_cli('report', out, '--metrics', reported_path, cwd=tmp_path)
+    reported = json.loads(reported_path.read_text())
+    assert_metrics_equal(reported, expected)
+    assert_metrics_equal(reported, ran, skip=('wall_seconds',))
+    assert 'wall_seconds' in ran['timing'] and 'wall_seconds' not in reported['timing']
+    # the recorder's own count of what it wrote is what the file holds
     with McapRunReader(out) as reader:
+        in_file = sum(reader.message_counts().values())
         assert reader.metadata()['run']['command'] == 'run'
+    assert ran['recorder'] == {'complete': True, 'received': in_file, 'lost': {}}
+    assert ran['timing']['steps_per_second'] > 0
 
 
 # ---------------------------------------------------------------------------- hostile or broken logs
