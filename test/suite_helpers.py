@@ -125,6 +125,23 @@ def assert_metrics_equal(got, expected):
             assert got[key] == value, key
 
 
+def assert_metrics_identical(got, expected, path='metrics'):
+    """Every key ``simulate`` writes is in ``got`` with the same value, bit for bit: floats
+    compared with ``==`` (JSON keeps a float64 exactly), lists and blocks key by key."""
+    if isinstance(expected, dict):
+        for key, value in expected.items():
+            assert key in got, f'{path}.{key} missing'
+            assert_metrics_identical(got[key], value, f'{path}.{key}')
+    elif isinstance(expected, (list, tuple)):
+        assert isinstance(got, (list, tuple)) and len(got) == len(expected), (path, got, expected)
+        for i, (a, b) in enumerate(zip(got, expected)):
+            assert_metrics_identical(a, b, f'{path}[{i}]')
+    else:
+        assert type(got) is type(expected) or {type(got), type(expected)} <= {int, float}, \
+            (path, got, expected)
+        assert got == expected, f'{path}: {got!r} != {expected!r}'
+
+
 def cli():
     """The ``rl-attack-control`` command of this venv (or ``python -m`` when not installed)."""
     script = Path(sys.executable).parent / 'rl-attack-control'

@@ -1,10 +1,11 @@
 """SPEC §2 lockstep: `rl-attack-control run` (separate processes, real DDS) reproduces
 `rl-attack-control simulate` (one process) exactly, for every packaged scenario.
 
-Each scenario is shortened (a few seconds of simulated time) with its attacks moved early so
-that they are active for most of the run. We compare per-step true states and weights from the
-run's MCAP, and the metrics JSON, against the in-process simulation (1e-9; in practice the
-numbers are bit for bit the same).
+Every scenario with an attack runs at its full length (20 s at T = 0.1 s: each attack type
+acts through its whole window); the scenarios without one at T = 0.1 s run in full too, those at
+T = 0.01 s (60 s, clean) for their first 200 steps. Per-step true states and weights from the
+run's MCAP and the metrics JSON must be bit for bit simulate's (`==` on float64), and the MCAP
+the bytes `simulate --out` writes on every data topic.
 """
 import json
 import os
@@ -16,32 +17,33 @@ import numpy as np
 import pytest
 
 from rl_attack_control import messages
+from rl_attack_control.api.record_simulation import simulate_to_mcap
 from rl_attack_control.core import wire
 from rl_attack_control.core.scenario import load_scenario
 from rl_attack_control.core.simulation import simulate
 from rl_attack_control.io.mcap_log import McapRunReader, read_messages, read_raw
-from suite_helpers import (assert_metrics_equal, child_pid, cli, environment, rclpy_test_node,
-                           spin_until, SCENARIOS)
-
-SHORT_ATTACK = {  # attack type -> overrides of attack.0 (T = 0.1 s, 3 s runs)
-    'replay': ['attack.0.record_start=0.3', 'attack.0.record_stop=1.0', 'attack.0.start=1.0',
-               'attack.0.stop=2.5'],
-}
+from suite_helpers import (assert_metrics_equal, assert_metrics_identical, child_pid, cli,
+                           environment, rclpy_test_node, spin_until, SCENARIOS)
 
 
 def short_overrides(path):
+    """Nothing for an attack scenario or one at T >= 0.05 s (full length); 200 steps else."""
     raw = load_scenario(path)
     period = raw['timing']['period']
-    if period >= 0.05:
-        overrides = ['timing.duration=3.0']
-    else:
-        overrides = [f'timing.duration={40 * period}']
-    for i, attack in enumerate(raw['attack']):
-        extra = SHORT_ATTACK.get(attack['type'], [f'attack.{i}.start=1.0'])
-        overrides += [o.replace('attack.0.', f'attack.{i}.') for o in extra]
-        if attack.get('stop') is not None and attack['type'] != 'replay':
-            overrides.append(f'attack.{i}.stop=2.5')
-    return overrides
+    if raw['attack'] or period >= 0.05:
+        return []
+    return [f'timing.duration={200 * period:.10g}']
+
+
+def assert_identical(got, expected, what):
+    """``got == expected`` element by element, both float64 (no tolerance)."""
+    got, expected = np.asarray(got), np.asarray(expected)
+    assert got.dtype == expected.dtype == np.float64, (what, got.dtype, expected.dtype)
+    assert got.shape == expected.shape, (what, got.shape, expected.shape)
+    differ = np.argwhere(got != expected)
+    assert differ.size == 0, (f'{what}: {len(differ)} values differ, first at step '
+                              f'{differ[0][0]}: {got[tuple(differ[0])]!r} != '
+                              f'{expected[tuple(differ[0])]!r}')
 
 
 CASES = [(p, []) for p in sorted(SCENARIOS.glob('*.yaml'))] + [
@@ -66,8 +68,8 @@ def test_run_equals_simulate(path, extra, tmp_path):
 
     expected, trace, comp = simulate(scenario)
     got = json.loads(metrics_path.read_text())
-    # metrics: every key simulate writes, same values
-    assert_metrics_equal(got, expected)
+    # metrics: every key simulate writes, the same values bit for bit
+    assert_metrics_identical(got, expected)
     timing = got['timing']
     assert timing['steps_per_second'] > 0 and timing['deadline_misses'] >= 0
     assert 0 < timing['latency_ms']['p50'] <= timing['latency_ms']['p99'] <= timing['latency_ms']['max']
@@ -85,10 +87,9 @@ def test_run_equals_simulate(path, extra, tmp_path):
     steps = comp.steps
     assert sorted(states) == list(range(steps + 1))       # 0..N-1 and the final state N
     assert sorted(weights) == list(range(steps + 1))      # used at 0..N-1, and the final ones
-    np.testing.assert_allclose(np.array([states[k] for k in range(steps)]), np.array(trace.state),
-                               rtol=0, atol=1e-9)
+    assert_identical([states[k] for k in range(steps)], trace.state, 'true state')
     W = np.hstack([np.array(trace.critic), np.array(trace.actor), np.array(trace.adversary)])
-    np.testing.assert_allclose(np.array([weights[k] for k in range(steps + 1)]), W, rtol=0, atol=1e-9)
+    assert_identical([weights[k] for k in range(steps + 1)], W, 'weights')
 
     # exactly one message per link per step, and the recorder got everything that was sent
     with McapRunReader(out) as reader:
@@ -106,10 +107,6 @@ def test_run_equals_simulate(path, extra, tmp_path):
 
     # and the log is the one `simulate --out` writes: byte for byte, with the same log times,
     # on every topic both have (simulate writes no node bookkeeping topics)
-    try:
-        from rl_attack_control.api.record_simulation import simulate_to_mcap
-    except ImportError:
-        return
     sim_out = tmp_path / 'simulate.mcap'
     simulate_to_mcap(scenario, sim_out)
 
@@ -120,9 +117,18 @@ def test_run_equals_simulate(path, extra, tmp_path):
         return {t: sorted(v) for t, v in out.items()}
 
     ran, simulated = by_topic(out), by_topic(sim_out)
-    assert set(simulated) <= set(ran)
+    assert set(simulated) <= set(ran) and wire.JOINT_STATES in simulated
     for topic, records in simulated.items():
-        assert ran[topic] == records, topic
+        assert len(ran[topic]) == len(records), topic
+        differ = [i for i, (a, b) in enumerate(zip(ran[topic], records)) if a != b]
+        assert not differ, f'{topic}: {len(differ)} records differ, first {differ[0]}'
+    # and the attack acted within the run (not a clean run under its name)
+    if scenario['attack']:
+        acted = [k for k in range(steps)
+                 if np.any(trace.measured[k] != trace.state[k])
+                 or np.any(trace.effort[k] != trace.command[k])
+                 or np.any(trace.adversarial_input[k] != 0)]
+        assert acted, 'the attack changed nothing in this run'
 
 
 def test_the_log_carries_when_each_message_was_published(tmp_path):
