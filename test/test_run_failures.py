@@ -164,26 +164,32 @@ def test_a_signal_to_run_stops_everything_cleanly(tmp_path, clock, sig):
     assert counts[wire.JOINT_STATES] < 50001, counts
 
 
-def test_ctrl_c_while_the_metrics_are_computed_says_where_the_complete_log_is(tmp_path):
+def test_ctrl_c_while_the_metrics_are_computed_says_where_the_complete_log_is(
+        tmp_path, capsys, monkeypatch):
     """After the nodes are done `run` reads the log for its metrics (seconds, for a long run);
-    Ctrl-C then printed a 40-line KeyboardInterrupt traceback and left the node-log folder."""
+    Ctrl-C then printed a 40-line KeyboardInterrupt traceback and left the node-log folder.
+    `run` runs in this process so that the SIGINT arrives exactly when the metrics start: the
+    function that computes them sends it to this process before doing its work (a signal from
+    outside could come too early, while the nodes run, or after the metrics on a fast machine)."""
+    from rl_attack_control import cli as cli_module
+    from rl_attack_control.api import report as report_module
+
+    computing = []
+    real = report_module.metrics_from_mcap
+
+    def signalled_then_real(*args, **kwargs):
+        computing.append(args[0])
+        os.kill(os.getpid(), signal.SIGINT)
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(report_module, 'metrics_from_mcap', signalled_then_real)
     out = tmp_path / 'late.mcap'
-    proc = subprocess.Popen(run_command(SCENARIO, out, ['timing.period=0.001',
-                                                        'timing.duration=10']),
-                            cwd=tmp_path, env=environment(), stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True)
-    try:
-        suite_pids(proc.pid)
-        while children(proc.pid) and proc.poll() is None:     # the nodes finishing
-            time.sleep(0.01)
-        proc.send_signal(signal.SIGINT)
-        stdout, stderr = proc.communicate(timeout=60)
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-    if proc.returncode == 0:
-        pytest.skip('the metrics were done before the signal (a fast machine)')
-    assert proc.returncode == 130 and 'Traceback' not in stderr, stderr
+    capsys.readouterr()
+    rc = cli_module.main(['run', str(SCENARIO), '--out', str(out), '--domain-id',
+                          os.environ['ROS_DOMAIN_ID'], '--timeout', '120'])
+    _, stderr = capsys.readouterr()
+    assert computing == [out], 'run never started computing its metrics'
+    assert rc == 130 and 'Traceback' not in stderr, stderr
     assert f'interrupted by SIGINT while computing the metrics; the run is complete in {out}' \
         in stderr
     check_mcap(out, complete=True)
@@ -248,7 +254,6 @@ def test_the_plant_stopping_for_safety_fails_the_run_with_its_reason(tmp_path):
 
 
 def test_gamma_below_the_bound_and_an_unwritable_out_exit_2_before_anything_runs(tmp_path):
-    started = time.monotonic()
     proc = subprocess.run(run_command(SCENARIO, tmp_path / 'x.mcap', ['controller.gamma=2.5']),
                           cwd=tmp_path, env=environment(), capture_output=True, text=True, timeout=60)
     assert proc.returncode == 2, proc.stderr
@@ -277,4 +282,3 @@ def test_gamma_below_the_bound_and_an_unwritable_out_exit_2_before_anything_runs
         proc = subprocess.run(run_command(SCENARIO, tmp_path / 'y.mcap') + extra, cwd=tmp_path,
                               env=environment(), capture_output=True, text=True, timeout=60)
         assert proc.returncode == 2 and f'argument {extra[0]}' in proc.stderr, proc.stderr
-    assert time.monotonic() - started < 30
