@@ -6,19 +6,23 @@ one without, a separate process (flood_publisher.py) floods /joint_states,
 /plant/adversarial_input with every invalid kind: NaN/inf, wrong lengths, unknown / missing /
 repeated joint names, empty messages, bad stamps and step tags, stale, duplicate and future
 steps. The run still finishes, its per-step weights, errors and true states and its metrics equal
-the clean in-process `simulate` to 1e-9, and the nodes' rejection counters (the run's metrics,
-from the MCAP's ~/rejected) are non-zero.
+the clean in-process `simulate` bit for bit, and the nodes' rejection counters (the run's
+metrics, from the MCAP's ~/rejected) count every kind, stale and duplicate steps included (the
+controller is stopped for a moment mid-run so that the plant waits at a step while the flood's
+copies of the previous one arrive).
 """
 import json
 import os
 import signal
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
 import pytest
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from rosgraph_msgs.msg import Clock
+from std_msgs.msg import Float64MultiArray
 
 from rl_attack_control import messages
 from rl_attack_control.api import run as run_api
@@ -26,7 +30,9 @@ from rl_attack_control.core import wire
 from rl_attack_control.core.scenario import load_scenario
 from rl_attack_control.core.simulation import simulate
 from rl_attack_control.io.mcap_log import McapRunReader
-from suite_helpers import assert_metrics_equal, cli, environment, SCENARIOS
+from rl_attack_control.nodes.common import LATCHED_QOS
+from suite_helpers import (assert_metrics_identical, child_pid, cli, environment,
+                           rclpy_test_node, SCENARIOS, spin_until)
 
 HERE = Path(__file__).resolve().parent
 
@@ -67,14 +73,40 @@ def test_flooded_lockstep_run_equals_clean_simulate(name, overrides, tmp_path):
         env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, start_new_session=True)
     out, metrics_path = tmp_path / 'run.mcap', tmp_path / 'metrics.json'
     try:
-        time.sleep(0.5)
         cmd = cli() + ['run', str(path), '--out', str(out), '--metrics', str(metrics_path),
                        '--domain-id', os.environ['ROS_DOMAIN_ID'], '--timeout', '120',
                        '--observers', '1']       # the flooder listens on every link: see there
         for o in overrides:
             cmd += ['--set', o]
-        proc = subprocess.run(cmd, cwd=tmp_path, env=env, capture_output=True, text=True,
-                              timeout=150)
+        with rclpy_test_node('flood_watch') as (node, executor, _):
+            clock, plant_rejected = {'k': -1}, {}
+            node.create_subscription(Clock, wire.CLOCK, lambda m: clock.__setitem__('k', round(
+                (m.clock.sec * 10 ** 9 + m.clock.nanosec) / (comp.period * 1e9))),
+                QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE))
+            node.create_subscription(Float64MultiArray, '/plant/rejected',
+                                     lambda m: plant_rejected.update(messages.parse_counters(m)[1]),
+                                     LATCHED_QOS)
+            proc = subprocess.Popen(cmd, cwd=tmp_path, env=env, stdout=subprocess.PIPE,
+                                    stderr=subprocess.PIPE, text=True)
+            try:
+                # a duplicate (step k - 1 while the plant waits for command k) is a race with a
+                # loop that runs on; with the controller stopped the plant waits at k for as long
+                # as it takes the flood's copies of k - 1 to arrive
+                assert spin_until(executor, lambda: proc.poll() is not None
+                                  or clock['k'] >= comp.steps // 4, 60), 'the run never started'
+                controller = child_pid(proc.pid, 'controller')
+                assert controller is not None and proc.poll() is None
+                os.kill(controller, signal.SIGSTOP)
+                try:
+                    provoked = spin_until(executor, lambda: plant_rejected.get('duplicate', 0) > 0,
+                                          20)
+                finally:
+                    os.kill(controller, signal.SIGCONT)
+                stdout, stderr = proc.communicate(timeout=150)
+            finally:
+                if proc.poll() is None:
+                    proc.kill()
+                    proc.wait()
     finally:
         flooder.send_signal(signal.SIGINT)
         try:
@@ -82,13 +114,15 @@ def test_flooded_lockstep_run_equals_clean_simulate(name, overrides, tmp_path):
         except subprocess.TimeoutExpired:
             flooder.kill()
             flooder_out = flooder.communicate()[0]
-    assert proc.returncode == 0, f'{proc.stdout}\n{proc.stderr}'
+    assert proc.returncode == 0, f'{stdout}\n{stderr}'
+    assert provoked, ('the plant, held at a step, refused no copy of the previous one as a '
+                      f'duplicate: {plant_rejected}')
     flood = json.loads(counts_path.read_text())
     assert flood['rounds'] > 10, (flood, flooder_out)
 
     # the metrics are simulate's
     got = json.loads(metrics_path.read_text())
-    assert_metrics_equal(got, expected)
+    assert_metrics_identical(got, expected)
 
     # per step: weights used, the learner's error and the state error, the true state
     steps = comp.steps
@@ -102,14 +136,14 @@ def test_flooded_lockstep_run_equals_clean_simulate(name, overrides, tmp_path):
         m, joints, plant.n, comp.period)[:2])
     assert sorted(weights) == list(range(steps + 1))
     W = np.hstack([np.array(trace.critic), np.array(trace.actor), np.array(trace.adversary)])
-    np.testing.assert_allclose(np.array([weights[k] for k in range(steps + 1)]), W, rtol=0, atol=1e-9)
+    np.testing.assert_array_equal(np.array([weights[k] for k in range(steps + 1)]), W)
     assert sorted(diags) == list(range(steps))
-    np.testing.assert_allclose(np.array([diags[k]['error'] for k in range(steps)]),
-                               np.array(trace.error), rtol=0, atol=1e-9)
-    np.testing.assert_allclose(np.array([diags[k]['state_error'] for k in range(steps)]),
-                               np.array(trace.measured) - np.array(trace.reference), rtol=0, atol=1e-9)
-    np.testing.assert_allclose(np.array([states[k] for k in range(steps)]), np.array(trace.state),
-                               rtol=0, atol=1e-9)
+    np.testing.assert_array_equal(np.array([diags[k]['error'] for k in range(steps)]),
+                                  np.array(trace.error))
+    np.testing.assert_array_equal(np.array([diags[k]['state_error'] for k in range(steps)]),
+                                  np.array(trace.measured) - np.array(trace.reference))
+    np.testing.assert_array_equal(np.array([states[k] for k in range(steps)]),
+                                  np.array(trace.state))
 
     # the nodes refused the flood, and said so (their ~/rejected, recorded in the MCAP)
     counters = run_api.suite_counters(out)
@@ -121,9 +155,10 @@ def test_flooded_lockstep_run_equals_clean_simulate(name, overrides, tmp_path):
     for node in nodes:
         for reason, count in rejected[node].items():
             total[reason] = total.get(reason, 0) + count
-    for reason in ('non_finite', 'wrong_size', 'joint_names', 'empty', 'malformed', 'future'):
+    for reason in ('non_finite', 'wrong_size', 'joint_names', 'empty', 'malformed', 'future',
+                   'stale', 'duplicate'):
         assert total[reason] > 0, (reason, rejected)
-    assert 'refused messages' in proc.stderr           # and run said so
+    assert 'refused messages' in stderr           # and run said so
     # the recorder wrote whatever of the flood reached it (the log is the wire; its discovery of
     # the flooder is not gated, so that may be nothing) without counting it as the suite's
     assert got['recorder']['complete'] and got['recorder']['lost'] == {}
