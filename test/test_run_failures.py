@@ -152,6 +152,68 @@ def test_a_node_killed_mid_run_is_named_and_the_mcap_is_finished(tmp_path, clock
     assert counts[wire.JOINT_STATES] < 50001, counts
 
 
+def logged_states(path):
+    """step -> true state of every /joint_states the MCAP at ``path`` holds so far (our reader
+    scans a file without summary up to its last complete record)."""
+    from rl_attack_control import messages
+    states = {}
+    with McapRunReader(path) as reader:
+        for rec in reader.iter_messages([wire.JOINT_STATES]):
+            step, x, _ = messages.parse_joint_state(rec.msg, ['joint1'], 2, 0.1)
+            states[step] = x
+    return states
+
+
+def test_the_recorder_killed_mid_run_leaves_every_completed_chunk_readable(tmp_path):
+    """SIGKILL to the recorder node itself (no chance to close its file) once its MCAP holds
+    2000 states: the file has no summary, and every chunk it completed reads back, with our
+    reader and with mcap's, as consecutive steps from 0 that are simulate's states bit for bit;
+    `run` names the recorder and fails."""
+    import numpy as np
+    from mcap.exceptions import EndOfFile
+    from mcap.reader import NonSeekingReader
+
+    from rl_attack_control.core.scenario import load_scenario
+    from rl_attack_control.core.simulation import simulate
+    out = tmp_path / 'killed_recorder.mcap'
+    proc = subprocess.Popen(run_command(SCENARIO, out, LONG), cwd=tmp_path, env=environment(),
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        pids = suite_pids(proc.pid)
+        seen = 0
+        deadline = time.monotonic() + 90
+        while seen < 2000 and proc.poll() is None and time.monotonic() < deadline:
+            try:
+                seen = len(logged_states(out)) if out.exists() else 0
+            except Exception:            # read while the recorder writes: try again
+                seen = 0
+            time.sleep(0.1)
+        assert seen >= 2000 and proc.poll() is None, (seen, proc.poll())
+        os.kill(pids['recorder'], signal.SIGKILL)
+        stdout, stderr = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 1, stderr
+    assert 'recorder killed by SIGKILL' in stderr, stderr
+    with McapRunReader(out) as reader:
+        assert not reader.has_summary
+    states = logged_states(out)
+    assert len(states) >= seen and sorted(states) == list(range(len(states)))
+    _, trace, _ = simulate(load_scenario(SCENARIO, LONG))
+    got = np.array([states[k] for k in range(len(states))])
+    assert np.array_equal(got, np.array(trace.state[:len(states)]))
+    count = 0
+    with open(out, 'rb') as f:
+        try:
+            for _schema, channel, _message in NonSeekingReader(f).iter_messages(
+                    log_time_order=False):
+                count += channel.topic == wire.JOINT_STATES
+        except EndOfFile:
+            pass
+    assert count == len(states)
+
+
 @pytest.mark.parametrize('sig', [signal.SIGTERM, signal.SIGINT], ids=['SIGTERM', 'SIGINT'])
 def test_a_signal_to_run_stops_everything_cleanly(tmp_path, clock, sig):
     out = tmp_path / 'stopped.mcap'
