@@ -134,46 +134,63 @@ def test_run_equals_simulate(path, extra, tmp_path):
 def test_the_log_carries_when_each_message_was_published(tmp_path):
     """The recorder logs the DDS source timestamp as publish time (its SingleThreadedExecutor
     hands over the MessageInfo), not the time it took the message: so the loop's causality shows
-    in the log even after the recorder stalled (stopped with SIGSTOP twice for 0.3 s while the
-    loop ran on; it then gets its backlog writer by writer). The controller answers state k with
-    command k, the plant publishes state k + 1 only once command k is in: publish(state k) <
-    publish(command k) < publish(state k + 1) for every step."""
+    in the log even after the recorder stalled (stopped with SIGSTOP twice, at its progress
+    reports of steps 1000 and 3000, each time until the loop has run 300 steps past it; it then
+    gets its backlog writer by writer). The controller answers state k with command k, the plant
+    publishes state k + 1 only once command k is in: publish(state k) < publish(command k) <
+    publish(state k + 1) for every step. The stalls are sure to happen: a stopped recorder holds
+    the loop 500 steps past its progress (recorder_window), so the run cannot end meanwhile."""
+    from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+    from rosgraph_msgs.msg import Clock
+    from std_msgs.msg import Float64MultiArray
+
     path = SCENARIOS / 'paper_manipulator.yaml'
     out = tmp_path / 'run.mcap'
+    steps = 8000
     cmd = cli() + ['run', str(path), '--out', str(out), '--metrics', str(tmp_path / 'm.json'),
-                   '--domain-id', os.environ['ROS_DOMAIN_ID'], '--timeout', '90',
-                   '--set', 'timing.period=0.001', '--set', 'timing.duration=6.0']
-    proc = subprocess.Popen(cmd, cwd=tmp_path, env=environment(), stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True)
-    stalls = 0
-    try:
-        deadline = time.monotonic() + 30
-        pid = None
-        while pid is None and time.monotonic() < deadline and proc.poll() is None:
-            pid = child_pid(proc.pid, 'recorder')
-            time.sleep(0.05)
-        for pause in (2.0, 1.0):
-            time.sleep(pause)
-            if pid is None or proc.poll() is not None:
-                break
-            os.kill(pid, signal.SIGSTOP)
-            time.sleep(0.3)
-            os.kill(pid, signal.SIGCONT)
-            stalls += 1
-        stdout, stderr = proc.communicate(timeout=150)
-    finally:
-        if proc.poll() is None:
-            proc.kill()
+                   '--domain-id', os.environ['ROS_DOMAIN_ID'], '--timeout', '120',
+                   '--set', 'timing.period=0.001', '--set', f'timing.duration={steps / 1000}']
+    stalls = []
+    with rclpy_test_node('causality_watch') as (node, executor, _):
+        seen = {'clock': -1, 'progress': -1}
+        node.create_subscription(Clock, wire.CLOCK, lambda m: seen.__setitem__('clock', round(
+            (m.clock.sec * 10 ** 9 + m.clock.nanosec) / 1e6)),
+            QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE))
+        node.create_subscription(Float64MultiArray, '/recorder/progress', lambda m: seen.__setitem__(
+            'progress', max(seen['progress'], messages.parse_counters(m)[0])),
+            QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE,
+                       durability=DurabilityPolicy.TRANSIENT_LOCAL))
+        proc = subprocess.Popen(cmd, cwd=tmp_path, env=environment(), stdout=subprocess.PIPE,
+                                stderr=subprocess.PIPE, text=True)
+        try:
+            for at in (1000, 3000):
+                assert spin_until(executor, lambda: proc.poll() is not None
+                                  or seen['progress'] >= at, 60), seen
+                pid = child_pid(proc.pid, 'recorder')
+                assert pid is not None and proc.poll() is None, (seen, proc.poll())
+                os.kill(pid, signal.SIGSTOP)
+                try:
+                    stopped_at = seen['clock']
+                    assert spin_until(executor, lambda: seen['clock'] >= stopped_at + 300, 60), \
+                        ('the loop did not run on while the recorder was stopped', seen)
+                finally:
+                    os.kill(pid, signal.SIGCONT)
+                stalls.append((stopped_at, seen['clock']))
+            stdout, stderr = proc.communicate(timeout=150)
+        finally:
+            if proc.poll() is None:
+                proc.kill()
+                proc.wait()
     assert proc.returncode == 0, stdout + stderr
-    assert stalls == 2
+    assert len(stalls) == 2, stalls
     published = {wire.JOINT_STATES: {}, wire.COMMANDS: {}}
     for rec in read_raw(out):
         if rec.topic in published:
             step = wire.step_of(rec.log_time_ns, 0.001)      # lockstep: log time = step time
             published[rec.topic][step] = rec.publish_time_ns
     states, commands = published[wire.JOINT_STATES], published[wire.COMMANDS]
-    assert sorted(states) == list(range(6001)) and sorted(commands) == list(range(6000))
-    broken = [k for k in range(6000) if not states[k] < commands[k] < states[k + 1]]
+    assert sorted(states) == list(range(steps + 1)) and sorted(commands) == list(range(steps))
+    broken = [k for k in range(steps) if not states[k] < commands[k] < states[k + 1]]
     assert not broken, f'{len(broken)} steps out of order, first {broken[:5]}'
     assert states[0] > 10 ** 18      # wall-clock times of the run, not the simulated step times
 
