@@ -5,8 +5,12 @@ messages that follow.
 
 The three nodes are started once for the module (lockstep, each in a namespace of its own, this
 test node playing their peers) and advanced to step 2 with valid messages, so that step 0 is
-stale and step 1 a duplicate on every link; then each test sends one kind and watches the count.
+stale and step 1 a duplicate on every link; then each test sends one kind and watches the count,
+and the node's own count of what it sent (its ~/sent_counts) shows it answered nothing. The tests
+that go on to valid steps start three nodes of their own (``fresh_suite``), so that no test
+depends on which ran before it.
 """
+import contextlib
 import math
 
 import numpy as np
@@ -15,7 +19,6 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
 from rl_attack_control import messages
-from rl_attack_control.core import wire
 from rl_attack_control.core.scenario import build, load_scenario
 from rl_attack_control.core.simulation import PlantSimulator
 from rl_attack_control.nodes.common import CONTROL_QOS, LATCHED_QOS
@@ -28,8 +31,8 @@ JOINTS = ['joint1']
 X = {0: [4.0, 2.0], 1: [3.9, 1.5], 2: [3.8, 1.1]}
 
 
-def node_args(name, *extra):
-    return node_command(name, '-r', f'__ns:={NAMESPACES[name]}',
+def node_args(name, prefix='', *extra):
+    return node_command(name, '-r', f'__ns:={prefix}{NAMESPACES[name]}',
                         '-p', f'scenario_file:={SCENARIO}',
                         '-p', f'overrides:=[{", ".join(OVERRIDES)}]', '-p', 'status_period:=0.05',
                         '-p', 'wait_for_peers:=false', *extra)
@@ -131,15 +134,19 @@ def diagnostics_kinds(good):
 class Suite:
     """The three nodes and this test's side of their links."""
 
-    def __init__(self, node, executor, procs):
-        self.node, self.executor, self.procs = node, executor, procs
+    def __init__(self, node, executor, procs, prefix=''):
+        self.node, self.executor, self.procs, self.prefix = node, executor, procs, prefix
         self.comp = build(load_scenario(SCENARIO, OVERRIDES))
         self.rejected = {name: None for name in NAMESPACES}
+        self.sent = {name: [] for name in NAMESPACES}       # each ~/sent_counts, in order
         self.outputs = {}
         for name, ns in NAMESPACES.items():
-            node.create_subscription(Float64MultiArray, f'{ns}/{name}/rejected',
+            node.create_subscription(Float64MultiArray, f'{prefix}{ns}/{name}/rejected',
                                      lambda m, name=name: self.rejected.__setitem__(
                                          name, messages.parse_counters(m)[1]), LATCHED_QOS)
+            node.create_subscription(Float64MultiArray, f'{prefix}{ns}/{name}/sent_counts',
+                                     lambda m, name=name: self.sent[name].append(
+                                         messages.parse_counters(m)[1]), LATCHED_QOS)
         self.listen(JointState, '/p/joint_states', 'plant')
         self.listen(Float64MultiArray, '/c/effort_controller/commands', 'controller')
         for topic in ('/a/attacker/joint_states', '/a/effort_controller/commands',
@@ -147,12 +154,12 @@ class Suite:
             self.listen(JointState if topic.endswith('joint_states') else Float64MultiArray,
                         topic, 'attacker')
         self.pubs = {
-            ('plant', 'command'): node.create_publisher(Float64MultiArray, '/p/effort_controller/commands', CONTROL_QOS),
-            ('plant', 'adversarial'): node.create_publisher(Float64MultiArray, '/p/plant/adversarial_input', CONTROL_QOS),
-            ('controller', 'state'): node.create_publisher(JointState, '/c/joint_states', CONTROL_QOS),
-            ('attacker', 'state'): node.create_publisher(JointState, '/a/joint_states', CONTROL_QOS),
-            ('attacker', 'command'): node.create_publisher(Float64MultiArray, '/a/controller/commands', CONTROL_QOS),
-            ('attacker', 'diagnostics'): node.create_publisher(Float64MultiArray, '/a/controller/diagnostics', CONTROL_QOS),
+            ('plant', 'command'): node.create_publisher(Float64MultiArray, prefix + '/p/effort_controller/commands', CONTROL_QOS),
+            ('plant', 'adversarial'): node.create_publisher(Float64MultiArray, prefix + '/p/plant/adversarial_input', CONTROL_QOS),
+            ('controller', 'state'): node.create_publisher(JointState, prefix + '/c/joint_states', CONTROL_QOS),
+            ('attacker', 'state'): node.create_publisher(JointState, prefix + '/a/joint_states', CONTROL_QOS),
+            ('attacker', 'command'): node.create_publisher(Float64MultiArray, prefix + '/a/controller/commands', CONTROL_QOS),
+            ('attacker', 'diagnostics'): node.create_publisher(Float64MultiArray, prefix + '/a/controller/diagnostics', CONTROL_QOS),
         }
         # the controller the test compares with, and the diagnostics it feeds the attacker
         self.reference = build(load_scenario(SCENARIO, OVERRIDES)).controller
@@ -161,8 +168,8 @@ class Suite:
 
     def listen(self, msg_type, topic, owner):
         self.outputs[topic] = []
-        self.node.create_subscription(msg_type, topic, lambda m: self.outputs[topic].append(m),
-                                      CONTROL_QOS)
+        self.node.create_subscription(msg_type, self.prefix + topic,
+                                      lambda m: self.outputs[topic].append(m), CONTROL_QOS)
 
     def diagnostics(self, step):
         if step not in self.diag_steps:
@@ -179,16 +186,25 @@ class Suite:
     def output_counts(self):
         return {t: len(v) for t, v in self.outputs.items()}
 
+    def sent_now(self, name):
+        """What ``name`` has sent per topic by now: its second ~/sent_counts from here on (the
+        first may have been on its way already), without its ``done`` flag."""
+        seen = len(self.sent[name])
+        assert self.spin_until(lambda: len(self.sent[name]) >= seen + 2), self.logs()
+        return {k: v for k, v in self.sent[name][-1].items() if k != 'done'}
 
-@pytest.fixture(scope='module')
-def suite(tmp_path_factory):
-    with rclpy_test_node('hostile_input_test', tmp_path_factory.mktemp('hostile')) as (
+
+@contextlib.contextmanager
+def started_suite(tmp_path, prefix=''):
+    """The three nodes advanced to step 2, and this test's side of their links."""
+    with rclpy_test_node('hostile_input_test' + prefix.replace('/', '_'), tmp_path) as (
             node, executor, procs):
-        s = Suite(node, executor, procs)
-        procs.start('plant', node_args('plant', '-p', 'expect_adversarial_input:=true'))
-        procs.start('controller', node_args('controller'))
-        procs.start('attacker', node_args('attacker'))
+        s = Suite(node, executor, procs, prefix)
+        procs.start('plant', node_args('plant', prefix, '-p', 'expect_adversarial_input:=true'))
+        procs.start('controller', node_args('controller', prefix))
+        procs.start('attacker', node_args('attacker', prefix))
         logs = lambda: '\n'.join(f'--- {n}\n{procs.log(n)}' for n in NAMESPACES)  # noqa: E731
+        s.logs = logs
         pubs_matched = lambda: all(p.get_subscription_count() >= 1 for p in s.pubs.values())  # noqa: E731
         assert s.spin_until(lambda: pubs_matched() and len(s.outputs['/p/joint_states']) >= 1, 60), \
             logs()
@@ -206,8 +222,23 @@ def suite(tmp_path_factory):
                                 and len(s.outputs['/a/attacker/injected']) > k), logs()
         assert s.spin_until(lambda: all(v is not None for v in s.rejected.values()), 10), logs()
         assert all(sum(v.values()) == 0 for v in s.rejected.values()), s.rejected
-        s.logs = logs
+        # from here on (refused messages only) what each node has sent stays as it is now
+        s.baseline = {name: s.sent_now(name) for name in NAMESPACES}
         yield s
+
+
+@pytest.fixture(scope='module')
+def suite(tmp_path_factory):
+    with started_suite(tmp_path_factory.mktemp('hostile')) as s:
+        yield s
+
+
+@pytest.fixture
+def fresh_suite(tmp_path):
+    """Nodes of this test's own (their own namespaces), for a test that sends valid steps."""
+    with started_suite(tmp_path, '/fresh') as s:
+        yield s
+
 
 CASES = ([('plant', 'command', *k) for k in EFFORT_KINDS]
          + [('plant', 'adversarial', *k) for k in EFFORT_KINDS]
@@ -224,19 +255,32 @@ def test_invalid_message_is_refused_and_counted(suite, name, link, kind, make, r
     if make is None:
         make = dict((k, m) for k, m, _ in diagnostics_kinds(suite.diagnostics))[kind]
     before = suite.count(name, reason)
-    outputs = suite.output_counts()
     suite.pubs[(name, link)].publish(make())
     assert suite.spin_until(lambda: suite.count(name, reason) >= before + 1, 10), \
         (suite.rejected[name], suite.logs())
-    suite.spin_until(lambda: False, 0.05)          # anything it (wrongly) answered has arrived
+    # the node's own count of what it sent, published after it counted the refusal
+    assert suite.sent_now(name) == suite.baseline[name], 'a refused message was answered'
     assert suite.procs.alive(name), suite.logs()
-    assert suite.output_counts() == outputs, 'a refused message was answered'
 
 
-def test_nodes_still_compute_the_core_numbers_afterwards(suite):
+def refuse_every_kind(s):
+    """Send every invalid kind of CASES to its node and wait until each has counted them all."""
+    expected = {name: sum(s.rejected[name].values()) for name in NAMESPACES}
+    for name, link, kind, make, _reason in CASES:
+        if make is None:
+            make = dict((k, m) for k, m, _ in diagnostics_kinds(s.diagnostics))[kind]
+        s.pubs[(name, link)].publish(make())
+        expected[name] += 1
+    assert s.spin_until(lambda: all(sum(s.rejected[n].values()) >= c
+                                    for n, c in expected.items())), (s.rejected, s.logs())
+    return expected
+
+
+def test_nodes_still_compute_the_core_numbers_afterwards(fresh_suite):
     """Step 2 with valid messages, after every refused one: the plant integrates exactly the
     command it got, the controller's command is the core's for the states it accepted."""
-    s = suite
+    s = fresh_suite
+    refuse_every_kind(s)
     s.pubs[('plant', 'command')].publish(f64([0.7], 'step:2'))
     s.pubs[('plant', 'adversarial')].publish(f64([0.2], 'step:2'))
     s.pubs[('controller', 'state')].publish(js(2))
@@ -257,16 +301,15 @@ def test_nodes_still_compute_the_core_numbers_afterwards(suite):
     assert total['plant'] == 2 * len(EFFORT_KINDS)
     assert total['controller'] == len(JOINT_STATE_KINDS)
     assert total['attacker'] == len(JOINT_STATE_KINDS) + len(EFFORT_KINDS) + len(diagnostics_kinds(None))
-    assert wire.DIAGNOSTICS  # the attacker's diagnostics link is /controller/diagnostics remapped
 
 
-def test_raw_garbage_bytes_are_counted_malformed_and_the_next_step_is_exact(suite):
+def test_raw_garbage_bytes_are_counted_malformed_and_the_next_step_is_exact(fresh_suite):
     """Serialized bytes that are no CDR message (``Publisher.publish(bytes)``) on the plant's
     command and adversarial links and the controller's state link: each counted ``malformed``
     (SuiteNode.loop_subscription's CdrError), nothing answered, the nodes alive; then the step
     they waited for, sent valid, is what the core computes (the plant from its last state, the
     controller's commands those of a clean controller fed the same states)."""
-    s = suite
+    s = fresh_suite
     plant_step, x_last, _ = messages.parse_joint_state(s.outputs['/p/joint_states'][-1], JOINTS, 2, 0.1)
     state_step = len(s.outputs['/c/effort_controller/commands'])
     head = b'\x00\x01\x00\x00\xff\xff\xff\xff'         # layout.dim / header.stamp run past the end
@@ -285,7 +328,8 @@ def test_raw_garbage_bytes_are_counted_malformed_and_the_next_step_is_exact(suit
             s.pubs[link].publish(data)
     assert s.spin_until(lambda: all(s.count(n, 'malformed') >= c for n, c in expected.items()), 10), \
         (s.rejected, s.logs())
-    s.spin_until(lambda: False, 0.05)
+    for name in expected:
+        assert s.sent_now(name) == s.baseline[name], f'garbage was answered by the {name}'
     assert {n: s.count(n, 'malformed') for n in expected} == expected
     assert s.output_counts() == outputs, 'garbage was answered'
     assert all(s.procs.alive(name) for name in NAMESPACES), s.logs()
