@@ -9,17 +9,20 @@ import json
 import os
 import subprocess
 import sys
-import time
 
 import numpy as np
 import pytest
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from std_msgs.msg import Float64MultiArray
 
 from rl_attack_control import messages
 from rl_attack_control.api import run as run_api
 from rl_attack_control.core import wire
 from rl_attack_control.core.scenario import load_scenario
 from rl_attack_control.io.mcap_log import McapRunReader
-from suite_helpers import SCENARIOS, child_pid, cli, environment, node_command
+from rl_attack_control.nodes.common import LATCHED_QOS
+from suite_helpers import (SCENARIOS, child_pid, cli, environment, node_command,
+                           rclpy_test_node, spin_until)
 
 
 def fifo_allowed():
@@ -51,34 +54,40 @@ def nice_values(pid):
 
 def observe_run(tmp_path, *extra):
     """Start a 3 s realtime run at 100 Hz, and once its nodes are up read their scheduling:
-    {node: (thread policies, thread nice values)}; returns (that, metrics)."""
+    {node: (thread policies, thread nice values)}; returns (that, metrics). Up: the recorder
+    has published its ~/sent_counts (it lowers its priority while it is built, before it spins)
+    and the controller has published diagnostics (plant and controller apply their scheduling
+    before they spin, and the controller answers the plant's state)."""
     out, metrics = tmp_path / 'run.mcap', tmp_path / 'metrics.json'
     cmd = cli() + ['run', str(SCENARIOS / 'paper_manipulator.yaml'), '--out', str(out),
                    '--metrics', str(metrics), '--domain-id', os.environ['ROS_DOMAIN_ID'],
                    '--timeout', '90', '--set', 'timing.mode=realtime', '--set',
                    'timing.period=0.01', '--set', 'timing.duration=3', *extra]
-    proc = subprocess.Popen(cmd, cwd=tmp_path, env=environment(), stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True)
     seen = {}
-    try:
-        deadline = time.monotonic() + 40
-        pids = {}
-        while time.monotonic() < deadline and proc.poll() is None and len(pids) < 3:
-            for node in ('plant', 'controller', 'recorder'):
-                pids[node] = pids.get(node) or child_pid(proc.pid, node)
-            pids = {k: v for k, v in pids.items() if v}
-            time.sleep(0.05)
-        # each node applies its scheduling once built: read it while the loop runs
-        time.sleep(1.5)
-        for node, pid in pids.items():
-            try:
-                seen[node] = (policies(pid), nice_values(pid))
-            except OSError:
-                pass
-        stdout, stderr = proc.communicate(timeout=120)
-    finally:
-        if proc.poll() is None:
-            proc.kill()
+    with rclpy_test_node('scheduling_watch') as (node, executor, _):
+        up = {'recorder': False, 'diagnostics': False}
+        node.create_subscription(Float64MultiArray, '/recorder/sent_counts',
+                                 lambda m: up.__setitem__('recorder', True), LATCHED_QOS)
+        node.create_subscription(Float64MultiArray, wire.DIAGNOSTICS,
+                                 lambda m: up.__setitem__('diagnostics', True),
+                                 QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE))
+        proc = subprocess.Popen(cmd, cwd=tmp_path, env=environment(), stdout=subprocess.PIPE,
+                                stderr=subprocess.PIPE, text=True)
+        try:
+            assert spin_until(executor, lambda: proc.poll() is not None or all(up.values()),
+                              60), up
+            assert proc.poll() is None, 'the run ended before its nodes were seen up'
+            pids = {name: child_pid(proc.pid, name) for name in ('plant', 'controller',
+                                                                  'recorder')}
+            for name, pid in pids.items():
+                assert pid is not None, (name, pids)
+                seen[name] = (policies(pid), nice_values(pid))
+            assert proc.poll() is None, 'the run ended while its scheduling was read'
+            stdout, stderr = proc.communicate(timeout=120)
+        finally:
+            if proc.poll() is None:
+                proc.kill()
+                proc.wait()
     assert proc.returncode == 0, stdout + stderr
     return seen, json.loads(metrics.read_text())
 
@@ -146,10 +155,20 @@ def test_realtime_worst_case_attack_gets_the_controllers_diagnostics(tmp_path):
     proc = subprocess.run(cmd, cwd=tmp_path, env=environment(), capture_output=True, text=True,
                           timeout=150)
     assert proc.returncode == 0, proc.stdout + proc.stderr
-    rejected = run_api.suite_counters(out)['rejected']['/attacker']
-    # not one per step (as when the command came first): at most the odd one whose writers'
-    # deliveries crossed
-    assert rejected.get('duplicate', 0) < 30, rejected
+    # diagnostics k published before command k, every step the controller answered (the
+    # DDS source timestamps of one process' writes, in the order it made them)
+    published = {wire.DIAGNOSTICS: {}, wire.CONTROLLER_COMMANDS: {}}
+    with McapRunReader(out) as reader:
+        for rec in reader.iter_messages(list(published)):
+            if rec.topic == wire.DIAGNOSTICS:
+                step = messages.section_step(messages.parse_diagnostics(rec.msg))
+            else:
+                step = messages.parse_effort(rec.msg, 1)[0]
+            published[rec.topic].setdefault(step, rec.publish_time_ns)
+    diagnostics, commands = published[wire.DIAGNOSTICS], published[wire.CONTROLLER_COMMANDS]
+    assert len(commands) > 100 and set(commands) == set(diagnostics)
+    late = [k for k in commands if not diagnostics[k] < commands[k]]
+    assert not late, f'{len(late)} commands published before their diagnostics: {late[:5]}'
     injected = []
     with McapRunReader(out) as reader:
         for rec in reader.iter_messages([wire.INJECTED]):
