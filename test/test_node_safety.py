@@ -292,9 +292,10 @@ def test_recorder_writes_what_had_arrived_before_it_was_stopped(ros, tmp_path):
     assert spin_until(executor, lambda: progress and progress[-1] == 0, 20), procs.log('recorder')
     os.kill(recorder.pid, signal.SIGSTOP)
     try:
+        # publishing is synchronous (rmw_fastrtps' default mode): each state is handed to
+        # the transport before publish returns; what did not fit, reliability repairs later
         for k in range(1, 300):
             states.publish(messages.joint_state_cdr(JOINTS, np.array([0.1, 0.0]), k, 0.1))
-        spin_until(executor, lambda: False, 0.5)      # delivered to its reader (reliable)
         os.kill(recorder.pid, signal.SIGTERM)
     finally:
         os.kill(recorder.pid, signal.SIGCONT)
