@@ -98,8 +98,9 @@ def test_flooded_lockstep_run_equals_clean_simulate(name, overrides, tmp_path):
                 assert controller is not None and proc.poll() is None
                 os.kill(controller, signal.SIGSTOP)
                 try:
+                    # at most 5 s: a recorder gives up on a node gone for finish_timeout (10 s)
                     provoked = spin_until(executor, lambda: plant_rejected.get('duplicate', 0) > 0,
-                                          20)
+                                          5)
                 finally:
                     os.kill(controller, signal.SIGCONT)
                 stdout, stderr = proc.communicate(timeout=150)
@@ -114,9 +115,10 @@ def test_flooded_lockstep_run_equals_clean_simulate(name, overrides, tmp_path):
         except subprocess.TimeoutExpired:
             flooder.kill()
             flooder_out = flooder.communicate()[0]
-    assert proc.returncode == 0, f'{stdout}\n{stderr}'
     assert provoked, ('the plant, held at a step, refused no copy of the previous one as a '
                       f'duplicate: {plant_rejected}')
+    assert proc.returncode == 0, f'{stdout}\n{stderr}'
+
     flood = json.loads(counts_path.read_text())
     assert flood['rounds'] > 10, (flood, flooder_out)
 
