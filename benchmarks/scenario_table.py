@@ -15,9 +15,9 @@ import argparse
 import sys
 from pathlib import Path
 
-from rl_attack_control.api.common import scenario_dir
 from rl_attack_control.core.scenario import load_scenario
 from rl_attack_control.core.simulation import simulate
+from rl_attack_control.io.scenarios import scenario_dir
 
 RESULTS = Path(__file__).resolve().parents[1] / 'docs' / 'results.md'
 BEGIN, END = '<!-- scenario-table:begin -->', '<!-- scenario-table:end -->'
