@@ -191,14 +191,12 @@ def test_realtime_worst_case_attack_gets_the_controllers_diagnostics(tmp_path):
                             + np.abs(s['beta_out']).max())
     assert max(injected) > 0, 'the worst_case attack injected nothing'
     # its v_hat is every step's: the controller does not decimate the diagnostics a worst_case
-    # attack reads (at 100 Hz its state_publish_rate of 50 Hz would send every other step)
-    diagnosed, commanded = set(), set()
+    # attack reads (at 100 Hz its state_publish_rate of 50 Hz would send every other step): it
+    # sent one a step it answered, as many as its tagged commands (a control link: all logged)
+    commanded = set()
     with McapRunReader(out) as reader:
-        for rec in reader.iter_messages([wire.DIAGNOSTICS, wire.CONTROLLER_COMMANDS]):
-            if rec.topic == wire.DIAGNOSTICS:
-                diagnosed.add(messages.section_step(messages.parse_sectioned(rec.msg,
-                                                                             finite=False)))
-            else:
-                commanded.add(messages.parse_effort(rec.msg, 1)[0])
+        sent = int(reader.metadata()['recorder'][f'sent:/controller:{wire.DIAGNOSTICS}'])
+        for rec in reader.iter_messages([wire.CONTROLLER_COMMANDS]):
+            commanded.add(messages.parse_effort(rec.msg, 1)[0])
     commanded.discard(None)
-    assert commanded and diagnosed == commanded, sorted(commanded ^ diagnosed)[:20]
+    assert commanded and sent == len(commanded), (sent, len(commanded))
