@@ -313,6 +313,7 @@ class CountingGaussianBasis:
         from rl_attack_control.core.bases import GaussianBasis
         self.inner = GaussianBasis(numpy.linspace(-4.0, 4.0, 12), 1.0)
         self.size = self.inner.size
+        self.domain = (-4.0, 4.0)     # the convergence diagnostics' basis domain, as built in
 
     def value(self, e):
         return self.inner.value(e)

@@ -241,4 +241,10 @@ def test_an_optional_topic_of_the_wrong_type_is_skipped(tmp_path):
     got = metrics_from_mcap(bad)
     assert got.pop('unreadable_messages') == {wire.DIAGNOSTICS: 5}
     # weight_guard_events included: the final weights message carries it, diagnostics or not
-    assert got == metrics_from_mcap(clean)
+    expected = metrics_from_mcap(clean)
+    # the convergence keys computed from the diagnostics are null without them, the rest kept
+    diagnosed = ('excitation_min', 'hji_residual_late', 'outside_basis_domain_s')
+    assert all(got['convergence'].pop(key) is None for key in diagnosed)
+    assert all(expected['convergence'].pop(key) is not None for key in diagnosed)
+    assert set(got['convergence'].pop('warnings')) <= set(expected['convergence'].pop('warnings'))
+    assert got == expected

@@ -107,6 +107,7 @@ from mcap.exceptions import McapError
 
 from .. import messages
 from ..core import wire
+from ..core.convergence import convergence_block, learner_parts
 from ..core.metrics import compute_metrics, state_weight
 from ..core.safety import saturate
 from ..core.scenario import ScenarioError, build_plant, load_scenario
@@ -625,6 +626,7 @@ def metrics_from_run(log: RunLog) -> dict:
         actor=log.weights["actor"][-1], adversary=log.weights["adversary"][-1])
     # the key every verb writes (README), null when the log cannot tell
     metrics["weight_guard_events"] = log.guard_events
+    metrics["convergence"] = convergence_from_log(log, weights)
     if log.steps < log.expected_steps:
         metrics["incomplete"] = {"steps_logged": log.steps, "steps_expected": log.expected_steps}
     stop = diverged_at(log)
@@ -642,6 +644,27 @@ def metrics_from_run(log: RunLog) -> dict:
     if log.realtime is not None:
         metrics["realtime"] = dict(log.realtime)
     return metrics
+
+
+def convergence_from_log(log: RunLog, weights) -> dict:
+    """The metrics' ``convergence`` block from the log: the controller's diagnostics (error,
+    u_hat, v_hat, residual), the state it received and its weights; a key whose inputs the log
+    lacks is null."""
+    formulation, basis = learner_parts(log.scenario, log.plant)
+    d = log.diagnostics or {}
+    steps = log.steps
+    measured = log.measured
+    if measured is None and not any(a["link"] == "sensor" for a in log.scenario["attack"]):
+        measured = log.state        # no sensor attack: the controller received the true state
+
+    def section(name):
+        return d[name].reshape(steps, -1) if name in d else None
+    return convergence_block(
+        controller=log.scenario["controller"], formulation=formulation, basis=basis,
+        period=log.period, time=log.time, measured=measured, error=section("error"),
+        u_hat=section("u_hat"), v_hat=section("v_hat"),
+        residual=d["residual"][:, 0] if "residual" in d else None, weights=weights,
+        critic=log.weights["critic"][-1], duration=log.scenario["timing"]["duration"])
 
 
 def metrics_from_mcap(path, scenario: dict | None = None, trust: bool = False) -> dict:

@@ -15,6 +15,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from .convergence import convergence_block
 from .metrics import compute_metrics, state_weight
 from .plants import rk4_step
 from .safety import saturate
@@ -187,6 +188,7 @@ def simulate(scenario: dict, observer=None):
     trace.adversary.append(controller.adversary)
     metrics = metrics_from_trace(scenario, trace, comp.period)
     metrics["weight_guard_events"] = controller.guard.events
+    metrics["convergence"] = convergence_from_trace(scenario, trace, comp)
     if diverged_at is not None:
         # the loop stops, as the plant node does (exit 5)
         mark_diverged(metrics, diverged_at, comp.period, len(trace.time), comp.steps)
@@ -203,3 +205,16 @@ def metrics_from_trace(scenario, trace, period):
         effort=a["effort"], weight_times=weight_times, weights=weights,
         cost_weights=a["cost_weight"], critic=a["critic"][-1], actor=a["actor"][-1],
         adversary=a["adversary"][-1])
+
+
+def convergence_from_trace(scenario, trace, comp):
+    """The metrics' ``convergence`` block (:mod:`.convergence`) of a simulated run."""
+    a = trace.arrays()
+    steps = len(trace.time)
+    return convergence_block(
+        controller=scenario["controller"], formulation=comp.formulation,
+        basis=comp.controller.basis, period=comp.period, time=a["time"],
+        measured=a["measured"].reshape(steps, -1), error=a["error"].reshape(steps, -1),
+        u_hat=a["u_hat"].reshape(steps, -1), v_hat=a["v_hat"].reshape(steps, -1),
+        residual=a["residual"], weights=np.hstack([a["critic"], a["actor"], a["adversary"]]),
+        critic=a["critic"][-1], duration=scenario["timing"]["duration"])
