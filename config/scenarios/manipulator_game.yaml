@@ -12,8 +12,9 @@ controller:
   delta: 0.0
   gamma: 5.0
   Q: identity
-  gains: {critic: 50.0, actor: 5.0, adversary: 5.0, coupling: 1.0}
-  initial_weights: [1.0, 1.0, 1.0]   # u = -(e1 + 2 e2)/2 stabilises the double integrator
-  probing: {amplitude: 1.0, until: 50.0}
+  # the default gains; the initial pair u = -(e1 + 2 e2)/2, v = 0.06 (e1 + e2) stabilises the
+  # double integrator, as the law requires; the critic starts at the same weights
+  initial_weights: [1.0, 1.0, 1.0]
+  probing: {amplitude: 1.0, until: 45.0}
 timing: {period: 0.01, duration: 60.0, substeps: 2}
 seed: 0

@@ -14,8 +14,10 @@ controller:
   delta: 0.0
   gamma: 5.0
   Q: identity
-  gains: {critic: 50.0, actor: 2.0, adversary: 2.0, coupling: 1.0}
-  initial_weights: [1.0, 1.0, 1.0]   # u = -(c/2)(x1 + 2 x2): admissible, as the law requires
-  probing: {amplitude: 0.5, until: 50.0}
+  # the default gains; the initial policy u = -(c/2)(x1 + 2 x2) is admissible, as the law
+  # requires, and the critic starts at its weights (docs/method.md: an actor pulled towards a
+  # critic far from its own value can leave admissibility)
+  initial_weights: [1.0, 1.0, 1.0]
+  probing: {amplitude: 0.5, until: 45.0}
 timing: {period: 0.01, duration: 60.0, substeps: 2}
 seed: 0

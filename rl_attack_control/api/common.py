@@ -193,7 +193,10 @@ def say_wrote(what: str, metrics_path=None) -> None:
 
 def emit_metrics(metrics: dict, path=None) -> None:
     """What every verb does with its metrics: write them to ``path`` (and say so), or print them
-    as JSON on stdout, non-finite numbers as null in both cases."""
+    as JSON on stdout, non-finite numbers as null in both cases. A learner that has not
+    converged is said on stderr (the ``convergence`` block's warnings)."""
+    for warning in metrics.get("convergence", {}).get("warnings", ()):
+        print(f"rl-attack-control: warning: {warning}", file=sys.stderr)
     if path:
         write_metrics(metrics, path)
         print(f"wrote {path}")

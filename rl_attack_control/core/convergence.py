@@ -21,8 +21,7 @@ controller computed (its error, u_hat, v_hat and residual per step, and the weig
 - ``warnings``: one sentence per failed condition; the verbs print them on stderr.
 
 Excitation is "lost before the weights settle" when probing stops before the end of the run
-while the weights still move: over the last window before ``until`` the concatenated weights
-left the band of :data:`~.metrics.CONVERGENCE_TOLERANCE` around their value at ``until``.
+and the weights settle (``weights_converged_at``, SPEC §4) only after it, or never.
 """
 from __future__ import annotations
 
@@ -32,7 +31,7 @@ import numpy as np
 
 from .bases import GaussianBasis, QuadraticBasis
 from .formulations import TrackingFormulation
-from .metrics import CONVERGENCE_TOLERANCE
+from .metrics import CONVERGENCE_TOLERANCE, weights_converged_at
 from .scenario import build_basis, build_reference
 
 #: grid points of the definiteness check for a non-quadratic basis (in all dimensions together)
@@ -127,19 +126,6 @@ def minimum_excitation(regressors, period, window_steps):
     return max(0.0, smallest)       # the Gram is positive semi-definite: below 0 is rounding
 
 
-def settled_before(weights, end_step, window_steps):
-    """Whether the concatenated weights stayed within the tolerance band around their value at
-    ``end_step`` over the ``window_steps`` before it."""
-    weights = np.asarray(weights, dtype=float)
-    end_step = min(end_step, weights.shape[0] - 1)
-    block = weights[max(0, end_step - window_steps):end_step + 1]
-    if not np.all(np.isfinite(block)):
-        return False
-    reference = weights[end_step]
-    band = CONVERGENCE_TOLERANCE * np.linalg.norm(reference)
-    return bool(np.all(np.linalg.norm(block - reference, axis=1) <= band))
-
-
 def convergence_block(*, controller, formulation, basis, period, time, measured, error, u_hat,
                       v_hat, residual, weights, critic, duration):
     """The metrics' ``convergence`` block (module docstring) from per-step arrays.
@@ -186,11 +172,14 @@ def convergence_block(*, controller, formulation, basis, period, time, measured,
         warnings.append("the critic is not definite: the learned value is not a value function "
                         "(the learner has not converged; its policy may not stabilise)")
     probing = controller["probing"]
-    if probing["amplitude"] > 0.0 and 0.0 < probing["until"] < duration and end_step < steps \
-            and not settled_before(weights, end_step, window_steps):
-        warnings.append(f"excitation was lost before the weights settled: probing stopped at "
-                        f"{probing['until']:g} s (controller.probing.until) while the weights "
-                        f"still moved by more than {CONVERGENCE_TOLERANCE:.0%} of their norm")
+    if probing["amplitude"] > 0.0 and 0.0 < probing["until"] < duration and end_step < steps:
+        settled = weights_converged_at(np.arange(steps + 1) * period, weights)
+        if settled is None or settled > probing["until"]:
+            warnings.append(
+                f"excitation was lost before the weights settled: probing stopped at "
+                f"{probing['until']:g} s (controller.probing.until) and the weights "
+                + ("never stayed" if settled is None else f"only stayed from {settled:g} s")
+                + f" within {CONVERGENCE_TOLERANCE:.0%} of their final value")
     if block["outside_basis_domain_s"]:
         warnings.append(f"the learner's error spent {block['outside_basis_domain_s']:g} s "
                         f"outside the basis' domain [{domain[0]:g}, {domain[1]:g}] "

@@ -175,7 +175,7 @@ PLANT_KEYS = {
     "python": ("type", "factory", "args", "x0", "joints"),
 }
 REFERENCE_KEYS = {"paper": ("type",), "zero": ("type",), "python": ("type", "factory", "args")}
-BASIS_KEYS = {"gaussian": ("type", "centres", "width"), "quadratic": ("type",),
+BASIS_KEYS = {"gaussian": ("type", "centres", "width", "scale"), "quadratic": ("type",),
               "python": ("type", "factory", "args")}
 CONTROLLER_KEYS = ("law", "error", "feedforward", "filter_gain", "basis", "delta", "gamma", "Q",
                    "gains", "initial_weights", "probing", "max_weight_norm", "effort_limit")
@@ -184,8 +184,29 @@ PROBING_KEYS = ("amplitude", "until", "frequencies")
 TIMING_KEYS = ("period", "duration", "substeps", "mode")
 ATTACK_COMMON = ("type", "link", "start", "stop", "components")
 
-DEFAULT_GAINS = {"synchronous": {"critic": 20.0, "actor": 2.0, "adversary": 2.0, "coupling": 1.0},
+DEFAULT_GAINS = {"synchronous": {"critic": 100.0, "actor": 0.01, "adversary": 0.01, "coupling": 10.0},
                  "paper": {"critic": 1.0, "actor": 1.0, "adversary": 1.0, "coupling": 0.0}}
+#: the synchronous critic's default for a Gaussian basis (docs/method.md): with the paper's
+#: one-dimensional error its regressor is never persistently exciting, and a faster critic
+#: only fits the transient
+GAUSSIAN_CRITIC = 20.0
+#: the synchronous critic's Euler step moves Wc by at most critic * period / 4 of the residual's
+#: gradient ((sigma'sigma)/(sigma'sigma + 1)^2 <= 1/4): its default keeps that at or below 1/4
+SYNCHRONOUS_CRITIC_STEP = 1.0
+
+
+def default_gains(law, period, basis="quadratic"):
+    """The gains a scenario does not give (docs/method.md, "Default gains and convergence").
+
+    Synchronous: a fast critic (a1 = 100, at most 1/period; 20 for a Gaussian basis) and an
+    actor and adversary whose coupling rate a2 F2 = 0.1 (F2 = 10) is a thousandth of it: the
+    critic evaluates the current policies before they move, so an admissible start stays
+    admissible. ``basis`` is the resolved ``controller.basis.type``."""
+    gains = dict(DEFAULT_GAINS[law])
+    if law == "synchronous":
+        critic = GAUSSIAN_CRITIC if basis == "gaussian" else gains["critic"]
+        gains["critic"] = min(critic, SYNCHRONOUS_CRITIC_STEP / period)
+    return gains
 
 
 class PythonPlant:
@@ -373,7 +394,11 @@ def _check_basis(spec, dimension):
             if centres.size == 0:
                 raise ScenarioError(f"{key}.centres", "expected at least one centre, got []")
         width = _number(spec.get("width", 1.0), f"{key}.width", positive=True)
-        return {"type": "gaussian", "centres": centres.tolist(), "width": width}, GaussianBasis(centres, width)
+        scale = spec.get("scale", 1.0)
+        if scale != "auto":
+            scale = _number(scale, f"{key}.scale", positive=True)
+        out = {"type": "gaussian", "centres": centres.tolist(), "width": width, "scale": scale}
+        return out, None if scale == "auto" else gaussian_basis(out)
     basis = _factory(spec, key)
     for attr in ("size", "value", "jacobian"):
         if not hasattr(basis, attr):
@@ -409,7 +434,23 @@ def _check_weights(spec, size):
     return {name: list(shared) for name in names}
 
 
-def _check_controller(spec, plant_spec, plant, duration):
+def gaussian_basis(spec):
+    """The Gaussian basis of a resolved ``controller.basis``: its centres and width times its
+    ``scale`` (an input scaling s = e / scale of the basis as given)."""
+    scale = spec.get("scale", 1.0)
+    return GaussianBasis(np.asarray(spec["centres"], dtype=float) * scale, spec["width"] * scale)
+
+
+def basis_scale_for(initial_error, centres):
+    """``scale: auto``: the factor that stretches the centres' span to the initial error's
+    largest component (the error an admissible policy starts from and reduces), and 1 when
+    the centres already cover it."""
+    reach = float(np.max(np.abs(centres)))
+    largest = float(np.max(np.abs(initial_error)))
+    return max(1.0, largest / reach) if reach > 0.0 and math.isfinite(largest) else 1.0
+
+
+def _check_controller(spec, plant_spec, plant, duration, period, reference=None):
     key = "controller"
     if not isinstance(spec, dict):
         raise ScenarioError(key, "is required and must be a mapping (at least 'basis')")
@@ -429,6 +470,14 @@ def _check_controller(spec, plant_spec, plant, duration):
     formulation = TrackingFormulation(plant, None, out["error"], out["feedforward"], out["filter_gain"])
     dimension = formulation.dimension
     out["basis"], basis = _check_basis(spec.get("basis"), dimension)
+    if basis is None:        # scale: auto, from the learner's error at t = 0
+        learner = TrackingFormulation(plant, reference, out["error"], out["feedforward"],
+                                      out["filter_gain"])
+        x0 = np.asarray(plant_spec["x0"], dtype=float)
+        terms = _probe(lambda x: learner.evaluate(x, 0.0), x0, "controller.basis.scale",
+                       "the initial error")
+        out["basis"]["scale"] = basis_scale_for(terms.error, out["basis"]["centres"])
+        basis = gaussian_basis(out["basis"])
     out["delta"] = _number(spec.get("delta", 1.0), "controller.delta", minimum=0.0)
     out["gamma"] = _number(spec.get("gamma", 5.0), "controller.gamma", positive=True)
     Q = spec.get("Q", "identity")
@@ -445,7 +494,7 @@ def _check_controller(spec, plant_spec, plant, duration):
         out["Q"] = Qm.tolist()
     gains = _section(spec, "gains", "controller.gains")
     _mapping(gains, "controller.gains", GAIN_KEYS)
-    defaults = DEFAULT_GAINS[out["law"]]
+    defaults = default_gains(out["law"], period, out["basis"]["type"])
     out["gains"] = {name: _number(gains.get(name, defaults[name]), f"controller.gains.{name}", minimum=0.0)
                     for name in GAIN_KEYS}
     out["initial_weights"] = _check_weights(spec.get("initial_weights"), basis.size)
@@ -605,8 +654,9 @@ def validate(raw: dict) -> dict:
         "seed": _integer(raw.get("seed", 0), "seed", minimum=0),
     }
     resolved["plant"], plant = _check_plant(raw.get("plant"))
-    resolved["reference"], _ = _check_reference(raw.get("reference"), plant)
-    resolved["controller"], _ = _check_controller(raw.get("controller"), resolved["plant"], plant, duration)
+    resolved["reference"], reference = _check_reference(raw.get("reference"), plant)
+    resolved["controller"], _ = _check_controller(raw.get("controller"), resolved["plant"], plant,
+                                                  duration, period, reference)
     resolved["attack"] = _check_attacks(raw.get("attack"), plant, period, duration)
     return resolved
 
@@ -775,7 +825,7 @@ def build_reference(spec, plant):
 
 def build_basis(spec, dimension):
     if spec["type"] == "gaussian":
-        return GaussianBasis(spec["centres"], spec["width"])
+        return gaussian_basis(spec)
     if spec["type"] == "quadratic":
         return QuadraticBasis(dimension)
     return PythonBasis(_factory(spec, "controller.basis"))
