@@ -87,20 +87,21 @@ entries = st.floats(-2.0, 2.0, allow_nan=False).map(lambda v: round(v, 2))
 def zero_sum_games(draw):
     """A random 2-state game with one input and one attack channel that has a stabilising
     game-Riccati solution for the drawn gamma, and an admissible initial policy: the LQR gain
-    of another Q0, times a factor in [0.6, 3] (inside LQR's gain margin [1/2, inf))."""
-    A = np.array([[draw(entries), draw(entries)], [draw(entries), draw(entries)]])
-    B = np.array([[draw(st.floats(-0.5, 0.5).map(lambda v: round(v, 2)))],
-                  [draw(st.sampled_from([-1.0, 1.0])) * draw(st.floats(0.5, 1.5))]])
+    of another Q0, times a factor in [0.6, 3] (inside LQR's gain margin [1/2, inf)).
+
+    The input drives the second state and the first is reached through |A12| >= 0.5: a mode
+    the input barely reaches makes the critic's excitation, and so its convergence, arbitrarily
+    slow (docs/results.md gives a drawn example)."""
+    A = np.array([[draw(entries), draw(st.sampled_from([-1.0, 1.0])) * draw(st.floats(0.5, 2.0))],
+                  [draw(entries), draw(entries)]])
+    B = np.array([[0.0], [draw(st.sampled_from([-1.0, 1.0])) * draw(st.floats(0.5, 1.5))]])
     K = np.array([[draw(st.floats(-1.0, 1.0))], [draw(st.floats(-1.0, 1.0))]])
     Q = np.diag([draw(st.floats(0.5, 2.0)), draw(st.floats(0.5, 2.0))])
     gamma = draw(st.floats(2.0, 5.0))
     P = game_riccati(A, B, K, Q, gamma)
     assume(P is not None and np.max(np.abs(P)) < 20.0)
-    try:
-        P0 = scipy.linalg.solve_continuous_are(A, B, np.diag([draw(st.floats(0.2, 5.0))] * 2),
-                                               np.eye(1))
-    except (np.linalg.LinAlgError, ValueError):
-        assume(False)
+    P0 = scipy.linalg.solve_continuous_are(A, B, np.diag([draw(st.floats(0.2, 5.0))] * 2),
+                                           np.eye(1))
     P0 = P0 * draw(st.floats(0.6, 3.0))
     assert np.max(np.linalg.eigvals(A - B @ B.T @ P0).real) < 0.0
     return A, B, K, Q, gamma, P, P0
@@ -123,8 +124,9 @@ def test_random_zero_sum_games_converge_to_the_game_riccati_with_default_gains(g
         # the initial pair is (u0, v = 0): admissible whatever the adversary could do later
         'controller': {'basis': {'type': 'quadratic'}, 'delta': 0.0, 'gamma': gamma,
                        'Q': Q.tolist(), 'initial_weights': {'critic': start, 'actor': start},
-                       'probing': {'amplitude': 2.0, 'until': 80.0}},
-        'timing': {'period': 0.01, 'duration': 100.0, 'substeps': 2},
+                       'probing': {'amplitude': 2.0, 'until': 160.0}},
+        # a start four times the answer needs about 150 s (docs/results.md)
+        'timing': {'period': 0.01, 'duration': 200.0, 'substeps': 2},
     }
     metrics, _, _ = simulate(load_scenario(raw))
     target = basis.weights_from_matrix(P)
@@ -184,8 +186,6 @@ def test_simulate_of_a_learner_that_has_not_converged_says_so(tmp_path):
     block = metrics['convergence']
     assert block['critic_definite'] is False
     assert 'rl-attack-control: warning: the critic is not definite' in done.stderr
-    assert 'rl-attack-control: warning: excitation was lost before the weights settled' \
-        in done.stderr
     assert block['warnings'] and set(block) >= {'excitation_min', 'critic_definite',
                                                'hji_residual_late', 'outside_basis_domain_s'}
 
@@ -213,3 +213,7 @@ def test_the_paper_basis_left_is_a_warning_and_scale_auto_covers_the_error(tmp_p
     metrics, _, _ = simulate(scaled)
     assert metrics['convergence']['outside_basis_domain_s'] == 0.0
     assert max(abs(w) for w in metrics['weights_final']['critic']) < 5.0
+    # its weights settle only after the probing stopped at 4 s: said
+    assert metrics['weights_converged_at'] > 4.0
+    assert any(w.startswith('excitation was lost before the weights settled')
+               for w in metrics['convergence']['warnings'])

@@ -51,25 +51,26 @@ def test_manipulator_state_error_with_model_feedforward_solves_the_game_riccati(
     assert relative_error(metrics["weights_final"]["adversary"], target) < 0.02
 
 
-@pytest.mark.parametrize("A, K, gamma, initial", [
+@pytest.mark.parametrize("A, K, gamma, initial, duration", [
     # open-loop unstable (eigenvalues 1, -2), attack on both states
-    ([[0.0, 1.0], [2.0, -1.0]], [[0.5], [0.2]], 4.0, [8.0, 8.0, 3.0]),
+    ([[0.0, 1.0], [2.0, -1.0]], [[0.5], [0.2]], 4.0, [8.0, 8.0, 3.0], 50.0),
+    # the same game from the issue-16 start [5, 5, 5] (closed-loop eigenvalues -0.08, -5.9):
+    # with v = 0 the initial pair is admissible, with the adversary at [5, 5, 5] it is not
+    ([[0.0, 1.0], [2.0, -1.0]], [[0.5], [0.2]], 4.0,
+     {"critic": [5.0, 5.0, 5.0], "actor": [5.0, 5.0, 5.0]}, 100.0),
     # a saddle with strong cross-coupling, the attack mostly on the unactuated state
-    ([[-1.0, 2.0], [1.0, -0.5]], [[1.0], [0.3]], 3.0, [1.0, 1.0, 1.0]),
+    ([[-1.0, 2.0], [1.0, -0.5]], [[1.0], [0.3]], 3.0, [1.0, 1.0, 1.0], 50.0),
 ])
-def test_linear_zero_sum_games_converge_to_riccati(A, K, gamma, initial):
-    """Games of our own. The initial policies are admissible; from far-off ones (e.g. [5, 5, 5]
-    on the first plant) the synchronous law can learn a destabilising policy in its first
-    seconds, the README says so."""
+def test_linear_zero_sum_games_converge_to_riccati(A, K, gamma, initial, duration):
+    """Games of our own, with the default gains and admissible initial policies."""
     B = [[0.0], [1.0]]
     raw = {
         "plant": {"type": "linear", "A": A, "B": B, "beta": K, "x0": [1.0, -0.5]},
         "reference": {"type": "zero"},
         "controller": {"basis": {"type": "quadratic"}, "delta": 0.0, "gamma": gamma,
                        "initial_weights": initial,
-                       "gains": {"critic": 50.0, "actor": 5.0, "adversary": 5.0},
-                       "probing": {"amplitude": 1.0, "until": 40.0}},
-        "timing": {"period": 0.01, "duration": 50.0, "substeps": 2},
+                       "probing": {"amplitude": 1.0, "until": 0.8 * duration}},
+        "timing": {"period": 0.01, "duration": duration, "substeps": 2},
     }
     metrics, _, _ = simulate(load_scenario(raw))
     P = game_riccati(A, B, K, np.eye(2), gamma)

@@ -18,6 +18,6 @@ controller:
   # requires, and the critic starts at its weights (docs/method.md: an actor pulled towards a
   # critic far from its own value can leave admissibility)
   initial_weights: [1.0, 1.0, 1.0]
-  probing: {amplitude: 0.5, until: 45.0}
-timing: {period: 0.01, duration: 60.0, substeps: 2}
+  probing: {amplitude: 0.5, until: 60.0}
+timing: {period: 0.01, duration: 80.0, substeps: 2}
 seed: 0
