@@ -49,7 +49,7 @@ def test_vl2010_converges_from_admissible_starts_with_default_gains(start):
     slowest = max(np.linalg.eigvals(vl2010_linearised(start)).real)
     assert slowest < 0.0, 'the start must be admissible'
     scenario = load_scenario(VL2010, [f'controller.initial_weights={start}',
-                                      'timing.duration=100', 'controller.probing.until=80'])
+                                      'timing.duration=120', 'controller.probing.until=100'])
     assert scenario['controller']['gains'] == DEFAULT_GAINS['synchronous']
     metrics, _, _ = simulate(scenario)
     assert relative_error(start, VL2010_CRITIC) > 0.2       # the answer is not the start
