@@ -55,6 +55,8 @@ def assert_metrics_equal(got, expected, skip=()):
             assert got[key] == pytest.approx(value, rel=0, abs=1e-9), key
         elif isinstance(value, dict):
             assert_metrics_equal(got[key], value, skip)
+        elif isinstance(value, list) and any(isinstance(v, str) for v in value):
+            assert got[key] == value, key                       # convergence warnings
         elif isinstance(value, list):
             np.testing.assert_allclose(got[key], value, rtol=0, atol=1e-9, err_msg=key)
         else:
@@ -511,7 +513,10 @@ def test_report_warns_about_an_incomplete_log(tmp_path, capsys):
     source, cut = tmp_path / 'source.mcap', tmp_path / 'cut.mcap'
     simulate_to_mcap(scenario, source)
     rc, out, err = report(capsys, source)
-    assert rc == 0 and err == ''
+    # the learner's convergence warnings (2 s of the paper scenario has some) and nothing else
+    learner = {f'rl-attack-control: warning: {w}'
+               for w in json.loads(out)['convergence']['warnings']}
+    assert rc == 0 and set(err.splitlines()) == learner
     meta = {k: v for k, v in read_metadata(source).items() if k != 'rosbag2'}
     with McapRunWriter(cut, metadata=meta) as w:          # what a run stopped at 1.2 s leaves
         for rec in read_raw(source):
@@ -522,7 +527,9 @@ def test_report_warns_about_an_incomplete_log(tmp_path, capsys):
     assert rc == 0, err
     assert json.loads((tmp_path / 'm.json').read_text())['incomplete'] == \
         {'steps_logged': 12, 'steps_expected': 20}
-    lines = err.strip().splitlines()
+    learner = {f'rl-attack-control: warning: {w}'
+               for w in json.loads((tmp_path / 'm.json').read_text())['convergence']['warnings']}
+    lines = [line for line in err.strip().splitlines() if line not in learner]
     assert len(lines) == 1 and 'warning' in lines[0] and '12 of the 20 steps' in lines[0], err
 
 
@@ -594,6 +601,8 @@ def test_report_warns_when_the_recorder_lost_messages(tmp_path, capsys):
     assert rc == 0, err
     assert json.loads((tmp_path / 'm.json').read_text())['recorder']['lost'] == \
         {'/controller/diagnostics': 5}
-    lines = err.strip().splitlines()
+    learner = {f'rl-attack-control: warning: {w}'
+               for w in json.loads((tmp_path / 'm.json').read_text())['convergence']['warnings']}
+    lines = [line for line in err.strip().splitlines() if line not in learner]
     assert len(lines) == 1 and 'warning: the recorder did not get everything' in lines[0] \
         and '/controller/diagnostics 5' in lines[0], err
