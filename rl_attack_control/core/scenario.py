@@ -184,7 +184,8 @@ PROBING_KEYS = ("amplitude", "until", "frequencies")
 TIMING_KEYS = ("period", "duration", "substeps", "mode")
 ATTACK_COMMON = ("type", "link", "start", "stop", "components")
 
-DEFAULT_GAINS = {"synchronous": {"critic": 100.0, "actor": 0.01, "adversary": 0.01, "coupling": 10.0},
+DEFAULT_GAINS = {"synchronous": {"critic": 100.0, "actor": 0.01, "adversary": 0.01,
+                                 "coupling": 10.0},
                  "paper": {"critic": 1.0, "actor": 1.0, "adversary": 1.0, "coupling": 0.0}}
 #: the synchronous critic's default for a Gaussian basis (docs/method.md): with the paper's
 #: one-dimensional error its regressor is never persistently exciting, and a faster critic
