@@ -160,9 +160,9 @@ def test_critic_definite_on_a_grid_for_the_gaussian_basis():
 def test_excitation_min_is_the_smallest_eigenvalue_of_the_windowed_gram():
     t = np.arange(0, 20.0, 0.01)
     rich = np.stack([np.sin(t), np.cos(t)], axis=1)             # Gram -> I / 2
-    assert minimum_excitation(rich, 0.01, 629) == pytest.approx(0.5, abs=0.01)
+    assert minimum_excitation(rich, 629) == pytest.approx(0.5, abs=0.01)
     poor = np.stack([np.sin(t), 2 * np.sin(t)], axis=1)         # rank one
-    assert minimum_excitation(poor, 0.01, 629) == pytest.approx(0.0, abs=1e-12)
+    assert minimum_excitation(poor, 629) == pytest.approx(0.0, abs=1e-12)
 
 
 # ---------------------------------------------------------------- simulate says so

@@ -107,7 +107,7 @@ def normalised_regressors(formulation, basis, time, measured, u_hat, v_hat):
     return np.array(rows)
 
 
-def minimum_excitation(regressors, period, window_steps):
+def minimum_excitation(regressors, window_steps):
     """``excitation_min`` from sigma_bar rows (the module docstring), windows a quarter of a
     window apart; None without a complete window or with a non-finite regressor."""
     count = regressors.shape[0]
@@ -145,7 +145,7 @@ def convergence_block(*, controller, formulation, basis, period, time, measured,
             regressors = normalised_regressors(formulation, basis, time[:end_step],
                                                measured[:end_step], u_hat[:end_step],
                                                v_hat[:end_step])
-        block["excitation_min"] = minimum_excitation(regressors, period, window_steps)
+        block["excitation_min"] = minimum_excitation(regressors, window_steps)
     domain = basis_domain(basis)
     error = None if error is None else np.asarray(error, dtype=float)
     if error is not None and domain is not None:
