@@ -78,3 +78,16 @@ def test_linear_zero_sum_games_converge_to_riccati(A, K, gamma, initial, duratio
     assert relative_error(metrics["weights_final"]["critic"], target) < 0.02
     assert relative_error(metrics["weights_final"]["adversary"], target) < 0.02
     assert metrics["finite"]
+
+
+def test_f16_zero_sum_game_converges_to_the_game_riccati():
+    """The F-16 short-period game of Vamvoudakis & Lewis 2012, with the default gains: the
+    slowest of the shipped ground truths (1000 s of simulated time, about 20 s of CPU)."""
+    scenario = load_scenario(scenario_dir() / "f16_zero_sum.yaml")
+    metrics, _, _ = simulate(scenario)
+    p = scenario["plant"]
+    P = game_riccati(p["A"], p["B"], p["beta"], np.eye(3), scenario["controller"]["gamma"])
+    target = QuadraticBasis(3).weights_from_matrix(P)
+    assert relative_error(metrics["weights_final"]["critic"], target) < 0.02
+    assert relative_error(metrics["weights_final"]["adversary"], target) < 0.02
+    assert metrics["convergence"]["critic_definite"] and not metrics["convergence"]["warnings"]
