@@ -200,20 +200,34 @@ def test_simulate_of_a_converged_learner_does_not_warn(tmp_path):
     assert relative_error(metrics['weights_final']['critic'], VL2010_CRITIC) < TOLERANCE
 
 
-def test_the_paper_basis_left_is_a_warning_and_scale_auto_covers_the_error(tmp_path):
-    """The paper's RBFs in [-4, 4] against a filtered error starting at 12.9: said; with
-    ``scale: auto`` the basis covers it (docs/results.md gives the figures)."""
+def test_the_paper_basis_left_is_a_warning_and_auto_options_cover_the_error(tmp_path):
+    """The paper's RBFs in [-4, 4] against a filtered error starting at 12.9: said. ``extend:
+    auto`` adds centres at the paper's spacing up to +-12.9, ``scale: auto`` stretches the
+    twelve: both cover it (docs/results.md gives the figures)."""
     paper = scenario_dir() / 'paper_manipulator.yaml'
     done, metrics = simulate_cli(tmp_path, paper)
     assert metrics['convergence']['outside_basis_domain_s'] > 0.0
     assert "warning: the learner's error spent" in done.stderr
     assert min(metrics['weights_final']['critic']) < -20.0      # the issue's -43 weight
+
+    extended = load_scenario(paper, ['controller.basis.extend=auto'])
+    centres = extended['controller']['basis']['centres']
+    assert len(centres) == 38 and centres[-1] >= 12.857 and centres[0] <= -12.857
+    assert np.allclose(np.diff(centres), 8.0 / 11.0)
+    assert load_scenario(extended) == extended                  # resolved: the same again
+    got, _, _ = simulate(extended)
+    assert got['convergence']['outside_basis_domain_s'] == 0.0
+    assert got['convergence']['critic_definite'] is True
+    assert max(abs(w) for w in got['weights_final']['critic']) < 1.0
+    # the tracking is unchanged (equal to four digits at T = 0.1 s)
+    assert got['rms_error_late'][0] <= 1.001 * metrics['rms_error_late'][0]
+
     scaled = load_scenario(paper, ['controller.basis.scale=auto'])
     assert scaled['controller']['basis']['scale'] == pytest.approx(12.857142857142858 / 4.0)
-    metrics, _, _ = simulate(scaled)
-    assert metrics['convergence']['outside_basis_domain_s'] == 0.0
-    assert max(abs(w) for w in metrics['weights_final']['critic']) < 5.0
+    got, _, _ = simulate(scaled)
+    assert got['convergence']['outside_basis_domain_s'] == 0.0
+    assert max(abs(w) for w in got['weights_final']['critic']) < 5.0
     # its weights settle only after the probing stopped at 4 s: said
-    assert metrics['weights_converged_at'] > 4.0
+    assert got['weights_converged_at'] > 4.0
     assert any(w.startswith('excitation was lost before the weights settled')
-               for w in metrics['convergence']['warnings'])
+               for w in got['convergence']['warnings'])

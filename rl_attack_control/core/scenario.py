@@ -175,7 +175,7 @@ PLANT_KEYS = {
     "python": ("type", "factory", "args", "x0", "joints"),
 }
 REFERENCE_KEYS = {"paper": ("type",), "zero": ("type",), "python": ("type", "factory", "args")}
-BASIS_KEYS = {"gaussian": ("type", "centres", "width", "scale"), "quadratic": ("type",),
+BASIS_KEYS = {"gaussian": ("type", "centres", "width", "scale", "extend"), "quadratic": ("type",),
               "python": ("type", "factory", "args")}
 CONTROLLER_KEYS = ("law", "error", "feedforward", "filter_gain", "basis", "delta", "gamma", "Q",
                    "gains", "initial_weights", "probing", "max_weight_norm", "effort_limit")
@@ -398,8 +398,12 @@ def _check_basis(spec, dimension):
         scale = spec.get("scale", 1.0)
         if scale != "auto":
             scale = _number(scale, f"{key}.scale", positive=True)
-        out = {"type": "gaussian", "centres": centres.tolist(), "width": width, "scale": scale}
-        return out, None if scale == "auto" else gaussian_basis(out)
+        extend = _choice(spec.get("extend", "none"), f"{key}.extend", ("none", "auto"))
+        if extend == "auto" and centres.size < 2:
+            raise ScenarioError(f"{key}.extend", "needs at least two centres (their spacing)")
+        out = {"type": "gaussian", "centres": centres.tolist(), "width": width, "scale": scale,
+               "extend": extend}
+        return out, None if "auto" in (scale, extend) else gaussian_basis(out)
     basis = _factory(spec, key)
     for attr in ("size", "value", "jacobian"):
         if not hasattr(basis, attr):
@@ -442,6 +446,28 @@ def gaussian_basis(spec):
     return GaussianBasis(np.asarray(spec["centres"], dtype=float) * scale, spec["width"] * scale)
 
 
+def extended_centres(initial_error, centres):
+    """``extend: auto``: the centres with more added at the spacing of the outermost pair on
+    each side, until their hull holds [-r, r], r the initial error's largest component (the
+    error decays from there, and may overshoot to the other side)."""
+    centres = sorted(float(c) for c in centres)
+    error = np.asarray(initial_error, dtype=float)
+    if not np.all(np.isfinite(error)):
+        return centres
+    high = float(np.max(np.abs(error)))
+    low = -high
+    below = [] if low >= centres[0] else _steps_to(centres[0], centres[1] - centres[0], low)
+    above = [] if high <= centres[-1] else _steps_to(centres[-1], centres[-1] - centres[-2], high)
+    return below[::-1] + centres + above
+
+
+def _steps_to(start, spacing, target):
+    """``start -/+ k spacing`` for k = 1, 2, ... up to the first one at or past ``target``."""
+    count = math.ceil(abs(target - start) / spacing) if spacing > 0.0 else 0
+    direction = 1.0 if target > start else -1.0
+    return [start + direction * k * spacing for k in range(1, count + 1)]
+
+
 def basis_scale_for(initial_error, centres):
     """``scale: auto``: the factor that stretches the centres' span to the initial error's
     largest component (the error an admissible policy starts from and reduces), and 1 when
@@ -471,14 +497,18 @@ def _check_controller(spec, plant_spec, plant, duration, period, reference=None)
     formulation = TrackingFormulation(plant, None, out["error"], out["feedforward"], out["filter_gain"])
     dimension = formulation.dimension
     out["basis"], basis = _check_basis(spec.get("basis"), dimension)
-    if basis is None:        # scale: auto, from the learner's error at t = 0
+    if basis is None:        # scale or extend: auto, from the learner's error at t = 0
+        b = out["basis"]
         learner = TrackingFormulation(plant, reference, out["error"], out["feedforward"],
                                       out["filter_gain"])
         x0 = np.asarray(plant_spec["x0"], dtype=float)
-        terms = _probe(lambda x: learner.evaluate(x, 0.0), x0, "controller.basis.scale",
+        terms = _probe(lambda x: learner.evaluate(x, 0.0), x0, "controller.basis",
                        "the initial error")
-        out["basis"]["scale"] = basis_scale_for(terms.error, out["basis"]["centres"])
-        basis = gaussian_basis(out["basis"])
+        if b["extend"] == "auto":
+            b["centres"] = extended_centres(terms.error, b["centres"])
+        if b["scale"] == "auto":
+            b["scale"] = basis_scale_for(terms.error, b["centres"])
+        basis = gaussian_basis(b)
     out["delta"] = _number(spec.get("delta", 1.0), "controller.delta", minimum=0.0)
     out["gamma"] = _number(spec.get("gamma", 5.0), "controller.gamma", positive=True)
     Q = spec.get("Q", "identity")
