@@ -4,7 +4,7 @@ do on this machine, and what realtime mode holds at 100, 500 and 1000 Hz.
 Parts (each printed as it finishes; ``--json`` writes everything):
 
 (a) **ping-pong floor.** Two processes of this script, spun exactly as the nodes are
-    (:func:`rl_attack_control.nodes.common.make_executor`, ``spin_once(timeout_sec=0.1)`` in a
+    (:func:`rl_attack_control.nodes.process.make_executor`, ``spin_once(timeout_sec=0.1)`` in a
     loop), the control links' QoS (``CONTROL_QOS``: reliable, volatile, keep_last) and message
     types: ``ping`` publishes a JointState (as the plant publishes ``joint_states``), ``pong``
     answers each with a Float64MultiArray (as the controller answers with its command), and the
@@ -85,8 +85,9 @@ def role_main(args) -> int:
     from sensor_msgs.msg import JointState
     from std_msgs.msg import Float64MultiArray
 
-    from rl_attack_control.nodes.common import (CONTROL_QOS, ensure_fastdds_profile,
-                                                for_each_thread, make_executor)
+    from rl_attack_control.nodes.process import (ensure_fastdds_profile, for_each_thread,
+                                                 make_executor)
+    from rl_attack_control.protocol.qos import CONTROL_QOS
 
     ensure_fastdds_profile()
     rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
@@ -334,7 +335,7 @@ def suite_without_recorder(executor: str, duration: float, domain_id: int, timeo
     recorder costs the loop. Steps/s from the plant's final log line."""
     import re
 
-    from rl_attack_control.api.run import executable
+    from rl_attack_control.orchestration.executables import executable
     env = env_for_children(domain_id)
     args = ["--ros-args", "-p", f"scenario_file:={SCENARIO}", "-p",
             f"overrides:=[timing.period=0.001,timing.duration={duration}]", "-p",
@@ -359,8 +360,8 @@ def suite_without_recorder(executor: str, duration: float, domain_id: int, timeo
 def plant_timing(path: Path):
     """The ``/plant/timing`` record of a run log, in the metrics' ``timing`` layout, or None."""
     try:
-        from rl_attack_control import messages
-        from rl_attack_control.io.mcap_log import read_messages
+        from rl_attack_control.protocol import messages
+        from rl_attack_control.io.mcap.reader import read_messages
         timing = None
         for rec in read_messages(path, ["/plant/timing"]):
             s = messages.parse_sectioned(rec.msg, finite=False)

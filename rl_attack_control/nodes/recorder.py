@@ -1,7 +1,10 @@
 """``recorder`` node: every topic of the run, as raw CDR, into one MCAP file (SPEC §3).
 
+One concern, the recorder node (its discovery, wait set, flow control and completion), hence
+its length.
+
 Raw subscriptions (``raw=True``: the bytes as received, never re-serialized) written with
-:class:`rl_attack_control.io.mcap_log.McapRunWriter`; channel metadata carries the QoS profiles
+:class:`rl_attack_control.io.mcap.writer.McapRunWriter`; channel metadata carries the QoS profiles
 the publishers offered (as rosbag2 does).
 
 Parameters (besides the common ones; a scenario is optional here, it only goes into the MCAP
@@ -12,7 +15,7 @@ metadata and sets the time base):
                     message could be lost
 ``topics``          topics to record; empty = every topic discovered (minus ``exclude``),
                     re-scanned every ``discovery_period`` s, and the suite's own topics
-                    (core.wire, the nodes' bookkeeping) subscribed from the start
+                    (protocol.wire, the nodes' bookkeeping) subscribed from the start
 ``exclude``         topics never recorded (default /rosout, /parameter_events)
 ``expect_nodes``    nodes (e.g. /plant) whose ``~/sent_counts`` the recorder waits for: once each
                     has reported ``done`` and every data topic they report has been received as
@@ -67,20 +70,23 @@ import time
 
 import yaml
 from rclpy.exceptions import NameValidationException
-from rclpy.parameter import Parameter
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.serialization import deserialize_message
+from rclpy.validate_namespace import validate_namespace
+from rclpy.validate_node_name import validate_node_name
 from std_msgs.msg import Float64MultiArray
 
-from .. import __version__, messages
-from ..core import wire
-from ..io import cdr
-from .common import (EXIT_ERROR, EXIT_OK, LATCHED_QOS, ConfigError, SuiteNode, console_main,
-                     for_each_thread, run_node)
+from .. import __version__
+from ..protocol import cdr, messages, wire
+from ..io.mcap.qos_yaml import qos_profiles_yaml
+from ..protocol.qos import LATCHED_QOS
+from ..protocol.wire import CLOCK_TYPE as CLOCK, F64, JOINT_STATE
+from .base import SuiteNode
+from .parameter_spec import NICENESS
+from .parameters import ConfigError
+from .process import EXIT_ERROR, EXIT_OK, console_main, for_each_thread, run_node
 
-F64 = "std_msgs/msg/Float64MultiArray"
-JOINT_STATE = "sensor_msgs/msg/JointState"
-CLOCK = "rosgraph_msgs/msg/Clock"
 DIAGNOSTIC_ARRAY = "diagnostic_msgs/msg/DiagnosticArray"
 KNOWN_TYPES = {
     wire.JOINT_STATES: JOINT_STATE, wire.COMMANDS: F64, wire.ADVERSARIAL_INPUT: F64,
@@ -88,7 +94,6 @@ KNOWN_TYPES = {
     wire.TAMPERED_JOINT_STATES: JOINT_STATE, wire.CONTROLLER_COMMANDS: F64, wire.INJECTED: F64,
     "/diagnostics": DIAGNOSTIC_ARRAY,
 }
-NICENESS = 10
 DRAIN_LIMIT = 1000     # messages taken per topic in one go (bounds a callback under a flood)
 RECORDER_DEPTH = 10000  # keep-last depth of the recorder's data subscriptions (qos_for)
 SIGNAL_DRAIN = 2.0     # s: on SIGINT/SIGTERM, take arriving messages for at most this long...
@@ -123,8 +128,10 @@ class RecorderNode(SuiteNode):
 
     def __init__(self):
         super().__init__(self.node_name)
+        # imported here: colcon installs no PyPI requirements, and mcap may be missing
         try:
-            from ..io.mcap_log import McapRunWriter, get_message_class
+            from ..io.mcap.writer import McapRunWriter
+            from ..protocol.serialization import get_message_class
         except ModuleNotFoundError as exc:
             if not (exc.name or "").startswith("mcap"):
                 raise
@@ -133,23 +140,14 @@ class RecorderNode(SuiteNode):
                               "pip install mcap (see README, ROS install)") from None
         self._get_class = get_message_class
         stamp = _dt.datetime.now(_dt.timezone.utc).strftime("%Y%m%dT%H%M%SZ")
-        self.output = self.param("output", f"runs/recording_{stamp}.mcap", "MCAP file to write")
-        self.topics_param = self.param("topics", [], "topics to record (empty: all discovered)",
-                                       type_=Parameter.Type.STRING_ARRAY)
-        self.exclude = set(self.param("exclude", ["/rosout", "/parameter_events"],
-                                      "topics never recorded", type_=Parameter.Type.STRING_ARRAY))
-        self.expect_nodes = [n if n.startswith("/") else "/" + n for n in self.param(
-            "expect_nodes", [], "nodes whose ~/sent_counts end the recording",
-            type_=Parameter.Type.STRING_ARRAY)]
-        self.finish_timeout = self.param("finish_timeout", 10.0, "seconds to wait for missing "
-                                         "messages once every expected node is done, and for an "
-                                         "expected node that left without reporting done",
-                                         floating=(0.0, 3600.0))
-        self.discovery_period = self.param("discovery_period", 0.5, "seconds between topic scans "
-                                           "when recording all topics", floating=(0.01, 60.0))
-        time_source = self.param("time_source", "auto", "log time: sim | wall | auto",
-                                 constraints="sim | wall | auto")
-        extra = self.param("metadata", "", "YAML mapping of extra MCAP metadata records")
+        self.output = self.declare("output", f'runs/recording_{stamp}.mcap')
+        self.topics_param = self.declare("topics")
+        self.exclude = set(self.declare("exclude"))
+        self.expect_nodes = [n if n.startswith("/") else "/" + n for n in self.declare("expect_nodes")]
+        self.finish_timeout = self.declare("finish_timeout")
+        self.discovery_period = self.declare("discovery_period")
+        time_source = self.declare("time_source")
+        extra = self.declare("metadata")
         if time_source not in ("sim", "wall", "auto"):
             raise ConfigError(f"time_source: expected sim, wall or auto, got {time_source!r}")
         if time_source == "auto":
@@ -176,11 +174,7 @@ class RecorderNode(SuiteNode):
         # lockstep: nice 0. The flow control ties the loop to the recorder anyway (measured
         # through run: no throughput difference), and a recorder that lags when the run is
         # stopped holds every node until it has acknowledged what they sent (common.on_signal)
-        self.niceness = self.param(
-            "niceness", 0 if self.lockstep else NICENESS,
-            "added to the recorder's nice value at start, so that the control loop gets the CPU "
-            f"first (default {NICENESS} in realtime; 0 in lockstep, where the loop waits for the "
-            "recorder anyway)", integer=(0, 19))
+        self.niceness = self.declare("niceness", 0 if self.lockstep else NICENESS)
         if not str(self.output).strip():
             raise ConfigError("output: an MCAP path is required")
         # every parameter is checked before the file is opened (truncated): a misspelt one, or
@@ -374,8 +368,6 @@ class RecorderNode(SuiteNode):
         """``topics``, ``exclude`` and ``expect_nodes`` hold valid ROS names (a topic that is
         none was never recorded, without a word; a node name that is none failed after the
         output had been truncated)."""
-        from rclpy.validate_namespace import validate_namespace
-        from rclpy.validate_node_name import validate_node_name
         for key, names in (("topics", self.topics_param), ("exclude", sorted(self.exclude))):
             for name in names:
                 try:
@@ -393,7 +385,7 @@ class RecorderNode(SuiteNode):
 
     def decode(self, topic, data):
         """The message (None if the bytes are not one): the suite's own types through
-        :mod:`..io.cdr` (views, several times cheaper than rclpy's Python messages), the rest
+        :mod:`..protocol.cdr` (views, several times cheaper than rclpy's Python messages), the rest
         through rclpy."""
         fast = cdr.DECODERS.get(self.types[topic])
         if fast is not None:
@@ -401,7 +393,6 @@ class RecorderNode(SuiteNode):
                 return fast(data)
             except cdr.CdrError:
                 return None
-        from rclpy.serialization import deserialize_message
         try:
             return deserialize_message(data, self._classes[topic])
         except Exception:
@@ -468,7 +459,6 @@ class RecorderNode(SuiteNode):
         if self.writer.closed:
             return
         if not self.writer.has_topic(topic):
-            from ..io.mcap_log import qos_profiles_yaml
             infos = self.get_publishers_info_by_topic(topic)
             offered = qos_profiles_yaml([i.qos_profile for i in infos]) if infos else None
             self.writer.add_topic(topic, self.types[topic], offered)
