@@ -11,10 +11,12 @@ One step k, at t = k T:
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
 
+from .laws import LAWS as LEARNING_LAWS
 from .metrics import compute_metrics, state_weight
 from .plants import rk4_step
 from .safety import saturate
@@ -127,34 +129,15 @@ def mark_diverged(metrics, step, period, steps_logged, steps_expected) -> None:
     metrics["incomplete"]["reason"] = divergence_reason(step, period)
 
 
-# overflow or NaN on the way to a diverged state is reported by the metrics (finite false,
-# incomplete), not by numpy warnings from deep inside the plant and the learning laws
-@np.errstate(over="ignore", invalid="ignore")
-def simulate(scenario: dict, observer=None):
-    """Run a resolved scenario in-process. Returns ``(metrics, trace, components)``.
+class TraceRecorder:
+    """Keeps the whole :class:`Trace` of a run (``simulate --out``, reports, tests)."""
 
-    ``observer(k, x, measured, out, effort, v)``, if given, sees every step (used to write the
-    MCAP of ``simulate --out`` with the same topics as ``run``).
-    """
-    comp = build(scenario)
-    plant, controller, attacks = comp.plant, comp.controller, comp.attacks
-    sim = PlantSimulator(plant, comp.x0, comp.period, comp.substeps)
-    trace = Trace()
-    Q = scenario["controller"]["Q"]
-    effort_limit = scenario["controller"].get("effort_limit") or None
-    for k in range(comp.steps):
-        x = sim.state.copy()
-        try:
-            measured, out, effort, v = run_step(k, sim, controller, attacks, plant.p)
-        except Exception as exc:     # a Python plant, reference or basis of the user's
-            raise StepError(k, comp.period, exc) from exc
-        if observer is not None:
-            observer(k, x, measured, out, effort, v)
-        if effort_limit is not None:
-            # the plant node clips what it receives (an actuator's torque limit): only an
-            # actuator attack can push a command past the controller's own saturation
-            effort, _ = saturate(effort, effort_limit)
-        x_d = out.reference
+    def __init__(self, scenario, plant, steps):
+        self.trace = Trace()
+        self.Q, self.plant = scenario["controller"]["Q"], plant
+
+    def record(self, k, x, measured, out, effort, v):
+        trace, x_d = self.trace, out.reference
         trace.time.append(out.time)
         trace.state.append(x)
         trace.measured.append(measured)
@@ -172,25 +155,121 @@ def simulate(scenario: dict, observer=None):
         trace.critic.append(out.critic)
         trace.actor.append(out.actor)
         trace.adversary.append(out.adversary)
-        trace.cost_weight.append(state_weight(Q, plant, x))
+        trace.cost_weight.append(state_weight(self.Q, self.plant, x))
+
+    def finish(self, scenario, controller, period):
+        trace = self.trace
+        trace.critic.append(controller.critic)
+        trace.actor.append(controller.actor)
+        trace.adversary.append(controller.adversary)
+        return metrics_from_trace(scenario, trace, period), trace
+
+
+class MetricsRecorder:
+    """Keeps only what the metrics read, in arrays allocated once: the state error, the applied
+    effort, the weights and (when it varies) the cost weight of each step. The arrays hold the
+    same numbers the :class:`Trace` would, so the metrics are the same to the bit."""
+
+    def __init__(self, scenario, plant, steps):
+        c = scenario["controller"]
+        self.Q, self.plant, self.rows = c["Q"], plant, 0
+        n, m = plant.n, plant.m
+        sizes = [len(c["initial_weights"][name]) if c["law"] in LEARNING_LAWS else 0
+                 for name in ("critic", "actor", "adversary")]
+        self.bounds = (sizes[0], sizes[0] + sizes[1])
+        self.state_error = np.empty((steps, n))
+        self.effort = np.empty((steps, m))
+        self.weights = np.empty((steps + 1, sum(sizes)))
+        # g(x) g(x)' varies with x unless g is constant; every other Q is one matrix
+        self.varying = self.Q == "ggT" and not getattr(plant, "constant_gains", False)
+        self.cost_weight = np.empty((steps, n, n)) if self.varying else None
+
+    def record(self, k, x, measured, out, effort, v):
+        self.state_error[k] = x - out.reference
+        self.effort[k] = effort
+        a, b = self.bounds
+        row = self.weights[k]
+        row[:a], row[a:b], row[b:] = out.critic, out.actor, out.adversary
+        if self.varying:
+            self.cost_weight[k] = state_weight(self.Q, self.plant, x)
+        self.rows = k + 1
+
+    def finish(self, scenario, controller, period):
+        rows = self.rows
+        a, b = self.bounds
+        row = self.weights[rows]
+        row[:a], row[a:b], row[b:] = controller.critic, controller.actor, controller.adversary
+        weights = self.weights[:rows + 1]
+        if self.varying:
+            cost_weight = self.cost_weight[:rows]
+        else:
+            cost_weight = np.empty((rows, self.plant.n, self.plant.n))
+            cost_weight[:] = state_weight(self.Q, self.plant, np.zeros(self.plant.n))
+        metrics = compute_metrics(
+            scenario_name=scenario["name"], period=period, state_error=self.state_error[:rows],
+            effort=self.effort[:rows], weight_times=np.arange(rows + 1) * period,
+            weights=weights, cost_weights=cost_weight, critic=weights[-1, :a],
+            actor=weights[-1, a:b], adversary=weights[-1, b:])
+        return metrics, None
+
+
+# overflow or NaN on the way to a diverged state is reported by the metrics (finite false,
+# incomplete), not by numpy warnings from deep inside the plant and the learning laws
+@np.errstate(over="ignore", invalid="ignore")
+def simulate(scenario: dict, observer=None, *, trace=True, progress=None):
+    """Run a resolved scenario in-process. Returns ``(metrics, trace, components)``.
+
+    ``observer(k, x, measured, out, effort, v)``, if given, sees every step (used to write the
+    MCAP of ``simulate --out`` with the same topics as ``run``). ``trace=False`` keeps only what
+    the metrics need (:class:`MetricsRecorder`; the trace returned is None): the same metrics,
+    less memory and time. ``progress(steps_done)``, if given, is called about 200 times a run
+    and once at the end.
+    """
+    comp = build(scenario)
+    plant, controller, attacks = comp.plant, comp.controller, comp.attacks
+    sim = PlantSimulator(plant, comp.x0, comp.period, comp.substeps)
+    recorder = (TraceRecorder if trace else MetricsRecorder)(scenario, plant, comp.steps)
+    record = recorder.record
+    effort_limit = scenario["controller"].get("effort_limit") or None
+    report_every = max(1, comp.steps // 200)
+    for k in range(comp.steps):
+        x = sim.state.copy()
+        try:
+            measured, out, effort, v = run_step(k, sim, controller, attacks, plant.p)
+        except Exception as exc:     # a Python plant, reference or basis of the user's
+            raise StepError(k, comp.period, exc) from exc
+        if observer is not None:
+            observer(k, x, measured, out, effort, v)
+        if effort_limit is not None:
+            # the plant node clips what it receives (an actuator's torque limit): only an
+            # actuator attack can push a command past the controller's own saturation
+            effort, _ = saturate(effort, effort_limit)
+        record(k, x, measured, out, effort, v)
         try:
             sim.advance(effort, v)
         except Exception as exc:
             raise StepError(k, comp.period, exc) from exc
-        if not np.all(np.isfinite(sim.state)):
+        if not all(map(math.isfinite, sim.state.tolist())):    # cheaper than numpy for few states
             diverged_at = k + 1
             break
+        if progress is not None and k % report_every == 0:
+            progress(k + 1)
     else:
         diverged_at = None
-    trace.critic.append(controller.critic)
-    trace.actor.append(controller.actor)
-    trace.adversary.append(controller.adversary)
-    metrics = metrics_from_trace(scenario, trace, comp.period)
+    metrics, kept = recorder.finish(scenario, controller, comp.period)
+    if progress is not None:
+        progress(comp.steps if diverged_at is None else diverged_at)
     metrics["weight_guard_events"] = controller.guard.events
     if diverged_at is not None:
         # the loop stops, as the plant node does (exit 5)
-        mark_diverged(metrics, diverged_at, comp.period, len(trace.time), comp.steps)
-    return metrics, trace, comp
+        mark_diverged(metrics, diverged_at, comp.period, recorder_rows(recorder, kept),
+                      comp.steps)
+    return metrics, kept, comp
+
+
+def recorder_rows(recorder, trace):
+    """Steps recorded: the trace's length, or the metrics recorder's row count."""
+    return len(trace.time) if trace is not None else recorder.rows
 
 
 def metrics_from_trace(scenario, trace, period):
