@@ -25,6 +25,8 @@
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>
+  <exec_depend>python3-tqdm</exec_depend>
+  <!-- dask, distributed and pyarrow (studies, PyPI) have no rosdep key: pip install them -->
   <exec_depend>launch</exec_depend>
   <exec_depend>launch_ros</exec_depend>
 

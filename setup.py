@@ -30,6 +30,7 @@ DATA = [
     ('share/' + PACKAGE + '/config', files('config/*.yaml')),
     ('share/' + PACKAGE + '/config/scenarios', files('config/scenarios/*.yaml')),
     ('share/' + PACKAGE + '/config/params', files('config/params/*.yaml')),
+    ('share/' + PACKAGE + '/config/studies', files('config/studies/*.yaml')),
     ('share/' + PACKAGE + '/launch', files('launch/*.py')),
 ]
 
@@ -38,7 +39,8 @@ setup(
     version=read_version(),
     packages=find_packages(exclude=['test', 'test.*']),
     data_files=[(dest, srcs) for dest, srcs in DATA if srcs],
-    install_requires=['numpy', 'PyYAML', 'mcap', 'matplotlib'],
+    install_requires=['numpy', 'PyYAML', 'mcap', 'matplotlib', 'dask', 'distributed', 'pyarrow',
+                      'tqdm'],
     zip_safe=True,
     python_requires='>=3.10',
     maintainer='rl_attack_control maintainers',

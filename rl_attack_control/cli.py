@@ -4,6 +4,8 @@
     rl-attack-control run      SCENARIO.yaml [--set key=value]... [--out RUN.mcap] [--metrics M.json]
     rl-attack-control report   RUN.mcap [--metrics M.json] [--plots DIR]
     rl-attack-control replay   RUN.mcap [--rate R] [--topics T ...] [--loop] [--wait-for-subscribers N]
+    rl-attack-control study    STUDY.yaml [--out DIR] [--jobs N] [--scheduler ADDRESS |
+                               --scheduler-file F] [--set key=value]...
 """
 from __future__ import annotations
 
@@ -68,7 +70,35 @@ def build_parser():
     rpl.add_argument("--wait-for-subscribers", type=int, default=0, metavar="N",
                      help="before starting, wait (up to 30 s) until every replayed topic has N "
                           "subscribers (default 0: start at once)")
+    stu = sub.add_parser("study", help="many runs over a grid of scenario keys and seeds, on "
+                                       "local processes or a Dask cluster, with a summary")
+    stu.add_argument("study", help="study YAML file (SPEC §7)")
+    stu.add_argument("--out", metavar="DIR", help="results folder (default runs/study-<name>); "
+                                                  "one that holds results is resumed")
+    stu.add_argument("--jobs", type=_at_least_one, default=None, metavar="N",
+                     help="local worker processes (default: one per CPU)")
+    stu.add_argument("--scheduler", metavar="ADDRESS",
+                     help="run on this Dask distributed scheduler (tcp://HOST:PORT)")
+    stu.add_argument("--scheduler-file", metavar="F",
+                     help="run on the Dask scheduler this scheduler file names")
+    stu.add_argument("--set", dest="overrides", action="append", default=[],
+                     metavar="KEY=VALUE",
+                     help="override a scenario key of every run (after the study's set), or "
+                          "the study's name, scenario or seeds; repeatable")
+    stu.add_argument("--batch", type=_at_least_one, default=None, metavar="N",
+                     help="runs per task (default: about eight tasks per worker, at most 50)")
     return parser
+
+
+def _at_least_one(text):
+    """argparse type of --jobs and --batch: a whole number >= 1."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"expected a number >= 1, got {value}")
+    return value
 
 
 def _positive_seconds(text):
@@ -100,6 +130,7 @@ def cmd_simulate(args):
     from .api.common import Interrupted, emit_metrics, load_scenario_saying, say_wrote, \
         signals_interrupt
     from .core.simulation import simulate
+    from .study.progress import Progress
 
     scenario = load_scenario_saying(args.scenario, args.overrides)
     if scenario["timing"]["mode"] == "realtime":
@@ -111,7 +142,10 @@ def cmd_simulate(args):
                 from .api.record_simulation import simulate_to_mcap
                 metrics = simulate_to_mcap(scenario, args.out, command_line=sys.argv)
             else:
-                metrics, _, _ = simulate(scenario)
+                # no log asked for: only what the metrics need is kept (the same metrics)
+                steps = int(round(scenario["timing"]["duration"] / scenario["timing"]["period"]))
+                with Progress(steps, "step", scenario["name"]) as bar:
+                    metrics, _, _ = simulate(scenario, trace=False, progress=bar.update_to)
     except Interrupted as stop:
         # the log's writer has closed it on the way out (summary and all): report reads it as
         # the incomplete run it is
@@ -162,6 +196,9 @@ def main(argv=None):
         if args.verb == "replay":
             from .api.replay import cmd_replay
             return cmd_replay(args)
+        if args.verb == "study":
+            from .api.study import cmd_study
+            return cmd_study(args)
     except KeyboardInterrupt:
         # Ctrl-C where a verb has no handler of its own (loading the scenario, reading a log)
         print("rl-attack-control: interrupted", file=sys.stderr)

@@ -666,6 +666,13 @@ def apply_override(raw: dict, assignment: str) -> dict:
         value = yaml.safe_load(text)
     except yaml.YAMLError as exc:
         raise ScenarioError(path, f"value {text!r} is not valid YAML: {exc}") from None
+    return set_key(raw, path, value)
+
+
+def set_key(raw: dict, path: str, value) -> dict:
+    """Set the dotted key ``path`` of ``raw`` to ``value`` (a copy of it), as ``--set`` does:
+    list indices are integers, the index one past the end appends, missing mappings are made."""
+    value = copy.deepcopy(value)
     parts = path.strip().split(".")
     if not all(parts):
         raise ScenarioError(path, "empty key segment")
@@ -763,21 +770,7 @@ def load_scenario(source, overrides=(), notes=None) -> dict:
         raise ScenarioError("", f"a scenario must be a mapping at the top level, "
                                 f"got {type(source).__name__}")
     else:
-        path = Path(source)
-        try:
-            text = path.read_text(encoding="utf-8")
-        except OSError as exc:
-            raise ScenarioError("", f"cannot read scenario {path}: {exc.strerror}") from None
-        except UnicodeDecodeError as exc:
-            raise ScenarioError("", f"{path} is not a YAML text file (not UTF-8 at byte "
-                                    f"{exc.start})") from None
-        try:
-            _check_unique_keys(yaml.compose(text, Loader=yaml.SafeLoader))
-            raw = yaml.safe_load(text)
-        except yaml.YAMLError as exc:
-            raise ScenarioError("", f"{path} is not valid YAML: {exc}") from None
-        if isinstance(raw, dict) and not raw.get("name"):
-            raw["name"] = path.stem
+        raw = read_scenario_file(source)
     if raw is None:
         raise ScenarioError("", "the scenario is empty")
     for assignment in overrides:
@@ -788,6 +781,27 @@ def load_scenario(source, overrides=(), notes=None) -> dict:
     if notes is not None:
         notes.extend(ineffective_settings(raw, resolved))
     return resolved
+
+
+def read_scenario_file(source):
+    """The raw (unvalidated) scenario of a YAML file, named after the file unless it names
+    itself; a key given twice, a file that cannot be read or is no YAML: ScenarioError."""
+    path = Path(source)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except OSError as exc:
+        raise ScenarioError("", f"cannot read scenario {path}: {exc.strerror}") from None
+    except UnicodeDecodeError as exc:
+        raise ScenarioError("", f"{path} is not a YAML text file (not UTF-8 at byte "
+                                f"{exc.start})") from None
+    try:
+        _check_unique_keys(yaml.compose(text, Loader=yaml.SafeLoader))
+        raw = yaml.safe_load(text)
+    except yaml.YAMLError as exc:
+        raise ScenarioError("", f"{path} is not valid YAML: {exc}") from None
+    if isinstance(raw, dict) and not raw.get("name"):
+        raw["name"] = path.stem
+    return raw
 
 
 # ---------------------------------------------------------------- building objects

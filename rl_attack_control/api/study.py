@@ -1,0 +1,35 @@
+"""``rl-attack-control study STUDY.yaml``: the verb of SPEC §7 over :mod:`..study`."""
+from __future__ import annotations
+
+import signal
+import sys
+from pathlib import Path
+
+from ..study.engines import EngineError, open_engine
+from ..study.runner import default_folder, run_study
+from ..study.spec import StudyError, load_study
+
+
+def cmd_study(args) -> int:
+    try:
+        study = load_study(args.study, args.overrides)
+    except StudyError as exc:
+        print(f'rl-attack-control: study error: {exc}', file=sys.stderr)
+        return 2
+    folder = Path(args.out) if args.out else default_folder(study)
+    try:
+        engine = open_engine(args.jobs, args.scheduler, args.scheduler_file)
+    except EngineError as exc:
+        print(f'rl-attack-control: error: {exc}', file=sys.stderr)
+        return 2
+    outcome = run_study(study, folder, engine, batch=args.batch)
+    counts = ', '.join(f'{status} {count}' for status, count in sorted(outcome.counts.items()))
+    if outcome.interrupted is not None:
+        name = signal.Signals(outcome.interrupted).name
+        print(f'rl-attack-control: study {study.name} stopped by {name}: {outcome.done} of '
+              f'{outcome.total} runs done ({counts or "none"}) in {folder}; the same command '
+              f'does the rest', file=sys.stderr)
+        return 128 + outcome.interrupted
+    print(f'study {study.name}: {outcome.done} runs ({counts}); summary in '
+          f'{folder / "summary.md"}', file=sys.stderr)
+    return 0
