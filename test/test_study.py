@@ -322,3 +322,18 @@ def test_baseline_study_columns_hold_empty_weights(local_one):
     assert hinf and all(r['weights_final.critic.0'] is None for r in hinf)
     assert all(r['weights_converged_at'] is None for r in hinf)
     assert all(math.isfinite(r['cost']) for r in rows)
+
+
+def test_shipped_studies_resolve_and_cover_what_they_promise():
+    from rl_attack_control.core.attacks import ATTACKS
+    from rl_attack_control.study.spec import load_study
+    from study_helpers import HERE
+    folder = HERE.parent / 'config' / 'studies'
+    robustness = load_study(folder / 'attack_robustness.yaml')
+    assert robustness.run_count == len(robustness.points) * 20
+    types = {a['type'] for p in robustness.points for a in p.scenario['attack']}
+    assert types == set(ATTACKS)
+    assert {p.scenario['controller']['law'] for p in robustness.points} == \
+        {'synchronous', 'computed_torque', 'hinf'}
+    variance = load_study(folder / 'seed_variance.yaml')
+    assert len(variance.seeds) == 100 and variance.scenario_path.name == 'paper_manipulator.yaml'

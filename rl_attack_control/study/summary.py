@@ -26,7 +26,10 @@ from .spec import compact
 
 #: the parameter that measures an attack's strength, per type (the others have none)
 STRENGTH = {'bias': 'amplitude', 'ramp': 'slope', 'sinusoid': 'amplitude', 'noise': 'amplitude',
-            'scaling': 'factor', 'dos': 'probability', 'delay': 'delay'}
+            'scaling': 'factor', 'dos': 'probability', 'delay': 'delay', 'worst_case': 'gain'}
+
+#: the strength at which an attack does nothing (the attack-free points sit there)
+NEUTRAL = {'scaling': 1.0}
 
 #: two-sided 95 % Student t quantiles for 1..30 degrees of freedom
 _T95 = (12.706, 4.303, 3.182, 2.776, 2.571, 2.447, 2.365, 2.306, 2.262, 2.228, 2.201, 2.179,
@@ -47,7 +50,8 @@ def mean_ci(values) -> tuple:
     values = np.asarray([v for v in values if v is not None and math.isfinite(v)], dtype=float)
     if values.size == 0:
         return math.nan, math.nan
-    if values.size == 1:
+    if values.size == 1 or np.all(values == values[0]):
+        # equal runs (a deterministic point): no spread, not the rounding of a float mean
         return float(values[0]), 0.0
     return (float(values.mean()),
             t95(values.size - 1) * float(values.std(ddof=1)) / math.sqrt(values.size))
@@ -221,10 +225,11 @@ def strength_plots(study, summaries, names, plots_dir) -> list:
         panels.setdefault(kind, {}).setdefault(_series_key(study, s.point), []).append((x, s))
     clean = panels.pop('no attack', None)
     if clean is not None:
-        # the attack-free points are strength 0 of every attack kind
-        for series in panels.values():
+        # the attack-free points are every attack kind at its neutral strength
+        for kind, series in panels.items():
+            neutral = NEUTRAL.get(kind.split(' ')[0], 0.0)
             for name, points in clean.items():
-                series.setdefault(name, []).extend(points)
+                series.setdefault(name, []).extend((neutral, s) for _, s in points)
     panels = {k: v for k, v in panels.items() if any(len({x for x, _ in pts}) > 1
                                                      for pts in v.values())}
     if not panels:
@@ -243,6 +248,10 @@ def strength_plots(study, summaries, names, plots_dir) -> list:
                 half = np.array([s.stats[metric][1] for _, s in points])
                 line, = ax.plot(xs, mean, marker='o', label=name or metric)
                 ax.fill_between(xs, mean - half, mean + half, color=line.get_color(), alpha=0.25)
+            values = [s.stats[metric][0] for pts in series.values() for _, s in pts]
+            finite = [v for v in values if math.isfinite(v)]
+            if finite and min(finite) > 0 and max(finite) / min(finite) > 1e3:
+                ax.set_yscale('log')        # a run that blew up would flatten the others
             ax.set_title(kind, fontsize=10)
             ax.set_xlabel('attack strength' if attacks_vary else kind)
             ax.set_ylabel(metric)
@@ -256,6 +265,19 @@ def strength_plots(study, summaries, names, plots_dir) -> list:
         plt.close(fig)
         out.append((name, f'{metric} against attack strength, mean and 95 % CI band per law'))
     return out
+
+
+def _tick(key, value) -> str:
+    """A heat map's tick: an attack list as its kind and strength, anything else as text."""
+    if key == 'attack' and isinstance(value, list):
+        if not value:
+            return 'no attack'
+        found = attack_strength({'attack': value}) if len(value) == 1 else None
+        if found is not None:
+            kind, strength = found
+            return kind if strength is None else f'{kind} {strength:g}'
+    text = _cell(value)
+    return text if len(text) <= 24 else text[:23] + '…'
 
 
 def heat_map(study, summaries, plots_dir) -> list:
@@ -274,16 +296,22 @@ def heat_map(study, summaries, plots_dir) -> list:
     for s in summaries:
         i, j = divmod(s.point.index, len(xvalues))
         grid[i, j] = s.stats[metric][0]
-    fig, ax = plt.subplots(figsize=(1.2 * len(xvalues) + 3, 0.6 * len(yvalues) + 2.5))
-    image = ax.imshow(grid, aspect='auto', cmap='viridis')
-    ax.set_xticks(range(len(xvalues)), [_cell(v)[:18] for v in xvalues], rotation=30,
+    from matplotlib.colors import LogNorm
+    fig, ax = plt.subplots(figsize=(min(0.55 * len(xvalues) + 4, 24),
+                                    0.5 * len(yvalues) + 3))
+    finite = grid[np.isfinite(grid)]
+    # a point that blew up would leave the others one colour
+    norm = LogNorm() if finite.size and finite.min() > 0 and \
+        finite.max() / finite.min() > 1e3 else None
+    image = ax.imshow(grid, aspect='auto', cmap='viridis', norm=norm)
+    ax.set_xticks(range(len(xvalues)), [_tick(xkey, v) for v in xvalues], rotation=40,
                   ha='right', fontsize=8)
-    ax.set_yticks(range(len(yvalues)), [_cell(v)[:24] for v in yvalues], fontsize=8)
+    ax.set_yticks(range(len(yvalues)), [_tick(ykey, v) for v in yvalues], fontsize=8)
     ax.set_xlabel(xkey)
     ax.set_ylabel(ykey)
     for (i, j), value in np.ndenumerate(grid):
         if math.isfinite(value):
-            ax.text(j, i, f'{value:.3g}', ha='center', va='center', color='w', fontsize=8)
+            ax.text(j, i, f'{value:.3g}', ha='center', va='center', color='w', fontsize=7)
     fig.colorbar(image, ax=ax, label=f'mean {metric}')
     fig.tight_layout()
     fig.savefig(plots_dir / 'heat_map.png', dpi=90)
