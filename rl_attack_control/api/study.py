@@ -30,6 +30,8 @@ def cmd_study(args) -> int:
               f'{outcome.total} runs done ({counts or "none"}) in {folder}; the same command '
               f'does the rest', file=sys.stderr)
         return 128 + outcome.interrupted
-    print(f'study {study.name}: {outcome.done} runs ({counts}); summary in '
+    pace = f'; {outcome.ran} ran in {outcome.seconds:.1f} s ' \
+        f'({outcome.ran / outcome.seconds:.1f} runs/s)' if outcome.ran and outcome.seconds else ''
+    print(f'study {study.name}: {outcome.done} runs ({counts}){pace}; summary in '
           f'{folder / "summary.md"}', file=sys.stderr)
     return 0

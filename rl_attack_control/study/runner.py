@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import signal
 import sys
+import time
 from concurrent.futures import FIRST_COMPLETED, wait
 from dataclasses import dataclass
 from pathlib import Path
@@ -40,6 +41,8 @@ class Outcome:
     total: int
     counts: dict                # status -> runs
     interrupted: int | None     # the signal that stopped the study, else None
+    ran: int = 0                # runs done by this call
+    seconds: float = 0.0        # wall clock from the first task out to the last result in
 
 
 def default_folder(study) -> Path:
@@ -87,18 +90,20 @@ def run_study(study, folder: Path, engine, *, batch=None, stream=None) -> Outcom
     print(f'study {study.name}: {len(missing)} of {total} runs to do ({len(study.points)} '
           f'points x {len(study.seeds)} seeds) on {engine.description}; results in {folder}',
           file=stream)
-    interrupted, finished = None, False
+    interrupted, finished, seconds = None, False, 0.0
     journal.open()
     try:
         if missing:
             size = batch or batch_size(len(missing), engine.workers)
             batches = [missing[i:i + size] for i in range(0, len(missing), size)]
             with Progress(total, 'run', study.name, initial=done_before, stream=stream) as bar:
+                started = time.monotonic()
                 try:
                     with signals_interrupt():
                         _execute(engine, batches, journal, bar)
                 except Interrupted as stop:
                     interrupted = stop.signum
+                seconds = time.monotonic() - started
         finished = interrupted is None
     finally:
         journal.close()
@@ -114,7 +119,8 @@ def run_study(study, folder: Path, engine, *, batch=None, stream=None) -> Outcom
     counts = {}
     for record in journal.records.values():
         counts[record['status']] = counts.get(record['status'], 0) + 1
-    return Outcome(folder, len(journal.records), total, counts, interrupted)
+    return Outcome(folder, len(journal.records), total, counts, interrupted,
+                   len(journal.records) - done_before, seconds)
 
 
 def _execute(engine, batches, journal, bar):

@@ -1,0 +1,83 @@
+"""Runs per second of one study (issue 18): a plain loop of its runs in this process, then the
+study with --jobs 1, --jobs 2 and a Dask cluster of two single-threaded worker processes.
+Prints each rate and the ratios the goals are stated in (2 jobs >= 1.8x one job; Dask within
+10 % of the local pool of the same size). The time is the study's execution (first task out to
+last result in, as the verb reports it); the summary's plots are not in it.
+
+    python benchmarks/study_scaling.py            # the 200-run study (take figures on a quiet
+                                                  # machine with at least two free cores)
+    python benchmarks/study_scaling.py --short    # 40 runs: checks that everything works
+"""
+from __future__ import annotations
+
+import argparse
+import io
+import tempfile
+import time
+from pathlib import Path
+
+from rl_attack_control.core.simulation import simulate
+from rl_attack_control.study.engines import DaskEngine, LocalEngine
+from rl_attack_control.study.runner import run_study
+from rl_attack_control.study.spec import load_study
+
+
+def the_study(runs: int):
+    """The paper scenario, learner and H-infinity policy, a noisy sensor: runs / 2 seeds each."""
+    return load_study({
+        'name': 'scaling', 'scenario': 'paper_manipulator',
+        'grid': {'controller.law': ['synchronous', 'hinf']},
+        'set': {'attack': [{'type': 'noise', 'link': 'sensor', 'amplitude': 0.05,
+                            'start': 5.0}]},
+        'seeds': runs // 2,
+    })
+
+
+def plain_loop(study) -> float:
+    runs = list(study.runs())
+    start = time.perf_counter()
+    for run in runs:
+        simulate(run.scenario, trace=False)
+    return len(runs) / (time.perf_counter() - start)
+
+
+def on_engine(study, engine) -> float:
+    with tempfile.TemporaryDirectory() as folder:
+        outcome = run_study(study, Path(folder), engine, stream=io.StringIO())
+    assert outcome.ran == study.run_count and outcome.counts == {'ok': study.run_count}
+    return outcome.ran / outcome.seconds
+
+
+def dask_rate(study) -> float:
+    from distributed import LocalCluster
+    with LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
+                      dashboard_address=None) as cluster:
+        return on_engine(study, DaskEngine(cluster.scheduler_address))
+
+
+def main():
+    parser = argparse.ArgumentParser(description=__doc__.split('\n')[0])
+    parser.add_argument('--runs', type=int, default=200)
+    parser.add_argument('--short', action='store_true', help='40 runs, one repeat')
+    parser.add_argument('--repeats', type=int, default=3, help='best of this many (default 3)')
+    args = parser.parse_args()
+    runs, repeats = (40, 1) if args.short else (args.runs, args.repeats)
+    study = the_study(runs)
+    rates = {
+        'plain loop, one process': max(plain_loop(study) for _ in range(repeats)),
+        '--jobs 1': max(on_engine(study, LocalEngine(1)) for _ in range(repeats)),
+        '--jobs 2': max(on_engine(study, LocalEngine(2)) for _ in range(repeats)),
+        'Dask, 2 workers': max(dask_rate(study) for _ in range(repeats)),
+    }
+    print(f'{study.run_count} runs of paper_manipulator (200 steps each)')
+    for name, rate in rates.items():
+        print(f'{name:26s} {rate:8.1f} runs/s')
+    print(f'{"--jobs 2 / --jobs 1":26s} {rates["--jobs 2"] / rates["--jobs 1"]:8.2f}  (goal >= 1.8)')
+    print(f'{"Dask / --jobs 2":26s} {rates["Dask, 2 workers"] / rates["--jobs 2"]:8.2f}  '
+          f'(goal >= 0.9)')
+    print(f'{"--jobs 1 / plain loop":26s} '
+          f'{rates["--jobs 1"] / rates["plain loop, one process"]:8.2f}')
+
+
+if __name__ == '__main__':
+    main()
