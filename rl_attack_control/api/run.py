@@ -60,6 +60,8 @@ from pathlib import Path
 import yaml
 
 from ..core import wire
+from ..io.mcap_progress import GrowingLog
+from ..study.progress import Progress
 from .common import Interrupted, check_writable, load_scenario_saying, signals_interrupt
 from ..nodes.common import EXECUTORS, FASTDDS_PROFILE, PROFILE_VARIABLES
 
@@ -70,6 +72,7 @@ CONTROLLER_REMAPS = {"joint_states": wire.TAMPERED_JOINT_STATES,
 EXECUTOR_VARIABLE = "RL_ATTACK_CONTROL_EXECUTOR"   # 'events' | 'single_threaded' for every node
 LINGER = 20.0          # s: once one node has exited 0, the others must follow within this
 STOP_GRACE = 5.0       # s: SIGINT to exit, before SIGKILL
+PROGRESS_LOOK = 0.5    # s between two reads of the log for the progress bar (a terminal only)
 
 
 # ---------------------------------------------------------------------------- graph
@@ -519,10 +522,19 @@ def _run_on_domain(args, scenario, attacked, out, executor, priority, domain_id,
     steps = int(round(scenario["timing"]["duration"] / scenario["timing"]["period"]))
     print(f"run {scenario['name']}: {', '.join(n for n in START_ORDER if n in commands)} on "
           f"ROS_DOMAIN_ID={domain_id} ({scenario['timing']['mode']}, {steps} steps)", file=sys.stderr)
+    bar = Progress(steps, "step", scenario["name"])
+    watched, next_look = GrowingLog(out), 0.0
     try:
         suite.start()
         first_exit = None
         while True:
+            if bar.bar is not None and time.monotonic() >= next_look:
+                # the log's chunk headers say how far the recorder has got (sim time in
+                # lockstep, wall clock in realtime: both start at the run's first step)
+                span, next_look = watched.poll(), time.monotonic() + PROGRESS_LOOK
+                if span is not None:
+                    bar.update_to(min(steps, int((span[1] - span[0]) * 1e-9 / scenario[
+                        "timing"]["period"])))
             exits = suite.poll()
             failed = {n: c for n, c in exits.items() if c != 0}
             if failed:
@@ -544,6 +556,7 @@ def _run_on_domain(args, scenario, attacked, out, executor, priority, domain_id,
                 break
             time.sleep(0.05)
     finally:
+        bar.close()
         if suite.running():
             time.sleep(0.2)            # let the others notice a failure on their own first
             suite.poll()
