@@ -337,3 +337,38 @@ def test_shipped_studies_resolve_and_cover_what_they_promise():
         {'synchronous', 'computed_torque', 'hinf'}
     variance = load_study(folder / 'seed_variance.yaml')
     assert len(variance.seeds) == 100 and variance.scenario_path.name == 'paper_manipulator.yaml'
+
+
+def children(pid):
+    found = []
+    for entry in os.listdir('/proc'):
+        if entry.isdigit():
+            try:
+                with open(f'/proc/{entry}/stat') as handle:
+                    fields = handle.read().rsplit(')', 1)[1].split()
+            except OSError:
+                continue
+            if int(fields[1]) == pid:
+                found.append(int(entry))
+    return found
+
+
+def test_a_local_worker_killed_mid_study_loses_no_run(tmp_path):
+    study = dict(SMALL, set={'timing.duration': 20.0, 'timing.period': 0.01}, seeds=3)
+    out = tmp_path / 'out'
+    proc = subprocess.Popen(study_command(write(tmp_path, study), '--out', out, '--jobs', 2,
+                                          '--batch', 1),
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            env=environment())
+    journal = out / 'runs.jsonl'
+    deadline = time.monotonic() + 300
+    while not (journal.exists() and journal.read_text().count('\n') >= 1
+               and len(children(proc.pid)) >= 2):
+        assert proc.poll() is None, proc.communicate()
+        assert time.monotonic() < deadline
+        time.sleep(0.02)
+    os.kill(children(proc.pid)[0], signal.SIGKILL)
+    _, stderr = proc.communicate(timeout=900)
+    assert proc.returncode == 0, stderr
+    rows = assert_rows_equal_simulate(out)
+    assert sorted(r['run'] for r in rows) == list(range(12))
