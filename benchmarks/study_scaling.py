@@ -72,7 +72,8 @@ def main():
     print(f'{study.run_count} runs of paper_manipulator (200 steps each)')
     for name, rate in rates.items():
         print(f'{name:26s} {rate:8.1f} runs/s')
-    print(f'{"--jobs 2 / --jobs 1":26s} {rates["--jobs 2"] / rates["--jobs 1"]:8.2f}  (goal >= 1.8)')
+    print(f'{"--jobs 2 / --jobs 1":26s} {rates["--jobs 2"] / rates["--jobs 1"]:8.2f}  '
+          f'(goal >= 1.8)')
     print(f'{"Dask / --jobs 2":26s} {rates["Dask, 2 workers"] / rates["--jobs 2"]:8.2f}  '
           f'(goal >= 0.9)')
     print(f'{"--jobs 1 / plain loop":26s} '
