@@ -137,15 +137,15 @@ def cmd_simulate(args):
         print("rl-attack-control: warning: timing.mode: 'realtime' is for run; simulate steps in "
               "lockstep (as run does in its default mode)", file=sys.stderr)
     try:
-        with signals_interrupt():
+        steps = int(round(scenario["timing"]["duration"] / scenario["timing"]["period"]))
+        with signals_interrupt(), Progress(steps, "step", scenario["name"]) as bar:
             if args.out:
                 from .api.record_simulation import simulate_to_mcap
-                metrics = simulate_to_mcap(scenario, args.out, command_line=sys.argv)
+                metrics = simulate_to_mcap(scenario, args.out, command_line=sys.argv,
+                                           progress=bar.update_to)
             else:
                 # no log asked for: only what the metrics need is kept (the same metrics)
-                steps = int(round(scenario["timing"]["duration"] / scenario["timing"]["period"]))
-                with Progress(steps, "step", scenario["name"]) as bar:
-                    metrics, _, _ = simulate(scenario, trace=False, progress=bar.update_to)
+                metrics, _, _ = simulate(scenario, trace=False, progress=bar.update_to)
     except Interrupted as stop:
         # the log's writer has closed it on the way out (summary and all): report reads it as
         # the incomplete run it is

@@ -123,6 +123,7 @@ def test_ament_index_and_share_files(colcon_install):
     for pattern, dest in [('config/*.yaml', 'config'),
                           ('config/scenarios/*.yaml', 'config/scenarios'),
                           ('config/params/*.yaml', 'config/params'),
+                          ('config/studies/*.yaml', 'config/studies'),
                           ('launch/*.py', 'launch')]:
         for src in REPO.glob(pattern):
             assert (share / PACKAGE / dest / src.name).is_file(), f'{src} not installed'

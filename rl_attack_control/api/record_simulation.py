@@ -227,9 +227,10 @@ class _AttackerReplica:
         return [self.chains[link].dropped for link in ("sensor", "actuator", "beta")]
 
 
-def simulate_to_mcap(scenario: dict, path, command_line=None) -> dict:
+def simulate_to_mcap(scenario: dict, path, command_line=None, progress=None) -> dict:
     """Run ``scenario`` (resolved, as :func:`load_scenario` returns it) in-process and write the
     MCAP log of the module docstring to ``path``. Returns ``simulate``'s SPEC §4 metrics.
+    ``progress(steps_done)`` as :func:`~..core.simulation.simulate` calls it.
 
     Node-health topics (``~/rejected``, ``~/sent_counts``, ``/plant/timing``) are not written.
     """
@@ -272,7 +273,7 @@ def simulate_to_mcap(scenario: dict, path, command_line=None) -> dict:
                 # the plant node reports the effort it applied: clipped to the torque limit
                 held["effort"] = saturate(effort, effort_limit)[0]
 
-        metrics, trace, comp = simulate(scenario, observer)
+        metrics, trace, comp = simulate(scenario, observer, progress=progress)
 
         steps_done = len(trace.time)
         final_step = steps_done

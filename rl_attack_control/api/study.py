@@ -5,6 +5,7 @@ import signal
 import sys
 from pathlib import Path
 
+from .common import find_scenario
 from ..study.engines import EngineError, open_engine
 from ..study.runner import default_folder, run_study
 from ..study.spec import StudyError, load_study
@@ -12,7 +13,8 @@ from ..study.spec import StudyError, load_study
 
 def cmd_study(args) -> int:
     try:
-        study = load_study(args.study, args.overrides)
+        # config/studies/x.yaml is found in the package's share directory, as scenarios are
+        study = load_study(find_scenario(args.study), args.overrides)
     except StudyError as exc:
         print(f'rl-attack-control: study error: {exc}', file=sys.stderr)
         return 2
