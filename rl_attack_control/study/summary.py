@@ -21,6 +21,9 @@ import shlex
 from pathlib import Path
 
 import numpy as np
+# the object-oriented API: no pyplot, so no backend is chosen for a caller's session
+from matplotlib.colors import LogNorm
+from matplotlib.figure import Figure
 
 from .spec import compact
 
@@ -203,10 +206,6 @@ def _series_key(study, point):
 
 def strength_plots(study, summaries, names, plots_dir) -> list:
     """Error against attack strength per law (module docstring); [(file, caption)]."""
-    import matplotlib
-    matplotlib.use('Agg')
-    import matplotlib.pyplot as plt
-
     panels = {}             # kind -> series -> [(x, summary)]
     attacks_vary = any(k == 'attack' or k.startswith('attack.') for k in study.keys)
     numeric = [k for k in study.keys if all(isinstance(p.values[k], (int, float))
@@ -238,8 +237,8 @@ def strength_plots(study, summaries, names, plots_dir) -> list:
     for metric in names:
         columns = min(3, len(panels))
         rows = math.ceil(len(panels) / columns)
-        fig, axes = plt.subplots(rows, columns, figsize=(4.5 * columns, 3.4 * rows),
-                                 squeeze=False)
+        fig = Figure(figsize=(4.5 * columns, 3.4 * rows))
+        axes = fig.subplots(rows, columns, squeeze=False)
         for ax, (kind, series) in zip(axes.flat, sorted(panels.items())):
             for name, points in sorted(series.items()):
                 points = sorted(points, key=lambda item: item[0])
@@ -262,7 +261,6 @@ def strength_plots(study, summaries, names, plots_dir) -> list:
         fig.tight_layout()
         name = f'strength_{metric.replace(".", "_")}.png'
         fig.savefig(plots_dir / name, dpi=90)
-        plt.close(fig)
         out.append((name, f'{metric} against attack strength, mean and 95 % CI band per law'))
     return out
 
@@ -284,10 +282,6 @@ def heat_map(study, summaries, plots_dir) -> list:
     """Mean late RMS error (first state) over a grid of two keys with no zip."""
     if len(study.grid) != 2 or study.zip:
         return []
-    import matplotlib
-    matplotlib.use('Agg')
-    import matplotlib.pyplot as plt
-
     (ykey, yvalues), (xkey, xvalues) = list(study.grid.items())
     if len(xvalues) < 2 or len(yvalues) < 2:
         return []
@@ -296,9 +290,8 @@ def heat_map(study, summaries, plots_dir) -> list:
     for s in summaries:
         i, j = divmod(s.point.index, len(xvalues))
         grid[i, j] = s.stats[metric][0]
-    from matplotlib.colors import LogNorm
-    fig, ax = plt.subplots(figsize=(min(0.55 * len(xvalues) + 4, 24),
-                                    0.5 * len(yvalues) + 3))
+    fig = Figure(figsize=(min(0.55 * len(xvalues) + 4, 24), 0.5 * len(yvalues) + 3))
+    ax = fig.subplots()
     finite = grid[np.isfinite(grid)]
     # a point that blew up would leave the others one colour
     norm = LogNorm() if finite.size and finite.min() > 0 and \
@@ -315,5 +308,4 @@ def heat_map(study, summaries, plots_dir) -> list:
     fig.colorbar(image, ax=ax, label=f'mean {metric}')
     fig.tight_layout()
     fig.savefig(plots_dir / 'heat_map.png', dpi=90)
-    plt.close(fig)
     return [('heat_map.png', f'mean {metric} over {ykey} x {xkey}')]
