@@ -17,9 +17,9 @@ import time
 from pathlib import Path
 
 from rl_attack_control.core.simulation import simulate
-from rl_attack_control.study.engines import DaskEngine, LocalEngine
-from rl_attack_control.study.runner import run_study
-from rl_attack_control.study.spec import load_study
+from rl_attack_control.orchestration.study.engines import DaskEngine, LocalEngine
+from rl_attack_control.orchestration.study.runner import run_study
+from rl_attack_control.orchestration.study.spec import load_study
 
 
 def the_study(runs: int):

@@ -14,7 +14,7 @@ import pyarrow.parquet as pq
 
 from rl_attack_control.core.scenario import load_scenario
 from rl_attack_control.core.simulation import simulate
-from rl_attack_control.study.results import flatten
+from rl_attack_control.orchestration.study.results import flatten
 
 HERE = Path(__file__).resolve().parent
 

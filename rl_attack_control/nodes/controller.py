@@ -7,14 +7,14 @@ and publishes, in this order, ``effort_controller/commands`` (remapped to
 (residual, u_hat, v_hat, ...), ``~/weights`` (the weights used at step k) and ``~/reference``
 (x_d(kT) as a JointState): the command first, since the loop waits for it (the diagnostics
 before it when a ``worst_case`` attack reads them, as its attacker needs both). Messages go out as
-CDR bytes built by :mod:`..io.cdr` and states come in raw (``SuiteNode.loop_subscription``).
+CDR bytes built by :mod:`..protocol.cdr` and states come in raw (``SuiteNode.loop_subscription``).
 On the JointState of step N (the plant's final state) it publishes ``~/weights`` of step N
 with the final weights and exits 0.
 
 Lockstep: only the expected step is accepted (old, duplicate and future stamps are rejected and
 counted); realtime: any step newer than the last one.
 
-Safety (counts on ``~/safety``, events on ``/diagnostics``, see :mod:`.common`):
+Safety (counts on ``~/safety``, events on ``/diagnostics``, see :mod:`.diagnostics`):
 
 - ``effort_limit`` (default: the scenario's ``controller.effort_limit``; 0 = none): the command
   is clipped (core ``Controller.effort_limit``; diagnostics ``saturated`` = 1 on that step).
@@ -45,10 +45,11 @@ import numpy as np
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
-from .. import messages
+from ..protocol import messages
 from ..core.safety import Watchdog
-from .common import (PEER_GRACE, ConfigError, SuiteNode, console_main,
-                     run_node)
+from .base import PEER_GRACE, SuiteNode
+from .parameters import ConfigError
+from .process import console_main, run_node
 
 SAFETY_KINDS = ("saturated_steps", "guard_events", "stale_events", "stale_periods",
                 "non_finite_efforts")
@@ -62,18 +63,10 @@ class ControllerNode(SuiteNode):
         super().__init__(self.node_name)
         self.controller = self.comp.controller
         limit = self.scenario["controller"].get("effort_limit")
-        effort_limit = self.param(
-            "effort_limit", float(limit or 0.0), "clip the commanded effort to [-limit, limit] "
-            "(default: the scenario's controller.effort_limit; 0 = no limit)",
-            floating=(0.0, float("inf")))
+        effort_limit = self.declare("effort_limit", float(limit or 0.0))
         self.controller.effort_limit = effort_limit or None
-        self.stale_timeout = self.param(
-            "stale_timeout", 5.0 * self.period, "realtime: seconds without a new valid state "
-            "before the state is stale (default 5 control periods; 0 = never)",
-            floating=(0.0, 3600.0))
-        self.on_stale = self.param("on_stale", "zero", "realtime, stale state: 'zero' publishes a "
-                                   "zero effort every period, 'hold' publishes nothing",
-                                   constraints=" | ".join(STALE_ACTIONS))
+        self.stale_timeout = self.declare("stale_timeout", 5.0 * self.period)
+        self.on_stale = self.declare("on_stale")
         if self.on_stale not in STALE_ACTIONS:
             raise ConfigError(f"on_stale: expected one of {', '.join(STALE_ACTIONS)}, "
                               f"got {self.on_stale!r}")
