@@ -3,8 +3,8 @@
 # one), from t = 5 s (after the learning has settled and the probing is off), on the paper's
 # scenario (T = 0.1 s, 20 s), for the learner and both baselines (SPEC §7), 20 seeds each.
 # The seed drives the random attacks (noise, dos); the others give 20 equal runs, which the
-# summary shows as a zero-width interval. 26 attacks x 3 laws x 20 seeds = 1560 runs, about a
-# minute on two cores.
+# summary shows as a zero-width interval. 26 attacks x 3 laws x 20 seeds = 1560 runs of 200
+# steps (docs/studies.md says how long they take).
 #   rl-attack-control study config/studies/attack_robustness.yaml
 name: attack_robustness
 description: >-
