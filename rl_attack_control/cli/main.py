@@ -20,11 +20,13 @@ from ..io.files import check_writable, same_file
 from ..protocol.serialization import MessageDefinitionError
 
 DESCRIPTION = ("Online actor-critic-adversary learning of a tracking controller under attack: "
-               "simulate in one process, run the ROS 2 node suite, report on a log, replay it.")
+               "simulate in one process, run the ROS 2 node suite, report on a log, replay it, "
+               "study a grid of scenarios and seeds.")
 EPILOG = ("Metrics go to the --metrics file, else to stdout as JSON. Exit codes: 0 done, "
           "1 the run diverged (metrics 'finite' false) or failed (a node, or a user's Python "
           "plant, reference or basis raising at a step), 2 bad input (the message names the "
-          "key, file or option).")
+          "key, file or option), 128 + N stopped by signal N. A study exits 0 once every run "
+          "is a row, whatever its status.")
 
 
 def _scenario_args(parser):
