@@ -202,7 +202,9 @@ def test_a_changed_study_redoes_the_runs_whose_scenario_changed(tmp_path):
     assert {r['controller.law'] for r in rows} == {'synchronous', 'computed_torque'}
 
 
-def test_ctrl_c_writes_what_is_done_and_exits_130_then_resumes(local_one, tmp_path):
+@pytest.mark.parametrize('signum, code', [(signal.SIGINT, 130), (signal.SIGTERM, 143)])
+def test_a_signal_writes_what_is_done_and_exits_128_plus_it_then_resumes(local_one, tmp_path,
+                                                                       signum, code):
     reference, _ = local_one
     study = dict(SMALL, set={'timing.duration': 20.0, 'timing.period': 0.01}, seeds=3)
     path, out = write(tmp_path, study), tmp_path / 'out'
@@ -215,10 +217,10 @@ def test_ctrl_c_writes_what_is_done_and_exits_130_then_resumes(local_one, tmp_pa
         assert proc.poll() is None, proc.communicate()
         assert time.monotonic() < deadline
         time.sleep(0.02)
-    proc.send_signal(signal.SIGINT)
+    proc.send_signal(signum)
     _, stderr = proc.communicate(timeout=120)
-    assert proc.returncode == 130, stderr
-    assert 'stopped by SIGINT' in stderr and 'Traceback' not in stderr
+    assert proc.returncode == code, stderr
+    assert f'stopped by {signal.Signals(signum).name}' in stderr and 'Traceback' not in stderr
     done = journal.read_text().count('\n')
     assert 1 <= done < 12
     assert len(table(out)) == done
