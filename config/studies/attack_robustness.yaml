@@ -4,7 +4,7 @@
 # scenario (T = 0.1 s, 20 s), for the learner and both baselines (SPEC §7), 20 seeds each.
 # The seed drives the random attacks (noise, dos); the others give 20 equal runs, which the
 # summary shows as a zero-width interval. 26 attacks x 3 laws x 20 seeds = 1560 runs of 200
-# steps (docs/studies.md says how long they take).
+# steps (docs/performance.md says how long they take).
 #   rl-attack-control study config/studies/attack_robustness.yaml
 name: attack_robustness
 description: >-
