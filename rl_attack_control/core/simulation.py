@@ -17,6 +17,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from .convergence import convergence_block
 from .laws import LAWS as LEARNING_LAWS
 from .metrics import compute_metrics, state_weight
 from .plants import rk4_step
@@ -173,13 +174,18 @@ class TraceRecorder:
         trace.adversary.append(controller.adversary)
         return metrics_from_trace(scenario, trace, period), trace
 
+    def convergence(self, scenario, comp):
+        return convergence_from_trace(scenario, self.trace, comp)
+
 
 class MetricsRecorder:
     """Keeps only what the metrics read, in arrays allocated once: the state error, the applied
-    effort, the weights and (when it varies) the cost weight of each step. The arrays hold the
-    same numbers the :class:`Trace` would, so the metrics are the same to the bit."""
+    effort, the weights and (when it varies) the cost weight of each step, and for the
+    ``convergence`` block what the controller received and computed (measured state, error,
+    u_hat, v_hat, residual). The arrays hold the same numbers the :class:`Trace` would, so the
+    metrics are the same to the bit."""
 
-    def __init__(self, scenario, plant, steps):
+    def __init__(self, scenario, plant, steps, error_dimension):
         c = scenario["controller"]
         self.Q, self.plant, self.rows = c["Q"], plant, 0
         n, m = plant.n, plant.m
@@ -189,6 +195,11 @@ class MetricsRecorder:
         self.state_error = np.empty((steps, n))
         self.effort = np.empty((steps, m))
         self.weights = np.empty((steps + 1, sum(sizes)))
+        self.measured = np.empty((steps, n))
+        self.error = np.empty((steps, error_dimension))
+        self.u_hat = np.empty((steps, m))
+        self.v_hat = np.empty((steps, plant.p))
+        self.residual = np.empty(steps)
         # g(x) g(x)' varies with x unless g is constant; every other Q is one matrix
         self.varying = self.Q == "ggT" and not getattr(plant, "constant_gains", False)
         self.cost_weight = np.empty((steps, n, n)) if self.varying else None
@@ -196,6 +207,11 @@ class MetricsRecorder:
     def record(self, k, x, measured, out, effort, v):
         self.state_error[k] = x - out.reference
         self.effort[k] = effort
+        self.measured[k] = measured
+        self.error[k] = out.error
+        self.u_hat[k] = out.u_hat
+        self.v_hat[k] = out.v_hat
+        self.residual[k] = out.residual
         a, b = self.bounds
         row = self.weights[k]
         row[:a], row[a:b], row[b:] = out.critic, out.actor, out.adversary
@@ -221,6 +237,16 @@ class MetricsRecorder:
             actor=weights[-1, a:b], adversary=weights[-1, b:])
         return metrics, None
 
+    def convergence(self, scenario, comp):
+        rows, a = self.rows, self.bounds[0]
+        weights = self.weights[:rows + 1]
+        return convergence_block(
+            controller=scenario["controller"], formulation=comp.formulation,
+            basis=learner_basis(comp), period=comp.period, time=np.arange(rows) * comp.period,
+            measured=self.measured[:rows], error=self.error[:rows], u_hat=self.u_hat[:rows],
+            v_hat=self.v_hat[:rows], residual=self.residual[:rows], weights=weights,
+            critic=weights[-1, :a], duration=scenario["timing"]["duration"])
+
 
 # overflow or NaN on the way to a diverged state is reported by the metrics (finite false,
 # incomplete), not by numpy warnings from deep inside the plant and the learning laws
@@ -238,7 +264,8 @@ def simulate(scenario: dict, observer=None, *, trace=True, progress=None):
     comp = build(scenario)
     plant, controller, attacks = comp.plant, comp.controller, comp.attacks
     sim = PlantSimulator(plant, comp.x0, comp.period, comp.substeps)
-    recorder = (TraceRecorder if trace else MetricsRecorder)(scenario, plant, comp.steps)
+    recorder = TraceRecorder(scenario, plant, comp.steps) if trace else \
+        MetricsRecorder(scenario, plant, comp.steps, comp.formulation.dimension)
     record = recorder.record
     effort_limit = scenario["controller"].get("effort_limit") or None
     report_every = max(1, comp.steps // 200)
@@ -270,6 +297,7 @@ def simulate(scenario: dict, observer=None, *, trace=True, progress=None):
     if progress is not None:
         progress(comp.steps if diverged_at is None else diverged_at)
     metrics["weight_guard_events"] = controller.guard.events
+    metrics["convergence"] = recorder.convergence(scenario, comp)
     if diverged_at is not None:
         # the loop stops, as the plant node does (exit 5)
         mark_diverged(metrics, diverged_at, comp.period, recorder_rows(recorder, kept),
@@ -292,3 +320,21 @@ def metrics_from_trace(scenario, trace, period):
         effort=a["effort"], weight_times=weight_times, weights=weights,
         cost_weights=a["cost_weight"], critic=a["critic"][-1], actor=a["actor"][-1],
         adversary=a["adversary"][-1])
+
+
+def convergence_from_trace(scenario, trace, comp):
+    """The metrics' ``convergence`` block (:mod:`.convergence`) of a simulated run."""
+    a = trace.arrays()
+    steps = len(trace.time)
+    return convergence_block(
+        controller=scenario["controller"], formulation=comp.formulation,
+        basis=learner_basis(comp), period=comp.period, time=a["time"],
+        measured=a["measured"].reshape(steps, -1), error=a["error"].reshape(steps, -1),
+        u_hat=a["u_hat"].reshape(steps, -1), v_hat=a["v_hat"].reshape(steps, -1),
+        residual=a["residual"], weights=np.hstack([a["critic"], a["actor"], a["adversary"]]),
+        critic=a["critic"][-1], duration=scenario["timing"]["duration"])
+
+
+def learner_basis(comp):
+    """The learner's basis; None for a baseline law (SPEC §7), which has no critic to check."""
+    return getattr(comp.controller, "basis", None)
