@@ -4,6 +4,8 @@
     rl-attack-control run      SCENARIO.yaml [--set key=value]... [--out RUN.mcap] [--metrics M.json]
     rl-attack-control report   RUN.mcap [--metrics M.json] [--plots DIR]
     rl-attack-control replay   RUN.mcap [--rate R] [--topics T ...] [--loop] [--wait-for-subscribers N]
+    rl-attack-control study    STUDY.yaml [--out DIR] [--jobs N] [--scheduler ADDRESS |
+                               --scheduler-file F] [--set key=value]...
 """
 from __future__ import annotations
 
@@ -18,11 +20,13 @@ from ..io.files import check_writable, same_file
 from ..protocol.serialization import MessageDefinitionError
 
 DESCRIPTION = ("Online actor-critic-adversary learning of a tracking controller under attack: "
-               "simulate in one process, run the ROS 2 node suite, report on a log, replay it.")
+               "simulate in one process, run the ROS 2 node suite, report on a log, replay it, "
+               "study a grid of scenarios and seeds.")
 EPILOG = ("Metrics go to the --metrics file, else to stdout as JSON. Exit codes: 0 done, "
           "1 the run diverged (metrics 'finite' false) or failed (a node, or a user's Python "
           "plant, reference or basis raising at a step), 2 bad input (the message names the "
-          "key, file or option).")
+          "key, file or option), 128 + N stopped by signal N. A study exits 0 once every run "
+          "is a row, whatever its status.")
 
 
 def _scenario_args(parser):
@@ -70,7 +74,35 @@ def build_parser():
     rpl.add_argument("--wait-for-subscribers", type=int, default=0, metavar="N",
                      help="before starting, wait (up to 30 s) until every replayed topic has N "
                           "subscribers (default 0: start at once)")
+    stu = sub.add_parser("study", help="many runs over a grid of scenario keys and seeds, on "
+                                       "local processes or a Dask cluster, with a summary")
+    stu.add_argument("study", help="study YAML file (SPEC §7)")
+    stu.add_argument("--out", metavar="DIR", help="results folder (default runs/study-<name>); "
+                                                  "one that holds results is resumed")
+    stu.add_argument("--jobs", type=_at_least_one, default=None, metavar="N",
+                     help="local worker processes (default: one per CPU)")
+    stu.add_argument("--scheduler", metavar="ADDRESS",
+                     help="run on this Dask distributed scheduler (tcp://HOST:PORT)")
+    stu.add_argument("--scheduler-file", metavar="F",
+                     help="run on the Dask scheduler this scheduler file names")
+    stu.add_argument("--set", dest="overrides", action="append", default=[],
+                     metavar="KEY=VALUE",
+                     help="override a scenario key of every run (after the study's set), or "
+                          "the study's name, scenario or seeds; repeatable")
+    stu.add_argument("--batch", type=_at_least_one, default=None, metavar="N",
+                     help="runs per task (default: about eight tasks per worker, at most 50)")
     return parser
+
+
+def _at_least_one(text):
+    """argparse type of --jobs and --batch: a whole number >= 1."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"expected a number >= 1, got {value}")
+    return value
 
 
 def _positive_seconds(text):

@@ -19,6 +19,8 @@ import numpy as np
 import yaml
 
 from . import attacks as attacks_mod
+from .baselines import (BASELINE_GAIN_KEYS, BASELINE_LAWS, DEFAULT_BASELINE_GAINS,
+                        BaselineController, BaselineError, make_baseline_policy)
 from .bases import GaussianBasis, QuadraticBasis
 from .controller import Controller, WeightGuard
 from .formulations import TrackingFormulation
@@ -177,17 +179,44 @@ PLANT_KEYS = {
     "python": ("type", "factory", "args", "x0", "joints"),
 }
 REFERENCE_KEYS = {"paper": ("type",), "zero": ("type",), "python": ("type", "factory", "args")}
-BASIS_KEYS = {"gaussian": ("type", "centres", "width"), "quadratic": ("type",),
+BASIS_KEYS = {"gaussian": ("type", "centres", "width", "scale", "extend"), "quadratic": ("type",),
               "python": ("type", "factory", "args")}
 CONTROLLER_KEYS = ("law", "error", "feedforward", "filter_gain", "basis", "delta", "gamma", "Q",
                    "gains", "initial_weights", "probing", "max_weight_norm", "effort_limit")
 GAIN_KEYS = ("critic", "actor", "adversary", "coupling")
+# every law's gains are accepted whatever the law, each law resolving only its own: a study's
+# grid over controller.law keeps one gains block (the others' are reported, not refused)
+ALL_GAIN_KEYS = GAIN_KEYS + BASELINE_GAIN_KEYS["computed_torque"]
 PROBING_KEYS = ("amplitude", "until", "frequencies")
 TIMING_KEYS = ("period", "duration", "substeps", "mode")
 ATTACK_COMMON = ("type", "link", "start", "stop", "components")
 
-DEFAULT_GAINS = {"synchronous": {"critic": 20.0, "actor": 2.0, "adversary": 2.0, "coupling": 1.0},
-                 "paper": {"critic": 1.0, "actor": 1.0, "adversary": 1.0, "coupling": 0.0}}
+DEFAULT_GAINS = {"synchronous": {"critic": 100.0, "actor": 0.01, "adversary": 0.01,
+                                 "coupling": 10.0},
+                 "paper": {"critic": 1.0, "actor": 1.0, "adversary": 1.0, "coupling": 0.0},
+                 **DEFAULT_BASELINE_GAINS}
+LAW_NAMES = tuple(LAWS) + BASELINE_LAWS
+#: the synchronous critic's default for a Gaussian basis (docs/method.md): with the paper's
+#: one-dimensional error its regressor is never persistently exciting, and a faster critic
+#: only fits the transient
+GAUSSIAN_CRITIC = 20.0
+#: the synchronous critic's Euler step moves Wc by at most critic * period / 4 of the residual's
+#: gradient ((sigma'sigma)/(sigma'sigma + 1)^2 <= 1/4): its default keeps that at or below 1/4
+SYNCHRONOUS_CRITIC_STEP = 1.0
+
+
+def default_gains(law, period, basis="quadratic"):
+    """The gains a scenario does not give (docs/method.md, "Default gains and convergence").
+
+    Synchronous: a fast critic (a1 = 100, at most 1/period; 20 for a Gaussian basis) and an
+    actor and adversary whose coupling rate a2 F2 = 0.1 (F2 = 10) is a thousandth of it: the
+    critic evaluates the current policies before they move, so an admissible start stays
+    admissible. ``basis`` is the resolved ``controller.basis.type``."""
+    gains = dict(DEFAULT_GAINS[law])
+    if law == "synchronous":
+        critic = GAUSSIAN_CRITIC if basis == "gaussian" else gains["critic"]
+        gains["critic"] = min(critic, SYNCHRONOUS_CRITIC_STEP / period)
+    return gains
 
 
 class PythonPlant:
@@ -375,7 +404,15 @@ def _check_basis(spec, dimension):
             if centres.size == 0:
                 raise ScenarioError(f"{key}.centres", "expected at least one centre, got []")
         width = _number(spec.get("width", 1.0), f"{key}.width", positive=True)
-        return {"type": "gaussian", "centres": centres.tolist(), "width": width}, GaussianBasis(centres, width)
+        scale = spec.get("scale", 1.0)
+        if scale != "auto":
+            scale = _number(scale, f"{key}.scale", positive=True)
+        extend = _choice(spec.get("extend", "none"), f"{key}.extend", ("none", "auto"))
+        if extend == "auto" and centres.size < 2:
+            raise ScenarioError(f"{key}.extend", "needs at least two centres (their spacing)")
+        out = {"type": "gaussian", "centres": centres.tolist(), "width": width, "scale": scale,
+               "extend": extend}
+        return out, None if "auto" in (scale, extend) else gaussian_basis(out)
     basis = _factory(spec, key)
     for attr in ("size", "value", "jacobian"):
         if not hasattr(basis, attr):
@@ -411,14 +448,86 @@ def _check_weights(spec, size):
     return {name: list(shared) for name in names}
 
 
-def _check_controller(spec, plant_spec, plant, duration):
+def _check_gains(gains, defaults, plant):
+    """The law's own gains (``defaults``: the law's, :func:`default_gains`), defaults written
+    out; the other laws' given gains are checked as well (a typo in them is found now, not when
+    a study switches law)."""
+    joints = max(plant.n // 2, 1)
+
+    def checked(name, value):
+        key = f"controller.gains.{name}"
+        if name not in BASELINE_GAIN_KEYS["computed_torque"]:
+            return _number(value, key, minimum=0.0)
+        if not isinstance(value, list):
+            return _number(value, key, positive=True)
+        arr = _array(value, key, ndim=1, shape=(joints,))
+        if np.any(arr <= 0):
+            raise ScenarioError(key, f"must be > 0 for every joint, got {arr.tolist()}")
+        return arr.tolist()
+
+    for name in gains:
+        if name not in defaults:
+            checked(name, gains[name])
+    return {name: checked(name, gains.get(name, default)) for name, default in defaults.items()}
+
+
+def _check_baseline(out, plant, formulation):
+    """A baseline law's policy built once at validation: a law that does not apply to this
+    plant or formulation is an error naming the key, before any run."""
+    Q = out["Q"] if isinstance(out["Q"], str) else np.asarray(out["Q"], dtype=float)
+    try:
+        make_baseline_policy(out["law"], plant, formulation, gains=out["gains"], Q=Q,
+                             gamma=out["gamma"])
+    except BaselineError as exc:
+        raise ScenarioError(exc.key, str(exc)[len(exc.key) + 2:]) from None
+
+
+def gaussian_basis(spec):
+    """The Gaussian basis of a resolved ``controller.basis``: its centres and width times its
+    ``scale`` (an input scaling s = e / scale of the basis as given)."""
+    scale = spec.get("scale", 1.0)
+    return GaussianBasis(np.asarray(spec["centres"], dtype=float) * scale, spec["width"] * scale)
+
+
+def extended_centres(initial_error, centres):
+    """``extend: auto``: the centres with more added at the spacing of the outermost pair on
+    each side, until their hull holds [-r, r], r the initial error's largest component (the
+    error decays from there, and may overshoot to the other side)."""
+    centres = sorted(float(c) for c in centres)
+    error = np.asarray(initial_error, dtype=float)
+    if not np.all(np.isfinite(error)):
+        return centres
+    high = float(np.max(np.abs(error)))
+    low = -high
+    below = [] if low >= centres[0] else _steps_to(centres[0], centres[1] - centres[0], low)
+    above = [] if high <= centres[-1] else _steps_to(centres[-1], centres[-1] - centres[-2], high)
+    return below[::-1] + centres + above
+
+
+def _steps_to(start, spacing, target):
+    """``start -/+ k spacing`` for k = 1, 2, ... up to the first one at or past ``target``."""
+    count = math.ceil(abs(target - start) / spacing) if spacing > 0.0 else 0
+    direction = 1.0 if target > start else -1.0
+    return [start + direction * k * spacing for k in range(1, count + 1)]
+
+
+def basis_scale_for(initial_error, centres):
+    """``scale: auto``: the factor that stretches the centres' span to the initial error's
+    largest component (the error an admissible policy starts from and reduces), and 1 when
+    the centres already cover it."""
+    reach = float(np.max(np.abs(centres)))
+    largest = float(np.max(np.abs(initial_error)))
+    return max(1.0, largest / reach) if reach > 0.0 and math.isfinite(largest) else 1.0
+
+
+def _check_controller(spec, plant_spec, plant, duration, period, reference=None):
     key = "controller"
     if not isinstance(spec, dict):
         raise ScenarioError(key, "is required and must be a mapping (at least 'basis')")
     _mapping(spec, key, CONTROLLER_KEYS, required=("basis",))
     mechanical = plant_spec["type"] == "manipulator"
     out = {}
-    out["law"] = _choice(spec.get("law", "synchronous"), "controller.law", tuple(LAWS))
+    out["law"] = _choice(spec.get("law", "synchronous"), "controller.law", LAW_NAMES)
     out["error"] = _choice(spec.get("error", "filtered" if mechanical else "state"), "controller.error",
                            ("state", "filtered"))
     out["feedforward"] = _choice(spec.get("feedforward", "model" if mechanical else "none"),
@@ -431,6 +540,18 @@ def _check_controller(spec, plant_spec, plant, duration):
     formulation = TrackingFormulation(plant, None, out["error"], out["feedforward"], out["filter_gain"])
     dimension = formulation.dimension
     out["basis"], basis = _check_basis(spec.get("basis"), dimension)
+    if basis is None:        # scale or extend: auto, from the learner's error at t = 0
+        b = out["basis"]
+        learner = TrackingFormulation(plant, reference, out["error"], out["feedforward"],
+                                      out["filter_gain"])
+        x0 = np.asarray(plant_spec["x0"], dtype=float)
+        terms = _probe(lambda x: learner.evaluate(x, 0.0), x0, "controller.basis",
+                       "the initial error")
+        if b["extend"] == "auto":
+            b["centres"] = extended_centres(terms.error, b["centres"])
+        if b["scale"] == "auto":
+            b["scale"] = basis_scale_for(terms.error, b["centres"])
+        basis = gaussian_basis(b)
     out["delta"] = _number(spec.get("delta", 1.0), "controller.delta", minimum=0.0)
     out["gamma"] = _number(spec.get("gamma", 5.0), "controller.gamma", positive=True)
     Q = spec.get("Q", "identity")
@@ -446,10 +567,9 @@ def _check_controller(spec, plant_spec, plant, duration):
             raise ScenarioError("controller.Q", "must be symmetric positive semi-definite")
         out["Q"] = Qm.tolist()
     gains = _section(spec, "gains", "controller.gains")
-    _mapping(gains, "controller.gains", GAIN_KEYS)
-    defaults = DEFAULT_GAINS[out["law"]]
-    out["gains"] = {name: _number(gains.get(name, defaults[name]), f"controller.gains.{name}", minimum=0.0)
-                    for name in GAIN_KEYS}
+    _mapping(gains, "controller.gains", ALL_GAIN_KEYS)
+    out["gains"] = _check_gains(gains, default_gains(out["law"], period, out["basis"]["type"]),
+                                plant)
     out["initial_weights"] = _check_weights(spec.get("initial_weights"), basis.size)
     probing = _section(spec, "probing", "controller.probing")
     _mapping(probing, "controller.probing", PROBING_KEYS)
@@ -459,6 +579,9 @@ def _check_controller(spec, plant_spec, plant, duration):
         "frequencies": _array(probing.get("frequencies", [1.0, 2.3, 3.7, 5.9, 8.3, 13.1]),
                               "controller.probing.frequencies", ndim=1).tolist(),
     }
+    if out["law"] in BASELINE_LAWS:
+        # a fixed policy adds no probing noise: the resolved scenario says what runs
+        out["probing"]["amplitude"] = 0.0
     out["max_weight_norm"] = _number(spec.get("max_weight_norm", 1.0e3), "controller.max_weight_norm",
                                      positive=True)
     for name, weights in out["initial_weights"].items():
@@ -479,6 +602,8 @@ def _check_controller(spec, plant_spec, plant, duration):
     problem = check_gamma(plant, formulation, Qm, out["gamma"])
     if problem is not None:
         raise ScenarioError("controller.gamma", problem)
+    if out["law"] in BASELINE_LAWS:
+        _check_baseline(out, plant, formulation)
     return out, dimension
 
 
@@ -607,8 +732,9 @@ def validate(raw: dict) -> dict:
         "seed": _integer(raw.get("seed", 0), "seed", minimum=0),
     }
     resolved["plant"], plant = _check_plant(raw.get("plant"))
-    resolved["reference"], _ = _check_reference(raw.get("reference"), plant)
-    resolved["controller"], _ = _check_controller(raw.get("controller"), resolved["plant"], plant, duration)
+    resolved["reference"], reference = _check_reference(raw.get("reference"), plant)
+    resolved["controller"], _ = _check_controller(raw.get("controller"), resolved["plant"], plant,
+                                                  duration, period, reference)
     resolved["attack"] = _check_attacks(raw.get("attack"), plant, period, duration)
     return resolved
 
@@ -624,6 +750,13 @@ def apply_override(raw: dict, assignment: str) -> dict:
         value = yaml.safe_load(text)
     except yaml.YAMLError as exc:
         raise ScenarioError(path, f"value {text!r} is not valid YAML: {exc}") from None
+    return set_key(raw, path, value)
+
+
+def set_key(raw: dict, path: str, value) -> dict:
+    """Set the dotted key ``path`` of ``raw`` to ``value`` (a copy of it), as ``--set`` does:
+    list indices are integers, the index one past the end appends, missing mappings are made."""
+    value = copy.deepcopy(value)
     parts = path.strip().split(".")
     if not all(parts):
         raise ScenarioError(path, "empty key segment")
@@ -696,6 +829,16 @@ def ineffective_settings(raw, resolved) -> list:
             and c["gains"]["coupling"] != DEFAULT_GAINS["paper"]["coupling"]:
         notes.append(f"controller.gains.coupling: {c['gains']['coupling']:g} has no effect with "
                      f"law 'paper' (its updates have no coupling terms)")
+    if isinstance(gains, dict):
+        unused = [name for name in gains if name in ALL_GAIN_KEYS and name not in c["gains"]]
+        if unused:
+            notes.append(f"controller.gains: {', '.join(unused)} have no effect with law "
+                         f"'{c['law']}' (its gains: {', '.join(c['gains']) or 'none'})")
+    probing = given.get("probing")
+    if c["law"] in BASELINE_LAWS and isinstance(probing, dict) \
+            and _as_number(probing.get("amplitude", 0.0)) != 0.0:
+        notes.append(f"controller.probing: has no effect with law '{c['law']}' (a fixed "
+                     f"policy adds no probing noise)")
     if c["error"] != "filtered" and "filter_gain" in given and c["filter_gain"] != 1.0:
         notes.append(f"controller.filter_gain: has no effect with error '{c['error']}' (it is "
                      f"the Lambda of error 'filtered')")
@@ -711,21 +854,7 @@ def load_scenario(source, overrides=(), notes=None) -> dict:
         raise ScenarioError("", f"a scenario must be a mapping at the top level, "
                                 f"got {type(source).__name__}")
     else:
-        path = Path(source)
-        try:
-            text = path.read_text(encoding="utf-8")
-        except OSError as exc:
-            raise ScenarioError("", f"cannot read scenario {path}: {exc.strerror}") from None
-        except UnicodeDecodeError as exc:
-            raise ScenarioError("", f"{path} is not a YAML text file (not UTF-8 at byte "
-                                    f"{exc.start})") from None
-        try:
-            _check_unique_keys(yaml.compose(text, Loader=yaml.SafeLoader))
-            raw = yaml.safe_load(text)
-        except yaml.YAMLError as exc:
-            raise ScenarioError("", f"{path} is not valid YAML: {exc}") from None
-        if isinstance(raw, dict) and not raw.get("name"):
-            raw["name"] = path.stem
+        raw = read_scenario_file(source)
     if raw is None:
         raise ScenarioError("", "the scenario is empty")
     for assignment in overrides:
@@ -736,6 +865,27 @@ def load_scenario(source, overrides=(), notes=None) -> dict:
     if notes is not None:
         notes.extend(ineffective_settings(raw, resolved))
     return resolved
+
+
+def read_scenario_file(source):
+    """The raw (unvalidated) scenario of a YAML file, named after the file unless it names
+    itself; a key given twice, a file that cannot be read or is no YAML: ScenarioError."""
+    path = Path(source)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except OSError as exc:
+        raise ScenarioError("", f"cannot read scenario {path}: {exc.strerror}") from None
+    except UnicodeDecodeError as exc:
+        raise ScenarioError("", f"{path} is not a YAML text file (not UTF-8 at byte "
+                                f"{exc.start})") from None
+    try:
+        _check_unique_keys(yaml.compose(text, Loader=yaml.SafeLoader))
+        raw = yaml.safe_load(text)
+    except yaml.YAMLError as exc:
+        raise ScenarioError("", f"{path} is not valid YAML: {exc}") from None
+    if isinstance(raw, dict) and not raw.get("name"):
+        raw["name"] = path.stem
+    return raw
 
 
 # ---------------------------------------------------------------- building objects
@@ -777,7 +927,7 @@ def build_reference(spec, plant):
 
 def build_basis(spec, dimension):
     if spec["type"] == "gaussian":
-        return GaussianBasis(spec["centres"], spec["width"])
+        return gaussian_basis(spec)
     if spec["type"] == "quadratic":
         return QuadraticBasis(dimension)
     return PythonBasis(_factory(spec, "controller.basis"))
@@ -790,18 +940,23 @@ def build(scenario: dict) -> Components:
     c = scenario["controller"]
     formulation = TrackingFormulation(plant, reference, c["error"], c["feedforward"], c["filter_gain"])
     basis = build_basis(c["basis"], formulation.dimension)
-    gains = dict(c["gains"])
-    law = LAWS[c["law"]](**gains)
     timing = scenario["timing"]
     period = timing["period"]
     Q = c["Q"] if isinstance(c["Q"], str) else np.asarray(c["Q"], dtype=float)
     w = c["initial_weights"]
-    controller = Controller(
-        formulation=formulation, basis=basis, law=law, delta=c["delta"], gamma=c["gamma"], Q=Q,
-        period=period, critic=np.array(w["critic"], float), actor=np.array(w["actor"], float),
-        adversary=np.array(w["adversary"], float),
-        probing=ProbingNoise(plant.m, **c["probing"]),
-        guard=WeightGuard(c["max_weight_norm"]), effort_limit=c["effort_limit"])
+    if c["law"] in BASELINE_LAWS:
+        policy = make_baseline_policy(c["law"], plant, formulation, gains=c["gains"], Q=Q,
+                                      gamma=c["gamma"])
+        controller = BaselineController(policy, period, plant.m, c["effort_limit"],
+                                        WeightGuard(c["max_weight_norm"]))
+    else:
+        controller = Controller(
+            formulation=formulation, basis=basis, law=LAWS[c["law"]](**c["gains"]),
+            delta=c["delta"], gamma=c["gamma"], Q=Q, period=period,
+            critic=np.array(w["critic"], float), actor=np.array(w["actor"], float),
+            adversary=np.array(w["adversary"], float),
+            probing=ProbingNoise(plant.m, **c["probing"]),
+            guard=WeightGuard(c["max_weight_norm"]), effort_limit=c["effort_limit"])
     attacks = attacks_mod.build_attacks(scenario["attack"], period, scenario["seed"])
     steps = int(round(timing["duration"] / period))
     return Components(scenario, plant, reference, formulation, controller, attacks,
