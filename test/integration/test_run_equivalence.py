@@ -200,10 +200,11 @@ def test_the_log_carries_when_each_message_was_published(tmp_path):
 
 
 @pytest.mark.xfail(strict=False, reason=(
-    'known failure, docs/nodes.md "A recorder that stalls": in about 3 runs of 10 the resumed '
-    'recorder gets no more data from any writer (Fast DDS 2.14.5 via rmw_fastrtps, with shared '
-    'memory and with loopback UDP alike) while its bookkeeping topics still arrive, and the '
-    'plant holds at progress + recorder_window until the run times out'))
+    'known failure (docs/nodes.md, "Known failure: a recorder stopped twice at 1 kHz"): in '
+    'about 3 runs of 10 the resumed recorder gets no more data from any writer (Fast DDS '
+    '2.14.5 via rmw_fastrtps, with shared memory and with loopback UDP alike) while its '
+    'bookkeeping topics still arrive, and the plant holds at progress + recorder_window until '
+    'the run times out'))
 def test_the_log_carries_the_causality_after_two_recorder_stalls(tmp_path):
     """As above, with the recorder stopped (SIGSTOP) twice, at its progress reports of steps 1000
     and 3000, each time until the loop has run 300 steps past it: the recorder should then get
