@@ -132,7 +132,11 @@ def convergence_block(*, controller, formulation, basis, period, time, measured,
 
     ``controller``: the resolved scenario's controller section. ``measured``, ``u_hat``,
     ``v_hat``, ``error`` and ``residual`` may be None (a log without them): the keys that need
-    them are null. ``weights`` (N + 1, 3L) the concatenated weights; ``critic`` the final one."""
+    them are null; all are null for a law without weights (``critic`` empty, ``basis`` None). ``weights`` (N + 1, 3L) the concatenated weights; ``critic`` the final one."""
+    if np.size(critic) == 0:
+        # a baseline law (SPEC §7) has no weights: no learner to diagnose
+        return {"excitation_min": None, "critic_definite": None, "hji_residual_late": None,
+                "outside_basis_domain_s": None, "warnings": []}
     steps = len(time)
     end, window = excitation_window(controller["probing"], duration, period)
     window_steps = max(1, int(round(window / period)))

@@ -63,6 +63,7 @@ from mcap.exceptions import McapError
 from ..analysis.metrics import metrics_from_mcap
 
 from ..io.files import check_writable, emit_metrics, say_wrote
+from ..io.mcap.progress import GrowingLog
 from ..io.mcap.reader import McapRunReader
 from ..io.scenarios import load_scenario_saying
 from ..nodes.parameters import EXECUTORS
@@ -70,11 +71,13 @@ from ..protocol import messages
 from .domains import claim_domain
 from .executables import command_line, node_environment
 from .params import START_ORDER, node_parameters
+from .progress import Progress
 from .signals import Interrupted, signals_interrupt
 
 EXECUTOR_VARIABLE = "RL_ATTACK_CONTROL_EXECUTOR"   # 'events' | 'single_threaded' for every node
 LINGER = 20.0          # s: once one node has exited 0, the others must follow within this
 STOP_GRACE = 5.0       # s: SIGINT to exit, before SIGKILL
+PROGRESS_LOOK = 0.5    # s between two reads of the log for the progress bar (a terminal only)
 
 
 # ---------------------------------------------------------------------------- graph
@@ -286,10 +289,19 @@ def _run_on_domain(args, scenario, attacked, out, executor, priority, domain_id,
     steps = int(round(scenario["timing"]["duration"] / scenario["timing"]["period"]))
     print(f"run {scenario['name']}: {', '.join(n for n in START_ORDER if n in commands)} on "
           f"ROS_DOMAIN_ID={domain_id} ({scenario['timing']['mode']}, {steps} steps)", file=sys.stderr)
+    bar = Progress(steps, "step", scenario["name"])
+    watched, next_look = GrowingLog(out), 0.0
     try:
         suite.start()
         first_exit = None
         while True:
+            if bar.bar is not None and time.monotonic() >= next_look:
+                # the log's chunk headers say how far the recorder has got (sim time in
+                # lockstep, wall clock in realtime: both start at the run's first step)
+                span, next_look = watched.poll(), time.monotonic() + PROGRESS_LOOK
+                if span is not None:
+                    bar.update_to(min(steps, int((span[1] - span[0]) * 1e-9 / scenario[
+                        "timing"]["period"])))
             exits = suite.poll()
             failed = {n: c for n, c in exits.items() if c != 0}
             if failed:
@@ -311,6 +323,7 @@ def _run_on_domain(args, scenario, attacked, out, executor, priority, domain_id,
                 break
             time.sleep(0.05)
     finally:
+        bar.close()
         if suite.running():
             time.sleep(0.2)            # let the others notice a failure on their own first
             suite.poll()

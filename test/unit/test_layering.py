@@ -28,6 +28,8 @@ LAZY_IMPORTS = {
     ('nodes.recorder', 'io.mcap.writer'): 'mcap is not installed by colcon',
     ('nodes.recorder', 'protocol.serialization'): 'imported with the writer, same guard',
     ('io.scenarios', 'ament_index_python.packages'): 'only in an ament install',
+    ('orchestration.study.engines', 'distributed'): 'heavy, only a study on a Dask cluster',
+    ('orchestration.study.engines', 'distributed.client'): 'imported with distributed',
 }
 
 
