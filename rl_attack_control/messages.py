@@ -12,9 +12,11 @@ Message layouts (topic names: :mod:`rl_attack_control.core.wire`):
     :func:`wire.state_to_joints` of the state (x = [q; qd] when n = 2 * joints, else position = x
     and velocity empty). ``effort`` is empty, or one value per joint when given: the plant puts
     there the effort it held over the period that *ended* at step k (zeros at k = 0), only when
-    the plant has one input per joint (m == joints). Parsing matches joints by name (any order),
-    rejects unknown or missing names, and ignores ``effort`` values (ros2_control's
-    joint_state_broadcaster reports NaN for joints without an effort interface).
+    the plant has one input per joint (m == joints). Parsing selects the joints by name (any
+    order; joints it does not drive are ignored, as a robot's joint_state_broadcaster sends
+    every joint; a missing or repeated name is refused), and ignores ``effort`` values
+    (ros2_control's joint_state_broadcaster reports NaN for joints without an effort
+    interface).
 
 ``std_msgs/Float64MultiArray`` effort (``/effort_controller/commands``, ``/controller/commands``)
 and adversarial input (``/plant/adversarial_input``)
@@ -220,10 +222,12 @@ def joint_state_cdr(joints, x, step: int, period: float, effort=None) -> bytes:
                                   velocity, () if effort is None else effort)
 
 
-def parse_joint_state(msg: JointState, joints, n: int, period: float):
+def parse_joint_state(msg: JointState, joints, n: int, period: float, origin_ns: int = 0):
     """-> ``(step, x, effort or None)`` with x in the order of ``joints``.
 
     ``n`` is the plant's state size: velocities are required when n == 2 * len(joints).
+    ``origin_ns``: the stamp of step 0 (SPEC §6: realtime counts from the first state taken;
+    lockstep and the suite's own plant stamp step k at k T, origin 0).
     """
     names = list(msg.name)
     pos = np.asarray(msg.position, dtype=float)
@@ -235,18 +239,13 @@ def parse_joint_state(msg: JointState, joints, n: int, period: float):
         if len(set(names)) != len(names):
             raise Rejected("joint_names", "name", f"repeated joint names {names}")
         missing = [j for j in joints if j not in names]
-        unknown = [j for j in names if j not in joints]
-        if missing or unknown:
-            detail = []
-            if missing:
-                detail.append(f"missing {missing}")
-            if unknown:
-                detail.append(f"unknown {unknown}")
-            raise Rejected("joint_names", "name", f"{', '.join(detail)} (expected {list(joints)})")
-    count = len(joints)
+        if missing:
+            raise Rejected("joint_names", "name", f"missing {missing} (expected {list(joints)}, "
+                           f"got {names})")
+    count = len(names)
     if pos.size != count:
         raise Rejected("wrong_size", "position", f"expected {count} value(s), got {pos.size}")
-    need_velocity = n == 2 * count
+    need_velocity = n == 2 * len(joints)
     if need_velocity and vel.size != count:
         raise Rejected("wrong_size", "velocity", f"expected {count} value(s), got {vel.size}")
     if not need_velocity and vel.size not in (0, count):
@@ -275,6 +274,8 @@ def parse_joint_state(msg: JointState, joints, n: int, period: float):
     if len(msg.effort):
         effort = np.asarray(msg.effort, dtype=float)
         effort = effort if order is None else effort[order]
+    if origin_ns:
+        return wire.step_of(stamp_ns(stamp) - origin_ns, period), x, effort
     return step_from_stamp(stamp, period), x, effort
 
 

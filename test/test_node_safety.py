@@ -687,9 +687,6 @@ CONFIG_ERRORS = {   # label: (node, parameters, text the error must contain)
     'recorder_directory': ('recorder', {'output': '/tmp'}, '/tmp'),
     'plant_typo': ('plant', {'comand_timeout': 2.0},
                    "comand_timeout: not a parameter of plant; did you mean 'command_timeout'?"),
-    # it froze the node without a word (its timers on a /clock the plant starts only later)
-    'plant_sim_time': ('plant', {'use_sim_time': True}, 'use_sim_time: not supported'),
-    'recorder_sim_time': ('recorder', {'use_sim_time': True}, 'use_sim_time: not supported'),
 }
 
 
@@ -728,7 +725,8 @@ def test_misconfigured_node_exits_2_naming_the_key(config_runs, label):
 
 
 def test_use_sim_time_set_at_runtime_is_refused(ros):
-    """SetParameters use_sim_time=true answered successful and froze a running plant."""
+    """SetParameters use_sim_time=true answered successful and froze a running plant: the
+    clock is chosen at start (SPEC §6), a change at runtime is refused."""
     from rcl_interfaces.msg import Parameter as ParameterMsg, ParameterType, ParameterValue
     from rcl_interfaces.srv import SetParameters
     node, executor, procs, _ = ros
@@ -740,7 +738,7 @@ def test_use_sim_time_set_at_runtime_is_refused(ros):
                                                   bool_value=True))]))
     assert spin_until(executor, future.done, 10)
     result = future.result().results[0]
-    assert not result.successful and 'not supported' in result.reason
+    assert not result.successful and 'read at start' in result.reason
     n = len(got)
     cmd.publish(effort(0.0, 0))                  # the plant still steps
     assert peer.spin_until(lambda: len(got) > n, 10), procs.log('plant')

@@ -26,6 +26,7 @@ from std_msgs.msg import Float64MultiArray
 
 from .. import messages
 from ..core.attacks import first_step_at
+from ..joint_forwarding import forward_joint_state_cdr
 from .common import PEER_GRACE, SuiteNode, console_main, run_node
 
 
@@ -100,17 +101,18 @@ class AttackerNode(SuiteNode):
             return
         step, x, effort = accepted
         if step >= self.steps:
-            self.send(self.state_pub, messages.joint_state_cdr(self.joints, x, step, self.period,
-                                                               effort))
+            self.send(self.state_pub, forward_joint_state_cdr(msg, self.joints, x))
             self.get_logger().info(f"done at step {step}; DoS drops: "
                                    + ", ".join(f"{link} {c.dropped}" for link, c in self.chains.items()))
             self.finish()
             return
         out = self.chains["sensor"].apply(step, x)
         self.sensor[step] = (x, out)
-        msg = messages.joint_state_cdr(self.joints, out, step, self.period, effort)
+        # the message as received (a robot's other joints, stamp, effort), the driven joints
+        # tampered with
+        tampered = forward_joint_state_cdr(msg, self.joints, out)
         self.when_links_ready([(self.state_pub, self.command_topic)],
-                              lambda: self.send(self.state_pub, msg))
+                              lambda: self.send(self.state_pub, tampered))
 
     # ------------------------------------------------------------------ actuator and beta links
     def on_command(self, msg):
@@ -126,6 +128,11 @@ class AttackerNode(SuiteNode):
             # one stale for the rest of the run
             self.reject(self.command_topic, messages.Rejected(
                 "future", "layout.dim[0].label", "no state has been forwarded yet"))
+            return
+        if step is None and not self.lockstep:
+            # realtime, untagged: the controller's zero (stale state, shutdown) or another
+            # controller's command; it acts now, on the latest state's step, whatever was sent
+            self.process_untagged(self.last_state, effort)
             return
         if step is None:                      # an untagged command belongs to the latest state
             step = self.last_state if self.last_state is not None else 0
@@ -175,6 +182,16 @@ class AttackerNode(SuiteNode):
             for old in [s for s in self.v_hat if s < step]:
                 del self.v_hat[old]
         self.process(step)
+
+    def process_untagged(self, step, u):
+        """Realtime: an untagged command through the actuator and beta chains at ``step``,
+        forwarded untagged (it counts no step: the tagged ones of ``step`` still go through)."""
+        latest = self.v_hat[max(self.v_hat)] if self.use_diagnostics and self.v_hat else None
+        context = {"v_hat": latest}
+        effort = self.chains["actuator"].apply(step, u, context)
+        v = self.chains["beta"].apply(step, np.zeros(self.p), context)
+        self.send(self.command_pub, messages.effort_cdr(effort))
+        self.send(self.adv_pub, messages.effort_cdr(v))
 
     def process(self, step):
         if step not in self.commands:

@@ -7,7 +7,9 @@ Parameters common to every node (all declared with a descriptor, all read-only):
                         takes precedence over ``scenario_file``
 ``scenario_file``       path of a scenario YAML; a relative path is looked up in the current
                         directory, then in the package's share directory (``ros2 pkg prefix``
-                        ``rl_attack_control``/share/rl_attack_control), then in the source tree
+                        ``rl_attack_control``/share/rl_attack_control), then in the source tree.
+                        Neither given: plant, controller and attacker run the shipped default,
+                        config/scenarios/paper_manipulator.yaml of the share directory (SPEC §6)
 ``overrides``           ``key=value`` strings applied to ``scenario_file`` like ``--set``
 ``joints``              joint names (default: the scenario's ``plant.joints``)
 ``mode``                ``lockstep`` | ``realtime`` (default: the scenario's ``timing.mode``)
@@ -85,6 +87,8 @@ from std_msgs.msg import Float64MultiArray
 from .. import messages
 from ..io import cdr
 from ..core.scenario import ScenarioError, build, load_scenario
+from .default_scenario import DEFAULT_SCENARIO, default_scenario_path
+from .robot_time import RobotTime
 
 PACKAGE = "rl_attack_control"
 
@@ -135,11 +139,10 @@ SUITE_PARAMETERS = frozenset({
     "wait_for_subscribers"})
 #: parameters rclpy or ROS tools handle themselves (quality-of-service overrides and the like)
 OTHER_PARAMETER_PREFIXES = ("qos_overrides.", "use_sim_time", "start_type_description_service")
-#: why use_sim_time true is refused (at start: exit 2; at runtime: the set fails)
-SIM_TIME_REFUSED = ("not supported: the suite's timers (status, watchdogs, realtime periods) run "
-                    "on the wall clock, and lockstep time is the step each message carries "
-                    "(SPEC §2); /clock is published for other nodes. On /clock they would wait "
-                    "for a clock the plant only starts once they are up")
+#: why changing use_sim_time at runtime is refused (the set fails; at start it is honoured)
+SIM_TIME_FIXED = ("use_sim_time is read at start (SPEC §6): set it with -p use_sim_time:=true or "
+                  "in the params file; changed at runtime it would move the loop's timers and "
+                  "watchdogs to another clock mid-run")
 #: realtime: how far (s) a state's step may run ahead of the wall-clock time since the first
 #: accepted state (covers a first state held up by a stall of the machine, 30-140 ms seen here)
 REALTIME_LEAD = 0.5
@@ -190,7 +193,7 @@ def parse_counts(entries, what="wait_for_subscribers"):
     return out
 
 
-class SuiteNode(Node):
+class SuiteNode(RobotTime, Node):
     """Base of the suite's nodes (see the module docstring for the common parameters)."""
 
     needs_scenario = True
@@ -199,6 +202,8 @@ class SuiteNode(Node):
     def __init__(self, name):
         super().__init__(name)
         self.add_on_set_parameters_callback(self._refuse_sim_time)
+        self._sim_time_at_start = self.sim_time
+        self.time_origin_ns = None              # realtime: stamp of step 0 (robot_time)
         self.done = False
         self.exit_code = EXIT_OK
         self._finishing = False
@@ -319,7 +324,10 @@ class SuiteNode(Node):
         elif self.scenario_file:
             self.scenario = load_scenario(resolve_scenario_path(self.scenario_file), self.overrides)
         elif self.needs_scenario:
-            raise ConfigError("set parameter 'scenario' (YAML text) or 'scenario_file' (a path)")
+            path = default_scenario_path()
+            self.get_logger().info(f"no scenario or scenario_file given: running the shipped "
+                                   f"default scenario {DEFAULT_SCENARIO} ({path})")
+            self.scenario = load_scenario(path, self.overrides)
         else:
             self.scenario = None
         if self.scenario is None:
@@ -546,21 +554,23 @@ class SuiteNode(Node):
         (``self.state_topic``) and gate its step — lockstep: exactly ``self.next_state``;
         realtime: anything newer than ``self.last_state`` up to N, and no further ahead of the
         first state than the time since it allows (``REALTIME_LEAD`` s of slack for a first state
-        that arrived late; the first state itself is taken as it comes, so that a node restarted
-        mid-run follows the plant). Returns ``(step, x, effort)``
+        that arrived late; the first state itself is taken as it comes and is step 0: SPEC §6,
+        :mod:`.robot_time`). Returns ``(step, x, effort)``
         and advances ``last_state``/``next_state``, or None (the refusal counted; or the node is
         done and takes nothing more)."""
         if self.done:
             return None
+        origin = self.state_origin(msg)
         try:
-            step, x, effort = messages.parse_joint_state(msg, self.joints, self.n, self.period)
+            step, x, effort = messages.parse_joint_state(msg, self.joints, self.n, self.period,
+                                                         origin)
         except messages.Rejected as exc:
             self.reject(self.state_topic, exc)
             return None
         expected = self.next_state if self.lockstep else self.steps
         if not self.gate_step(self.state_topic, step, expected, self.last_state):
             return None
-        now = time.monotonic()
+        now = self.loop_now()
         if not self.lockstep:
             # realtime: the plant steps at most once a period, so a state cannot be further
             # from the first one than the time since allows; measured from the first, not the
@@ -574,8 +584,9 @@ class SuiteNode(Node):
                     "future", "header.stamp", f"step {step} is ahead of the clock: at most "
                     f"{limit}, {now - first_at:.3f} s after the first state (step {first_step})"))
                 return None
+        self.take_origin(origin)
         self.last_state, self.next_state = step, step + 1
-        self._last_state_at = now
+        self._last_state_at = time.monotonic()
         self._status_step = step
         return step, x, effort
 
@@ -760,8 +771,6 @@ class SuiteNode(Node):
         if self._parameters_checked:
             return
         self._parameters_checked = True
-        if self.get_parameter("use_sim_time").value is True:
-            raise ConfigError(f"use_sim_time: {SIM_TIME_REFUSED}")
         declared = set(self._parameters)
         for name in sorted(set(self._parameter_overrides) - declared):
             if name.startswith(OTHER_PARAMETER_PREFIXES):
@@ -774,12 +783,14 @@ class SuiteNode(Node):
                                       f"{self.get_name()} (another node's, in a shared file?)")
 
     def _refuse_sim_time(self, parameters):
-        """rclpy's own ``use_sim_time`` is not read-only like the suite's parameters: set true
-        at runtime it switched the node's timers to /clock and froze it without a word."""
+        """rclpy's own ``use_sim_time`` is not read-only like the suite's parameters: changed
+        at runtime it switched the node's loop timers to another clock without a word."""
         from rcl_interfaces.msg import SetParametersResult
+        start = getattr(self, "_sim_time_at_start", None)
         for parameter in parameters:
-            if parameter.name == "use_sim_time" and parameter.value is not False:
-                return SetParametersResult(successful=False, reason=SIM_TIME_REFUSED)
+            if parameter.name == "use_sim_time" and start is not None \
+                    and parameter.value != start:
+                return SetParametersResult(successful=False, reason=SIM_TIME_FIXED)
         return SetParametersResult(successful=True)
 
     def close_outputs(self):

@@ -98,7 +98,7 @@ class ControllerNode(SuiteNode):
         self.get_logger().info(f"listening on {self.state_topic} ({self.mode})")
         if self.watchdog.enabled:
             # armed by the first state: before it, the plant has not started, nothing is stale
-            self.create_timer(self.period, self.check_stale)
+            self.loop_timer(self.period, self.check_stale)
         if self.lockstep:
             self._waiting_since = time.monotonic()
             self.create_timer(1.0, self.check_peers)
@@ -114,7 +114,7 @@ class ControllerNode(SuiteNode):
     def check_stale(self):
         if self.done:
             return
-        now = time.monotonic()
+        now = self.loop_now()
         silent, started = self.watchdog.check(now)
         if not silent:
             return
@@ -141,7 +141,7 @@ class ControllerNode(SuiteNode):
         if accepted is None:
             return
         step, x, _ = accepted
-        if self.watchdog.feed(time.monotonic()):
+        if self.watchdog.feed(self.loop_now()):
             text = f"fresh state on {self.state_topic} again at step {step}: resuming"
             self.get_logger().info(text)
             self.report_status("OK", text)
@@ -205,7 +205,23 @@ class ControllerNode(SuiteNode):
             messages.weights_sections(step, c.critic, c.actor, c.adversary,
                                       guard_events=c.guard.events)))
         self.get_logger().info(f"done at step {step}; weight guard events: {c.guard.events}")
+        self.command_zero("the run is done")
         self.finish()
+
+    def command_zero(self, why):
+        """Realtime: one zero-effort command (untagged), as ros2_control's effort controllers
+        write when deactivated: a robot's JointGroupEffortController would otherwise hold the
+        last effort after this node is gone. Lockstep: nothing (the plant has ended or waits)."""
+        if self.lockstep:
+            return
+        self.send(self.command_pub, messages.effort_cdr(np.zeros(self.m)))
+        self.get_logger().info(f"{why}: commanded zero effort on {self.command_pub.topic_name}")
+
+    def publish_stop_status(self):
+        try:
+            self.command_zero("stopped")
+        finally:
+            super().publish_stop_status()
 
 
 def main(args=None):

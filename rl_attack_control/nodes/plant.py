@@ -126,7 +126,13 @@ class PlantNode(SuiteNode):
         self.held_since = None                # wall time the current step began to wait for it
         self.recorder_holds = 0
         self.recorder_hold_s = 0.0
-        self.clock_pub = self.data_publisher(Clock, "/clock")
+        # realtime under use_sim_time another node (Gazebo, a /clock publisher) owns /clock and
+        # the plant's period runs on it; lockstep, the plant owns time
+        self.owns_clock = self.lockstep or not self.sim_time
+        if not self.owns_clock:
+            self.get_logger().info("use_sim_time in realtime: the period runs on /clock, "
+                                   "which this node does not publish")
+        self.clock_pub = self.data_publisher(Clock, "/clock") if self.owns_clock else None
         self.state_pub = self.data_publisher(JointState, "joint_states")
         self.timing_pub = self.create_publisher(Float64MultiArray, "~/timing", LATCHED_QOS)
         self._final_pubs.append(self.timing_pub)
@@ -153,7 +159,7 @@ class PlantNode(SuiteNode):
     # ------------------------------------------------------------------ stepping
     def start(self):
         self.started_wall = time.monotonic()
-        self.watchdog.arm(self.started_wall)
+        self.watchdog.arm(self.loop_now())
         limits = []
         if self.effort_limit is not None:
             limits.append(f"effort limit {self.effort_limit:g}")
@@ -165,7 +171,7 @@ class PlantNode(SuiteNode):
                                + (f" ({', '.join(limits)})" if limits else ""))
         self.publish_step()
         if not self.lockstep:
-            self.create_timer(self.period, self.on_tick)
+            self.loop_timer(self.period, self.on_tick)
 
     def recorder_behind(self):
         """Whether step k must wait for the recorder (module docstring): it has reported (only
@@ -191,7 +197,8 @@ class PlantNode(SuiteNode):
         # the state first: it is what the loop waits for; /clock only goes to observers
         self.publish_wall[k] = time.monotonic()
         self.send(self.state_pub, state)
-        self.send(self.clock_pub, messages.clock_cdr(k, self.period))
+        if self.owns_clock:
+            self.send(self.clock_pub, messages.clock_cdr(k, self.period))
         self.waiting_since = self.publish_wall[k]
         if k >= self.steps:
             self.end()
@@ -243,7 +250,7 @@ class PlantNode(SuiteNode):
             return
         if self.last_u_step is None or self.last_u_step < self.k:
             self.deadline_misses += 1
-        silent, started = self.watchdog.check(time.monotonic())
+        silent, started = self.watchdog.check(self.loop_now())
         if started:
             text = (f"no valid command on {self.command_topic} for {self.command_timeout:g} s "
                     f"(command_timeout): applying zero effort from step {self.k}")
@@ -365,7 +372,7 @@ class PlantNode(SuiteNode):
             self.pending_u = values
             self.try_advance()
         else:
-            if self.watchdog.feed(now):
+            if self.watchdog.feed(self.loop_now()):
                 text = f"commands resumed on {self.command_topic} at step {self.k}"
                 self.get_logger().info(text)
                 self.report_status("OK", text)

@@ -1,0 +1,35 @@
+"""A JointState forwarded with only the driven joints changed (SPEC §6: the attacker faces a
+robot whose joint_state_broadcaster sends every joint, in its own order).
+
+The message goes on as received (header: stamp and frame_id; every name, in its order; the
+effort field) with the position, and velocity when the state has it, of the driven ``joints``
+replaced by the tampered state. For the suite's own plant (its joints only, in order, stamped
+k T) the bytes are those :func:`.messages.joint_state_cdr` makes for the same values.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from .core import wire
+from .io import cdr
+
+
+def forward_joint_state_cdr(msg, joints, x) -> bytes:
+    """CDR of the JointState ``msg`` (a message or a :mod:`.io.cdr` view, already accepted by
+    :func:`.messages.parse_joint_state` for ``joints``) with the driven joints set to ``x``."""
+    names = list(msg.name)
+    position, velocity = wire.state_to_joints(x, joints)
+    if names == list(joints):
+        out_position = position
+        out_velocity = velocity if velocity.size else np.asarray(msg.velocity, dtype=float)
+    else:
+        index = [names.index(j) for j in joints]
+        out_position = np.array(msg.position, dtype=float)
+        out_position[index] = position
+        out_velocity = np.array(msg.velocity, dtype=float)
+        if velocity.size:
+            out_velocity[index] = velocity
+    stamp = msg.header.stamp
+    return cdr.encode_joint_state((int(stamp.sec), int(stamp.nanosec)), names, out_position,
+                                  out_velocity, np.asarray(msg.effort, dtype=float),
+                                  str(msg.header.frame_id))
