@@ -6,7 +6,7 @@ from sensor_msgs.msg import JointState
 
 from rl_attack_control import messages
 from rl_attack_control.io import cdr
-from rl_attack_control.joint_forwarding import forward_joint_state_cdr
+from rl_attack_control.robot_wire import forward_joint_state_cdr
 
 JOINTS = ['joint_a', 'joint_b']
 EPOCH_NS = 1_766_000_000_123_456_789        # a ROS-time stamp: wall clock since the epoch

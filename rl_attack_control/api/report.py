@@ -114,6 +114,7 @@ from ..core.simulation import mark_diverged
 from ..io.mcap_log import McapRunReader, deserialize, read_tolerantly
 from ..io.msgdefs import normalize_type_name
 from .record_simulation import F64, TOPIC_TYPES as SUITE_TOPIC_TYPES
+from .robot_log import hold_state_gaps, realtime_origin_ns
 
 TIMING = "/plant/timing"
 TOPIC_TYPES = {**SUITE_TOPIC_TYPES, TIMING: F64}
@@ -345,7 +346,8 @@ def _realtime_effort(path, steps, reported, held_commands, m):
     rows, from_state = [], 0
     for k in range(steps):
         effort = reported.get(k + 1)
-        if effort is not None and effort.size == m:
+        # a robot's joint without an effort interface reports NaN: the command then
+        if effort is not None and effort.size == m and np.isfinite(effort).all():
             rows.append(np.asarray(effort, dtype=float))
             from_state += 1
         elif k in held_commands:
@@ -438,11 +440,15 @@ def _load_run(path: Path, scenario: dict | None, trust: bool, use_summary: bool)
         expected = int(round(scenario["timing"]["duration"] / period))
         joints = list(scenario["plant"]["joints"])
         n, m = plant.n, plant.m
+        realtime = is_realtime(scenario, metadata)
+        # a robot's log: true and measured states stamped with ROS time (SPEC §6)
+        origin = realtime_origin_ns(reader, period, expected) if realtime else 0
 
         def parse(topic, msg):
             """-> (step or None, value, accepted by the suite's parsers)."""
             if topic in (wire.JOINT_STATES, wire.REFERENCE, wire.TAMPERED_JOINT_STATES):
-                step, x, effort = messages.parse_joint_state(msg, joints, n, period)
+                step, x, effort = messages.parse_joint_state(
+                    msg, joints, n, period, 0 if topic == wire.REFERENCE else origin)
                 # the true state keeps its effort field: a realtime run's applied effort
                 return step, ((x, effort) if topic == wire.JOINT_STATES else x), True
             if topic in (wire.COMMANDS, wire.CONTROLLER_COMMANDS, wire.ADVERSARIAL_INPUT):
@@ -456,7 +462,6 @@ def _load_run(path: Path, scenario: dict | None, trust: bool, use_summary: bool)
         timing = None
         untagged = dict.fromkeys((wire.COMMANDS, wire.CONTROLLER_COMMANDS, wire.ADVERSARIAL_INPUT), 0)
         skipped = {}
-        realtime = is_realtime(scenario, metadata)
         floating = []      # realtime: untagged efforts, placed by publish time after the loop
         wanted = _readable_topics(path, reader, counts, skipped)
         for order, rec in enumerate(reader.iter_raw(wanted)):
@@ -493,6 +498,9 @@ def _load_run(path: Path, scenario: dict | None, trust: bool, use_summary: bool)
         states, refs, efforts, weights, diags, measured, commands, adv, injected = (
             {k: v for k, (_, v) in found[t].items()} for t in STEPPED)
         corrupted = reader.corrupted()
+    state_held = 0
+    if realtime and origin:
+        states, state_held = hold_state_gaps(states, expected)
     reported = {k: e for k, (_, e) in states.items()}      # the plant's effort field, or None
     states = {k: x for k, (x, _) in states.items()}
 
@@ -511,6 +519,8 @@ def _load_run(path: Path, scenario: dict | None, trust: bool, use_summary: bool)
         held_steps = len(set().union(*(held.get(t, set()) for t in own)))
         realtime_info = {"controller_steps": steps - held_steps, "held_steps": held_steps,
                          **realtime_info}
+        if origin:
+            realtime_info.update(time_origin_ns=origin, state_held_steps=state_held)
     else:
         steps = 0
         while steps < expected and steps in states and steps in refs and steps in efforts \

@@ -26,7 +26,7 @@ from std_msgs.msg import Float64MultiArray
 
 from .. import messages
 from ..core.attacks import first_step_at
-from ..joint_forwarding import forward_joint_state_cdr
+from ..robot_wire import forward_joint_state_cdr
 from .common import PEER_GRACE, SuiteNode, console_main, run_node
 
 
@@ -54,6 +54,9 @@ class AttackerNode(SuiteNode):
         self.last_state = None
         self.next_command = 0
         self.last_command = None
+        self.ended_at = None      # realtime: when the state of step N was forwarded
+        # realtime: how long after its step N this node waits for the controller's last command
+        self.end_grace = max(2.0, 10 * self.period)
         self._moved_at = time.monotonic()     # last step forwarded (check_peers)
         self.sensor = {}          # step -> (true, out)
         self.commands = {}        # step -> effort
@@ -96,15 +99,25 @@ class AttackerNode(SuiteNode):
 
     # ------------------------------------------------------------------ sensor link
     def on_state(self, msg):
+        if self.ended_at is not None:
+            self.forward_past_end(msg)
+            return
         accepted = self.accept_state(msg)
         if accepted is None:
             return
         step, x, effort = accepted
         if step >= self.steps:
             self.send(self.state_pub, forward_joint_state_cdr(msg, self.joints, x))
-            self.get_logger().info(f"done at step {step}; DoS drops: "
-                                   + ", ".join(f"{link} {c.dropped}" for link, c in self.chains.items()))
-            self.finish()
+            if self.lockstep:
+                self.end(step)
+                return
+            # realtime: the controller counts its steps from the first state it took, which
+            # may be a later one than this node's (its first forwarded state lost to a late
+            # match): states go on untouched until its last word, its zero command
+            self.ended_at = time.monotonic()
+            self.get_logger().info(f"step {step} forwarded: waiting for the controller's last "
+                                   f"command (at most {self.end_grace:g} s)")
+            self.create_timer(0.1, self.check_end)
             return
         out = self.chains["sensor"].apply(step, x)
         self.sensor[step] = (x, out)
@@ -113,6 +126,25 @@ class AttackerNode(SuiteNode):
         tampered = forward_joint_state_cdr(msg, self.joints, out)
         self.when_links_ready([(self.state_pub, self.command_topic)],
                               lambda: self.send(self.state_pub, tampered))
+
+    def forward_past_end(self, msg):
+        """Realtime, past this node's step N: the state as received."""
+        try:
+            _, x, _ = messages.parse_joint_state(msg, self.joints, self.n, self.period)
+        except messages.Rejected as exc:
+            self.reject(self.state_topic, exc)
+            return
+        self.send(self.state_pub, forward_joint_state_cdr(msg, self.joints, x))
+
+    def check_end(self):
+        if not self.done and time.monotonic() - self.ended_at > self.end_grace:
+            self.end(self.last_state, f"no last command within {self.end_grace:g} s")
+
+    def end(self, step, why="the run is done"):
+        self.get_logger().info(f"done at step {step}; DoS drops: "
+                               + ", ".join(f"{link} {c.dropped}" for link, c in self.chains.items()))
+        self.command_zero(why)
+        self.finish()
 
     # ------------------------------------------------------------------ actuator and beta links
     def on_command(self, msg):
@@ -133,6 +165,10 @@ class AttackerNode(SuiteNode):
             # realtime, untagged: the controller's zero (stale state, shutdown) or another
             # controller's command; it acts now, on the latest state's step, whatever was sent
             self.process_untagged(self.last_state, effort)
+            if self.ended_at is not None:       # the controller's last word after its step N
+                self.get_logger().info(f"done at step {self.last_state}; the controller's last "
+                                       "command forwarded")
+                self.finish()
             return
         if step is None:                      # an untagged command belongs to the latest state
             step = self.last_state if self.last_state is not None else 0
@@ -182,6 +218,21 @@ class AttackerNode(SuiteNode):
             for old in [s for s in self.v_hat if s < step]:
                 del self.v_hat[old]
         self.process(step)
+
+    def command_zero(self, why):
+        """Realtime: one zero effort (untagged) to what this node commands, as the controller
+        sends when it stops: the controller's own zero comes to this node after it is gone, and
+        a robot's JointGroupEffortController holds the last effort."""
+        if self.lockstep:
+            return
+        self.send(self.command_pub, messages.effort_cdr(np.zeros(self.m)))
+        self.get_logger().info(f"{why}: commanded zero effort on {self.command_pub.topic_name}")
+
+    def publish_stop_status(self):
+        try:
+            self.command_zero("stopped")
+        finally:
+            super().publish_stop_status()
 
     def process_untagged(self, step, u):
         """Realtime: an untagged command through the actuator and beta chains at ``step``,

@@ -202,7 +202,7 @@ class SuiteNode(RobotTime, Node):
     def __init__(self, name):
         super().__init__(name)
         self.add_on_set_parameters_callback(self._refuse_sim_time)
-        self._sim_time_at_start = self.sim_time
+        self._sim_time_at_start = self.on_sim_time
         self.time_origin_ns = None              # realtime: stamp of step 0 (robot_time)
         self.done = False
         self.exit_code = EXIT_OK
@@ -552,7 +552,8 @@ class SuiteNode(RobotTime, Node):
     def accept_state(self, msg):
         """The state link of the controller and the attacker: parse a JointState
         (``self.state_topic``) and gate its step — lockstep: exactly ``self.next_state``;
-        realtime: anything newer than ``self.last_state`` up to N, and no further ahead of the
+        realtime: anything newer than ``self.last_state`` (one past N is the state of N), and no
+        further ahead of the
         first state than the time since it allows (``REALTIME_LEAD`` s of slack for a first state
         that arrived late; the first state itself is taken as it comes and is step 0: SPEC §6,
         :mod:`.robot_time`). Returns ``(step, x, effort)``
@@ -567,7 +568,8 @@ class SuiteNode(RobotTime, Node):
         except messages.Rejected as exc:
             self.reject(self.state_topic, exc)
             return None
-        expected = self.next_state if self.lockstep else self.steps
+        # realtime: no bound at N here, the clock's bound below holds forged steps back
+        expected = self.next_state if self.lockstep else None
         if not self.gate_step(self.state_topic, step, expected, self.last_state):
             return None
         now = self.loop_now()
@@ -584,6 +586,9 @@ class SuiteNode(RobotTime, Node):
                     "future", "header.stamp", f"step {step} is ahead of the clock: at most "
                     f"{limit}, {now - first_at:.3f} s after the first state (step {first_step})"))
                 return None
+            # a robot's state that jumped past N (its clock jittered over the last period)
+            # is the run's end, as the state of step N is
+            step = min(step, self.steps)
         self.take_origin(origin)
         self.last_state, self.next_state = step, step + 1
         self._last_state_at = time.monotonic()

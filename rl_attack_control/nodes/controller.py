@@ -47,6 +47,7 @@ from std_msgs.msg import Float64MultiArray
 
 from .. import messages
 from ..core.safety import Watchdog
+from ..robot_wire import time_origin_section
 from .common import (PEER_GRACE, ConfigError, SuiteNode, console_main,
                      run_node)
 
@@ -157,8 +158,10 @@ class ControllerNode(SuiteNode):
         # encoded after it (but a worst_case attacker needs step k's diagnostics with step k's
         # command: in realtime it acts on the command as it comes, so there they go first)
         def send_diagnostics():
-            self.send(self.diag_pub, messages.sectioned_cdr(
-                messages.diagnostics_sections(out, effort)))
+            sections = messages.diagnostics_sections(out, effort)
+            if not self.lockstep:
+                sections.append(time_origin_section(self.time_origin_ns))
+            self.send(self.diag_pub, messages.sectioned_cdr(sections))
 
         if self.diagnostics_first:
             send_diagnostics()

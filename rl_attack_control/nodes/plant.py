@@ -128,7 +128,7 @@ class PlantNode(SuiteNode):
         self.recorder_hold_s = 0.0
         # realtime under use_sim_time another node (Gazebo, a /clock publisher) owns /clock and
         # the plant's period runs on it; lockstep, the plant owns time
-        self.owns_clock = self.lockstep or not self.sim_time
+        self.owns_clock = self.lockstep or not self.on_sim_time
         if not self.owns_clock:
             self.get_logger().info("use_sim_time in realtime: the period runs on /clock, "
                                    "which this node does not publish")

@@ -157,6 +157,7 @@ class RecorderNode(SuiteNode):
         if time_source == "sim" and self.period is None:
             raise ConfigError("time_source sim needs a scenario (its control period)")
         self.sim_time = time_source == "sim"
+        self.state_origin_ns = None      # realtime: stamp of a robot's step 0 (robot_origin)
         metadata = {}
         if extra:
             try:
@@ -437,7 +438,8 @@ class RecorderNode(SuiteNode):
             if kind == "clock":
                 step = messages.parse_clock(msg, self.period)
             elif kind == "joint_state":
-                step, _, _ = messages.parse_joint_state(msg, self.joints, self.n, self.period)
+                step, _, _ = messages.parse_joint_state(msg, self.joints, self.n, self.period,
+                                                        self.robot_origin(topic, msg))
             elif kind == "effort":
                 step, _ = messages.parse_effort(msg, self.m)
             elif kind == "adversarial":
@@ -449,6 +451,17 @@ class RecorderNode(SuiteNode):
         if step is not None and self.scenario is not None and not 0 <= step <= self.steps:
             return step, False
         return step, True
+
+    def robot_origin(self, topic, msg):
+        """Realtime: a robot's states are stamped with ROS time (SPEC §6); their steps count
+        from the first true or measured state the recorder sees whose stamp is no step of the
+        run (0: the suite's plant, stamped k T). The reference is stamped k T."""
+        if self.lockstep or self.scenario is None or topic == wire.REFERENCE:
+            return 0
+        if self.state_origin_ns is None:
+            stamp = messages.stamp_ns(msg.header.stamp)
+            self.state_origin_ns = stamp if wire.step_of(stamp, self.period) > self.steps else 0
+        return self.state_origin_ns
 
     def log_time(self, topic, msg, step, valid):
         """Sim time: the step's time for a valid stepped message, else the latest /clock."""

@@ -2,7 +2,9 @@
 
 Realtime: step k = round((stamp - stamp0) / T), stamp0 the stamp of the first state the node
 takes (a robot's joint_state_broadcaster stamps with ROS time, wall clock since the epoch, or
-/clock beside Gazebo); lockstep keeps k = round(stamp / T), the plant node owning time there.
+/clock beside Gazebo); a first stamp that is already a step of the run (at most N T: the
+suite's plant node) gives stamp0 = 0. Lockstep keeps k = round(stamp / T), the plant node owning
+time there.
 
 ``use_sim_time: true``: the control loop's timers (the plant's realtime period, the
 controller's staleness check), its watchdogs and the realtime lead bound run on the node's ROS
@@ -18,6 +20,7 @@ from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 
 from .. import messages
+from ..core import wire
 
 #: the housekeeping timers' clock (see the module docstring)
 STEADY = Clock(clock_type=ClockType.STEADY_TIME)
@@ -38,7 +41,7 @@ class RobotTime(Node):
         return super().create_timer(period, callback, clock=self.get_clock())
 
     @property
-    def sim_time(self) -> bool:
+    def on_sim_time(self) -> bool:
         """``use_sim_time`` as the node started (changing it later is refused)."""
         fixed = getattr(self, '_sim_time_at_start', None)
         if fixed is not None:
@@ -47,26 +50,36 @@ class RobotTime(Node):
 
     def loop_now(self) -> float:
         """Seconds on the loop's clock: the ROS clock under ``use_sim_time``, else monotonic."""
-        if self.sim_time:
+        if self.on_sim_time:
             return self.get_clock().now().nanoseconds * 1e-9
         return time.monotonic()
 
     def state_origin(self, msg) -> int:
         """The stamp (ns) of step 0 for a state ``msg``: 0 in lockstep; in realtime the stamp
-        of the first state taken, or this message's own when none was taken yet (it becomes
-        the origin once accepted: :meth:`take_origin`)."""
+        of the first state taken (a ROS-time stamp: no step of the run), or this message's own
+        when none was taken yet (it becomes the origin once accepted: :meth:`take_origin`)."""
         if self.lockstep:
             return 0
         if self.time_origin_ns is not None:
             return self.time_origin_ns
-        return max(0, messages.stamp_ns(msg.header.stamp))
+        stamp = messages.stamp_ns(msg.header.stamp)
+        # a first stamp that is itself a step of the run (the suite's plant, stamped k T) counts
+        # as it is: nodes that took different first states (one lost to a late match) then
+        # agree on every step, and a node restarted mid-run follows the plant
+        if stamp <= 0 or wire.step_of(stamp, self.period) <= self.steps:
+            return 0
+        return stamp
 
     def take_origin(self, origin_ns: int):
         """Realtime: the first accepted state fixes step 0 (logged once)."""
         if self.lockstep or self.time_origin_ns is not None:
             return
         self.time_origin_ns = origin_ns
+        if not origin_ns:
+            self.get_logger().info("time origin: the states are stamped with the run's steps "
+                                   "(k T)")
+            return
         sec, nsec = divmod(origin_ns, messages.NS)
         self.get_logger().info(f"time origin: step 0 is the first state taken, stamped "
-                               f"{sec}.{nsec:09d} s ({'sim' if self.sim_time else 'ROS'} time)")
+                               f"{sec}.{nsec:09d} s ({'sim' if self.on_sim_time else 'ROS'} time)")
 

@@ -1,7 +1,8 @@
-"""A JointState forwarded with only the driven joints changed (SPEC §6: the attacker faces a
-robot whose joint_state_broadcaster sends every joint, in its own order).
+"""The wire facing a ros2_control robot (SPEC §6).
 
-The message goes on as received (header: stamp and frame_id; every name, in its order; the
+:func:`forward_joint_state_cdr`: a JointState forwarded with only the driven joints changed (the
+attacker faces a robot whose joint_state_broadcaster sends every joint, in its own order). The
+message goes on as received (header: stamp and frame_id; every name, in its order; the
 effort field) with the position, and velocity when the state has it, of the driven ``joints``
 replaced by the tampered state. For the suite's own plant (its joints only, in order, stamped
 k T) the bytes are those :func:`.messages.joint_state_cdr` makes for the same values.
@@ -12,6 +13,26 @@ import numpy as np
 
 from .core import wire
 from .io import cdr
+
+NS = 10 ** 9
+#: the trailing section of a realtime controller's diagnostics: [sec, nanosec] of the stamp of
+#: its step 0 (the first state it took), so that a log of a robot, stamped with ROS time, is put
+#: on the controller's steps (:func:`origin_of_sections`)
+TIME_ORIGIN = 'time_origin'
+
+
+def time_origin_section(origin_ns):
+    """``(TIME_ORIGIN, [sec, nanosec])``: integers, exact in float64."""
+    return TIME_ORIGIN, list(divmod(int(origin_ns or 0), NS))
+
+
+def origin_of_sections(sections) -> int | None:
+    """The origin (ns) a diagnostics message carries, or None."""
+    value = sections.get(TIME_ORIGIN)
+    if value is None or value.size != 2 or not all(float(v).is_integer() for v in value):
+        return None
+    sec, nsec = (int(v) for v in value)
+    return sec * NS + nsec if sec >= 0 and 0 <= nsec < NS else None
 
 
 def forward_joint_state_cdr(msg, joints, x) -> bytes:
