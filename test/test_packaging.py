@@ -194,6 +194,55 @@ def test_launch_file_compiles_and_starts_only_installed_executables():
     assert "PACKAGE = 'rl_attack_control'" in source
 
 
+def test_robot_launch_file_compiles_and_starts_only_installed_executables():
+    """launch/robot.launch.py (SPEC §6): the controller and, optionally, the attacker and the
+    recorder against a robot (no plant), with the robot's topic names and the joints."""
+    source = (REPO / 'launch' / 'robot.launch.py').read_text(encoding='utf-8')
+    tree = compile(source, 'robot.launch.py', 'exec', ast.PyCF_ONLY_AST)
+    compile(tree, 'robot.launch.py', 'exec')
+    started = []
+    for call in ast.walk(tree):
+        if isinstance(call, ast.Call) and getattr(call.func, 'id', None) == 'Node':
+            keywords = {k.arg: k.value for k in call.keywords}
+            assert isinstance(keywords['package'], ast.Name) and keywords['package'].id == 'PACKAGE'
+            started.append(keywords['executable'].value)
+    assert set(started) == {'controller', 'attacker', 'recorder'}, started
+    assert set(started) <= set(EXECUTABLES)
+    assert "PACKAGE = 'rl_attack_control'" in source
+    declared = {call.args[0].value for call in ast.walk(tree) if isinstance(call, ast.Call)
+                and getattr(call.func, 'id', None) == 'DeclareLaunchArgument'}
+    assert {'joints', 'state_topic', 'command_topic', 'mode', 'attacker', 'recorder',
+            'use_sim_time'} <= declared, declared
+
+
+def test_nodes_without_parameters_run_the_default_scenario_from_the_install(colcon_install,
+                                                                              tmp_path):
+    """`ros2 run rl_attack_control plant` and `... controller` with no parameter at all (SPEC
+    §6): the colcon build's executables, started outside the source tree, run the shipped
+    paper_manipulator from the install's share directory, lockstep, to the end."""
+    env = dict(os.environ)
+    env['AMENT_PREFIX_PATH'] = os.pathsep.join([str(colcon_install), sys.prefix])
+    env['PYTHONPATH'] = str(_installed_package_dir(colcon_install).parent)
+    env['PYTHONUNBUFFERED'] = '1'
+    libexec = colcon_install / 'lib' / PACKAGE
+    procs = {name: subprocess.Popen([str(libexec / name)], cwd=tmp_path, env=env,
+                                    stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+             for name in ('plant', 'controller')}
+    try:
+        logs = {name: proc.communicate(timeout=300)[0] for name, proc in procs.items()}
+    finally:
+        for proc in procs.values():
+            if proc.poll() is None:
+                proc.kill()
+                proc.wait()
+    share = colcon_install / 'share' / PACKAGE / 'config' / 'scenarios' / 'paper_manipulator.yaml'
+    for name, proc in procs.items():
+        assert proc.returncode == 0, logs[name]
+        assert f'running the shipped default scenario paper_manipulator ({share})' in logs[name], \
+            logs[name]
+    assert 'done at step 200' in logs['controller'], logs['controller']
+
+
 def test_run_from_an_install_finds_its_executables_and_scenarios(colcon_install, tmp_path):
     """`run` from a colcon install, started anywhere: the nodes are the install's
     lib/rl_attack_control executables (not whatever `controller` sits next to the Python),
