@@ -13,8 +13,8 @@ from ..core import wire
 from ..io.mcap_log import deserialize
 from ..robot_wire import origin_of_sections
 
-F64 = "std_msgs/msg/Float64MultiArray"
-JOINT_STATE = "sensor_msgs/msg/JointState"
+F64 = 'std_msgs/msg/Float64MultiArray'
+JOINT_STATE = 'sensor_msgs/msg/JointState'
 
 
 def _first(reader, topic, type_name, value_of):

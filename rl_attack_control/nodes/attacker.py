@@ -9,12 +9,17 @@ subscribes  ``joint_states`` (true state), ``controller/commands`` (the controll
 publishes   ``~/joint_states`` (tampered state), ``effort_controller/commands`` (tampered
             effort), ``plant/adversarial_input`` (v of eq. 1), ``~/injected`` (what it did)
 
-On the state of step k: sensor chain -> ``~/joint_states`` (same stamp; a DoS drop re-sends the
-previous value). On the command of step k (and, with ``use_diagnostics``, the diagnostics of
+On the state of step k: sensor chain -> ``~/joint_states`` (the message as received, stamp,
+other joints and effort field included, with the driven joints tampered with; a DoS drop
+re-sends the previous value). On the command of step k (and, with ``use_diagnostics``, the diagnostics of
 step k, whose v_hat is the attacks' context): actuator chain -> ``effort_controller/commands``,
 beta chain on zeros(p) -> ``plant/adversarial_input``, then ``~/injected``. These are the calls
 :func:`core.simulation.run_step` makes, in its order, on the same seeded objects, so a lockstep
-run reproduces ``simulate``. The final state (step N) is forwarded untouched and the node exits.
+run reproduces ``simulate``. The final state (step N) is forwarded untouched and the node exits;
+in realtime it goes on forwarding until the controller's last command (an untagged zero, its
+step count may start a state after this node's), forwards that and exits, commanding zero
+itself when none comes within ``max(2 s, 10 T)`` or when stopped by a signal. Realtime, an
+untagged command (the controller's zero while stale) goes through the chains at once.
 """
 from __future__ import annotations
 

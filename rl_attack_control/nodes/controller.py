@@ -12,7 +12,12 @@ On the JointState of step N (the plant's final state) it publishes ``~/weights``
 with the final weights and exits 0.
 
 Lockstep: only the expected step is accepted (old, duplicate and future stamps are rejected and
-counted); realtime: any step newer than the last one.
+counted); realtime: any step newer than the last one, counted from the first state taken (a
+robot's ROS-time stamps, SPEC §6, :mod:`.robot_time`); the diagnostics then end with a section
+``time_origin`` = [sec, nanosec] of that state's stamp. In realtime the controller's last
+command, at step N or stopped by SIGINT/SIGTERM, is a zero effort (untagged), as ros2_control's
+effort controllers write when deactivated: a robot's JointGroupEffortController holds the last
+one.
 
 Safety (counts on ``~/safety``, events on ``/diagnostics``, see :mod:`.common`):
 

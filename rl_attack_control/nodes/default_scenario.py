@@ -15,5 +15,5 @@ def default_scenario_path():
     for place in scenario_places()[1:]:
         if (place / relative).is_file():
             return place / relative
-    raise FileNotFoundError(f"the default scenario {relative} is in none of "
+    raise FileNotFoundError(f'the default scenario {relative} is in none of '
                             + ', '.join(str(p) for p in scenario_places()[1:]))

@@ -1,6 +1,7 @@
 """``plant`` node: the plant of eq. (1), integrated by :class:`core.simulation.PlantSimulator`.
 
-Publishes ``joint_states`` (true state, stamp k T), ``/clock`` (k T), and at the end
+Publishes ``joint_states`` (true state, stamp k T), ``/clock`` (k T; not in realtime under
+``use_sim_time``, where another node owns /clock and the period runs on it), and at the end
 ``~/timing``; subscribes ``effort_controller/commands`` (m efforts, joint order) and
 ``plant/adversarial_input`` (p values of the beta(x) v channel).
 

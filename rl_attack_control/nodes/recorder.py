@@ -466,7 +466,8 @@ class RecorderNode(SuiteNode):
     def log_time(self, topic, msg, step, valid):
         """Sim time: the step's time for a valid stepped message, else the latest /clock."""
         if not self.sim_time:
-            return time.time_ns()
+            # receive time, on /clock under use_sim_time
+            return self.get_clock().now().nanoseconds if self.on_sim_time else time.time_ns()
         if self.types[topic] == CLOCK and valid and step is not None:
             stamp = wire.stamp_of(step, self.period)
             self.last_clock_ns = max(self.last_clock_ns, stamp)

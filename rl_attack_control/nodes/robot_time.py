@@ -76,10 +76,11 @@ class RobotTime(Node):
             return
         self.time_origin_ns = origin_ns
         if not origin_ns:
-            self.get_logger().info("time origin: the states are stamped with the run's steps "
-                                   "(k T)")
+            self.get_logger().info('time origin: the states are stamped with the steps of '
+                                   'the run (k T)')
             return
         sec, nsec = divmod(origin_ns, messages.NS)
-        self.get_logger().info(f"time origin: step 0 is the first state taken, stamped "
-                               f"{sec}.{nsec:09d} s ({'sim' if self.on_sim_time else 'ROS'} time)")
+        clock = 'sim' if self.on_sim_time else 'ROS'
+        self.get_logger().info(f'time origin: step 0 is the first state taken, stamped '
+                               f'{sec}.{nsec:09d} s ({clock} time)')
 
