@@ -5,8 +5,10 @@ import pytest
 from sensor_msgs.msg import JointState
 
 from rl_attack_control import messages
+from rl_attack_control.api.robot_log import hold_state_gaps
 from rl_attack_control.io import cdr
-from rl_attack_control.robot_wire import forward_joint_state_cdr
+from rl_attack_control.robot_wire import (forward_joint_state_cdr, origin_of_sections,
+                                          time_origin_section)
 
 JOINTS = ['joint_a', 'joint_b']
 EPOCH_NS = 1_766_000_000_123_456_789        # a ROS-time stamp: wall clock since the epoch
@@ -67,3 +69,19 @@ def test_forwarding_the_plants_own_state_is_the_bytes_the_plant_sends():
         out = np.array([1.5, 2.5, -3.5, 4.5])
         assert forward_joint_state_cdr(view, JOINTS, out) == \
             messages.joint_state_cdr(JOINTS, out, step, 0.001, [0.1, 0.2])
+
+
+def test_the_time_origin_section_carries_a_ros_time_stamp_exactly():
+    label, values = time_origin_section(EPOCH_NS)
+    sections = messages.parse_sectioned(messages.sectioned_array([('step', 3), (label, values)]))
+    assert origin_of_sections(sections) == EPOCH_NS
+    assert origin_of_sections({'step': np.array([3.0])}) is None
+
+
+def test_a_step_the_robots_clock_jumped_holds_the_state_before_it():
+    states = {0: (np.array([0.0]), np.array([1.0])), 1: (np.array([1.0]), None),
+              3: (np.array([3.0]), np.array([2.0])), 9: (np.array([9.0]), None)}
+    filled, held = hold_state_gaps(states, 5)
+    assert held == 3 and sorted(filled) == [0, 1, 2, 3, 4, 5, 9]
+    assert filled[2][0].tolist() == [1.0] and filled[2][1] is None     # nothing measured then
+    assert filled[5][0].tolist() == [3.0]
