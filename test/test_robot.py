@@ -174,3 +174,21 @@ def test_the_recorded_robot_run_reports_its_metrics_and_figures(ros, tmp_path):
     assert metrics['rms_error_late'][0] <= LATE_RMS, metrics
     assert metrics['realtime']['time_origin_ns'] > 1e18, metrics['realtime']
     assert sorted(p.suffix for p in plots.iterdir() if p.suffix == '.png'), list(plots.iterdir())
+
+
+def test_a_robot_without_the_driven_joint_is_refused_and_never_commanded(ros):
+    """Every state lacks joint1: each is refused and counted (`joint_names`), and the controller
+    commands nothing (no state taken: nothing to answer, nothing gone stale)."""
+    node, executor, procs = ros
+    listener = Listener(node)
+    listener.listen(Float64MultiArray, '/effort_controller/commands')
+    procs.start('robot', [sys.executable, str(STANDIN), '--joints', 'wrist,joint2,elbow',
+                          '--effort-joints', 'joint2', '--period', '0.1'])
+    procs.start('controller', node_command('controller', *REALTIME, '-p', 'status_period:=0.1'))
+
+    def refused():
+        return listener.rejected[-1][1]['joint_names'] if listener.rejected else 0
+    assert spin_until(executor, lambda: refused() >= 10, 60), procs.log('controller')
+    assert listener.got['/effort_controller/commands'] == []
+    assert procs.alive('controller')
+    assert "missing ['joint1']" in procs.log('controller'), procs.log('controller')
