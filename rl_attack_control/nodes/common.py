@@ -553,11 +553,10 @@ class SuiteNode(RobotTime, Node):
         """The state link of the controller and the attacker: parse a JointState
         (``self.state_topic``) and gate its step — lockstep: exactly ``self.next_state``;
         realtime: anything newer than ``self.last_state`` (one past N is the state of N), and no
-        further ahead of the
-        first state than the time since it allows (``REALTIME_LEAD`` s of slack for a first state
-        that arrived late; the first state itself is taken as it comes and is step 0: SPEC §6,
-        :mod:`.robot_time`). Returns ``(step, x, effort)``
-        and advances ``last_state``/``next_state``, or None (the refusal counted; or the node is
+        further ahead of the first state than the time since it allows (``REALTIME_LEAD`` s of
+        slack for a first state that arrived late; the first state itself is taken as it comes,
+        its stamp step 0 unless already a step of the run: SPEC §6, :mod:`.robot_time`).
+        Returns ``(step, x, effort)`` and advances ``last_state``/``next_state``, or None (the refusal counted; or the node is
         done and takes nothing more)."""
         if self.done:
             return None
