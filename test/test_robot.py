@@ -10,7 +10,6 @@ the suite run in the root namespace: ``report`` reads the suite's topic names, a
 process has a DDS domain of its own (conftest.py).
 """
 import json
-import math
 import signal
 import sys
 from pathlib import Path
