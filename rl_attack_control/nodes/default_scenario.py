@@ -3,7 +3,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from ..api.common import scenario_places
+from ..io.scenarios import scenario_places
 
 DEFAULT_SCENARIO = 'paper_manipulator'
 

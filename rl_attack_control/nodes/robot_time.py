@@ -19,8 +19,7 @@ import time
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 
-from .. import messages
-from ..core import wire
+from ..protocol import messages, wire
 
 #: the housekeeping timers' clock (see the module docstring)
 STEADY = Clock(clock_type=ClockType.STEADY_TIME)
