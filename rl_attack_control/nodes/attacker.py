@@ -12,8 +12,9 @@ publishes   ``~/joint_states`` (tampered state), ``effort_controller/commands`` 
 On the state of step k: sensor chain -> ``~/joint_states`` (the message as received, stamp,
 other joints and effort field included, with the driven joints tampered with; a DoS drop
 re-sends the previous value). On the command of step k (and, with ``use_diagnostics``, the
-diagnostics of step k, whose v_hat is the attacks' context): actuator chain -> ``effort_controller/commands``,
-beta chain on zeros(p) -> ``plant/adversarial_input``, then ``~/injected``. These are the calls
+diagnostics of step k, whose v_hat is the attacks' context): actuator chain ->
+``effort_controller/commands``, beta chain on zeros(p) -> ``plant/adversarial_input``, then
+``~/injected``. These are the calls
 :func:`core.simulation.run_step` makes, in its order, on the same seeded objects, so a lockstep
 run reproduces ``simulate``. The final state (step N) is forwarded untouched and the node exits;
 in realtime it goes on forwarding until the controller's last command (an untagged zero, its

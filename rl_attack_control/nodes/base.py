@@ -273,8 +273,8 @@ class SuiteNode(RobotTime, DeclaresParameters, Discovers, ReportsSafety, Node):
         further ahead of the first state than the time since it allows (``REALTIME_LEAD`` s of
         slack for a first state that arrived late; the first state itself is taken as it comes,
         its stamp step 0 unless already a step of the run: SPEC §6, :mod:`.robot_time`).
-        Returns ``(step, x, effort)`` and advances ``last_state``/``next_state``, or None (the refusal counted; or the node is
-        done and takes nothing more)."""
+        Returns ``(step, x, effort)`` and advances ``last_state``/``next_state``, or None (the
+        refusal counted; or the node is done and takes nothing more)."""
         if self.done:
             return None
         origin = self.state_origin(msg)
