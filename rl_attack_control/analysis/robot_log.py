@@ -3,8 +3,8 @@ the controller's steps count from the first state it took.
 
 :func:`realtime_origin_ns` finds that origin in the log (the controller's diagnostics carry
 it, :data:`..protocol.robot_wire.TIME_ORIGIN`; a log without it: the first true state, when its
-stamp is no step of the run). :func:`hold_state_gaps` fills a step the robot's clock jumped over (its state
-rounded to the next step) with the state before it, as the controller held it.
+stamp is no step of the run). :func:`hold_state_gaps` fills a step the robot's clock jumped over
+(its state rounded to the next step) with the state before it, as the controller held it.
 """
 from __future__ import annotations
 
