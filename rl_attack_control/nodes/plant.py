@@ -115,6 +115,9 @@ class PlantNode(SuiteNode):
         if not self.owns_clock:
             self.get_logger().info("use_sim_time in realtime: the period runs on /clock, "
                                    "which this node does not publish")
+            # a params file's wait for readers of /clock (run's, the launch file's) has no
+            # writer here to wait on
+            self.wait_for.pop("/clock", None)
         self.clock_pub = self.data_publisher(Clock, "/clock") if self.owns_clock else None
         self.state_pub = self.data_publisher(JointState, "joint_states")
         self.timing_pub = self.create_publisher(Float64MultiArray, "~/timing", LATCHED_QOS)

@@ -16,6 +16,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
@@ -191,3 +192,24 @@ def test_a_robot_without_the_driven_joint_is_refused_and_never_commanded(ros):
     assert listener.got['/effort_controller/commands'] == []
     assert procs.alive('controller')
     assert "missing ['joint1']" in procs.log('controller'), procs.log('controller')
+
+
+def test_the_suites_own_plant_runs_realtime_on_an_external_clock(ros):
+    """use_sim_time for every node: a realtime plant node steps on the /clock another node
+    publishes (it publishes none itself), the controller's timers run on it too."""
+    node, executor, procs = ros
+    listener = Listener(node)
+    clocks = []
+    node.create_subscription(Clock, '/clock', clocks.append, 100)
+    procs.start('clock', robot_command('--clock-only', '--clock-start', '700'))
+    sim = ('-p', 'use_sim_time:=true')
+    procs.start('plant', node_command('plant', *REALTIME, *sim))
+    procs.start('controller', node_command('controller', *REALTIME, *sim))
+    assert wait_exit(procs, executor, 'controller') == 0, procs.log('controller')
+    assert wait_exit(procs, executor, 'plant', 30) == 0, procs.log('plant')
+    assert 'does not publish' in procs.log('plant')
+    assert 'stamped with the steps of the run' in procs.log('controller')
+    rms = listener.late_rms()
+    print(f'late RMS error {rms:.4f} rad')
+    assert rms <= LATE_RMS, (rms, procs.log('controller'))
+    assert clocks and all(c.clock.sec >= 700 for c in clocks)     # only the external clock
