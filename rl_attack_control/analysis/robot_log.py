@@ -4,7 +4,8 @@ the controller's steps count from the first state it took.
 :func:`realtime_origin_ns` finds that origin in the log (the controller's diagnostics carry
 it, :data:`..protocol.robot_wire.TIME_ORIGIN`; a log without it: the first true state, when its
 stamp is no step of the run). :func:`hold_state_gaps` fills a step the robot's clock jumped over
-(its state rounded to the next step) with the state before it, as the controller held it.
+(its state rounded to the next step) with the state before it, as the controller held it, and
+the steps before the first logged state with that one.
 """
 from __future__ import annotations
 
@@ -42,14 +43,17 @@ def realtime_origin_ns(reader, period: float, steps: int) -> int:
 
 
 def hold_state_gaps(states: dict, steps: int):
-    """States of steps 0..max (at most ``steps``) with each missing step holding the one before
-    (its effort field dropped: nothing was measured then); -> (states, steps filled)."""
-    if 0 not in states:
+    """States of steps 0..max (at most ``steps``) with each missing step holding the one before,
+    and the steps before the first logged one that first state (a recorder that matched the
+    robot's writer after the controller's first state; the robot keeps no history for it), the
+    effort field dropped: nothing was measured then; -> (states, steps filled)."""
+    logged = [k for k in states if 0 <= k <= steps]
+    if not logged:
         return states, 0
-    last = min(max(states), steps)
+    first, last = min(logged), min(max(states), steps)
     filled, held = dict(states), 0
-    for k in range(1, last + 1):
+    for k in range(0, last + 1):
         if k not in states:
-            filled[k] = (filled[k - 1][0], None)
+            filled[k] = (filled[k - 1][0] if k > first else states[first][0], None)
             held += 1
     return filled, held

@@ -161,6 +161,9 @@ def test_the_recorded_robot_run_reports_its_metrics_and_figures(ros, tmp_path):
     procs.start('recorder', node_command(
         'recorder', '-p', f'scenario_file:={scenario}', *REALTIME, '-p', f'output:={out}',
         '-p', 'expect_nodes:=[/controller]'))
+    # the recorder on the robot's states before the controller takes its first one
+    assert spin_until(executor, lambda: node.count_subscribers('/joint_states') >= 1, 60), \
+        procs.log('recorder')
     procs.start('controller', node_command(
         'controller', *REALTIME, '-p', 'wait_for_subscribers:=[effort_controller/commands=2, '
         '~/diagnostics=1, ~/weights=1, ~/reference=1]'))

@@ -84,3 +84,10 @@ def test_a_step_the_robots_clock_jumped_holds_the_state_before_it():
     assert held == 3 and sorted(filled) == [0, 1, 2, 3, 4, 5, 9]
     assert filled[2][0].tolist() == [1.0] and filled[2][1] is None     # nothing measured then
     assert filled[5][0].tolist() == [3.0]
+
+
+def test_steps_before_the_first_logged_robot_state_hold_that_state():
+    states = {2: (np.array([2.0]), np.array([1.0])), 3: (np.array([3.0]), None)}
+    filled, held = hold_state_gaps(states, 5)
+    assert held == 2 and sorted(filled) == [0, 1, 2, 3]
+    assert filled[0][0].tolist() == [2.0] and filled[0][1] is None
