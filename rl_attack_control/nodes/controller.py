@@ -22,7 +22,12 @@ up to 1 / rate s old would weaken the attack without a word. Lockstep: every top
 (the parameter is ignored), so a lockstep log stays equal to ``simulate``'s.
 
 Lockstep: only the expected step is accepted (old, duplicate and future stamps are rejected and
-counted); realtime: any step newer than the last one.
+counted); realtime: any step newer than the last one, counted from the first state taken (a
+robot's ROS-time stamps, SPEC §6, :mod:`.robot_time`); the diagnostics then end with a section
+``time_origin`` = [sec, nanosec] of that state's stamp. In realtime the controller's last
+command, at step N or stopped by SIGINT/SIGTERM, is a zero effort (untagged), as ros2_control's
+effort controllers write when deactivated: a robot's JointGroupEffortController holds the last
+one.
 
 Safety (counts on ``~/safety``, events on ``/diagnostics``, see :mod:`.diagnostics`):
 
@@ -58,6 +63,7 @@ from std_msgs.msg import Float64MultiArray
 
 from ..protocol import messages
 from ..core.safety import Watchdog
+from ..protocol.robot_wire import time_origin_section
 from .base import PEER_GRACE, SuiteNode
 from .parameters import ConfigError
 from .process import console_main, run_node
@@ -120,7 +126,7 @@ class ControllerNode(SuiteNode):
                 f"(state_publish_rate {self.state_publish_rate:g} Hz){every}")
         if self.watchdog.enabled:
             # armed by the first state: before it, the plant has not started, nothing is stale
-            self.create_timer(self.period, self.check_stale)
+            self.loop_timer(self.period, self.check_stale)
         if self.lockstep:
             self._waiting_since = time.monotonic()
             self.create_timer(1.0, self.check_peers)
@@ -136,7 +142,7 @@ class ControllerNode(SuiteNode):
     def check_stale(self):
         if self.done:
             return
-        now = time.monotonic()
+        now = self.loop_now()
         silent, started = self.watchdog.check(now)
         if not silent:
             return
@@ -163,7 +169,7 @@ class ControllerNode(SuiteNode):
         if accepted is None:
             return
         step, x, _ = accepted
-        if self.watchdog.feed(time.monotonic()):
+        if self.watchdog.feed(self.loop_now()):
             text = f"fresh state on {self.state_topic} again at step {step}: resuming"
             self.get_logger().info(text)
             self.report_status("OK", text)
@@ -179,8 +185,10 @@ class ControllerNode(SuiteNode):
         # encoded after it (but a worst_case attacker needs step k's diagnostics with step k's
         # command: in realtime it acts on the command as it comes, so there they go first)
         def send_diagnostics():
-            self.send(self.diag_pub, messages.sectioned_cdr(
-                messages.diagnostics_sections(out, effort)))
+            sections = messages.diagnostics_sections(out, effort)
+            if not self.lockstep:
+                sections.append(time_origin_section(self.time_origin_ns))
+            self.send(self.diag_pub, messages.sectioned_cdr(sections))
 
         observed = step >= self.next_observed
         if observed:
@@ -232,7 +240,23 @@ class ControllerNode(SuiteNode):
             messages.weights_sections(step, c.critic, c.actor, c.adversary,
                                       guard_events=c.guard.events)))
         self.get_logger().info(f"done at step {step}; weight guard events: {c.guard.events}")
+        self.command_zero("the run is done")
         self.finish()
+
+    def command_zero(self, why):
+        """Realtime: one zero-effort command (untagged), as ros2_control's effort controllers
+        write when deactivated: a robot's JointGroupEffortController would otherwise hold the
+        last effort after this node is gone. Lockstep: nothing (the plant has ended or waits)."""
+        if self.lockstep:
+            return
+        self.send(self.command_pub, messages.effort_cdr(np.zeros(self.m)))
+        self.get_logger().info(f"{why}: commanded zero effort on {self.command_pub.topic_name}")
+
+    def publish_stop_status(self):
+        try:
+            self.command_zero("stopped")
+        finally:
+            super().publish_stop_status()
 
 
 def main(args=None):

@@ -18,11 +18,10 @@ EXECUTORS = ("events", "single_threaded")
 DEFAULT_EXECUTOR = "events"
 
 
-#: why use_sim_time true is refused (at start: exit 2; at runtime: the set fails)
-SIM_TIME_REFUSED = ("not supported: the suite's timers (status, watchdogs, realtime periods) run "
-                    "on the wall clock, and lockstep time is the step each message carries "
-                    "(SPEC §2); /clock is published for other nodes. On /clock they would wait "
-                    "for a clock the plant only starts once they are up")
+#: why changing use_sim_time at runtime is refused (the set fails; at start it is honoured)
+SIM_TIME_FIXED = ("use_sim_time is read at start (SPEC §6): set it with -p use_sim_time:=true or "
+                  "in the params file; changed at runtime it would move the loop's timers and "
+                  "watchdogs to another clock mid-run")
 
 
 class ConfigError(ValueError):
@@ -138,8 +137,6 @@ class DeclaresParameters:
         if self._parameters_checked:
             return
         self._parameters_checked = True
-        if self.get_parameter("use_sim_time").value is True:
-            raise ConfigError(f"use_sim_time: {SIM_TIME_REFUSED}")
         declared = set(self._parameters)
         for name in sorted(set(self._parameter_overrides) - declared):
             if name.startswith(OTHER_PARAMETER_PREFIXES):
@@ -152,9 +149,11 @@ class DeclaresParameters:
                                       f"{self.get_name()} (another node's, in a shared file?)")
 
     def _refuse_sim_time(self, parameters):
-        """rclpy's own ``use_sim_time`` is not read-only like the suite's parameters: set true
-        at runtime it switched the node's timers to /clock and froze it without a word."""
+        """rclpy's own ``use_sim_time`` is not read-only like the suite's parameters: changed
+        at runtime it switched the node's loop timers to another clock without a word."""
+        start = getattr(self, "_sim_time_at_start", None)
         for parameter in parameters:
-            if parameter.name == "use_sim_time" and parameter.value is not False:
-                return SetParametersResult(successful=False, reason=SIM_TIME_REFUSED)
+            if parameter.name == "use_sim_time" and start is not None \
+                    and parameter.value != start:
+                return SetParametersResult(successful=False, reason=SIM_TIME_FIXED)
         return SetParametersResult(successful=True)
