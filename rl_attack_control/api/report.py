@@ -107,6 +107,7 @@ from mcap.exceptions import McapError
 
 from .. import messages
 from ..core import wire
+from ..core.detection import attack_windows, detection_metrics, replay_monitor
 from ..core.metrics import compute_metrics, state_weight
 from ..core.safety import saturate
 from ..core.scenario import ScenarioError, build_plant, load_scenario
@@ -641,7 +642,30 @@ def metrics_from_run(log: RunLog) -> dict:
         metrics["recorder"] = recorder_block(log.recorder)
     if log.realtime is not None:
         metrics["realtime"] = dict(log.realtime)
+    metrics["detection"] = detection_from_run(log)
     return metrics
+
+
+def run_monitor(log: RunLog):
+    """The controller's detectors (SPEC §8) recomputed from the log: what it received (the
+    tampered state, else the plant's) and what it sent; None without ``detection``."""
+    spec = log.scenario.get("detection")
+    if spec is None:
+        return None
+    measured = log.measured if log.measured is not None else log.state
+    c = log.scenario["controller"]
+    return replay_monitor(spec, log.plant, log.period, log.scenario["timing"]["substeps"],
+                          c.get("effort_limit") or None, log.scenario["seed"], measured,
+                          log.command)
+
+
+def detection_from_run(log: RunLog) -> dict:
+    monitor = run_monitor(log)
+    if monitor is None:
+        return {}
+    return detection_metrics(monitor.names, monitor.record.alarms,
+                             attack_windows(log.scenario["attack"], log.period, log.steps),
+                             log.period)
 
 
 def metrics_from_mcap(path, scenario: dict | None = None, trust: bool = False) -> dict:

@@ -17,10 +17,12 @@ import numpy as np
 import yaml
 
 from . import attacks as attacks_mod
+from . import detection as detection_mod
 from .bases import GaussianBasis, QuadraticBasis
 from .controller import Controller, WeightGuard
 from .formulations import TrackingFormulation
 from .laws import LAWS, ProbingNoise
+from .noise import PlantNoise
 from .plants import LinearPlant, Manipulator, default_joint_names, load_object
 from .references import PaperReference, ZeroReference
 from .safety import check_gamma
@@ -168,11 +170,12 @@ def _factory(spec, key):
 
 # ---------------------------------------------------------------- the schema
 
-TOP_KEYS = ("name", "description", "plant", "reference", "controller", "attack", "timing", "seed")
+TOP_KEYS = ("name", "description", "plant", "reference", "controller", "attack", "timing", "seed",
+            "detection")
 PLANT_KEYS = {
-    "manipulator": ("type", "inertia", "damping", "mgl", "beta", "x0", "joints"),
-    "linear": ("type", "A", "B", "beta", "x0", "joints"),
-    "python": ("type", "factory", "args", "x0", "joints"),
+    "manipulator": ("type", "inertia", "damping", "mgl", "beta", "x0", "joints", "noise"),
+    "linear": ("type", "A", "B", "beta", "x0", "joints", "noise"),
+    "python": ("type", "factory", "args", "x0", "joints", "noise"),
 }
 REFERENCE_KEYS = {"paper": ("type",), "zero": ("type",), "python": ("type", "factory", "args")}
 BASIS_KEYS = {"gaussian": ("type", "centres", "width"), "quadratic": ("type",),
@@ -327,6 +330,8 @@ def _check_plant(spec):
     out["joints"] = list(default_joint_names(plant)) if joints is None else \
         _names(joints, "plant.joints", len(default_joint_names(plant)))
     plant.joints = tuple(out["joints"])
+    if spec.get("noise") is not None:
+        out["noise"] = check_noise(spec["noise"], plant.n)
     return out, plant
 
 
@@ -608,7 +613,128 @@ def validate(raw: dict) -> dict:
     resolved["reference"], _ = _check_reference(raw.get("reference"), plant)
     resolved["controller"], _ = _check_controller(raw.get("controller"), resolved["plant"], plant, duration)
     resolved["attack"] = _check_attacks(raw.get("attack"), plant, period, duration)
+    if raw.get("detection") is not None:
+        resolved["detection"] = check_detection(raw["detection"], plant, period, duration,
+                                                resolved["controller"])
     return resolved
+
+
+NOISE_KEYS = ("process", "measurement")
+DETECTION_KEYS = ("calibration", "covariance", "detectors", "watermark", "on_alarm", "fallback")
+DETECTOR_KEYS = {"chi2": ("type", "name", "window", "false_alarm_rate"),
+                 "cusum": ("type", "name", "drift", "threshold"),
+                 "watermark": ("type", "name", "window", "false_alarm_rate"),
+                 "repeat": ("type", "name")}
+DETECTOR_DEFAULTS = {"chi2": {"window": 1, "false_alarm_rate": 1.0e-3},
+                     "cusum": {"drift": 0.5, "threshold": 10.0},
+                     "watermark": {"window": 20, "false_alarm_rate": 1.0e-3},
+                     "repeat": {}}
+
+
+def check_noise(spec, n):
+    """SPEC §8 ``plant.noise``: ``process`` and ``measurement``, each a std per state (>= 0)."""
+    _mapping(spec, "plant.noise", NOISE_KEYS)
+    out = {}
+    for name in NOISE_KEYS:
+        key = f"plant.noise.{name}"
+        if spec.get(name) is None:
+            out[name] = None
+            continue
+        std = _array(spec[name], key, ndim=1)
+        if std.size == 1:
+            std = np.full(n, std[0])
+        if std.size != n:
+            raise ScenarioError(key, f"expected 1 or {n} values (one std per state), got {std.size}")
+        if np.any(std < 0):
+            raise ScenarioError(key, "a standard deviation must be >= 0")
+        out[name] = std.tolist()
+    return out
+
+
+def _probability(value, key):
+    value = _number(value, key)
+    if not 0.0 < value < 1.0:
+        raise ScenarioError(key, f"a false-alarm probability must lie in (0, 1), got {value:g}")
+    return value
+
+
+def check_detection(spec, plant, period, duration, controller):
+    """SPEC §8 ``detection``, resolved (defaults written out)."""
+    key = "detection"
+    spec = _mapping(spec, key, DETECTION_KEYS)
+    out = {}
+    if spec.get("covariance") is not None:
+        cov = _array(spec["covariance"], f"{key}.covariance", ndim=2, shape=(plant.n, plant.n))
+        if not np.allclose(cov, cov.T) or np.any(np.linalg.eigvalsh(0.5 * (cov + cov.T)) <= 0):
+            raise ScenarioError(f"{key}.covariance", "must be symmetric positive definite")
+        out["covariance"] = cov.tolist()
+        if spec.get("calibration") is not None:
+            raise ScenarioError(f"{key}.calibration", "give either a calibration or a covariance")
+        out["calibration"] = None
+    else:
+        out["covariance"] = None
+        calibration = _section(spec, "calibration", f"{key}.calibration")
+        _mapping(calibration, f"{key}.calibration", ("until",))
+        until = _number(calibration.get("until", min(4.0, duration / 2)),
+                        f"{key}.calibration.until", positive=True)
+        samples = attacks_mod.first_step_at(until, period) - 1
+        if samples < 2 * plant.n or until >= duration:
+            raise ScenarioError(f"{key}.calibration.until", f"must leave at least {2 * plant.n} "
+                                f"residuals before the end of the run, got {max(samples, 0)} "
+                                f"in {until:g} s at {period:g} s")
+        out["calibration"] = {"until": until}
+    detectors = spec.get("detectors")
+    detectors = [{"type": "chi2"}] if detectors is None else detectors
+    if not isinstance(detectors, list):
+        raise ScenarioError(f"{key}.detectors", f"expected a list, got {detectors!r}")
+    out["detectors"], names = [], set()
+    for index, item in enumerate(detectors):
+        k = f"{key}.detectors.{index}"
+        if not isinstance(item, dict):
+            raise ScenarioError(k, f"expected a mapping, got {item!r}")
+        kind = _choice(item.get("type"), f"{k}.type", tuple(DETECTOR_KEYS))
+        _mapping(item, k, DETECTOR_KEYS[kind])
+        resolved = {"type": kind, "name": str(item.get("name") or kind)}
+        if resolved["name"] in names:
+            raise ScenarioError(f"{k}.name", f"{resolved['name']!r} is the name of another "
+                                             f"detector (give each a distinct name)")
+        names.add(resolved["name"])
+        for name, default in DETECTOR_DEFAULTS[kind].items():
+            value = item.get(name, default)
+            if name == "window":
+                resolved[name] = _integer(value, f"{k}.window", minimum=1)
+            elif name == "false_alarm_rate":
+                resolved[name] = _probability(value, f"{k}.false_alarm_rate")
+            elif name == "drift":
+                resolved[name] = _number(value, f"{k}.drift", minimum=0.0)
+            else:
+                resolved[name] = _number(value, f"{k}.{name}", positive=True)
+        out["detectors"].append(resolved)
+    watermark = _section(spec, "watermark", f"{key}.watermark")
+    _mapping(watermark, f"{key}.watermark", ("std",))
+    if watermark.get("std") is not None:
+        std = _array(watermark["std"], f"{key}.watermark.std", ndim=1)
+        if std.size != plant.m:
+            raise ScenarioError(f"{key}.watermark.std", f"expected {plant.m} value(s) (one std "
+                                                        f"per input), got {std.size}")
+        if np.any(std < 0):
+            raise ScenarioError(f"{key}.watermark.std", "a standard deviation must be >= 0")
+        out["watermark"] = {"std": std.tolist()}
+    else:
+        out["watermark"] = None
+    if any(d["type"] == "watermark" for d in out["detectors"]) and out["watermark"] is None:
+        raise ScenarioError(f"{key}.watermark.std", "a watermark detector needs a watermark")
+    out["on_alarm"] = _choice(spec.get("on_alarm", "continue"), f"{key}.on_alarm",
+                              detection_mod.RESPONSES)
+    fallback = _section(spec, "fallback", f"{key}.fallback")
+    _mapping(fallback, f"{key}.fallback", ("law", "hold", "state"))
+    out["fallback"] = {
+        "law": _choice(fallback.get("law", "initial_policy"), f"{key}.fallback.law",
+                       tuple(detection_mod.FALLBACK_LAWS)),
+        "hold": _number(fallback.get("hold", 1.0), f"{key}.fallback.hold", minimum=0.0),
+        "state": _choice(fallback.get("state", "measured"), f"{key}.fallback.state",
+                         ("measured", "model"))}
+    return out
 
 
 # ---------------------------------------------------------------- overrides and loading
@@ -752,6 +878,7 @@ class Components:
     period: float
     steps: int
     substeps: int
+    noise: PlantNoise | None = None     # plant.noise (SPEC §8); None: no noise
 
 
 def build_plant(spec):
@@ -802,5 +929,10 @@ def build(scenario: dict) -> Components:
         guard=WeightGuard(c["max_weight_norm"]), effort_limit=c["effort_limit"])
     attacks = attacks_mod.build_attacks(scenario["attack"], period, scenario["seed"])
     steps = int(round(timing["duration"] / period))
+    controller = detection_mod.build_supervision(scenario.get("detection"), controller, plant,
+                                                 period, timing["substeps"], scenario["seed"])
+    noise = PlantNoise(scenario["plant"]["noise"], scenario["seed"]) \
+        if scenario["plant"].get("noise") else None
     return Components(scenario, plant, reference, formulation, controller, attacks,
-                      np.asarray(scenario["plant"]["x0"], dtype=float), period, steps, timing["substeps"])
+                      np.asarray(scenario["plant"]["x0"], dtype=float), period, steps,
+                      timing["substeps"], noise)

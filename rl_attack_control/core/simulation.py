@@ -15,6 +15,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from .detection import attack_windows, detection_metrics
 from .metrics import compute_metrics, state_weight
 from .plants import rk4_step
 from .safety import saturate
@@ -28,11 +29,13 @@ class PlantSimulator:
     :mod:`plants`); False uses the generic RK4 on ``f + g u + beta v``.
     """
 
-    def __init__(self, plant, x0, period, substeps, fast=True):
+    def __init__(self, plant, x0, period, substeps, fast=True, noise=None):
         self.plant, self.period, self.substeps = plant, float(period), int(substeps)
         self.state = np.array(x0, dtype=float)
         self.step_index = 0
         self.fast = fast
+        self.noise = noise          # core.noise.PlantNoise (SPEC §8) or None
+        self._output = None         # (step, the reading of that step's state)
         # rk4_step would look the plant's own integrator up every period
         own = getattr(plant, "rk4", None) if fast else None
         self._integrate = own if own is not None else \
@@ -46,8 +49,19 @@ class PlantSimulator:
             adversarial_input = np.asarray(adversarial_input, float)
         self.state = self._integrate(self.state, effort, adversarial_input, self.period,
                                      self.substeps)
+        if self.noise is not None and self.noise.process is not None:
+            self.state = self.state + self.noise.process.draw()
         self.step_index += 1
         return self.state
+
+    def output(self):
+        """The state as the sensor reads it at this step: the state itself, or with measurement
+        noise drawn once per step (a step published twice reads the same)."""
+        if self.noise is None or self.noise.measurement is None:
+            return self.state
+        if self._output is None or self._output[0] != self.step_index:
+            self._output = (self.step_index, self.state + self.noise.measurement.draw())
+        return self._output[1]
 
 
 @dataclass
@@ -85,7 +99,7 @@ def run_step(k, sim, controller, attacks, p):
     so reading v_hat) when no attack needs it. ``getattr(..., True)``: any other chain object
     is always applied.
     """
-    x = sim.state
+    x = sim.output()
     sensor, actuator, beta = attacks["sensor"], attacks["actuator"], attacks["beta"]
     measured = sensor.apply(k, x) if getattr(sensor, "attacks", True) else x
     out = controller.step(k, measured)
@@ -138,12 +152,13 @@ def simulate(scenario: dict, observer=None):
     """
     comp = build(scenario)
     plant, controller, attacks = comp.plant, comp.controller, comp.attacks
-    sim = PlantSimulator(plant, comp.x0, comp.period, comp.substeps)
+    sim = PlantSimulator(plant, comp.x0, comp.period, comp.substeps, noise=comp.noise)
     trace = Trace()
     Q = scenario["controller"]["Q"]
     effort_limit = scenario["controller"].get("effort_limit") or None
     for k in range(comp.steps):
-        x = sim.state.copy()
+        # what /joint_states carries: the reading, which the metrics are of (core/noise.py)
+        x = sim.output().copy()
         try:
             measured, out, effort, v = run_step(k, sim, controller, attacks, plant.p)
         except Exception as exc:     # a Python plant, reference or basis of the user's
@@ -187,10 +202,20 @@ def simulate(scenario: dict, observer=None):
     trace.adversary.append(controller.adversary)
     metrics = metrics_from_trace(scenario, trace, comp.period)
     metrics["weight_guard_events"] = controller.guard.events
+    metrics["detection"] = detection_block(scenario, controller, len(trace.time), comp.period)
     if diverged_at is not None:
         # the loop stops, as the plant node does (exit 5)
         mark_diverged(metrics, diverged_at, comp.period, len(trace.time), comp.steps)
     return metrics, trace, comp
+
+
+def detection_block(scenario, controller, steps, period):
+    """SPEC §8 metrics ``detection`` from the controller's own monitor ({} without one)."""
+    monitor = getattr(controller, "monitor", None)
+    if monitor is None:
+        return {}
+    return detection_metrics(monitor.names, monitor.record.alarms[:steps],
+                             attack_windows(scenario["attack"], period, steps), period)
 
 
 def metrics_from_trace(scenario, trace, period):

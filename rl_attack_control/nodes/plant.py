@@ -107,7 +107,8 @@ class PlantNode(SuiteNode):
             "recorder has everything (recorder_window)")
         self.watchdog = Watchdog(self.command_timeout if not self.lockstep else None)
         self.declare_safety(SAFETY_KINDS)
-        self.sim = PlantSimulator(self.comp.plant, self.comp.x0, self.period, self.comp.substeps)
+        self.sim = PlantSimulator(self.comp.plant, self.comp.x0, self.period, self.comp.substeps,
+                                  noise=self.comp.noise)
         self.k = 0
         self.u = np.zeros(self.m)             # held effort (realtime) / the step's (lockstep)
         self.v = np.zeros(self.p)
@@ -187,7 +188,8 @@ class PlantNode(SuiteNode):
         k = self.k
         self._status_step = k
         effort = self.last_applied if self.m == len(self.joints) else None
-        state = messages.joint_state_cdr(self.joints, self.sim.state, k, self.period, effort)
+        # the sensor's reading: with plant.noise, measurement noise (core/noise.py)
+        state = messages.joint_state_cdr(self.joints, self.sim.output(), k, self.period, effort)
         # the state first: it is what the loop waits for; /clock only goes to observers
         self.publish_wall[k] = time.monotonic()
         self.send(self.state_pub, state)

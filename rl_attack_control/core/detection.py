@@ -1,0 +1,439 @@
+"""Attack detection and the response to an alarm, SPEC §8 (ROS-free).
+
+The residual is what the controller can compute (Assumption 1: f, g, beta known): the state it
+received at step k minus the known model's one-step prediction from the state it received at
+k - 1 and the command it sent then, integrated as the plant integrates (its own RK4 sub-steps,
+v = 0). Its covariance is estimated on the clean start (``detection.calibration.until``: the
+residuals of steps 1 .. first_step_at(until) - 1, taken as zero-mean) or given
+(``detection.covariance``). Eigenvalues below ``RANK_TOLERANCE`` of the largest are raised to
+it: a state without noise (or a run without any) has a residual of rounding size there, which
+must not divide by zero, and the degrees of freedom of the chi-square tests are the noisy
+directions only (an attack on a noise-free direction still scores huge).
+
+Detectors, each on the whitened score ``s_k = r_k' Sigma^-1 r_k`` (chi-square with ``dof``
+degrees of freedom on clean data):
+
+- ``chi2``: the sum of the last ``window`` scores against the chi-square quantile of
+  ``dof * window`` degrees of freedom at ``1 - false_alarm_rate`` (Murguia & Ruths 2016; the
+  windowed test assumes independent residuals, which measurement noise makes only roughly so);
+- ``cusum``: ``S_k = max(0, S_{k-1} + s_k - dof - drift)``, alarm while ``S_k > threshold``
+  (no reset: the alarm lasts as long as the evidence, which the response needs);
+- ``watermark`` (Mo & Sinopoli 2009): the controller adds ``w_k ~ N(0, diag(std^2))`` to its
+  command; its predicted response ``g_k`` is the prediction with the watermark minus the
+  prediction without it. Live data carry it (the residual is independent of g); replayed data
+  do not (the residual holds -g). The statistic ``sum(g' Sigma^-1 r) / sqrt(sum(g' Sigma^-1 g))``
+  over the last ``window`` steps is standard normal on clean data; alarm below the
+  ``false_alarm_rate`` quantile;
+- ``repeat`` (a timing check): the received state equals the previous one to the bit, which
+  noise makes impossible on live data (a sensor denial of service holds the last state).
+
+No detector alarms before the covariance is known; a non-finite residual scores infinity.
+Responses (``detection.on_alarm``): ``continue``; ``freeze_learning`` (the weights are held on
+the steps in alarm); ``fallback`` (the ``fallback.law`` policy commands, learning held, from an
+alarm until ``hold`` s after the last one).
+"""
+from __future__ import annotations
+
+import math
+from collections import deque
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.stats import chi2 as chi2_distribution
+from scipy.stats import norm
+
+from .attacks import first_step_at
+from .laws import policies
+from .noise import NOISE_STREAM, WATERMARK
+from .plants import rk4_step
+
+RANK_TOLERANCE = 1e-6
+DETECTOR_TYPES = ('chi2', 'cusum', 'watermark', 'repeat')
+RESPONSES = ('continue', 'freeze_learning', 'fallback')
+#: the value of ``~/detection``'s ``response`` section: none, learning held, fallback law
+RESPONSE_CODES = {'none': 0, 'freeze_learning': 1, 'fallback': 2}
+
+
+class Watermark:
+    """Gaussian command watermark: step k's value is drawn from its own generator
+    ``[seed, NOISE_STREAM, WATERMARK, k]``, so an observer that misses a step (realtime) still
+    knows every other step's value."""
+
+    def __init__(self, std, seed):
+        self.std = np.asarray(std, dtype=float)
+        self.seed = int(seed)
+
+    def at(self, k):
+        rng = np.random.default_rng([self.seed, NOISE_STREAM, WATERMARK, int(k)])
+        return self.std * rng.standard_normal(self.std.size)
+
+
+class OneStepModel:
+    """The known model's prediction over one control period (the plant's own integrator)."""
+
+    def __init__(self, plant, period, substeps, effort_limit=None):
+        self.plant, self.period, self.substeps = plant, float(period), int(substeps)
+        self.effort_limit = effort_limit
+        self.v = np.zeros(plant.p)
+
+    def predict(self, x, u):
+        if self.effort_limit is not None:
+            u = np.clip(u, -self.effort_limit, self.effort_limit)
+        return rk4_step(self.plant, np.asarray(x, float), np.asarray(u, float), self.v,
+                        self.period, self.substeps)
+
+
+class Whitener:
+    """``Sigma^-1/2`` of a residual covariance, with its small eigenvalues raised (module
+    docstring) and ``dof`` the count of the others."""
+
+    def __init__(self, covariance):
+        covariance = np.asarray(covariance, dtype=float)
+        values, vectors = np.linalg.eigh(0.5 * (covariance + covariance.T))
+        top = max(float(values.max()), 0.0)
+        floor = RANK_TOLERANCE * top if top > 0.0 else 1e-24
+        self.dof = int(np.sum(values > floor)) or values.size
+        self.covariance = covariance
+        self.transform = (vectors / np.sqrt(np.maximum(values, floor))).T
+
+    def __call__(self, r):
+        return self.transform @ r
+
+    @classmethod
+    def from_residuals(cls, residuals):
+        r = np.asarray(residuals, dtype=float)
+        return cls(r.T @ r / r.shape[0])
+
+
+class Chi2Detector:
+    kind = 'chi2'
+
+    def __init__(self, name, window=1, false_alarm_rate=1e-3):
+        self.name, self.window, self.alpha = name, int(window), float(false_alarm_rate)
+        self.scores = deque(maxlen=self.window)
+        self.threshold = math.inf
+
+    def start(self, dof):
+        self.threshold = float(chi2_distribution.ppf(1.0 - self.alpha, dof * self.window))
+
+    def update(self, score, z, g, same):
+        self.scores.append(score)
+        statistic = float(sum(self.scores))
+        return statistic, len(self.scores) == self.window and statistic > self.threshold
+
+
+class CusumDetector:
+    kind = 'cusum'
+
+    def __init__(self, name, drift=0.5, threshold=10.0):
+        self.name, self.drift, self.threshold = name, float(drift), float(threshold)
+        self.sum, self.dof = 0.0, 0
+
+    def start(self, dof):
+        self.dof = dof
+
+    def update(self, score, z, g, same):
+        self.sum = max(0.0, self.sum + score - self.dof - self.drift)
+        return self.sum, self.sum > self.threshold
+
+
+class WatermarkDetector:
+    kind = 'watermark'
+
+    def __init__(self, name, window=20, false_alarm_rate=1e-3):
+        self.name, self.window, self.alpha = name, int(window), float(false_alarm_rate)
+        self.terms = deque(maxlen=self.window)
+        self.threshold = float(norm.ppf(self.alpha))
+
+    def start(self, dof):
+        pass
+
+    def update(self, score, z, g, same):
+        if not math.isfinite(score):
+            return -math.inf, True
+        self.terms.append((float(g @ z), float(g @ g)))
+        correlation = sum(c for c, _ in self.terms)
+        energy = sum(q for _, q in self.terms)
+        statistic = correlation / math.sqrt(energy) if energy > 0.0 else 0.0
+        return statistic, len(self.terms) == self.window and statistic < self.threshold
+
+
+class RepeatDetector:
+    kind = 'repeat'
+    threshold = 0.5
+
+    def __init__(self, name):
+        self.name = name
+
+    def start(self, dof):
+        pass
+
+    def update(self, score, z, g, same):
+        return float(same), same
+
+
+def build_detector(spec):
+    kind, name = spec['type'], spec['name']
+    if kind == 'chi2':
+        return Chi2Detector(name, spec['window'], spec['false_alarm_rate'])
+    if kind == 'cusum':
+        return CusumDetector(name, spec['drift'], spec['threshold'])
+    if kind == 'watermark':
+        return WatermarkDetector(name, spec['window'], spec['false_alarm_rate'])
+    return RepeatDetector(name)
+
+
+@dataclass
+class DetectionRecord:
+    """Per-step arrays of a monitor: rows are the steps it observed."""
+
+    names: list
+    steps: list = field(default_factory=list)
+    statistics: list = field(default_factory=list)
+    thresholds: list = field(default_factory=list)
+    alarms: list = field(default_factory=list)
+    residuals: list = field(default_factory=list)
+    responses: list = field(default_factory=list)
+
+
+class Monitor:
+    """The residual and the detectors of one scenario, fed step by step: :meth:`observe` with
+    the state received at step k, then :meth:`commanded` with the command sent at step k."""
+
+    def __init__(self, spec, plant, period, substeps, effort_limit=None, seed=0):
+        self.model = OneStepModel(plant, period, substeps, effort_limit)
+        self.n = plant.n
+        self.detectors = [build_detector(d) for d in spec['detectors']]
+        self.names = [d.name for d in self.detectors]
+        watermark = spec.get('watermark')
+        self.watermark = Watermark(watermark['std'], seed) \
+            if watermark and watermark.get('std') is not None else None
+        self.needs_response = any(d.kind == 'watermark' for d in self.detectors)
+        covariance = spec.get('covariance')
+        self.calibration_end = 1 if covariance is not None else \
+            max(first_step_at(spec['calibration']['until'], period), 1)
+        self.whitener = None
+        self.calibration = []
+        if covariance is not None:
+            self._start(Whitener(covariance))
+        self.previous = None           # (step, state received, command sent, watermark)
+        self.record = DetectionRecord(self.names)
+
+    def _start(self, whitener):
+        self.whitener = whitener
+        for d in self.detectors:
+            d.start(whitener.dof)
+
+    @property
+    def thresholds(self):
+        return [d.threshold for d in self.detectors]
+
+    def observe(self, k, measured):
+        """Step k's statistics and alarms from the state received at k; returns whether any
+        detector is in alarm."""
+        measured = np.array(measured, dtype=float)
+        residual = np.zeros(self.n)
+        statistics = [0.0] * len(self.detectors)
+        alarms = [False] * len(self.detectors)
+        previous = self.previous
+        self.prediction = None
+        if previous is not None and previous[0] == k - 1:
+            _, x_prev, u_prev, w_prev = previous
+            with np.errstate(over='ignore', invalid='ignore'):
+                prediction = self.model.predict(x_prev, u_prev)
+                residual = measured - prediction
+            self.prediction = prediction
+            same = bool(np.array_equal(measured, x_prev))
+            if self.whitener is None and k < self.calibration_end:
+                self.calibration.append(residual)
+            else:
+                if self.whitener is None:
+                    self._start(Whitener.from_residuals(self.calibration))
+                statistics, alarms = self._score(residual, prediction, x_prev, u_prev, w_prev,
+                                                 same)
+        rec = self.record
+        rec.steps.append(k)
+        rec.statistics.append(statistics)
+        rec.alarms.append(alarms)
+        rec.residuals.append(residual)
+        self.current = (k, measured)
+        return any(alarms)
+
+    def _score(self, residual, prediction, x_prev, u_prev, w_prev, same):
+        with np.errstate(over='ignore', invalid='ignore'):
+            z = self.whitener(residual)
+            score = float(z @ z)
+            if not math.isfinite(score):
+                score = math.inf
+            g = None
+            if self.needs_response:
+                response = prediction - self.model.predict(x_prev, u_prev - w_prev) \
+                    if w_prev is not None else np.zeros(self.n)
+                g = self.whitener(response)
+        statistics, alarms = [], []
+        for d in self.detectors:
+            statistic, alarm = d.update(score, z, g, same)
+            statistics.append(float(statistic))
+            alarms.append(bool(alarm))
+        return statistics, alarms
+
+    def commanded(self, k, command, watermark=None, response='none'):
+        """The command sent at step k (watermark included) and the watermark in it."""
+        self.previous = (k, self.current[1], np.array(command, dtype=float), watermark)
+        self.record.responses.append(RESPONSE_CODES[response])
+
+
+class InitialPolicy:
+    """``fallback.law: initial_policy``: the learner's own policy with its initial weights and
+    without probing (admissible, SPEC §1.3), which no attack during the run has shaped."""
+
+    def __init__(self, controller):
+        self.controller = controller
+        self.weights = tuple(np.array(w, dtype=float) for w in controller.weights)
+
+    def effort(self, k, x):
+        c = self.controller
+        terms = c.formulation.evaluate(np.asarray(x, float), k * c.period)
+        dS = c.basis.jacobian(terms.error)
+        pol = policies(terms, dS, self.weights, c.delta, c.gamma, c.weighting(terms))
+        return terms.feedforward + pol.u_hat
+
+
+FALLBACK_LAWS = {'initial_policy': InitialPolicy}
+
+
+class SupervisedController:
+    """A :class:`~.controller.Controller` with the monitor and the response in front of it:
+    the same ``step(k, x) -> ControlStep``, whose ``effort`` is what is sent (the fallback's or
+    the learner's, plus the watermark, within the effort limit). Attributes other than its own
+    are the learner's (read and set), so the nodes treat it as the controller."""
+
+    _own = ('inner', 'monitor', 'on_alarm', 'fallback', 'hold_steps', 'fallback_until',
+            'model_state', 'estimate')
+
+    def __init__(self, inner, monitor, on_alarm='continue', fallback=None, hold_steps=0,
+                 model_state=False):
+        object.__setattr__(self, 'inner', inner)
+        object.__setattr__(self, 'monitor', monitor)
+        object.__setattr__(self, 'on_alarm', on_alarm)
+        object.__setattr__(self, 'fallback', fallback)
+        object.__setattr__(self, 'hold_steps', int(hold_steps))
+        object.__setattr__(self, 'fallback_until', -1)
+        # fallback.state: model: the fallback law acts on the model's prediction from the last
+        # state received before the alarm (a replayed or delayed sensor is not believed)
+        object.__setattr__(self, 'model_state', bool(model_state))
+        object.__setattr__(self, 'estimate', None)     # (step, predicted state) in fallback
+
+    def __getattr__(self, name):
+        return getattr(self.inner, name)
+
+    def __setattr__(self, name, value):
+        if name in self._own:
+            object.__setattr__(self, name, value)
+        else:
+            setattr(self.inner, name, value)
+
+    def step(self, k, x_measured):
+        inner, monitor = self.inner, self.monitor
+        alarm = monitor.observe(k, x_measured)
+        response = 'none'
+        if alarm and self.on_alarm == 'fallback':
+            self.fallback_until = max(self.fallback_until, k + self.hold_steps)
+        if self.on_alarm == 'fallback' and k <= self.fallback_until:
+            response = 'fallback'
+        elif alarm and self.on_alarm == 'freeze_learning':
+            response = 'freeze_learning'
+        held = inner.weights if response != 'none' else None
+        out = inner.step(k, x_measured)
+        if held is not None:
+            # the update of this step is undone: the weights stay those it used
+            inner.critic, inner.actor, inner.adversary = held
+        effort = out.effort
+        if response == 'fallback':
+            effort = np.asarray(self.fallback.effort(k, self._fallback_state(k, x_measured)),
+                                dtype=float)
+        else:
+            self.estimate = None
+        w = None
+        if monitor.watermark is not None:
+            w = monitor.watermark.at(k)
+            effort = effort + w
+        if effort is not out.effort:
+            limit = inner.effort_limit
+            if limit is not None:
+                effort = np.clip(effort, -limit, limit)
+            out.effort = effort
+        monitor.commanded(k, effort, w, response)
+        if self.estimate is not None:
+            self.estimate = (k, self.estimate[1], effort)
+        return out
+
+    def _fallback_state(self, k, x_measured):
+        if not self.model_state:
+            return x_measured
+        if self.estimate is not None and self.estimate[0] == k - 1:
+            _, x_prev, u_prev = self.estimate
+            x = self.monitor.model.predict(x_prev, u_prev)
+        else:
+            x = self.monitor.prediction
+            if x is None:
+                x = np.asarray(x_measured, dtype=float)
+        self.estimate = (k, x, None)
+        return x
+
+
+def build_supervision(spec, controller, plant, period, substeps, seed):
+    """The controller to use for a resolved ``detection`` block: ``controller`` itself when
+    there is none, else a :class:`SupervisedController`."""
+    if spec is None:
+        return controller
+    monitor = Monitor(spec, plant, period, substeps, controller.effort_limit, seed)
+    fallback = FALLBACK_LAWS[spec['fallback']['law']](controller) \
+        if spec['on_alarm'] == 'fallback' else None
+    hold = int(round(spec['fallback']['hold'] / period))
+    return SupervisedController(controller, monitor, spec['on_alarm'], fallback, hold,
+                                spec['fallback']['state'] == 'model')
+
+
+def replay_monitor(spec, plant, period, substeps, effort_limit, seed, measured, command):
+    """A monitor fed offline from a log: ``measured`` (N, n) the states the controller received,
+    ``command`` (N, m) what it sent. It computes what the controller's own monitor computed."""
+    monitor = Monitor(spec, plant, period, substeps, effort_limit, seed)
+    for k in range(len(measured)):
+        monitor.observe(k, measured[k])
+        w = monitor.watermark.at(k) if monitor.watermark is not None else None
+        monitor.commanded(k, command[k], w)
+    return monitor
+
+
+def attack_windows(attacks, period, steps):
+    """``[(first step, stop step), ...]`` of the scenario's attacks (the replay's playback)."""
+    windows = []
+    for a in attacks:
+        start = first_step_at(a.get('start', 0.0), period)
+        stop = steps if a.get('stop') is None else min(first_step_at(a['stop'], period), steps)
+        windows.append((start, stop))
+    return windows
+
+
+def detection_metrics(names, alarms, windows, period):
+    """SPEC §8 metrics ``detection`` block from per-step alarms (N, D) and attack windows."""
+    alarms = np.asarray(alarms, dtype=bool).reshape(-1, len(names))
+    steps = alarms.shape[0]
+    inside = np.zeros(steps, dtype=bool)
+    for start, stop in windows:
+        inside[max(start, 0):max(stop, 0)] = True
+    first_start = min((s for s, _ in windows), default=None)
+    block = {}
+    for i, name in enumerate(names):
+        column = alarms[:, i]
+        hits = np.nonzero(column)[0]
+        after = hits[hits >= first_start] if first_start is not None else hits[:0]
+        block[name] = {
+            'first_alarm': float(hits[0] * period) if hits.size else None,
+            'delay': float((after[0] - first_start) * period) if after.size else None,
+            'detected': bool(np.any(column & inside)),
+            'alarm_steps': int(column.sum()),
+            'false_alarms': int(np.sum(column & ~inside)),
+        }
+    return block
