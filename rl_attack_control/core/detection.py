@@ -430,8 +430,9 @@ def detection_metrics(names, alarms, windows, period):
         hits = np.nonzero(column)[0]
         after = hits[hits >= first_start] if first_start is not None else hits[:0]
         block[name] = {
-            'first_alarm': float(hits[0] * period) if hits.size else None,
-            'delay': float((after[0] - first_start) * period) if after.size else None,
+            # a whole number of periods, without the float noise of k * T (0.30000000000000004)
+            'first_alarm': round(float(hits[0] * period), 12) if hits.size else None,
+            'delay': round(float((after[0] - first_start) * period), 12) if after.size else None,
             'detected': bool(np.any(column & inside)),
             'alarm_steps': int(column.sum()),
             'false_alarms': int(np.sum(column & ~inside)),
