@@ -30,7 +30,9 @@ def weights_converged_at(times, weights):
     never settle before the end (only the final sample is within the band).
     """
     weights = np.asarray(weights, dtype=float)
-    if weights.shape[0] < 2 or not np.all(np.isfinite(weights)):
+    # a law without weights (the baselines of SPEC §7) has nothing that converges
+    if weights.shape[0] < 2 or weights.ndim < 2 or weights.shape[1] == 0 \
+            or not np.all(np.isfinite(weights)):
         return None
     final = weights[-1]
     band = CONVERGENCE_TOLERANCE * np.linalg.norm(final)

@@ -18,6 +18,8 @@ import yaml
 
 from . import attacks as attacks_mod
 from . import detection as detection_mod
+from .baselines import (BASELINE_GAIN_KEYS, BASELINE_LAWS, DEFAULT_BASELINE_GAINS,
+                        BaselineController, BaselineError, make_baseline_policy)
 from .bases import GaussianBasis, QuadraticBasis
 from .controller import Controller, WeightGuard
 from .formulations import TrackingFormulation
@@ -183,12 +185,17 @@ BASIS_KEYS = {"gaussian": ("type", "centres", "width"), "quadratic": ("type",),
 CONTROLLER_KEYS = ("law", "error", "feedforward", "filter_gain", "basis", "delta", "gamma", "Q",
                    "gains", "initial_weights", "probing", "max_weight_norm", "effort_limit")
 GAIN_KEYS = ("critic", "actor", "adversary", "coupling")
+# every law's gains are accepted whatever the law, each law resolving only its own: a study's
+# grid over controller.law keeps one gains block (the others' are reported, not refused)
+ALL_GAIN_KEYS = GAIN_KEYS + BASELINE_GAIN_KEYS["computed_torque"]
 PROBING_KEYS = ("amplitude", "until", "frequencies")
 TIMING_KEYS = ("period", "duration", "substeps", "mode")
 ATTACK_COMMON = ("type", "link", "start", "stop", "components")
 
 DEFAULT_GAINS = {"synchronous": {"critic": 20.0, "actor": 2.0, "adversary": 2.0, "coupling": 1.0},
-                 "paper": {"critic": 1.0, "actor": 1.0, "adversary": 1.0, "coupling": 0.0}}
+                 "paper": {"critic": 1.0, "actor": 1.0, "adversary": 1.0, "coupling": 0.0},
+                 **DEFAULT_BASELINE_GAINS}
+LAW_NAMES = tuple(LAWS) + BASELINE_LAWS
 
 
 class PythonPlant:
@@ -414,6 +421,40 @@ def _check_weights(spec, size):
     return {name: list(shared) for name in names}
 
 
+def _check_gains(gains, law, plant):
+    """The law's own gains, defaults written out; the other laws' given gains are checked as
+    well (a typo in them is found now, not when a study switches law)."""
+    defaults = DEFAULT_GAINS[law]
+    joints = max(plant.n // 2, 1)
+
+    def checked(name, value):
+        key = f"controller.gains.{name}"
+        if name not in BASELINE_GAIN_KEYS["computed_torque"]:
+            return _number(value, key, minimum=0.0)
+        if not isinstance(value, list):
+            return _number(value, key, positive=True)
+        arr = _array(value, key, ndim=1, shape=(joints,))
+        if np.any(arr <= 0):
+            raise ScenarioError(key, f"must be > 0 for every joint, got {arr.tolist()}")
+        return arr.tolist()
+
+    for name in gains:
+        if name not in defaults:
+            checked(name, gains[name])
+    return {name: checked(name, gains.get(name, default)) for name, default in defaults.items()}
+
+
+def _check_baseline(out, plant, formulation):
+    """A baseline law's policy built once at validation: a law that does not apply to this
+    plant or formulation is an error naming the key, before any run."""
+    Q = out["Q"] if isinstance(out["Q"], str) else np.asarray(out["Q"], dtype=float)
+    try:
+        make_baseline_policy(out["law"], plant, formulation, gains=out["gains"], Q=Q,
+                             gamma=out["gamma"])
+    except BaselineError as exc:
+        raise ScenarioError(exc.key, str(exc)[len(exc.key) + 2:]) from None
+
+
 def _check_controller(spec, plant_spec, plant, duration):
     key = "controller"
     if not isinstance(spec, dict):
@@ -421,7 +462,7 @@ def _check_controller(spec, plant_spec, plant, duration):
     _mapping(spec, key, CONTROLLER_KEYS, required=("basis",))
     mechanical = plant_spec["type"] == "manipulator"
     out = {}
-    out["law"] = _choice(spec.get("law", "synchronous"), "controller.law", tuple(LAWS))
+    out["law"] = _choice(spec.get("law", "synchronous"), "controller.law", LAW_NAMES)
     out["error"] = _choice(spec.get("error", "filtered" if mechanical else "state"), "controller.error",
                            ("state", "filtered"))
     out["feedforward"] = _choice(spec.get("feedforward", "model" if mechanical else "none"),
@@ -449,10 +490,8 @@ def _check_controller(spec, plant_spec, plant, duration):
             raise ScenarioError("controller.Q", "must be symmetric positive semi-definite")
         out["Q"] = Qm.tolist()
     gains = _section(spec, "gains", "controller.gains")
-    _mapping(gains, "controller.gains", GAIN_KEYS)
-    defaults = DEFAULT_GAINS[out["law"]]
-    out["gains"] = {name: _number(gains.get(name, defaults[name]), f"controller.gains.{name}", minimum=0.0)
-                    for name in GAIN_KEYS}
+    _mapping(gains, "controller.gains", ALL_GAIN_KEYS)
+    out["gains"] = _check_gains(gains, out["law"], plant)
     out["initial_weights"] = _check_weights(spec.get("initial_weights"), basis.size)
     probing = _section(spec, "probing", "controller.probing")
     _mapping(probing, "controller.probing", PROBING_KEYS)
@@ -462,6 +501,9 @@ def _check_controller(spec, plant_spec, plant, duration):
         "frequencies": _array(probing.get("frequencies", [1.0, 2.3, 3.7, 5.9, 8.3, 13.1]),
                               "controller.probing.frequencies", ndim=1).tolist(),
     }
+    if out["law"] in BASELINE_LAWS:
+        # a fixed policy adds no probing noise: the resolved scenario says what runs
+        out["probing"]["amplitude"] = 0.0
     out["max_weight_norm"] = _number(spec.get("max_weight_norm", 1.0e3), "controller.max_weight_norm",
                                      positive=True)
     for name, weights in out["initial_weights"].items():
@@ -482,6 +524,8 @@ def _check_controller(spec, plant_spec, plant, duration):
     problem = check_gamma(plant, formulation, Qm, out["gamma"])
     if problem is not None:
         raise ScenarioError("controller.gamma", problem)
+    if out["law"] in BASELINE_LAWS:
+        _check_baseline(out, plant, formulation)
     return out, dimension
 
 
@@ -820,6 +864,16 @@ def ineffective_settings(raw, resolved) -> list:
             and c["gains"]["coupling"] != DEFAULT_GAINS["paper"]["coupling"]:
         notes.append(f"controller.gains.coupling: {c['gains']['coupling']:g} has no effect with "
                      f"law 'paper' (its updates have no coupling terms)")
+    if isinstance(gains, dict):
+        unused = [name for name in gains if name in ALL_GAIN_KEYS and name not in c["gains"]]
+        if unused:
+            notes.append(f"controller.gains: {', '.join(unused)} have no effect with law "
+                         f"'{c['law']}' (its gains: {', '.join(c['gains']) or 'none'})")
+    probing = given.get("probing")
+    if c["law"] in BASELINE_LAWS and isinstance(probing, dict) \
+            and _as_number(probing.get("amplitude", 0.0)) != 0.0:
+        notes.append(f"controller.probing: has no effect with law '{c['law']}' (a fixed "
+                     f"policy adds no probing noise)")
     if c["error"] != "filtered" and "filter_gain" in given and c["filter_gain"] != 1.0:
         notes.append(f"controller.filter_gain: has no effect with error '{c['error']}' (it is "
                      f"the Lambda of error 'filtered')")
@@ -915,18 +969,23 @@ def build(scenario: dict) -> Components:
     c = scenario["controller"]
     formulation = TrackingFormulation(plant, reference, c["error"], c["feedforward"], c["filter_gain"])
     basis = build_basis(c["basis"], formulation.dimension)
-    gains = dict(c["gains"])
-    law = LAWS[c["law"]](**gains)
     timing = scenario["timing"]
     period = timing["period"]
     Q = c["Q"] if isinstance(c["Q"], str) else np.asarray(c["Q"], dtype=float)
     w = c["initial_weights"]
-    controller = Controller(
-        formulation=formulation, basis=basis, law=law, delta=c["delta"], gamma=c["gamma"], Q=Q,
-        period=period, critic=np.array(w["critic"], float), actor=np.array(w["actor"], float),
-        adversary=np.array(w["adversary"], float),
-        probing=ProbingNoise(plant.m, **c["probing"]),
-        guard=WeightGuard(c["max_weight_norm"]), effort_limit=c["effort_limit"])
+    if c["law"] in BASELINE_LAWS:
+        policy = make_baseline_policy(c["law"], plant, formulation, gains=c["gains"], Q=Q,
+                                      gamma=c["gamma"])
+        controller = BaselineController(policy, period, plant.m, c["effort_limit"],
+                                        WeightGuard(c["max_weight_norm"]))
+    else:
+        controller = Controller(
+            formulation=formulation, basis=basis, law=LAWS[c["law"]](**c["gains"]),
+            delta=c["delta"], gamma=c["gamma"], Q=Q, period=period,
+            critic=np.array(w["critic"], float), actor=np.array(w["actor"], float),
+            adversary=np.array(w["adversary"], float),
+            probing=ProbingNoise(plant.m, **c["probing"]),
+            guard=WeightGuard(c["max_weight_norm"]), effort_limit=c["effort_limit"])
     attacks = attacks_mod.build_attacks(scenario["attack"], period, scenario["seed"])
     steps = int(round(timing["duration"] / period))
     controller = detection_mod.build_supervision(scenario.get("detection"), controller, plant,
