@@ -87,6 +87,15 @@ def test_bad_detection_settings_name_the_key(override, key):
     assert str(info.value).startswith(key)
 
 
+def test_a_fallback_law_that_does_not_apply_is_named():
+    # the paper's literal formulation has no Riccati solution for hinf
+    with pytest.raises(ScenarioError) as info:
+        load_scenario(PAPER, ['controller.error=state', 'controller.feedforward=none',
+                              'controller.Q=identity', 'detection.on_alarm=fallback',
+                              'detection.fallback.law=hinf'])
+    assert info.value.key == 'detection.fallback.law'
+
+
 def test_a_bad_setting_is_exit_2_naming_the_key(capsys):
     rc = cli_module.main(['simulate', str(PAPER),
                           '--set', 'detection.detectors.0.false_alarm_rate=2'])
@@ -249,7 +258,7 @@ def test_fallback_commands_the_fallback_law_and_holds():
     assert np.all(responses[~expected] == 0)
     policy = InitialPolicy(build(scenario).controller.inner)
     for k in np.nonzero(expected)[0][:20]:
-        assert np.array_equal(trace.command[k], policy.effort(k, trace.measured[k]))
+        assert np.array_equal(trace.command[k], policy(k * 0.1, trace.measured[k]))
 
 
 def test_the_responses_change_the_outcome_of_bias_and_replay():
@@ -258,6 +267,7 @@ def test_the_responses_change_the_outcome_of_bias_and_replay():
         base = outcome(attack)
         for response in (['detection.on_alarm=freeze_learning'],
                          ['detection.on_alarm=fallback'],
+                         ['detection.on_alarm=fallback', 'detection.fallback.law=computed_torque'],
                          ['detection.on_alarm=fallback', 'detection.fallback.state=model']):
             got = outcome(attack, *response)
             figures[(name, ' '.join(response))] = (got, base)
@@ -265,6 +275,9 @@ def test_the_responses_change_the_outcome_of_bias_and_replay():
             assert not np.allclose(got[0], base[0], rtol=1e-3, atol=0), (name, response)
     for key, (got, base) in figures.items():
         print(key, 'late RMS', got[0], 'cost', got[1], 'vs continue', base[0], base[1])
-    # against replay only a fallback that does not believe the sensor helps
+    # against the bias, the stiffer computed-torque law; against replay only a fallback that
+    # does not believe the sensor
+    bias_ct = figures[('bias', 'detection.on_alarm=fallback detection.fallback.law=computed_torque')]
+    assert bias_ct[0][0][0] < 0.5 * bias_ct[1][0][0]
     replay_model = figures[('replay', 'detection.on_alarm=fallback detection.fallback.state=model')]
     assert replay_model[0][0][0] < 0.5 * replay_model[1][0][0]

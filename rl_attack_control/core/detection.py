@@ -43,6 +43,7 @@ from scipy.stats import chi2 as chi2_distribution
 from scipy.stats import norm
 
 from .attacks import first_step_at
+from .baselines import BASELINE_LAWS
 from .laws import policies
 from .noise import NOISE_STREAM, WATERMARK
 from .plants import rk4_step
@@ -285,21 +286,23 @@ class Monitor:
 
 class InitialPolicy:
     """``fallback.law: initial_policy``: the learner's own policy with its initial weights and
-    without probing (admissible, SPEC §1.3), which no attack during the run has shaped."""
+    without probing (admissible, SPEC §1.3), which no attack during the run has shaped. A
+    policy as the baselines' (:mod:`.baselines`): ``policy(t, x) -> u``."""
 
     def __init__(self, controller):
         self.controller = controller
         self.weights = tuple(np.array(w, dtype=float) for w in controller.weights)
 
-    def effort(self, k, x):
+    def __call__(self, t, x):
         c = self.controller
-        terms = c.formulation.evaluate(np.asarray(x, float), k * c.period)
+        terms = c.formulation.evaluate(np.asarray(x, float), t)
         dS = c.basis.jacobian(terms.error)
         pol = policies(terms, dS, self.weights, c.delta, c.gamma, c.weighting(terms))
         return terms.feedforward + pol.u_hat
 
 
-FALLBACK_LAWS = {'initial_policy': InitialPolicy}
+#: ``detection.fallback.law``: the learner's initial policy or a baseline law (SPEC §7)
+FALLBACK_LAWS = ('initial_policy',) + BASELINE_LAWS
 
 
 class SupervisedController:
@@ -350,8 +353,8 @@ class SupervisedController:
             inner.critic, inner.actor, inner.adversary = held
         effort = out.effort
         if response == 'fallback':
-            effort = np.asarray(self.fallback.effort(k, self._fallback_state(k, x_measured)),
-                                dtype=float)
+            effort = np.asarray(self.fallback(k * inner.period,
+                                              self._fallback_state(k, x_measured)), dtype=float)
         else:
             self.estimate = None
         w = None
@@ -382,14 +385,13 @@ class SupervisedController:
         return x
 
 
-def build_supervision(spec, controller, plant, period, substeps, seed):
+def build_supervision(spec, controller, plant, period, substeps, seed, fallback=None):
     """The controller to use for a resolved ``detection`` block: ``controller`` itself when
-    there is none, else a :class:`SupervisedController`."""
+    there is none, else a :class:`SupervisedController` (``fallback``: the policy
+    ``policy(t, x) -> u`` of ``fallback.law``, needed when ``on_alarm`` is ``fallback``)."""
     if spec is None:
         return controller
     monitor = Monitor(spec, plant, period, substeps, controller.effort_limit, seed)
-    fallback = FALLBACK_LAWS[spec['fallback']['law']](controller) \
-        if spec['on_alarm'] == 'fallback' else None
     hold = int(round(spec['fallback']['hold'] / period))
     return SupervisedController(controller, monitor, spec['on_alarm'], fallback, hold,
                                 spec['fallback']['state'] == 'model')

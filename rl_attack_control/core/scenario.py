@@ -774,11 +774,27 @@ def check_detection(spec, plant, period, duration, controller):
     _mapping(fallback, f"{key}.fallback", ("law", "hold", "state"))
     out["fallback"] = {
         "law": _choice(fallback.get("law", "initial_policy"), f"{key}.fallback.law",
-                       tuple(detection_mod.FALLBACK_LAWS)),
+                       detection_mod.FALLBACK_LAWS),
         "hold": _number(fallback.get("hold", 1.0), f"{key}.fallback.hold", minimum=0.0),
         "state": _choice(fallback.get("state", "measured"), f"{key}.fallback.state",
                          ("measured", "model"))}
+    law = out["fallback"]["law"]
+    if out["on_alarm"] == "fallback" and law in BASELINE_LAWS:
+        # built once now: a law that does not apply to this plant is named before any run
+        formulation = TrackingFormulation(plant, None, controller["error"],
+                                          controller["feedforward"], controller["filter_gain"])
+        try:
+            _fallback_policy(law, plant, formulation, controller)
+        except BaselineError as exc:
+            raise ScenarioError(f"{key}.fallback.law", str(exc)) from None
     return out
+
+
+def _fallback_policy(law, plant, formulation, controller):
+    """A baseline law (SPEC §7) as the fallback: its default gains, the controller's Q, gamma."""
+    Q = controller["Q"] if isinstance(controller["Q"], str) else \
+        np.asarray(controller["Q"], dtype=float)
+    return make_baseline_policy(law, plant, formulation, Q=Q, gamma=controller["gamma"])
 
 
 # ---------------------------------------------------------------- overrides and loading
@@ -988,8 +1004,14 @@ def build(scenario: dict) -> Components:
             guard=WeightGuard(c["max_weight_norm"]), effort_limit=c["effort_limit"])
     attacks = attacks_mod.build_attacks(scenario["attack"], period, scenario["seed"])
     steps = int(round(timing["duration"] / period))
-    controller = detection_mod.build_supervision(scenario.get("detection"), controller, plant,
-                                                 period, timing["substeps"], scenario["seed"])
+    detection = scenario.get("detection")
+    fallback = None
+    if detection is not None and detection["on_alarm"] == "fallback":
+        law = detection["fallback"]["law"]
+        fallback = detection_mod.InitialPolicy(controller) if law == "initial_policy" else \
+            _fallback_policy(law, plant, formulation, c)
+    controller = detection_mod.build_supervision(detection, controller, plant, period,
+                                                 timing["substeps"], scenario["seed"], fallback)
     noise = PlantNoise(scenario["plant"]["noise"], scenario["seed"]) \
         if scenario["plant"].get("noise") else None
     return Components(scenario, plant, reference, formulation, controller, attacks,
