@@ -54,6 +54,7 @@ setup(
             'attacker = rl_attack_control.nodes.attacker:main',
             'recorder = rl_attack_control.nodes.recorder:main',
             'replay = rl_attack_control.nodes.replay:main',
+            'detector = rl_attack_control.nodes.detector:main',
         ],
     },
 )

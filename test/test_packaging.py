@@ -25,6 +25,7 @@ EXECUTABLES = {
     'attacker': 'rl_attack_control.nodes.attacker',
     'recorder': 'rl_attack_control.nodes.recorder',
     'replay': 'rl_attack_control.nodes.replay',
+    'detector': 'rl_attack_control.nodes.detector',
 }
 
 

@@ -36,6 +36,8 @@ def short_overrides(path):
         overrides = ['timing.duration=3.0']
     else:
         overrides = [f'timing.duration={40 * period}']
+    if raw.get('detection', {}).get('calibration'):
+        overrides.append('detection.calibration.until=1.0')    # the clean start of a 3 s run
     for i, attack in enumerate(raw['attack']):
         extra = SHORT_ATTACK.get(attack['type'], [f'attack.{i}.start=1.0'])
         overrides += [o.replace('attack.0.', f'attack.{i}.') for o in extra]

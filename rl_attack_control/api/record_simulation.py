@@ -21,6 +21,7 @@ the order the nodes publish them::
     /effort_controller/commands     attacker    tampered effort the plant applies        [attacks]
     /plant/adversarial_input        attacker    v of eq. (1)                             [attacks]
     /attacker/injected              attacker    what it did, cumulative DoS drops        [attacks]
+    /controller/detection           controller  statistics, thresholds, alarms          [detection]
 
 and after the last step N: ``/clock`` and ``/joint_states`` of step N (the plant's final state),
 ``/attacker/joint_states`` of step N (forwarded untouched) with attacks, and
@@ -68,7 +69,7 @@ import yaml
 from .. import __version__, messages
 from ..core import wire
 from ..core.attacks import build_attacks
-from ..core.plants import rk4_step
+from ..core.detection import detection_sections
 from ..core.safety import saturate
 from ..core.scenario import build_plant
 from ..core.simulation import simulate
@@ -82,7 +83,7 @@ TOPIC_TYPES = {
     wire.CLOCK: CLOCK, wire.JOINT_STATES: JOINT_STATE, wire.TAMPERED_JOINT_STATES: JOINT_STATE,
     wire.DIAGNOSTICS: F64, wire.WEIGHTS: F64, wire.REFERENCE: JOINT_STATE,
     wire.CONTROLLER_COMMANDS: F64, wire.COMMANDS: F64, wire.ADVERSARIAL_INPUT: F64,
-    wire.INJECTED: F64,
+    wire.INJECTED: F64, wire.DETECTION: F64,
 }
 
 
@@ -283,15 +284,14 @@ def simulate_to_mcap(scenario: dict, path, command_line=None) -> dict:
             # says where the loop stopped, so that report's metrics say finite false as these do
             writer.add_metadata("stop", {"step": str(steps_done), "state_non_finite": "true",
                                          "reason": reason})
-        if steps_done:
-            # the plant's state after the last step: the same RK4 call PlantSimulator.advance made
-            with np.errstate(over="ignore", invalid="ignore"):   # diverged: said by the metrics
-                final = rk4_step(comp.plant, np.asarray(trace.state[-1], dtype=float),
-                                 np.asarray(trace.effort[-1], dtype=float),
-                                 np.asarray(trace.adversarial_input[-1], dtype=float),
-                                 comp.period, comp.substeps, True)
-        else:
-            final = np.asarray(comp.x0, dtype=float)
+        monitor = getattr(comp.controller, "monitor", None)
+        if monitor is not None:
+            # the controller's ~/detection of each step (published after its command)
+            for row, k in enumerate(monitor.record.steps[:steps_done]):
+                log.put(wire.DETECTION, messages.sectioned_cdr(detection_sections(monitor, row)),
+                        wire.stamp_of(k, period))
+        # the plant's reading of its state after the last step (simulate's PlantSimulator)
+        final = np.asarray(trace.final, dtype=float)
         if np.all(np.isfinite(final)):
             log.put(wire.CLOCK, messages.clock_cdr(final_step, period), stamp)
             final_msg = messages.joint_state_cdr(joints, final, final_step, period, held["effort"])

@@ -74,10 +74,11 @@ STOP_GRACE = 5.0       # s: SIGINT to exit, before SIGKILL
 
 # ---------------------------------------------------------------------------- graph
 
-def run_topics(attacked: bool):
-    """Every topic a run records."""
+def run_topics(attacked: bool, detection: bool = False):
+    """Every topic a run records (``detection``: the scenario has a detection block)."""
     topics = [wire.CLOCK, wire.JOINT_STATES, wire.COMMANDS, wire.REFERENCE, wire.WEIGHTS,
-              wire.DIAGNOSTICS, wire.ADVERSARIAL_INPUT if attacked else None,
+              wire.DIAGNOSTICS, wire.DETECTION if detection else None,
+              wire.ADVERSARIAL_INPUT if attacked else None,
               wire.TAMPERED_JOINT_STATES if attacked else None,
               wire.CONTROLLER_COMMANDS if attacked else None, wire.INJECTED if attacked else None,
               "/plant/timing", "/diagnostics"]
@@ -109,7 +110,8 @@ def node_parameters(scenario: dict, attacked: bool, mcap_path: Path, metadata: d
     if realtime_priority:
         loop["realtime_priority"] = int(realtime_priority)
         common = dict(common, niceness=0)   # the recorder
-    topics, nodes = run_topics(attacked)
+    detection = scenario.get("detection") is not None
+    topics, nodes = run_topics(attacked, detection)
     link = 2 + int(observers)            # a control link's readers: its consumer, the recorder, ...
     # how many subscriptions each publisher must have matched before the run starts
     # (the recorder subscribes to everything; see nodes/common.py for the causal chain)
@@ -126,6 +128,8 @@ def node_parameters(scenario: dict, attacked: bool, mcap_path: Path, metadata: d
         controller_wait = [f"effort_controller/commands={link}", "~/diagnostics=1", "~/weights=1",
                            "~/reference=1", "/diagnostics=1"]
         attacker_wait = []
+    if detection:
+        controller_wait.append("~/detection=1")                  # the recorder
     params = {
         "plant": dict(loop, wait_for_subscribers=plant_wait, expect_adversarial_input=attacked,
                       step_timeout=60.0),

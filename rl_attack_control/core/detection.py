@@ -186,7 +186,8 @@ def build_detector(spec):
 
 @dataclass
 class DetectionRecord:
-    """Per-step arrays of a monitor: rows are the steps it observed."""
+    """Per-step rows of a monitor: the steps it observed (thresholds: those in force then,
+    infinite before the covariance is known), and the response of each step it commanded."""
 
     names: list
     steps: list = field(default_factory=list)
@@ -219,6 +220,8 @@ class Monitor:
             self._start(Whitener(covariance))
         self.previous = None           # (step, state received, command sent, watermark)
         self.record = DetectionRecord(self.names)
+        self.keep = True               # False: the record holds the latest step only (nodes)
+        self.responded = None          # the step of the latest response recorded
 
     def _start(self, whitener):
         self.whitener = whitener
@@ -257,6 +260,10 @@ class Monitor:
         rec.statistics.append(statistics)
         rec.alarms.append(alarms)
         rec.residuals.append(residual)
+        rec.thresholds.append(self.thresholds)
+        if not self.keep:
+            for rows in (rec.steps, rec.statistics, rec.thresholds, rec.alarms, rec.residuals):
+                del rows[:-1]
         self.current = (k, measured)
         return any(alarms)
 
@@ -281,7 +288,11 @@ class Monitor:
     def commanded(self, k, command, watermark=None, response='none'):
         """The command sent at step k (watermark included) and the watermark in it."""
         self.previous = (k, self.current[1], np.array(command, dtype=float), watermark)
-        self.record.responses.append(RESPONSE_CODES[response])
+        responses = self.record.responses
+        responses.append(RESPONSE_CODES[response])
+        if not self.keep:
+            del responses[:-1]
+        self.responded = k
 
 
 class InitialPolicy:
@@ -440,3 +451,31 @@ def detection_metrics(names, alarms, windows, period):
             'false_alarms': int(np.sum(column & ~inside)),
         }
     return block
+
+
+def detection_sections(monitor, row=-1):
+    """Sections of ``~/detection`` for one observed step of ``monitor`` (the last by default):
+    ``step``, ``residual`` (n), ``response`` (:data:`RESPONSE_CODES`, 0 for an observer), then
+    per detector ``statistic:NAME``, ``threshold:NAME``, ``alarm:NAME`` (0/1)."""
+    rec = monitor.record
+    step = rec.steps[row]
+    if monitor.keep:
+        index = row if row >= 0 else len(rec.steps) + row
+        response = rec.responses[index] if index < len(rec.responses) else 0
+    else:
+        response = rec.responses[-1] if monitor.responded == step else 0
+    sections = [('step', step), ('residual', rec.residuals[row]),
+                ('response', response)]
+    for name, statistic, threshold, alarm in zip(monitor.names, rec.statistics[row],
+                                                 rec.thresholds[row], rec.alarms[row]):
+        sections += [(f'statistic:{name}', statistic), (f'threshold:{name}', threshold),
+                     (f'alarm:{name}', 1.0 if alarm else 0.0)]
+    return sections
+
+
+def alarm_text(monitor, row=-1):
+    """``'chi2 (12.3 > 10.8), cusum (...)'`` for the detectors in alarm at one step."""
+    rec = monitor.record
+    return ', '.join(f'{name} ({statistic:.4g} vs {threshold:.4g})' for name, statistic,
+                     threshold, alarm in zip(monitor.names, rec.statistics[row],
+                                             rec.thresholds[row], rec.alarms[row]) if alarm)

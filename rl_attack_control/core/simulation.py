@@ -86,6 +86,7 @@ class Trace:
     actor: list = field(default_factory=list)
     adversary: list = field(default_factory=list)
     cost_weight: list = field(default_factory=list)
+    final: np.ndarray | None = None     # the reading of the state after the last step
 
     def arrays(self):
         return {name: np.asarray(value) for name, value in self.__dict__.items()}
@@ -197,6 +198,7 @@ def simulate(scenario: dict, observer=None):
             break
     else:
         diverged_at = None
+    trace.final = sim.output().copy()
     trace.critic.append(controller.critic)
     trace.actor.append(controller.actor)
     trace.adversary.append(controller.adversary)

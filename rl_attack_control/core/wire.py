@@ -19,6 +19,7 @@ topic                           type                    meaning
 /attacker/joint_states          sensor_msgs/JointState  tampered state the controller reads
 /controller/commands            Float64MultiArray       the controller's own effort, pre-tamper
 /attacker/injected              Float64MultiArray       sections: see INJECTED_SECTIONS
+/controller/detection           Float64MultiArray       sections: core.detection's (SPEC §8)
 ==============================  ======================  ==========================================
 
 Sectioned Float64MultiArray: ``layout.dim`` lists the sections in order, each with
@@ -39,6 +40,7 @@ DIAGNOSTICS = "/controller/diagnostics"
 TAMPERED_JOINT_STATES = "/attacker/joint_states"
 CONTROLLER_COMMANDS = "/controller/commands"
 INJECTED = "/attacker/injected"
+DETECTION = "/controller/detection"
 
 DIAGNOSTICS_SECTIONS = ("step", "residual", "u_hat", "v_hat", "feedforward", "probing", "error",
                         "state_error", "effort", "guard_events", "saturated")

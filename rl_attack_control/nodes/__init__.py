@@ -1,7 +1,7 @@
 """The ROS 2 node suite (SPEC §2): thin rclpy shells around :mod:`rl_attack_control.core`.
 
 One module per executable, each with ``main(args=None)``: :mod:`.plant`, :mod:`.controller`,
-:mod:`.attacker`, :mod:`.recorder`, :mod:`.replay`. Shared machinery (parameters, QoS,
+:mod:`.attacker`, :mod:`.recorder`, :mod:`.replay`, :mod:`.detector` (SPEC §8). Shared machinery (parameters, QoS,
 validation counters, discovery waits, clean shutdown, exit codes) is in :mod:`.common`; message
 layouts are in :mod:`rl_attack_control.messages`; topic names in :mod:`..core.wire`.
 
@@ -19,6 +19,8 @@ the root namespace; the attacker enters by remapping the controller only)::
                 /effort_controller/commands,                /controller/diagnostics (worst_case)
                 /plant/adversarial_input, /attacker/injected
     recorder    (MCAP file)                                 every topic of the run, raw
+    detector    /detector/detection                         the controller's links
+                (and /controller/detection: the controller's own, with a detection block)
     every node  ~/sent_counts, ~/rejected
 
 QoS: data and control links reliable, volatile, keep_last 1000 (:data:`.common.CONTROL_QOS`);

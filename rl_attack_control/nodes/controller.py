@@ -5,8 +5,10 @@ attacker sits in between). For each JointState of step k < N it runs ``Controlle
 and publishes, in this order, ``effort_controller/commands`` (remapped to
 ``/controller/commands`` under attack; plain data tagged ``step:<k>``), ``~/diagnostics``
 (residual, u_hat, v_hat, ...), ``~/weights`` (the weights used at step k) and ``~/reference``
-(x_d(kT) as a JointState): the command first, since the loop waits for it (the diagnostics
-before it when a ``worst_case`` attack reads them, as its attacker needs both). Messages go out as
+(x_d(kT) as a JointState), then with a scenario ``detection`` block ``~/detection``
+(:mod:`.detection`; the detectors and the response run inside the step): the command first,
+since the loop waits for it (the diagnostics before it when a ``worst_case`` attack reads them,
+as its attacker needs both). Messages go out as
 CDR bytes built by :mod:`..io.cdr` and states come in raw (``SuiteNode.loop_subscription``).
 On the JointState of step N (the plant's final state) it publishes ``~/weights`` of step N
 with the final weights and exits 0.
@@ -49,6 +51,7 @@ from .. import messages
 from ..core.safety import Watchdog
 from .common import (PEER_GRACE, ConfigError, SuiteNode, console_main,
                      run_node)
+from .detection import DetectionReporter
 
 SAFETY_KINDS = ("saturated_steps", "guard_events", "stale_events", "stale_periods",
                 "non_finite_efforts")
@@ -87,6 +90,9 @@ class ControllerNode(SuiteNode):
         self.weights_pub = self.data_publisher(Float64MultiArray, "~/weights")
         self.reference_pub = self.data_publisher(JointState, "~/reference")
         self.command_pub = self.data_publisher(Float64MultiArray, "effort_controller/commands")
+        # SPEC §8: the scenario's detectors run in the controller's own step (core.detection)
+        monitor = getattr(self.controller, "monitor", None)
+        self.detection = DetectionReporter(self, monitor) if monitor is not None else None
         self.state_topic = self.resolve_topic_name("joint_states")
         self.start_when_matched(self.subscribe)
 
@@ -169,6 +175,8 @@ class ControllerNode(SuiteNode):
             messages.weights_sections(step, out.critic, out.actor, out.adversary)))
         self.send(self.reference_pub, messages.joint_state_cdr(self.joints, out.reference, step,
                                                                self.period))
+        if self.detection is not None:
+            self.detection.publish()
 
     def check_safety(self, step, out):
         """Count and report what the guards did at this step; returns the effort to command."""

@@ -86,7 +86,7 @@ KNOWN_TYPES = {
     wire.JOINT_STATES: JOINT_STATE, wire.COMMANDS: F64, wire.ADVERSARIAL_INPUT: F64,
     wire.CLOCK: CLOCK, wire.REFERENCE: JOINT_STATE, wire.WEIGHTS: F64, wire.DIAGNOSTICS: F64,
     wire.TAMPERED_JOINT_STATES: JOINT_STATE, wire.CONTROLLER_COMMANDS: F64, wire.INJECTED: F64,
-    "/diagnostics": DIAGNOSTIC_ARRAY,
+    wire.DETECTION: F64, "/diagnostics": DIAGNOSTIC_ARRAY,
 }
 NICENESS = 10
 DRAIN_LIMIT = 1000     # messages taken per topic in one go (bounds a callback under a flood)
