@@ -7,6 +7,7 @@ they print are those of docs/detection.md.
 import json
 
 import numpy as np
+import yaml
 import pytest
 from scipy.stats import binom
 
@@ -70,7 +71,6 @@ def run(path, *overrides):
     ('detection.watermark.std=[-0.1]', 'detection.watermark.std'),
     ('detection.detectors.4={type: watermark}', 'detection.watermark.std'),
     ('detection.calibration.until=0.2', 'detection.calibration.until'),
-    ('detection.calibration.until=25', 'detection.calibration.until'),
     ('detection.on_alarm=panic', 'detection.on_alarm'),
     ('detection.fallback.law=prayer', 'detection.fallback.law'),
     ('detection.fallback.state=guessed', 'detection.fallback.state'),
@@ -101,6 +101,13 @@ def test_a_bad_setting_is_exit_2_naming_the_key(capsys):
                           '--set', 'detection.detectors.0.false_alarm_rate=2'])
     assert rc == 2
     assert 'detection.detectors.0.false_alarm_rate' in capsys.readouterr().err
+
+
+def test_a_run_shorter_than_its_calibration_calibrates_on_its_first_half():
+    notes = []
+    resolved = load_scenario(PAPER, ['timing.duration=3.0'], notes)
+    assert resolved['detection']['calibration']['until'] == 1.5
+    assert any(n.startswith('detection.calibration.until') for n in notes), notes
 
 
 def test_resolved_detection_round_trips():
@@ -281,3 +288,19 @@ def test_the_responses_change_the_outcome_of_bias_and_replay():
     assert bias_ct[0][0][0] < 0.5 * bias_ct[1][0][0]
     replay_model = figures[('replay', 'detection.on_alarm=fallback detection.fallback.state=model')]
     assert replay_model[0][0][0] < 0.5 * replay_model[1][0][0]
+
+
+def test_every_point_of_the_roc_study_is_a_valid_scenario():
+    study = yaml.safe_load((scenario_dir().parent / 'studies' / 'detection_roc.yaml').read_text())
+    base = scenario_dir() / f"{study['scenario']}.yaml"
+    zipped = list(zip(*study['zip'].values()))
+    assert len(zipped) >= 3
+    for attack in study['grid']['attack']:
+        for row in zipped:
+            overrides = [f'attack={yaml.safe_dump(attack, default_flow_style=True).strip()}']
+            overrides += [f'{key}={value}' for key, value in zip(study['zip'], row)]
+            scenario = load_scenario(base, overrides)
+            assert scenario['attack'] == [] or scenario['attack'][0]['type'] == attack[0]['type']
+    types = {a[0]['type'] for a in study['grid']['attack'] if a}
+    assert types == {'bias', 'ramp', 'sinusoid', 'noise', 'scaling', 'replay', 'dos', 'delay',
+                     'worst_case'}

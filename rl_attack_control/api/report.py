@@ -893,6 +893,32 @@ def plot_residual(plt, log, out):
     return _finish(fig, out / "residual.png")
 
 
+def plot_detection(plt, log, out):
+    """Each detector's statistic against its threshold (SPEC §8), recomputed from the log."""
+    monitor = run_monitor(log)
+    if monitor is None or not monitor.names:
+        return None
+    rec = monitor.record
+    statistics, thresholds = np.array(rec.statistics, float), np.array(rec.thresholds, float)
+    alarms = np.array(rec.alarms, bool)
+    time = np.array(rec.steps) * log.period
+    fig, axes = _time_axes(plt, len(monitor.names), "Detectors: statistic against threshold",
+                           log, height=2.2)
+    for i, (ax, detector) in enumerate(zip(axes, monitor.detectors)):
+        _shade(ax, log, legend=(i == 0))
+        ax.plot(time, statistics[:, i], color="tab:blue", lw=1.1, label="statistic")
+        ax.plot(time, np.where(np.isfinite(thresholds[:, i]), thresholds[:, i], np.nan),
+                color="black", ls="--", lw=1.0, label="threshold")
+        if alarms[:, i].any():
+            ax.plot(time[alarms[:, i]], statistics[alarms[:, i], i], "o", color="tab:red", ms=3,
+                    label=f"alarm ({int(alarms[:, i].sum())} steps)")
+        if detector.kind in ("chi2", "cusum") and np.nanmax(statistics[:, i]) > 0:
+            ax.set_yscale("symlog", linthresh=1.0)
+        ax.set_ylabel(monitor.names[i])
+        _legend(ax)
+    return _finish(fig, out / "detection.png")
+
+
 FIGURES = (
     ("states.png", "States x (true) against the reference x_d, the paper's Fig. 2."),
     ("errors.png", "Tracking errors eta = x - x_d, the paper's Fig. 3."),
@@ -904,6 +930,8 @@ FIGURES = (
     ("attack.png", "What the attacker injected on each attacked link (tampered - true); "
                    "crosses mark dropped messages."),
     ("residual.png", "Magnitude of the Bellman residual phi."),
+    ("detection.png", "Each detector's statistic against its threshold (SPEC §8; recomputed "
+                      "from the states received and the commands sent), alarms marked."),
 )
 
 
@@ -922,7 +950,7 @@ def write_plots(log: RunLog, metrics: dict, directory) -> list[Path]:
                  plot_weights(plt, log, metrics, "adversary", "v", 5, out),
                  plot_weights(plt, log, metrics, "critic", "c", 6, out),
                  plot_control(plt, log, out), plot_attack(plt, log, out),
-                 plot_residual(plt, log, out)]
+                 plot_residual(plt, log, out), plot_detection(plt, log, out)]
     files = [f for f in files if f is not None]
     files.append(write_index(log, metrics, out, [f.name for f in files]))
     return files
@@ -936,6 +964,9 @@ def _fmt(value):
     if value is None:
         return "—"
     return str(value)
+
+
+DETECTION_COLUMNS = ("detected", "first_alarm", "delay", "alarm_steps", "false_alarms")
 
 
 def write_index(log: RunLog, metrics: dict, out: Path, names) -> Path:
@@ -953,6 +984,15 @@ def write_index(log: RunLog, metrics: dict, out: Path, names) -> Path:
     attack_text = "; ".join(
         f"{a['type']} on the {a['link']} link from {a.get('start', 0.0)} s"
         + (f" to {a['stop']} s" if a.get("stop") is not None else "") for a in attacks) or "none"
+    detection = metrics.get("detection") or {}
+    detection_rows = "".join(
+        f"<tr><th>{esc(name)}</th>" + "".join(f"<td>{esc(_fmt(d[key]))}</td>" for key in
+                                              DETECTION_COLUMNS) + "</tr>"
+        for name, d in detection.items())
+    detection_table = (
+        "<h2>Detection (SPEC §8)</h2><table><tr><th>detector</th>"
+        + "".join(f"<th>{esc(key)}</th>" for key in DETECTION_COLUMNS) + "</tr>"
+        + detection_rows + "</table>") if detection else ""
     captions = dict(FIGURES)
     figures = "\n".join(
         f'<figure><img src="{esc(name)}" alt="{esc(name)}"><figcaption>{esc(captions.get(name, name))}'
@@ -973,6 +1013,7 @@ figure {{ margin: 1.5em 0; }} figcaption {{ color: #444; }}
 {esc(str(c['feedforward']))}. Attacks: {esc(attack_text)} (shaded on the time plots).</p>
 <h2>Metrics (SPEC §4)</h2>
 <table>{''.join(rows)}</table>
+{detection_table}
 <h2>Figures</h2>
 {figures}
 </body></html>

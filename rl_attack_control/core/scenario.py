@@ -721,8 +721,12 @@ def check_detection(spec, plant, period, duration, controller):
         _mapping(calibration, f"{key}.calibration", ("until",))
         until = _number(calibration.get("until", min(4.0, duration / 2)),
                         f"{key}.calibration.until", positive=True)
+        if until >= duration:
+            # a run shortened below its calibration: calibrate on its first half, and say so
+            # (ineffective_settings)
+            until = duration / 2
         samples = attacks_mod.first_step_at(until, period) - 1
-        if samples < 2 * plant.n or until >= duration:
+        if samples < 2 * plant.n:
             raise ScenarioError(f"{key}.calibration.until", f"must leave at least {2 * plant.n} "
                                 f"residuals before the end of the run, got {max(samples, 0)} "
                                 f"in {until:g} s at {period:g} s")
@@ -870,11 +874,19 @@ def ineffective_settings(raw, resolved) -> list:
     Not errors (a scenario may keep a key for when it switches law or error), but a run that
     ignored them should say so; a value equal to the default is not reported, so a resolved
     scenario (which writes every default out) fed back in reports nothing."""
+    notes = []
+    detection = raw.get("detection") if isinstance(raw, dict) else None
+    calibration = detection.get("calibration") if isinstance(detection, dict) else None
+    if isinstance(calibration, dict) and "until" in calibration and resolved.get("detection"):
+        used = resolved["detection"]["calibration"]["until"]
+        if _as_number(calibration["until"]) != used:
+            notes.append(f"detection.calibration.until: {calibration['until']} s is not before "
+                         f"the end of the run ({resolved['timing']['duration']:g} s): the "
+                         f"covariance is calibrated on the first {used:g} s")
     given = raw.get("controller") if isinstance(raw, dict) else None
     if not isinstance(given, dict):
-        return []
+        return notes
     c = resolved["controller"]
-    notes = []
     gains = given.get("gains")
     if c["law"] == "paper" and isinstance(gains, dict) and "coupling" in gains \
             and c["gains"]["coupling"] != DEFAULT_GAINS["paper"]["coupling"]:
