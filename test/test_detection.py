@@ -284,9 +284,11 @@ def test_the_responses_change_the_outcome_of_bias_and_replay():
         print(key, 'late RMS', got[0], 'cost', got[1], 'vs continue', base[0], base[1])
     # against the bias, the stiffer computed-torque law; against replay only a fallback that
     # does not believe the sensor
-    bias_ct = figures[('bias', 'detection.on_alarm=fallback detection.fallback.law=computed_torque')]
+    bias_ct = figures[('bias',
+                       'detection.on_alarm=fallback detection.fallback.law=computed_torque')]
     assert bias_ct[0][0][0] < 0.5 * bias_ct[1][0][0]
-    replay_model = figures[('replay', 'detection.on_alarm=fallback detection.fallback.state=model')]
+    replay_model = figures[('replay',
+                            'detection.on_alarm=fallback detection.fallback.state=model')]
     assert replay_model[0][0][0] < 0.5 * replay_model[1][0][0]
 
 

@@ -101,4 +101,4 @@ def test_the_detector_node_equals_the_controller_and_simulate(tmp_path):
                   if s.name == 'controller: detection' and s.level == DiagnosticStatus.ERROR]
     assert own_errors and own_errors[0] == errors[0], own_errors
     metrics = json.loads(metrics_path.read_text())
-    assert metrics['detection']['watermark']['detected'] or metrics['detection']['chi2']['detected']
+    assert any(d['detected'] for d in metrics['detection'].values())

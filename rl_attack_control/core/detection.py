@@ -248,7 +248,9 @@ class Monitor:
                 residual = measured - prediction
             self.prediction = prediction
             same = bool(np.array_equal(measured, x_prev))
-            if self.whitener is None and k < self.calibration_end:
+            # a realtime loop may skip steps: the calibration waits for 2 n residuals
+            if self.whitener is None and (k < self.calibration_end
+                                          or len(self.calibration) < 2 * self.n):
                 self.calibration.append(residual)
             else:
                 if self.whitener is None:

@@ -688,7 +688,8 @@ def check_noise(spec, n):
         if std.size == 1:
             std = np.full(n, std[0])
         if std.size != n:
-            raise ScenarioError(key, f"expected 1 or {n} values (one std per state), got {std.size}")
+            raise ScenarioError(key, f"expected 1 or {n} values (one std per state), "
+                                     f"got {std.size}")
         if np.any(std < 0):
             raise ScenarioError(key, "a standard deviation must be >= 0")
         out[name] = std.tolist()

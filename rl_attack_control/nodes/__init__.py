@@ -1,8 +1,9 @@
 """The ROS 2 node suite (SPEC §2): thin rclpy shells around :mod:`rl_attack_control.core`.
 
 One module per executable, each with ``main(args=None)``: :mod:`.plant`, :mod:`.controller`,
-:mod:`.attacker`, :mod:`.recorder`, :mod:`.replay`, :mod:`.detector` (SPEC §8). Shared machinery (parameters, QoS,
-validation counters, discovery waits, clean shutdown, exit codes) is in :mod:`.common`; message
+:mod:`.attacker`, :mod:`.recorder`, :mod:`.replay`, :mod:`.detector` (SPEC §8). Shared
+machinery (parameters, QoS, validation counters, discovery waits, clean shutdown, exit codes) is
+in :mod:`.common`; message
 layouts are in :mod:`rl_attack_control.messages`; topic names in :mod:`..core.wire`.
 
 Topics (names in code are relative, so ``--ros-args -r`` remaps them; absolute names below for

@@ -8,8 +8,8 @@ subscribes to the states the controller receives and the commands it sends (tagg
 and is ignored) and publishes ``~/detection`` after each state (sections of
 :func:`core.detection.detection_sections`; ``response`` is 0: an observer does not respond), with
 an ERROR ``detector: detection`` status on ``/diagnostics`` when an alarm starts
-(:mod:`.detection`), counted as ``alarm_onsets`` on ``~/safety``. The watermark of each step is the controller's, regenerated from the
-scenario's seed.
+(:mod:`.detection`), counted as ``alarm_onsets`` on ``~/safety``. The watermark of each step is
+the controller's, regenerated from the scenario's seed.
 
 Lockstep: step k is observed once state k and the command of step k - 1 are in (the two
 topics' messages may arrive in either order), so it computes exactly what the controller's own
