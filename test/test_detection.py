@@ -306,3 +306,22 @@ def test_every_point_of_the_roc_study_is_a_valid_scenario():
     types = {a[0]['type'] for a in study['grid']['attack'] if a}
     assert types == {'bias', 'ramp', 'sinusoid', 'noise', 'scaling', 'replay', 'dos', 'delay',
                      'worst_case'}
+
+
+def test_the_watermark_statistic_is_standard_normal_on_live_data():
+    # process noise only, its covariance known: the residual is the noise, independent of the
+    # watermark, so the statistic of disjoint windows is N(0, 1)
+    window = 20
+    overrides = ['plant.noise={process: [0.01, 0.02], measurement: null}',
+                 'detection.covariance=[[1.0e-4, 0.0], [0.0, 4.0e-4]]',
+                 'detection.calibration=null', 'detection.watermark={std: [0.3]}',
+                 f'detection.detectors=[{{type: watermark, window: {window}}}]']
+    samples = []
+    for seed in range(10):
+        _, _, comp = run(PAPER, *overrides, f'seed={seed}')
+        statistic = np.asarray(comp.controller.monitor.record.statistics)[:, 0]
+        samples += statistic[window::window].tolist()
+    samples = np.asarray(samples)
+    print(f'watermark statistic on live data: mean {samples.mean():.3f}, '
+          f'std {samples.std():.3f} over {samples.size} windows')
+    assert abs(samples.mean()) < 0.4 and 0.7 < samples.std() < 1.35
