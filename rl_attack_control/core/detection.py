@@ -341,6 +341,10 @@ class SupervisedController:
         object.__setattr__(self, 'estimate', None)     # (step, predicted state) in fallback
 
     def __getattr__(self, name):
+        # only called for what is not its own; 'inner' itself is missing while a copy or an
+        # unpickling builds the object, and must not recurse
+        if name == 'inner' or name.startswith('__'):
+            raise AttributeError(name)
         return getattr(self.inner, name)
 
     def __setattr__(self, name, value):
