@@ -96,6 +96,16 @@ def test_a_fallback_law_that_does_not_apply_is_named():
     assert info.value.key == 'detection.fallback.law'
 
 
+def test_the_initial_policy_fallback_needs_a_learner():
+    with pytest.raises(ScenarioError) as info:
+        load_scenario(PAPER, ['controller.law=computed_torque', 'detection.on_alarm=fallback'])
+    assert info.value.key == 'detection.fallback.law'
+    # a baseline under a detector that falls back on another baseline runs
+    m = metrics(PAPER, 'controller.law=hinf', 'detection.on_alarm=fallback',
+                'detection.fallback.law=computed_torque', f'attack=[{BIAS_ATTACK}]')
+    assert m['detection']['chi2']['detected']
+
+
 def test_a_bad_setting_is_exit_2_naming_the_key(capsys):
     rc = cli_module.main(['simulate', str(PAPER),
                           '--set', 'detection.detectors.0.false_alarm_rate=2'])

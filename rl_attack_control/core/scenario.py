@@ -784,6 +784,11 @@ def check_detection(spec, plant, period, duration, controller):
         "state": _choice(fallback.get("state", "measured"), f"{key}.fallback.state",
                          ("measured", "model"))}
     law = out["fallback"]["law"]
+    if out["on_alarm"] == "fallback" and law == "initial_policy" \
+            and controller["law"] in BASELINE_LAWS:
+        raise ScenarioError(f"{key}.fallback.law", f"initial_policy is a learner's, and "
+                                                   f"controller.law {controller['law']!r} does "
+                                                   f"not learn: use computed_torque or hinf")
     if out["on_alarm"] == "fallback" and law in BASELINE_LAWS:
         # built once now: a law that does not apply to this plant is named before any run
         formulation = TrackingFormulation(plant, None, controller["error"],
