@@ -302,6 +302,17 @@ def test_the_responses_change_the_outcome_of_bias_and_replay():
     assert replay_model[0][0][0] < 0.5 * replay_model[1][0][0]
 
 
+def test_every_point_of_the_watermark_study_is_a_valid_scenario():
+    study = yaml.safe_load((scenario_dir().parent / 'studies' /
+                            'detection_watermark.yaml').read_text())
+    base = scenario_dir() / f"{study['scenario']}.yaml"
+    for std in study['grid']['detection.watermark.std']:
+        for attack in study['grid']['attack']:
+            flow = yaml.safe_dump(attack, default_flow_style=True).strip()
+            scenario = load_scenario(base, [f'detection.watermark.std={std}', f'attack={flow}'])
+            assert scenario['detection']['watermark']['std'] == std
+
+
 def test_every_point_of_the_roc_study_is_a_valid_scenario():
     study = yaml.safe_load((scenario_dir().parent / 'studies' / 'detection_roc.yaml').read_text())
     base = scenario_dir() / f"{study['scenario']}.yaml"
