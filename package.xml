@@ -23,7 +23,6 @@
   <exec_depend>rosidl_runtime_py</exec_depend>
   <!-- mcap (the MCAP writer/reader, PyPI) has no rosdep key: pip install mcap (README) -->
   <exec_depend>python3-numpy</exec_depend>
-  <exec_depend>python3-scipy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>
   <exec_depend>launch</exec_depend>

@@ -38,7 +38,7 @@ setup(
     version=read_version(),
     packages=find_packages(exclude=['test', 'test.*']),
     data_files=[(dest, srcs) for dest, srcs in DATA if srcs],
-    install_requires=['numpy', 'scipy', 'PyYAML', 'mcap', 'matplotlib'],
+    install_requires=['numpy', 'PyYAML', 'mcap', 'matplotlib'],
     zip_safe=True,
     python_requires='>=3.10',
     maintainer='rl_attack_control maintainers',

@@ -13,7 +13,7 @@ from scipy.stats import binom
 
 from rl_attack_control import cli as cli_module
 from rl_attack_control.api.common import scenario_dir
-from rl_attack_control.core.detection import InitialPolicy
+from rl_attack_control.core.detection import InitialPolicy, chi2_quantile
 from rl_attack_control.core.scenario import ScenarioError, build, load_scenario
 from rl_attack_control.core.simulation import simulate
 
@@ -124,6 +124,15 @@ def test_resolved_detection_round_trips():
     resolved = load_scenario(PAPER, ['detection.covariance=[[1.0e-4, 0.0], [0.0, 1.0e-3]]',
                                      'detection.calibration=null'])
     assert load_scenario(resolved) == resolved
+
+
+def test_the_thresholds_are_the_distributions_quantiles():
+    from scipy.stats import chi2, norm
+    for dof in (1, 2, 3, 4, 7, 20, 21, 101, 400):
+        for alpha in (1e-9, 1e-5, 1e-3, 0.05, 0.5, 0.99):
+            assert chi2_quantile(alpha, dof) == pytest.approx(chi2.isf(alpha, dof), rel=1e-11)
+    monitor = build(load_scenario(REPLAY)).controller.monitor
+    assert monitor.detectors[1].threshold == pytest.approx(norm.ppf(1e-3), rel=1e-14)
 
 
 # ---------------------------------------------------------------- noise

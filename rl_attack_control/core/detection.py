@@ -37,10 +37,9 @@ from __future__ import annotations
 import math
 from collections import deque
 from dataclasses import dataclass, field
+from statistics import NormalDist
 
 import numpy as np
-from scipy.stats import chi2 as chi2_distribution
-from scipy.stats import norm
 
 from .attacks import first_step_at
 from .baselines import BASELINE_LAWS
@@ -53,6 +52,38 @@ DETECTOR_TYPES = ('chi2', 'cusum', 'watermark', 'repeat')
 RESPONSES = ('continue', 'freeze_learning', 'fallback')
 #: the value of ``~/detection``'s ``response`` section: none, learning held, fallback law
 RESPONSE_CODES = {'none': 0, 'freeze_learning': 1, 'fallback': 2}
+
+
+def chi2_survival(x, dof):
+    """P(X > x) for X chi-square with ``dof`` degrees of freedom (closed forms: a Poisson sum
+    for even dof, erfc plus a sum for odd; the terms in logarithms, so no overflow)."""
+    if x <= 0.0:
+        return 1.0
+    h = 0.5 * x
+    log_h = math.log(h)
+    if dof % 2 == 0:
+        total = sum(math.exp(i * log_h - math.lgamma(i + 1.0) - h) for i in range(dof // 2))
+    else:
+        total = math.erfc(math.sqrt(h)) + sum(
+            math.exp((i + 0.5) * log_h - math.lgamma(i + 1.5) - h) for i in range((dof - 1) // 2))
+    return min(total, 1.0)
+
+
+def chi2_quantile(upper, dof):
+    """The x with ``chi2_survival(x, dof) == upper`` (bisection to the last bit): the
+    threshold of a test of false-alarm probability ``upper``."""
+    low, high = 0.0, max(1.0, float(dof))
+    while chi2_survival(high, dof) > upper:
+        low, high = high, 2.0 * high
+    for _ in range(2000):
+        middle = 0.5 * (low + high)
+        if middle in (low, high):
+            break
+        if chi2_survival(middle, dof) > upper:
+            low = middle
+        else:
+            high = middle
+    return high
 
 
 class Watermark:
@@ -115,7 +146,7 @@ class Chi2Detector:
         self.threshold = math.inf
 
     def start(self, dof):
-        self.threshold = float(chi2_distribution.ppf(1.0 - self.alpha, dof * self.window))
+        self.threshold = chi2_quantile(self.alpha, dof * self.window)
 
     def update(self, score, z, g, same):
         self.scores.append(score)
@@ -144,7 +175,7 @@ class WatermarkDetector:
     def __init__(self, name, window=20, false_alarm_rate=1e-3):
         self.name, self.window, self.alpha = name, int(window), float(false_alarm_rate)
         self.terms = deque(maxlen=self.window)
-        self.threshold = float(norm.ppf(self.alpha))
+        self.threshold = NormalDist().inv_cdf(self.alpha)
 
     def start(self, dof):
         pass
