@@ -13,13 +13,13 @@ from __future__ import annotations
 
 import argparse
 import itertools
-import statistics
 from pathlib import Path
 
 import numpy as np
 import yaml
 
 from rl_attack_control.api.common import scenario_dir
+from rl_attack_control.core.detection import roc
 from rl_attack_control.core.scenario import load_scenario
 from rl_attack_control.core.simulation import simulate
 
@@ -69,10 +69,10 @@ def main():
                                                                    zipped) + [f'seed={seed}']))
             monitored = m['steps'] - comp.controller.monitor.calibration_end
             rows.setdefault((attack, thresholds[index]), []).append((m, monitored))
-    levels = sorted(set(t for _, t in rows))
-    attacks = list(dict.fromkeys(a for a, _ in rows if a != 'clean'))
-    fa = {(n, t): sum(m['detection'][n]['false_alarms'] for m, _ in rows[('clean', t)])
-          / sum(s for _, s in rows[('clean', t)]) for n in names for t in levels}
+    table = roc([(attack, level, m, steps) for (attack, level), runs in rows.items()
+                 for m, steps in runs], names)
+    levels, attacks = table['levels'], table['attacks']
+    fa, pd, delay = table['false_alarm_rate'], table['detection'], table['delay']
     print(f'# {study["name"]}: {len(seeds)} seeds, thresholds {list(thresholds)}\n')
     print('false-alarm rate per step (clean runs):\n')
     print('| threshold | ' + ' | '.join(names) + ' |')
@@ -82,16 +82,10 @@ def main():
     print('\ndetection probability, median delay (s):\n')
     print('| attack | threshold | ' + ' | '.join(names) + ' |')
     print('|---|---|' + '---|' * len(names))
-    pd, delay = {}, {}
     for attack in attacks:
         for t in levels:
             cells = []
             for n in names:
-                results = rows[(attack, t)]
-                hits = [m['detection'][n] for m, _ in results]
-                pd[(attack, n, t)] = sum(h['detected'] for h in hits) / len(hits)
-                delays = [h['delay'] for h in hits if h['detected'] and h['delay'] is not None]
-                delay[(attack, n, t)] = statistics.median(delays) if delays else None
                 d = delay[(attack, n, t)]
                 cells.append(f'{pd[(attack, n, t)]:.0%}, ' + ('—' if d is None else f'{d:.1f}'))
             print(f'| {attack} | {t} | ' + ' | '.join(cells) + ' |')

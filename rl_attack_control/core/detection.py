@@ -516,3 +516,35 @@ def alarm_text(monitor, row=-1):
     return ', '.join(f'{name} ({statistic:.4g} vs {threshold:.4g})' for name, statistic,
                      threshold, alarm in zip(monitor.names, rec.statistics[row],
                                              rec.thresholds[row], rec.alarms[row]) if alarm)
+
+
+def roc(rows, names):
+    """ROC and delay tables from runs' metrics (a study's rows, SPEC §7): ``rows`` are
+    ``(attack, level, metrics, monitored_steps)``, attack ``'clean'`` for the runs without one,
+    level the index of a threshold setting. Returns ``{'levels', 'attacks', 'false_alarm_rate':
+    {(name, level): alarm steps per monitored step of the clean runs}, 'detection': {(attack,
+    name, level): fraction of runs detected}, 'delay': {(attack, name, level): median delay of
+    the runs detected, or None}}``."""
+    groups = {}
+    for attack, level, metrics, monitored in rows:
+        groups.setdefault((attack, level), []).append((metrics, monitored))
+    levels = sorted({level for _, level in groups})
+    attacks = list(dict.fromkeys(a for a, _ in groups if a != 'clean'))
+    false_alarm_rate, detection, delay = {}, {}, {}
+    for name in names:
+        for level in levels:
+            clean = groups.get(('clean', level), [])
+            steps = sum(s for _, s in clean)
+            false_alarm_rate[(name, level)] = (
+                sum(m['detection'][name]['false_alarms'] for m, _ in clean) / steps
+                if steps else None)
+            for attack in attacks:
+                hits = [m['detection'][name] for m, _ in groups.get((attack, level), [])]
+                if not hits:
+                    continue
+                detection[(attack, name, level)] = sum(h['detected'] for h in hits) / len(hits)
+                delays = sorted(h['delay'] for h in hits
+                                if h['detected'] and h['delay'] is not None)
+                delay[(attack, name, level)] = float(np.median(delays)) if delays else None
+    return {'levels': levels, 'attacks': attacks, 'false_alarm_rate': false_alarm_rate,
+            'detection': detection, 'delay': delay}
