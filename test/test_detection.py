@@ -13,7 +13,7 @@ from scipy.stats import binom
 
 from rl_attack_control import cli as cli_module
 from rl_attack_control.api.common import scenario_dir
-from rl_attack_control.core.detection import InitialPolicy, chi2_quantile
+from rl_attack_control.core.detection import InitialPolicy, chi2_quantile, roc
 from rl_attack_control.core.scenario import ScenarioError, build, load_scenario
 from rl_attack_control.core.simulation import simulate
 
@@ -355,3 +355,19 @@ def test_the_watermark_statistic_is_standard_normal_on_live_data():
     print(f'watermark statistic on live data: mean {samples.mean():.3f}, '
           f'std {samples.std():.3f} over {samples.size} windows')
     assert abs(samples.mean()) < 0.4 and 0.7 < samples.std() < 1.35
+
+
+def test_roc_tables_from_rows():
+    def row(detected, delay, false_alarms):
+        return {'detection': {'chi2': {'detected': detected, 'delay': delay,
+                                       'false_alarms': false_alarms}}}
+    rows = [('clean', 0, row(False, None, 2), 100), ('clean', 0, row(False, None, 0), 100),
+            ('bias', 0, row(True, 0.3, 0), 100), ('bias', 0, row(True, 0.1, 0), 100),
+            ('bias', 0, row(False, None, 0), 100), ('clean', 1, row(True, None, 5), 50),
+            ('bias', 1, row(True, 0.2, 1), 50)]
+    table = roc(rows, ['chi2'])
+    assert table['levels'] == [0, 1] and table['attacks'] == ['bias']
+    assert table['false_alarm_rate'] == {('chi2', 0): 0.01, ('chi2', 1): 0.1}
+    assert table['detection'][('bias', 'chi2', 0)] == pytest.approx(2 / 3)
+    assert table['delay'][('bias', 'chi2', 0)] == pytest.approx(0.2)
+    assert table['delay'][('bias', 'chi2', 1)] == pytest.approx(0.2)
