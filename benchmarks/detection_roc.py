@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 import yaml
 
-from rl_attack_control.api.common import scenario_dir
+from rl_attack_control.io.scenarios import scenario_dir
 from rl_attack_control.core.detection import roc
 from rl_attack_control.core.scenario import load_scenario
 from rl_attack_control.core.simulation import simulate

@@ -20,7 +20,7 @@ import statistics
 
 import numpy as np
 
-from rl_attack_control.api.common import scenario_dir
+from rl_attack_control.io.scenarios import scenario_dir
 from rl_attack_control.core.scenario import load_scenario
 from rl_attack_control.core.simulation import simulate
 

@@ -13,6 +13,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+import traceback
+
 import numpy as np
 
 from .detection import attack_windows, detection_metrics
@@ -112,12 +114,20 @@ def run_step(k, sim, controller, attacks, p):
     return measured, out, effort, v
 
 
+#: the attacked links, in the order of :func:`dropped_counts`
+LINKS = ("sensor", "actuator", "beta")
+
+
+def dropped_counts(attacks) -> list:
+    """The messages each link's attack chain has dropped so far (DoS), in :data:`LINKS` order."""
+    return [getattr(attacks[link], "dropped", 0) for link in LINKS]
+
+
 class StepError(RuntimeError):
     """Code called by the loop (a user's Python plant, reference or basis, mostly) raised at a
     step: the message names the step, the exception and where it was raised."""
 
     def __init__(self, step, period, exc):
-        import traceback
         frames = traceback.extract_tb(exc.__traceback__)
         where = f" (raised at {frames[-1].filename}:{frames[-1].lineno}, in {frames[-1].name})" \
             if frames else ""
@@ -148,8 +158,9 @@ def mark_diverged(metrics, step, period, steps_logged, steps_expected) -> None:
 def simulate(scenario: dict, observer=None):
     """Run a resolved scenario in-process. Returns ``(metrics, trace, components)``.
 
-    ``observer(k, x, measured, out, effort, v)``, if given, sees every step (used to write the
-    MCAP of ``simulate --out`` with the same topics as ``run``).
+    ``observer(k, x, measured, out, effort, v, dropped)``, if given, sees every step (used to
+    write the MCAP of ``simulate --out`` with the same topics as ``run``); ``dropped`` is
+    :func:`dropped_counts` of the attack chains after step k.
     """
     comp = build(scenario)
     plant, controller, attacks = comp.plant, comp.controller, comp.attacks
@@ -165,7 +176,7 @@ def simulate(scenario: dict, observer=None):
         except Exception as exc:     # a Python plant, reference or basis of the user's
             raise StepError(k, comp.period, exc) from exc
         if observer is not None:
-            observer(k, x, measured, out, effort, v)
+            observer(k, x, measured, out, effort, v, dropped_counts(attacks))
         if effort_limit is not None:
             # the plant node clips what it receives (an actuator's torque limit): only an
             # actuator attack can push a command past the controller's own saturation

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 from std_msgs.msg import Float64MultiArray
 
-from .. import messages
+from ..protocol import messages
 from ..core.detection import alarm_text, detection_sections
 
 

@@ -21,9 +21,11 @@ from __future__ import annotations
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
-from .. import messages
 from ..core.detection import Monitor
-from .common import ConfigError, SuiteNode, console_main, run_node
+from ..protocol import messages
+from .base import SuiteNode
+from .parameters import ConfigError
+from .process import console_main, run_node
 from .detection import DetectionReporter
 
 SAFETY_KINDS = ('alarm_onsets',)        # steps that start an alarm

@@ -9,18 +9,22 @@ Parameters: ``input`` (the MCAP file, required), ``rate`` (playback speed factor
 ``topics`` (only these; default all), ``loop`` (start again at the end), and the common
 ``wait_for_subscribers`` / ``discovery_timeout`` (keys: the recorded topic names). The node exits
 0 at the end of the log (never, with ``loop``). What it replays, and how, is the ``replay``
-verb's (:mod:`rl_attack_control.api.replay`: :func:`~..api.replay.load_recording`, which skips
+verb's (:mod:`.player`: :func:`~.player.load_recording`, which skips
 a topic that is not CDR of one installed type with a warning, and
-:class:`~..api.replay.Player`, whose ``--loop`` pass starts one typical spacing after the last
+:class:`~.player.Player`, whose ``--loop`` pass starts one typical spacing after the last
 message).
 """
 from __future__ import annotations
 
 import time
 
-from rclpy.parameter import Parameter
+from mcap.exceptions import McapError
 
-from .common import ConfigError, SuiteNode, console_main, run_node
+from ..protocol.serialization import get_message_class
+from .base import SuiteNode
+from .parameters import ConfigError
+from .player import Player, load_recording, recording_warnings
+from .process import console_main, run_node
 
 
 class ReplayNode(SuiteNode):
@@ -29,15 +33,10 @@ class ReplayNode(SuiteNode):
 
     def __init__(self):
         super().__init__(self.node_name)
-        from mcap.exceptions import McapError
-
-        from ..api.replay import Player, load_recording, recording_warnings
-        from ..io.mcap_log import get_message_class
-        self.input = self.param("input", "", "MCAP file to replay")
-        self.rate = self.param("rate", 1.0, "playback speed factor", floating=(1e-3, 1e6))
-        wanted = self.param("topics", [], "topics to replay (empty: all)",
-                            type_=Parameter.Type.STRING_ARRAY)
-        self.loop = self.param("loop", False, "start again at the end of the log")
+        self.input = self.declare("input")
+        self.rate = self.declare("rate")
+        wanted = self.declare("topics")
+        self.loop = self.declare("loop")
         if not self.input:
             raise ConfigError("parameter 'input' (the MCAP file) is required")
         try:
