@@ -16,6 +16,7 @@ from rl_attack_control.io.scenarios import scenario_dir
 from rl_attack_control.core.detection import InitialPolicy, chi2_quantile, roc
 from rl_attack_control.core.scenario import ScenarioError, build, load_scenario
 from rl_attack_control.core.simulation import simulate
+from rl_attack_control.report.roc import roc_figures, roc_table
 
 SCENARIOS = scenario_dir()
 PAPER = SCENARIOS / 'detection_paper.yaml'
@@ -371,3 +372,22 @@ def test_roc_tables_from_rows():
     assert table['detection'][('bias', 'chi2', 0)] == pytest.approx(2 / 3)
     assert table['delay'][('bias', 'chi2', 0)] == pytest.approx(0.2)
     assert table['delay'][('bias', 'chi2', 1)] == pytest.approx(0.2)
+
+
+def test_roc_figures_of_runs(tmp_path):
+    runs = []
+    for rate in (1e-3, 1e-2):
+        for attack in ('[]', f'[{BIAS_ATTACK}]'):
+            for seed in (0, 1):
+                scenario = load_scenario(PAPER, [f'attack={attack}', f'seed={seed}',
+                                                 f'detection.detectors.0.false_alarm_rate={rate}',
+                                                 'timing.duration=8.0'])
+                runs.append((scenario, simulate(scenario)[0]))
+    names, table = roc_table(runs)
+    assert names == ['chi2', 'chi2_w10', 'cusum', 'repeat'] and table['levels'] == [0, 1]
+    assert table['attacks'] == ['bias (actuator)']
+    assert table['detection'][('bias (actuator)', 'chi2', 0)] == 1.0
+    written = roc_figures(runs, tmp_path)
+    assert [name for name, _ in written] == ['roc.png', 'delay.png']
+    assert all((tmp_path / name).stat().st_size > 1000 for name, _ in written)
+    assert roc_figures([(s, m) for s, m in runs if s['attack']], tmp_path) == []
