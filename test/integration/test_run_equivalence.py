@@ -1,10 +1,11 @@
 """SPEC §2 lockstep: `rl-attack-control run` (separate processes, real DDS) reproduces
 `rl-attack-control simulate` (one process) exactly, for every packaged scenario.
 
-Each scenario is shortened (a few seconds of simulated time) with its attacks moved early so
-that they are active for most of the run. We compare per-step true states and weights from the
-run's MCAP, and the metrics JSON, against the in-process simulation (1e-9; in practice the
-numbers are bit for bit the same).
+Every scenario with an attack runs at its full length (20 s at T = 0.1 s: each attack type
+acts through its whole window); the scenarios without one at T = 0.1 s run in full too, those at
+T = 0.01 s (60 s, clean) for their first 200 steps. Per-step true states and weights from the
+run's MCAP and the metrics JSON must be bit for bit simulate's (`==` on float64), and the MCAP
+the bytes `simulate --out` writes on every data topic.
 """
 import json
 import os
@@ -15,34 +16,33 @@ import time
 import numpy as np
 import pytest
 
+from rl_attack_control.io.simulated_run import simulate_to_mcap
 from rl_attack_control.protocol import messages, wire
 from rl_attack_control.core.scenario import load_scenario
 from rl_attack_control.core.simulation import simulate
 from rl_attack_control.io.mcap.reader import McapRunReader, read_messages, read_raw
-from suite_helpers import (assert_metrics_equal, child_pid, cli, environment, rclpy_test_node,
-                           spin_until, SCENARIOS)
-
-SHORT_ATTACK = {  # attack type -> overrides of attack.0 (T = 0.1 s, 3 s runs)
-    'replay': ['attack.0.record_start=0.3', 'attack.0.record_stop=1.0', 'attack.0.start=1.0',
-               'attack.0.stop=2.5'],
-}
+from suite_helpers import (assert_metrics_equal, assert_metrics_identical, child_pid, cli,
+                           environment, rclpy_test_node, spin_until, SCENARIOS)
 
 
 def short_overrides(path):
+    """Nothing for an attack scenario or one at T >= 0.05 s (full length); 200 steps else."""
     raw = load_scenario(path)
     period = raw['timing']['period']
-    if period >= 0.05:
-        overrides = ['timing.duration=3.0']
-    else:
-        overrides = [f'timing.duration={40 * period}']
-    if raw.get('detection', {}).get('calibration'):
-        overrides.append('detection.calibration.until=1.0')    # the clean start of a 3 s run
-    for i, attack in enumerate(raw['attack']):
-        extra = SHORT_ATTACK.get(attack['type'], [f'attack.{i}.start=1.0'])
-        overrides += [o.replace('attack.0.', f'attack.{i}.') for o in extra]
-        if attack.get('stop') is not None and attack['type'] != 'replay':
-            overrides.append(f'attack.{i}.stop=2.5')
-    return overrides
+    if raw['attack'] or period >= 0.05:
+        return []
+    return [f'timing.duration={200 * period:.10g}']
+
+
+def assert_identical(got, expected, what):
+    """``got == expected`` element by element, both float64 (no tolerance)."""
+    got, expected = np.asarray(got), np.asarray(expected)
+    assert got.dtype == expected.dtype == np.float64, (what, got.dtype, expected.dtype)
+    assert got.shape == expected.shape, (what, got.shape, expected.shape)
+    differ = np.argwhere(got != expected)
+    assert differ.size == 0, (f'{what}: {len(differ)} values differ, first at step '
+                              f'{differ[0][0]}: {got[tuple(differ[0])]!r} != '
+                              f'{expected[tuple(differ[0])]!r}')
 
 
 CASES = [(p, []) for p in sorted(SCENARIOS.glob('*.yaml'))] + [
@@ -67,8 +67,8 @@ def test_run_equals_simulate(path, extra, tmp_path):
 
     expected, trace, comp = simulate(scenario)
     got = json.loads(metrics_path.read_text())
-    # metrics: every key simulate writes, same values
-    assert_metrics_equal(got, expected)
+    # metrics: every key simulate writes, the same values bit for bit
+    assert_metrics_identical(got, expected)
     timing = got['timing']
     assert timing['steps_per_second'] > 0 and timing['deadline_misses'] >= 0
     assert 0 < timing['latency_ms']['p50'] <= timing['latency_ms']['p99'] <= timing['latency_ms']['max']
@@ -86,10 +86,9 @@ def test_run_equals_simulate(path, extra, tmp_path):
     steps = comp.steps
     assert sorted(states) == list(range(steps + 1))       # 0..N-1 and the final state N
     assert sorted(weights) == list(range(steps + 1))      # used at 0..N-1, and the final ones
-    np.testing.assert_allclose(np.array([states[k] for k in range(steps)]), np.array(trace.state),
-                               rtol=0, atol=1e-9)
+    assert_identical([states[k] for k in range(steps)], trace.state, 'true state')
     W = np.hstack([np.array(trace.critic), np.array(trace.actor), np.array(trace.adversary)])
-    np.testing.assert_allclose(np.array([weights[k] for k in range(steps + 1)]), W, rtol=0, atol=1e-9)
+    assert_identical([weights[k] for k in range(steps + 1)], W, 'weights')
 
     # exactly one message per link per step, and the recorder got everything that was sent
     with McapRunReader(out) as reader:
@@ -107,10 +106,6 @@ def test_run_equals_simulate(path, extra, tmp_path):
 
     # and the log is the one `simulate --out` writes: byte for byte, with the same log times,
     # on every topic both have (simulate writes no node bookkeeping topics)
-    try:
-        from rl_attack_control.io.simulated_run import simulate_to_mcap
-    except ImportError:
-        return
     sim_out = tmp_path / 'simulate.mcap'
     simulate_to_mcap(scenario, sim_out)
 
@@ -121,54 +116,80 @@ def test_run_equals_simulate(path, extra, tmp_path):
         return {t: sorted(v) for t, v in out.items()}
 
     ran, simulated = by_topic(out), by_topic(sim_out)
-    assert set(simulated) <= set(ran)
+    assert set(simulated) <= set(ran) and wire.JOINT_STATES in simulated
     for topic, records in simulated.items():
-        assert ran[topic] == records, topic
+        assert len(ran[topic]) == len(records), topic
+        differ = [i for i, (a, b) in enumerate(zip(ran[topic], records)) if a != b]
+        assert not differ, f'{topic}: {len(differ)} records differ, first {differ[0]}'
+    # and the attack acted within the run (not a clean run under its name)
+    if scenario['attack']:
+        acted = [k for k in range(steps)
+                 if np.any(trace.measured[k] != trace.state[k])
+                 or np.any(trace.effort[k] != trace.command[k])
+                 or np.any(trace.adversarial_input[k] != 0)]
+        assert acted, 'the attack changed nothing in this run'
 
 
 def test_the_log_carries_when_each_message_was_published(tmp_path):
     """The recorder logs the DDS source timestamp as publish time (its SingleThreadedExecutor
     hands over the MessageInfo), not the time it took the message: so the loop's causality shows
-    in the log even after the recorder stalled (stopped with SIGSTOP twice for 0.3 s while the
-    loop ran on; it then gets its backlog writer by writer). The controller answers state k with
-    command k, the plant publishes state k + 1 only once command k is in: publish(state k) <
-    publish(command k) < publish(state k + 1) for every step."""
+    in the log even after the recorder stalled (stopped with SIGSTOP twice, at its progress
+    reports of steps 1000 and 3000, each time until the loop has run 300 steps past it; it then
+    gets its backlog writer by writer). The controller answers state k with command k, the plant
+    publishes state k + 1 only once command k is in: publish(state k) < publish(command k) <
+    publish(state k + 1) for every step. The stalls are sure to happen: a stopped recorder holds
+    the loop 500 steps past its progress (recorder_window), so the run cannot end meanwhile."""
+    from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+    from rosgraph_msgs.msg import Clock
+    from std_msgs.msg import Float64MultiArray
+
     path = SCENARIOS / 'paper_manipulator.yaml'
     out = tmp_path / 'run.mcap'
+    steps = 8000
     cmd = cli() + ['run', str(path), '--out', str(out), '--metrics', str(tmp_path / 'm.json'),
-                   '--domain-id', os.environ['ROS_DOMAIN_ID'], '--timeout', '90',
-                   '--set', 'timing.period=0.001', '--set', 'timing.duration=6.0']
-    proc = subprocess.Popen(cmd, cwd=tmp_path, env=environment(), stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True)
-    stalls = 0
-    try:
-        deadline = time.monotonic() + 30
-        pid = None
-        while pid is None and time.monotonic() < deadline and proc.poll() is None:
-            pid = child_pid(proc.pid, 'recorder')
-            time.sleep(0.05)
-        for pause in (2.0, 1.0):
-            time.sleep(pause)
-            if pid is None or proc.poll() is not None:
-                break
-            os.kill(pid, signal.SIGSTOP)
-            time.sleep(0.3)
-            os.kill(pid, signal.SIGCONT)
-            stalls += 1
-        stdout, stderr = proc.communicate(timeout=150)
-    finally:
-        if proc.poll() is None:
-            proc.kill()
+                   '--domain-id', os.environ['ROS_DOMAIN_ID'], '--timeout', '120',
+                   '--set', 'timing.period=0.001', '--set', f'timing.duration={steps / 1000}']
+    stalls = []
+    with rclpy_test_node('causality_watch') as (node, executor, _):
+        seen = {'clock': -1, 'progress': -1}
+        node.create_subscription(Clock, wire.CLOCK, lambda m: seen.__setitem__('clock', round(
+            (m.clock.sec * 10 ** 9 + m.clock.nanosec) / 1e6)),
+            QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE))
+        node.create_subscription(Float64MultiArray, '/recorder/progress', lambda m: seen.__setitem__(
+            'progress', max(seen['progress'], messages.parse_counters(m)[0])),
+            QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE,
+                       durability=DurabilityPolicy.TRANSIENT_LOCAL))
+        proc = subprocess.Popen(cmd, cwd=tmp_path, env=environment(), stdout=subprocess.PIPE,
+                                stderr=subprocess.PIPE, text=True)
+        try:
+            for at in (1000, 3000):
+                assert spin_until(executor, lambda: proc.poll() is not None
+                                  or seen['progress'] >= at, 60), seen
+                pid = child_pid(proc.pid, 'recorder')
+                assert pid is not None and proc.poll() is None, (seen, proc.poll())
+                os.kill(pid, signal.SIGSTOP)
+                try:
+                    stopped_at = seen['clock']
+                    assert spin_until(executor, lambda: seen['clock'] >= stopped_at + 300, 60), \
+                        ('the loop did not run on while the recorder was stopped', seen)
+                finally:
+                    os.kill(pid, signal.SIGCONT)
+                stalls.append((stopped_at, seen['clock']))
+            stdout, stderr = proc.communicate(timeout=150)
+        finally:
+            if proc.poll() is None:
+                proc.kill()
+                proc.wait()
     assert proc.returncode == 0, stdout + stderr
-    assert stalls == 2
+    assert len(stalls) == 2, stalls
     published = {wire.JOINT_STATES: {}, wire.COMMANDS: {}}
     for rec in read_raw(out):
         if rec.topic in published:
             step = wire.step_of(rec.log_time_ns, 0.001)      # lockstep: log time = step time
             published[rec.topic][step] = rec.publish_time_ns
     states, commands = published[wire.JOINT_STATES], published[wire.COMMANDS]
-    assert sorted(states) == list(range(6001)) and sorted(commands) == list(range(6000))
-    broken = [k for k in range(6000) if not states[k] < commands[k] < states[k + 1]]
+    assert sorted(states) == list(range(steps + 1)) and sorted(commands) == list(range(steps))
+    broken = [k for k in range(steps) if not states[k] < commands[k] < states[k + 1]]
     assert not broken, f'{len(broken)} steps out of order, first {broken[:5]}'
     assert states[0] > 10 ** 18      # wall-clock times of the run, not the simulated step times
 

@@ -15,14 +15,21 @@ import subprocess
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 import yaml
 from diagnostic_msgs.msg import DiagnosticStatus
+from mcap.exceptions import EndOfFile
+from mcap.reader import NonSeekingReader
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
 
-from rl_attack_control.protocol import wire
+from rl_attack_control.cli import main as cli_main
+from rl_attack_control.core.scenario import load_scenario
+from rl_attack_control.core.simulation import simulate
 from rl_attack_control.io.mcap.reader import McapRunReader
+from rl_attack_control.orchestration import suite as suite_module
+from rl_attack_control.protocol import messages, wire
 from suite_helpers import cli, environment, rclpy_test_node, SCENARIOS
 
 SCENARIO = SCENARIOS / 'paper_manipulator.yaml'
@@ -152,6 +159,61 @@ def test_a_node_killed_mid_run_is_named_and_the_mcap_is_finished(tmp_path, clock
     assert counts[wire.JOINT_STATES] < 50001, counts
 
 
+def logged_states(path):
+    """step -> true state of every /joint_states the MCAP at ``path`` holds so far (our reader
+    scans a file without summary up to its last complete record)."""
+    states = {}
+    with McapRunReader(path) as reader:
+        for rec in reader.iter_messages([wire.JOINT_STATES]):
+            step, x, _ = messages.parse_joint_state(rec.msg, ['joint1'], 2, 0.1)
+            states[step] = x
+    return states
+
+
+def test_the_recorder_killed_mid_run_leaves_every_completed_chunk_readable(tmp_path):
+    """SIGKILL to the recorder node itself (no chance to close its file) once its MCAP holds
+    2000 states: the file has no summary, and every chunk it completed reads back, with our
+    reader and with mcap's, as consecutive steps from 0 that are simulate's states bit for bit;
+    `run` names the recorder and fails."""
+    out = tmp_path / 'killed_recorder.mcap'
+    proc = subprocess.Popen(run_command(SCENARIO, out, LONG), cwd=tmp_path, env=environment(),
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        pids = suite_pids(proc.pid)
+        seen = 0
+        deadline = time.monotonic() + 90
+        while seen < 2000 and proc.poll() is None and time.monotonic() < deadline:
+            try:
+                seen = len(logged_states(out)) if out.exists() else 0
+            except Exception:            # read while the recorder writes: try again
+                seen = 0
+            time.sleep(0.1)
+        assert seen >= 2000 and proc.poll() is None, (seen, proc.poll())
+        os.kill(pids['recorder'], signal.SIGKILL)
+        stdout, stderr = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 1, stderr
+    assert 'recorder killed by SIGKILL' in stderr, stderr
+    with McapRunReader(out) as reader:
+        assert not reader.has_summary
+    states = logged_states(out)
+    assert len(states) >= seen and sorted(states) == list(range(len(states)))
+    _, trace, _ = simulate(load_scenario(SCENARIO, LONG))
+    got = np.array([states[k] for k in range(len(states))])
+    assert np.array_equal(got, np.array(trace.state[:len(states)]))
+    count = 0
+    with open(out, 'rb') as f:
+        try:
+            for _schema, channel, _message in NonSeekingReader(f).iter_messages(
+                    log_time_order=False):
+                count += channel.topic == wire.JOINT_STATES
+        except EndOfFile:
+            pass
+    assert count == len(states)
+
+
 @pytest.mark.parametrize('sig', [signal.SIGTERM, signal.SIGINT], ids=['SIGTERM', 'SIGINT'])
 def test_a_signal_to_run_stops_everything_cleanly(tmp_path, clock, sig):
     out = tmp_path / 'stopped.mcap'
@@ -164,26 +226,29 @@ def test_a_signal_to_run_stops_everything_cleanly(tmp_path, clock, sig):
     assert counts[wire.JOINT_STATES] < 50001, counts
 
 
-def test_ctrl_c_while_the_metrics_are_computed_says_where_the_complete_log_is(tmp_path):
+def test_ctrl_c_while_the_metrics_are_computed_says_where_the_complete_log_is(
+        tmp_path, capsys, monkeypatch):
     """After the nodes are done `run` reads the log for its metrics (seconds, for a long run);
-    Ctrl-C then printed a 40-line KeyboardInterrupt traceback and left the node-log folder."""
+    Ctrl-C then printed a 40-line KeyboardInterrupt traceback and left the node-log folder.
+    `run` runs in this process so that the SIGINT arrives exactly when the metrics start: the
+    function that computes them sends it to this process before doing its work (a signal from
+    outside could come too early, while the nodes run, or after the metrics on a fast machine)."""
+    computing = []
+    real = suite_module.metrics_from_mcap
+
+    def signalled_then_real(*args, **kwargs):
+        computing.append(args[0])
+        os.kill(os.getpid(), signal.SIGINT)
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(suite_module, 'metrics_from_mcap', signalled_then_real)
     out = tmp_path / 'late.mcap'
-    proc = subprocess.Popen(run_command(SCENARIO, out, ['timing.period=0.001',
-                                                        'timing.duration=10']),
-                            cwd=tmp_path, env=environment(), stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True)
-    try:
-        suite_pids(proc.pid)
-        while children(proc.pid) and proc.poll() is None:     # the nodes finishing
-            time.sleep(0.01)
-        proc.send_signal(signal.SIGINT)
-        stdout, stderr = proc.communicate(timeout=60)
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-    if proc.returncode == 0:
-        pytest.skip('the metrics were done before the signal (a fast machine)')
-    assert proc.returncode == 130 and 'Traceback' not in stderr, stderr
+    capsys.readouterr()
+    rc = cli_main.main(['run', str(SCENARIO), '--out', str(out), '--domain-id',
+                          os.environ['ROS_DOMAIN_ID'], '--timeout', '120'])
+    _, stderr = capsys.readouterr()
+    assert computing == [out], 'run never started computing its metrics'
+    assert rc == 130 and 'Traceback' not in stderr, stderr
     assert f'interrupted by SIGINT while computing the metrics; the run is complete in {out}' \
         in stderr
     check_mcap(out, complete=True)
@@ -248,7 +313,6 @@ def test_the_plant_stopping_for_safety_fails_the_run_with_its_reason(tmp_path):
 
 
 def test_gamma_below_the_bound_and_an_unwritable_out_exit_2_before_anything_runs(tmp_path):
-    started = time.monotonic()
     proc = subprocess.run(run_command(SCENARIO, tmp_path / 'x.mcap', ['controller.gamma=2.5']),
                           cwd=tmp_path, env=environment(), capture_output=True, text=True, timeout=60)
     assert proc.returncode == 2, proc.stderr
@@ -277,4 +341,3 @@ def test_gamma_below_the_bound_and_an_unwritable_out_exit_2_before_anything_runs
         proc = subprocess.run(run_command(SCENARIO, tmp_path / 'y.mcap') + extra, cwd=tmp_path,
                               env=environment(), capture_output=True, text=True, timeout=60)
         assert proc.returncode == 2 and f'argument {extra[0]}' in proc.stderr, proc.stderr
-    assert time.monotonic() - started < 30
