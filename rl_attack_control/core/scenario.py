@@ -182,7 +182,7 @@ PLANT_KEYS = {
     "python": ("type", "factory", "args", "x0", "joints", "noise"),
 }
 REFERENCE_KEYS = {"paper": ("type",), "zero": ("type",), "python": ("type", "factory", "args")}
-BASIS_KEYS = {"gaussian": ("type", "centres", "width"), "quadratic": ("type",),
+BASIS_KEYS = {"gaussian": ("type", "centres", "width", "scale", "extend"), "quadratic": ("type",),
               "python": ("type", "factory", "args")}
 CONTROLLER_KEYS = ("law", "error", "feedforward", "filter_gain", "basis", "delta", "gamma", "Q",
                    "gains", "initial_weights", "probing", "max_weight_norm", "effort_limit")
@@ -194,10 +194,32 @@ PROBING_KEYS = ("amplitude", "until", "frequencies")
 TIMING_KEYS = ("period", "duration", "substeps", "mode")
 ATTACK_COMMON = ("type", "link", "start", "stop", "components")
 
-DEFAULT_GAINS = {"synchronous": {"critic": 20.0, "actor": 2.0, "adversary": 2.0, "coupling": 1.0},
+DEFAULT_GAINS = {"synchronous": {"critic": 100.0, "actor": 0.01, "adversary": 0.01,
+                                 "coupling": 10.0},
                  "paper": {"critic": 1.0, "actor": 1.0, "adversary": 1.0, "coupling": 0.0},
                  **DEFAULT_BASELINE_GAINS}
 LAW_NAMES = tuple(LAWS) + BASELINE_LAWS
+#: the synchronous critic's default for a Gaussian basis (docs/method.md): with the paper's
+#: one-dimensional error its regressor is never persistently exciting, and a faster critic
+#: only fits the transient
+GAUSSIAN_CRITIC = 20.0
+#: the synchronous critic's Euler step moves Wc by at most critic * period / 4 of the residual's
+#: gradient ((sigma'sigma)/(sigma'sigma + 1)^2 <= 1/4): its default keeps that at or below 1/4
+SYNCHRONOUS_CRITIC_STEP = 1.0
+
+
+def default_gains(law, period, basis="quadratic"):
+    """The gains a scenario does not give (docs/method.md, "Default gains and convergence").
+
+    Synchronous: a fast critic (a1 = 100, at most 1/period; 20 for a Gaussian basis) and an
+    actor and adversary whose coupling rate a2 F2 = 0.1 (F2 = 10) is a thousandth of it: the
+    critic evaluates the current policies before they move, so an admissible start stays
+    admissible. ``basis`` is the resolved ``controller.basis.type``."""
+    gains = dict(DEFAULT_GAINS[law])
+    if law == "synchronous":
+        critic = GAUSSIAN_CRITIC if basis == "gaussian" else gains["critic"]
+        gains["critic"] = min(critic, SYNCHRONOUS_CRITIC_STEP / period)
+    return gains
 
 
 class PythonPlant:
@@ -387,7 +409,15 @@ def _check_basis(spec, dimension):
             if centres.size == 0:
                 raise ScenarioError(f"{key}.centres", "expected at least one centre, got []")
         width = _number(spec.get("width", 1.0), f"{key}.width", positive=True)
-        return {"type": "gaussian", "centres": centres.tolist(), "width": width}, GaussianBasis(centres, width)
+        scale = spec.get("scale", 1.0)
+        if scale != "auto":
+            scale = _number(scale, f"{key}.scale", positive=True)
+        extend = _choice(spec.get("extend", "none"), f"{key}.extend", ("none", "auto"))
+        if extend == "auto" and centres.size < 2:
+            raise ScenarioError(f"{key}.extend", "needs at least two centres (their spacing)")
+        out = {"type": "gaussian", "centres": centres.tolist(), "width": width, "scale": scale,
+               "extend": extend}
+        return out, None if "auto" in (scale, extend) else gaussian_basis(out)
     basis = _factory(spec, key)
     for attr in ("size", "value", "jacobian"):
         if not hasattr(basis, attr):
@@ -423,10 +453,10 @@ def _check_weights(spec, size):
     return {name: list(shared) for name in names}
 
 
-def _check_gains(gains, law, plant):
-    """The law's own gains, defaults written out; the other laws' given gains are checked as
-    well (a typo in them is found now, not when a study switches law)."""
-    defaults = DEFAULT_GAINS[law]
+def _check_gains(gains, defaults, plant):
+    """The law's own gains (``defaults``: :func:`default_gains`), defaults written out; the
+    other laws' given gains are checked as well (a typo in them is found now, not when a study
+    switches law)."""
     joints = max(plant.n // 2, 1)
 
     def checked(name, value):
@@ -457,7 +487,45 @@ def _check_baseline(out, plant, formulation):
         raise ScenarioError(exc.key, str(exc)[len(exc.key) + 2:]) from None
 
 
-def _check_controller(spec, plant_spec, plant, duration):
+def gaussian_basis(spec):
+    """The Gaussian basis of a resolved ``controller.basis``: its centres and width times its
+    ``scale`` (an input scaling s = e / scale of the basis as given)."""
+    scale = spec.get("scale", 1.0)
+    return GaussianBasis(np.asarray(spec["centres"], dtype=float) * scale, spec["width"] * scale)
+
+
+def extended_centres(initial_error, centres):
+    """``extend: auto``: the centres with more added at the spacing of the outermost pair on
+    each side, until their hull holds [-r, r], r the initial error's largest component (the
+    error decays from there, and may overshoot to the other side)."""
+    centres = sorted(float(c) for c in centres)
+    error = np.asarray(initial_error, dtype=float)
+    if not np.all(np.isfinite(error)):
+        return centres
+    high = float(np.max(np.abs(error)))
+    low = -high
+    below = [] if low >= centres[0] else _steps_to(centres[0], centres[1] - centres[0], low)
+    above = [] if high <= centres[-1] else _steps_to(centres[-1], centres[-1] - centres[-2], high)
+    return below[::-1] + centres + above
+
+
+def _steps_to(start, spacing, target):
+    """``start -/+ k spacing`` for k = 1, 2, ... up to the first one at or past ``target``."""
+    count = math.ceil(abs(target - start) / spacing) if spacing > 0.0 else 0
+    direction = 1.0 if target > start else -1.0
+    return [start + direction * k * spacing for k in range(1, count + 1)]
+
+
+def basis_scale_for(initial_error, centres):
+    """``scale: auto``: the factor that stretches the centres' span to the initial error's
+    largest component (the error an admissible policy starts from and reduces), and 1 when
+    the centres already cover it."""
+    reach = float(np.max(np.abs(centres)))
+    largest = float(np.max(np.abs(initial_error)))
+    return max(1.0, largest / reach) if reach > 0.0 and math.isfinite(largest) else 1.0
+
+
+def _check_controller(spec, plant_spec, plant, duration, period, reference=None):
     key = "controller"
     if not isinstance(spec, dict):
         raise ScenarioError(key, "is required and must be a mapping (at least 'basis')")
@@ -477,6 +545,18 @@ def _check_controller(spec, plant_spec, plant, duration):
     formulation = TrackingFormulation(plant, None, out["error"], out["feedforward"], out["filter_gain"])
     dimension = formulation.dimension
     out["basis"], basis = _check_basis(spec.get("basis"), dimension)
+    if basis is None:        # scale or extend: auto, from the learner's error at t = 0
+        b = out["basis"]
+        learner = TrackingFormulation(plant, reference, out["error"], out["feedforward"],
+                                      out["filter_gain"])
+        x0 = np.asarray(plant_spec["x0"], dtype=float)
+        terms = _probe(lambda x: learner.evaluate(x, 0.0), x0, "controller.basis",
+                       "the initial error")
+        if b["extend"] == "auto":
+            b["centres"] = extended_centres(terms.error, b["centres"])
+        if b["scale"] == "auto":
+            b["scale"] = basis_scale_for(terms.error, b["centres"])
+        basis = gaussian_basis(b)
     out["delta"] = _number(spec.get("delta", 1.0), "controller.delta", minimum=0.0)
     out["gamma"] = _number(spec.get("gamma", 5.0), "controller.gamma", positive=True)
     Q = spec.get("Q", "identity")
@@ -493,7 +573,8 @@ def _check_controller(spec, plant_spec, plant, duration):
         out["Q"] = Qm.tolist()
     gains = _section(spec, "gains", "controller.gains")
     _mapping(gains, "controller.gains", ALL_GAIN_KEYS)
-    out["gains"] = _check_gains(gains, out["law"], plant)
+    out["gains"] = _check_gains(gains, default_gains(out["law"], period, out["basis"]["type"]),
+                                plant)
     out["initial_weights"] = _check_weights(spec.get("initial_weights"), basis.size)
     probing = _section(spec, "probing", "controller.probing")
     _mapping(probing, "controller.probing", PROBING_KEYS)
@@ -656,8 +737,9 @@ def validate(raw: dict) -> dict:
         "seed": _integer(raw.get("seed", 0), "seed", minimum=0),
     }
     resolved["plant"], plant = _check_plant(raw.get("plant"))
-    resolved["reference"], _ = _check_reference(raw.get("reference"), plant)
-    resolved["controller"], _ = _check_controller(raw.get("controller"), resolved["plant"], plant, duration)
+    resolved["reference"], reference = _check_reference(raw.get("reference"), plant)
+    resolved["controller"], _ = _check_controller(raw.get("controller"), resolved["plant"], plant,
+                                                  duration, period, reference)
     resolved["attack"] = _check_attacks(raw.get("attack"), plant, period, duration)
     if raw.get("detection") is not None:
         resolved["detection"] = check_detection(raw["detection"], plant, period, duration,
@@ -992,7 +1074,7 @@ def build_reference(spec, plant):
 
 def build_basis(spec, dimension):
     if spec["type"] == "gaussian":
-        return GaussianBasis(spec["centres"], spec["width"])
+        return gaussian_basis(spec)
     if spec["type"] == "quadratic":
         return QuadraticBasis(dimension)
     return PythonBasis(_factory(spec, "controller.basis"))

@@ -17,6 +17,8 @@ import traceback
 
 import numpy as np
 
+from .baselines import BASELINE_LAWS
+from .convergence import convergence_block
 from .detection import attack_windows, detection_metrics
 from .metrics import compute_metrics, state_weight
 from .plants import rk4_step
@@ -216,6 +218,7 @@ def simulate(scenario: dict, observer=None):
     metrics = metrics_from_trace(scenario, trace, comp.period)
     metrics["weight_guard_events"] = controller.guard.events
     metrics["detection"] = detection_block(scenario, controller, len(trace.time), comp.period)
+    metrics["convergence"] = convergence_from_trace(scenario, trace, comp)
     if diverged_at is not None:
         # the loop stops, as the plant node does (exit 5)
         mark_diverged(metrics, diverged_at, comp.period, len(trace.time), comp.steps)
@@ -241,3 +244,24 @@ def metrics_from_trace(scenario, trace, period):
         effort=a["effort"], weight_times=weight_times, weights=weights,
         cost_weights=a["cost_weight"], critic=a["critic"][-1], actor=a["actor"][-1],
         adversary=a["adversary"][-1])
+
+
+def no_learner_block():
+    """The ``convergence`` block of a baseline law (SPEC §7): it learns nothing, every key null."""
+    return {"excitation_min": None, "critic_definite": None, "hji_residual_late": None,
+            "outside_basis_domain_s": None, "warnings": []}
+
+
+def convergence_from_trace(scenario, trace, comp):
+    """The metrics' ``convergence`` block (:mod:`.convergence`) of a simulated run."""
+    if scenario["controller"]["law"] in BASELINE_LAWS:
+        return no_learner_block()
+    a = trace.arrays()
+    steps = len(trace.time)
+    return convergence_block(
+        controller=scenario["controller"], formulation=comp.formulation,
+        basis=comp.controller.basis, period=comp.period, time=a["time"],
+        measured=a["measured"].reshape(steps, -1), error=a["error"].reshape(steps, -1),
+        u_hat=a["u_hat"].reshape(steps, -1), v_hat=a["v_hat"].reshape(steps, -1),
+        residual=a["residual"], weights=np.hstack([a["critic"], a["actor"], a["adversary"]]),
+        critic=a["critic"][-1], duration=scenario["timing"]["duration"])
