@@ -4,7 +4,7 @@ import math
 import numpy as np
 import pytest
 
-from rl_attack_control.api.common import scenario_dir
+from rl_attack_control.io.scenarios import scenario_dir
 from rl_attack_control.core.baselines import BaselineError, make_baseline_policy
 from rl_attack_control.core.formulations import TrackingFormulation
 from rl_attack_control.core.plants import Manipulator
