@@ -6,11 +6,10 @@ import math
 
 import numpy as np
 
-from ..core.baselines import BASELINE_LAWS
 from ..core.convergence import convergence_block, learner_parts
 from ..core.detection import attack_windows, detection_metrics, replay_monitor
 from ..core.metrics import compute_metrics, state_weight
-from ..core.simulation import mark_diverged, no_learner_block
+from ..core.simulation import mark_diverged
 from .runlog import RunLog, load_run
 
 
@@ -127,8 +126,6 @@ def convergence_from_log(log: RunLog, weights) -> dict:
     """The metrics' ``convergence`` block from the log: the controller's diagnostics (error,
     u_hat, v_hat, residual), the state it received and its weights; a key whose inputs the log
     lacks is null."""
-    if log.scenario["controller"]["law"] in BASELINE_LAWS:
-        return no_learner_block()
     formulation, basis = learner_parts(log.scenario, log.plant)
     d = log.diagnostics or {}
     steps = log.steps
