@@ -10,6 +10,7 @@ from ..core.convergence import convergence_block, learner_parts
 from ..core.detection import attack_windows, detection_metrics, replay_monitor
 from ..core.metrics import compute_metrics, state_weight
 from ..core.simulation import mark_diverged
+from ..protocol import wire
 from .runlog import RunLog, load_run
 
 
@@ -35,7 +36,9 @@ def recorder_block(record: dict) -> dict:
     """The metrics' ``recorder`` block from the MCAP's ``recorder`` metadata record:
     ``complete``, ``received`` (messages the recorder wrote) and ``lost`` {topic: what the nodes
     sent (``sent:<node>:<topic>``) - what the recorder counted as theirs (``accepted:<topic>``,
-    else ``received:<topic>`` for logs of older recorders), where positive}."""
+    else ``received:<topic>`` for logs of older recorders), where positive} and
+    ``control_links_complete`` (none of those is a state or command topic, ``wire.CONTROL_LINKS``:
+    the losses are the observers', the error and cost metrics are exact)."""
     sent, counted, received = {}, {}, 0
     for key, value in record.items():
         if key.startswith("sent:"):
@@ -47,7 +50,8 @@ def recorder_block(record: dict) -> dict:
             received += int(value)
             counted.setdefault(key[len("received:"):], int(value))
     lost = {t: c - counted.get(t, 0) for t, c in sorted(sent.items()) if c > counted.get(t, 0)}
-    return {"complete": record.get("complete") == "true", "received": received, "lost": lost}
+    return {"complete": record.get("complete") == "true", "received": received, "lost": lost,
+            "control_links_complete": not any(t in wire.CONTROL_LINKS for t in lost)}
 
 
 def diverged_at(log: RunLog) -> int | None:

@@ -309,7 +309,8 @@ def test_report_on_a_run_log_equals_its_metrics(tmp_path):
     with McapRunReader(out) as reader:
         in_file = sum(reader.message_counts().values())
         assert reader.metadata()['run']['command'] == 'run'
-    assert ran['recorder'] == {'complete': True, 'received': in_file, 'lost': {}}
+    assert ran['recorder'] == {'complete': True, 'received': in_file, 'lost': {},
+                               'control_links_complete': True}
     assert ran['timing']['steps_per_second'] > 0
 
 
