@@ -101,7 +101,8 @@ REPLAY = (
 
 #: the parameters of each node: the common ones, then its own
 SPECS = {'plant': COMMON + PLANT, 'controller': COMMON + CONTROLLER,
-         'attacker': COMMON + ATTACKER, 'recorder': COMMON + RECORDER, 'replay': COMMON + REPLAY}
+         'attacker': COMMON + ATTACKER, 'recorder': COMMON + RECORDER, 'replay': COMMON + REPLAY,
+         'detector': COMMON}     # the detector (SPEC §8) has no parameter of its own
 
 #: every parameter some node of the suite declares: a name of another node, in a params file
 #: shared by nodes, is not a misspelling of one of this node's
@@ -111,7 +112,7 @@ OTHER_PARAMETER_PREFIXES = ('qos_overrides.', 'use_sim_time', 'start_type_descri
 
 
 def node_specs(node) -> dict:
-    """``{name: Spec}`` of ``node`` (plant, controller, attacker, recorder, replay)."""
+    """``{name: Spec}`` of ``node`` (plant, controller, attacker, recorder, replay, detector)."""
     return {spec.name: spec for spec in SPECS[node]}
 
 

@@ -15,6 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..analysis.metrics import run_monitor
 from ..analysis.runlog import RunLog
 from .html import write_index
 
@@ -238,6 +239,32 @@ def plot_residual(plt, log, out):
     return _finish(fig, out / "residual.png")
 
 
+def plot_detection(plt, log, out):
+    """Each detector's statistic against its threshold (SPEC §8), recomputed from the log."""
+    monitor = run_monitor(log)
+    if monitor is None or not monitor.names:
+        return None
+    rec = monitor.record
+    statistics, thresholds = np.array(rec.statistics, float), np.array(rec.thresholds, float)
+    alarms = np.array(rec.alarms, bool)
+    time = np.array(rec.steps) * log.period
+    fig, axes = _time_axes(plt, len(monitor.names), "Detectors: statistic against threshold",
+                           log, height=2.2)
+    for i, (ax, detector) in enumerate(zip(axes, monitor.detectors)):
+        _shade(ax, log, legend=(i == 0))
+        ax.plot(time, statistics[:, i], color="tab:blue", lw=1.1, label="statistic")
+        ax.plot(time, np.where(np.isfinite(thresholds[:, i]), thresholds[:, i], np.nan),
+                color="black", ls="--", lw=1.0, label="threshold")
+        if alarms[:, i].any():
+            ax.plot(time[alarms[:, i]], statistics[alarms[:, i], i], "o", color="tab:red", ms=3,
+                    label=f"alarm ({int(alarms[:, i].sum())} steps)")
+        if detector.kind in ("chi2", "cusum") and np.nanmax(statistics[:, i]) > 0:
+            ax.set_yscale("symlog", linthresh=1.0)
+        ax.set_ylabel(monitor.names[i])
+        _legend(ax)
+    return _finish(fig, out / "detection.png")
+
+
 def write_plots(log: RunLog, metrics: dict, directory) -> list[Path]:
     """Draw the figures of the module docstring into ``directory``; returns the files written
     (the PNGs, then index.html)."""
@@ -254,7 +281,7 @@ def write_plots(log: RunLog, metrics: dict, directory) -> list[Path]:
                  plot_weights(plt, log, metrics, "adversary", "v", 5, out),
                  plot_weights(plt, log, metrics, "critic", "c", 6, out),
                  plot_control(plt, log, out), plot_attack(plt, log, out),
-                 plot_residual(plt, log, out)]
+                 plot_residual(plt, log, out), plot_detection(plt, log, out)]
     files = [f for f in files if f is not None]
     files.append(write_index(log, metrics, out, [f.name for f in files]))
     return files

@@ -11,7 +11,9 @@ Plots, where they say more than the table:
   (type on link) of points with a single attack, the strength being that attack's magnitude
   (amplitude, slope, factor, probability or delay); for a study without attacks in its keys,
   the first numeric grid/zip key is the x axis;
-- a heat map of the mean late RMS error for a grid of two keys (and no zip).
+- a heat map of the mean late RMS error for a grid of two keys (and no zip);
+- with detectors (SPEC §8), the ROC and the detection delay against the false-alarm rate of the
+  clean runs (:mod:`...report.roc`), one point per detection setting.
 """
 from __future__ import annotations
 
@@ -25,6 +27,7 @@ import numpy as np
 from matplotlib.colors import LogNorm
 from matplotlib.figure import Figure
 
+from ...report.roc import roc_figures
 from .spec import compact
 
 #: the parameter that measures an attack's strength, per type (the others have none)
@@ -133,7 +136,9 @@ def summarise(study, records: dict, folder: Path) -> dict:
     plots_dir = folder / 'plots'
     plots_dir.mkdir(exist_ok=True)
     plots = strength_plots(study, summaries, names, plots_dir) + \
-        heat_map(study, summaries, plots_dir)
+        heat_map(study, summaries, plots_dir) + \
+        roc_figures([(s.point.scenario, r['metrics']) for s in summaries for r in s.records
+                     if r['status'] == 'ok'], plots_dir)
     done = sum(s.runs for s in summaries)
     header = (f'{done} of {study.run_count} runs done, {len(study.points)} points x '
               f'{len(study.seeds)} seeds; base scenario {study.scenario_path}')
