@@ -68,6 +68,56 @@ def critic_matrix(basis, critic, delta):
     return P
 
 
+def basis_values(basis, points):
+    """``S(e)`` at each row of ``points`` (N, ne), as rows (N, L): at once for the Gaussian and
+    quadratic bases (the same operations as their ``value``, so the same bits), point by point
+    for any other basis."""
+    points = np.asarray(points, dtype=float)
+    if type(basis) is GaussianBasis:
+        d = points[:, None, :] - basis.centres[None, :, None]
+        return np.exp(-np.sum(d * d, axis=2) * basis._inv_w2)
+    if type(basis) is QuadraticBasis:
+        # C order: indexing the columns gives a Fortran-ordered array (see row_dots)
+        return np.ascontiguousarray(points[:, basis._rows] * points[:, basis._cols])
+    return np.array([basis.value(e) for e in points], dtype=float).reshape(len(points), -1)
+
+
+def basis_jacobians(basis, points):
+    """``dS(e)`` at each row of ``points`` (N, ne), as (N, L, ne); see :func:`basis_values`."""
+    points = np.asarray(points, dtype=float)
+    count, dimension = points.shape
+    if type(basis) is GaussianBasis:
+        d = points[:, None, :] - basis.centres[None, :, None]
+        s = np.exp(-np.sum(d * d, axis=2) * basis._inv_w2)
+        return (-2.0 * basis._inv_w2) * s[:, :, None] * d
+    if type(basis) is QuadraticBasis:
+        jac = np.zeros((count, basis.size, dimension))
+        idx = np.arange(basis.size)
+        jac[:, idx, basis._rows] += points[:, basis._cols]
+        jac[:, idx, basis._cols] += points[:, basis._rows]
+        return jac
+    return np.array([basis.jacobian(e) for e in points], dtype=float).reshape(
+        count, -1, dimension)
+
+
+def row_dots(a, b):
+    """``a[i] @ b[i]`` for each row: a stack of 1 x n by n x 1 products, which numpy computes
+    as it does the 1-D ``@`` of one contiguous pair (BLAS; strided rows take numpy's own loop,
+    which rounds differently), so the same bits as a loop over the rows."""
+    a, b = np.ascontiguousarray(a), np.ascontiguousarray(b)
+    return (a[:, None, :] @ b[:, :, None])[:, 0, 0]
+
+
+def learned_value(basis, critic, delta, points):
+    """``V(e) = delta e'e + Wc'(S(e) - S(0))`` at each row of ``points`` (N, ne), each product
+    as the 1-D ``@`` of a single point computes it (:func:`row_dots`)."""
+    if len(points) == 0:
+        return np.empty(0)
+    shifted = basis_values(basis, points) - basis.value(np.zeros(points.shape[1]))
+    return delta * row_dots(points, points) \
+        + row_dots(np.broadcast_to(critic, shifted.shape), shifted)
+
+
 def is_critic_definite(basis, critic, delta, box):
     """``critic_definite`` of the module docstring; ``box`` = (low, high) for the grid."""
     critic = np.asarray(critic, dtype=float)
@@ -80,8 +130,7 @@ def is_critic_definite(basis, critic, delta, box):
     axes = [np.linspace(lo, hi, per_axis) for lo, hi in zip(box[0], box[1])]
     grid = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, dimension)
     grid = grid[np.linalg.norm(grid, axis=1) > 1e-9 * max(1.0, float(np.max(np.abs(grid))))]
-    origin = basis.value(np.zeros(dimension))
-    values = np.array([delta * (e @ e) + critic @ (basis.value(e) - origin) for e in grid])
+    values = learned_value(basis, critic, delta, grid)
     return bool(np.all(values > 0.0))
 
 
@@ -97,14 +146,25 @@ def excitation_window(probing, duration, period):
 
 def normalised_regressors(formulation, basis, time, measured, u_hat, v_hat):
     """sigma_bar per step: ``sigma = dS(e) (F + G u_hat + K v_hat)`` at the state the
-    controller received, as the law computes it (SPEC §1.3)."""
-    rows = []
-    for t, x, u, v in zip(time, measured, u_hat, v_hat):
+    controller received, as the law computes it (SPEC §1.3). The formulation is evaluated step
+    by step (plants and references take one state); the rest at once, each product computed as
+    numpy computes it for one step (stacked ``@``), so the rows are those of a per-step loop."""
+    steps = len(time)
+    if steps == 0:
+        return np.array([])
+    error, drift, input_gain, adversary_gain = [], [], [], []
+    for t, x in zip(time, measured):
         terms = formulation.evaluate(np.asarray(x, dtype=float), float(t))
-        closed = terms.drift + terms.input_gain @ u + terms.adversary_gain @ v
-        sigma = basis.jacobian(terms.error) @ closed
-        rows.append(sigma / (sigma @ sigma + 1.0))
-    return np.array(rows)
+        error.append(terms.error)
+        drift.append(terms.drift)
+        input_gain.append(terms.input_gain)
+        adversary_gain.append(terms.adversary_gain)
+    u = np.asarray(u_hat, dtype=float).reshape(steps, -1, 1)
+    v = np.asarray(v_hat, dtype=float).reshape(steps, -1, 1)
+    closed = np.array(drift) + (np.array(input_gain) @ u)[:, :, 0] \
+        + (np.array(adversary_gain) @ v)[:, :, 0]
+    sigma = (basis_jacobians(basis, np.array(error)) @ closed[:, :, None])[:, :, 0]
+    return sigma / (row_dots(sigma, sigma) + 1.0)[:, None]
 
 
 def minimum_excitation(regressors, window_steps):
