@@ -57,11 +57,16 @@ controller skips stale states and some steps have no reference, weights, diagnos
 while the plant publishes ``/joint_states`` for every step. Then:
 
 - the steps used are 0..K-1 where K is the first step without a true state (``/joint_states``);
-- every other stepped topic (reference, weights, diagnostics, the commands on both sides of an
+- the controller publishes its observer topics (reference, weights, diagnostics) at its
+  ``state_publish_rate`` (default 50 Hz, nodes/controller.py), its command every step it
+  answers. The reference x_d(kT) of a step without a reference message is the scenario's
+  reference evaluated at kT (the function the controller evaluates, so the error and cost
+  metrics are exact);
+- every other stepped topic (weights, diagnostics, the commands on both sides of an
   attacker, the tampered state, the adversarial input, the attacker's record) is held over the
   steps it has no message for: a missing step takes the latest earlier step's value, the steps
   before its first message the first one (zero-order hold); the final weights are those of
-  step N, else the held ones;
+  step N, else the held ones (so ``weights_converged_at`` is known to a publishing period);
 - an untagged effort message (no ``step:<k>`` label, e.g. the controller's zero effort on a
   stale state) is the plant's input from when it is sent: it belongs to the step of the latest
   ``/joint_states`` published before it (none before the first);
@@ -70,9 +75,10 @@ while the plant publishes ``/joint_states`` for every step. Then:
   clipped value) where it has m values (the plant reports it when m equals the number of
   joints), else the held command of step k;
 - the metrics get a ``realtime`` block (realtime logs only, so lockstep keys are unchanged):
-  ``controller_steps`` (steps with a message on each of the controller's own topics in the
-  log: reference, weights, diagnostics and its command), ``held_steps`` (the others: some of
-  their values were held; the two add up to ``steps``) and ``applied_effort_from``
+  ``controller_steps`` (steps with the controller's own command in the log: those it
+  answered), ``held_steps`` (the others, whose command was held; the two add up to
+  ``steps``), ``observer_steps`` (steps with a reference, weights and diagnostics message:
+  about ``state_publish_rate`` x duration) and ``applied_effort_from``
   (``joint_states`` | ``commands``, or ``joint_states+commands`` when only some steps had the
   effort field, as in a log cut short, whose last step has no next state).
 
@@ -98,8 +104,9 @@ import yaml
 from mcap.exceptions import McapError
 
 from ..protocol import messages, wire
+from ..core.references import sample
 from ..core.safety import saturate
-from ..core.scenario import ScenarioError, build_plant, load_scenario
+from ..core.scenario import ScenarioError, build_plant, build_reference, load_scenario
 from ..io.mcap.reader import McapRunReader, corrupted_detail, read_tolerantly
 from ..protocol.serialization import deserialize, normalize_type_name
 from ..protocol.wire import F64, TOPIC_TYPES as SUITE_TOPIC_TYPES
@@ -313,16 +320,16 @@ def _hold(table, steps, held, topic):
     return filled
 
 
-def _realtime_steps(path, states, expected, refs, weights):
-    """Realtime: the steps are those with a true state, consecutive from 0 (at most N)."""
+def _realtime_steps(path, states, expected, weights):
+    """Realtime: the steps are those with a true state, consecutive from 0 (at most N). The
+    weights need one message at least; the reference none (:func:`_scenario_reference`)."""
     steps = 0
     while steps < expected and steps in states:
         steps += 1
     if steps == 0:
         raise ValueError(f"{path}: no true state of step 0 ({wire.JOINT_STATES}) in the log")
-    for topic, table in ((wire.REFERENCE, refs), (wire.WEIGHTS, weights)):
-        if not table:
-            raise ValueError(f"{path}: no {topic} message in the log")
+    if not weights:
+        raise ValueError(f"{path}: no {wire.WEIGHTS} message in the log")
     return steps
 
 
@@ -429,12 +436,13 @@ def _load_run(path: Path, scenario: dict | None, trust: bool, use_summary: bool)
         corrupted = reader.corrupted()
     tables = {t: {k: v for k, (_, v) in found[t].items()} for t in STEPPED}
     if realtime:
-        steps, applied, realtime_info = _align_realtime(path, tables, expected, plant.m)
+        steps, applied, realtime_info, held = _align_realtime(path, tables, expected, scenario,
+                                                              plant, period)
     else:
         steps, applied = _align_lockstep(path, tables, expected, scenario, skipped, corrupted)
-        realtime_info = None
+        realtime_info, held = None, {}
     return _run_log(path, scenario, metadata, plant, period, expected, steps, tables, applied,
-                    timing, counts, skipped, realtime_info, corrupted)
+                    timing, counts, skipped, realtime_info, corrupted, held)
 
 
 def _read_steps(path, reader, counts, scenario, plant, period, expected, realtime):
@@ -496,25 +504,41 @@ def _read_steps(path, reader, counts, scenario, plant, period, expected, realtim
     return found, timing, skipped
 
 
-def _align_realtime(path, tables, expected, m):
-    """Realtime (module docstring): the steps used, the applied effort and the ``realtime``
-    block; the tables' missing steps are held (zero-order hold), in place."""
+def _scenario_reference(refs, steps, scenario, plant, period):
+    """Realtime: x_d(kT) of the steps without a ``/controller/reference`` message (published at
+    the controller's ``state_publish_rate``, or skipped), from the scenario's reference, the
+    function the controller evaluates: the error and cost stay exact where a held value would
+    lag by up to a publishing period."""
+    reference = build_reference(scenario["reference"], plant)
+    filled = dict(refs)
+    for k in range(steps):
+        if k not in filled:
+            filled[k] = np.array(sample(reference, k * period)[0], dtype=float)
+    return filled
+
+
+def _align_realtime(path, tables, expected, scenario, plant, period):
+    """Realtime (module docstring): the steps used, the applied effort, the ``realtime`` block
+    and the topics whose steps were held; the tables' missing steps are filled in place (the
+    reference from the scenario, the others by a zero-order hold)."""
     states = tables[wire.JOINT_STATES]
     reported = {k: e for k, (_, e) in states.items()}      # the plant's effort field, or None
     tables[wire.JOINT_STATES] = states = {k: x for k, (x, _) in states.items()}
     refs, weights = tables[wire.REFERENCE], tables[wire.WEIGHTS]
-    steps = _realtime_steps(path, states, expected, refs, weights)
+    steps = _realtime_steps(path, states, expected, weights)
+    observed = set(range(steps)).intersection(refs, weights, tables[wire.DIAGNOSTICS])
+    tables[wire.REFERENCE] = _scenario_reference(refs, steps, scenario, plant, period)
     held = {}                                              # topic -> the steps filled by holding
-    for topic in (wire.REFERENCE, wire.WEIGHTS, wire.DIAGNOSTICS, wire.COMMANDS,
+    for topic in (wire.WEIGHTS, wire.DIAGNOSTICS, wire.COMMANDS,
                   wire.TAMPERED_JOINT_STATES, wire.CONTROLLER_COMMANDS, wire.ADVERSARIAL_INPUT,
                   wire.INJECTED):
         tables[topic] = _hold(tables[topic], steps, held, topic)
-    applied, realtime_info = _realtime_effort(path, steps, reported, tables[wire.COMMANDS], m)
-    own = (wire.REFERENCE, wire.WEIGHTS, wire.DIAGNOSTICS,
-           wire.CONTROLLER_COMMANDS if tables[wire.CONTROLLER_COMMANDS] else wire.COMMANDS)
-    held_steps = len(set().union(*(held.get(t, set()) for t in own)))
+    applied, realtime_info = _realtime_effort(path, steps, reported, tables[wire.COMMANDS],
+                                              plant.m)
+    own = wire.CONTROLLER_COMMANDS if tables[wire.CONTROLLER_COMMANDS] else wire.COMMANDS
+    held_steps = len(held.get(own, ()))
     return steps, applied, {"controller_steps": steps - held_steps, "held_steps": held_steps,
-                            **realtime_info}
+                            "observer_steps": len(observed), **realtime_info}, held
 
 
 def _align_lockstep(path, tables, expected, scenario, skipped, corrupted):
@@ -537,8 +561,9 @@ def _align_lockstep(path, tables, expected, scenario, skipped, corrupted):
 
 
 def _run_log(path, scenario, metadata, plant, period, expected, steps, tables, applied,
-             timing, counts, skipped, realtime_info, corrupted) -> RunLog:
-    """The :class:`RunLog` of the aligned tables (steps 0..steps-1)."""
+             timing, counts, skipped, realtime_info, corrupted, held) -> RunLog:
+    """The :class:`RunLog` of the aligned tables (steps 0..steps-1); ``held``: the topics
+    whose missing steps were held (realtime)."""
     states, refs, efforts, weights, diags, measured, commands, adv, injected = (
         tables[t] for t in STEPPED)
     final = weights.get(steps, weights[steps - 1])
@@ -554,7 +579,7 @@ def _run_log(path, scenario, metadata, plant, period, expected, steps, tables, a
     diagnostics = sections(diags)
     if commands and all(k in commands for k in range(steps)):
         command = _stack(commands, steps)
-    elif diagnostics is not None and "effort" in diagnostics:
+    elif diagnostics is not None and "effort" in diagnostics and wire.DIAGNOSTICS not in held:
         command = diagnostics["effort"]
     else:
         command = _stack(efforts, steps)

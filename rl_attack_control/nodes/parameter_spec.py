@@ -73,6 +73,7 @@ CONTROLLER = (
     Spec('effort_limit', 'double', None, "clip the commanded effort to [-limit, limit] (default: the scenario's controller.effort_limit; 0 = no limit)", range=(0.0, INF), default_text="the scenario's controller.effort_limit, else 0"),
     Spec('stale_timeout', 'double', None, 'realtime: seconds without a new valid state before the state is stale (default 5 control periods; 0 = never)', range=(0.0, 3600.0), default_text='5 control periods'),
     Spec('on_stale', 'string', 'zero', "realtime, stale state: 'zero' publishes a zero effort every period, 'hold' publishes nothing", constraints='zero | hold'),
+    Spec('state_publish_rate', 'double', 50.0, 'realtime: Hz at which ~/weights, ~/reference and ~/diagnostics are published, as ros2_control\'s state_publish_rate (0 = every step; ~/diagnostics every step with a worst_case attack; lockstep: every step)', range=(0.0, 1e6)),
 )
 
 ATTACKER = (
