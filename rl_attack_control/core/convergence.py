@@ -98,13 +98,16 @@ def excitation_window(probing, duration, period):
 def normalised_regressors(formulation, basis, time, measured, u_hat, v_hat):
     """sigma_bar per step: ``sigma = dS(e) (F + G u_hat + K v_hat)`` at the state the
     controller received, as the law computes it (SPEC §1.3)."""
-    rows = []
-    for t, x, u, v in zip(time, measured, u_hat, v_hat):
-        terms = formulation.evaluate(np.asarray(x, dtype=float), float(t))
-        closed = terms.drift + terms.input_gain @ u + terms.adversary_gain @ v
-        sigma = basis.jacobian(terms.error) @ closed
-        rows.append(sigma / (sigma @ sigma + 1.0))
-    return np.array(rows)
+    return np.array([normalised_regressor(formulation, basis, t, x, u, v)
+                     for t, x, u, v in zip(time, measured, u_hat, v_hat)])
+
+
+def normalised_regressor(formulation, basis, t, measured, u_hat, v_hat):
+    """sigma_bar of one step (:func:`normalised_regressors`)."""
+    terms = formulation.evaluate(np.asarray(measured, dtype=float), float(t))
+    closed = terms.drift + terms.input_gain @ u_hat + terms.adversary_gain @ v_hat
+    sigma = basis.jacobian(terms.error) @ closed
+    return sigma / (sigma @ sigma + 1.0)
 
 
 def minimum_excitation(regressors, window_steps):

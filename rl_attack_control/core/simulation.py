@@ -251,7 +251,7 @@ class MetricsRecorder:
 # overflow or NaN on the way to a diverged state is reported by the metrics (finite false,
 # incomplete), not by numpy warnings from deep inside the plant and the learning laws
 @np.errstate(over="ignore", invalid="ignore")
-def simulate(scenario: dict, observer=None, *, trace=True, progress=None):
+def simulate(scenario: dict, observer=None, *, trace=True, progress=None, components=None):
     """Run a resolved scenario in-process. Returns ``(metrics, trace, components)``.
 
     ``observer(k, x, measured, out, effort, v, dropped)``, if given, sees every step (used to
@@ -259,9 +259,10 @@ def simulate(scenario: dict, observer=None, *, trace=True, progress=None):
     :func:`dropped_counts` of the attack chains after step k. ``trace=False`` keeps only what
     the metrics need (:class:`MetricsRecorder`; the trace returned is None): the same metrics,
     less memory and time. ``progress(steps_done)``, if given, is called about 200 times a run
-    and once at the end.
+    and once at the end. ``components``: the run's objects, :func:`build` of ``scenario``
+    (built here unless given: an observer that needs them builds them first).
     """
-    comp = build(scenario)
+    comp = build(scenario) if components is None else components
     plant, controller, attacks = comp.plant, comp.controller, comp.attacks
     sim = PlantSimulator(plant, comp.x0, comp.period, comp.substeps)
     recorder = TraceRecorder(scenario, plant, comp.steps) if trace else \

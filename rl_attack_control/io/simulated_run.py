@@ -13,7 +13,8 @@ the order the nodes publish them::
                                                 period that ended at k (zeros at k = 0), when
                                                 the plant has one input per joint
     /attacker/joint_states          attacker    tampered x[k] (same stamp and effort)   [attacks]
-    /controller/diagnostics         controller  residual, u_hat, v_hat, ... of step k
+    /controller/diagnostics         controller  residual, u_hat, v_hat, ... of step k, and
+                                                the live convergence sections
     /controller/weights             controller  the weights used at step k
     /controller/reference           controller  x_d(k T)
     /controller/commands            controller  its effort (tag step:<k>)               [attacks]
@@ -69,7 +70,8 @@ from ..protocol import messages, wire
 from ..protocol.qos import CONTROL_QOS
 from ..core.plants import rk4_step
 from ..core.safety import saturate
-from ..core.scenario import build_plant
+from ..core.live_convergence import ConvergenceMonitor
+from ..core.scenario import build
 from ..core.simulation import simulate
 from .mcap.qos_yaml import qos_profile_yaml
 from .mcap.writer import McapRunWriter
@@ -125,7 +127,9 @@ def simulate_to_mcap(scenario: dict, path, command_line=None, progress=None) -> 
     joints = list(scenario["plant"]["joints"])
     attacked = bool(scenario["attack"])
     command_topic = wire.CONTROLLER_COMMANDS if attacked else wire.COMMANDS
-    plant = build_plant(scenario["plant"])
+    comp = build(scenario)
+    plant = comp.plant
+    convergence = ConvergenceMonitor.for_run(scenario, comp)
     # the plant reports in JointState.effort the effort it held over the period that ended at
     # step k (zeros at k = 0), when it has one input per joint
     reports_effort = plant.m == len(joints)
@@ -143,7 +147,9 @@ def simulate_to_mcap(scenario: dict, path, command_line=None, progress=None) -> 
             if attacked:
                 log.put(wire.TAMPERED_JOINT_STATES,
                         messages.joint_state_cdr(joints, measured, k, period, held["effort"]), stamp)
-            log.put(wire.DIAGNOSTICS, messages.sectioned_cdr(messages.diagnostics_sections(out)), stamp)
+            live, _ = convergence.update(out, measured)    # the node logs the warnings
+            log.put(wire.DIAGNOSTICS, messages.sectioned_cdr(
+                messages.diagnostics_sections(out, convergence=live)), stamp)
             log.put(wire.WEIGHTS, messages.sectioned_cdr(
                 messages.weights_sections(k, out.critic, out.actor, out.adversary)), stamp)
             log.put(wire.REFERENCE, messages.joint_state_cdr(joints, out.reference, k, period), stamp)
@@ -157,7 +163,7 @@ def simulate_to_mcap(scenario: dict, path, command_line=None, progress=None) -> 
                 # the plant node reports the effort it applied: clipped to the torque limit
                 held["effort"] = saturate(effort, effort_limit)[0]
 
-        metrics, trace, comp = simulate(scenario, observer, progress=progress)
+        metrics, trace, comp = simulate(scenario, observer, progress=progress, components=comp)
 
         steps_done = len(trace.time)
         final_step = steps_done

@@ -14,6 +14,11 @@ with the final weights and exits 0.
 Lockstep: only the expected step is accepted (old, duplicate and future stamps are rejected and
 counted); realtime: any step newer than the last one.
 
+Convergence (:mod:`..core.live_convergence`): ``~/diagnostics`` ends with the sections
+``excitation``, ``excitation_min``, ``outside_basis_domain``, ``outside_basis_domain_s`` and
+``critic_min_eigenvalue``; the node warns once (log and WARN ``controller: convergence`` on
+``/diagnostics``) when the critic stops being definite and when the error leaves the basis' domain.
+
 Safety (counts on ``~/safety``, events on ``/diagnostics``, see :mod:`.diagnostics`):
 
 - ``effort_limit`` (default: the scenario's ``controller.effort_limit``; 0 = none): the command
@@ -46,6 +51,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
 from ..protocol import messages
+from ..core.live_convergence import ConvergenceMonitor
 from ..core.safety import Watchdog
 from .base import PEER_GRACE, SuiteNode
 from .parameters import ConfigError
@@ -75,6 +81,7 @@ class ControllerNode(SuiteNode):
         self.declare_safety(SAFETY_KINDS)
         self.next_state = 0
         self.last_state = None
+        self.convergence = ConvergenceMonitor.for_run(self.scenario, self.comp)
         self.diagnostics_first = any(a["type"] == "worst_case" for a in self.scenario["attack"])
         self.diag_pub = self.data_publisher(Float64MultiArray, "~/diagnostics")
         self.weights_pub = self.data_publisher(Float64MultiArray, "~/weights")
@@ -149,9 +156,13 @@ class ControllerNode(SuiteNode):
         # the command first: the plant waits for it; the rest only goes to observers, and is
         # encoded after it (but a worst_case attacker needs step k's diagnostics with step k's
         # command: in realtime it acts on the command as it comes, so there they go first)
+        warnings = []
+
         def send_diagnostics():
+            live, new = self.convergence.update(out, x)
+            warnings.extend(new)
             self.send(self.diag_pub, messages.sectioned_cdr(
-                messages.diagnostics_sections(out, effort)))
+                messages.diagnostics_sections(out, effort, live)))
 
         if self.diagnostics_first:
             send_diagnostics()
@@ -162,6 +173,9 @@ class ControllerNode(SuiteNode):
             messages.weights_sections(step, out.critic, out.actor, out.adversary)))
         self.send(self.reference_pub, messages.joint_state_cdr(self.joints, out.reference, step,
                                                                self.period))
+        for text in warnings:       # once a run each (core.live_convergence)
+            self.get_logger().warning(text)
+            self.report_status("WARN", text, topic="convergence")
 
     def check_safety(self, step, out):
         """Count and report what the guards did at this step; returns the effort to command."""

@@ -281,13 +281,15 @@ def parse_joint_state(msg: JointState, joints, n: int, period: float):
 
 # ---------------------------------------------------------------------------- controller
 
-def diagnostics_sections(control_step, effort=None) -> list:
+def diagnostics_sections(control_step, effort=None, convergence=None) -> list:
     """Sections of ``/controller/diagnostics`` for one :class:`~.core.controller.ControlStep`.
 
     Sections (wire.DIAGNOSTICS_SECTIONS): step, residual, u_hat, v_hat, feedforward, probing,
     error, state_error, effort (what the controller commands; ``control_step.effort`` unless
-    given), guard_events (cumulative), saturated (0/1). :func:`sectioned_array` makes the
-    message, :func:`sectioned_cdr` its bytes.
+    given), guard_events (cumulative), saturated (0/1); then, when ``convergence`` (the values
+    of :meth:`~.core.live_convergence.ConvergenceMonitor.update`) is given,
+    wire.CONVERGENCE_SECTIONS. :func:`sectioned_array` makes the message, :func:`sectioned_cdr`
+    its bytes.
     """
     c = control_step
     values = {
@@ -296,12 +298,15 @@ def diagnostics_sections(control_step, effort=None) -> list:
         "state_error": c.state_error, "effort": c.effort if effort is None else effort,
         "guard_events": c.guard_events, "saturated": 1.0 if c.saturated else 0.0,
     }
-    return [(name, values[name]) for name in wire.DIAGNOSTICS_SECTIONS]
+    sections = [(name, values[name]) for name in wire.DIAGNOSTICS_SECTIONS]
+    if convergence is not None:
+        sections += [(name, convergence[name]) for name in wire.CONVERGENCE_SECTIONS]
+    return sections
 
 
-def diagnostics(control_step, effort=None) -> Float64MultiArray:
+def diagnostics(control_step, effort=None, convergence=None) -> Float64MultiArray:
     """``/controller/diagnostics`` (:func:`diagnostics_sections`) as a message."""
-    return sectioned_array(diagnostics_sections(control_step, effort))
+    return sectioned_array(diagnostics_sections(control_step, effort, convergence))
 
 
 def parse_diagnostics(msg) -> dict:

@@ -15,7 +15,8 @@ topic                           type                    meaning
 /clock                          rosgraph_msgs/Clock     simulated time (lockstep)
 /controller/reference           sensor_msgs/JointState  x_d(k T)
 /controller/weights             Float64MultiArray       sections: step, critic, actor, adversary
-/controller/diagnostics         Float64MultiArray       sections: see DIAGNOSTICS_SECTIONS
+/controller/diagnostics         Float64MultiArray       sections: see DIAGNOSTICS_SECTIONS, then
+                                                        CONVERGENCE_SECTIONS
 /attacker/joint_states          sensor_msgs/JointState  tampered state the controller reads
 /controller/commands            Float64MultiArray       the controller's own effort, pre-tamper
 /attacker/injected              Float64MultiArray       sections: see INJECTED_SECTIONS
@@ -42,6 +43,10 @@ INJECTED = "/attacker/injected"
 
 DIAGNOSTICS_SECTIONS = ("step", "residual", "u_hat", "v_hat", "feedforward", "probing", "error",
                         "state_error", "effort", "guard_events", "saturated")
+#: trailing sections of /controller/diagnostics: the live convergence diagnostics
+#: (core.live_convergence); a reader that expects DIAGNOSTICS_SECTIONS only reads them as extras
+CONVERGENCE_SECTIONS = ("excitation", "excitation_min", "outside_basis_domain",
+                        "outside_basis_domain_s", "critic_min_eigenvalue")
 INJECTED_SECTIONS = ("step", "sensor_true", "sensor_out", "actuator_true", "actuator_out",
                      "beta_out", "dropped")
 
