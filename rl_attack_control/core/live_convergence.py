@@ -105,8 +105,9 @@ class ConvergenceMonitor:
                     f'{out.step} (t = {out.time:g} s), e = {np.round(error, 4).tolist()}: the '
                     f'critic there is an extrapolation (controller.basis)')
         if self.quadratic:
-            smallest = float(np.linalg.eigvalsh(critic_matrix(self.basis, out.critic,
-                                                              self.delta))[0])
+            P = critic_matrix(self.basis, out.critic, self.delta)
+            # the weight guard keeps the weights finite; NaN says so if they were not
+            smallest = float(np.linalg.eigvalsh(P)[0]) if np.all(np.isfinite(P)) else math.nan
             values['critic_min_eigenvalue'] = np.array([smallest])
             if smallest > 0.0:
                 self.was_definite = True
