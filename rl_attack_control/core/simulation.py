@@ -18,6 +18,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .convergence import convergence_block
+from .detection import attack_windows, detection_metrics
 from .laws import LAWS as LEARNING_LAWS
 from .metrics import compute_metrics, state_weight
 from .plants import rk4_step
@@ -32,11 +33,13 @@ class PlantSimulator:
     :mod:`plants`); False uses the generic RK4 on ``f + g u + beta v``.
     """
 
-    def __init__(self, plant, x0, period, substeps, fast=True):
+    def __init__(self, plant, x0, period, substeps, fast=True, noise=None):
         self.plant, self.period, self.substeps = plant, float(period), int(substeps)
         self.state = np.array(x0, dtype=float)
         self.step_index = 0
         self.fast = fast
+        self.noise = noise          # core.noise.PlantNoise (SPEC §8) or None
+        self._output = None         # (step, the reading of that step's state)
         # rk4_step would look the plant's own integrator up every period
         own = getattr(plant, "rk4", None) if fast else None
         self._integrate = own if own is not None else \
@@ -50,8 +53,19 @@ class PlantSimulator:
             adversarial_input = np.asarray(adversarial_input, float)
         self.state = self._integrate(self.state, effort, adversarial_input, self.period,
                                      self.substeps)
+        if self.noise is not None and self.noise.process is not None:
+            self.state = self.state + self.noise.process.draw()
         self.step_index += 1
         return self.state
+
+    def output(self):
+        """The state as the sensor reads it at this step: the state itself, or with measurement
+        noise drawn once per step (a step published twice reads the same)."""
+        if self.noise is None or self.noise.measurement is None:
+            return self.state
+        if self._output is None or self._output[0] != self.step_index:
+            self._output = (self.step_index, self.state + self.noise.measurement.draw())
+        return self._output[1]
 
 
 @dataclass
@@ -76,6 +90,7 @@ class Trace:
     actor: list = field(default_factory=list)
     adversary: list = field(default_factory=list)
     cost_weight: list = field(default_factory=list)
+    final: np.ndarray | None = None     # the reading of the state after the last step
 
     def arrays(self):
         return {name: np.asarray(value) for name, value in self.__dict__.items()}
@@ -89,7 +104,7 @@ def run_step(k, sim, controller, attacks, p):
     so reading v_hat) when no attack needs it. ``getattr(..., True)``: any other chain object
     is always applied.
     """
-    x = sim.state
+    x = sim.output()
     sensor, actuator, beta = attacks["sensor"], attacks["actuator"], attacks["beta"]
     measured = sensor.apply(k, x) if getattr(sensor, "attacks", True) else x
     out = controller.step(k, measured)
@@ -264,14 +279,15 @@ def simulate(scenario: dict, observer=None, *, trace=True, progress=None, compon
     """
     comp = build(scenario) if components is None else components
     plant, controller, attacks = comp.plant, comp.controller, comp.attacks
-    sim = PlantSimulator(plant, comp.x0, comp.period, comp.substeps)
+    sim = PlantSimulator(plant, comp.x0, comp.period, comp.substeps, noise=comp.noise)
     recorder = TraceRecorder(scenario, plant, comp.steps) if trace else \
         MetricsRecorder(scenario, plant, comp.steps, comp.formulation.dimension)
     record = recorder.record
     effort_limit = scenario["controller"].get("effort_limit") or None
     report_every = max(1, comp.steps // 200)
     for k in range(comp.steps):
-        x = sim.state.copy()
+        # what /joint_states carries: the reading, which the metrics are of (core/noise.py)
+        x = sim.output().copy()
         try:
             measured, out, effort, v = run_step(k, sim, controller, attacks, plant.p)
         except Exception as exc:     # a Python plant, reference or basis of the user's
@@ -295,10 +311,14 @@ def simulate(scenario: dict, observer=None, *, trace=True, progress=None, compon
     else:
         diverged_at = None
     metrics, kept = recorder.finish(scenario, controller, comp.period)
+    if kept is not None:
+        kept.final = sim.output().copy()
     if progress is not None:
         progress(comp.steps if diverged_at is None else diverged_at)
     metrics["weight_guard_events"] = controller.guard.events
     metrics["convergence"] = recorder.convergence(scenario, comp)
+    metrics["detection"] = detection_block(scenario, controller, recorder_rows(recorder, kept),
+                                           comp.period)
     if diverged_at is not None:
         # the loop stops, as the plant node does (exit 5)
         mark_diverged(metrics, diverged_at, comp.period, recorder_rows(recorder, kept),
@@ -309,6 +329,15 @@ def simulate(scenario: dict, observer=None, *, trace=True, progress=None, compon
 def recorder_rows(recorder, trace):
     """Steps recorded: the trace's length, or the metrics recorder's row count."""
     return len(trace.time) if trace is not None else recorder.rows
+
+
+def detection_block(scenario, controller, steps, period):
+    """SPEC §8 metrics ``detection`` from the controller's own monitor ({} without one)."""
+    monitor = getattr(controller, "monitor", None)
+    if monitor is None:
+        return {}
+    return detection_metrics(monitor.names, monitor.record.alarms[:steps],
+                             attack_windows(scenario["attack"], period, steps), period)
 
 
 def metrics_from_trace(scenario, trace, period):

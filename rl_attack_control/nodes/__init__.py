@@ -1,8 +1,8 @@
 """The ROS 2 node suite (SPEC §2): thin rclpy shells around :mod:`rl_attack_control.core`.
 
 One module per executable, each with ``main(args=None)``: :mod:`.plant`, :mod:`.controller`,
-:mod:`.attacker`, :mod:`.recorder`, :mod:`.replay`. What they share: :mod:`.base` (``SuiteNode``:
-publishing, counting, validation), :mod:`.parameters`, :mod:`.discovery` (discovery waits,
+:mod:`.attacker`, :mod:`.recorder`, :mod:`.replay`, :mod:`.detector` (SPEC §8). What they
+share: :mod:`.base` (``SuiteNode``: publishing, counting, validation), :mod:`.parameters`, :mod:`.discovery` (discovery waits,
 acknowledgements), :mod:`.peers` and :mod:`.step_gate` (plain classes, no rclpy),
 :mod:`.diagnostics` (safety counts, ``/diagnostics``), :mod:`.process` (executor, clean shutdown,
 exit codes), :mod:`.player` (what a replay publishes when). Message layouts are in
@@ -22,6 +22,8 @@ the root namespace; the attacker enters by remapping the controller only)::
                 /effort_controller/commands,                /controller/diagnostics (worst_case)
                 /plant/adversarial_input, /attacker/injected
     recorder    (MCAP file)                                 every topic of the run, raw
+    detector    /detector/detection                         the controller's links
+                (and /controller/detection: the controller's own, with a detection block)
     every node  ~/sent_counts, ~/rejected
 
 QoS: data and control links reliable, volatile, keep_last 1000 (:data:`..protocol.qos.CONTROL_QOS`);

@@ -5,14 +5,31 @@ attacker sits in between). For each JointState of step k < N it runs ``Controlle
 and publishes, in this order, ``effort_controller/commands`` (remapped to
 ``/controller/commands`` under attack; plain data tagged ``step:<k>``), ``~/diagnostics``
 (residual, u_hat, v_hat, ...), ``~/weights`` (the weights used at step k) and ``~/reference``
-(x_d(kT) as a JointState): the command first, since the loop waits for it (the diagnostics
-before it when a ``worst_case`` attack reads them, as its attacker needs both). Messages go out as
+(x_d(kT) as a JointState), then with a scenario ``detection`` block ``~/detection``
+(:mod:`.detection`; the detectors and the response run inside the step): the command first,
+since the loop waits for it (the diagnostics before it when a ``worst_case`` attack reads them,
+as its attacker needs both). Messages go out as
 CDR bytes built by :mod:`..protocol.cdr` and states come in raw (``SuiteNode.loop_subscription``).
 On the JointState of step N (the plant's final state) it publishes ``~/weights`` of step N
 with the final weights and exits 0.
 
+Observer topics in realtime (``state_publish_rate``, Hz, default 50; 0 = every step): as
+ros2_control's controllers publish their state topics at a ``state_publish_rate`` rather than at
+the loop's rate, ``~/weights``, ``~/reference`` and ``~/diagnostics`` go out on step 0 and then
+on the first step at least 1 / (rate T) steps after the last one published (every step when the
+period is longer than 1 / rate); the command goes out every step, and the final weights (step
+N) always. With a ``worst_case`` attack in the scenario ``~/diagnostics`` goes out every step
+whatever the rate: its attacker reads the controller's v_hat from them (SPEC §2), and a v_hat
+up to 1 / rate s old would weaken the attack without a word. Lockstep: every topic every step
+(the parameter is ignored), so a lockstep log stays equal to ``simulate``'s.
+
 Lockstep: only the expected step is accepted (old, duplicate and future stamps are rejected and
-counted); realtime: any step newer than the last one.
+counted); realtime: any step newer than the last one, counted from the first state taken (a
+robot's ROS-time stamps, SPEC §6, :mod:`.robot_time`); the diagnostics then end with a section
+``time_origin`` = [sec, nanosec] of that state's stamp. In realtime the controller's last
+command, at step N or stopped by SIGINT/SIGTERM, is a zero effort (untagged), as ros2_control's
+effort controllers write when deactivated: a robot's JointGroupEffortController holds the last
+one.
 
 Convergence (:mod:`..core.live_convergence`): ``~/diagnostics`` ends with the sections
 ``excitation``, ``excitation_min``, ``outside_basis_domain``, ``outside_basis_domain_s`` and
@@ -44,6 +61,7 @@ Safety (counts on ``~/safety``, events on ``/diagnostics``, see :mod:`.diagnosti
 """
 from __future__ import annotations
 
+import math
 import time
 
 import numpy as np
@@ -53,13 +71,23 @@ from std_msgs.msg import Float64MultiArray
 from ..protocol import messages
 from ..core.live_convergence import ConvergenceMonitor
 from ..core.safety import Watchdog
+from ..protocol.robot_wire import time_origin_section
 from .base import PEER_GRACE, SuiteNode
+from .detection import DetectionReporter
 from .parameters import ConfigError
 from .process import console_main, run_node
 
 SAFETY_KINDS = ("saturated_steps", "guard_events", "stale_events", "stale_periods",
                 "non_finite_efforts")
 STALE_ACTIONS = ("zero", "hold")
+
+
+def observer_stride(rate, period, lockstep):
+    """Steps between two publications of the observer topics: every step in lockstep or at
+    rate 0, else the whole number of periods that keeps them at or above ``rate``."""
+    if lockstep or rate <= 0.0:
+        return 1
+    return max(1, int(math.floor(1.0 / (rate * period) + 1e-9)))
 
 
 class ControllerNode(SuiteNode):
@@ -83,10 +111,17 @@ class ControllerNode(SuiteNode):
         self.last_state = None
         self.convergence = ConvergenceMonitor.for_run(self.scenario, self.comp)
         self.diagnostics_first = any(a["type"] == "worst_case" for a in self.scenario["attack"])
+        self.state_publish_rate = self.declare("state_publish_rate")
+        self.observer_stride = observer_stride(self.state_publish_rate, self.period,
+                                               self.lockstep)
+        self.next_observed = 0    # the first step whose observer topics go out
         self.diag_pub = self.data_publisher(Float64MultiArray, "~/diagnostics")
         self.weights_pub = self.data_publisher(Float64MultiArray, "~/weights")
         self.reference_pub = self.data_publisher(JointState, "~/reference")
         self.command_pub = self.data_publisher(Float64MultiArray, "effort_controller/commands")
+        # SPEC §8: the scenario's detectors run in the controller's own step (core.detection)
+        monitor = getattr(self.controller, "monitor", None)
+        self.detection = DetectionReporter(self, monitor) if monitor is not None else None
         self.state_topic = self.resolve_topic_name("joint_states")
         self.start_when_matched(self.subscribe)
 
@@ -96,9 +131,15 @@ class ControllerNode(SuiteNode):
     def subscribe(self):
         self.loop_subscription(JointState, "joint_states", self.on_state)
         self.get_logger().info(f"listening on {self.state_topic} ({self.mode})")
+        if self.observer_stride > 1:
+            every = ("; ~/diagnostics every step (a worst_case attack reads its v_hat)"
+                     if self.diagnostics_first else "")
+            self.get_logger().info(
+                f"~/weights, ~/reference and ~/diagnostics every {self.observer_stride} steps "
+                f"(state_publish_rate {self.state_publish_rate:g} Hz){every}")
         if self.watchdog.enabled:
             # armed by the first state: before it, the plant has not started, nothing is stale
-            self.create_timer(self.period, self.check_stale)
+            self.loop_timer(self.period, self.check_stale)
         if self.lockstep:
             self._waiting_since = time.monotonic()
             self.create_timer(1.0, self.check_peers)
@@ -114,7 +155,7 @@ class ControllerNode(SuiteNode):
     def check_stale(self):
         if self.done:
             return
-        now = time.monotonic()
+        now = self.loop_now()
         silent, started = self.watchdog.check(now)
         if not silent:
             return
@@ -141,7 +182,7 @@ class ControllerNode(SuiteNode):
         if accepted is None:
             return
         step, x, _ = accepted
-        if self.watchdog.feed(time.monotonic()):
+        if self.watchdog.feed(self.loop_now()):
             text = f"fresh state on {self.state_topic} again at step {step}: resuming"
             self.get_logger().info(text)
             self.report_status("OK", text)
@@ -156,26 +197,42 @@ class ControllerNode(SuiteNode):
         # the command first: the plant waits for it; the rest only goes to observers, and is
         # encoded after it (but a worst_case attacker needs step k's diagnostics with step k's
         # command: in realtime it acts on the command as it comes, so there they go first)
-        warnings = []
+        def send_diagnostics(live):
+            sections = messages.diagnostics_sections(out, effort, live)
+            if not self.lockstep:
+                sections.append(time_origin_section(self.time_origin_ns))
+            self.send(self.diag_pub, messages.sectioned_cdr(sections))
 
-        def send_diagnostics():
-            live, new = self.convergence.update(out, x)
-            warnings.extend(new)
-            self.send(self.diag_pub, messages.sectioned_cdr(
-                messages.diagnostics_sections(out, effort, live)))
-
+        observed = step >= self.next_observed
+        if observed:
+            self.next_observed = step + self.observer_stride
+        live = None
         if self.diagnostics_first:
-            send_diagnostics()
+            live = self.watch_convergence(out, x)
+            send_diagnostics(live)
         self.send(self.command_pub, messages.effort_cdr(effort, step))
+        if live is None:
+            # every step, observed or not: the excitation window counts them all
+            live = self.watch_convergence(out, x)
+        if not observed:
+            return
         if not self.diagnostics_first:
-            send_diagnostics()
+            send_diagnostics(live)
         self.send(self.weights_pub, messages.sectioned_cdr(
             messages.weights_sections(step, out.critic, out.actor, out.adversary)))
         self.send(self.reference_pub, messages.joint_state_cdr(self.joints, out.reference, step,
                                                                self.period))
-        for text in warnings:       # once a run each (core.live_convergence)
+        if self.detection is not None:
+            self.detection.publish()
+
+    def watch_convergence(self, out, x):
+        """The live convergence sections of this step; their warnings, once a run each, logged
+        and WARN on /diagnostics (core.live_convergence)."""
+        live, warnings = self.convergence.update(out, x)
+        for text in warnings:
             self.get_logger().warning(text)
             self.report_status("WARN", text, topic="convergence")
+        return live
 
     def check_safety(self, step, out):
         """Count and report what the guards did at this step; returns the effort to command."""
@@ -212,7 +269,23 @@ class ControllerNode(SuiteNode):
             messages.weights_sections(step, c.critic, c.actor, c.adversary,
                                       guard_events=c.guard.events)))
         self.get_logger().info(f"done at step {step}; weight guard events: {c.guard.events}")
+        self.command_zero("the run is done")
         self.finish()
+
+    def command_zero(self, why):
+        """Realtime: one zero-effort command (untagged), as ros2_control's effort controllers
+        write when deactivated: a robot's JointGroupEffortController would otherwise hold the
+        last effort after this node is gone. Lockstep: nothing (the plant has ended or waits)."""
+        if self.lockstep:
+            return
+        self.send(self.command_pub, messages.effort_cdr(np.zeros(self.m)))
+        self.get_logger().info(f"{why}: commanded zero effort on {self.command_pub.topic_name}")
+
+    def publish_stop_status(self):
+        try:
+            self.command_zero("stopped")
+        finally:
+            super().publish_stop_status()
 
 
 def main(args=None):

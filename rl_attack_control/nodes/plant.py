@@ -1,6 +1,7 @@
 """``plant`` node: the plant of eq. (1), integrated by :class:`core.simulation.PlantSimulator`.
 
-Publishes ``joint_states`` (true state, stamp k T), ``/clock`` (k T), and at the end
+Publishes ``joint_states`` (true state, stamp k T), ``/clock`` (k T; lockstep only: realtime runs
+on the wall clock, or under ``use_sim_time`` on another node's /clock), and at the end
 ``~/timing``; subscribes ``effort_controller/commands`` (m efforts, joint order) and
 ``plant/adversarial_input`` (p values of the beta(x) v channel).
 
@@ -89,7 +90,8 @@ class PlantNode(SuiteNode):
         self.progress_topic = self.declare("recorder_progress_topic")
         self.watchdog = Watchdog(self.command_timeout if not self.lockstep else None)
         self.declare_safety(SAFETY_KINDS)
-        self.sim = PlantSimulator(self.comp.plant, self.comp.x0, self.period, self.comp.substeps)
+        self.sim = PlantSimulator(self.comp.plant, self.comp.x0, self.period, self.comp.substeps,
+                                  noise=self.comp.noise)
         self.k = 0
         self.u = np.zeros(self.m)             # held effort (realtime) / the step's (lockstep)
         self.v = np.zeros(self.p)
@@ -108,7 +110,16 @@ class PlantNode(SuiteNode):
         self.held_since = None                # wall time the current step began to wait for it
         self.recorder_holds = 0
         self.recorder_hold_s = 0.0
-        self.clock_pub = self.data_publisher(Clock, "/clock")
+        # lockstep, the plant owns time; realtime runs on the wall clock, which needs no /clock, or
+        # under use_sim_time on another node's (Gazebo, a /clock publisher)
+        self.owns_clock = self.lockstep
+        if not self.owns_clock:
+            if self.on_sim_time:
+                self.get_logger().info("use_sim_time in realtime: the period runs on /clock, "
+                                       "which this node does not publish")
+            # a params file or launch file shared with lockstep may still wait for its readers
+            self.wait_for.pop("/clock", None)
+        self.clock_pub = self.data_publisher(Clock, "/clock") if self.owns_clock else None
         self.state_pub = self.data_publisher(JointState, "joint_states")
         self.timing_pub = self.create_publisher(Float64MultiArray, "~/timing", LATCHED_QOS)
         self._final_pubs.append(self.timing_pub)
@@ -135,7 +146,7 @@ class PlantNode(SuiteNode):
     # ------------------------------------------------------------------ stepping
     def start(self):
         self.started_wall = time.monotonic()
-        self.watchdog.arm(self.started_wall)
+        self.watchdog.arm(self.loop_now())
         limits = []
         if self.effort_limit is not None:
             limits.append(f"effort limit {self.effort_limit:g}")
@@ -147,7 +158,7 @@ class PlantNode(SuiteNode):
                                + (f" ({', '.join(limits)})" if limits else ""))
         self.publish_step()
         if not self.lockstep:
-            self.create_timer(self.period, self.on_tick)
+            self.loop_timer(self.period, self.on_tick)
 
     def recorder_behind(self):
         """Whether step k must wait for the recorder (module docstring): it has reported (only
@@ -169,11 +180,13 @@ class PlantNode(SuiteNode):
         k = self.k
         self._status_step = k
         effort = self.last_applied if self.m == len(self.joints) else None
-        state = messages.joint_state_cdr(self.joints, self.sim.state, k, self.period, effort)
+        # the sensor's reading: with plant.noise, measurement noise (core/noise.py)
+        state = messages.joint_state_cdr(self.joints, self.sim.output(), k, self.period, effort)
         # the state first: it is what the loop waits for; /clock only goes to observers
         self.publish_wall[k] = time.monotonic()
         self.send(self.state_pub, state)
-        self.send(self.clock_pub, messages.clock_cdr(k, self.period))
+        if self.owns_clock:
+            self.send(self.clock_pub, messages.clock_cdr(k, self.period))
         self.waiting_since = self.publish_wall[k]
         if k >= self.steps:
             self.end()
@@ -225,7 +238,7 @@ class PlantNode(SuiteNode):
             return
         if self.last_u_step is None or self.last_u_step < self.k:
             self.deadline_misses += 1
-        silent, started = self.watchdog.check(time.monotonic())
+        silent, started = self.watchdog.check(self.loop_now())
         if started:
             text = (f"no valid command on {self.command_topic} for {self.command_timeout:g} s "
                     f"(command_timeout): applying zero effort from step {self.k}")
@@ -347,7 +360,7 @@ class PlantNode(SuiteNode):
             self.pending_u = values
             self.try_advance()
         else:
-            if self.watchdog.feed(now):
+            if self.watchdog.feed(self.loop_now()):
                 text = f"commands resumed on {self.command_topic} at step {self.k}"
                 self.get_logger().info(text)
                 self.report_status("OK", text)

@@ -19,7 +19,12 @@ FIGURES = (
     ("attack.png", "What the attacker injected on each attacked link (tampered - true); "
                    "crosses mark dropped messages."),
     ("residual.png", "Magnitude of the Bellman residual phi."),
+    ("detection.png", "Each detector's statistic against its threshold (SPEC §8; recomputed "
+                      "from the states received and the commands sent), alarms marked."),
 )
+
+#: the columns of the detection table (SPEC §8 metrics ``detection``)
+DETECTION_COLUMNS = ("detected", "first_alarm", "delay", "alarm_steps", "false_alarms")
 
 
 def _fmt(value):
@@ -47,6 +52,15 @@ def write_index(log: RunLog, metrics: dict, out: Path, names) -> Path:
     attack_text = "; ".join(
         f"{a['type']} on the {a['link']} link from {a.get('start', 0.0)} s"
         + (f" to {a['stop']} s" if a.get("stop") is not None else "") for a in attacks) or "none"
+    detection = metrics.get("detection") or {}
+    detection_rows = "".join(
+        f"<tr><th>{esc(name)}</th>" + "".join(f"<td>{esc(_fmt(d[key]))}</td>" for key in
+                                              DETECTION_COLUMNS) + "</tr>"
+        for name, d in detection.items())
+    detection_table = (
+        "<h2>Detection (SPEC §8)</h2><table><tr><th>detector</th>"
+        + "".join(f"<th>{esc(key)}</th>" for key in DETECTION_COLUMNS) + "</tr>"
+        + detection_rows + "</table>") if detection else ""
     captions = dict(FIGURES)
     figures = "\n".join(
         f'<figure><img src="{esc(name)}" alt="{esc(name)}"><figcaption>{esc(captions.get(name, name))}'
@@ -67,6 +81,7 @@ figure {{ margin: 1.5em 0; }} figcaption {{ color: #444; }}
 {esc(str(c['feedforward']))}. Attacks: {esc(attack_text)} (shaded on the time plots).</p>
 <h2>Metrics (SPEC §4)</h2>
 <table>{''.join(rows)}</table>
+{detection_table}
 <h2>Figures</h2>
 {figures}
 </body></html>
