@@ -167,6 +167,14 @@ def normalised_regressors(formulation, basis, time, measured, u_hat, v_hat):
     return sigma / (row_dots(sigma, sigma) + 1.0)[:, None]
 
 
+def normalised_regressor(formulation, basis, t, measured, u_hat, v_hat):
+    """sigma_bar of one step (:func:`normalised_regressors`)."""
+    terms = formulation.evaluate(np.asarray(measured, dtype=float), float(t))
+    closed = terms.drift + terms.input_gain @ u_hat + terms.adversary_gain @ v_hat
+    sigma = basis.jacobian(terms.error) @ closed
+    return sigma / (sigma @ sigma + 1.0)
+
+
 def minimum_excitation(regressors, window_steps):
     """``excitation_min`` from sigma_bar rows (the module docstring), windows a quarter of a
     window apart; None without a complete window or with a non-finite regressor."""

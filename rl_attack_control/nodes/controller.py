@@ -31,6 +31,11 @@ command, at step N or stopped by SIGINT/SIGTERM, is a zero effort (untagged), as
 effort controllers write when deactivated: a robot's JointGroupEffortController holds the last
 one.
 
+Convergence (:mod:`..core.live_convergence`): ``~/diagnostics`` ends with the sections
+``excitation``, ``excitation_min``, ``outside_basis_domain``, ``outside_basis_domain_s`` and
+``critic_min_eigenvalue``; the node warns once (log and WARN ``controller: convergence`` on
+``/diagnostics``) when the critic stops being definite and when the error leaves the basis' domain.
+
 Safety (counts on ``~/safety``, events on ``/diagnostics``, see :mod:`.diagnostics`):
 
 - ``effort_limit`` (default: the scenario's ``controller.effort_limit``; 0 = none): the command
@@ -64,6 +69,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
 from ..protocol import messages
+from ..core.live_convergence import ConvergenceMonitor
 from ..core.safety import Watchdog
 from ..protocol.robot_wire import time_origin_section
 from .base import PEER_GRACE, SuiteNode
@@ -103,6 +109,7 @@ class ControllerNode(SuiteNode):
         self.declare_safety(SAFETY_KINDS)
         self.next_state = 0
         self.last_state = None
+        self.convergence = ConvergenceMonitor.for_run(self.scenario, self.comp)
         self.diagnostics_first = any(a["type"] == "worst_case" for a in self.scenario["attack"])
         self.state_publish_rate = self.declare("state_publish_rate")
         self.observer_stride = observer_stride(self.state_publish_rate, self.period,
@@ -190,8 +197,8 @@ class ControllerNode(SuiteNode):
         # the command first: the plant waits for it; the rest only goes to observers, and is
         # encoded after it (but a worst_case attacker needs step k's diagnostics with step k's
         # command: in realtime it acts on the command as it comes, so there they go first)
-        def send_diagnostics():
-            sections = messages.diagnostics_sections(out, effort)
+        def send_diagnostics(live):
+            sections = messages.diagnostics_sections(out, effort, live)
             if not self.lockstep:
                 sections.append(time_origin_section(self.time_origin_ns))
             self.send(self.diag_pub, messages.sectioned_cdr(sections))
@@ -199,19 +206,33 @@ class ControllerNode(SuiteNode):
         observed = step >= self.next_observed
         if observed:
             self.next_observed = step + self.observer_stride
+        live = None
         if self.diagnostics_first:
-            send_diagnostics()
+            live = self.watch_convergence(out, x)
+            send_diagnostics(live)
         self.send(self.command_pub, messages.effort_cdr(effort, step))
+        if live is None:
+            # every step, observed or not: the excitation window counts them all
+            live = self.watch_convergence(out, x)
         if not observed:
             return
         if not self.diagnostics_first:
-            send_diagnostics()
+            send_diagnostics(live)
         self.send(self.weights_pub, messages.sectioned_cdr(
             messages.weights_sections(step, out.critic, out.actor, out.adversary)))
         self.send(self.reference_pub, messages.joint_state_cdr(self.joints, out.reference, step,
                                                                self.period))
         if self.detection is not None:
             self.detection.publish()
+
+    def watch_convergence(self, out, x):
+        """The live convergence sections of this step; their warnings, once a run each, logged
+        and WARN on /diagnostics (core.live_convergence)."""
+        live, warnings = self.convergence.update(out, x)
+        for text in warnings:
+            self.get_logger().warning(text)
+            self.report_status("WARN", text, topic="convergence")
+        return live
 
     def check_safety(self, step, out):
         """Count and report what the guards did at this step; returns the effort to command."""
