@@ -71,8 +71,9 @@ class ScalarControlStep(ControlStep):
     """The :class:`ControlStep` of the scalar kernel: the same public fields, but only the
     effort, which every consumer reads, is an array from the start. u_hat ... reference are
     built on first read from ``_floats = (u_hat, v_hat, feedforward, probing, error,
-    state_error, reference)``, a float for each one-element field and a tuple of floats for the
-    last two: a headless loop reads the effort alone, and the other seven arrays would be a good
+    state_error, reference, drift)``, a float for each one-element field and a tuple of floats
+    for state_error and reference (drift, the formulation's F, is for the metrics recorder, which
+    reads these floats as they are): a headless loop reads the effort alone, and the other seven arrays would be a good
     part of its step. The dataclass ``__init__`` (and so ``dataclasses.replace``) still works
     and stores the arrays given."""
 
@@ -304,7 +305,7 @@ class ScalarKernel:
         out.step, out.time, out.effort, out.residual = k, t, np.array((effort,)), residual
         out.critic, out.actor, out.adversary = rows
         out.guard_events, out.saturated = guard.events, saturated
-        out._floats = (u_hat, v_hat, u_ff, probe, e, eta, x_d)
+        out._floats = (u_hat, v_hat, u_ff, probe, e, eta, x_d, drift)
 
         # SPEC §1.3: one Euler step of the three weight ODEs, then the guard
         c_c, c_a, c_v, k_a, k_v = self.law.scalar_rates(dots, policy, G, K, self.gamma)

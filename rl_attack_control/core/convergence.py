@@ -144,21 +144,30 @@ def excitation_window(probing, duration, period):
     return end, max(period, min(slowest, end))
 
 
-def normalised_regressors(formulation, basis, time, measured, u_hat, v_hat):
+def normalised_regressors(formulation, basis, time, measured, u_hat, v_hat, scalar_terms=None):
     """sigma_bar per step: ``sigma = dS(e) (F + G u_hat + K v_hat)`` at the state the
     controller received, as the law computes it (SPEC §1.3). The formulation is evaluated step
     by step (plants and references take one state); the rest at once, each product computed as
-    numpy computes it for one step (stacked ``@``), so the rows are those of a per-step loop."""
+    numpy computes it for one step (stacked ``@``), so the rows are those of a per-step loop.
+
+    ``scalar_terms``: ``(e, F)`` per step as the scalar kernel computed them (the same arithmetic
+    as the formulation's, SPEC §1.4), with its constant G and K: no formulation evaluated."""
     steps = len(time)
     if steps == 0:
         return np.array([])
-    error, drift, input_gain, adversary_gain = [], [], [], []
-    for t, x in zip(time, measured):
-        terms = formulation.evaluate(np.asarray(x, dtype=float), float(t))
-        error.append(terms.error)
-        drift.append(terms.drift)
-        input_gain.append(terms.input_gain)
-        adversary_gain.append(terms.adversary_gain)
+    if scalar_terms is not None:
+        G, K, _ = formulation.scalar_gains()
+        error = np.asarray(scalar_terms[0], dtype=float).reshape(steps, 1)
+        drift = np.asarray(scalar_terms[1], dtype=float).reshape(steps, 1)
+        input_gain, adversary_gain = np.full((steps, 1, 1), G), np.full((steps, 1, 1), K)
+    else:
+        error, drift, input_gain, adversary_gain = [], [], [], []
+        for t, x in zip(time, measured):
+            terms = formulation.evaluate(np.asarray(x, dtype=float), float(t))
+            error.append(terms.error)
+            drift.append(terms.drift)
+            input_gain.append(terms.input_gain)
+            adversary_gain.append(terms.adversary_gain)
     u = np.asarray(u_hat, dtype=float).reshape(steps, -1, 1)
     v = np.asarray(v_hat, dtype=float).reshape(steps, -1, 1)
     closed = np.array(drift) + (np.array(input_gain) @ u)[:, :, 0] \
@@ -187,12 +196,13 @@ def minimum_excitation(regressors, window_steps):
 
 
 def convergence_block(*, controller, formulation, basis, period, time, measured, error, u_hat,
-                      v_hat, residual, weights, critic, duration):
+                      v_hat, residual, weights, critic, duration, drift=None):
     """The metrics' ``convergence`` block (module docstring) from per-step arrays.
 
     ``controller``: the resolved scenario's controller section. ``measured``, ``u_hat``,
     ``v_hat``, ``error`` and ``residual`` may be None (a log without them): the keys that need
-    them are null; all are null for a law without weights (``critic`` empty, ``basis`` None). ``weights`` (N + 1, 3L) the concatenated weights; ``critic`` the final one."""
+    them are null; all are null for a law without weights (``critic`` empty, ``basis`` None). ``weights`` (N + 1, 3L) the concatenated weights; ``critic`` the final one. ``drift``: F per
+    step from the scalar kernel, or None (the formulation is evaluated again)."""
     if np.size(critic) == 0:
         # a baseline law (SPEC §7) has no weights: no learner to diagnose
         return {"excitation_min": None, "critic_definite": None, "hji_residual_late": None,
@@ -206,9 +216,11 @@ def convergence_block(*, controller, formulation, basis, period, time, measured,
     warnings = []
     if measured is not None and u_hat is not None and v_hat is not None and end_step > 0:
         with np.errstate(over="ignore", invalid="ignore"):
+            scalar_terms = None if drift is None or error is None else \
+                (error[:end_step], drift[:end_step])
             regressors = normalised_regressors(formulation, basis, time[:end_step],
                                                measured[:end_step], u_hat[:end_step],
-                                               v_hat[:end_step])
+                                               v_hat[:end_step], scalar_terms)
         block["excitation_min"] = minimum_excitation(regressors, window_steps)
     domain = basis_domain(basis)
     error = None if error is None else np.asarray(error, dtype=float)

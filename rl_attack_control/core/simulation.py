@@ -17,6 +17,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from .controller import ScalarControlStep
 from .convergence import convergence_block
 from .detection import attack_windows, detection_metrics
 from .laws import LAWS as LEARNING_LAWS
@@ -218,8 +219,39 @@ class MetricsRecorder:
         # g(x) g(x)' varies with x unless g is constant; every other Q is one matrix
         self.varying = self.Q == "ggT" and not getattr(plant, "constant_gains", False)
         self.cost_weight = np.empty((steps, n, n)) if self.varying else None
+        # the scalar kernel's steps, and F of each (the convergence block's sigma_bar reads it)
+        self.scalar_steps, self.all_scalar = [], not self.varying
+        self.drift = np.empty(steps)
+
+    def _store_scalar(self):
+        """The kept scalar steps into the arrays: the same floats as record() would write."""
+        if not self.scalar_steps:
+            return
+        k, x, measured, effort, floats, residual, critic, actor, adversary = \
+            zip(*self.scalar_steps)
+        self.scalar_steps = []
+        k = np.array(k, dtype=np.intp)
+        u_hat, v_hat, _, _, error, _, reference, drift = zip(*floats)
+        self.state_error[k] = np.array(x) - np.array(reference)
+        self.effort[k] = np.array(effort)
+        self.measured[k] = np.array(measured)
+        self.error[k, 0] = error
+        self.u_hat[k, 0] = u_hat
+        self.v_hat[k, 0] = v_hat
+        self.residual[k] = residual
+        self.drift[k] = drift
+        a, b = self.bounds
+        self.weights[k, :a], self.weights[k, a:b] = np.array(critic), np.array(actor)
+        self.weights[k, b:] = np.array(adversary)
 
     def record(self, k, x, measured, out, effort, v):
+        if type(out) is ScalarControlStep:
+            # the kernel's floats kept as they are, into the arrays at once (_store_scalar)
+            self.scalar_steps.append((k, x, measured, effort, out._floats, out.residual,
+                                      out.critic, out.actor, out.adversary))
+            self.rows = k + 1
+            return
+        self.all_scalar = False
         self.state_error[k] = x - out.reference
         self.effort[k] = effort
         self.measured[k] = measured
@@ -235,6 +267,7 @@ class MetricsRecorder:
         self.rows = k + 1
 
     def finish(self, scenario, controller, period):
+        self._store_scalar()
         rows = self.rows
         a, b = self.bounds
         row = self.weights[rows]
@@ -253,14 +286,16 @@ class MetricsRecorder:
         return metrics, None
 
     def convergence(self, scenario, comp):
+        self._store_scalar()
         rows, a = self.rows, self.bounds[0]
         weights = self.weights[:rows + 1]
+        drift = self.drift[:rows] if self.all_scalar else None
         return convergence_block(
             controller=scenario["controller"], formulation=comp.formulation,
             basis=learner_basis(comp), period=comp.period, time=np.arange(rows) * comp.period,
             measured=self.measured[:rows], error=self.error[:rows], u_hat=self.u_hat[:rows],
             v_hat=self.v_hat[:rows], residual=self.residual[:rows], weights=weights,
-            critic=weights[-1, :a], duration=scenario["timing"]["duration"])
+            critic=weights[-1, :a], duration=scenario["timing"]["duration"], drift=drift)
 
 
 # overflow or NaN on the way to a diverged state is reported by the metrics (finite false,
