@@ -1,25 +1,39 @@
 """Headless control steps per second (issues 2 and 18): ``simulate`` end to end on the shipped
-paper_manipulator scenario as it is (its 4 RK4 sub-steps, building the objects and computing
-the metrics included) at T = 0.001 s, against gymnasium's Pendulum-v1 in the same process,
-same machine, same run. Prints both and the ratio (goal: >= 1.0). Also the closed loop alone
-(no metrics, no building), the figure earlier rounds reported.
+paper_manipulator scenario as it is (its 4 RK4 sub-steps) at T = 0.001 s, through the verb a
+user runs (``rl-attack-control simulate ... --metrics M.json``, in-process: loading and
+validating the scenario, building the objects, the loop, the metrics, writing them), against
+gymnasium's Pendulum-v1 as its user runs it (``gym.make``, ``reset``, the same number of
+``step`` calls with a random action), in the same process, repeats interleaved. Prints the
+median of each, the ratio's median with its range over the repeats (goal: >= 1.0), and the
+closed loop alone (no metrics, no building), the figure earlier rounds reported.
 
 Ours does more per step (RBF critic, three learning laws, error formulation, RK4 plant); the
-baseline is a classic-control environment step with a random action.
+baseline is a classic-control environment step.
 
-    python benchmarks/headless.py            # 20 000 steps, best of 3 (on a quiet machine)
-    python benchmarks/headless.py --short    # 2 000 steps, once: checks that it works
+    python benchmarks/headless.py            # 20 000 steps, 5 repeats (on a quiet machine)
+    python benchmarks/headless.py --short    # 2 000 steps, 3 repeats: checks that it works
 """
 from __future__ import annotations
 
 import argparse
+import contextlib
+import io
+import os
+import statistics
+import tempfile
 import time
 
 import numpy as np
 
 from rl_attack_control.io.scenarios import scenario_dir
 from rl_attack_control.core.scenario import build, load_scenario
-from rl_attack_control.core.simulation import PlantSimulator, run_step, simulate
+from rl_attack_control.cli.main import main as cli_main
+from rl_attack_control.core.simulation import PlantSimulator, run_step
+
+try:
+    import gymnasium as gym
+except ImportError:         # the comparison is optional: ours is still measured
+    gym = None
 
 
 def scenario(steps: int) -> dict:
@@ -28,12 +42,17 @@ def scenario(steps: int) -> dict:
 
 
 def end_to_end(steps: int) -> float:
-    """simulate() as the verb runs it without --out: build, loop, metrics."""
-    resolved = scenario(steps)
-    start = time.perf_counter()
-    metrics, _, _ = simulate(resolved, trace=False)
-    elapsed = time.perf_counter() - start
-    assert metrics['steps'] == steps
+    """``rl-attack-control simulate paper_manipulator.yaml --set ... --metrics M.json``."""
+    with tempfile.TemporaryDirectory() as folder:
+        metrics = os.path.join(folder, 'metrics.json')
+        argv = ['simulate', str(scenario_dir() / 'paper_manipulator.yaml'),
+                '--set', 'timing.period=0.001', '--set', f'timing.duration={steps * 0.001}',
+                '--metrics', metrics]
+        with contextlib.redirect_stdout(io.StringIO()), contextlib.redirect_stderr(io.StringIO()):
+            start = time.perf_counter()
+            code = cli_main(argv)
+            elapsed = time.perf_counter() - start
+    assert code == 0, f'simulate exited {code}'
     return steps / elapsed
 
 
@@ -48,40 +67,47 @@ def loop_only(steps: int) -> float:
 
 
 def pendulum(steps: int) -> float:
-    import gymnasium as gym
-    env = gym.make('Pendulum-v1')
-    env.reset(seed=0)
+    """Pendulum-v1 as its user runs it: make, reset, ``steps`` steps with a random action."""
     actions = np.random.default_rng(0).uniform(-2, 2, size=(steps, 1)).astype(np.float32)
     start = time.perf_counter()
+    env = gym.make('Pendulum-v1')
+    env.reset(seed=0)
     for k in range(steps):
         env.step(actions[k])
-    return steps / (time.perf_counter() - start)
+    elapsed = time.perf_counter() - start
+    env.close()
+    return steps / elapsed
 
 
 def main():
     parser = argparse.ArgumentParser(description=__doc__.split('\n')[0])
     parser.add_argument('--steps', type=int, default=20000)
-    parser.add_argument('--repeats', type=int, default=3)
-    parser.add_argument('--short', action='store_true', help='2000 steps, once')
+    parser.add_argument('--repeats', type=int, default=5)
+    parser.add_argument('--short', action='store_true', help='2000 steps, 3 repeats')
     args = parser.parse_args()
-    steps, repeats = (2000, 1) if args.short else (args.steps, args.repeats)
-    ours = max(end_to_end(steps) for _ in range(repeats))
-    loop = max(loop_only(steps) for _ in range(repeats))
-    try:
-        base = max(pendulum(steps) for _ in range(repeats))
-    except ImportError:
-        base = None
+    steps, repeats = (2000, 3) if args.short else (args.steps, args.repeats)
+    end_to_end(10)          # first use imports the verb's module: not a per-run cost
+    if gym is not None:
+        pendulum(10)
+    ours, loop, base = [], [], []
+    for _ in range(repeats):    # interleaved, so that a change in the machine's load hits both
+        ours.append(end_to_end(steps))
+        loop.append(loop_only(steps))
+        if gym is not None:
+            base.append(pendulum(steps))
     print(f'rl_attack_control simulate, paper_manipulator T=0.001 (4 sub-steps, metrics): '
-          f'{ours:10.0f} steps/s')
-    print(f'  the closed loop alone:                                            {loop:10.0f} '
-          f'steps/s')
-    if base is None:
+          f'{statistics.median(ours):10.0f} steps/s (median of {repeats})')
+    print(f'  the closed loop alone:                                            '
+          f'{statistics.median(loop):10.0f} steps/s')
+    if gym is None:
         print('gymnasium is not installed (pip install gymnasium): no Pendulum-v1 figure')
         return
-    print(f'gymnasium Pendulum-v1:                                              {base:10.0f} '
-          f'steps/s')
+    print(f'gymnasium Pendulum-v1:                                              '
+          f'{statistics.median(base):10.0f} steps/s')
+    ratios = [a / b for a, b in zip(ours, base)]
     print(f'ratio (simulate / Pendulum-v1, goal >= 1.0):                        '
-          f'{ours / base:10.2f}')
+          f'{statistics.median(ratios):10.2f} (range {min(ratios):.2f}-{max(ratios):.2f} '
+          f'over {repeats} repeats)')
 
 
 if __name__ == '__main__':
