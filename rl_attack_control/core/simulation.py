@@ -232,17 +232,18 @@ class MetricsRecorder:
         self.scalar_steps = []
         k = np.array(k, dtype=np.intp)
         u_hat, v_hat, _, _, error, _, reference, drift = zip(*floats)
-        self.state_error[k] = np.array(x) - np.array(reference)
-        self.effort[k] = np.array(effort)
-        self.measured[k] = np.array(measured)
+        # np.stack copies each array's buffer; np.array would inspect every one as a sequence
+        self.state_error[k] = np.stack(x) - np.array(reference)
+        self.effort[k] = np.stack(effort)
+        self.measured[k] = np.stack(measured)
         self.error[k, 0] = error
         self.u_hat[k, 0] = u_hat
         self.v_hat[k, 0] = v_hat
         self.residual[k] = residual
         self.drift[k] = drift
         a, b = self.bounds
-        self.weights[k, :a], self.weights[k, a:b] = np.array(critic), np.array(actor)
-        self.weights[k, b:] = np.array(adversary)
+        self.weights[k, :a], self.weights[k, a:b] = np.stack(critic), np.stack(actor)
+        self.weights[k, b:] = np.stack(adversary)
 
     def record(self, k, x, measured, out, effort, v):
         if type(out) is ScalarControlStep:
