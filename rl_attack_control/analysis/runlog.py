@@ -110,6 +110,7 @@ from ..core.scenario import ScenarioError, build_plant, build_reference, load_sc
 from ..io.mcap.reader import McapRunReader, corrupted_detail, read_tolerantly
 from ..protocol.serialization import deserialize, normalize_type_name
 from ..protocol.wire import F64, TOPIC_TYPES as SUITE_TOPIC_TYPES
+from .robot_log import hold_state_gaps, realtime_origin_ns
 
 TIMING = "/plant/timing"
 TOPIC_TYPES = {**SUITE_TOPIC_TYPES, TIMING: F64}
@@ -340,7 +341,8 @@ def _realtime_effort(path, steps, reported, held_commands, m):
     rows, from_state = [], 0
     for k in range(steps):
         effort = reported.get(k + 1)
-        if effort is not None and effort.size == m:
+        # a robot's joint without an effort interface reports NaN: the command then
+        if effort is not None and effort.size == m and np.isfinite(effort).all():
             rows.append(np.asarray(effort, dtype=float))
             from_state += 1
         elif k in held_commands:
@@ -431,13 +433,15 @@ def _load_run(path: Path, scenario: dict | None, trust: bool, use_summary: bool)
         period = float(scenario["timing"]["period"])
         expected = int(round(scenario["timing"]["duration"] / period))
         realtime = is_realtime(scenario, metadata)
+        # a robot's log: true and measured states stamped with ROS time (SPEC §6)
+        origin = realtime_origin_ns(reader, period, expected) if realtime else 0
         found, timing, skipped = _read_steps(path, reader, counts, scenario, plant, period,
-                                             expected, realtime)
+                                             expected, realtime, origin)
         corrupted = reader.corrupted()
     tables = {t: {k: v for k, (_, v) in found[t].items()} for t in STEPPED}
     if realtime:
         steps, applied, realtime_info, held = _align_realtime(path, tables, expected, scenario,
-                                                              plant, period)
+                                                              plant, period, origin)
     else:
         steps, applied = _align_lockstep(path, tables, expected, scenario, skipped, corrupted)
         realtime_info, held = None, {}
@@ -445,16 +449,18 @@ def _load_run(path: Path, scenario: dict | None, trust: bool, use_summary: bool)
                     timing, counts, skipped, realtime_info, corrupted, held)
 
 
-def _read_steps(path, reader, counts, scenario, plant, period, expected, realtime):
+def _read_steps(path, reader, counts, scenario, plant, period, expected, realtime, origin=0):
     """Every message of the stepped topics, by topic and step: (found, timing, skipped), where
-    found is topic -> step -> (rank, value) and skipped counts the messages refused per topic."""
+    found is topic -> step -> (rank, value) and skipped counts the messages refused per topic;
+    ``origin``: the stamp of step 0 of the true and measured states (:mod:`.robot_log`)."""
     joints = list(scenario["plant"]["joints"])
     n, m = plant.n, plant.m
 
     def parse(topic, msg):
         """-> (step or None, value, accepted by the suite's parsers)."""
         if topic in (wire.JOINT_STATES, wire.REFERENCE, wire.TAMPERED_JOINT_STATES):
-            step, x, effort = messages.parse_joint_state(msg, joints, n, period)
+            step, x, effort = messages.parse_joint_state(
+                msg, joints, n, period, 0 if topic == wire.REFERENCE else origin)
             # the true state keeps its effort field: a realtime run's applied effort
             return step, ((x, effort) if topic == wire.JOINT_STATES else x), True
         if topic in (wire.COMMANDS, wire.CONTROLLER_COMMANDS, wire.ADVERSARIAL_INPUT):
@@ -517,11 +523,15 @@ def _scenario_reference(refs, steps, scenario, plant, period):
     return filled
 
 
-def _align_realtime(path, tables, expected, scenario, plant, period):
+def _align_realtime(path, tables, expected, scenario, plant, period, origin=0):
     """Realtime (module docstring): the steps used, the applied effort, the ``realtime`` block
     and the topics whose steps were held; the tables' missing steps are filled in place (the
-    reference from the scenario, the others by a zero-order hold)."""
+    reference from the scenario, the others by a zero-order hold), and a robot's (``origin``,
+    :mod:`.robot_log`) states too."""
     states = tables[wire.JOINT_STATES]
+    state_held = 0
+    if origin:
+        states, state_held = hold_state_gaps(states, expected)
     reported = {k: e for k, (_, e) in states.items()}      # the plant's effort field, or None
     tables[wire.JOINT_STATES] = states = {k: x for k, (x, _) in states.items()}
     refs, weights = tables[wire.REFERENCE], tables[wire.WEIGHTS]
@@ -537,8 +547,9 @@ def _align_realtime(path, tables, expected, scenario, plant, period):
                                               plant.m)
     own = wire.CONTROLLER_COMMANDS if tables[wire.CONTROLLER_COMMANDS] else wire.COMMANDS
     held_steps = len(held.get(own, ()))
+    robot = {"time_origin_ns": origin, "state_held_steps": state_held} if origin else {}
     return steps, applied, {"controller_steps": steps - held_steps, "held_steps": held_steps,
-                            "observer_steps": len(observed), **realtime_info}, held
+                            "observer_steps": len(observed), **realtime_info, **robot}, held
 
 
 def _align_lockstep(path, tables, expected, scenario, skipped, corrupted):

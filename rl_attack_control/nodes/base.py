@@ -7,7 +7,9 @@ Parameters common to every node (all declared with a descriptor, all read-only):
                         takes precedence over ``scenario_file``
 ``scenario_file``       path of a scenario YAML; a relative path is looked up in the current
                         directory, then in the package's share directory (``ros2 pkg prefix``
-                        ``rl_attack_control``/share/rl_attack_control), then in the source tree
+                        ``rl_attack_control``/share/rl_attack_control), then in the source tree.
+                        Neither given: plant, controller and attacker run the shipped default,
+                        config/scenarios/paper_manipulator.yaml of the share directory (SPEC §6)
 ``overrides``           ``key=value`` strings applied to ``scenario_file`` like ``--set``
 ``joints``              joint names (default: the scenario's ``plant.joints``)
 ``mode``                ``lockstep`` | ``realtime`` (default: the scenario's ``timing.mode``)
@@ -72,10 +74,12 @@ from ..core.scenario import build, load_scenario
 from ..protocol import cdr, messages
 from ..protocol.qos import CONTROL_QOS, INPUT_QOS, LATCHED_QOS, LATEST_INPUT_QOS
 from .diagnostics import ReportsSafety
+from .default_scenario import DEFAULT_SCENARIO, default_scenario_path
 from .discovery import Discovers
 from .parameters import DEFAULT_EXECUTOR, ConfigError, DeclaresParameters, resolve_scenario_path
 from .peers import WriterWatch
 from .process import EXIT_OK, for_each_thread
+from .robot_time import RobotTime
 from .step_gate import ClockLimit, check_step
 
 
@@ -85,7 +89,7 @@ SIGNAL_ACK_TIMEOUT = 2.0   # s at most that a node stopped by a signal waits for
 PEER_GRACE = 2.0
 
 
-class SuiteNode(DeclaresParameters, Discovers, ReportsSafety, Node):
+class SuiteNode(RobotTime, DeclaresParameters, Discovers, ReportsSafety, Node):
     """Base of the suite's nodes (see the module docstring for the common parameters)."""
 
     needs_scenario = True
@@ -95,6 +99,8 @@ class SuiteNode(DeclaresParameters, Discovers, ReportsSafety, Node):
         super().__init__(name)
         self.spec_node = name               # whose parameter spec (its code name, not a remap)
         self.add_on_set_parameters_callback(self._refuse_sim_time)
+        self._sim_time_at_start = self.on_sim_time
+        self.time_origin_ns = None              # realtime: stamp of step 0 (robot_time)
         self.done = False
         self.exit_code = EXIT_OK
         self._finishing = False
@@ -144,7 +150,10 @@ class SuiteNode(DeclaresParameters, Discovers, ReportsSafety, Node):
         elif self.scenario_file:
             self.scenario = load_scenario(resolve_scenario_path(self.scenario_file), self.overrides)
         elif self.needs_scenario:
-            raise ConfigError("set parameter 'scenario' (YAML text) or 'scenario_file' (a path)")
+            path = default_scenario_path()
+            self.get_logger().info(f"no scenario or scenario_file given: running the shipped "
+                                   f"default scenario {DEFAULT_SCENARIO} ({path})")
+            self.scenario = load_scenario(path, self.overrides)
         else:
             self.scenario = None
         if self.scenario is None:
@@ -260,31 +269,37 @@ class SuiteNode(DeclaresParameters, Discovers, ReportsSafety, Node):
     def accept_state(self, msg):
         """The state link of the controller and the attacker: parse a JointState
         (``self.state_topic``) and gate its step — lockstep: exactly ``self.next_state``;
-        realtime: anything newer than ``self.last_state`` up to N, and no further ahead of the
-        first state than the time since it allows (``REALTIME_LEAD`` s of slack for a first state
-        that arrived late; the first state itself is taken as it comes, so that a node restarted
-        mid-run follows the plant). Returns ``(step, x, effort)``
-        and advances ``last_state``/``next_state``, or None (the refusal counted; or the node is
-        done and takes nothing more)."""
+        realtime: anything newer than ``self.last_state`` (one past N is the state of N), and no
+        further ahead of the first state than the time since it allows (``REALTIME_LEAD`` s of
+        slack for a first state that arrived late; the first state itself is taken as it comes,
+        its stamp step 0 unless already a step of the run: SPEC §6, :mod:`.robot_time`).
+        Returns ``(step, x, effort)`` and advances ``last_state``/``next_state``, or None (the
+        refusal counted; or the node is done and takes nothing more)."""
         if self.done:
             return None
+        origin = self.state_origin(msg)
         try:
-            step, x, effort = messages.parse_joint_state(msg, self.joints, self.n, self.period)
+            step, x, effort = messages.parse_joint_state(msg, self.joints, self.n, self.period,
+                                                         origin)
         except messages.Rejected as exc:
             self.reject(self.state_topic, exc)
             return None
-        expected = self.next_state if self.lockstep else self.steps
+        # realtime: no bound at N here, the clock's bound below holds forged steps back
+        expected = self.next_state if self.lockstep else None
         if not self.gate_step(self.state_topic, step, expected, self.last_state):
             return None
-        now = time.monotonic()
         if not self.lockstep:
             try:
-                self._clock_limit.check(step, now, self.period)
+                self._clock_limit.check(step, self.loop_now(), self.period)
             except messages.Rejected as exc:
                 self.reject(self.state_topic, exc)
                 return None
+            # a robot's state that jumped past N (its clock jittered over the last period)
+            # is the run's end, as the state of step N is
+            step = min(step, self.steps)
+        self.take_origin(origin)
         self.last_state, self.next_state = step, step + 1
-        self._last_state_at = now
+        self._last_state_at = time.monotonic()
         self._status_step = step
         return step, x, effort
 

@@ -5,8 +5,10 @@ attacker sits in between). For each JointState of step k < N it runs ``Controlle
 and publishes, in this order, ``effort_controller/commands`` (remapped to
 ``/controller/commands`` under attack; plain data tagged ``step:<k>``), ``~/diagnostics``
 (residual, u_hat, v_hat, ...), ``~/weights`` (the weights used at step k) and ``~/reference``
-(x_d(kT) as a JointState): the command first, since the loop waits for it (the diagnostics
-before it when a ``worst_case`` attack reads them, as its attacker needs both). Messages go out as
+(x_d(kT) as a JointState), then with a scenario ``detection`` block ``~/detection``
+(:mod:`.detection`; the detectors and the response run inside the step): the command first,
+since the loop waits for it (the diagnostics before it when a ``worst_case`` attack reads them,
+as its attacker needs both). Messages go out as
 CDR bytes built by :mod:`..protocol.cdr` and states come in raw (``SuiteNode.loop_subscription``).
 On the JointState of step N (the plant's final state) it publishes ``~/weights`` of step N
 with the final weights and exits 0.
@@ -22,7 +24,12 @@ up to 1 / rate s old would weaken the attack without a word. Lockstep: every top
 (the parameter is ignored), so a lockstep log stays equal to ``simulate``'s.
 
 Lockstep: only the expected step is accepted (old, duplicate and future stamps are rejected and
-counted); realtime: any step newer than the last one.
+counted); realtime: any step newer than the last one, counted from the first state taken (a
+robot's ROS-time stamps, SPEC §6, :mod:`.robot_time`); the diagnostics then end with a section
+``time_origin`` = [sec, nanosec] of that state's stamp. In realtime the controller's last
+command, at step N or stopped by SIGINT/SIGTERM, is a zero effort (untagged), as ros2_control's
+effort controllers write when deactivated: a robot's JointGroupEffortController holds the last
+one.
 
 Safety (counts on ``~/safety``, events on ``/diagnostics``, see :mod:`.diagnostics`):
 
@@ -58,7 +65,9 @@ from std_msgs.msg import Float64MultiArray
 
 from ..protocol import messages
 from ..core.safety import Watchdog
+from ..protocol.robot_wire import time_origin_section
 from .base import PEER_GRACE, SuiteNode
+from .detection import DetectionReporter
 from .parameters import ConfigError
 from .process import console_main, run_node
 
@@ -103,6 +112,9 @@ class ControllerNode(SuiteNode):
         self.weights_pub = self.data_publisher(Float64MultiArray, "~/weights")
         self.reference_pub = self.data_publisher(JointState, "~/reference")
         self.command_pub = self.data_publisher(Float64MultiArray, "effort_controller/commands")
+        # SPEC §8: the scenario's detectors run in the controller's own step (core.detection)
+        monitor = getattr(self.controller, "monitor", None)
+        self.detection = DetectionReporter(self, monitor) if monitor is not None else None
         self.state_topic = self.resolve_topic_name("joint_states")
         self.start_when_matched(self.subscribe)
 
@@ -120,7 +132,7 @@ class ControllerNode(SuiteNode):
                 f"(state_publish_rate {self.state_publish_rate:g} Hz){every}")
         if self.watchdog.enabled:
             # armed by the first state: before it, the plant has not started, nothing is stale
-            self.create_timer(self.period, self.check_stale)
+            self.loop_timer(self.period, self.check_stale)
         if self.lockstep:
             self._waiting_since = time.monotonic()
             self.create_timer(1.0, self.check_peers)
@@ -136,7 +148,7 @@ class ControllerNode(SuiteNode):
     def check_stale(self):
         if self.done:
             return
-        now = time.monotonic()
+        now = self.loop_now()
         silent, started = self.watchdog.check(now)
         if not silent:
             return
@@ -163,7 +175,7 @@ class ControllerNode(SuiteNode):
         if accepted is None:
             return
         step, x, _ = accepted
-        if self.watchdog.feed(time.monotonic()):
+        if self.watchdog.feed(self.loop_now()):
             text = f"fresh state on {self.state_topic} again at step {step}: resuming"
             self.get_logger().info(text)
             self.report_status("OK", text)
@@ -179,8 +191,10 @@ class ControllerNode(SuiteNode):
         # encoded after it (but a worst_case attacker needs step k's diagnostics with step k's
         # command: in realtime it acts on the command as it comes, so there they go first)
         def send_diagnostics():
-            self.send(self.diag_pub, messages.sectioned_cdr(
-                messages.diagnostics_sections(out, effort)))
+            sections = messages.diagnostics_sections(out, effort)
+            if not self.lockstep:
+                sections.append(time_origin_section(self.time_origin_ns))
+            self.send(self.diag_pub, messages.sectioned_cdr(sections))
 
         observed = step >= self.next_observed
         if observed:
@@ -196,6 +210,8 @@ class ControllerNode(SuiteNode):
             messages.weights_sections(step, out.critic, out.actor, out.adversary)))
         self.send(self.reference_pub, messages.joint_state_cdr(self.joints, out.reference, step,
                                                                self.period))
+        if self.detection is not None:
+            self.detection.publish()
 
     def check_safety(self, step, out):
         """Count and report what the guards did at this step; returns the effort to command."""
@@ -232,7 +248,23 @@ class ControllerNode(SuiteNode):
             messages.weights_sections(step, c.critic, c.actor, c.adversary,
                                       guard_events=c.guard.events)))
         self.get_logger().info(f"done at step {step}; weight guard events: {c.guard.events}")
+        self.command_zero("the run is done")
         self.finish()
+
+    def command_zero(self, why):
+        """Realtime: one zero-effort command (untagged), as ros2_control's effort controllers
+        write when deactivated: a robot's JointGroupEffortController would otherwise hold the
+        last effort after this node is gone. Lockstep: nothing (the plant has ended or waits)."""
+        if self.lockstep:
+            return
+        self.send(self.command_pub, messages.effort_cdr(np.zeros(self.m)))
+        self.get_logger().info(f"{why}: commanded zero effort on {self.command_pub.topic_name}")
+
+    def publish_stop_status(self):
+        try:
+            self.command_zero("stopped")
+        finally:
+            super().publish_stop_status()
 
 
 def main(args=None):

@@ -107,7 +107,7 @@ KNOWN_TYPES = {
     wire.JOINT_STATES: JOINT_STATE, wire.COMMANDS: F64, wire.ADVERSARIAL_INPUT: F64,
     wire.CLOCK: CLOCK, wire.REFERENCE: JOINT_STATE, wire.WEIGHTS: F64, wire.DIAGNOSTICS: F64,
     wire.TAMPERED_JOINT_STATES: JOINT_STATE, wire.CONTROLLER_COMMANDS: F64, wire.INJECTED: F64,
-    "/diagnostics": DIAGNOSTIC_ARRAY,
+    wire.DETECTION: F64, "/diagnostics": DIAGNOSTIC_ARRAY,
 }
 DRAIN_LIMIT = 1000     # messages taken per topic in one go (bounds a callback under a flood)
 RECORDER_DEPTH = 10000  # keep-last depth of the recorder's data subscriptions (qos_for)
@@ -177,6 +177,7 @@ class RecorderNode(SuiteNode):
         if time_source == "sim" and self.period is None:
             raise ConfigError("time_source sim needs a scenario (its control period)")
         self.sim_time = time_source == "sim"
+        self.state_origin_ns = None      # realtime: stamp of a robot's step 0 (robot_origin)
         metadata = {}
         if extra:
             try:
@@ -455,7 +456,8 @@ class RecorderNode(SuiteNode):
             if kind == "clock":
                 step = messages.parse_clock(msg, self.period)
             elif kind == "joint_state":
-                step, _, _ = messages.parse_joint_state(msg, self.joints, self.n, self.period)
+                step, _, _ = messages.parse_joint_state(msg, self.joints, self.n, self.period,
+                                                        self.robot_origin(topic, msg))
             elif kind == "effort":
                 step, _ = messages.parse_effort(msg, self.m)
             elif kind == "adversarial":
@@ -468,10 +470,22 @@ class RecorderNode(SuiteNode):
             return step, False
         return step, True
 
+    def robot_origin(self, topic, msg):
+        """Realtime: a robot's states are stamped with ROS time (SPEC §6); their steps count
+        from the first true or measured state the recorder sees whose stamp is no step of the
+        run (0: the suite's plant, stamped k T). The reference is stamped k T."""
+        if self.lockstep or self.scenario is None or topic == wire.REFERENCE:
+            return 0
+        if self.state_origin_ns is None:
+            stamp = messages.stamp_ns(msg.header.stamp)
+            self.state_origin_ns = stamp if wire.step_of(stamp, self.period) > self.steps else 0
+        return self.state_origin_ns
+
     def log_time(self, topic, msg, step, valid):
         """Sim time: the step's time for a valid stepped message, else the latest /clock."""
         if not self.sim_time:
-            return time.time_ns()
+            # receive time, on /clock under use_sim_time
+            return self.get_clock().now().nanoseconds if self.on_sim_time else time.time_ns()
         if self.types[topic] == CLOCK and valid and step is not None:
             stamp = wire.stamp_of(step, self.period)
             self.last_clock_ns = max(self.last_clock_ns, stamp)

@@ -19,6 +19,7 @@ topic                           type                    meaning
 /attacker/joint_states          sensor_msgs/JointState  tampered state the controller reads
 /controller/commands            Float64MultiArray       the controller's own effort, pre-tamper
 /attacker/injected              Float64MultiArray       sections: see INJECTED_SECTIONS
+/controller/detection           Float64MultiArray       sections: core.detection's (SPEC §8)
 ==============================  ======================  ==========================================
 
 Sectioned Float64MultiArray: ``layout.dim`` lists the sections in order, each with
@@ -39,6 +40,7 @@ DIAGNOSTICS = "/controller/diagnostics"
 TAMPERED_JOINT_STATES = "/attacker/joint_states"
 CONTROLLER_COMMANDS = "/controller/commands"
 INJECTED = "/attacker/injected"
+DETECTION = "/controller/detection"
 #: the loop's own links, states and commands (the rest is for observers): a realtime recorder
 #: must never lose these, and the error and cost metrics are computed from them
 CONTROL_LINKS = (JOINT_STATES, COMMANDS, ADVERSARIAL_INPUT, TAMPERED_JOINT_STATES,
@@ -108,5 +110,5 @@ TOPIC_TYPES = {
     CLOCK: CLOCK_TYPE, JOINT_STATES: JOINT_STATE, TAMPERED_JOINT_STATES: JOINT_STATE,
     DIAGNOSTICS: F64, WEIGHTS: F64, REFERENCE: JOINT_STATE,
     CONTROLLER_COMMANDS: F64, COMMANDS: F64, ADVERSARIAL_INPUT: F64,
-    INJECTED: F64,
+    INJECTED: F64, DETECTION: F64,
 }
