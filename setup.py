@@ -1,4 +1,4 @@
-"""Packaging for rl_attack_control (ament_python: colcon build, or pip install -e .)."""
+"""Packag for rl_attack_control (ament_python: colcon build, or pip install -e .)."""
 import re
 from glob import glob
 from pathlib import Path

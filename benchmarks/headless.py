@@ -28,7 +28,7 @@ def scenario(steps: int) -> dict:
 
 
 def end_to_end(steps: int) -> float:
-    """simulate() as the verb runs it without --out: build, loop, metrics."""
+    """Simul() as the verb runs it without --out: build, loop, metrics."""
     resolved = scenario(steps)
     start = time.perf_counter()
     metrics, _, _ = simulate(resolved, trace=False)

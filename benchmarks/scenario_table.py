@@ -61,7 +61,8 @@ def section(text):
 
 def write(body, path=RESULTS):
     """Replace the section between the markers of ``path`` with ``body`` (or create the file
-    with that section alone, or append the section to a file that has no markers)."""
+    with that section alone, or append the section to a file that has no markers).
+    """
     block = f'{BEGIN}\n{body}\n{END}'
     if not path.exists():
         path.parent.mkdir(parents=True, exist_ok=True)

@@ -68,7 +68,7 @@ ARGUMENTS = [
     DeclareLaunchArgument('scenario_file', default_value='config/scenarios/paper_manipulator.yaml',
                           description='scenario YAML (relative: CWD, then the share dir)'),
     DeclareLaunchArgument('joints', default_value='',
-                          description="joints the suite drives, comma-separated, in the effort "
+                          description='joints the suite drives, comma-separated, in the effort '
                                       "controller's order ('': the scenario's plant.joints)"),
     DeclareLaunchArgument('state_topic', default_value='/joint_states',
                           description="the robot's joint_state_broadcaster topic"),
@@ -77,7 +77,7 @@ ARGUMENTS = [
     DeclareLaunchArgument('mode', default_value='realtime',
                           description='realtime (the robot keeps time) | lockstep'),
     DeclareLaunchArgument('attacker', default_value='false',
-                          description="the attacker between the controller and the robot"),
+                          description='the attacker between the controller and the robot'),
     DeclareLaunchArgument('recorder', default_value='false',
                           description='record the run (MCAP) for `rl-attack-control report`'),
     DeclareLaunchArgument('output', default_value='runs/robot.mcap',

@@ -34,7 +34,8 @@ import pytest  # noqa: E402  (after the environment is set, before any test impo
 @pytest.fixture
 def ros(tmp_path, request):
     """(node, executor, processes): a test node in an rclpy context of its own, and a process
-    group that is stopped afterwards. The node is named by the module's TEST_NODE_NAME."""
+    group that is stopped afterwards. The node is named by the module's TEST_NODE_NAME.
+    """
     from suite_helpers import rclpy_test_node
 
     with rclpy_test_node(getattr(request.module, 'TEST_NODE_NAME', 'test_node'), tmp_path) as ros:

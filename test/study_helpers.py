@@ -1,5 +1,6 @@
 """Helpers of test_study.py: a plant that fails at a chosen step (a study's run that raises),
-and the comparison of a study's rows with ``simulate`` of their resolved scenarios."""
+and the comparison of a study's rows with ``simulate`` of their resolved scenarios.
+"""
 import math
 import os
 import signal
@@ -20,7 +21,7 @@ HERE = Path(__file__).resolve().parent
 
 
 class FailingPlant:
-    """x_dot = -x + u that raises on its ``after``-th evaluation of f (counted from its making)."""
+    """X_dot = -x + u that raises on its ``after``-th evaluation of f (counted from its making)."""
 
     def __init__(self, after):
         self.after, self.calls = after, 0
@@ -75,7 +76,8 @@ def same(a, b) -> bool:
 
 def expected_metrics(folder, row):
     """Flattened metrics of ``simulate`` (the full-trace path) of the row's resolved scenario,
-    as the summary's command does it: the point's scenario file with ``--set seed=S``."""
+    as the summary's command does it: the point's scenario file with ``--set seed=S``.
+    """
     path = Path(folder) / 'scenarios' / f'point-{row["point"]:04d}.yaml'
     metrics, _, _ = simulate(load_scenario(path, [f'seed={row["seed"]}']))
     return flatten(metrics)
@@ -102,7 +104,8 @@ def free_port():
 
 class DaskCluster:
     """``dask scheduler`` and ``dask worker`` processes on 127.0.0.1 (no nanny: a worker is
-    one process, which a test can kill)."""
+    one process, which a test can kill).
+    """
 
     def __init__(self, folder, workers=2):
         self.folder = Path(folder)

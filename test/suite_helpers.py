@@ -33,7 +33,7 @@ def environment():
 
 
 class Processes:
-    """Started node processes, stopped (by pid) at the end of a test."""
+    """Start node processes, stopped (by pid) at the end of a test."""
 
     def __init__(self, tmp_path):
         self.tmp_path = Path(tmp_path)
@@ -78,7 +78,8 @@ def rclpy_test_node(name, procs_dir=None):
     """(node, executor, processes): a test node in an rclpy context of its own, spun by a
     SingleThreadedExecutor, and (with ``procs_dir``) a process group stopped afterwards, else
     None. Everything is shut down on exit. (Its writers have the suite's Fast DDS profile:
-    conftest.py.)"""
+    conftest.py.)
+    """
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
 
@@ -127,7 +128,8 @@ def assert_metrics_equal(got, expected):
 
 def assert_metrics_identical(got, expected, path='metrics'):
     """Every key ``simulate`` writes is in ``got`` with the same value, bit for bit: floats
-    compared with ``==`` (JSON keeps a float64 exactly), lists and blocks key by key."""
+    compared with ``==`` (JSON keeps a float64 exactly), lists and blocks key by key.
+    """
     if isinstance(expected, dict):
         for key, value in expected.items():
             assert key in got, f'{path}.{key} missing'
@@ -158,7 +160,8 @@ def run_cli(*args, cwd=None, timeout=120):
 
 def child_pid(parent, node):
     """The pid of the ``node`` process (plant, controller, recorder, ...) that ``run`` (pid
-    ``parent``) started, or None: found by its executable or params file name."""
+    ``parent``) started, or None: found by its executable or params file name.
+    """
     for entry in Path('/proc').iterdir():
         if not entry.name.isdigit():
             continue
@@ -179,7 +182,8 @@ def copy_log(source, path, data=lambda rec: [rec.data], type_of=lambda topic, ty
              metadata=None):
     """Copy the MCAP ``source`` to ``path``: each message's bytes replaced by the list
     ``data(rec)``, each topic's channel given the type ``type_of(topic, type)``, and the
-    metadata records in ``metadata`` replacing the source's of the same name."""
+    metadata records in ``metadata`` replacing the source's of the same name.
+    """
     from rl_attack_control.io.mcap.reader import read_metadata, read_raw
     from rl_attack_control.io.mcap.writer import McapRunWriter
     meta = {k: v for k, v in read_metadata(source).items() if k != 'rosbag2'}

@@ -46,7 +46,8 @@ def hold_state_gaps(states: dict, steps: int):
     """States of steps 0..max (at most ``steps``) with each missing step holding the one before,
     and the steps before the first logged one that first state (a recorder that matched the
     robot's writer after the controller's first state; the robot keeps no history for it), the
-    effort field dropped: nothing was measured then; -> (states, steps filled)."""
+    effort field dropped: nothing was measured then; -> (states, steps filled).
+    """
     logged = [k for k in states if 0 <= k <= steps]
     if not logged:
         return states, 0

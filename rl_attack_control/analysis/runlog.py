@@ -112,7 +112,7 @@ from ..protocol.serialization import deserialize, normalize_type_name
 from ..protocol.wire import F64, TOPIC_TYPES as SUITE_TOPIC_TYPES
 from .robot_log import hold_state_gaps, realtime_origin_ns
 
-TIMING = "/plant/timing"
+TIMING = '/plant/timing'
 TOPIC_TYPES = {**SUITE_TOPIC_TYPES, TIMING: F64}
 # a lockstep step needs all four; without any of them there are no metrics
 REQUIRED = (wire.JOINT_STATES, wire.REFERENCE, wire.COMMANDS, wire.WEIGHTS)
@@ -156,20 +156,21 @@ class RunLog:
 
     @property
     def source(self) -> str:
-        info = self.metadata.get("rl_attack_control", {})
-        return info.get("source") or self.metadata.get("run", {}).get("command") or "unknown"
+        info = self.metadata.get('rl_attack_control', {})
+        return info.get('source') or self.metadata.get('run', {}).get('command') or 'unknown'
 
 
-TRUST_OPTION = "--trust-log"
+TRUST_OPTION = '--trust-log'
 
 
-def python_parts(raw, key="") -> list:
+def python_parts(raw, key='') -> list:
     """Dotted keys (``plant.factory``, ``reference.factory``, ``controller.basis.factory``...)
     of the parts of a raw scenario that name Python code (``type: python`` or a ``factory``),
     anywhere in it: a schema that grows more of them is still covered.
 
     Each container is visited once: YAML aliases can make a 500-byte record a graph that a
-    plain recursive walk would take for ever on, or a cycle it would never leave."""
+    plain recursive walk would take for ever on, or a cycle it would never leave.
+    """
     found, seen, todo = [], set(), [(key, raw)]
     while todo:
         where, node = todo.pop()
@@ -177,57 +178,59 @@ def python_parts(raw, key="") -> list:
             continue
         seen.add(id(node))
         if isinstance(node, dict):
-            if "factory" in node or node.get("type") == "python":
-                found.append(f"{where}.factory" if where else "factory")
+            if 'factory' in node or node.get('type') == 'python':
+                found.append(f'{where}.factory' if where else 'factory')
             items = node.items()
         else:
             items = enumerate(node)
         # reversed onto the stack: the parts come out in the record's order
-        todo.extend(reversed([(f"{where}.{name}" if where else str(name), value)
+        todo.extend(reversed([(f'{where}.{name}' if where else str(name), value)
                               for name, value in items]))
     return found
 
 
-def scenario_from_metadata(metadata: dict, path="", trust: bool = False) -> dict:
+def scenario_from_metadata(metadata: dict, path='', trust: bool = False) -> dict:
     """The resolved scenario of a log's ``scenario`` metadata record (SPEC §3: the run's full
     configuration is in the MCAP's metadata).
 
     A log is data, perhaps from someone else: a scenario part that names Python code
     (``type: python``, whose ``factory`` would be imported and called) is refused unless
     ``trust`` (``report --trust-log``). Errors say they come from that record, not from a
-    scenario file of the user's."""
+    scenario file of the user's.
+    """
     record = f"{path}: the log's 'scenario' metadata record"
-    text = metadata.get("scenario", {}).get("yaml")
+    text = metadata.get('scenario', {}).get('yaml')
     if not text:
         raise ValueError(f"{path}: no 'scenario' metadata record with the resolved scenario "
-                         "(was it written by simulate --out or run?)")
+                         '(was it written by simulate --out or run?)')
     try:
         raw = yaml.safe_load(text)
     except yaml.YAMLError as exc:
-        raise ValueError(f"{record} is not valid YAML: {exc}") from None
+        raise ValueError(f'{record} is not valid YAML: {exc}') from None
     if not isinstance(raw, dict):
         # load_scenario would take a string for a file name to read: never from a log
-        raise ValueError(f"{record} is not a mapping (got {type(raw).__name__})")
+        raise ValueError(f'{record} is not a mapping (got {type(raw).__name__})')
     if not trust:
         code = python_parts(raw)
         if code:
             raise ValueError(
                 f"{record} names Python code to import and call ({', '.join(code)}); report does "
-                f"not run code a log names: pass {TRUST_OPTION} if you trust where the log came from")
+                f'not run code a log names: pass {TRUST_OPTION} if you trust where the log came from')
     try:
         return load_scenario(raw)
     except ScenarioError as exc:
-        raise ValueError(f"{record}: {exc}") from None
+        raise ValueError(f'{record}: {exc}') from None
 
 
 def _effort(msg, size):
     """:func:`messages.parse_effort` -> ``(step or None, values, accepted)``, except that
     non-finite values are returned with ``accepted`` false instead of refused (they make the
-    metrics' ``finite`` false instead of making the step disappear)."""
+    metrics' ``finite`` false instead of making the step disappear).
+    """
     try:
         return (*messages.parse_effort(msg, size), True)
     except messages.Rejected as exc:
-        if exc.reason != "non_finite":
+        if exc.reason != 'non_finite':
             raise
         data = np.asarray(msg.data, dtype=float)
         finite = type(msg)()
@@ -240,11 +243,12 @@ def _effort(msg, size):
 def _stepped_sections(msg, parse, labels):
     """A stepped sectioned array -> ``(step, sections, accepted)``: ``parse`` is the suite's
     parser (sections ``labels``); a message it refuses only for non-finite values is returned
-    with ``accepted`` false (see :func:`_effort`)."""
+    with ``accepted`` false (see :func:`_effort`).
+    """
     try:
         sections, accepted = parse(msg), True
     except messages.Rejected as exc:
-        if exc.reason != "non_finite":
+        if exc.reason != 'non_finite':
             raise
         sections, accepted = messages.parse_sectioned(msg, labels, finite=False), False
     return messages.section_step(sections), sections, accepted
@@ -258,18 +262,19 @@ def _stack(rows, steps, width=None):
 
 def load_run(path, scenario: dict | None = None, trust: bool = False) -> RunLog:
     """Read a run log into a :class:`RunLog` (``scenario``: default, the log's metadata, with
-    Python factories only if ``trust``: see :func:`scenario_from_metadata`)."""
+    Python factories only if ``trust``: see :func:`scenario_from_metadata`).
+    """
     path = Path(path)
     try:
         return read_tolerantly(lambda use_summary: _load_run(path, scenario, trust, use_summary))
     except McapError as exc:
-        raise ValueError(f"{path}: cannot read the log: {exc}") from None
+        raise ValueError(f'{path}: cannot read the log: {exc}') from None
 
 
 STEPPED = (wire.JOINT_STATES, wire.REFERENCE, wire.COMMANDS, wire.WEIGHTS, wire.DIAGNOSTICS,
            wire.TAMPERED_JOINT_STATES, wire.CONTROLLER_COMMANDS, wire.ADVERSARIAL_INPUT,
            wire.INJECTED)
-SECTIONED = {wire.WEIGHTS: (messages.parse_weights, ("step", "critic", "actor", "adversary")),
+SECTIONED = {wire.WEIGHTS: (messages.parse_weights, ('step', 'critic', 'actor', 'adversary')),
              wire.DIAGNOSTICS: (messages.parse_diagnostics, wire.DIAGNOSTICS_SECTIONS),
              wire.INJECTED: (messages.parse_injected, wire.INJECTED_SECTIONS)}
 
@@ -277,11 +282,12 @@ SECTIONED = {wire.WEIGHTS: (messages.parse_weights, ("step", "critic", "actor", 
 def is_realtime(scenario: dict, metadata: dict) -> bool:
     """Whether a log is a realtime run: its scenario's ``timing.mode``, or the ``mode`` the
     recorder wrote in the ``rl_attack_control`` metadata record; never a log of ``simulate``,
-    which steps in lockstep whatever its scenario's mode."""
-    written = metadata.get("rl_attack_control", {})
-    if written.get("source") == "simulate":
+    which steps in lockstep whatever its scenario's mode.
+    """
+    written = metadata.get('rl_attack_control', {})
+    if written.get('source') == 'simulate':
         return False
-    return scenario["timing"].get("mode") == "realtime" or written.get("mode") == "realtime"
+    return scenario['timing'].get('mode') == 'realtime' or written.get('mode') == 'realtime'
 
 
 def _keep_earliest(table, step, rank, value, last):
@@ -296,7 +302,8 @@ def _keep_earliest(table, step, rank, value, last):
 def _place_by_publish_time(found, floating, last):
     """Realtime: an untagged effort is the plant's input from when it is sent (the latest one
     wins there), so it belongs to the step of the latest true state published before it;
-    one sent before the first state is ignored (the plant was not stepping yet)."""
+    one sent before the first state is ignored (the plant was not stepping yet).
+    """
     published = sorted((rank[1], k) for k, (rank, _) in found[wire.JOINT_STATES].items())
     times = [t for t, _ in published]
     for topic, rank, value in floating:
@@ -308,7 +315,8 @@ def _place_by_publish_time(found, floating, last):
 def _hold(table, steps, held, topic):
     """Zero-order hold of a step table over steps 0..steps-1: a missing step takes the latest
     earlier value, the steps before the first message the first one there is; the steps filled
-    are recorded in ``held[topic]``. An empty table stays empty."""
+    are recorded in ``held[topic]``. An empty table stays empty.
+    """
     if not table:
         return table
     filled, value = dict(table), table[min(table)]
@@ -322,22 +330,25 @@ def _hold(table, steps, held, topic):
 
 
 def _realtime_steps(path, states, expected, weights):
-    """Realtime: the steps are those with a true state, consecutive from 0 (at most N). The
-    weights need one message at least; the reference none (:func:`_scenario_reference`)."""
+    """Realtime: the steps are those with a true state, consecutive from 0 (at most N).
+
+    The weights need one message at least; the reference none (:func:`_scenario_reference`).
+    """
     steps = 0
     while steps < expected and steps in states:
         steps += 1
     if steps == 0:
-        raise ValueError(f"{path}: no true state of step 0 ({wire.JOINT_STATES}) in the log")
+        raise ValueError(f'{path}: no true state of step 0 ({wire.JOINT_STATES}) in the log')
     if not weights:
-        raise ValueError(f"{path}: no {wire.WEIGHTS} message in the log")
+        raise ValueError(f'{path}: no {wire.WEIGHTS} message in the log')
     return steps
 
 
 def _realtime_effort(path, steps, reported, held_commands, m):
     """Realtime applied effort u[k]: the effort field of the true state of step k + 1 (what the
     plant held over period k), else the held command of step k. -> (rows, ``applied_effort_from``
-    entry)."""
+    entry).
+    """
     rows, from_state = [], 0
     for k in range(steps):
         effort = reported.get(k + 1)
@@ -348,11 +359,11 @@ def _realtime_effort(path, steps, reported, held_commands, m):
         elif k in held_commands:
             rows.append(np.asarray(held_commands[k], dtype=float).reshape(-1))
         else:
-            raise ValueError(f"{path}: no applied effort for step {k} (no effort field on the "
-                             f"{wire.JOINT_STATES} of step {k + 1}, no {wire.COMMANDS} message)")
-    source = ("joint_states" if from_state == steps else
-              "commands" if from_state == 0 else "joint_states+commands")
-    return np.array(rows).reshape(steps, m), {"applied_effort_from": source}
+            raise ValueError(f'{path}: no applied effort for step {k} (no effort field on the '
+                             f'{wire.JOINT_STATES} of step {k + 1}, no {wire.COMMANDS} message)')
+    source = ('joint_states' if from_state == steps else
+              'commands' if from_state == 0 else 'joint_states+commands')
+    return np.array(rows).reshape(steps, m), {'applied_effort_from': source}
 
 
 def _type_matches(found: str, expected: str) -> bool:
@@ -367,27 +378,28 @@ def _type_matches(found: str, expected: str) -> bool:
 def _readable_topics(path, reader, counts, skipped) -> list:
     """The topics to read: those of the log that carry the type the suite sends on them (SPEC
     §2) in CDR. A required topic without such a channel is an error naming both types; the
-    messages of another topic without one are skipped and counted."""
+    messages of another topic without one are skipped and counted.
+    """
     kinds = reader.channel_types()
     wanted = []
     for topic in STEPPED + (TIMING,):
         if topic not in counts:
             continue
         expected = TOPIC_TYPES[topic]
-        if any(_type_matches(t, expected) and e == "cdr" for t, e in kinds.get(topic, ())):
+        if any(_type_matches(t, expected) and e == 'cdr' for t, e in kinds.get(topic, ())):
             wanted.append(topic)
             continue
-        found = ", ".join(sorted({(t or "no schema") + ("" if e == "cdr" else f" ({e} encoding)")
+        found = ', '.join(sorted({(t or 'no schema') + ('' if e == 'cdr' else f' ({e} encoding)')
                                   for t, e in kinds.get(topic, ())}))
         if topic in REQUIRED:
             raise ValueError(f"{path}: {topic} should carry {expected} (cdr), the log's channel "
-                             f"has {found}")
+                             f'has {found}')
         if counts[topic]:
             skipped[topic] = skipped.get(topic, 0) + counts[topic]
     return wanted
 
 
-def _count(sections, label="guard_events"):
+def _count(sections, label='guard_events'):
     value = sections.get(label) if sections is not None else None
     if value is None or value.size != 1 or not math.isfinite(value[0]):
         return None
@@ -399,7 +411,8 @@ def _guard_events(diags, weights, steps):
     ``simulate`` counts them (``controller.guard.events`` after the last update): the final
     weights message's ``guard_events`` (step K = N), else the diagnostics of step K (they count
     the updates before K's), else those of step K - 1, which miss K - 1's update (logs written
-    before the weights carried it); None without diagnostics."""
+    before the weights carried it); None without diagnostics.
+    """
     for value in (_count(weights.get(steps)), _count(diags.get(steps)),
                   _count(diags.get(steps - 1))):
         if value is not None:
@@ -411,15 +424,16 @@ def _no_complete_step(path, skipped, inputs, corrupted=None) -> str:
     """The error of a lockstep log without step 0: which input lacks it (the first, in the
     loop's order), the messages refused per topic (joint names or sizes that do not match
     the log's scenario make every message of a topic refused), and the corrupted records
-    skipped (step 0 may have been in one)."""
+    skipped (step 0 may have been in one).
+    """
     missing = [topic for topic, table in inputs if 0 not in table]
-    text = (f"{path}: no complete step: no usable message of step 0 on {missing[0]}"
-            + (f" (nor on {', '.join(missing[1:])})" if missing[1:] else ""))
+    text = (f'{path}: no complete step: no usable message of step 0 on {missing[0]}'
+            + (f" (nor on {', '.join(missing[1:])})" if missing[1:] else ''))
     if skipped:
-        text += "; messages refused or undecodable: " + ", ".join(
-            f"{topic} {count}" for topic, count in sorted(skipped.items()))
+        text += '; messages refused or undecodable: ' + ', '.join(
+            f'{topic} {count}' for topic, count in sorted(skipped.items()))
     if corrupted:
-        text += "; " + corrupted_detail(corrupted)
+        text += '; ' + corrupted_detail(corrupted)
     return text
 
 
@@ -429,9 +443,9 @@ def _load_run(path: Path, scenario: dict | None, trust: bool, use_summary: bool)
         counts = reader.message_counts()
         if scenario is None:
             scenario = scenario_from_metadata(metadata, path, trust)
-        plant = build_plant(scenario["plant"])
-        period = float(scenario["timing"]["period"])
-        expected = int(round(scenario["timing"]["duration"] / period))
+        plant = build_plant(scenario['plant'])
+        period = float(scenario['timing']['period'])
+        expected = int(round(scenario['timing']['duration'] / period))
         realtime = is_realtime(scenario, metadata)
         # a robot's log: true and measured states stamped with ROS time (SPEC §6)
         origin = realtime_origin_ns(reader, period, expected) if realtime else 0
@@ -452,8 +466,9 @@ def _load_run(path: Path, scenario: dict | None, trust: bool, use_summary: bool)
 def _read_steps(path, reader, counts, scenario, plant, period, expected, realtime, origin=0):
     """Every message of the stepped topics, by topic and step: (found, timing, skipped), where
     found is topic -> step -> (rank, value) and skipped counts the messages refused per topic;
-    ``origin``: the stamp of step 0 of the true and measured states (:mod:`.robot_log`)."""
-    joints = list(scenario["plant"]["joints"])
+    ``origin``: the stamp of step 0 of the true and measured states (:mod:`.robot_log`).
+    """
+    joints = list(scenario['plant']['joints'])
     n, m = plant.n, plant.m
 
     def parse(topic, msg):
@@ -514,8 +529,9 @@ def _scenario_reference(refs, steps, scenario, plant, period):
     """Realtime: x_d(kT) of the steps without a ``/controller/reference`` message (published at
     the controller's ``state_publish_rate``, or skipped), from the scenario's reference, the
     function the controller evaluates: the error and cost stay exact where a held value would
-    lag by up to a publishing period."""
-    reference = build_reference(scenario["reference"], plant)
+    lag by up to a publishing period.
+    """
+    reference = build_reference(scenario['reference'], plant)
     filled = dict(refs)
     for k in range(steps):
         if k not in filled:
@@ -527,7 +543,8 @@ def _align_realtime(path, tables, expected, scenario, plant, period, origin=0):
     """Realtime (module docstring): the steps used, the applied effort, the ``realtime`` block
     and the topics whose steps were held; the tables' missing steps are filled in place (the
     reference from the scenario, the others by a zero-order hold), and a robot's (``origin``,
-    :mod:`.robot_log`) states too."""
+    :mod:`.robot_log`) states too.
+    """
     states = tables[wire.JOINT_STATES]
     state_held = 0
     if origin:
@@ -547,9 +564,9 @@ def _align_realtime(path, tables, expected, scenario, plant, period, origin=0):
                                               plant.m)
     own = wire.CONTROLLER_COMMANDS if tables[wire.CONTROLLER_COMMANDS] else wire.COMMANDS
     held_steps = len(held.get(own, ()))
-    robot = {"time_origin_ns": origin, "state_held_steps": state_held} if origin else {}
-    return steps, applied, {"controller_steps": steps - held_steps, "held_steps": held_steps,
-                            "observer_steps": len(observed), **realtime_info, **robot}, held
+    robot = {'time_origin_ns': origin, 'state_held_steps': state_held} if origin else {}
+    return steps, applied, {'controller_steps': steps - held_steps, 'held_steps': held_steps,
+                            'observer_steps': len(observed), **realtime_info, **robot}, held
 
 
 def _align_lockstep(path, tables, expected, scenario, skipped, corrupted):
@@ -567,19 +584,20 @@ def _align_lockstep(path, tables, expected, scenario, skipped, corrupted):
     # what the plant applied: the command it took, clipped to the torque limit as the plant
     # node clips it (only an actuator attack can push a command past the controller's own)
     applied, _ = saturate(_stack(efforts, steps),
-                          scenario["controller"].get("effort_limit") or None)
+                          scenario['controller'].get('effort_limit') or None)
     return steps, applied
 
 
 def _run_log(path, scenario, metadata, plant, period, expected, steps, tables, applied,
              timing, counts, skipped, realtime_info, corrupted, held) -> RunLog:
     """The :class:`RunLog` of the aligned tables (steps 0..steps-1); ``held``: the topics
-    whose missing steps were held (realtime)."""
+    whose missing steps were held (realtime).
+    """
     states, refs, efforts, weights, diags, measured, commands, adv, injected = (
         tables[t] for t in STEPPED)
     final = weights.get(steps, weights[steps - 1])
     weight_rows = [weights[k] for k in range(steps)] + [final]
-    W = {name: np.array([r[name] for r in weight_rows]) for name in ("critic", "actor", "adversary")}
+    W = {name: np.array([r[name] for r in weight_rows]) for name in ('critic', 'actor', 'adversary')}
 
     def sections(table):
         if not all(k in table for k in range(steps)):
@@ -590,11 +608,11 @@ def _run_log(path, scenario, metadata, plant, period, expected, steps, tables, a
     diagnostics = sections(diags)
     if commands and all(k in commands for k in range(steps)):
         command = _stack(commands, steps)
-    elif diagnostics is not None and "effort" in diagnostics and wire.DIAGNOSTICS not in held:
-        command = diagnostics["effort"]
+    elif diagnostics is not None and 'effort' in diagnostics and wire.DIAGNOSTICS not in held:
+        command = diagnostics['effort']
     else:
         command = _stack(efforts, steps)
-    recorder = metadata.get("recorder")
+    recorder = metadata.get('recorder')
     return RunLog(
         path=path, scenario=scenario, metadata=metadata, plant=plant, period=period,
         expected_steps=expected, time=np.arange(steps) * period,

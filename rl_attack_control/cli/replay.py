@@ -1,5 +1,6 @@
 """``rl-attack-control replay RUN.mcap [--rate R] [--topics T ...] [--loop]``: republish a log
-(the playback itself: :mod:`rl_attack_control.nodes.player`)."""
+(the playback itself: :mod:`rl_attack_control.nodes.player`).
+"""
 from __future__ import annotations
 
 import signal
@@ -18,18 +19,18 @@ from ..protocol.serialization import get_message_class
 
 
 def cmd_replay(args) -> int:
-    rate = check_rate(getattr(args, "rate", 1.0))
-    recording = load_recording(args.mcap, getattr(args, "topics", None))
+    rate = check_rate(getattr(args, 'rate', 1.0))
+    recording = load_recording(args.mcap, getattr(args, 'topics', None))
     for line in recording_warnings(recording):
-        print(f"rl-attack-control replay: warning: {line}", file=sys.stderr)
-    loop = bool(getattr(args, "loop", False))
-    wait_count = int(getattr(args, "wait_for_subscribers", 0) or 0)
+        print(f'rl-attack-control replay: warning: {line}', file=sys.stderr)
+    loop = bool(getattr(args, 'loop', False))
+    wait_count = int(getattr(args, 'wait_for_subscribers', 0) or 0)
 
     stop = threading.Event()
     caught = {}
 
     def handler(signum, _frame):
-        caught["sig"] = signum
+        caught['sig'] = signum
         stop.set()
 
     old = {s: signal.signal(s, handler) for s in (signal.SIGINT, signal.SIGTERM)}
@@ -38,12 +39,12 @@ def cmd_replay(args) -> int:
     node = None
     player = None
     try:
-        node = rclpy.create_node("replay", context=context)
+        node = rclpy.create_node('replay', context=context)
         pubs = {topic: node.create_publisher(get_message_class(recording.types[topic]), topic,
                                              recording.qos(topic))
                 for topic in recording.topics}
         player = Player(recording.records, lambda topic, data: pubs[topic].publish(data), rate, loop)
-        print(f"replaying {len(recording.records)} messages on {len(pubs)} topics from "
+        print(f'replaying {len(recording.records)} messages on {len(pubs)} topics from '
               f"{args.mcap} at {rate:g}x{' (looping)' if loop else ''}", file=sys.stderr)
         if wait_count > 0:
             wait_for_subscribers(pubs, wait_count, stop)
@@ -64,10 +65,9 @@ def cmd_replay(args) -> int:
         for s, h in old.items():
             signal.signal(s, h)
     sent = player.sent if player is not None else 0
-    if "sig" in caught:
+    if 'sig' in caught:
         print(f"replay stopped by {signal.Signals(caught['sig']).name} after {sent} messages",
               file=sys.stderr)
     else:
-        print(f"replayed {sent} messages", file=sys.stderr)
+        print(f'replayed {sent} messages', file=sys.stderr)
     return 0
-

@@ -13,35 +13,35 @@ from ..report.figures import write_plots
 
 def cmd_report(args) -> int:
     """SPEC §4 ``report``: metrics (and figures) of a log; exit 0, 1 when not finite, 2 for
-    bad input (raised as ValueError/OSError, which the command line turns into exit 2)."""
+    bad input (raised as ValueError/OSError, which the command line turns into exit 2).
+    """
 
 
-    metrics_path = getattr(args, "metrics", None)
+    metrics_path = getattr(args, 'metrics', None)
     if same_file(metrics_path, args.mcap):
-        raise ValueError(f"--metrics {metrics_path} is the log being read: it would overwrite it")
-    log = load_run(args.mcap, trust=getattr(args, "trust_log", False))
+        raise ValueError(f'--metrics {metrics_path} is the log being read: it would overwrite it')
+    log = load_run(args.mcap, trust=getattr(args, 'trust_log', False))
     metrics = metrics_from_run(log)
-    incomplete = metrics.get("incomplete")
+    incomplete = metrics.get('incomplete')
     if incomplete:
         # the metrics are those of the logged steps (rms_error_late: the second half of them):
         # say so where a person sees it, not only in a key of the JSON
         print(f"rl-attack-control: warning: {args.mcap} holds {incomplete['steps_logged']} of the "
               f"{incomplete['steps_expected']} steps of its scenario (incomplete log); the metrics "
-              "are those of the logged steps", file=sys.stderr)
+              'are those of the logged steps', file=sys.stderr)
     if log.corrupted:
-        print(f"rl-attack-control: warning: {corrupted_text(args.mcap, log.corrupted)}; the "
-              "metrics are those of what could be read", file=sys.stderr)
-    recorder = metrics.get("recorder")
-    if recorder is not None and not recorder["complete"]:
-        lost = recorder["lost"]
-        detail = (": it lost " + ", ".join(f"{t} {c}" for t, c in lost.items()) if lost else
-                  ": its nodes did not all report they were done (stopped early?)")
-        print(f"rl-attack-control: warning: the recorder did not get everything the nodes sent"
-              f"{detail}; the metrics are those of what was logged", file=sys.stderr)
+        print(f'rl-attack-control: warning: {corrupted_text(args.mcap, log.corrupted)}; the '
+              'metrics are those of what could be read', file=sys.stderr)
+    recorder = metrics.get('recorder')
+    if recorder is not None and not recorder['complete']:
+        lost = recorder['lost']
+        detail = (': it lost ' + ', '.join(f'{t} {c}' for t, c in lost.items()) if lost else
+                  ': its nodes did not all report they were done (stopped early?)')
+        print(f'rl-attack-control: warning: the recorder did not get everything the nodes sent'
+              f'{detail}; the metrics are those of what was logged', file=sys.stderr)
     emit_metrics(metrics, metrics_path)
-    if getattr(args, "plots", None):
+    if getattr(args, 'plots', None):
         files = write_plots(log, metrics, args.plots)
         say_wrote(f"{len(files)} files to {args.plots} (open {Path(args.plots) / 'index.html'})",
                   metrics_path)
-    return 0 if metrics["finite"] else 1
-
+    return 0 if metrics['finite'] else 1

@@ -1,5 +1,7 @@
-"""``rl-attack-control simulate SCENARIO.yaml [--set key=value]... [--out RUN.mcap]``: the
-closed loop in one process, no ROS."""
+"""``rl-attack-control simulate SCENARIO.yaml [--set key=value]...
+
+[--out RUN.mcap]``: the closed loop in one process, no ROS.
+"""
 from __future__ import annotations
 
 import signal
@@ -15,12 +17,12 @@ from ..orchestration.signals import Interrupted, signals_interrupt
 
 def cmd_simulate(args):
     scenario = load_scenario_saying(args.scenario, args.overrides)
-    if scenario["timing"]["mode"] == "realtime":
+    if scenario['timing']['mode'] == 'realtime':
         print("rl-attack-control: warning: timing.mode: 'realtime' is for run; simulate steps in "
-              "lockstep (as run does in its default mode)", file=sys.stderr)
-    steps = int(round(scenario["timing"]["duration"] / scenario["timing"]["period"]))
+              'lockstep (as run does in its default mode)', file=sys.stderr)
+    steps = int(round(scenario['timing']['duration'] / scenario['timing']['period']))
     try:
-        with signals_interrupt(), Progress(steps, "step", scenario["name"]) as bar:
+        with signals_interrupt(), Progress(steps, 'step', scenario['name']) as bar:
             if args.out:
                 metrics = simulate_to_mcap(scenario, args.out, command_line=sys.argv,
                                            progress=bar.update_to)
@@ -31,11 +33,10 @@ def cmd_simulate(args):
         # the log's writer has closed it on the way out (summary and all): report reads it as
         # the incomplete run it is
         name = signal.Signals(stop.signum).name
-        print(f"rl-attack-control: simulate stopped by {name}"
-              + (f"; {args.out} holds the steps done so far" if args.out else ""), file=sys.stderr)
+        print(f'rl-attack-control: simulate stopped by {name}'
+              + (f'; {args.out} holds the steps done so far' if args.out else ''), file=sys.stderr)
         return 128 + stop.signum
     if args.out:
         say_wrote(args.out, args.metrics)
     emit_metrics(metrics, args.metrics)
-    return 0 if metrics["finite"] else 1
-
+    return 0 if metrics['finite'] else 1

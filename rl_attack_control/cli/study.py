@@ -1,5 +1,6 @@
 """``rl-attack-control study STUDY.yaml``: the verb of SPEC §7 over
-:mod:`..orchestration.study`."""
+:mod:`..orchestration.study`.
+"""
 from __future__ import annotations
 
 import signal

@@ -16,24 +16,26 @@ import math
 
 import numpy as np
 
-LINKS = ("actuator", "sensor", "beta")
+LINKS = ('actuator', 'sensor', 'beta')
 
 
 def first_step_at(t, period) -> int:
     """The first control step k with ``k * period >= t`` (a window ``[start, stop)`` holds the
     steps ``first_step_at(start) <= k < first_step_at(stop)``). The slack of 1e-9 of a period
-    keeps a time written as a multiple of the period on its step despite float rounding."""
+    keeps a time written as a multiple of the period on its step despite float rounding.
+    """
     return int(math.ceil(float(t) / period - 1e-9))
 
 
 def whole_steps(duration, period) -> int:
     """A duration (a delay, a dos burst) in whole control steps, rounded to the nearest (the
-    scenario check refuses one that rounds to none)."""
+    scenario check refuses one that rounds to none).
+    """
     return int(round(float(duration) / period))
 
 
 class Attack:
-    kind = "none"
+    kind = 'none'
 
     def __init__(self, link, period, start=0.0, stop=None, components=None, rng=None):
         self.link, self.period = link, float(period)
@@ -75,40 +77,40 @@ def _vector(value, size, name):
     if arr.size == 1:
         return np.full(size, float(arr[0]))
     if arr.size != size:
-        raise ValueError(f"{name}: expected 1 or {size} values, got {arr.size}")
+        raise ValueError(f'{name}: expected 1 or {size} values, got {arr.size}')
     return arr
 
 
 class Bias(Attack):
     """``y = s + amplitude`` (false data injection of a constant)."""
 
-    kind = "bias"
+    kind = 'bias'
 
     def __init__(self, *a, amplitude=0.0, **kw):
         super().__init__(*a, **kw)
         self.amplitude = amplitude
 
     def tamper(self, k, s, context):
-        return s + _vector(self.amplitude, s.size, "amplitude")
+        return s + _vector(self.amplitude, s.size, 'amplitude')
 
 
 class Ramp(Attack):
     """``y = s + slope (t - start)``: a slowly growing bias, hard to tell from drift."""
 
-    kind = "ramp"
+    kind = 'ramp'
 
     def __init__(self, *a, slope=0.0, **kw):
         super().__init__(*a, **kw)
         self.slope = slope
 
     def tamper(self, k, s, context):
-        return s + _vector(self.slope, s.size, "slope") * self.elapsed(k)
+        return s + _vector(self.slope, s.size, 'slope') * self.elapsed(k)
 
 
 class Sinusoid(Attack):
     """``y = s + amplitude sin(2 pi frequency (t - start) + phase)``."""
 
-    kind = "sinusoid"
+    kind = 'sinusoid'
 
     def __init__(self, *a, amplitude=0.0, frequency=1.0, phase=0.0, **kw):
         super().__init__(*a, **kw)
@@ -116,40 +118,41 @@ class Sinusoid(Attack):
 
     def tamper(self, k, s, context):
         angle = 2.0 * math.pi * self.frequency * self.elapsed(k) + self.phase
-        return s + _vector(self.amplitude, s.size, "amplitude") * math.sin(angle)
+        return s + _vector(self.amplitude, s.size, 'amplitude') * math.sin(angle)
 
 
 class Noise(Attack):
     """``y = s + N(0, amplitude^2)`` per component, drawn from the attack's own seeded stream."""
 
-    kind = "noise"
+    kind = 'noise'
 
     def __init__(self, *a, amplitude=0.0, **kw):
         super().__init__(*a, **kw)
         self.amplitude = amplitude
 
     def tamper(self, k, s, context):
-        return s + _vector(self.amplitude, s.size, "amplitude") * self.rng.standard_normal(s.size)
+        return s + _vector(self.amplitude, s.size, 'amplitude') * self.rng.standard_normal(s.size)
 
 
 class Scaling(Attack):
     """``y = factor s`` (a gain attack; factor 0 is a silent cut)."""
 
-    kind = "scaling"
+    kind = 'scaling'
 
     def __init__(self, *a, factor=1.0, **kw):
         super().__init__(*a, **kw)
         self.factor = factor
 
     def tamper(self, k, s, context):
-        return _vector(self.factor, s.size, "factor") * s
+        return _vector(self.factor, s.size, 'factor') * s
 
 
 class Replay(Attack):
     """Record the link during [record_start, record_stop), play the recording back, cyclically,
-    while active (Mo & Sinopoli 2009). ``record_stop`` must not exceed ``start``."""
+    while active (Mo & Sinopoli 2009). ``record_stop`` must not exceed ``start``.
+    """
 
-    kind = "replay"
+    kind = 'replay'
 
     def __init__(self, *a, record_start=0.0, record_stop=None, **kw):
         super().__init__(*a, **kw)
@@ -172,10 +175,13 @@ class Replay(Attack):
 
 
 class Delay(Attack):
-    """Deliver the signal of ``delay`` seconds ago (rounded to whole steps). The delay line runs
-    from step 0, so at activation the old samples are real; before the first sample, it holds."""
+    """Deliver the signal of ``delay`` seconds ago (rounded to whole steps).
 
-    kind = "delay"
+    The delay line runs from step 0, so at activation the old samples are real; before the first
+    sample, it holds.
+    """
+
+    kind = 'delay'
 
     def __init__(self, *a, delay=0.0, **kw):
         super().__init__(*a, **kw)
@@ -199,7 +205,7 @@ class DenialOfService(Attack):
     ``burst_on + burst_off``. Both may be combined (a step drops if either says so).
     """
 
-    kind = "dos"
+    kind = 'dos'
 
     def __init__(self, *a, probability=0.0, burst_on=0.0, burst_off=0.0, **kw):
         super().__init__(*a, **kw)
@@ -229,21 +235,22 @@ class DenialOfService(Attack):
 class WorstCase(Attack):
     """Inject the controller's own worst-case estimate ``gain * v_hat`` (an eavesdropping insider).
 
-    Valid on the beta channel (v itself) and on the actuator when m == p (v added to u)."""
+    Valid on the beta channel (v itself) and on the actuator when m == p (v added to u).
+    """
 
-    kind = "worst_case"
+    kind = 'worst_case'
 
     def __init__(self, *a, gain=1.0, **kw):
         super().__init__(*a, **kw)
         self.gain = float(gain)
 
     def tamper(self, k, s, context):
-        v_hat = None if context is None else context.get("v_hat")
+        v_hat = None if context is None else context.get('v_hat')
         if v_hat is None:
             return s
         v_hat = np.asarray(v_hat, dtype=float)
         if v_hat.size != s.size:
-            raise ValueError(f"worst_case: v_hat has {v_hat.size} values, link {self.link} has {s.size}")
+            raise ValueError(f'worst_case: v_hat has {v_hat.size} values, link {self.link} has {s.size}')
         return s + self.gain * v_hat
 
 
@@ -252,9 +259,9 @@ ATTACKS = {cls.kind: cls for cls in (Bias, Ramp, Sinusoid, Noise, Scaling, Repla
 
 #: parameters each attack kind accepts beyond type/link/start/stop/components
 ATTACK_PARAMETERS = {
-    "bias": ("amplitude",), "ramp": ("slope",), "sinusoid": ("amplitude", "frequency", "phase"),
-    "noise": ("amplitude",), "scaling": ("factor",), "replay": ("record_start", "record_stop"),
-    "delay": ("delay",), "dos": ("probability", "burst_on", "burst_off"), "worst_case": ("gain",),
+    'bias': ('amplitude',), 'ramp': ('slope',), 'sinusoid': ('amplitude', 'frequency', 'phase'),
+    'noise': ('amplitude',), 'scaling': ('factor',), 'replay': ('record_start', 'record_stop'),
+    'delay': ('delay',), 'dos': ('probability', 'burst_on', 'burst_off'), 'worst_case': ('gain',),
 }
 
 
@@ -288,10 +295,10 @@ def build_attacks(specs, period, seed):
     """
     chains = {link: [] for link in LINKS}
     for index, spec in enumerate(specs):
-        params = {key: spec[key] for key in ATTACK_PARAMETERS[spec["type"]] if key in spec}
-        attack = ATTACKS[spec["type"]](
-            spec["link"], period, start=spec.get("start", 0.0), stop=spec.get("stop"),
-            components=spec.get("components"), rng=np.random.default_rng([int(seed), index]),
+        params = {key: spec[key] for key in ATTACK_PARAMETERS[spec['type']] if key in spec}
+        attack = ATTACKS[spec['type']](
+            spec['link'], period, start=spec.get('start', 0.0), stop=spec.get('stop'),
+            components=spec.get('components'), rng=np.random.default_rng([int(seed), index]),
             **params)
-        chains[spec["link"]].append(attack)
+        chains[spec['link']].append(attack)
     return {link: AttackChain(link, attacks) for link, attacks in chains.items()}

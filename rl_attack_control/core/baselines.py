@@ -147,7 +147,8 @@ def make_baseline_policy(law, plant, formulation, *, gains=None, Q='identity', g
     (and ``policy.evaluate(t, x) -> BaselineAction``). ``gains``: ``kp``, ``kd`` of
     ``computed_torque`` (default :data:`DEFAULT_BASELINE_GAINS`); ``Q`` ('identity' | 'ggT' |
     matrix, in error coordinates) and ``gamma`` those of ``hinf``'s game. Raises
-    :class:`BaselineError` naming the key when the law does not apply."""
+    :class:`BaselineError` naming the key when the law does not apply.
+    """
     if law not in BASELINE_LAWS:
         raise BaselineError('controller.law', f"expected one of {', '.join(BASELINE_LAWS)}; "
                                               f'got {law!r}')
@@ -162,7 +163,8 @@ def make_baseline_policy(law, plant, formulation, *, gains=None, Q='identity', g
 class BaselineController:
     """A baseline policy behind :class:`~.controller.Controller`'s interface: ``step(k, x)``
     returns the :class:`~.controller.ControlStep` (empty weights, no probing), and the
-    ``effort_limit`` saturates the command as the learner's does."""
+    ``effort_limit`` saturates the command as the learner's does.
+    """
 
     policy: object
     period: float

@@ -16,8 +16,8 @@ import numpy as np
 
 
 def scalar_jacobian(basis, e: float) -> list:
-    """dS for a one-dimensional error e, as a list of L floats."""
-    own = getattr(basis, "scalar_jacobian", None)
+    """DS for a one-dimensional error e, as a list of L floats."""
+    own = getattr(basis, 'scalar_jacobian', None)
     if own is not None:
         return own(e)
     return basis.jacobian(np.array((e,)))[:, 0].tolist()
@@ -25,7 +25,7 @@ def scalar_jacobian(basis, e: float) -> list:
 
 def scalar_jacobian_parts(basis):
     """``(column, factor)`` with ``dS(e) = factor * column(e)`` for a one-dimensional e."""
-    own = getattr(basis, "scalar_jacobian_parts", None)
+    own = getattr(basis, 'scalar_jacobian_parts', None)
     if own is not None:
         return own()
     return (lambda e: scalar_jacobian(basis, e)), 1.0
@@ -57,17 +57,21 @@ class GaussianBasis:
         return (-2.0 * self._inv_w2) * s[:, None] * d
 
     def scalar_jacobian(self, e: float) -> list:
-        """:meth:`jacobian` of a one-dimensional e, as floats: ``-2/w^2 (e - c_i) s_i``. A plain
-        list comprehension beats six numpy calls on twelve elements."""
+        """:meth:`jacobian` of a one-dimensional e, as floats: ``-2/w^2 (e - c_i) s_i``.
+
+        A plain list comprehension beats six numpy calls on twelve elements.
+        """
         inv_w2, scale, exp = self._inv_w2, -2.0 * self._inv_w2, math.exp
         if inv_w2 == 1.0:   # the paper's width: the product by 1.0 is exact, skip it
             return [scale * (d := e - c) * exp(-(d * d)) for c in self._centre_list]
         return [scale * (d := e - c) * exp(-(d * d) * inv_w2) for c in self._centre_list]
 
     def scalar_jacobian_parts(self):
-        """``column(e) = [(e - c_i) s_i]`` and ``factor = -2/w^2``. For the paper's width the
-        factor is -2, a power of two: applying it to the dot products instead of to each entry
-        changes no bit."""
+        """``column(e) = [(e - c_i) s_i]`` and ``factor = -2/w^2``.
+
+        For the paper's width the factor is -2, a power of two: applying it to the dot products
+        instead of to each entry changes no bit.
+        """
         centres, inv_w2, exp = self._centre_list, self._inv_w2, math.exp
         if inv_w2 == 1.0:
 

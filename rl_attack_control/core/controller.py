@@ -51,7 +51,8 @@ class ControlStep:
 class _FromFloats:
     """A :class:`ControlStep` array field that :class:`ScalarControlStep` builds on first read
     from the floats the kernel stored, then keeps in the instance dict. A non-data descriptor, so
-    later reads are plain attribute reads and assignment behaves as on any dataclass field."""
+    later reads are plain attribute reads and assignment behaves as on any dataclass field.
+    """
 
     def __init__(self, index):
         self.index = index
@@ -74,7 +75,8 @@ class ScalarControlStep(ControlStep):
     state_error, reference)``, a float for each one-element field and a tuple of floats for the
     last two: a headless loop reads the effort alone, and the other seven arrays would be a good
     part of its step. The dataclass ``__init__`` (and so ``dataclasses.replace``) still works
-    and stores the arrays given."""
+    and stores the arrays given.
+    """
 
     u_hat = _FromFloats(0)
     v_hat = _FromFloats(1)
@@ -90,7 +92,8 @@ class WeightGuard:
     """Bounded-norm guard (SPEC §1.3): a vector whose update is non-finite keeps its old value
     (scaled onto the ball if it lies outside it: initial weights of 1e150 made every update
     overflow, and were kept as they were for the run), one whose norm exceeds ``max_norm`` is
-    scaled back onto the ball. Every intervention counts."""
+    scaled back onto the ball. Every intervention counts.
+    """
 
     max_norm: float = 1.0e3
     events: int = 0
@@ -133,18 +136,18 @@ class Controller:
         # assigning any field from outside (a weight vector included) drops it, and the next
         # step compiles a new one from the current values.
         object.__setattr__(self, name, value)
-        object.__setattr__(self, "_kernel", None)
+        object.__setattr__(self, '_kernel', None)
 
     def __getstate__(self):
         # copies and pickles start without a kernel: it would share (or fail to pickle) the
         # original's weight array and closures
         state = dict(self.__dict__)
-        state.pop("_kernel", None)
+        state.pop('_kernel', None)
         return state
 
     def weighting(self, terms):
         if isinstance(self.Q, str):
-            if self.Q == "ggT":
+            if self.Q == 'ggT':
                 return terms.input_gain @ terms.input_gain.T
             return np.eye(terms.error.size)
         return self.Q
@@ -159,7 +162,7 @@ class Controller:
             kernel = ScalarKernel.compile(self) if self.fast_path else None
             if kernel is None:
                 return self.generic_step(k, x_measured)
-            object.__setattr__(self, "_kernel", kernel)
+            object.__setattr__(self, '_kernel', kernel)
         try:
             return kernel.step(self, k, x_measured)
         except ValueError:
@@ -224,7 +227,7 @@ class ScalarKernel:
         self.law = c.law
         self.evaluate = formulation.scalar_evaluator()
         self.column, self.factor = scalar_jacobian_parts(basis)     # dS = factor * column(e)
-        self.probe = getattr(probing, "scalar", None) or (lambda t: float(probing(t)[0]))
+        self.probe = getattr(probing, 'scalar', None) or (lambda t: float(probing(t)[0]))
         self.G, self.K, _ = formulation.scalar_gains()
         G, K = self.G, self.K
         self.gamma = gamma = float(c.gamma)
@@ -246,13 +249,13 @@ class ScalarKernel:
         stack[3] = 0.0
         self.stack, self.rows, self.column_row = stack, (stack[0], stack[1], stack[2]), stack[3]
         fields = c.__dict__         # the controller's weights become views of the kernel's rows
-        fields["critic"], fields["actor"], fields["adversary"] = self.rows
+        fields['critic'], fields['actor'], fields['adversary'] = self.rows
 
     @staticmethod
     def applies(controller) -> bool:
-        return (getattr(controller.formulation, "scalar", False)
-                and hasattr(controller.formulation, "scalar_evaluator")
-                and hasattr(controller.law, "scalar_rates"))
+        return (getattr(controller.formulation, 'scalar', False)
+                and hasattr(controller.formulation, 'scalar_evaluator')
+                and hasattr(controller.law, 'scalar_rates'))
 
     @classmethod
     def compile(cls, controller):
@@ -260,9 +263,9 @@ class ScalarKernel:
         return cls(controller) if cls.applies(controller) else None
 
     def weighting(self, Q):
-        """Controller.weighting's 1 x 1 Q as a float."""
+        """Control.weighting's 1 x 1 Q as a float."""
         if isinstance(Q, str):
-            return self.G * self.G if Q == "ggT" else 1.0
+            return self.G * self.G if Q == 'ggT' else 1.0
         return float(np.asarray(Q)[0, 0])
 
     def step(self, c: Controller, k, x_measured):
@@ -328,5 +331,5 @@ class ScalarKernel:
         self.stack, self.rows, self.column_row = new, (new[0], new[1], new[2]), new[3]
         # past Controller.__setattr__: these are the kernel's own rows, not a new setting
         fields = c.__dict__
-        fields["critic"], fields["actor"], fields["adversary"] = self.rows
+        fields['critic'], fields['actor'], fields['adversary'] = self.rows
         return out

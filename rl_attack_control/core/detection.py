@@ -56,7 +56,8 @@ RESPONSE_CODES = {'none': 0, 'freeze_learning': 1, 'fallback': 2}
 
 def chi2_survival(x, dof):
     """P(X > x) for X chi-square with ``dof`` degrees of freedom (closed forms: a Poisson sum
-    for even dof, erfc plus a sum for odd; the terms in logarithms, so no overflow)."""
+    for even dof, erfc plus a sum for odd; the terms in logarithms, so no overflow).
+    """
     if x <= 0.0:
         return 1.0
     h = 0.5 * x
@@ -71,7 +72,8 @@ def chi2_survival(x, dof):
 
 def chi2_quantile(upper, dof):
     """The x with ``chi2_survival(x, dof) == upper`` (bisection to the last bit): the
-    threshold of a test of false-alarm probability ``upper``."""
+    threshold of a test of false-alarm probability ``upper``.
+    """
     low, high = 0.0, max(1.0, float(dof))
     while chi2_survival(high, dof) > upper:
         low, high = high, 2.0 * high
@@ -89,7 +91,8 @@ def chi2_quantile(upper, dof):
 class Watermark:
     """Gaussian command watermark: step k's value is drawn from its own generator
     ``[seed, NOISE_STREAM, WATERMARK, k]``, so an observer that misses a step (realtime) still
-    knows every other step's value."""
+    knows every other step's value.
+    """
 
     def __init__(self, std, seed):
         self.std = np.asarray(std, dtype=float)
@@ -117,7 +120,8 @@ class OneStepModel:
 
 class Whitener:
     """``Sigma^-1/2`` of a residual covariance, with its small eigenvalues raised (module
-    docstring) and ``dof`` the count of the others."""
+    docstring) and ``dof`` the count of the others.
+    """
 
     def __init__(self, covariance):
         covariance = np.asarray(covariance, dtype=float)
@@ -218,7 +222,8 @@ def build_detector(spec):
 @dataclass
 class DetectionRecord:
     """Per-step rows of a monitor: the steps it observed (thresholds: those in force then,
-    infinite before the covariance is known), and the response of each step it commanded."""
+    infinite before the covariance is known), and the response of each step it commanded.
+    """
 
     names: list
     steps: list = field(default_factory=list)
@@ -231,7 +236,8 @@ class DetectionRecord:
 
 class Monitor:
     """The residual and the detectors of one scenario, fed step by step: :meth:`observe` with
-    the state received at step k, then :meth:`commanded` with the command sent at step k."""
+    the state received at step k, then :meth:`commanded` with the command sent at step k.
+    """
 
     def __init__(self, spec, plant, period, substeps, effort_limit=None, seed=0):
         self.model = OneStepModel(plant, period, substeps, effort_limit)
@@ -265,7 +271,8 @@ class Monitor:
 
     def observe(self, k, measured):
         """Step k's statistics and alarms from the state received at k; returns whether any
-        detector is in alarm."""
+        detector is in alarm.
+        """
         measured = np.array(measured, dtype=float)
         residual = np.zeros(self.n)
         statistics = [0.0] * len(self.detectors)
@@ -331,7 +338,8 @@ class Monitor:
 class InitialPolicy:
     """``fallback.law: initial_policy``: the learner's own policy with its initial weights and
     without probing (admissible, SPEC §1.3), which no attack during the run has shaped. A
-    policy as the baselines' (:mod:`.baselines`): ``policy(t, x) -> u``."""
+    policy as the baselines' (:mod:`.baselines`): ``policy(t, x) -> u``.
+    """
 
     def __init__(self, controller):
         self.controller = controller
@@ -353,7 +361,8 @@ class SupervisedController:
     """A :class:`~.controller.Controller` with the monitor and the response in front of it:
     the same ``step(k, x) -> ControlStep``, whose ``effort`` is what is sent (the fallback's or
     the learner's, plus the watermark, within the effort limit). Attributes other than its own
-    are the learner's (read and set), so the nodes treat it as the controller."""
+    are the learner's (read and set), so the nodes treat it as the controller.
+    """
 
     _own = ('inner', 'monitor', 'on_alarm', 'fallback', 'hold_steps', 'fallback_until',
             'model_state', 'estimate')
@@ -436,7 +445,8 @@ class SupervisedController:
 def build_supervision(spec, controller, plant, period, substeps, seed, fallback=None):
     """The controller to use for a resolved ``detection`` block: ``controller`` itself when
     there is none, else a :class:`SupervisedController` (``fallback``: the policy
-    ``policy(t, x) -> u`` of ``fallback.law``, needed when ``on_alarm`` is ``fallback``)."""
+    ``policy(t, x) -> u`` of ``fallback.law``, needed when ``on_alarm`` is ``fallback``).
+    """
     if spec is None:
         return controller
     monitor = Monitor(spec, plant, period, substeps, controller.effort_limit, seed)
@@ -447,7 +457,8 @@ def build_supervision(spec, controller, plant, period, substeps, seed, fallback=
 
 def replay_monitor(spec, plant, period, substeps, effort_limit, seed, measured, command):
     """A monitor fed offline from a log: ``measured`` (N, n) the states the controller received,
-    ``command`` (N, m) what it sent. It computes what the controller's own monitor computed."""
+    ``command`` (N, m) what it sent. It computes what the controller's own monitor computed.
+    """
     monitor = Monitor(spec, plant, period, substeps, effort_limit, seed)
     for k in range(len(measured)):
         monitor.observe(k, measured[k])
@@ -493,7 +504,8 @@ def detection_metrics(names, alarms, windows, period):
 def detection_sections(monitor, row=-1):
     """Sections of ``~/detection`` for one observed step of ``monitor`` (the last by default):
     ``step``, ``residual`` (n), ``response`` (:data:`RESPONSE_CODES`, 0 for an observer), then
-    per detector ``statistic:NAME``, ``threshold:NAME``, ``alarm:NAME`` (0/1)."""
+    per detector ``statistic:NAME``, ``threshold:NAME``, ``alarm:NAME`` (0/1).
+    """
     rec = monitor.record
     step = rec.steps[row]
     if monitor.keep:
@@ -524,7 +536,8 @@ def roc(rows, names):
     level the index of a threshold setting. Returns ``{'levels', 'attacks', 'false_alarm_rate':
     {(name, level): alarm steps per monitored step of the clean runs}, 'detection': {(attack,
     name, level): fraction of runs detected}, 'delay': {(attack, name, level): median delay of
-    the runs detected, or None}}``."""
+    the runs detected, or None}}``.
+    """
     groups = {}
     for attack, level, metrics, monitored in rows:
         groups.setdefault((attack, level), []).append((metrics, monitored))

@@ -41,31 +41,31 @@ class ErrorTerms:
 
 
 class TrackingFormulation:
-    def __init__(self, plant, reference, error: str = "state", feedforward: str = "none",
+    def __init__(self, plant, reference, error: str = 'state', feedforward: str = 'none',
                  filter_gain=1.0):
         self.plant = plant
         self.reference = reference
         self.error_kind = error
         self.feedforward_kind = feedforward
         n = plant.n
-        if error == "state":
+        if error == 'state':
             self.error_map = np.eye(n)
-        elif error == "filtered":
+        elif error == 'filtered':
             if n % 2:
                 raise ValueError("controller.error: 'filtered' needs a mechanical plant with "
-                                 f"x = [q; qd] (even state dimension), got n = {n}")
+                                 f'x = [q; qd] (even state dimension), got n = {n}')
             joints = n // 2
             lam = np.broadcast_to(np.asarray(filter_gain, dtype=float), (joints,))
             self.error_map = np.hstack([np.diag(lam), np.eye(joints)])
         else:
-            raise ValueError(f"controller.error: unknown formulation {error!r}")
-        if feedforward not in ("none", "model"):
-            raise ValueError(f"controller.feedforward: unknown kind {feedforward!r}")
+            raise ValueError(f'controller.error: unknown formulation {error!r}')
+        if feedforward not in ('none', 'model'):
+            raise ValueError(f'controller.feedforward: unknown kind {feedforward!r}')
         self.dimension = self.error_map.shape[0]
-        self._identity = error == "state"
+        self._identity = error == 'state'
         # (G, K, G^+) once for all steps when g and beta are constant (plants' constant_gains)
         self._gains = None
-        if getattr(plant, "constant_gains", False):
+        if getattr(plant, 'constant_gains', False):
             G, K = self.gains_at(np.zeros(n))
             self._gains = (G, K, left_inverse(G))
         self.scalar = self._gains is not None and self._gains[0].shape == (1, 1) \
@@ -83,8 +83,8 @@ class TrackingFormulation:
             G, K, G_plus = self._gains
         else:
             G, K = self.gains_at(x)
-            G_plus = left_inverse(G) if self.feedforward_kind == "model" else None
-        if self.feedforward_kind == "model":
+            G_plus = left_inverse(G) if self.feedforward_kind == 'model' else None
+        if self.feedforward_kind == 'model':
             u_ff = -(G_plus @ raw_drift)
             drift = raw_drift + G @ u_ff
         else:
@@ -109,14 +109,15 @@ class TrackingFormulation:
         x_d are tuples of n floats, e, F and u_ff the single components of e, F and u_ff, and
         ``xs`` is the state as a sequence of floats. The same arithmetic in the same order as
         :meth:`evaluate`; ``scalar`` leaves two shapes: ``error: state`` with n = 1, and
-        ``error: filtered`` of one joint, n = 2 and C = [Lambda, 1]."""
+        ``error: filtered`` of one joint, n = 2 and C = [Lambda, 1].
+        """
         plant, reference = self.plant, self.reference
-        own_f = getattr(plant, "f_floats", None)
+        own_f = getattr(plant, 'f_floats', None)
         f_floats = own_f if own_f is not None else (lambda xs: plant.f(np.array(xs)).tolist())
-        own_sample = getattr(reference, "sample", None)
+        own_sample = getattr(reference, 'sample', None)
         sample_floats = own_sample if own_sample is not None else (lambda t: sample(reference, t))
         G, _, G_plus = self.scalar_gains()
-        model = self.feedforward_kind == "model"
+        model = self.feedforward_kind == 'model'
 
         # u_ff = -G^+ C (f - xd_dot) and F = C (f - xd_dot) + G u_ff, as in evaluate()
         if self._identity:                  # n = 1, C = [1]
@@ -148,7 +149,8 @@ class TrackingFormulation:
 
 def left_inverse(G):
     """G^+ for a full-column-rank G (the usual case: cheaper than an SVD each step); falls back
-    to the SVD pseudo-inverse when G'G is singular."""
+    to the SVD pseudo-inverse when G'G is singular.
+    """
     if G.shape[1] == 1:
         norm2 = float(G[:, 0] @ G[:, 0])
         if norm2 > 0.0:

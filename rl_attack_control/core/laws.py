@@ -44,7 +44,7 @@ class PolicyTerms:
 
 
 def policies(terms, dS, weights, delta, gamma, Q):
-    """Evaluate SPEC §1.2 for the given (critic, actor, adversary) weights."""
+    """Evalu SPEC §1.2 for the given (critic, actor, adversary) weights."""
     critic, actor, adversary = weights
     e, G, K = terms.error, terms.input_gain, terms.adversary_gain
     u_hat = -delta * (G.T @ e) - 0.5 * (G.T @ (dS.T @ actor))
@@ -65,7 +65,7 @@ class SynchronousLaw:
     F2 is ``coupling`` times the identity.
     """
 
-    name = "synchronous"
+    name = 'synchronous'
 
     def __init__(self, critic=10.0, actor=1.0, adversary=1.0, coupling=1.0):
         self.critic_rate, self.actor_rate = float(critic), float(actor)
@@ -114,7 +114,7 @@ class PaperLaw:
     ``dphi/dWv = 1/(2 gamma^2) dS K (K' J_e - 2 gamma^2 v)``; ``W_dot = -alpha phi dphi/dW``.
     """
 
-    name = "paper"
+    name = 'paper'
 
     def __init__(self, critic=1.0, actor=1.0, adversary=1.0, coupling=None):
         self.critic_rate, self.actor_rate = float(critic), float(actor)
@@ -132,7 +132,8 @@ class PaperLaw:
 
     def scalar_rates(self, dots, policy, G, K, gamma):
         """:meth:`rates` for ne = m = p = 1 (module docstring, "Scalar forms"): each dphi/dW is
-        s times a scalar; no coupling terms."""
+        s times a scalar; no coupling terms.
+        """
         u_hat, v_hat, value_gradient, closed, phi = policy
         d_actor = -0.5 * (G * (2.0 * u_hat + G * value_gradient))
         d_adversary = ((K * (K * value_gradient - 2.0 * gamma * gamma * v_hat))
@@ -141,7 +142,7 @@ class PaperLaw:
                 -self.adversary_rate * phi * d_adversary, 0.0, 0.0)
 
 
-LAWS = {"synchronous": SynchronousLaw, "paper": PaperLaw}
+LAWS = {'synchronous': SynchronousLaw, 'paper': PaperLaw}
 
 
 class ProbingNoise:

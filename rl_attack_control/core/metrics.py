@@ -15,7 +15,7 @@ CONVERGENCE_TOLERANCE = 0.05
 
 def state_weight(Q, plant, x):
     if isinstance(Q, str):
-        if Q == "ggT":
+        if Q == 'ggT':
             g = plant.g(x)
             return g @ g.T
         return np.eye(plant.n)
@@ -45,7 +45,7 @@ def weights_converged_at(times, weights):
     return float(times[last_out + 1])
 
 
-@np.errstate(over="ignore", invalid="ignore")   # a diverged run: finite says so, not a warning
+@np.errstate(over='ignore', invalid='ignore')   # a diverged run: finite says so, not a warning
 def compute_metrics(*, scenario_name, period, state_error, effort, weight_times, weights,
                     cost_weights, critic, actor, adversary):
     """SPEC §4 metrics from step arrays.
@@ -58,8 +58,8 @@ def compute_metrics(*, scenario_name, period, state_error, effort, weight_times,
     effort = np.asarray(effort, dtype=float)
     steps = state_error.shape[0]
     late = state_error[steps // 2:] if steps > 1 else state_error
-    cost_rate = (np.einsum("ki,kij,kj->k", state_error, cost_weights, state_error)
-                 + np.einsum("ki,ki->k", effort, effort))
+    cost_rate = (np.einsum('ki,kij,kj->k', state_error, cost_weights, state_error)
+                 + np.einsum('ki,ki->k', effort, effort))
     rms = np.sqrt(np.mean(state_error ** 2, axis=0))
     cost = float(np.sum(cost_rate) * period)
     # a state that stayed finite but grew past 1e154 overflows the squares: the run diverged all
@@ -72,14 +72,14 @@ def compute_metrics(*, scenario_name, period, state_error, effort, weight_times,
         return [float(v) for v in np.asarray(values, dtype=float).reshape(-1)]
 
     return {
-        "scenario": scenario_name,
-        "steps": int(steps),
-        "duration": float(steps * period),
-        "rms_error": listed(rms),
-        "rms_error_late": listed(np.sqrt(np.mean(late ** 2, axis=0))),
-        "max_abs_error_late": listed(np.max(np.abs(late), axis=0)),
-        "cost": cost,
-        "weights_final": {"critic": listed(critic), "actor": listed(actor), "adversary": listed(adversary)},
-        "weights_converged_at": weights_converged_at(weight_times, weights),
-        "finite": finite,
+        'scenario': scenario_name,
+        'steps': int(steps),
+        'duration': float(steps * period),
+        'rms_error': listed(rms),
+        'rms_error_late': listed(np.sqrt(np.mean(late ** 2, axis=0))),
+        'max_abs_error_late': listed(np.max(np.abs(late), axis=0)),
+        'cost': cost,
+        'weights_final': {'critic': listed(critic), 'actor': listed(actor), 'adversary': listed(adversary)},
+        'weights_converged_at': weights_converged_at(weight_times, weights),
+        'finite': finite,
     }

@@ -34,7 +34,8 @@ class GaussianNoise:
 
 class PlantNoise:
     """The ``plant.noise`` of a resolved scenario: ``process`` and ``measurement``, each a
-    :class:`GaussianNoise` or None."""
+    :class:`GaussianNoise` or None.
+    """
 
     def __init__(self, spec, seed):
         spec = spec or {}

@@ -32,7 +32,7 @@ class Manipulator:
     damping: float = 2.0
     mgl: float = 10.0
     beta_vector: tuple = (1.0, 1.0)
-    joints: tuple = ("joint1",)
+    joints: tuple = ('joint1',)
 
     n = 2
     m = 1
@@ -51,12 +51,12 @@ class Manipulator:
         return np.asarray(self.beta_vector, dtype=float).reshape(2, 1)
 
     def f_floats(self, x):
-        """f(x) of eq. (1) in Python floats, for the scalar controller kernel."""
+        """F(x) of eq. (1) in Python floats, for the scalar controller kernel."""
         q, qd = x
         return qd, (-self.damping * qd - self.mgl * math.sin(q)) / self.inertia
 
     def xdot(self, x, u, v):
-        """f + g u + beta v in scalars: the plant's hot path (RK4 calls it 4 times a sub-step)."""
+        """F + g u + beta v in scalars: the plant's hot path (RK4 calls it 4 times a sub-step)."""
         b1, b2 = self.beta_vector
         w = float(v[0]) if len(v) else 0.0
         qd = float(x[1])
@@ -68,7 +68,8 @@ class Manipulator:
         zero-order-hold interval); x, u, v are arrays. u and v are held over the interval, so
         ``qdd = (u - B qd - Mgl sin q) / J + beta_2 v`` is ``a - b qd - c sin q`` with a, b, c
         computed once (the same sum, rounded differently: test/test_fast_path.py holds it to
-        the generic step)."""
+        the generic step).
+        """
         b1, b2 = self.beta_vector
         J = self.inertia
         w = v.item(0) if v.size else 0.0
@@ -123,19 +124,19 @@ class LinearPlant:
 def default_joint_names(plant) -> tuple:
     """A mechanical plant (even n) names n/2 joints; otherwise one pseudo-joint per state."""
     count = plant.n // 2 if plant.n % 2 == 0 else plant.n
-    return tuple(f"joint{i + 1}" for i in range(count))
+    return tuple(f'joint{i + 1}' for i in range(count))
 
 
 def load_object(spec: str):
     """Import ``module:attribute`` (SPEC §5 ``factory``)."""
-    if not isinstance(spec, str) or ":" not in spec:
+    if not isinstance(spec, str) or ':' not in spec:
         raise ValueError(f"expected 'module:function', got {spec!r}")
-    module_name, attr = spec.split(":", 1)
+    module_name, attr = spec.split(':', 1)
     module = importlib.import_module(module_name)
     try:
         return getattr(module, attr)
     except AttributeError:
-        raise ValueError(f"module {module_name!r} has no attribute {attr!r}") from None
+        raise ValueError(f'module {module_name!r} has no attribute {attr!r}') from None
 
 
 def rk4_step(plant, x, u, v, period, substeps, fast=True):
@@ -146,11 +147,11 @@ def rk4_step(plant, x, u, v, period, substeps, fast=True):
     test/test_fast_path.py holds the specialised versions to).
     """
     if fast:
-        own = getattr(plant, "rk4", None)
+        own = getattr(plant, 'rk4', None)
         if own is not None:
             return own(x, u, v, period, substeps)
     h = period / substeps
-    xdot_fast = getattr(plant, "xdot", None) if fast else None
+    xdot_fast = getattr(plant, 'xdot', None) if fast else None
 
     def xdot(state):
         if xdot_fast is not None:

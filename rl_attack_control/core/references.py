@@ -13,7 +13,7 @@ import numpy as np
 
 def sample(reference, t):
     """``(x_d(t), xd_dot(t))`` as tuples of floats, from the reference's own ``sample`` if any."""
-    own = getattr(reference, "sample", None)
+    own = getattr(reference, 'sample', None)
     if own is not None:
         return own(t)
     return tuple(reference.state(t).tolist()), tuple(reference.rate(t).tolist())
@@ -35,7 +35,7 @@ class PaperReference:
         return np.array([-(2.0 / 0.7) * np.cos(0.7 * t), 2.0 * np.sin(0.7 * t)])
 
     def sample(self, t: float):
-        """state(t) and rate(t) in floats, sharing one sine and one cosine."""
+        """State(t) and rate(t) in floats, sharing one sine and one cosine."""
         s, c = math.sin(0.7 * t), math.cos(0.7 * t)
         return (-(2.0 / 0.49) * s, -(2.0 / 0.7) * c), (-(2.0 / 0.7) * c, 2.0 * s)
 

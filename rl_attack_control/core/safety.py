@@ -26,8 +26,11 @@ import numpy as np
 # ---------------------------------------------------------------------------- run-time guards
 
 def saturate(values, limit):
-    """``(clip(values, -limit, limit), saturated)``; ``limit`` None = no limit. (np.clip keeps a
-    NaN, which then counts as saturated; the nodes reject non-finite efforts before this.)"""
+    """``(clip(values, -limit, limit), saturated)``; ``limit`` None = no limit.
+
+    (np.clip keeps a NaN, which then counts as saturated; the nodes reject non-finite efforts
+    before this.)
+    """
     values = np.asarray(values, dtype=float)
     if limit is None:
         return values, False
@@ -46,12 +49,12 @@ class StateBound:
         x = np.asarray(x, dtype=float)
         bad = ~np.isfinite(x)
         if np.any(bad):
-            return f"the state is non-finite (components {np.flatnonzero(bad).tolist()}): {x.tolist()}"
+            return f'the state is non-finite (components {np.flatnonzero(bad).tolist()}): {x.tolist()}'
         if self.bound is not None and math.isfinite(self.bound):
             over = np.abs(x) > self.bound
             if np.any(over):
-                return (f"the state left the bound |x_i| <= {self.bound:g} (components "
-                        f"{np.flatnonzero(over).tolist()}): {x.tolist()}")
+                return (f'the state left the bound |x_i| <= {self.bound:g} (components '
+                        f'{np.flatnonzero(over).tolist()}): {x.tolist()}')
         return None
 
 
@@ -61,7 +64,8 @@ class Watchdog:
 
     :meth:`check` says whether the last input (before the first one: :meth:`arm`'s time) is older
     than ``timeout``, and whether that silence has just begun. ``events`` counts silences (one
-    however long it lasts). ``timeout`` None or <= 0 disables it."""
+    however long it lasts). ``timeout`` None or <= 0 disables it.
+    """
 
     timeout: float | None
     last: float | None = None
@@ -116,13 +120,15 @@ def _as_matrices(A, B, K, Q):
     K = np.asarray(K, dtype=float).reshape(n, -1)
     Q = np.atleast_2d(np.asarray(Q, dtype=float))
     if A.shape != (n, n) or Q.shape != (n, n):
-        raise ValueError(f"A and Q must be square of the same size, got {A.shape} and {Q.shape}")
+        raise ValueError(f'A and Q must be square of the same size, got {A.shape} and {Q.shape}')
     return A, B, K, Q
 
 
 def matrix_sign(H, tol=1e-13, max_iter=100):
-    """sign(H) by the scaled Newton iteration Z <- (c Z + (c Z)^-1) / 2, c = |det Z|^(-1/N).
-    Raises ``np.linalg.LinAlgError`` when H is (numerically) singular or it does not converge."""
+    """Sign(H) by the scaled Newton iteration Z <- (c Z + (c Z)^-1) / 2, c = |det Z|^(-1/N).
+
+    Raises ``np.linalg.LinAlgError`` when H is (numerically) singular or it does not converge.
+    """
     Z = np.array(H, dtype=float)
     size = Z.shape[0]
     for _ in range(max_iter):
@@ -131,17 +137,18 @@ def matrix_sign(H, tol=1e-13, max_iter=100):
         c = math.exp(-logdet / size) if sign != 0 and math.isfinite(logdet) else 1.0
         Zn = 0.5 * (c * Z + Zi / c)
         if not np.all(np.isfinite(Zn)):
-            raise np.linalg.LinAlgError("matrix sign iteration diverged")
+            raise np.linalg.LinAlgError('matrix sign iteration diverged')
         if np.linalg.norm(Zn - Z, 1) <= tol * max(1.0, np.linalg.norm(Zn, 1)):
             return Zn
         Z = Zn
-    raise np.linalg.LinAlgError("matrix sign iteration did not converge")
+    raise np.linalg.LinAlgError('matrix sign iteration did not converge')
 
 
 def game_riccati(A, B, K, Q, gamma, *, tol=1e-9) -> GameSolution:
     """Stabilising solution of ``A'P + PA + Q - P (B B' - K K'/gamma^2) P = 0`` (module doc).
 
-    ``gamma`` may be ``math.inf`` (the LQ problem, no adversary)."""
+    ``gamma`` may be ``math.inf`` (the LQ problem, no adversary).
+    """
     A, B, K, Q = _as_matrices(A, B, K, Q)
     n = A.shape[0]
     inv_g2 = 0.0 if math.isinf(gamma) else 1.0 / (gamma * gamma)
@@ -151,42 +158,43 @@ def game_riccati(A, B, K, Q, gamma, *, tol=1e-9) -> GameSolution:
     eig = np.linalg.eigvals(H)
     on_axis = np.abs(eig.real) <= 1e-8 * scale
     if np.any(on_axis):
-        return GameSolution(False, f"the Hamiltonian has eigenvalue(s) on the imaginary axis "
+        return GameSolution(False, f'the Hamiltonian has eigenvalue(s) on the imaginary axis '
                                    f"({', '.join(f'{z:.4g}' for z in eig[on_axis])})", None, eig)
     if np.count_nonzero(eig.real < 0) != n:
-        return GameSolution(False, "the Hamiltonian has no n-dimensional stable subspace", None, eig)
+        return GameSolution(False, 'the Hamiltonian has no n-dimensional stable subspace', None, eig)
     try:
         W = matrix_sign(H)
     except np.linalg.LinAlgError as exc:
-        return GameSolution(False, f"no stable subspace ({exc})", None, eig)
+        return GameSolution(False, f'no stable subspace ({exc})', None, eig)
     # (W + I) [I; P] = 0 on the stable subspace: [W12; W22 + I] P = -[W11 + I; W21]
     I = np.eye(n)
     lhs = np.vstack([W[:n, n:], W[n:, n:] + I])
     rhs = -np.vstack([W[:n, :n] + I, W[n:, :n]])
     if np.linalg.matrix_rank(lhs, tol=1e-10 * max(1.0, np.linalg.norm(lhs, 2))) < n:
-        return GameSolution(False, "the stable subspace is not a graph [I; P] (X1 is singular)",
+        return GameSolution(False, 'the stable subspace is not a graph [I; P] (X1 is singular)',
                             None, eig)
     P = np.linalg.lstsq(lhs, rhs, rcond=None)[0]
     P = 0.5 * (P + P.T)
     residual = A.T @ P + P @ A + Q - P @ S @ P
     size = max(1.0, np.linalg.norm(P, 2), np.linalg.norm(Q, 2))
     if not np.all(np.isfinite(P)) or np.abs(residual).max() > 1e-6 * size * size:
-        return GameSolution(False, "the stable subspace gives no solution (ill-conditioned)", P, eig)
+        return GameSolution(False, 'the stable subspace gives no solution (ill-conditioned)', P, eig)
     closed = np.linalg.eigvals(A - S @ P)
     if not np.all(closed.real < 0):
-        return GameSolution(False, "the solution is not stabilising", P, eig, closed)
+        return GameSolution(False, 'the solution is not stabilising', P, eig, closed)
     low = float(np.min(np.linalg.eigvalsh(P)))
     if low < -tol * max(1.0, np.linalg.norm(P, 2)):
-        return GameSolution(False, f"the stabilising solution is not positive semi-definite "
-                                   f"(eigenvalue {low:.4g})", P, eig, closed)
-    return GameSolution(True, "stabilising solution P >= 0", P, eig, closed)
+        return GameSolution(False, f'the stabilising solution is not positive semi-definite '
+                                   f'(eigenvalue {low:.4g})', P, eig, closed)
+    return GameSolution(True, 'stabilising solution P >= 0', P, eig, closed)
 
 
 def attenuation_bound(A, B, K, Q, *, rtol=1e-6) -> float | None:
     """The H-infinity attenuation bound gamma* = inf {gamma : game_riccati(...).ok}.
 
     None when even the LQ problem (gamma = inf) has no stabilising solution (then the trouble is
-    not gamma: (A, B) not stabilisable or (Q, A) not detectable); 0.0 when K = 0."""
+    not gamma: (A, B) not stabilisable or (Q, A) not detectable); 0.0 when K = 0.
+    """
     A, B, K, Q = _as_matrices(A, B, K, Q)
     if not game_riccati(A, B, K, Q, math.inf).ok:
         return None
@@ -228,10 +236,10 @@ class ErrorGame:
 
 def _drift_jacobian(plant):
     """(Jacobian of f, mask of its rows that are linear in x), or None when not known."""
-    if hasattr(plant, "A") and hasattr(plant, "B") and hasattr(plant, "K"):     # LinearPlant
+    if hasattr(plant, 'A') and hasattr(plant, 'B') and hasattr(plant, 'K'):     # LinearPlant
         A = np.asarray(plant.A, dtype=float)
         return A, np.ones(A.shape[0], dtype=bool)
-    if all(hasattr(plant, a) for a in ("inertia", "damping", "mgl")) and plant.n == 2:  # Manipulator
+    if all(hasattr(plant, a) for a in ('inertia', 'damping', 'mgl')) and plant.n == 2:  # Manipulator
         # f = [qd, (-B qd - Mgl sin q) / J]: the first row is linear, the second is not
         J = np.array([[0.0, 1.0], [np.nan, np.nan]])
         return J, np.array([True, False])
@@ -239,7 +247,7 @@ def _drift_jacobian(plant):
 
 
 def error_game(plant, formulation, Q) -> ErrorGame | None:
-    """The linear game of a formulation's error dynamics (SPEC §1.4), when it is one:
+    """The linear game of a formulation's error dynamics (SPEC §1.4), when it is one.
 
     - ``feedforward: model`` cancels ``G G^+ C (f - xd_dot)``; what stays,
       ``(I - G G^+) C (f - xd_dot)``, is linear in e when the rows of f it keeps are linear —
@@ -251,8 +259,9 @@ def error_game(plant, formulation, Q) -> ErrorGame | None:
     Both assume a reference consistent with the plant (x_d a trajectory of the part of f the input
     cannot reach; true of the zero and the paper reference). None otherwise (nonlinear error
     dynamics, python plants): no check. ``Q``: the scenario's controller.Q ('identity' | 'ggT' |
-    matrix) in error coordinates. Requires g and beta constant (``constant_gains``)."""
-    if not getattr(plant, "constant_gains", False):
+    matrix) in error coordinates. Requires g and beta constant (``constant_gains``).
+    """
+    if not getattr(plant, 'constant_gains', False):
         return None
     n = plant.n
     C = np.asarray(formulation.error_map, dtype=float)
@@ -260,8 +269,8 @@ def error_game(plant, formulation, Q) -> ErrorGame | None:
     x0 = np.zeros(n)
     G = C @ np.asarray(plant.g(x0), dtype=float)
     K = C @ np.asarray(plant.beta(x0), dtype=float)
-    identity = formulation.error_kind == "state"
-    if formulation.feedforward_kind == "model":
+    identity = formulation.error_kind == 'state'
+    if formulation.feedforward_kind == 'model':
         G_plus = np.linalg.pinv(G)
         M = (np.eye(ne) - G @ G_plus) @ C
     else:
@@ -280,16 +289,17 @@ def error_game(plant, formulation, Q) -> ErrorGame | None:
             return None
         A = M[:, linear] @ Jf[linear]
     if isinstance(Q, str):
-        Qm = G @ G.T if Q == "ggT" else np.eye(ne)
+        Qm = G @ G.T if Q == 'ggT' else np.eye(ne)
     else:
         Qm = np.asarray(Q, dtype=float)
-    kind = f"error: {formulation.error_kind}, feedforward: {formulation.feedforward_kind}"
+    kind = f'error: {formulation.error_kind}, feedforward: {formulation.feedforward_kind}'
     return ErrorGame(A, G, K, Qm, kind)
 
 
 def check_gamma(plant, formulation, Q, gamma) -> str | None:
     """None if ``gamma`` is admissible (or the check does not apply), else the reason, naming the
-    attenuation bound gamma* of the error game."""
+    attenuation bound gamma* of the error game.
+    """
     try:
         game = error_game(plant, formulation, Q)
         if game is None:
@@ -302,9 +312,9 @@ def check_gamma(plant, formulation, Q, gamma) -> str | None:
         return None
     if bound is None:
         return None                 # even the LQ problem has no solution: not gamma's fault
-    return (f"{gamma:g} is at or below the H-infinity attenuation bound gamma* = {bound:.6g} of the "
-            f"error dynamics ({game.description}: e_dot = A e + B u + K v with A = "
-            f"{np.round(game.A, 6).tolist()}, B = {np.round(game.B, 6).tolist()}, K = "
-            f"{np.round(game.K, 6).tolist()}): the game Riccati equation "
+    return (f'{gamma:g} is at or below the H-infinity attenuation bound gamma* = {bound:.6g} of the '
+            f'error dynamics ({game.description}: e_dot = A e + B u + K v with A = '
+            f'{np.round(game.A, 6).tolist()}, B = {np.round(game.B, 6).tolist()}, K = '
+            f'{np.round(game.K, 6).tolist()}): the game Riccati equation '
             f"A'P + PA + Q - P (BB' - KK'/gamma^2) P = 0 has no stabilising solution P >= 0 "
-            f"({sol.reason}); choose gamma > {bound:.6g}")
+            f'({sol.reason}); choose gamma > {bound:.6g}')

@@ -8,18 +8,18 @@ from ..core.scenario import load_scenario
 
 
 def scenario_dir() -> Path:
-    """config/scenarios of the source tree, or of the installed share/ directory."""
-    here = Path(__file__).resolve().parents[2] / "config" / "scenarios"
+    """Config/scenarios of the source tree, or of the installed share/ directory."""
+    here = Path(__file__).resolve().parents[2] / 'config' / 'scenarios'
     if here.is_dir():
         return here
     try:        # ament_index_python: only where the package is installed through ament
         from ament_index_python.packages import get_package_share_directory
-        return Path(get_package_share_directory("rl_attack_control")) / "config" / "scenarios"
+        return Path(get_package_share_directory('rl_attack_control')) / 'config' / 'scenarios'
     except Exception:
         return here
 
 
-PACKAGE = "rl_attack_control"
+PACKAGE = 'rl_attack_control'
 
 
 def package_prefix():
@@ -34,18 +34,21 @@ def package_prefix():
 def scenario_places() -> list:
     """Where a relative scenario path is looked for, in order: the working directory, the
     package's share directory (a colcon install: ``config/scenarios/x.yaml`` from anywhere),
-    the source tree."""
+    the source tree.
+    """
     places = [Path.cwd()]
     prefix = package_prefix()
     if prefix is not None:
-        places.append(prefix / "share" / PACKAGE)
+        places.append(prefix / 'share' / PACKAGE)
     places.append(Path(__file__).resolve().parents[2])
     return places
 
 
 def find_scenario(path) -> Path:
     """A scenario path as given, else in the first of :func:`scenario_places` that holds it.
-    A path found nowhere is returned as given (its reader then says it does not exist)."""
+
+    A path found nowhere is returned as given (its reader then says it does not exist).
+    """
     candidate = Path(path).expanduser()
     if candidate.is_absolute() or candidate.exists():
         return candidate
@@ -57,13 +60,12 @@ def find_scenario(path) -> Path:
 
 def load_scenario_saying(source, overrides=()) -> dict:
     """:func:`~..core.scenario.load_scenario` for a verb: a setting the scenario gives but the
-    run will not use is said on stderr (``rl-attack-control: warning: <key>: ...``)."""
+    run will not use is said on stderr (``rl-attack-control: warning: <key>: ...``).
+    """
     notes = []
     if isinstance(source, (str, Path)):
         source = find_scenario(source)
     scenario = load_scenario(source, overrides, notes)
     for note in notes:
-        print(f"rl-attack-control: warning: {note}", file=sys.stderr)
+        print(f'rl-attack-control: warning: {note}', file=sys.stderr)
     return scenario
-
-

@@ -42,20 +42,20 @@ V_HAT_LAG = 5
 
 
 class AttackerNode(SuiteNode):
-    node_name = "attacker"
+    node_name = 'attacker'
 
     def __init__(self):
         super().__init__(self.node_name)
         self.chains = self.comp.attacks
-        worst = any(a["type"] == "worst_case" for a in self.scenario["attack"])
-        self.use_diagnostics = self.declare("use_diagnostics", worst)
+        worst = any(a['type'] == 'worst_case' for a in self.scenario['attack'])
+        self.use_diagnostics = self.declare('use_diagnostics', worst)
         if worst and not self.use_diagnostics:
-            self.get_logger().warning("worst_case attack without use_diagnostics: it injects nothing")
-        duration = self.scenario["timing"]["duration"]
-        for i, attack in enumerate(self.scenario["attack"]):
+            self.get_logger().warning('worst_case attack without use_diagnostics: it injects nothing')
+        duration = self.scenario['timing']['duration']
+        for i, attack in enumerate(self.scenario['attack']):
             # core.scenario rejects impossible windows (stop <= start, replay windows); a window
             # that opens after the run ends is legal (a shortened run) but worth a word
-            if first_step_at(attack["start"], self.period) >= self.steps:
+            if first_step_at(attack['start'], self.period) >= self.steps:
                 self.get_logger().warning(
                     f"attack.{i} ({attack['type']} on {attack['link']}) never acts: it starts at "
                     f"{attack['start']:g} s, the run ends at {duration:g} s")
@@ -70,40 +70,41 @@ class AttackerNode(SuiteNode):
         self.sensor = {}          # step -> (true, out)
         self.commands = {}        # step -> effort
         self.v_hat = {}           # step -> v_hat
-        self.state_pub = self.data_publisher(JointState, "~/joint_states")
-        self.command_pub = self.data_publisher(Float64MultiArray, "effort_controller/commands")
-        self.adv_pub = self.data_publisher(Float64MultiArray, "plant/adversarial_input")
-        self.injected_pub = self.data_publisher(Float64MultiArray, "~/injected")
-        self.state_topic = self.resolve_topic_name("joint_states")
-        self.command_topic = self.resolve_topic_name("controller/commands")
-        self.diag_topic = self.resolve_topic_name("controller/diagnostics")
-        self.loop_subscription(Float64MultiArray, "controller/commands", self.on_command)
+        self.state_pub = self.data_publisher(JointState, '~/joint_states')
+        self.command_pub = self.data_publisher(Float64MultiArray, 'effort_controller/commands')
+        self.adv_pub = self.data_publisher(Float64MultiArray, 'plant/adversarial_input')
+        self.injected_pub = self.data_publisher(Float64MultiArray, '~/injected')
+        self.state_topic = self.resolve_topic_name('joint_states')
+        self.command_topic = self.resolve_topic_name('controller/commands')
+        self.diag_topic = self.resolve_topic_name('controller/diagnostics')
+        self.loop_subscription(Float64MultiArray, 'controller/commands', self.on_command)
         if self.use_diagnostics:
-            self.loop_subscription(Float64MultiArray, "controller/diagnostics", self.on_diagnostics)
+            self.loop_subscription(Float64MultiArray, 'controller/diagnostics', self.on_diagnostics)
         self.start_when_matched(self.subscribe)
 
     def default_wait_for(self):
-        return ["~/joint_states=1", "effort_controller/commands=1"]
+        return ['~/joint_states=1', 'effort_controller/commands=1']
 
     def subscribe(self):
-        self.loop_subscription(JointState, "joint_states", self.on_state)
+        self.loop_subscription(JointState, 'joint_states', self.on_state)
         if self.lockstep:
             self._moved_at = time.monotonic()
             self.create_timer(1.0, self.check_peers)
-        links = sorted({a["link"] for a in self.scenario["attack"]})
+        links = sorted({a['link'] for a in self.scenario['attack']})
         self.get_logger().info(f"{len(self.scenario['attack'])} attack(s) on {', '.join(links) or 'nothing'} "
-                               f"({self.mode})")
+                               f'({self.mode})')
 
     def check_peers(self):
         """Lockstep: report the link this step waits for when nothing publishes it any more
-        (the plant or the controller died): the man in the middle would wait silently too."""
+        (the plant or the controller died): the man in the middle would wait silently too.
+        """
         if self.done:
             return
         stalled = time.monotonic() - max(self._moved_at, self._last_state_at) >= PEER_GRACE
         waiting_command = self.last_state is not None and self.next_command <= self.last_state
         topic = self.command_topic if waiting_command else self.state_topic
         step = self.next_command if waiting_command else self.next_state
-        self.report_unpublished([topic] if stalled else [], f"step {step}")
+        self.report_unpublished([topic] if stalled else [], f'step {step}')
         self.report_joiners([self.command_topic], step, armed=waiting_command and step > 0)
 
     # ------------------------------------------------------------------ sensor link
@@ -125,10 +126,10 @@ class AttackerNode(SuiteNode):
             # match): states go on untouched until its last word, its zero command
             self.ended_at = time.monotonic()
             self.get_logger().info(f"step {step} forwarded: waiting for the controller's last "
-                                   f"command (at most {self.end_grace:g} s)")
+                                   f'command (at most {self.end_grace:g} s)')
             self.create_timer(0.1, self.check_end)
             return
-        out = self.chains["sensor"].apply(step, x)
+        out = self.chains['sensor'].apply(step, x)
         self.sensor[step] = (x, out)
         # the message as received (a robot's other joints, stamp, effort), the driven joints
         # tampered with
@@ -147,11 +148,11 @@ class AttackerNode(SuiteNode):
 
     def check_end(self):
         if not self.done and time.monotonic() - self.ended_at > self.end_grace:
-            self.end(self.last_state, f"no last command within {self.end_grace:g} s")
+            self.end(self.last_state, f'no last command within {self.end_grace:g} s')
 
-    def end(self, step, why="the run is done"):
-        self.get_logger().info(f"done at step {step}; DoS drops: "
-                               + ", ".join(f"{link} {c.dropped}" for link, c in self.chains.items()))
+    def end(self, step, why='the run is done'):
+        self.get_logger().info(f'done at step {step}; DoS drops: '
+                               + ', '.join(f'{link} {c.dropped}' for link, c in self.chains.items()))
         self.command_zero(why)
         self.finish()
 
@@ -168,7 +169,7 @@ class AttackerNode(SuiteNode):
             # realtime, before any state: a command of step 10**6 accepted now made every real
             # one stale for the rest of the run
             self.reject(self.command_topic, messages.Rejected(
-                "future", "layout.dim[0].label", "no state has been forwarded yet"))
+                'future', 'layout.dim[0].label', 'no state has been forwarded yet'))
             return
         if step is None and not self.lockstep:
             # realtime, untagged: the controller's zero (stale state, shutdown) or another
@@ -176,7 +177,7 @@ class AttackerNode(SuiteNode):
             self.process_untagged(self.last_state, effort)
             if self.ended_at is not None:       # the controller's last word after its step N
                 self.get_logger().info(f"done at step {self.last_state}; the controller's last "
-                                       "command forwarded")
+                                       'command forwarded')
                 self.finish()
             return
         if step is None:                      # an untagged command belongs to the latest state
@@ -184,7 +185,7 @@ class AttackerNode(SuiteNode):
         expected = self.next_command if self.lockstep else self.last_state
         if step in self.commands:
             self.reject(self.command_topic, messages.Rejected(
-                "duplicate", "layout.dim[0].label", f"step {step} already has a command"))
+                'duplicate', 'layout.dim[0].label', f'step {step} already has a command'))
             return
         if not self.gate_step(self.command_topic, step, expected, self.last_command):
             return
@@ -197,29 +198,29 @@ class AttackerNode(SuiteNode):
         try:
             sections = messages.parse_diagnostics(msg)
             step = messages.section_step(sections)
-            v_hat = sections["v_hat"]
+            v_hat = sections['v_hat']
             if v_hat.size != self.p:
-                raise messages.Rejected("wrong_size", "data[v_hat]",
-                                        f"expected {self.p} value(s), got {v_hat.size}")
+                raise messages.Rejected('wrong_size', 'data[v_hat]',
+                                        f'expected {self.p} value(s), got {v_hat.size}')
         except messages.Rejected as exc:
             self.reject(self.diag_topic, exc)
             return
         if step in self.v_hat or step == self.last_command:
-            self.reject(self.diag_topic, messages.Rejected("duplicate", "data[step]",
-                                                           f"step {step} already has diagnostics"))
+            self.reject(self.diag_topic, messages.Rejected('duplicate', 'data[step]',
+                                                           f'step {step} already has diagnostics'))
             return
         if step < 0 or (self.last_command is not None and step < self.last_command):
             self.reject(self.diag_topic, messages.Rejected(
-                "stale", "data[step]", f"step {step} is older than the last command's, "
-                f"{self.last_command}" if step >= 0 else f"step {step} is before step 0"))
+                'stale', 'data[step]', f"step {step} is older than the last command's, "
+                f'{self.last_command}' if step >= 0 else f'step {step} is before step 0'))
             return
         if self.last_state is None or step > self.last_state:
             # the controller answers states this node forwarded: diagnostics of a later step are
             # forged (one far ahead stayed the realtime worst_case's v_hat for good; in lockstep
             # a flood of them grew the buffer without bound)
             self.reject(self.diag_topic, messages.Rejected(
-                "future", "data[step]", f"step {step} is beyond the last state forwarded, "
-                f"{self.last_state}"))
+                'future', 'data[step]', f'step {step} is beyond the last state forwarded, '
+                f'{self.last_state}'))
             return
         self.v_hat[step] = v_hat
         if not self.lockstep:
@@ -231,25 +232,27 @@ class AttackerNode(SuiteNode):
     def command_zero(self, why):
         """Realtime: one zero effort (untagged) to what this node commands, as the controller
         sends when it stops: the controller's own zero comes to this node after it is gone, and
-        a robot's JointGroupEffortController holds the last effort."""
+        a robot's JointGroupEffortController holds the last effort.
+        """
         if self.lockstep:
             return
         self.send(self.command_pub, messages.effort_cdr(np.zeros(self.m)))
-        self.get_logger().info(f"{why}: commanded zero effort on {self.command_pub.topic_name}")
+        self.get_logger().info(f'{why}: commanded zero effort on {self.command_pub.topic_name}')
 
     def publish_stop_status(self):
         try:
-            self.command_zero("stopped")
+            self.command_zero('stopped')
         finally:
             super().publish_stop_status()
 
     def process_untagged(self, step, u):
         """Realtime: an untagged command through the actuator and beta chains at ``step``,
-        forwarded untagged (it counts no step: the tagged ones of ``step`` still go through)."""
+        forwarded untagged (it counts no step: the tagged ones of ``step`` still go through).
+        """
         latest = self.v_hat[max(self.v_hat)] if self.use_diagnostics and self.v_hat else None
-        context = {"v_hat": latest}
-        effort = self.chains["actuator"].apply(step, u, context)
-        v = self.chains["beta"].apply(step, np.zeros(self.p), context)
+        context = {'v_hat': latest}
+        effort = self.chains['actuator'].apply(step, u, context)
+        v = self.chains['beta'].apply(step, np.zeros(self.p), context)
         self.send(self.command_pub, messages.effort_cdr(effort))
         self.send(self.adv_pub, messages.effort_cdr(v))
 
@@ -267,14 +270,14 @@ class AttackerNode(SuiteNode):
             if not self.lockstep and self.v_hat and step - max(self.v_hat) > V_HAT_LAG:
                 # the controller sends its diagnostics every step only for a worst_case
                 # scenario of its own (its state_publish_rate otherwise): say it, not just weaken
-                self.warn_throttled("v_hat_lag", f"the latest v_hat is of step {max(self.v_hat)}, "
-                                    f"{step - max(self.v_hat)} steps before the command of step "
+                self.warn_throttled('v_hat_lag', f'the latest v_hat is of step {max(self.v_hat)}, '
+                                    f'{step - max(self.v_hat)} steps before the command of step '
                                     f"{step}: the controller's diagnostics come decimated", 5.0)
         else:
             latest = None
-        context = {"v_hat": latest}
-        effort = self.chains["actuator"].apply(step, u, context)
-        v = self.chains["beta"].apply(step, np.zeros(self.p), context)
+        context = {'v_hat': latest}
+        effort = self.chains['actuator'].apply(step, u, context)
+        v = self.chains['beta'].apply(step, np.zeros(self.p), context)
         self.last_command, self.next_command = step, step + 1
         self._moved_at = time.monotonic()
         x, measured = self.sensor.pop(step, (np.full(self.n, np.nan), np.full(self.n, np.nan)))
@@ -296,5 +299,5 @@ def main(args=None):
     return run_node(AttackerNode, args)
 
 
-if __name__ == "__main__":
+if __name__ == '__main__':
     console_main(AttackerNode)

@@ -120,15 +120,15 @@ class SuiteNode(RobotTime, DeclaresParameters, Discovers, ReportsSafety, Node):
         self._safety_pub = None
         self._diagnostics_pub = None
         self._final_pubs = []      # bookkeeping writers (latched), acknowledged at the end too
-        self._last_state_at = -float("inf")     # monotonic time of the last accepted state
+        self._last_state_at = -float('inf')     # monotonic time of the last accepted state
         self._clock_limit = ClockLimit()        # realtime: steps ahead of the clock refused
         self._parameters_checked = False
         self._unpublished = set()               # topics reported as without a publisher
         self._writer_watch = WriterWatch()      # report_joiners: writers while the loop moved
         self._declare_common()
         self._load_scenario()
-        self._rejected_pub = self.create_publisher(Float64MultiArray, "~/rejected", LATCHED_QOS)
-        self._counts_pub = self.create_publisher(Float64MultiArray, "~/sent_counts", LATCHED_QOS)
+        self._rejected_pub = self.create_publisher(Float64MultiArray, '~/rejected', LATCHED_QOS)
+        self._counts_pub = self.create_publisher(Float64MultiArray, '~/sent_counts', LATCHED_QOS)
         self._final_pubs += [self._rejected_pub, self._counts_pub]
         self._status_timer = self.create_timer(self.status_period, self._publish_status)
 
@@ -145,20 +145,20 @@ class SuiteNode(RobotTime, DeclaresParameters, Discovers, ReportsSafety, Node):
             try:
                 raw = yaml.safe_load(self.scenario_text)
             except yaml.YAMLError as exc:
-                raise ConfigError(f"parameter scenario is not valid YAML: {exc}") from None
+                raise ConfigError(f'parameter scenario is not valid YAML: {exc}') from None
             self.scenario = load_scenario(raw)
         elif self.scenario_file:
             self.scenario = load_scenario(resolve_scenario_path(self.scenario_file), self.overrides)
         elif self.needs_scenario:
             path = default_scenario_path()
-            self.get_logger().info(f"no scenario or scenario_file given: running the shipped "
-                                   f"default scenario {DEFAULT_SCENARIO} ({path})")
+            self.get_logger().info(f'no scenario or scenario_file given: running the shipped '
+                                   f'default scenario {DEFAULT_SCENARIO} ({path})')
             self.scenario = load_scenario(path, self.overrides)
         else:
             self.scenario = None
         if self.scenario is None:
             self.comp = None
-            self.mode = self.mode_param or "lockstep"
+            self.mode = self.mode_param or 'lockstep'
             self.joints = list(self.joints_param)
             self.period = None
         else:
@@ -167,14 +167,14 @@ class SuiteNode(RobotTime, DeclaresParameters, Discovers, ReportsSafety, Node):
             self.steps = self.comp.steps
             plant = self.comp.plant
             self.n, self.m, self.p = plant.n, plant.m, plant.p
-            self.mode = self.mode_param or self.scenario["timing"]["mode"]
-            self.joints = list(self.joints_param) or list(self.scenario["plant"]["joints"])
-            want = len(self.scenario["plant"]["joints"])
+            self.mode = self.mode_param or self.scenario['timing']['mode']
+            self.joints = list(self.joints_param) or list(self.scenario['plant']['joints'])
+            want = len(self.scenario['plant']['joints'])
             if len(self.joints) != want or len(set(self.joints)) != want:
-                raise ConfigError(f"joints: expected {want} distinct name(s), got {self.joints}")
-        if self.mode not in ("lockstep", "realtime"):
+                raise ConfigError(f'joints: expected {want} distinct name(s), got {self.joints}')
+        if self.mode not in ('lockstep', 'realtime'):
             raise ConfigError(f"mode: expected 'lockstep' or 'realtime', got {self.mode!r}")
-        self.lockstep = self.mode == "lockstep"
+        self.lockstep = self.mode == 'lockstep'
 
     # ------------------------------------------------------------------ publishing
     def data_publisher(self, msg_type, name, qos=CONTROL_QOS):
@@ -186,7 +186,8 @@ class SuiteNode(RobotTime, DeclaresParameters, Discovers, ReportsSafety, Node):
 
     def send(self, pub, msg):
         """Publish a message object or its CDR bytes (:mod:`..protocol.cdr`, the loop's hot path) and
-        count it."""
+        count it.
+        """
         pub.publish(msg)
         self._sent[self._topic_of[pub]] += 1
 
@@ -195,7 +196,8 @@ class SuiteNode(RobotTime, DeclaresParameters, Discovers, ReportsSafety, Node):
         in realtime) that takes the serialized message (``raw=True``) and decodes it with
         :mod:`..protocol.cdr` into a view the parsers of :mod:`..protocol.messages` accept: rclpy's own
         conversion to a Python message costs several times more. Bytes that are not a CDR
-        message of ``msg_type`` are counted ``malformed`` (field ``cdr.<field>``) and dropped."""
+        message of ``msg_type`` are counted ``malformed`` (field ``cdr.<field>``) and dropped.
+        """
         qos = INPUT_QOS if self.lockstep else LATEST_INPUT_QOS
         decode = cdr.DECODERS[f"{msg_type.__module__.split('.')[0]}/msg/{msg_type.__name__}"]
         topic = self.resolve_topic_name(name)
@@ -204,7 +206,7 @@ class SuiteNode(RobotTime, DeclaresParameters, Discovers, ReportsSafety, Node):
             try:
                 msg = decode(data)
             except cdr.CdrError as exc:
-                self.reject(topic, messages.Rejected("malformed", f"cdr.{exc.field}", exc.detail))
+                self.reject(topic, messages.Rejected('malformed', f'cdr.{exc.field}', exc.detail))
                 return
             callback(msg)
 
@@ -217,14 +219,15 @@ class SuiteNode(RobotTime, DeclaresParameters, Discovers, ReportsSafety, Node):
     def _publish_status(self, done=False, final=False):
         """``~/rejected`` and ``~/safety`` when they changed, and on the last call (``done``,
         or ``final`` when stopped by a signal) even if not, so that the latched copies carry
-        the step the node ended at; then ``~/sent_counts``."""
+        the step the node ended at; then ``~/sent_counts``.
+        """
         if self._rejected_dirty or done or final:
             self._rejected_pub.publish(messages.counters(self._status_step, self._rejected))
             self._rejected_dirty = False
         if self._safety_pub is not None and (self._safety_dirty or done or final):
             self._safety_pub.publish(messages.counters(self._status_step, self._safety))
             self._safety_dirty = False
-        counts = {"done": 1.0 if done else 0.0}
+        counts = {'done': 1.0 if done else 0.0}
         counts.update(self._sent)
         self._counts_pub.publish(messages.counters(self._status_step, counts))
 
@@ -238,8 +241,8 @@ class SuiteNode(RobotTime, DeclaresParameters, Discovers, ReportsSafety, Node):
         if now - self._warned.get(key, -1e9) >= 2.0:
             self._warned[key] = now
             self.get_logger().warning(
-                f"rejected a message on {topic} ({exc.reason}, field {exc.field}): {exc.detail} "
-                f"[{self._rejected[exc.reason]} {exc.reason} so far]")
+                f'rejected a message on {topic} ({exc.reason}, field {exc.field}): {exc.detail} '
+                f'[{self._rejected[exc.reason]} {exc.reason} so far]')
 
     @property
     def rejected(self):
@@ -258,7 +261,8 @@ class SuiteNode(RobotTime, DeclaresParameters, Discovers, ReportsSafety, Node):
     def gate_step(self, topic, step, expected, last):
         """Step check: lockstep wants exactly ``expected``; realtime anything newer than ``last``.
 
-        Returns True to accept, else counts the rejection and returns False."""
+        Returns True to accept, else counts the rejection and returns False.
+        """
         try:
             check_step(step, expected, last, self.lockstep)
         except messages.Rejected as exc:
@@ -274,7 +278,8 @@ class SuiteNode(RobotTime, DeclaresParameters, Discovers, ReportsSafety, Node):
         slack for a first state that arrived late; the first state itself is taken as it comes,
         its stamp step 0 unless already a step of the run: SPEC §6, :mod:`.robot_time`).
         Returns ``(step, x, effort)`` and advances ``last_state``/``next_state``, or None (the
-        refusal counted; or the node is done and takes nothing more)."""
+        refusal counted; or the node is done and takes nothing more).
+        """
         if self.done:
             return None
         origin = self.state_origin(msg)
@@ -323,11 +328,12 @@ class SuiteNode(RobotTime, DeclaresParameters, Discovers, ReportsSafety, Node):
         Linux schedules threads one by one, and rclpy and Fast DDS have started theirs by now,
         so each task of ``/proc/self/task`` gets the policy (threads started later inherit it).
         Measured (benchmarks/loop_rate.py, 1 kHz, plant and controller at 50): latency p99
-        from about 2.5 ms to under 1 ms on this shared 2-core machine."""
+        from about 2.5 ms to under 1 ms on this shared 2-core machine.
+        """
         if not self.realtime_priority:
             return
         if self.lockstep:
-            self.get_logger().info("realtime_priority is ignored in lockstep mode")
+            self.get_logger().info('realtime_priority is ignored in lockstep mode')
             return
         param = os.sched_param(self.realtime_priority)
         done, error = for_each_thread(lambda t: os.sched_setscheduler(t, os.SCHED_FIFO, param))
@@ -338,25 +344,26 @@ class SuiteNode(RobotTime, DeclaresParameters, Discovers, ReportsSafety, Node):
                     os.sched_setscheduler(task, os.SCHED_OTHER, os.sched_param(0))
                 except OSError:
                     pass
-            self.get_logger().warning(f"cannot run under SCHED_FIFO priority "
-                                      f"{self.realtime_priority} ({error}): normal scheduling")
+            self.get_logger().warning(f'cannot run under SCHED_FIFO priority '
+                                      f'{self.realtime_priority} ({error}): normal scheduling')
             return
-        self.get_logger().info(f"SCHED_FIFO priority {self.realtime_priority} "
-                               f"({len(done)} threads)")
+        self.get_logger().info(f'SCHED_FIFO priority {self.realtime_priority} '
+                               f'({len(done)} threads)')
 
     def on_signal(self, signum):
-        """Stopped by SIGINT/SIGTERM before the end; returns the exit code.
+        """Stop by SIGINT/SIGTERM before the end; returns the exit code.
 
         The node publishes its counters (not done) and keeps its writers until every reliable
         reader has acknowledged what they sent, at most SIGNAL_ACK_TIMEOUT s (and never more than
         ``ack_timeout``): a recorder that is behind when the run is stopped would otherwise lose
-        what was still on its way. Nothing is spun meanwhile: the node sends nothing new."""
-        self.get_logger().info(f"stopped by signal {signal.Signals(signum).name}")
+        what was still on its way. Nothing is spun meanwhile: the node sends nothing new.
+        """
+        self.get_logger().info(f'stopped by signal {signal.Signals(signum).name}')
         try:
             self.publish_stop_status()
             self.wait_for_acknowledgements(min(self.ack_timeout, SIGNAL_ACK_TIMEOUT))
         except Exception as exc:     # the exit code must still say "stopped by a signal"
-            self.get_logger().error(f"while publishing the final counters: {exc}")
+            self.get_logger().error(f'while publishing the final counters: {exc}')
         return 128 + signum
 
     def close_outputs(self):
@@ -364,7 +371,6 @@ class SuiteNode(RobotTime, DeclaresParameters, Discovers, ReportsSafety, Node):
 
     def publish_stop_status(self):
         """What a node stopped by a signal publishes before it waits (its counters; a subclass
-        adds its own bookkeeping)."""
+        adds its own bookkeeping).
+        """
         self._publish_status(final=True)
-
-

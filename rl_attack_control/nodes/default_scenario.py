@@ -10,7 +10,8 @@ DEFAULT_SCENARIO = 'paper_manipulator'
 
 def default_scenario_path():
     """The shipped default scenario: config/scenarios/paper_manipulator.yaml of the package's
-    share directory, else of the source tree (never the working directory's)."""
+    share directory, else of the source tree (never the working directory's).
+    """
     relative = Path('config') / 'scenarios' / f'{DEFAULT_SCENARIO}.yaml'
     for place in scenario_places()[1:]:
         if (place / relative).is_file():

@@ -3,7 +3,8 @@
 sections (:func:`core.detection.detection_sections`: step, residual, response, then each
 detector's statistic, threshold and alarm) go out on ``~/detection``; a step that starts an
 alarm is an ERROR status ``<node>: detection`` on ``/diagnostics`` naming the detectors and
-their statistics (and a throttled error log), the first step without one after it an OK."""
+their statistics (and a throttled error log), the first step without one after it an OK.
+"""
 from __future__ import annotations
 
 from std_msgs.msg import Float64MultiArray

@@ -17,9 +17,9 @@ class ReportsSafety:
         """Publish ``~/safety`` (one count per kind) and ``/diagnostics`` (see module docstring)."""
         self._safety = {k: 0 for k in kinds}
         self._safety_dirty = True
-        self._safety_pub = self.create_publisher(Float64MultiArray, "~/safety", LATCHED_QOS)
+        self._safety_pub = self.create_publisher(Float64MultiArray, '~/safety', LATCHED_QOS)
         self._final_pubs.append(self._safety_pub)
-        self._diagnostics_pub = self.data_publisher(DiagnosticArray, "/diagnostics")
+        self._diagnostics_pub = self.data_publisher(DiagnosticArray, '/diagnostics')
 
     def count_safety(self, kind, n=1, *, total=None):
         """Add ``n`` to a safety count (or set it to ``total``)."""
@@ -32,19 +32,20 @@ class ReportsSafety:
     def safety(self):
         return dict(self._safety)
 
-    def report_status(self, level, message, values=None, topic="safety"):
+    def report_status(self, level, message, values=None, topic='safety'):
         """One ``DiagnosticStatus`` on ``/diagnostics``, named ``<node>: <topic>``: level 'OK' |
         'WARN' | 'ERROR'; ``values`` become its key/value pairs (after the safety counts).
-        Stamped with the step time when the node has a scenario, else the wall clock."""
+        Stamped with the step time when the node has a scenario, else the wall clock.
+        """
         if self._diagnostics_pub is None:
             return
         status = DiagnosticStatus()
-        status.level = {"OK": DiagnosticStatus.OK, "WARN": DiagnosticStatus.WARN,
-                        "ERROR": DiagnosticStatus.ERROR}[level]
-        status.name = f"{self.get_name()}: {topic}"
+        status.level = {'OK': DiagnosticStatus.OK, 'WARN': DiagnosticStatus.WARN,
+                        'ERROR': DiagnosticStatus.ERROR}[level]
+        status.name = f'{self.get_name()}: {topic}'
         status.message = str(message)
         status.hardware_id = self.get_fully_qualified_name()
-        pairs = {"step": self._status_step, **self._safety, **(values or {})}
+        pairs = {'step': self._status_step, **self._safety, **(values or {})}
         status.values = [KeyValue(key=str(k), value=str(v)) for k, v in pairs.items()]
         array = DiagnosticArray()
         if self.period is not None:

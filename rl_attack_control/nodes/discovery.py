@@ -1,5 +1,6 @@
 """Discovery of a node's peers: waiting for subscribers and for the node that answers a link,
-watching for peers that left or restarted, and the acknowledgements at the end."""
+watching for peers that left or restarted, and the acknowledgements at the end.
+"""
 from __future__ import annotations
 
 import time
@@ -14,24 +15,25 @@ from .process import EXIT_DISCOVERY
 class Discovers:
     """The discovery side of :class:`.base.SuiteNode` (a mixin over rclpy's Node)."""
 
-    def report_unpublished(self, topics, waiting=""):
+    def report_unpublished(self, topics, waiting=''):
         """Lockstep: warn (every 30 s, and WARN on /diagnostics) for each of ``topics`` that no
         node publishes any more while ``waiting`` (e.g. "step 12") waits for it: a peer that
         died leaves a lockstep node waiting, which must not be silent. A topic reported before
-        that has a publisher again, or is no longer waited for, is logged and reported OK."""
+        that has a publisher again, or is no longer waited for, is logged and reported OK.
+        """
         missing = set()
         for topic in topics:
             if self.count_publishers(topic):
                 continue
             missing.add(topic)
-            text = f"nothing publishes {topic} any more (its node left?): {waiting} waits for it"
-            if self.warn_throttled(("unpublished", topic), text, every=30.0):
+            text = f'nothing publishes {topic} any more (its node left?): {waiting} waits for it'
+            if self.warn_throttled(('unpublished', topic), text, every=30.0):
                 # a status of its own: its OK must not clear a safety WARN or ERROR
-                self.report_status("WARN", text, topic="peers")
+                self.report_status('WARN', text, topic='peers')
         for topic in sorted(self._unpublished - missing):
-            text = f"{topic}: published again, or no longer waited for"
+            text = f'{topic}: published again, or no longer waited for'
             self.get_logger().info(text)
-            self.report_status("OK", text, topic="peers")
+            self.report_status('OK', text, topic='peers')
         self._unpublished = missing
 
     def report_joiners(self, topics, step, armed=True):
@@ -40,7 +42,8 @@ class Discovers:
         restarted mid-run: it starts from step 0 and waits for a state that was sent before it
         existed, the loop stalls for good. Said as an ERROR (every 30 s) instead of the silence
         there was; the writers are learnt while the loop moves, or while the caller is not
-        ``armed`` (no step past 0 waits)."""
+        ``armed`` (no step past 0 waits).
+        """
         progressed = self._writer_watch.progressed(step)
         for topic in topics:
             infos = [i for i in self.get_publishers_info_by_topic(topic)
@@ -52,15 +55,16 @@ class Discovers:
             names = sorted({f"{i.node_namespace.rstrip('/')}/{i.node_name}" for i in infos
                             if bytes(i.endpoint_gid) in new})
             text = (f"a new publisher of {topic} ({', '.join(names)}) appeared while step "
-                    f"{step} waits: a node restarted mid-run cannot join a lockstep run (it "
-                    f"starts from step 0); restart the run")
-            if self.warn_throttled(("joined", topic), text, every=30.0):
-                self.report_status("ERROR", text, topic="peers")
+                    f'{step} waits: a node restarted mid-run cannot join a lockstep run (it '
+                    f'starts from step 0); restart the run')
+            if self.warn_throttled(('joined', topic), text, every=30.0):
+                self.report_status('ERROR', text, topic='peers')
 
     def link_ready(self, pub, loop_topic=None):
         """A reply link is usable: its writer has matched every reader the graph knows of (and at
         least one), and one of those readers belongs to a node that publishes ``loop_topic`` (the
-        node that will answer, closing the lockstep loop). True once, True for good."""
+        node that will answer, closing the lockstep loop). True once, True for good.
+        """
         key = (pub.topic_name, loop_topic)
         if key in self._links_ok:
             return True
@@ -90,7 +94,7 @@ class Discovers:
             return
         self._deferred.append((links, fn))
         if self._deferred_timer is None:
-            self.get_logger().info("a reply link is not matched yet: holding the step until it is")
+            self.get_logger().info('a reply link is not matched yet: holding the step until it is')
             self._deferred_timer = self.create_timer(0.01, self._run_deferred)
 
     def _run_deferred(self):
@@ -104,10 +108,11 @@ class Discovers:
 
     def start_when_matched(self, callback, links=()):
         """Call ``callback`` once every ``wait_for_subscribers`` publisher has its subscribers
-        (and, in lockstep with ``wait_for_peers``, the ``links`` are :meth:`link_ready`)."""
+        (and, in lockstep with ``wait_for_peers``, the ``links`` are :meth:`link_ready`).
+        """
         targets = {}
         by_resolved = {pub.topic_name: pub for pub in self._pubs.values()}
-        extra = {"~/rejected": self._rejected_pub}
+        extra = {'~/rejected': self._rejected_pub}
         for name, count in self.wait_for.items():
             pub = self._pubs.get(name) or by_resolved.get(name) or extra.get(name)
             if pub is None:
@@ -116,11 +121,11 @@ class Discovers:
                 except Exception:
                     pub = None
             if pub is None:
-                raise ConfigError(f"wait_for_subscribers: {name!r} is not a topic this node publishes "
-                                  f"(it publishes {sorted(by_resolved)})")
+                raise ConfigError(f'wait_for_subscribers: {name!r} is not a topic this node publishes '
+                                  f'(it publishes {sorted(by_resolved)})')
             targets[pub.topic_name] = (pub, count)
         started = time.monotonic()
-        state = {"last_log": started}
+        state = {'last_log': started}
 
         def check():
             if self._ready or self.done:
@@ -128,24 +133,24 @@ class Discovers:
             missing = {t: (pub.get_subscription_count(), c) for t, (pub, c) in targets.items()
                        if pub.get_subscription_count() < c}
             if not missing and not self.links_ready(links):
-                missing = {pub.topic_name: (pub.get_subscription_count(), f"a reader publishing {loop}")
+                missing = {pub.topic_name: (pub.get_subscription_count(), f'a reader publishing {loop}')
                            for pub, loop in links if not self.link_ready(pub, loop)}
             if not missing:
                 self._ready = True
                 timer.cancel()
                 self.destroy_timer(timer)
-                self.get_logger().info(f"discovery complete after {time.monotonic() - started:.2f} s")
+                self.get_logger().info(f'discovery complete after {time.monotonic() - started:.2f} s')
                 callback()
                 return
             now = time.monotonic()
-            desc = ", ".join(f"{t} {have}/{want}" for t, (have, want) in missing.items())
+            desc = ', '.join(f'{t} {have}/{want}' for t, (have, want) in missing.items())
             if self.discovery_timeout > 0 and now - started > self.discovery_timeout:
-                self.get_logger().error(f"discovery timeout after {self.discovery_timeout} s; "
-                                        f"subscribers matched: {desc}")
+                self.get_logger().error(f'discovery timeout after {self.discovery_timeout} s; '
+                                        f'subscribers matched: {desc}')
                 self.finish(EXIT_DISCOVERY)
-            elif now - state["last_log"] >= 5.0:
-                state["last_log"] = now
-                self.get_logger().info(f"waiting for subscribers: {desc}")
+            elif now - state['last_log'] >= 5.0:
+                state['last_log'] = now
+                self.get_logger().info(f'waiting for subscribers: {desc}')
 
         timer = self.create_timer(0.02, check)
 
@@ -158,7 +163,8 @@ class Discovers:
         was behind (a recorder starved of CPU or stopped, a link matched on the writer's side
         only) then never gets them (measured with a stopped reader: 0 of 5, 300 of 300, 0 of
         3000). What the reader's DDS layer has acknowledged stays there for it after the writer
-        left, taken or not (3000 of 3000 taken after the writer was gone)."""
+        left, taken or not (3000 of 3000 taken after the writer was gone).
+        """
         deadline = time.monotonic() + limit
         late = []
         for pub in [*self._pubs.values(), *self._final_pubs]:
@@ -167,9 +173,9 @@ class Discovers:
             if not pub.wait_for_all_acked(Duration(seconds=left)):
                 late.append(pub.topic_name)
             elif time.monotonic() - t0 > 1.0:
-                self.get_logger().debug(f"{pub.topic_name}: acknowledged after "
-                                        f"{time.monotonic() - t0:.2f} s")
+                self.get_logger().debug(f'{pub.topic_name}: acknowledged after '
+                                        f'{time.monotonic() - t0:.2f} s')
         if late:
-            self.get_logger().warning(f"not every subscriber acknowledged within {limit} s: "
-                                      + ", ".join(late))
+            self.get_logger().warning(f'not every subscriber acknowledged within {limit} s: '
+                                      + ', '.join(late))
         return not late

@@ -130,7 +130,8 @@ def _type_ok(spec, value) -> bool:
 
 def check_values(node, values: dict) -> list:
     """What is wrong with ``values`` (a params file's ``ros__parameters`` for ``node``): unknown
-    names, wrong types, values out of range or not among the choices; one line each."""
+    names, wrong types, values out of range or not among the choices; one line each.
+    """
     specs = node_specs(node)
     problems = []
     for name, value in values.items():

@@ -8,7 +8,7 @@ report_joiners` says what it finds.
 from __future__ import annotations
 
 #: what the graph calls the node of an endpoint whose node information has not arrived yet
-UNKNOWN_NODE_NAME = "_NODE_NAME_UNKNOWN_"
+UNKNOWN_NODE_NAME = '_NODE_NAME_UNKNOWN_'
 
 
 class WriterWatch:
@@ -27,7 +27,8 @@ class WriterWatch:
 
     def new_writers(self, topic, gids, learn) -> set:
         """The writers of ``topic`` (``gids``) not known before; with ``learn`` (the loop moved,
-        or no step past 0 waits) they become the known ones instead and none is new."""
+        or no step past 0 waits) they become the known ones instead and none is new.
+        """
         previous = self._seen.get(topic, gids)
         self._seen[topic] = gids
         if learn or topic not in self._writers:

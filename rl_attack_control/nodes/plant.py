@@ -64,30 +64,30 @@ from ..protocol.qos import LATCHED_QOS
 from .base import PEER_GRACE, SuiteNode
 from .process import EXIT_STALL, EXIT_UNSAFE, console_main, run_node
 
-SAFETY_KINDS = ("saturated_steps", "command_timeouts", "zero_effort_steps", "state_bound_exceeded")
+SAFETY_KINDS = ('saturated_steps', 'command_timeouts', 'zero_effort_steps', 'state_bound_exceeded')
 
 
 class PlantNode(SuiteNode):
-    node_name = "plant"
+    node_name = 'plant'
 
     def __init__(self):
         super().__init__(self.node_name)
-        self.expect_adv = self.declare("expect_adversarial_input")
-        if self.scenario["attack"] and not self.expect_adv:
+        self.expect_adv = self.declare('expect_adversarial_input')
+        if self.scenario['attack'] and not self.expect_adv:
             # a launch file or params file that forgot the attacker runs the scenario unattacked
             # under its name: the log says actuator_bias, the numbers are the clean run's
             self.get_logger().warning(
                 f"the scenario has {len(self.scenario['attack'])} attack(s) but "
-                "expect_adversarial_input is false: no attacker in this run, so it is NOT under "
-                "attack (start the attacker and set expect_adversarial_input:=true; launch: "
-                "attacker:=true)")
-        self.step_timeout = self.declare("step_timeout")
-        limit = self.scenario["controller"].get("effort_limit")
-        self.effort_limit = self.declare("effort_limit", float(limit or 0.0)) or None
-        self.command_timeout = self.declare("command_timeout", 10.0 * self.period)
-        self.state_bound = StateBound(self.declare("state_bound") or None)
-        self.recorder_window = self.declare("recorder_window")
-        self.progress_topic = self.declare("recorder_progress_topic")
+                'expect_adversarial_input is false: no attacker in this run, so it is NOT under '
+                'attack (start the attacker and set expect_adversarial_input:=true; launch: '
+                'attacker:=true)')
+        self.step_timeout = self.declare('step_timeout')
+        limit = self.scenario['controller'].get('effort_limit')
+        self.effort_limit = self.declare('effort_limit', float(limit or 0.0)) or None
+        self.command_timeout = self.declare('command_timeout', 10.0 * self.period)
+        self.state_bound = StateBound(self.declare('state_bound') or None)
+        self.recorder_window = self.declare('recorder_window')
+        self.progress_topic = self.declare('recorder_progress_topic')
         self.watchdog = Watchdog(self.command_timeout if not self.lockstep else None)
         self.declare_safety(SAFETY_KINDS)
         self.sim = PlantSimulator(self.comp.plant, self.comp.x0, self.period, self.comp.substeps,
@@ -115,18 +115,18 @@ class PlantNode(SuiteNode):
         self.owns_clock = self.lockstep
         if not self.owns_clock:
             if self.on_sim_time:
-                self.get_logger().info("use_sim_time in realtime: the period runs on /clock, "
-                                       "which this node does not publish")
+                self.get_logger().info('use_sim_time in realtime: the period runs on /clock, '
+                                       'which this node does not publish')
             # a params file or launch file shared with lockstep may still wait for its readers
-            self.wait_for.pop("/clock", None)
-        self.clock_pub = self.data_publisher(Clock, "/clock") if self.owns_clock else None
-        self.state_pub = self.data_publisher(JointState, "joint_states")
-        self.timing_pub = self.create_publisher(Float64MultiArray, "~/timing", LATCHED_QOS)
+            self.wait_for.pop('/clock', None)
+        self.clock_pub = self.data_publisher(Clock, '/clock') if self.owns_clock else None
+        self.state_pub = self.data_publisher(JointState, 'joint_states')
+        self.timing_pub = self.create_publisher(Float64MultiArray, '~/timing', LATCHED_QOS)
         self._final_pubs.append(self.timing_pub)
-        self.loop_subscription(Float64MultiArray, "effort_controller/commands", self.on_command)
-        self.loop_subscription(Float64MultiArray, "plant/adversarial_input", self.on_adversarial)
-        self.command_topic = self.resolve_topic_name("effort_controller/commands")
-        self.adv_topic = self.resolve_topic_name("plant/adversarial_input")
+        self.loop_subscription(Float64MultiArray, 'effort_controller/commands', self.on_command)
+        self.loop_subscription(Float64MultiArray, 'plant/adversarial_input', self.on_adversarial)
+        self.command_topic = self.resolve_topic_name('effort_controller/commands')
+        self.adv_topic = self.resolve_topic_name('plant/adversarial_input')
         links = [(self.state_pub, self.command_topic)]
         if self.expect_adv:
             links.append((self.state_pub, self.adv_topic))
@@ -141,7 +141,7 @@ class PlantNode(SuiteNode):
             self.create_timer(0.1, self.check_recorder)
 
     def default_wait_for(self):
-        return ["joint_states=1"]
+        return ['joint_states=1']
 
     # ------------------------------------------------------------------ stepping
     def start(self):
@@ -149,13 +149,13 @@ class PlantNode(SuiteNode):
         self.watchdog.arm(self.loop_now())
         limits = []
         if self.effort_limit is not None:
-            limits.append(f"effort limit {self.effort_limit:g}")
+            limits.append(f'effort limit {self.effort_limit:g}')
         if self.watchdog.enabled:
-            limits.append(f"command timeout {self.command_timeout:g} s")
+            limits.append(f'command timeout {self.command_timeout:g} s')
         if self.state_bound.bound is not None:
-            limits.append(f"state bound {self.state_bound.bound:g}")
-        self.get_logger().info(f"{self.mode} run: {self.steps} steps of {self.period} s"
-                               + (f" ({', '.join(limits)})" if limits else ""))
+            limits.append(f'state bound {self.state_bound.bound:g}')
+        self.get_logger().info(f'{self.mode} run: {self.steps} steps of {self.period} s'
+                               + (f" ({', '.join(limits)})" if limits else ''))
         self.publish_step()
         if not self.lockstep:
             self.loop_timer(self.period, self.on_tick)
@@ -163,7 +163,8 @@ class PlantNode(SuiteNode):
     def recorder_behind(self):
         """Whether step k must wait for the recorder (module docstring): it has reported (only
         possible in lockstep with a window: the progress subscription exists then), it is more
-        than recorder_window steps behind, and it is still there."""
+        than recorder_window steps behind, and it is still there.
+        """
         return (self.recorder_progress is not None
                 and self.k - self.recorder_progress > self.recorder_window
                 and self.progress_sub.get_publisher_count() > 0)   # matched: no graph lag
@@ -195,9 +196,9 @@ class PlantNode(SuiteNode):
         wanted = u
         u, saturated = saturate(u, self.effort_limit)
         if saturated:
-            self.count_safety("saturated_steps")
-            self.warn_throttled("saturated", f"effort {np.asarray(wanted).tolist()} clipped to the "
-                                f"effort limit {self.effort_limit:g} at step {self.k} "
+            self.count_safety('saturated_steps')
+            self.warn_throttled('saturated', f'effort {np.asarray(wanted).tolist()} clipped to the '
+                                f'effort limit {self.effort_limit:g} at step {self.k} '
                                 f"[{self._safety['saturated_steps']} step(s) so far]")
         self.sim.advance(u, v)
         self.last_applied = np.array(u, dtype=float)
@@ -212,12 +213,12 @@ class PlantNode(SuiteNode):
         """The state of step k left the bound: report and end the run (exit 5)."""
         self._status_step = self.k
         self.stopped_non_finite = not np.all(np.isfinite(self.sim.state))
-        self.count_safety("state_bound_exceeded")
-        text = (f"stopping the run at step {self.k} (t = {self.k * self.period:g} s): {problem}; "
-                f"the last published state is step {self.k - 1}")
+        self.count_safety('state_bound_exceeded')
+        text = (f'stopping the run at step {self.k} (t = {self.k * self.period:g} s): {problem}; '
+                f'the last published state is step {self.k - 1}')
         self.get_logger().error(text)
-        self.report_status("ERROR", text, {"state": self.sim.state.tolist(),
-                                           "effort": self.last_applied.tolist()})
+        self.report_status('ERROR', text, {'state': self.sim.state.tolist(),
+                                           'effort': self.last_applied.tolist()})
         self.publish_timing()
         self.finish(EXIT_UNSAFE)
 
@@ -240,14 +241,14 @@ class PlantNode(SuiteNode):
             self.deadline_misses += 1
         silent, started = self.watchdog.check(self.loop_now())
         if started:
-            text = (f"no valid command on {self.command_topic} for {self.command_timeout:g} s "
-                    f"(command_timeout): applying zero effort from step {self.k}")
+            text = (f'no valid command on {self.command_topic} for {self.command_timeout:g} s '
+                    f'(command_timeout): applying zero effort from step {self.k}')
             self.get_logger().warning(text)
-            self.count_safety("command_timeouts")
-            self.report_status("WARN", text)
+            self.count_safety('command_timeouts')
+            self.report_status('WARN', text)
         if silent:
             self.u = np.zeros(self.m)
-            self.count_safety("zero_effort_steps")
+            self.count_safety('zero_effort_steps')
         self.advance(self.u, self.v)
 
     def on_progress(self, msg):
@@ -256,14 +257,14 @@ class PlantNode(SuiteNode):
         except messages.Rejected as exc:
             self.reject(self.progress_topic, exc)
             return
-        steps, period = other.get("steps"), other.get("period")
+        steps, period = other.get('steps'), other.get('period')
         if (steps is not None and steps != self.steps) or \
                 (period is not None and period != self.period):
             # a recorder of another scenario: its steps are not ours
-            self.warn_throttled(f"progress {steps} {period}", f"ignoring {self.progress_topic}: "
+            self.warn_throttled(f'progress {steps} {period}', f'ignoring {self.progress_topic}: '
                                 f"a recorder of {steps if steps is None else f'{steps:g}'} steps "
                                 f"of {period if period is None else f'{period:g}'} s, this run "
-                                f"has {self.steps} of {self.period:g} s", every=10.0)
+                                f'has {self.steps} of {self.period:g} s', every=10.0)
             return
         # the highest seen: the recorder's own only grows, and a stale or forged lower one
         # (another publisher on the topic) must not hold the loop
@@ -278,7 +279,8 @@ class PlantNode(SuiteNode):
 
     def check_peers(self):
         """Lockstep: a step waiting PEER_GRACE s for an input that nothing publishes any more
-        (the controller or attacker died) is reported, so that waiting is not silent."""
+        (the controller or attacker died) is reported, so that waiting is not silent.
+        """
         if self.done:
             return
         topics = []
@@ -287,9 +289,9 @@ class PlantNode(SuiteNode):
             topics = [self.command_topic] if self.pending_u is None else []
             if self.expect_adv and self.pending_v is None:
                 topics.append(self.adv_topic)
-        self.report_unpublished(topics, f"step {self.k}" + (
-            f" (step_timeout {self.step_timeout:g} s)" if self.step_timeout
-            else " for ever (step_timeout 0)"))
+        self.report_unpublished(topics, f'step {self.k}' + (
+            f' (step_timeout {self.step_timeout:g} s)' if self.step_timeout
+            else ' for ever (step_timeout 0)'))
         inputs = [self.command_topic] + ([self.adv_topic] if self.expect_adv else [])
         self.report_joiners(inputs, self.k, armed=0 < self.k < self.steps)
 
@@ -299,9 +301,9 @@ class PlantNode(SuiteNode):
         if self.held_since is not None:             # the final step too can wait for it
             if time.monotonic() - self.held_since > self.step_timeout:
                 self.get_logger().error(
-                    f"lockstep stall: the recorder has been at step {self.recorder_progress} "
-                    f"for {self.step_timeout} s; step {self.k} waits for it (recorder_window "
-                    f"{self.recorder_window})")
+                    f'lockstep stall: the recorder has been at step {self.recorder_progress} '
+                    f'for {self.step_timeout} s; step {self.k} waits for it (recorder_window '
+                    f'{self.recorder_window})')
                 self.publish_timing()
                 self.finish(EXIT_STALL)
             return
@@ -314,21 +316,21 @@ class PlantNode(SuiteNode):
             if self.expect_adv and self.pending_v is None:
                 missing.append(self.adv_topic)
             self.get_logger().error(f"lockstep stall: no {' and '.join(missing)} for step {self.k} "
-                                    f"after {self.step_timeout} s")
+                                    f'after {self.step_timeout} s')
             self.publish_timing()
             self.finish(EXIT_STALL)
 
     # ------------------------------------------------------------------ inputs
     def _input(self, topic, msg, size, last_step):
-        """Validate one input message; returns (step, values) or None if rejected."""
+        """Valid one input message; returns (step, values) or None if rejected."""
         try:
             step, values = messages.parse_effort(msg, size)
         except messages.Rejected as exc:
             self.reject(topic, exc)
             return None
         if self.started_wall is None or self.k >= self.steps:
-            self.reject(topic, messages.Rejected("future" if self.started_wall is None else "stale",
-                                                 "data", "no step is waiting for input"))
+            self.reject(topic, messages.Rejected('future' if self.started_wall is None else 'stale',
+                                                 'data', 'no step is waiting for input'))
             return None
         if step is None:
             if not self.lockstep:
@@ -337,8 +339,8 @@ class PlantNode(SuiteNode):
         if self.lockstep:
             pending = self.pending_u if topic == self.command_topic else self.pending_v
             if step == self.k and pending is not None:
-                self.reject(topic, messages.Rejected("duplicate", "layout.dim[0].label",
-                                                     f"step {step} already has its input"))
+                self.reject(topic, messages.Rejected('duplicate', 'layout.dim[0].label',
+                                                     f'step {step} already has its input'))
                 return None
             if not self.gate_step(topic, step, self.k, last_step):
                 return None
@@ -361,9 +363,9 @@ class PlantNode(SuiteNode):
             self.try_advance()
         else:
             if self.watchdog.feed(self.loop_now()):
-                text = f"commands resumed on {self.command_topic} at step {self.k}"
+                text = f'commands resumed on {self.command_topic} at step {self.k}'
                 self.get_logger().info(text)
-                self.report_status("OK", text)
+                self.report_status('OK', text)
             self.u = values
 
     def on_adversarial(self, msg):
@@ -373,8 +375,8 @@ class PlantNode(SuiteNode):
         if not self.expect_adv:
             # no attacker in this run: lockstep applies v = 0 on every step, realtime alike
             self.reject(self.adv_topic, messages.Rejected(
-                "unexpected", "data", "expect_adversarial_input is false (no attacker in this "
-                "run): v = 0 is applied"))
+                'unexpected', 'data', 'expect_adversarial_input is false (no attacker in this '
+                'run): v = 0 is applied'))
             return
         step, values = got
         self.last_v_step = step
@@ -388,23 +390,23 @@ class PlantNode(SuiteNode):
     def timing(self):
         wall = time.monotonic() - self.started_wall if self.started_wall else 0.0
         lat = np.asarray(self.latencies, dtype=float) * 1e3
-        pct = (lambda q: float(np.percentile(lat, q))) if lat.size else (lambda q: float("nan"))
+        pct = (lambda q: float(np.percentile(lat, q))) if lat.size else (lambda q: float('nan'))
         return {
-            "steps_per_second": (self.k / wall) if wall > 0 else float("nan"),
-            "latency_p50_ms": pct(50), "latency_p99_ms": pct(99),
-            "latency_max_ms": float(lat.max()) if lat.size else float("nan"),
-            "deadline_misses": float(self.deadline_misses), "latency_samples": float(lat.size),
-            "recorder_holds": float(self.recorder_holds),
-            "recorder_hold_s": self.recorder_hold_s + (          # with a hold still open
+            'steps_per_second': (self.k / wall) if wall > 0 else float('nan'),
+            'latency_p50_ms': pct(50), 'latency_p99_ms': pct(99),
+            'latency_max_ms': float(lat.max()) if lat.size else float('nan'),
+            'deadline_misses': float(self.deadline_misses), 'latency_samples': float(lat.size),
+            'recorder_holds': float(self.recorder_holds),
+            'recorder_hold_s': self.recorder_hold_s + (          # with a hold still open
                 time.monotonic() - self.held_since if self.held_since is not None else 0.0),
             # only in a run stopped because the state of the timing's step was non-finite: how
             # report (and run's metrics) know the run diverged, that state being never published
-            **({"state_non_finite": 1.0} if self.stopped_non_finite else {}),
+            **({'state_non_finite': 1.0} if self.stopped_non_finite else {}),
         }
 
     def publish_timing(self):
         t = self.timing()
-        self.timing_pub.publish(messages.sectioned_array([("step", self.k)] + list(t.items())))
+        self.timing_pub.publish(messages.sectioned_array([('step', self.k)] + list(t.items())))
         return t
 
     def end(self):
@@ -413,8 +415,8 @@ class PlantNode(SuiteNode):
             f"done: {self.k} steps, {t['steps_per_second']:.1f} steps/s, latency p50 "
             f"{t['latency_p50_ms']:.2f} ms p99 {t['latency_p99_ms']:.2f} ms max "
             f"{t['latency_max_ms']:.2f} ms, {int(t['deadline_misses'])} deadline misses"
-            + (f", held {self.recorder_holds} time(s) for the recorder "
-               f"({self.recorder_hold_s:.2f} s)" if self.recorder_holds else ""))
+            + (f', held {self.recorder_holds} time(s) for the recorder '
+               f'({self.recorder_hold_s:.2f} s)' if self.recorder_holds else ''))
         self.finish()
 
     def publish_stop_status(self):
@@ -427,5 +429,5 @@ def main(args=None):
     return run_node(PlantNode, args)
 
 
-if __name__ == "__main__":
+if __name__ == '__main__':
     console_main(PlantNode)

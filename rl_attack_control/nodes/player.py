@@ -40,10 +40,11 @@ ACK_TIMEOUT = 5.0        # s: at the end, for reliable subscribers to acknowledg
 def qos_from_offered(text):
     """A publisher QoS from rosbag2 ``offered_qos_profiles`` YAML that every subscriber the
     original publisher matched also matches: the recorded reliability and durability (the first
-    profile's; reliable / volatile when absent or unreadable), keep_last 100 (1 when latched)."""
+    profile's; reliable / volatile when absent or unreadable), keep_last 100 (1 when latched).
+    """
     reliable, latched = True, False
     try:
-        profiles = yaml.safe_load(text or "") or []
+        profiles = yaml.safe_load(text or '') or []
     except yaml.YAMLError:
         profiles = []
     if isinstance(profiles, dict):
@@ -52,8 +53,8 @@ def qos_from_offered(text):
         first = profiles[0]
         # what an offer of best_effort (2) did not promise is the only thing not to promise:
         # system_default (0) is reliable in every Jazzy rmw, and so is anything unreadable
-        reliable = str(first.get("reliability", "reliable")).lower() not in ("best_effort", "2")
-        latched = str(first.get("durability", "volatile")).lower() in ("transient_local", "1")
+        reliable = str(first.get('reliability', 'reliable')).lower() not in ('best_effort', '2')
+        latched = str(first.get('durability', 'volatile')).lower() in ('transient_local', '1')
     return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1 if latched else 100,
                       reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
                       durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE)
@@ -62,7 +63,8 @@ def qos_from_offered(text):
 @dataclass
 class Recording:
     """What a replay needs from a log: ``records`` are ``(log_time_ns, topic, cdr_bytes)`` in
-    log-time order; ``types`` and ``offered_qos`` (YAML text) per replayed topic."""
+    log-time order; ``types`` and ``offered_qos`` (YAML text) per replayed topic.
+    """
 
     path: str
     records: list
@@ -85,24 +87,25 @@ def load_recording(path, topics=None) -> Recording:
     try:
         return _load_recording(path, topics)
     except McapError as exc:
-        raise ValueError(f"{path}: cannot read the log: {exc}") from None
+        raise ValueError(f'{path}: cannot read the log: {exc}') from None
 
 
 def replayable_type(channels):
     """``(type name, None)`` of a topic whose channels (``[(type, encoding), ...]``) can be
     republished as they are — every one CDR of one installed message type — else
-    ``(None, why not)``."""
+    ``(None, why not)``.
+    """
     encodings = sorted({encoding for _, encoding in channels})
     types = sorted({type_name for type_name, _ in channels})
-    if encodings != ["cdr"]:
+    if encodings != ['cdr']:
         return None, f"message encoding {', '.join(encodings)}, not cdr"
     if len(types) != 1 or not types[0]:
-        return None, ("a channel without a schema" if "" in types else
+        return None, ('a channel without a schema' if '' in types else
                       f"channels of several types ({', '.join(types)})")
     try:
         get_message_class(types[0])
     except LookupError:
-        return None, f"type {types[0]} is not installed here"
+        return None, f'type {types[0]} is not installed here'
     return types[0], None
 
 
@@ -122,36 +125,40 @@ def _load_recording(path, topics):
         else:
             types[topic] = type_name
     if wanted and skipped:
-        raise ValueError(f"{path}: cannot replay " + "; ".join(
-            f"{topic}: {why}" for topic, why in skipped.items()))
+        raise ValueError(f'{path}: cannot replay ' + '; '.join(
+            f'{topic}: {why}' for topic, why in skipped.items()))
     records = [r for r in records if r[1] in types]
     if not records:
         where = ' on ' + ', '.join(wanted) if wanted else ''
-        also = ("; not replayable: " + "; ".join(f"{t}: {why}" for t, why in skipped.items())
-                if skipped else "")
-        raise ValueError(f"{path}: no messages to replay{where}{also}")
+        also = ('; not replayable: ' + '; '.join(f'{t}: {why}' for t, why in skipped.items())
+                if skipped else '')
+        raise ValueError(f'{path}: no messages to replay{where}{also}')
     used = {t for _, t, _ in records}
     return Recording(str(path), records, {t: types[t] for t in used},
-                     {t: meta.get(t, {}).get("offered_qos_profiles") for t in used}, skipped,
+                     {t: meta.get(t, {}).get('offered_qos_profiles') for t in used}, skipped,
                      corrupted, closed)
 
 
 def recording_warnings(recording) -> list:
     """What a replay of ``recording`` leaves out, one line each (the verb prints them, the node
-    logs them)."""
-    lines = [f"not replaying {topic}: {why}" for topic, why in (recording.skipped or {}).items()]
+    logs them).
+    """
+    lines = [f'not replaying {topic}: {why}' for topic, why in (recording.skipped or {}).items()]
     if recording.corrupted:
         lines.append(corrupted_text(recording.path, recording.corrupted))
     if not recording.closed:
-        lines.append(f"{recording.path} has no summary (its writer did not close it: killed?): "
-                     f"replaying the {len(recording.records)} messages it holds")
+        lines.append(f'{recording.path} has no summary (its writer did not close it: killed?): '
+                     f'replaying the {len(recording.records)} messages it holds')
     return lines
 
 
 class Player:
-    """The schedule of a replay. ``send(topic, data)`` publishes one message; the caller calls
-    :meth:`start` once, then :meth:`publish_due` whenever it likes (a timer, or sleeping until
-    :meth:`next_due`); it returns False once everything (every pass, unless looping) is out."""
+    """The schedule of a replay.
+
+    ``send(topic, data)`` publishes one message; the caller calls :meth:`start` once, then
+    :meth:`publish_due` whenever it likes (a timer, or sleeping until :meth:`next_due`); it returns
+    False once everything (every pass, unless looping) is out.
+    """
 
     #: messages one :meth:`publish_due` sends at most, so that a caller that cannot keep up
     #: with the rate still gets control back (to see a signal) between bursts
@@ -160,7 +167,7 @@ class Player:
     def __init__(self, records, send, rate=1.0, loop=False):
         rate = check_rate(rate)
         if not records:
-            raise ValueError("nothing to replay")
+            raise ValueError('nothing to replay')
         self.records, self.send, self.rate, self.loop = records, send, rate, bool(loop)
         base = records[0][0]
         self.offsets = [(stamp - base) * 1e-9 / rate for stamp, _, _ in records]
@@ -184,7 +191,8 @@ class Player:
 
     def publish_due(self, now: float) -> bool:
         """Send the messages due at ``now`` (at most :data:`BURST`: call again while
-        :meth:`next_due` is past); False when the replay is over."""
+        :meth:`next_due` is past); False when the replay is over.
+        """
         for _ in range(self.BURST):
             due = self.next_due()
             if due is None:
@@ -206,10 +214,11 @@ class Player:
 
 def check_rate(rate) -> float:
     """The playback speed factor, a finite number > 0 (at an infinite one every message of
-    a pass is due at once, and a looping replay never lets go of the loop)."""
+    a pass is due at once, and a looping replay never lets go of the loop).
+    """
     rate = float(rate)
     if not (rate > 0 and math.isfinite(rate)):
-        raise ValueError(f"--rate must be a finite number > 0, got {rate}")
+        raise ValueError(f'--rate must be a finite number > 0, got {rate}')
     return rate
 
 
@@ -221,11 +230,9 @@ def wait_for_subscribers(pubs, count, stop, timeout=WAIT_TIMEOUT):
         if not missing:
             return True
         if time.monotonic() > deadline:
-            print("rl-attack-control replay: still waiting for subscribers after "
+            print('rl-attack-control replay: still waiting for subscribers after '
                   f"{timeout:.0f} s ({', '.join(f'{t} {c}/{count}' for t, c in missing.items())}); "
-                  "starting anyway", file=sys.stderr)
+                  'starting anyway', file=sys.stderr)
             return False
         stop.wait(0.02)
     return False
-
-

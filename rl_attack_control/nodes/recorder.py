@@ -102,12 +102,12 @@ from .parameter_spec import NICENESS
 from .parameters import ConfigError
 from .process import EXIT_ERROR, EXIT_OK, console_main, for_each_thread, run_node
 
-DIAGNOSTIC_ARRAY = "diagnostic_msgs/msg/DiagnosticArray"
+DIAGNOSTIC_ARRAY = 'diagnostic_msgs/msg/DiagnosticArray'
 KNOWN_TYPES = {
     wire.JOINT_STATES: JOINT_STATE, wire.COMMANDS: F64, wire.ADVERSARIAL_INPUT: F64,
     wire.CLOCK: CLOCK, wire.REFERENCE: JOINT_STATE, wire.WEIGHTS: F64, wire.DIAGNOSTICS: F64,
     wire.TAMPERED_JOINT_STATES: JOINT_STATE, wire.CONTROLLER_COMMANDS: F64, wire.INJECTED: F64,
-    wire.DETECTION: F64, "/diagnostics": DIAGNOSTIC_ARRAY,
+    wire.DETECTION: F64, '/diagnostics': DIAGNOSTIC_ARRAY,
 }
 DRAIN_LIMIT = 1000     # messages taken per topic in one go (bounds a callback under a flood)
 RECORDER_DEPTH = 10000  # keep-last depth of the recorder's data subscriptions (qos_for)
@@ -117,8 +117,8 @@ SIGNAL_QUIET = 0.3     # s: ...and stop once none came for this long (6 heartbea
 SERVICE_PERIOD = 0.01  # s between the executor's turns (timers, parameter services)
 PROGRESS_STRIDE = 50   # steps between ~/progress publications, at the most
 PROGRESS_PERIOD = 0.02  # s: ~/progress also goes out this often while it moves
-BOOKKEEPING = ("/sent_counts", "/rejected", "/timing", "/safety")   # suffixes of latched node topics
-FINAL_BOOKKEEPING = ("/rejected", "/safety")   # the recorder waits for each done node's final ones
+BOOKKEEPING = ('/sent_counts', '/rejected', '/timing', '/safety')   # suffixes of latched node topics
+FINAL_BOOKKEEPING = ('/rejected', '/safety')   # the recorder waits for each done node's final ones
 OBSERVER_GRACE = 1.0   # s: only observer topics missing, every expected node gone this long: close
 
 
@@ -128,8 +128,9 @@ def is_bookkeeping(topic):
 
 def is_control_link(topic):
     """A topic of the loop itself (``wire.CONTROL_LINKS``), the rest being for observers; a key
-    of :meth:`RecorderNode.missing` names its topic first."""
-    return topic.split(" ", 1)[0] in wire.CONTROL_LINKS
+    of :meth:`RecorderNode.missing` names its topic first.
+    """
+    return topic.split(' ', 1)[0] in wire.CONTROL_LINKS
 
 
 def known_type(topic):
@@ -141,12 +142,12 @@ def known_type(topic):
 
 
 class RecorderNode(SuiteNode):
-    node_name = "recorder"
+    node_name = 'recorder'
     needs_scenario = False
     # single_threaded: the recorder's own wait set takes each message with its MessageInfo, so
     # the log carries the DDS source timestamp (when the sender published), not the time the
     # recorder got round to it; the SingleThreadedExecutor serves timers and services (spin_once)
-    default_executor = "single_threaded"
+    default_executor = 'single_threaded'
 
     def __init__(self):
         super().__init__(self.node_name)
@@ -155,51 +156,51 @@ class RecorderNode(SuiteNode):
             from ..io.mcap.writer import McapRunWriter
             from ..protocol.serialization import get_message_class
         except ModuleNotFoundError as exc:
-            if not (exc.name or "").startswith("mcap"):
+            if not (exc.name or '').startswith('mcap'):
                 raise
             # colcon does not install PyPI requirements and rosdep has no key for mcap
-            raise ConfigError(f"the Python package {exc.name!r} is not installed: "
-                              "pip install mcap (see README, ROS install)") from None
+            raise ConfigError(f'the Python package {exc.name!r} is not installed: '
+                              'pip install mcap (see README, ROS install)') from None
         self._get_class = get_message_class
-        stamp = _dt.datetime.now(_dt.timezone.utc).strftime("%Y%m%dT%H%M%SZ")
-        self.output = self.declare("output", f'runs/recording_{stamp}.mcap')
-        self.topics_param = self.declare("topics")
-        self.exclude = set(self.declare("exclude"))
-        self.expect_nodes = [n if n.startswith("/") else "/" + n for n in self.declare("expect_nodes")]
-        self.finish_timeout = self.declare("finish_timeout")
-        self.discovery_period = self.declare("discovery_period")
-        time_source = self.declare("time_source")
-        extra = self.declare("metadata")
-        if time_source not in ("sim", "wall", "auto"):
-            raise ConfigError(f"time_source: expected sim, wall or auto, got {time_source!r}")
-        if time_source == "auto":
-            time_source = "sim" if (self.period is not None and self.lockstep) else "wall"
-        if time_source == "sim" and self.period is None:
-            raise ConfigError("time_source sim needs a scenario (its control period)")
-        self.sim_time = time_source == "sim"
+        stamp = _dt.datetime.now(_dt.timezone.utc).strftime('%Y%m%dT%H%M%SZ')
+        self.output = self.declare('output', f'runs/recording_{stamp}.mcap')
+        self.topics_param = self.declare('topics')
+        self.exclude = set(self.declare('exclude'))
+        self.expect_nodes = [n if n.startswith('/') else '/' + n for n in self.declare('expect_nodes')]
+        self.finish_timeout = self.declare('finish_timeout')
+        self.discovery_period = self.declare('discovery_period')
+        time_source = self.declare('time_source')
+        extra = self.declare('metadata')
+        if time_source not in ('sim', 'wall', 'auto'):
+            raise ConfigError(f'time_source: expected sim, wall or auto, got {time_source!r}')
+        if time_source == 'auto':
+            time_source = 'sim' if (self.period is not None and self.lockstep) else 'wall'
+        if time_source == 'sim' and self.period is None:
+            raise ConfigError('time_source sim needs a scenario (its control period)')
+        self.sim_time = time_source == 'sim'
         self.state_origin_ns = None      # realtime: stamp of a robot's step 0 (robot_origin)
         metadata = {}
         if extra:
             try:
                 loaded = yaml.safe_load(extra) or {}
             except yaml.YAMLError as exc:
-                raise ConfigError(f"metadata is not valid YAML: {exc}") from None
+                raise ConfigError(f'metadata is not valid YAML: {exc}') from None
             if not isinstance(loaded, dict) or not all(isinstance(v, dict) for v in loaded.values()):
-                raise ConfigError("metadata: expected a mapping of name -> {key: value}")
+                raise ConfigError('metadata: expected a mapping of name -> {key: value}')
             metadata = {str(k): {str(a): str(b) for a, b in v.items()} for k, v in loaded.items()}
         if self.scenario is not None:
-            metadata.setdefault("scenario", {})
-            metadata["scenario"].update({"name": self.scenario["name"],
-                                         "yaml": yaml.safe_dump(self.scenario, sort_keys=False)})
-        info = metadata.setdefault("rl_attack_control", {})
-        info.update({"recorder": self.get_fully_qualified_name(), "version": __version__,
-                     "mode": self.mode, "time_source": time_source})
+            metadata.setdefault('scenario', {})
+            metadata['scenario'].update({'name': self.scenario['name'],
+                                         'yaml': yaml.safe_dump(self.scenario, sort_keys=False)})
+        info = metadata.setdefault('rl_attack_control', {})
+        info.update({'recorder': self.get_fully_qualified_name(), 'version': __version__,
+                     'mode': self.mode, 'time_source': time_source})
         # lockstep: nice 0. The flow control ties the loop to the recorder anyway (measured
         # through run: no throughput difference), and a recorder that lags when the run is
         # stopped holds every node until it has acknowledged what they sent (common.on_signal)
-        self.niceness = self.declare("niceness", 0 if self.lockstep else NICENESS)
+        self.niceness = self.declare('niceness', 0 if self.lockstep else NICENESS)
         if not str(self.output).strip():
-            raise ConfigError("output: an MCAP path is required")
+            raise ConfigError('output: an MCAP path is required')
         # every parameter is checked before the file is opened (truncated): a misspelt one, or
         # a name that is none, must not cost an existing log
         self.check_unknown_parameters()
@@ -230,20 +231,20 @@ class RecorderNode(SuiteNode):
         self._gone_since = {}
         self._all_gone_at = None          # every expected node out of the graph since (nodes_gone)
         self._graph_checked = -1e9
-        own = self.get_fully_qualified_name().rstrip("/")
-        self.exclude |= {f"{own}/sent_counts", f"{own}/rejected", f"{own}/progress"}
+        own = self.get_fully_qualified_name().rstrip('/')
+        self.exclude |= {f'{own}/sent_counts', f'{own}/rejected', f'{own}/progress'}
         self.progress_pub = None
         if self.scenario is not None and self.lockstep:
-            self.progress_pub = self.create_publisher(Float64MultiArray, "~/progress", LATCHED_QOS)
+            self.progress_pub = self.create_publisher(Float64MultiArray, '~/progress', LATCHED_QOS)
             self.create_timer(PROGRESS_PERIOD, self.report_progress)
         for topic in self.topics_param:
             self.add(topic, known_type(topic))
         if not self.topics_param:
             # every topic: the suite's own are subscribed at once (their types are known), so
             # that nothing of a run is missed while the graph is still being discovered
-            for topic in list(KNOWN_TYPES) + ["/plant/timing"] + [
-                    f"/{n}/{t}" for n in ("plant", "controller", "attacker")
-                    for t in ("sent_counts", "rejected", "safety")]:
+            for topic in list(KNOWN_TYPES) + ['/plant/timing'] + [
+                    f'/{n}/{t}' for n in ('plant', 'controller', 'attacker')
+                    for t in ('sent_counts', 'rejected', 'safety')]:
                 self.add(topic, known_type(topic))
             self.create_timer(self.discovery_period, self.discover)
             self.discover()
@@ -252,7 +253,7 @@ class RecorderNode(SuiteNode):
             if missing:
                 self.create_timer(self.discovery_period, self.discover)
         for node in self.expect_nodes:
-            topic = node.rstrip("/") + "/sent_counts"
+            topic = node.rstrip('/') + '/sent_counts'
             if topic not in self.subs:
                 self.add(topic, F64)
         self.create_timer(0.1, self.check_complete)
@@ -264,7 +265,7 @@ class RecorderNode(SuiteNode):
                 self.get_logger().warning(f"cannot lower the recorder's priority: {error}")
         self.get_logger().info(
             f"recording to {self.output} ({'sim' if self.sim_time else 'wall'} time"
-            + (f", nice +{self.niceness})" if self.niceness else ")"))
+            + (f', nice +{self.niceness})' if self.niceness else ')'))
 
     # ------------------------------------------------------------------ subscriptions
     def qos_for(self, topic):
@@ -290,14 +291,14 @@ class RecorderNode(SuiteNode):
         try:
             cls = self._get_class(type_name)
         except LookupError as exc:
-            self.get_logger().warning(f"not recording {topic}: {exc}", throttle_duration_sec=10.0)
+            self.get_logger().warning(f'not recording {topic}: {exc}', throttle_duration_sec=10.0)
             return
         self.types[topic] = type_name
         self.kinds[topic] = self.topic_kind(topic)
         self.received.setdefault(topic, 0)
         self.steps_seen.setdefault(topic, set())
 
-        if self.executor_kind == "events":
+        if self.executor_kind == 'events':
             # rclpy 7.1's EventsExecutor fails (SystemError) on callbacks that take a MessageInfo
             def callback(data, topic=topic):
                 self.on_message(topic, data, None)
@@ -317,8 +318,9 @@ class RecorderNode(SuiteNode):
     def spin_once(self, executor, timeout_sec):
         """Wait on the recorder's own wait set of its subscriptions and take every ready topic's
         backlog; every SERVICE_PERIOD s a non-blocking turn of the executor instead (module
-        docstring)."""
-        if self.executor_kind == "events":
+        docstring).
+        """
+        if self.executor_kind == 'events':
             executor.spin_once(timeout_sec=timeout_sec)
             return
         now = time.monotonic()
@@ -339,7 +341,7 @@ class RecorderNode(SuiteNode):
         for handle in handles:
             wait_set.add_subscription(handle)
         wait_set.wait(int(min(timeout_sec, self._next_service - now) * 1e9))
-        ready = [topics[p] for p in wait_set.get_ready_entities("subscription")]
+        ready = [topics[p] for p in wait_set.get_ready_entities('subscription')]
         if not self.lockstep:
             # the control links first: short of CPU, the observer topics are to fall behind
             ready.sort(key=lambda t: not is_control_link(t))
@@ -362,13 +364,14 @@ class RecorderNode(SuiteNode):
 
     def report_progress(self):
         """Publish ``~/progress`` (module docstring) when it moved by PROGRESS_STRIDE steps, or
-        at all in the last PROGRESS_PERIOD s."""
+        at all in the last PROGRESS_PERIOD s.
+        """
         if self.progress_pub is None:
             return
         if self._progress_topics is None:
             sent = {t for counts in self.sent.values() for t, c in counts.items() if c > 0}
-            self._progress_topics = [t for t in sent if self.kinds.get(t, "unstepped")
-                                     != "unstepped"]
+            self._progress_topics = [t for t in sent if self.kinds.get(t, 'unstepped')
+                                     != 'unstepped']
         if not self._progress_topics:
             return
         step = min(self.contiguous.get(t, -1) for t in self._progress_topics)
@@ -380,7 +383,7 @@ class RecorderNode(SuiteNode):
             return
         self.progress, self._progress_at = step, now
         self.progress_pub.publish(messages.sectioned_array(
-            [("step", step), ("steps", self.steps), ("period", self.period)]))
+            [('step', step), ('steps', self.steps), ('period', self.period)]))
 
     def discover(self):
         wanted = set(self.topics_param)
@@ -395,26 +398,28 @@ class RecorderNode(SuiteNode):
     def check_names(self):
         """``topics``, ``exclude`` and ``expect_nodes`` hold valid ROS names (a topic that is
         none was never recorded, without a word; a node name that is none failed after the
-        output had been truncated)."""
-        for key, names in (("topics", self.topics_param), ("exclude", sorted(self.exclude))):
+        output had been truncated).
+        """
+        for key, names in (('topics', self.topics_param), ('exclude', sorted(self.exclude))):
             for name in names:
                 try:
                     self.resolve_topic_name(name)
                 # rcl's RCLError (a RuntimeError) for a name it cannot expand
                 except (NameValidationException, RuntimeError) as exc:
-                    raise ConfigError(f"{key}: {name!r} is not a topic name: {exc}") from None
+                    raise ConfigError(f'{key}: {name!r} is not a topic name: {exc}') from None
         for name in self.expect_nodes:
-            namespace, _, base = name.rpartition("/")
+            namespace, _, base = name.rpartition('/')
             try:
-                validate_namespace(namespace or "/")
+                validate_namespace(namespace or '/')
                 validate_node_name(base)
             except NameValidationException as exc:
-                raise ConfigError(f"expect_nodes: {name!r} is not a node name: {exc}") from None
+                raise ConfigError(f'expect_nodes: {name!r} is not a node name: {exc}') from None
 
     def decode(self, topic, data):
         """The message (None if the bytes are not one): the suite's own types through
         :mod:`..protocol.cdr` (views, several times cheaper than rclpy's Python messages), the rest
-        through rclpy."""
+        through rclpy.
+        """
         fast = cdr.DECODERS.get(self.types[topic])
         if fast is not None:
             try:
@@ -430,40 +435,41 @@ class RecorderNode(SuiteNode):
         """How :meth:`classify` reads a topic's messages (fixed per topic, so decided once)."""
         type_name = self.types[topic]
         if is_bookkeeping(topic) or type_name not in (CLOCK, JOINT_STATE, F64):
-            return "unstepped"
+            return 'unstepped'
         if type_name == CLOCK:
-            return "clock" if self.period else "unstepped"
+            return 'clock' if self.period else 'unstepped'
         efforts = (wire.COMMANDS, wire.CONTROLLER_COMMANDS, wire.ADVERSARIAL_INPUT)
         if self.scenario is None:        # without a scenario, only sectioned arrays have steps
             stepped = type_name == F64 and topic in KNOWN_TYPES and topic not in efforts
-            return "sectioned" if stepped else "unstepped"
+            return 'sectioned' if stepped else 'unstepped'
         if type_name == JOINT_STATE:
-            return "joint_state"
+            return 'joint_state'
         if topic in efforts:
-            return "adversarial" if topic == wire.ADVERSARIAL_INPUT else "effort"
-        return "sectioned" if topic in KNOWN_TYPES else "unstepped"
+            return 'adversarial' if topic == wire.ADVERSARIAL_INPUT else 'effort'
+        return 'sectioned' if topic in KNOWN_TYPES else 'unstepped'
 
     def classify(self, topic, msg):
         """``(step, valid)`` of a suite message: its step, None when it carries none (untagged
         effort, /diagnostics, bookkeeping, foreign topics); valid False when the suite's own
-        parsers refuse it or its step is outside 0..N (a message no node would have sent)."""
+        parsers refuse it or its step is outside 0..N (a message no node would have sent).
+        """
         if msg is None:
             return None, False
         kind = self.kinds[topic]
-        if kind == "unstepped":
+        if kind == 'unstepped':
             return None, True
         try:
-            if kind == "clock":
+            if kind == 'clock':
                 step = messages.parse_clock(msg, self.period)
-            elif kind == "joint_state":
+            elif kind == 'joint_state':
                 step, _, _ = messages.parse_joint_state(msg, self.joints, self.n, self.period,
                                                         self.robot_origin(topic, msg))
-            elif kind == "effort":
+            elif kind == 'effort':
                 step, _ = messages.parse_effort(msg, self.m)
-            elif kind == "adversarial":
+            elif kind == 'adversarial':
                 step, _ = messages.parse_effort(msg, self.p)
             else:
-                step = messages.section_step(messages.parse_sectioned(msg, ("step",), finite=False))
+                step = messages.section_step(messages.parse_sectioned(msg, ('step',), finite=False))
         except messages.Rejected:
             return None, False
         if step is not None and self.scenario is not None and not 0 <= step <= self.steps:
@@ -473,7 +479,8 @@ class RecorderNode(SuiteNode):
     def robot_origin(self, topic, msg):
         """Realtime: a robot's states are stamped with ROS time (SPEC §6); their steps count
         from the first true or measured state the recorder sees whose stamp is no step of the
-        run (0: the suite's plant, stamped k T). The reference is stamped k T."""
+        run (0: the suite's plant, stamped k T). The reference is stamped k T.
+        """
         if self.lockstep or self.scenario is None or topic == wire.REFERENCE:
             return 0
         if self.state_origin_ns is None:
@@ -505,7 +512,7 @@ class RecorderNode(SuiteNode):
             self.writer.add_topic(topic, self.types[topic], offered)
         # publish time: the writer's source timestamp; the receive time when the executor gives
         # no MessageInfo (events)
-        publish_ns = int(info.get("source_timestamp") or 0) if isinstance(info, dict) \
+        publish_ns = int(info.get('source_timestamp') or 0) if isinstance(info, dict) \
             else time.time_ns()
         msg = self.decode(topic, data)
         step, valid = self.classify(topic, msg)
@@ -525,7 +532,7 @@ class RecorderNode(SuiteNode):
                     top += 1
                 self.contiguous[topic] = top
             self.accepted[topic] = self.accepted.get(topic, 0) + 1
-        if topic.endswith("/sent_counts") and msg is not None:
+        if topic.endswith('/sent_counts') and msg is not None:
             self.on_counts(topic, msg)
         elif topic.endswith(FINAL_BOOKKEEPING) and msg is not None:
             try:
@@ -535,7 +542,7 @@ class RecorderNode(SuiteNode):
             self.book_step[topic] = max(step, self.book_step.get(topic, step))
 
     def on_counts(self, topic, msg):
-        node = topic[: -len("/sent_counts")]
+        node = topic[: -len('/sent_counts')]
         try:
             step, counts = messages.parse_counters(msg)
         except messages.Rejected as exc:
@@ -543,10 +550,10 @@ class RecorderNode(SuiteNode):
             return
         bad = [t for t, c in counts.items() if c < 0 or not float(c).is_integer()]
         if bad:
-            self.reject(topic, messages.Rejected("malformed", f"data[{bad[0]}]", "a count must "
-                                                 f"be a whole number >= 0, got {counts[bad[0]]}"))
+            self.reject(topic, messages.Rejected('malformed', f'data[{bad[0]}]', 'a count must '
+                                                 f'be a whole number >= 0, got {counts[bad[0]]}'))
             return
-        done = counts.pop("done", 0.0) >= 1.0
+        done = counts.pop('done', 0.0) >= 1.0
         self._seen_nodes.add(node)        # it was there, even if it left between graph checks
         self.sent[node] = {t: int(c) for t, c in counts.items()}
         self._progress_topics = None          # about once a second per node: cheap to redo
@@ -556,7 +563,7 @@ class RecorderNode(SuiteNode):
 
     # ------------------------------------------------------------------ completion
     def wanted(self):
-        """topic -> messages the nodes report sending on it (their latest ~/sent_counts)."""
+        """Topic -> messages the nodes report sending on it (their latest ~/sent_counts)."""
         want = {}
         for counts in self.sent.values():
             for topic, count in counts.items():
@@ -574,23 +581,24 @@ class RecorderNode(SuiteNode):
                 topic = node + suffix
                 if topic not in self.subs:
                     continue
-                if suffix != "/rejected" and topic not in self.book_step \
+                if suffix != '/rejected' and topic not in self.book_step \
                         and not self.count_publishers(topic):
                     continue              # the node has no such topic (the attacker: no safety)
                 have = self.book_step.get(topic, -1)
                 if have < step:
-                    out[f"{topic} (final, step)"] = (have, step)
+                    out[f'{topic} (final, step)'] = (have, step)
         return out
 
     def check_gone(self, now):
         """An expected node that was in the graph and left without reporting done (killed, or
         stopped before its final counts reached us) cannot finish the log: after
         ``finish_timeout`` s gone, close it incomplete (exit 1) instead of waiting for ever. A
-        node not seen yet is waited for: it may simply be started later."""
+        node not seen yet is waited for: it may simply be started later.
+        """
         if now < self._graph_checked + 1.0:
             return
         self._graph_checked = now
-        present = {ns.rstrip("/") + "/" + name for name, ns in
+        present = {ns.rstrip('/') + '/' + name for name, ns in
                    self.get_node_names_and_namespaces()}
         for node in self.expect_nodes:
             if self.node_done.get(node):
@@ -603,8 +611,8 @@ class RecorderNode(SuiteNode):
             since = self._gone_since.setdefault(node, now)
             if now - since > self.finish_timeout:
                 self.get_logger().error(
-                    f"{node} left the graph {now - since:.1f} s ago without reporting done "
-                    f"(finish_timeout {self.finish_timeout:g} s): closing the log incomplete")
+                    f'{node} left the graph {now - since:.1f} s ago without reporting done '
+                    f'(finish_timeout {self.finish_timeout:g} s): closing the log incomplete')
                 self.close(False)
                 self.finish(EXIT_ERROR)
                 return
@@ -625,20 +633,21 @@ class RecorderNode(SuiteNode):
         elif not self.lockstep and not any(is_control_link(t) for t in missing) \
                 and (self.nodes_gone(now) or now - self.all_done_at > self.finish_timeout):
             self.get_logger().warning(
-                "the control links are complete; observer topics lost messages (received/"
-                "sent): " + ", ".join(f"{t} {have}/{want}" for t, (have, want) in missing.items()))
+                'the control links are complete; observer topics lost messages (received/'
+                'sent): ' + ', '.join(f'{t} {have}/{want}' for t, (have, want) in missing.items()))
             self.close(False)
             self.finish(EXIT_OK)
         elif now - self.all_done_at > self.finish_timeout:
-            self.get_logger().error("messages missing after every node was done: " + ", ".join(
-                f"{t} {have}/{want}" for t, (have, want) in missing.items()))
+            self.get_logger().error('messages missing after every node was done: ' + ', '.join(
+                f'{t} {have}/{want}' for t, (have, want) in missing.items()))
             self.close(False)
             self.finish(EXIT_ERROR)
 
     def nodes_gone(self, now):
         """Every expected node has been out of the graph for OBSERVER_GRACE s (what it sent
-        and no reader acknowledged has gone with its writers: nothing more can come)."""
-        present = {ns.rstrip("/") + "/" + name for name, ns in
+        and no reader acknowledged has gone with its writers: nothing more can come).
+        """
+        present = {ns.rstrip('/') + '/' + name for name, ns in
                    self.get_node_names_and_namespaces()}
         if any(node in present for node in self.expect_nodes):
             self._all_gone_at = None
@@ -648,7 +657,7 @@ class RecorderNode(SuiteNode):
         return now - self._all_gone_at >= OBSERVER_GRACE
 
     def lost(self):
-        """topic -> messages its senders sent that the recorder did not count as theirs."""
+        """Topic -> messages its senders sent that the recorder did not count as theirs."""
         return {t: c - self.accepted.get(t, 0) for t, c in sorted(self.wanted().items())
                 if c > self.accepted.get(t, 0)}
 
@@ -656,31 +665,31 @@ class RecorderNode(SuiteNode):
         if self.writer.closed:
             return
         lost = self.lost()
-        record = {"complete": str(bool(complete)).lower(),
-                  "control_links_complete": str(not any(map(is_control_link, lost))).lower()}
+        record = {'complete': str(bool(complete)).lower(),
+                  'control_links_complete': str(not any(map(is_control_link, lost))).lower()}
         for topic, count in sorted(self.received.items()):
-            record[f"received:{topic}"] = str(count)
-            record[f"accepted:{topic}"] = str(self.accepted.get(topic, 0))
+            record[f'received:{topic}'] = str(count)
+            record[f'accepted:{topic}'] = str(self.accepted.get(topic, 0))
             if self.foreign.get(topic):
-                record[f"foreign:{topic}"] = str(self.foreign[topic])
+                record[f'foreign:{topic}'] = str(self.foreign[topic])
         for topic, count in lost.items():
-            record[f"lost:{topic}"] = str(count)
+            record[f'lost:{topic}'] = str(count)
         for node, counts in sorted(self.sent.items()):
             for topic, count in sorted(counts.items()):
-                record[f"sent:{node}:{topic}"] = str(count)
+                record[f'sent:{node}:{topic}'] = str(count)
         try:
-            self.writer.add_metadata("recorder", record)
+            self.writer.add_metadata('recorder', record)
         except ValueError:
             pass
         self.writer.close()
         total = sum(self.received.values())
-        self.get_logger().info(f"wrote {self.output}: {total} messages; " + ", ".join(
-            f"{t} {c}" for t, c in sorted(self.received.items()) if c))
+        self.get_logger().info(f'wrote {self.output}: {total} messages; ' + ', '.join(
+            f'{t} {c}' for t, c in sorted(self.received.items()) if c))
         foreign = {t: c for t, c in sorted(self.foreign.items()) if c}
         if foreign:
             self.get_logger().warning(
-                "messages no suite node would send (invalid, out of range or repeated steps), "
-                "written but not counted: " + ", ".join(f"{t} {c}" for t, c in foreign.items()))
+                'messages no suite node would send (invalid, out of range or repeated steps), '
+                'written but not counted: ' + ', '.join(f'{t} {c}' for t, c in foreign.items()))
 
     def on_signal(self, signum):
         # what DDS has delivered, or is still handing over from its receive threads, is part of
@@ -710,5 +719,5 @@ def main(args=None):
     return run_node(RecorderNode, args)
 
 
-if __name__ == "__main__":
+if __name__ == '__main__':
     console_main(RecorderNode)

@@ -28,21 +28,21 @@ from .process import console_main, run_node
 
 
 class ReplayNode(SuiteNode):
-    node_name = "replay"
+    node_name = 'replay'
     needs_scenario = False
 
     def __init__(self):
         super().__init__(self.node_name)
-        self.input = self.declare("input")
-        self.rate = self.declare("rate")
-        wanted = self.declare("topics")
-        self.loop = self.declare("loop")
+        self.input = self.declare('input')
+        self.rate = self.declare('rate')
+        wanted = self.declare('topics')
+        self.loop = self.declare('loop')
         if not self.input:
             raise ConfigError("parameter 'input' (the MCAP file) is required")
         try:
             recording = load_recording(self.input, wanted or None)
         except (OSError, McapError, ValueError) as exc:
-            raise ConfigError(f"cannot replay {self.input}: {exc}") from None
+            raise ConfigError(f'cannot replay {self.input}: {exc}') from None
         for line in recording_warnings(recording):
             self.get_logger().warning(line)
         self.recording = recording
@@ -55,8 +55,8 @@ class ReplayNode(SuiteNode):
         self.start_when_matched(self.begin)
 
     def begin(self):
-        self.get_logger().info(f"replaying {len(self.recording.records)} messages from "
-                               f"{self.input} at {self.rate}x")
+        self.get_logger().info(f'replaying {len(self.recording.records)} messages from '
+                               f'{self.input} at {self.rate}x')
         self.player.start(time.monotonic())
         self.create_timer(0.001, self.tick)
 
@@ -64,7 +64,7 @@ class ReplayNode(SuiteNode):
         if self.done:
             return
         if not self.player.publish_due(time.monotonic()):
-            self.get_logger().info(f"done: {self.player.sent} messages")
+            self.get_logger().info(f'done: {self.player.sent} messages')
             self.finish()
 
 
@@ -72,5 +72,5 @@ def main(args=None):
     return run_node(ReplayNode, args)
 
 
-if __name__ == "__main__":
+if __name__ == '__main__':
     console_main(ReplayNode)

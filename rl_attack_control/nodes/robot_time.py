@@ -31,7 +31,8 @@ class RobotTime(Node):
     def create_timer(self, timer_period_sec, callback, callback_group=None, clock=None,
                      **kw):
         """Housekeeping timer on the steady clock unless a ``clock`` is given
-        (:meth:`loop_timer` gives the node's ROS clock)."""
+        (:meth:`loop_timer` gives the node's ROS clock).
+        """
         return super().create_timer(timer_period_sec, callback, callback_group,
                                     clock=STEADY if clock is None else clock, **kw)
 
@@ -56,7 +57,8 @@ class RobotTime(Node):
     def state_origin(self, msg) -> int:
         """The stamp (ns) of step 0 for a state ``msg``: 0 in lockstep; in realtime the stamp
         of the first state taken (a ROS-time stamp: no step of the run), or this message's own
-        when none was taken yet (it becomes the origin once accepted: :meth:`take_origin`)."""
+        when none was taken yet (it becomes the origin once accepted: :meth:`take_origin`).
+        """
         if self.lockstep:
             return 0
         if self.time_origin_ns is not None:
@@ -82,4 +84,3 @@ class RobotTime(Node):
         clock = 'sim' if self.on_sim_time else 'ROS'
         self.get_logger().info(f'time origin: step 0 is the first state taken, stamped '
                                f'{sec}.{nsec:09d} s ({clock} time)')
-

@@ -10,7 +10,7 @@ import time
 from pathlib import Path
 
 
-LOCK_DIR_VARIABLE = "RL_ATTACK_CONTROL_LOCK_DIR"
+LOCK_DIR_VARIABLE = 'RL_ATTACK_CONTROL_LOCK_DIR'
 
 
 #: the private domains ``run`` picks from when none is given
@@ -22,10 +22,11 @@ MAX_DOMAIN_ID = 232
 
 def domain_lock_path(domain_id: int) -> Path:
     """One file per domain in ``/tmp`` whatever ``$TMPDIR`` says, shared by every user and job of
-    the machine (DDS domains are too); ``$RL_ATTACK_CONTROL_LOCK_DIR`` moves it (tests)."""
-    folder = os.environ.get(LOCK_DIR_VARIABLE) or ("/tmp" if os.path.isdir("/tmp")
+    the machine (DDS domains are too); ``$RL_ATTACK_CONTROL_LOCK_DIR`` moves it (tests).
+    """
+    folder = os.environ.get(LOCK_DIR_VARIABLE) or ('/tmp' if os.path.isdir('/tmp')
                                                    else tempfile.gettempdir())
-    return Path(folder) / f"rl_attack_control_domain_{int(domain_id)}.lock"
+    return Path(folder) / f'rl_attack_control_domain_{int(domain_id)}.lock'
 
 
 class _Unusable(Exception):
@@ -35,7 +36,8 @@ class _Unusable(Exception):
 def _try_lock(domain_id: int):
     """An open, flock-ed descriptor of the domain's lock file, or None while another ``run``
     (or a node it started) holds it; _Unusable when the file cannot be used. The lock lasts as
-    long as a descriptor: ``run`` passes it to its nodes, so it is free once the last ends."""
+    long as a descriptor: ``run`` passes it to its nodes, so it is free once the last ends.
+    """
     path = domain_lock_path(domain_id)
     # no symlinks (a planted one would have the pid written through it), no blocking open (a
     # planted FIFO would hang)
@@ -46,11 +48,11 @@ def _try_lock(domain_id: int):
         except PermissionError:       # another user's file: locking needs no write access
             fd = os.open(path, (flags & ~os.O_CREAT) | os.O_RDONLY)
     except OSError as exc:
-        raise _Unusable(f"{path}: {exc.strerror or exc}") from None
+        raise _Unusable(f'{path}: {exc.strerror or exc}') from None
     try:
         info = os.fstat(fd)
         if not stat.S_ISREG(info.st_mode) or info.st_nlink != 1:
-            raise _Unusable(f"{path}: not a plain file")
+            raise _Unusable(f'{path}: not a plain file')
         mine = info.st_uid == os.geteuid()
         if mine:
             os.fchmod(fd, 0o666)      # whatever the umask: other users' runs must open it too
@@ -61,12 +63,12 @@ def _try_lock(domain_id: int):
     except BaseException as exc:
         os.close(fd)
         if isinstance(exc, OSError):
-            raise _Unusable(f"{path}: {exc.strerror or exc}") from None
+            raise _Unusable(f'{path}: {exc.strerror or exc}') from None
         raise
     if mine:
         try:
             os.ftruncate(fd, 0)
-            os.write(fd, f"{os.getpid()}\n".encode())
+            os.write(fd, f'{os.getpid()}\n'.encode())
         except OSError:
             pass
     return fd
@@ -74,28 +76,29 @@ def _try_lock(domain_id: int):
 
 def _holder(domain_id: int) -> str:
     """' (pid N: command)' of a process holding the domain's lock file open (``run`` or a node
-    of its), found through ``/proc/*/fd``; '' when none can be seen (another user's)."""
+    of its), found through ``/proc/*/fd``; '' when none can be seen (another user's).
+    """
     try:
         target = os.stat(domain_lock_path(domain_id))
     except OSError:
-        return ""
-    for entry in Path("/proc").iterdir():
+        return ''
+    for entry in Path('/proc').iterdir():
         if not entry.name.isdigit():
             continue
         try:
-            for fd in (entry / "fd").iterdir():
+            for fd in (entry / 'fd').iterdir():
                 try:
                     info = os.stat(fd)
                 except OSError:
                     continue
                 if (info.st_dev, info.st_ino) == (target.st_dev, target.st_ino):
-                    command = (entry / "cmdline").read_bytes().split(b"\0")
-                    shown = " ".join(os.path.basename(c.decode(errors="replace"))
+                    command = (entry / 'cmdline').read_bytes().split(b'\0')
+                    shown = ' '.join(os.path.basename(c.decode(errors='replace'))
                                      for c in command[:3] if c)
-                    return f" (pid {entry.name}: {shown})"
+                    return f' (pid {entry.name}: {shown})'
         except OSError:
             continue
-    return ""
+    return ''
 
 
 def claim_domain(requested):
@@ -103,29 +106,30 @@ def claim_domain(requested):
     domain (their nodes would take each other's messages: a plant stepping on another run's
     commands). A domain given by ``--domain-id`` or ``$ROS_DOMAIN_ID`` that another ``run``
     holds is a ValueError naming it; without one, the first free private domain in a random
-    order (the lock file is :func:`domain_lock_path`; nodes started by hand take no lock)."""
-    source = "--domain-id"
-    if requested is None and os.environ.get("ROS_DOMAIN_ID"):
-        source, requested = "$ROS_DOMAIN_ID", os.environ["ROS_DOMAIN_ID"]
+    order (the lock file is :func:`domain_lock_path`; nodes started by hand take no lock).
+    """
+    source = '--domain-id'
+    if requested is None and os.environ.get('ROS_DOMAIN_ID'):
+        source, requested = '$ROS_DOMAIN_ID', os.environ['ROS_DOMAIN_ID']
     if requested is not None:
         try:
             domain_id = int(requested)
         except ValueError:
-            raise ValueError(f"{source}: expected an integer 0..{MAX_DOMAIN_ID}, got "
-                             f"{requested!r}") from None
+            raise ValueError(f'{source}: expected an integer 0..{MAX_DOMAIN_ID}, got '
+                             f'{requested!r}') from None
         if not 0 <= domain_id <= MAX_DOMAIN_ID:
-            raise ValueError(f"{source}: expected 0..{MAX_DOMAIN_ID} (the domains Fast DDS can "
-                             f"map to ports), got {domain_id}")
+            raise ValueError(f'{source}: expected 0..{MAX_DOMAIN_ID} (the domains Fast DDS can '
+                             f'map to ports), got {domain_id}')
         try:
             fd = _try_lock(domain_id)
         except _Unusable as exc:
             raise ValueError(f"{source}: cannot take ROS_DOMAIN_ID={domain_id}'s lock: {exc}; "
-                             f"give another --domain-id") from None
+                             f'give another --domain-id') from None
         if fd is None:
-            raise ValueError(f"{source}: ROS_DOMAIN_ID={domain_id} is in use by another "
-                             f"rl-attack-control run{_holder(domain_id)}; two runs on one domain "
+            raise ValueError(f'{source}: ROS_DOMAIN_ID={domain_id} is in use by another '
+                             f'rl-attack-control run{_holder(domain_id)}; two runs on one domain '
                              f"would take each other's messages: give another --domain-id, or "
-                             f"unset ROS_DOMAIN_ID to get a free private one")
+                             f'unset ROS_DOMAIN_ID to get a free private one')
         return domain_id, fd
     order = list(PRIVATE_DOMAINS)
     random.Random(os.getpid() ^ time.time_ns()).shuffle(order)
@@ -136,7 +140,6 @@ def claim_domain(requested):
             continue                  # someone else's private file: not ours to take
         if fd is not None:
             return domain_id, fd
-    raise ValueError(f"every private ROS_DOMAIN_ID ({PRIVATE_DOMAINS.start}.."
-                     f"{PRIVATE_DOMAINS.stop - 1}) is in use by another rl-attack-control run: "
-                     f"give one with --domain-id")
-
+    raise ValueError(f'every private ROS_DOMAIN_ID ({PRIVATE_DOMAINS.start}..'
+                     f'{PRIVATE_DOMAINS.stop - 1}) is in use by another rl-attack-control run: '
+                     f'give one with --domain-id')

@@ -8,7 +8,8 @@ import signal
 
 class Interrupted(BaseException):
     """SIGINT or SIGTERM as :func:`signals_interrupt` raises it (a BaseException, as
-    KeyboardInterrupt is, so that no ``except Exception`` on the way takes it for an error)."""
+    KeyboardInterrupt is, so that no ``except Exception`` on the way takes it for an error).
+    """
 
     def __init__(self, signum):
         super().__init__(signum)
@@ -21,7 +22,8 @@ def signals_interrupt():
     (a SIGTERM would end the process where it stood: an MCAP without its summary, a traceback
     for SIGINT). Once: after the first, both are ignored, so that a second cannot interrupt
     the cleanup the first began (a log's writer closing its file). The handlers before the
-    block are restored after it."""
+    block are restored after it.
+    """
     old = {signal.SIGINT: signal.getsignal(signal.SIGINT),
            signal.SIGTERM: signal.getsignal(signal.SIGTERM)}
 
@@ -37,4 +39,3 @@ def signals_interrupt():
     finally:
         for s, handler in old.items():
             signal.signal(s, handler)
-

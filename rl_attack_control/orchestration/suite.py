@@ -74,7 +74,7 @@ from .params import START_ORDER, node_parameters
 from .progress import Progress
 from .signals import Interrupted, signals_interrupt
 
-EXECUTOR_VARIABLE = "RL_ATTACK_CONTROL_EXECUTOR"   # 'events' | 'single_threaded' for every node
+EXECUTOR_VARIABLE = 'RL_ATTACK_CONTROL_EXECUTOR'   # 'events' | 'single_threaded' for every node
 LINGER = 20.0          # s: once one node has exited 0, the others must follow within this
 STOP_GRACE = 5.0       # s: SIGINT to exit, before SIGKILL
 PROGRESS_LOOK = 0.5    # s between two reads of the log for the progress bar (a terminal only)
@@ -87,7 +87,8 @@ PROGRESS_LOOK = 0.5    # s between two reads of the log for the progress bar (a 
 
 def _die_with_parent():
     """In the child before exec (Linux): SIGTERM it when ``run`` dies, even by SIGKILL, so no node
-    outlives the command (the nodes shut down cleanly on SIGTERM; the recorder closes its file)."""
+    outlives the command (the nodes shut down cleanly on SIGTERM; the recorder closes its file).
+    """
     try:
         libc = ctypes.CDLL(None, use_errno=True)
         libc.prctl(1, int(signal.SIGTERM), 0, 0, 0)        # PR_SET_PDEATHSIG
@@ -101,14 +102,14 @@ def describe_exit(code) -> str:
         try:
             name = signal.Signals(-code).name
         except ValueError:
-            name = f"signal {-code}"
-        return f"killed by {name} (exit code {code})"
+            name = f'signal {-code}'
+        return f'killed by {name} (exit code {code})'
     if code is not None and code > 128:
         try:
-            return f"exit code {code} (stopped by {signal.Signals(code - 128).name})"
+            return f'exit code {code} (stopped by {signal.Signals(code - 128).name})'
         except ValueError:
             pass
-    return f"exit code {code}"
+    return f'exit code {code}'
 
 
 class Suite:
@@ -123,7 +124,7 @@ class Suite:
         for name in START_ORDER:
             if name not in self.commands:
                 continue
-            log = open(self.workdir / f"{name}.log", "wb")
+            log = open(self.workdir / f'{name}.log', 'wb')
             self.logs[name] = log
             self.procs[name] = subprocess.Popen(self.commands[name], env=self.env, stdout=log,
                                                 stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
@@ -144,13 +145,13 @@ class Suite:
 
     def stop(self, grace=STOP_GRACE):
         """SIGINT the nodes (recorder last), SIGKILL whatever is left after ``grace``."""
-        first = [n for n in self.running() if n != "recorder"]
+        first = [n for n in self.running() if n != 'recorder']
         for name in first:
             self._signal(name, signal.SIGINT)
         self._wait(first, grace)
-        if "recorder" in self.running():
-            self._signal("recorder", signal.SIGINT)
-            self._wait(["recorder"], grace * 2)
+        if 'recorder' in self.running():
+            self._signal('recorder', signal.SIGINT)
+            self._wait(['recorder'], grace * 2)
         for name in self.running():
             self._signal(name, signal.SIGKILL)
         self._wait(list(self.procs), grace)
@@ -171,12 +172,12 @@ class Suite:
             log.close()
 
     def tail(self, name, lines=15):
-        path = self.workdir / f"{name}.log"
+        path = self.workdir / f'{name}.log'
         try:
-            text = path.read_text(errors="replace").splitlines()
+            text = path.read_text(errors='replace').splitlines()
         except OSError:
-            return ""
-        return "\n".join("    " + line for line in text[-lines:])
+            return ''
+        return '\n'.join('    ' + line for line in text[-lines:])
 
 
 # ---------------------------------------------------------------------------- metrics
@@ -185,14 +186,15 @@ def suite_counters(path) -> dict:
     """What the nodes refused and their safety events, from a run's MCAP: ``rejected``
     {node: {reason: count}} and ``safety`` {node: {kind: count}} (each node's latest
     ``~/rejected`` / ``~/safety``: counts only grow, so the one with the highest step and total),
-    and ``foreign`` {topic: messages the recorder wrote that no suite node sent}."""
+    and ``foreign`` {topic: messages the recorder wrote that no suite node sent}.
+    """
 
-    best = {"rejected": {}, "safety": {}}
-    topics = [f"/{n}/{kind}" for n in ("plant", "controller", "attacker") for kind in best]
+    best = {'rejected': {}, 'safety': {}}
+    topics = [f'/{n}/{kind}' for n in ('plant', 'controller', 'attacker') for kind in best]
     with McapRunReader(path) as reader:
-        record = reader.metadata().get("recorder", {})
+        record = reader.metadata().get('recorder', {})
         for rec in reader.iter_messages(topics):
-            node, kind = rec.topic.rsplit("/", 1)
+            node, kind = rec.topic.rsplit('/', 1)
             try:
                 step, counts = messages.parse_counters(rec.msg)
             except messages.Rejected:
@@ -201,58 +203,59 @@ def suite_counters(path) -> dict:
             if node not in best[kind] or rank >= best[kind][node][0]:
                 best[kind][node] = (rank, {k: int(v) for k, v in counts.items()})
     out = {kind: {node: c for node, (_, c) in sorted(table.items())} for kind, table in best.items()}
-    out["foreign"] = {k[len("foreign:"):]: int(v) for k, v in sorted(record.items())
-                      if k.startswith("foreign:")}
+    out['foreign'] = {k[len('foreign:'):]: int(v) for k, v in sorted(record.items())
+                      if k.startswith('foreign:')}
     return out
 
 
 def observer_loss_warning(recorder: dict | None) -> str:
     """What a run whose recorder lost only observer messages (the control links complete: the
-    recorder exits 0 then, in realtime) says about it; '' when nothing was lost."""
-    if not recorder or not recorder.get("lost"):
-        return ""
-    lost = ", ".join(f"{t} {c}" for t, c in recorder["lost"].items())
-    if not recorder.get("control_links_complete", False):
-        return f"the recorder lost messages of the control links: {lost}"
-    return (f"the recorder lost messages of observer topics (the states and commands are "
-            f"complete, the metrics exact): {lost}")
+    recorder exits 0 then, in realtime) says about it; '' when nothing was lost.
+    """
+    if not recorder or not recorder.get('lost'):
+        return ''
+    lost = ', '.join(f'{t} {c}' for t, c in recorder['lost'].items())
+    if not recorder.get('control_links_complete', False):
+        return f'the recorder lost messages of the control links: {lost}'
+    return (f'the recorder lost messages of observer topics (the states and commands are '
+            f'complete, the metrics exact): {lost}')
 
 
 def summary_lines(counters: dict) -> list:
     """Human-readable lines for the non-zero counts of :func:`suite_counters`."""
     lines = []
-    for kind, title in (("rejected", "refused messages"), ("safety", "safety events")):
+    for kind, title in (('rejected', 'refused messages'), ('safety', 'safety events')):
         for node, counts in counters[kind].items():
             nonzero = {k: v for k, v in counts.items() if v}
             if nonzero:
-                lines.append(f"{node} {title}: " + ", ".join(f"{k} {v}" for k, v in nonzero.items()))
-    if counters["foreign"]:
-        lines.append("in the log but sent by none of the nodes: " + ", ".join(
-            f"{t} {c}" for t, c in counters["foreign"].items()))
+                lines.append(f'{node} {title}: ' + ', '.join(f'{k} {v}' for k, v in nonzero.items()))
+    if counters['foreign']:
+        lines.append('in the log but sent by none of the nodes: ' + ', '.join(
+            f'{t} {c}' for t, c in counters['foreign'].items()))
     return lines
 
 
 # ---------------------------------------------------------------------------- the verb
 
 def default_output(scenario):
-    stamp = _dt.datetime.now().strftime("%Y%m%d_%H%M%S")
-    return Path("runs") / f"{scenario['name']}_{stamp}.mcap"
+    stamp = _dt.datetime.now().strftime('%Y%m%d_%H%M%S')
+    return Path('runs') / f"{scenario['name']}_{stamp}.mcap"
 
 
 def run_suite(args) -> int:
     """``run``'s work (the module docstring); returns its exit code."""
     scenario = load_scenario_saying(args.scenario, args.overrides)
-    attacked = bool(scenario["attack"])
+    attacked = bool(scenario['attack'])
     out = (Path(args.out) if args.out else default_output(scenario)).resolve()
-    check_writable(out, "--out", regular=True)
+    check_writable(out, '--out', regular=True)
     executor = os.environ.get(EXECUTOR_VARIABLE) or None
     if executor is not None and executor not in EXECUTORS:
         raise ValueError(f"{EXECUTOR_VARIABLE}={executor!r}: expected one of {', '.join(EXECUTORS)}")
-    priority = getattr(args, "realtime_priority", 0) or 0
+    priority = getattr(args, 'realtime_priority', 0) or 0
     if not 0 <= priority <= 99:
-        raise ValueError(f"--realtime-priority: expected 0 (off) or a SCHED_FIFO priority 1..99, "
-                         f"got {priority}")
-    domain_id, domain_lock = claim_domain(getattr(args, "domain_id", None))
+        raise ValueError(f'--realtime-priority: expected 0 (off) or a SCHED_FIFO priority 1..99, '
+                         f'got {priority}')
+    domain_id, domain_lock = claim_domain(getattr(args, 'domain_id', None))
     try:
         return _run_on_domain(args, scenario, attacked, out, executor, priority, domain_id,
                               domain_lock)
@@ -262,34 +265,34 @@ def run_suite(args) -> int:
 
 def _run_on_domain(args, scenario, attacked, out, executor, priority, domain_id,
                    domain_lock) -> int:
-    timeout = getattr(args, "timeout", None)
-    workdir = Path(tempfile.mkdtemp(prefix="rl_attack_control_run_"))
-    metadata = {"run": {"command": "run", "scenario_source": str(args.scenario),
-                        "overrides": json.dumps(list(args.overrides)),
-                        "command_line": json.dumps(sys.argv), "domain_id": str(domain_id)}}
+    timeout = getattr(args, 'timeout', None)
+    workdir = Path(tempfile.mkdtemp(prefix='rl_attack_control_run_'))
+    metadata = {'run': {'command': 'run', 'scenario_source': str(args.scenario),
+                        'overrides': json.dumps(list(args.overrides)),
+                        'command_line': json.dumps(sys.argv), 'domain_id': str(domain_id)}}
     params = node_parameters(scenario, attacked, out, metadata, executor,
-                             getattr(args, "observers", 0) or 0,
+                             getattr(args, 'observers', 0) or 0,
                              priority)
     commands = {}
     for name, values in params.items():
-        path = workdir / f"{name}.yaml"
-        path.write_text(yaml.safe_dump({name: {"ros__parameters": values}}, sort_keys=False))
+        path = workdir / f'{name}.yaml'
+        path.write_text(yaml.safe_dump({name: {'ros__parameters': values}}, sort_keys=False))
         commands[name] = command_line(name, path, attacked)
     suite = Suite(workdir, node_environment(domain_id, workdir), commands, keep_fds=[domain_lock])
 
-    stop = {"sig": None}
+    stop = {'sig': None}
 
     def handler(signum, _frame):
-        stop["sig"] = signum
+        stop['sig'] = signum
 
     old = {s: signal.signal(s, handler) for s in (signal.SIGINT, signal.SIGTERM)}
     failure = None
     failed = {}            # nodes that exited with an error on their own (before any stop)
     started = time.monotonic()
-    steps = int(round(scenario["timing"]["duration"] / scenario["timing"]["period"]))
+    steps = int(round(scenario['timing']['duration'] / scenario['timing']['period']))
     print(f"run {scenario['name']}: {', '.join(n for n in START_ORDER if n in commands)} on "
           f"ROS_DOMAIN_ID={domain_id} ({scenario['timing']['mode']}, {steps} steps)", file=sys.stderr)
-    bar = Progress(steps, "step", scenario["name"])
+    bar = Progress(steps, 'step', scenario['name'])
     watched, next_look = GrowingLog(out), 0.0
     try:
         suite.start()
@@ -301,11 +304,11 @@ def _run_on_domain(args, scenario, attacked, out, executor, priority, domain_id,
                 span, next_look = watched.poll(), time.monotonic() + PROGRESS_LOOK
                 if span is not None:
                     bar.update_to(min(steps, int((span[1] - span[0]) * 1e-9 / scenario[
-                        "timing"]["period"])))
+                        'timing']['period'])))
             exits = suite.poll()
             failed = {n: c for n, c in exits.items() if c != 0}
             if failed:
-                failure = "; ".join(f"{n} {describe_exit(c)}" for n, c in failed.items())
+                failure = '; '.join(f'{n} {describe_exit(c)}' for n, c in failed.items())
                 break
             if len(exits) == len(suite.procs):
                 break
@@ -315,11 +318,11 @@ def _run_on_domain(args, scenario, attacked, out, executor, priority, domain_id,
                 failure = (f"{', '.join(suite.running())} still running {LINGER:.0f} s after "
                            f"{', '.join(exits)} finished")
                 break
-            if stop["sig"] is not None:
+            if stop['sig'] is not None:
                 failure = f"stopped by {signal.Signals(stop['sig']).name}"
                 break
             if timeout is not None and time.monotonic() - started > timeout:
-                failure = f"timeout: the run did not finish within {timeout} s"
+                failure = f'timeout: the run did not finish within {timeout} s'
                 break
             time.sleep(0.05)
     finally:
@@ -333,18 +336,18 @@ def _run_on_domain(args, scenario, attacked, out, executor, priority, domain_id,
         # from here on a signal interrupts what is left (the metrics, the report of a failure);
         # one that came once the nodes were all done is in stop
         with signals_interrupt():
-            if failure is None and stop["sig"] is not None:
-                raise Interrupted(stop["sig"])
+            if failure is None and stop['sig'] is not None:
+                raise Interrupted(stop['sig'])
             return _after_run(args, scenario, out, workdir, started, failure, failed, suite, stop)
     except Interrupted as exc:
         if failure is None:
             shutil.rmtree(workdir, ignore_errors=True)
-            print(f"rl-attack-control run: interrupted by {signal.Signals(exc.signum).name} "
-                  f"while computing the metrics; the run is complete in {out} "
-                  f"(rl-attack-control report {out})", file=sys.stderr)
+            print(f'rl-attack-control run: interrupted by {signal.Signals(exc.signum).name} '
+                  f'while computing the metrics; the run is complete in {out} '
+                  f'(rl-attack-control report {out})', file=sys.stderr)
         else:
-            print(f"rl-attack-control run: interrupted by {signal.Signals(exc.signum).name}; "
-                  f"node logs: {workdir}", file=sys.stderr)
+            print(f'rl-attack-control run: interrupted by {signal.Signals(exc.signum).name}; '
+                  f'node logs: {workdir}', file=sys.stderr)
         return 128 + exc.signum
     finally:
         for s, h in old.items():
@@ -353,32 +356,33 @@ def _run_on_domain(args, scenario, attacked, out, executor, priority, domain_id,
 
 def _after_run(args, scenario, out, workdir, started, failure, failed, suite, stop) -> int:
     """What ``run`` says and writes once its nodes have stopped: the failure and the node logs,
-    or the metrics of the complete log (:func:`_finish_run`)."""
+    or the metrics of the complete log (:func:`_finish_run`).
+    """
     wall = time.monotonic() - started
     if failure is not None:
-        print(f"rl-attack-control run: {failure}", file=sys.stderr)
+        print(f'rl-attack-control run: {failure}', file=sys.stderr)
         for name, code in failed.items():
-            print(f"  {name}: {describe_exit(code)}; last log lines:\n{suite.tail(name)}",
+            print(f'  {name}: {describe_exit(code)}; last log lines:\n{suite.tail(name)}',
                   file=sys.stderr)
         stopped = [n for n in suite.procs if n not in failed]
         if stopped:
             print(f"  stopped: {', '.join(f'{n} ({describe_exit(suite.exit.get(n))})' for n in stopped)}",
                   file=sys.stderr)
-        print(f"  node logs: {workdir}", file=sys.stderr)
+        print(f'  node logs: {workdir}', file=sys.stderr)
         if out.exists():
             try:
                 with McapRunReader(out) as reader:
-                    closed = "with its summary" if reader.has_summary else "without a summary"
+                    closed = 'with its summary' if reader.has_summary else 'without a summary'
             except Exception as exc:          # a damaged file: say so, keep the exit code
-                closed = f"unreadable: {exc}"
-            print(f"wrote {out} (incomplete run; {closed})")
+                closed = f'unreadable: {exc}'
+            print(f'wrote {out} (incomplete run; {closed})')
             try:
                 for line in summary_lines(suite_counters(out)):
-                    print(f"  {line}", file=sys.stderr)
+                    print(f'  {line}', file=sys.stderr)
             except Exception:
                 pass
-        if stop["sig"] is not None:
-            return 128 + stop["sig"]
+        if stop['sig'] is not None:
+            return 128 + stop['sig']
         return 1
 
     return _finish_run(args, scenario, out, workdir, wall)
@@ -389,28 +393,28 @@ def _finish_run(args, scenario, out, workdir, wall) -> int:
 
     try:
         metrics = metrics_from_mcap(out, scenario)
-        if "incomplete" in metrics:
+        if 'incomplete' in metrics:
             raise ValueError(f"it holds {metrics['incomplete']['steps_logged']} of the "
                              f"{metrics['incomplete']['steps_expected']} steps")
     except (ValueError, OSError, LookupError) as exc:
-        print(f"rl-attack-control run: cannot compute metrics from {out}: {exc}", file=sys.stderr)
-        print(f"  node logs: {workdir}", file=sys.stderr)
+        print(f'rl-attack-control run: cannot compute metrics from {out}: {exc}', file=sys.stderr)
+        print(f'  node logs: {workdir}', file=sys.stderr)
         return 1
     # what the log holds that no parser accepts is what the nodes refused: suite_counters, below
-    metrics.pop("unreadable_messages", None)
-    warning = observer_loss_warning(metrics.get("recorder"))
+    metrics.pop('unreadable_messages', None)
+    warning = observer_loss_warning(metrics.get('recorder'))
     if warning:
-        print(f"rl-attack-control run: warning: {warning}", file=sys.stderr)
-    metrics.setdefault("timing", {})["wall_seconds"] = wall
+        print(f'rl-attack-control run: warning: {warning}', file=sys.stderr)
+    metrics.setdefault('timing', {})['wall_seconds'] = wall
     try:
         for line in summary_lines(suite_counters(out)):
-            print(f"  {line}", file=sys.stderr)
+            print(f'  {line}', file=sys.stderr)
     except (ValueError, OSError, LookupError, McapError):   # the counters are a courtesy
         pass
-    if os.environ.get("RL_ATTACK_CONTROL_KEEP_LOGS"):
-        print(f"node logs: {workdir}", file=sys.stderr)
+    if os.environ.get('RL_ATTACK_CONTROL_KEEP_LOGS'):
+        print(f'node logs: {workdir}', file=sys.stderr)
     else:
         shutil.rmtree(workdir, ignore_errors=True)
     say_wrote(out, args.metrics)
     emit_metrics(metrics, args.metrics)
-    return 0 if metrics["finite"] else 1
+    return 0 if metrics['finite'] else 1

@@ -28,12 +28,12 @@ import struct
 
 import numpy as np
 
-HEADER_LE = b"\x00\x01\x00\x00"
-_U32 = struct.Struct("<I")
-_TIME = struct.Struct("<iI")
-_U32_BE = struct.Struct(">I")
-_TIME_BE = struct.Struct(">iI")
-_DIM_TAIL = struct.Struct("<II")
+HEADER_LE = b'\x00\x01\x00\x00'
+_U32 = struct.Struct('<I')
+_TIME = struct.Struct('<iI')
+_U32_BE = struct.Struct('>I')
+_TIME_BE = struct.Struct('>iI')
+_DIM_TAIL = struct.Struct('<II')
 _EMPTY = np.zeros(0)
 _EMPTY.setflags(write=False)
 
@@ -43,7 +43,7 @@ class CdrError(ValueError):
 
     def __init__(self, field, detail):
         self.field, self.detail = field, detail
-        super().__init__(f"{field}: {detail}")
+        super().__init__(f'{field}: {detail}')
 
 
 # ---------------------------------------------------------------------------- encoding
@@ -57,15 +57,15 @@ def _pad(out: bytearray, size: int):
 
 def _string(out: bytearray, text: str):
     # a CDR string is a C string: like rclpy, it ends at the first NUL
-    raw = text.encode("utf-8").split(b"\x00", 1)[0]
+    raw = text.encode('utf-8').split(b'\x00', 1)[0]
     _pad(out, 4)
     out += _U32.pack(len(raw) + 1)
     out += raw
-    out += b"\x00"
+    out += b'\x00'
 
 
 def _doubles(out: bytearray, values):
-    arr = np.asarray(values, dtype="<f8").reshape(-1)
+    arr = np.asarray(values, dtype='<f8').reshape(-1)
     _pad(out, 4)
     out += _U32.pack(arr.size)
     if arr.size:
@@ -110,7 +110,7 @@ def encode_float64_multi_array(data, dims=(), data_offset=0) -> bytes:
     return _finish(out)
 
 
-def encode_joint_state(stamp, names, position, velocity=(), effort=(), frame_id="") -> bytes:
+def encode_joint_state(stamp, names, position, velocity=(), effort=(), frame_id='') -> bytes:
     """``sensor_msgs/JointState``; ``stamp`` = ``(sec, nanosec)``."""
     out = bytearray(HEADER_LE)
     out += _TIME.pack(*stamp)
@@ -134,16 +134,17 @@ def encode_clock(stamp) -> bytes:
 
 class _View:
     """Read-only attribute bag standing in for a message object (views of a cached layout are
-    shared between messages, so nothing may change them)."""
+    shared between messages, so nothing may change them).
+    """
 
     def __init__(self, **fields):
         self.__dict__.update(fields)
 
     def __setattr__(self, name, value):
-        raise AttributeError(f"{type(self).__name__} is read-only")
+        raise AttributeError(f'{type(self).__name__} is read-only')
 
     def __delattr__(self, name):
-        raise AttributeError(f"{type(self).__name__} is read-only")
+        raise AttributeError(f'{type(self).__name__} is read-only')
 
     def __repr__(self):
         return f"{type(self).__name__}({', '.join(f'{k}={v!r}' for k, v in self.__dict__.items())})"
@@ -182,18 +183,18 @@ def _open(data):
     if not isinstance(data, bytes):
         data = bytes(data)
     if len(data) < 4:
-        raise CdrError("encapsulation", f"{len(data)} byte(s), not even a CDR header")
+        raise CdrError('encapsulation', f'{len(data)} byte(s), not even a CDR header')
     if data[0] != 0 or data[1] not in (0, 1):
-        raise CdrError("encapsulation", f"{data[:2].hex()} is not plain CDR (00 00 or 00 01)")
+        raise CdrError('encapsulation', f'{data[:2].hex()} is not plain CDR (00 00 or 00 01)')
     return data, (_LITTLE if data[1] == 1 else _BIG)
 
 
-_LITTLE = (_U32, _TIME, "<f8")
-_BIG = (_U32_BE, _TIME_BE, ">f8")
+_LITTLE = (_U32, _TIME, '<f8')
+_BIG = (_U32_BE, _TIME_BE, '>f8')
 
 
 def _short(field, pos, count, end):
-    return CdrError(field, f"needs {count} byte(s) at offset {pos}, the message has {end}")
+    return CdrError(field, f'needs {count} byte(s) at offset {pos}, the message has {end}')
 
 
 # The readers below take (data, pos, ...) and return (value, new pos): plain functions, because
@@ -209,26 +210,26 @@ def _read_uint32(data, pos, u32, field):
 def _read_string(data, pos, u32, field):
     length, pos = _read_uint32(data, pos, u32, field)
     if length == 0:                  # not valid CDR, but some writers send it for ""
-        return "", pos
+        return '', pos
     stop = pos + length
     if stop > len(data):
         raise _short(field, pos, length, len(data))
     if data[stop - 1] != 0:
-        raise CdrError(field, "string without its terminating NUL")
+        raise CdrError(field, 'string without its terminating NUL')
     raw = data[pos:stop - 1]
-    if b"\x00" in raw:              # a C string ends at its first NUL, as rclpy reads it
-        raw = raw[:raw.index(b"\x00")]
+    if b'\x00' in raw:              # a C string ends at its first NUL, as rclpy reads it
+        raw = raw[:raw.index(b'\x00')]
     try:
-        return raw.decode("utf-8"), stop
+        return raw.decode('utf-8'), stop
     except UnicodeDecodeError as exc:
-        raise CdrError(field, f"not UTF-8 ({exc.reason})") from None
+        raise CdrError(field, f'not UTF-8 ({exc.reason})') from None
 
 
 def _read_count(data, pos, u32, field, least_bytes):
     count, pos = _read_uint32(data, pos, u32, field)
     if count * least_bytes > len(data) - pos:
-        raise CdrError(field, f"sequence of {count} element(s) does not fit in the "
-                       f"{len(data) - pos} byte(s) left")
+        raise CdrError(field, f'sequence of {count} element(s) does not fit in the '
+                       f'{len(data) - pos} byte(s) left')
     return count, pos
 
 
@@ -257,12 +258,12 @@ def decode_float64_multi_array(data) -> Float64MultiArrayView:
     for length, table in (_decoded_layouts.items() if little else ()):
         hit = table.get(data[4:4 + length])
         if hit is not None:
-            values, _ = _read_doubles(data, 4 + length, u32, dtype, "data")
+            values, _ = _read_doubles(data, 4 + length, u32, dtype, 'data')
             return Float64MultiArrayView(layout=LayoutView(dim=list(hit[0]), data_offset=hit[1]),
                                          data=values)
     dims, offset, pos = _read_layout(data, u32)
     start = pos
-    values, pos = _read_doubles(data, pos, u32, dtype, "data")
+    values, pos = _read_doubles(data, pos, u32, dtype, 'data')
     # only whole messages, only small layouts: a stranger's huge labels must not fill the cache
     if little and start - 4 <= _CACHE_LAYOUT_BYTES and (
             start - 4 in _decoded_layouts or len(_decoded_layouts) < _CACHE_SIZE):
@@ -273,47 +274,47 @@ def decode_float64_multi_array(data) -> Float64MultiArrayView:
 
 
 def _read_layout(data, u32):
-    count, pos = _read_count(data, 4, u32, "layout.dim", 12)
+    count, pos = _read_count(data, 4, u32, 'layout.dim', 12)
     dims = []
     for i in range(count):
         try:
-            label, pos = _read_string(data, pos, u32, "label")
-            size, pos = _read_uint32(data, pos, u32, "size")
-            stride, pos = _read_uint32(data, pos, u32, "stride")
+            label, pos = _read_string(data, pos, u32, 'label')
+            size, pos = _read_uint32(data, pos, u32, 'size')
+            stride, pos = _read_uint32(data, pos, u32, 'stride')
         except CdrError as exc:      # the field names are built only when needed
-            raise CdrError(f"layout.dim[{i}].{exc.field}", exc.detail) from None
+            raise CdrError(f'layout.dim[{i}].{exc.field}', exc.detail) from None
         dims.append(DimensionView(label=label, size=size, stride=stride))
-    offset, pos = _read_uint32(data, pos, u32, "layout.data_offset")
+    offset, pos = _read_uint32(data, pos, u32, 'layout.data_offset')
     return dims, offset, pos
 
 
 def decode_joint_state(data) -> JointStateView:
     data, (u32, time, dtype) = _open(data)
-    stamp, pos = _read_stamp(data, 4, time, "header.stamp")
-    frame_id, pos = _read_string(data, pos, u32, "header.frame_id")
-    count, pos = _read_count(data, pos, u32, "name", 4)
+    stamp, pos = _read_stamp(data, 4, time, 'header.stamp')
+    frame_id, pos = _read_string(data, pos, u32, 'header.frame_id')
+    count, pos = _read_count(data, pos, u32, 'name', 4)
     names = []
     for i in range(count):
         try:
-            name, pos = _read_string(data, pos, u32, "name")
+            name, pos = _read_string(data, pos, u32, 'name')
         except CdrError as exc:
-            raise CdrError(f"name[{i}]", exc.detail) from None
+            raise CdrError(f'name[{i}]', exc.detail) from None
         names.append(name)
-    position, pos = _read_doubles(data, pos, u32, dtype, "position")
-    velocity, pos = _read_doubles(data, pos, u32, dtype, "velocity")
-    effort, pos = _read_doubles(data, pos, u32, dtype, "effort")
+    position, pos = _read_doubles(data, pos, u32, dtype, 'position')
+    velocity, pos = _read_doubles(data, pos, u32, dtype, 'velocity')
+    effort, pos = _read_doubles(data, pos, u32, dtype, 'effort')
     return JointStateView(header=HeaderView(stamp=stamp, frame_id=frame_id), name=names,
                           position=position, velocity=velocity, effort=effort)
 
 
 def decode_clock(data) -> ClockView:
     data, (_, time, _) = _open(data)
-    return ClockView(clock=_read_stamp(data, 4, time, "clock")[0])
+    return ClockView(clock=_read_stamp(data, 4, time, 'clock')[0])
 
 
 #: type name -> decoder, for the types the suite takes raw
 DECODERS = {
-    "sensor_msgs/msg/JointState": decode_joint_state,
-    "std_msgs/msg/Float64MultiArray": decode_float64_multi_array,
-    "rosgraph_msgs/msg/Clock": decode_clock,
+    'sensor_msgs/msg/JointState': decode_joint_state,
+    'std_msgs/msg/Float64MultiArray': decode_float64_multi_array,
+    'rosgraph_msgs/msg/Clock': decode_clock,
 }

@@ -1,5 +1,6 @@
 """The QoS of every topic of the suite: data and control links, their subscriptions, and the
-latched bookkeeping topics (SPEC §2). ``simulate --out`` writes the same profiles into its log."""
+latched bookkeeping topics (SPEC §2). ``simulate --out`` writes the same profiles into its log.
+"""
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 
@@ -36,4 +37,3 @@ LATEST_INPUT_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
 LATCHED_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
                          reliability=ReliabilityPolicy.RELIABLE,
                          durability=DurabilityPolicy.TRANSIENT_LOCAL)
-

@@ -36,7 +36,8 @@ def origin_of_sections(sections) -> int | None:
 
 def forward_joint_state_cdr(msg, joints, x) -> bytes:
     """CDR of the JointState ``msg`` (a message or a :mod:`.cdr` view, already accepted by
-    :func:`.messages.parse_joint_state` for ``joints``) with the driven joints set to ``x``."""
+    :func:`.messages.parse_joint_state` for ``joints``) with the driven joints set to ``x``.
+    """
     names = list(msg.name)
     position, velocity = wire.state_to_joints(x, joints)
     if names == list(joints):

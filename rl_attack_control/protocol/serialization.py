@@ -70,17 +70,17 @@ def get_message_class(type_name: str) -> type:
 
 
 def deserialize(data: bytes, type_name: str) -> Any:
-    """Decode CDR bytes into an instance of the ROS message class of ``type_name``."""
+    """Decod CDR bytes into an instance of the ROS message class of ``type_name``."""
     from rclpy.serialization import deserialize_message    # rclpy on first use
     return deserialize_message(bytes(data), get_message_class(type_name))
 
 
 
 _PRIMITIVE_SIZES = {
-    "boolean": 1, "octet": 1, "char": 1, "uint8": 1, "int8": 1,
-    "int16": 2, "uint16": 2, "wchar": 2,
-    "int32": 4, "uint32": 4, "float": 4,
-    "int64": 8, "uint64": 8, "double": 8,
+    'boolean': 1, 'octet': 1, 'char': 1, 'uint8': 1, 'int8': 1,
+    'int16': 2, 'uint16': 2, 'wchar': 2,
+    'int32': 4, 'uint32': 4, 'float': 4,
+    'int64': 8, 'uint64': 8, 'double': 8,
 }
 
 
@@ -88,14 +88,15 @@ def zero_cdr_padding(data: bytes, msg_class) -> bytes:
     """``data`` (plain little/big-endian CDR of a ``msg_class`` message, with its 4-byte
     encapsulation header) in the form the DDS path gives it: every alignment padding byte zero,
     the message ended at its last field, padded with zeros to a multiple of 4 bytes (rclpy's
-    serializer may append 4 more). The values are untouched; the result decodes alike."""
+    serializer may append 4 more). The values are untouched; the result decodes alike.
+    """
     # rosidl on first use (module docstring)
     from rosidl_parser.definition import (AbstractNestedType, AbstractString, AbstractWString,
                                           Array, BasicType, NamespacedType)
 
     buf = bytearray(data)
     if len(buf) < 4 or buf[0] != 0 or buf[1] not in (0, 1):
-        raise ValueError(f"not plain CDR (encapsulation {bytes(buf[:4]).hex()})")
+        raise ValueError(f'not plain CDR (encapsulation {bytes(buf[:4]).hex()})')
     little = buf[1] == 1
     pos = 4                      # alignment is relative to the end of the encapsulation header
 
@@ -108,7 +109,7 @@ def zero_cdr_padding(data: bytes, msg_class) -> bytes:
     def uint32():
         nonlocal pos
         align(4)
-        value = int.from_bytes(buf[pos:pos + 4], "little" if little else "big")
+        value = int.from_bytes(buf[pos:pos + 4], 'little' if little else 'big')
         pos += 4
         return value
 
@@ -117,11 +118,11 @@ def zero_cdr_padding(data: bytes, msg_class) -> bytes:
         if isinstance(t, BasicType):
             size = _PRIMITIVE_SIZES.get(t.typename)
             if size is None:
-                raise ValueError(f"unsupported CDR primitive {t.typename!r}")
+                raise ValueError(f'unsupported CDR primitive {t.typename!r}')
             align(size)
             pos += size
         elif isinstance(t, AbstractWString):
-            raise ValueError("wstring fields are not supported")
+            raise ValueError('wstring fields are not supported')
         elif isinstance(t, AbstractString):
             length = uint32()        # includes the terminating NUL
             pos += length
@@ -132,9 +133,9 @@ def zero_cdr_padding(data: bytes, msg_class) -> bytes:
             for _ in range(uint32()):
                 element(t.value_type)
         elif isinstance(t, NamespacedType):
-            message(get_message_class("/".join([*t.namespaces, t.name])))
+            message(get_message_class('/'.join([*t.namespaces, t.name])))
         else:
-            raise ValueError(f"unsupported field type {t!r}")
+            raise ValueError(f'unsupported field type {t!r}')
 
     def message(cls):
         for t in cls.SLOT_TYPES:
@@ -142,7 +143,7 @@ def zero_cdr_padding(data: bytes, msg_class) -> bytes:
 
     message(msg_class)
     if pos > len(buf):
-        raise ValueError(f"CDR data ends at byte {len(buf)}, the message needs {pos}")
+        raise ValueError(f'CDR data ends at byte {len(buf)}, the message needs {pos}')
     end = pos + (-pos) % 4
     return bytes(buf[:pos]) + bytes(end - pos)
 
@@ -150,4 +151,3 @@ def zero_cdr_padding(data: bytes, msg_class) -> bytes:
 def canonical_cdr(msg) -> bytes:
     """CDR bytes of ``msg`` as the nodes send them: :func:`serialize`, padding zeroed."""
     return zero_cdr_padding(serialize(msg), type(msg))
-

@@ -28,7 +28,7 @@ def attack_label(scenario) -> str:
 
 
 def monitored_steps(scenario, metrics) -> int:
-    """Steps a run's detectors watched: from the end of the calibration to the end."""
+    """Step a run's detectors watched: from the end of the calibration to the end."""
     detection = scenario['detection']
     if detection.get('covariance') is not None:
         start = 1
@@ -40,7 +40,8 @@ def monitored_steps(scenario, metrics) -> int:
 
 def roc_table(runs):
     """``(names, table)`` of :func:`core.detection.roc` for ``runs`` (module docstring), or
-    ``(None, None)`` when no run has detectors."""
+    ``(None, None)`` when no run has detectors.
+    """
     rows, levels, names = [], {}, None
     for scenario, metrics in runs:
         if not scenario.get('detection') or not (metrics or {}).get('detection'):
@@ -56,7 +57,8 @@ def roc_table(runs):
 
 def roc_figures(runs, plots_dir) -> list:
     """Draw ``roc.png`` and ``delay.png`` into ``plots_dir``; ``[(file, caption)]`` ([] when
-    the runs have no detectors or no clean run to measure false alarms on)."""
+    the runs have no detectors or no clean run to measure false alarms on).
+    """
     names, table = roc_table(runs)
     if table is None or not table['attacks'] or \
             all(v is None for v in table['false_alarm_rate'].values()):

@@ -1,5 +1,6 @@
 """Learning that converges from many admissible starts with the default gains, and says when it
-has not (issue 16; docs/method.md, "Default gains and convergence")."""
+has not (issue 16; docs/method.md, "Default gains and convergence").
+"""
 import json
 import subprocess
 import sys
@@ -91,7 +92,8 @@ def zero_sum_games(draw):
 
     The input drives the second state and the first is reached through |A12| >= 0.5: a mode
     the input barely reaches makes the critic's excitation, and so its convergence, arbitrarily
-    slow (docs/results.md gives a drawn example)."""
+    slow (docs/results.md gives a drawn example).
+    """
     A = np.array([[draw(entries), draw(st.sampled_from([-1.0, 1.0])) * draw(st.floats(0.5, 2.0))],
                   [draw(entries), draw(entries)]])
     B = np.array([[0.0], [draw(st.sampled_from([-1.0, 1.0])) * draw(st.floats(0.5, 1.5))]])
@@ -201,9 +203,11 @@ def test_simulate_of_a_converged_learner_does_not_warn(tmp_path):
 
 
 def test_the_paper_basis_left_is_a_warning_and_auto_options_cover_the_error(tmp_path):
-    """The paper's RBFs in [-4, 4] against a filtered error starting at 12.9: said. ``extend:
-    auto`` adds centres at the paper's spacing up to +-12.9, ``scale: auto`` stretches the
-    twelve: both cover it (docs/results.md gives the figures)."""
+    """The paper's RBFs in [-4, 4] against a filtered error starting at 12.9: said.
+
+    ``extend: auto`` adds centres at the paper's spacing up to +-12.9, ``scale: auto`` stretches
+    the twelve: both cover it (docs/results.md gives the figures).
+    """
     paper = scenario_dir() / 'paper_manipulator.yaml'
     done, metrics = simulate_cli(tmp_path, paper)
     assert metrics['convergence']['outside_basis_domain_s'] > 0.0

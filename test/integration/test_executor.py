@@ -1,5 +1,6 @@
 """The nodes' ``executor`` parameter (issue 3): 'events' (rclpy.experimental.EventsExecutor, the
-default) or 'single_threaded'; `run` passes RL_ATTACK_CONTROL_EXECUTOR to every node."""
+default) or 'single_threaded'; `run` passes RL_ATTACK_CONTROL_EXECUTOR to every node.
+"""
 import subprocess
 import sys
 from pathlib import Path
@@ -61,7 +62,8 @@ def test_a_node_rejects_an_unknown_executor():
 def test_a_shutdown_that_hangs_still_ends_the_process():
     """nodes/process.py _teardown: whatever rclpy does when shutting down (a SIGTERMed
     controller was once found spinning in destroy_node for minutes), the process exits
-    TEARDOWN_TIMEOUT s after its outputs were closed, with its exit code and a line saying so."""
+    TEARDOWN_TIMEOUT s after its outputs were closed, with its exit code and a line saying so.
+    """
     import sys
     code = (
         'import time, rclpy\n'

@@ -37,7 +37,7 @@ HERE = Path(__file__).resolve().parents[1]
 
 
 def first_valid(path, topic, parse):
-    """step -> value of the earliest-published message that ``parse`` accepts (as run does)."""
+    """Step -> value of the earliest-published message that ``parse`` accepts (as run does)."""
     best = {}
     with McapRunReader(path) as reader:
         for order, rec in enumerate(reader.iter_messages([topic])):

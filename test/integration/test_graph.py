@@ -157,7 +157,8 @@ def test_remap_moves_a_topic(ros):
 
 def test_lockstep_plant_waits_for_the_controller_not_just_any_reader(ros):
     """wait_for_peers: an early `ros2 topic echo`-like reader does not start the plant; the run
-    starts once the controller reads joint_states, and nothing of step 0 is lost."""
+    starts once the controller reads joint_states, and nothing of step 0 is lost.
+    """
     node, executor, procs = ros
     states, commands = [], []
     node.create_subscription(JointState, wire.JOINT_STATES, states.append, CONTROL_QOS)
@@ -189,7 +190,8 @@ def test_the_shipped_params_files_started_by_hand_record_every_step(ros, tmp_pat
     config/params/*.yaml, in either order. The plant waits for the recorder as well as the
     controller before step 0 (a plant that waited for one reader of joint_states, which the
     recorder alone could be, lost the controller's step 0 or the recorder's first topics), and
-    the recorder stops by itself with a complete log."""
+    the recorder stops by itself with a complete log.
+    """
     _, executor, procs = ros
     out = tmp_path / 'hand.mcap'
     overrides = '-p', 'overrides:=[timing.duration=2.0]'
@@ -244,7 +246,8 @@ class _Graph:
 def test_a_reader_whose_node_is_not_known_yet_does_not_close_the_loop():
     """nodes/common.py, SuiteNode.link_ready: rmw names the node of an endpoint whose node
     information has not arrived _NODE_NAME_UNKNOWN_; an unknown reader (the recorder) and an
-    unknown writer of the answer (the controller) must not count as 'the reader that answers'."""
+    unknown writer of the answer (the controller) must not count as 'the reader that answers'.
+    """
     from rl_attack_control.nodes.base import SuiteNode
     from rl_attack_control.nodes.peers import UNKNOWN_NODE_NAME
     unknown = _Endpoint(UNKNOWN_NODE_NAME, '_NODE_NAMESPACE_UNKNOWN_')
@@ -258,7 +261,8 @@ def test_a_reader_whose_node_is_not_known_yet_does_not_close_the_loop():
 
 def test_suite_parameters_lists_every_parameter_a_node_declares():
     """nodes/parameter_spec.py SUITE_PARAMETERS (what check_unknown_parameters takes for another
-    node's parameter rather than a misspelling) is the set of names the nodes declare."""
+    node's parameter rather than a misspelling) is the set of names the nodes declare.
+    """
     import re
 
     from rl_attack_control.nodes.parameters import SUITE_PARAMETERS
@@ -268,7 +272,7 @@ def test_suite_parameters_lists_every_parameter_a_node_declares():
 
 
 @pytest.mark.parametrize('param, message', [
-    ('finish_timout:=1.0', "finish_timout: not a parameter of recorder; did you mean "
+    ('finish_timout:=1.0', 'finish_timout: not a parameter of recorder; did you mean '
                            "'finish_timeout'?"),
     # a node name that is none failed with a traceback after truncating the log; a topic name
     # that is none was never recorded, without a word
@@ -277,7 +281,8 @@ def test_suite_parameters_lists_every_parameter_a_node_declares():
 ])
 def test_a_bad_recorder_parameter_leaves_an_existing_log_alone(tmp_path, param, message):
     """A recorder refusing its parameters (exit 2) has not opened its output yet: a typo must
-    not truncate the log a previous run wrote there."""
+    not truncate the log a previous run wrote there.
+    """
     import subprocess
     from suite_helpers import environment
     old = tmp_path / 'old.mcap'

@@ -17,7 +17,7 @@ def game_riccati(A, B, K, Q, gamma):
     residual = A.T @ P + P @ A + Q - P @ B @ B.T @ P + P @ K @ K.T @ P / gamma ** 2
     assert np.abs(residual).max() < 1e-9
     closed = A - B @ B.T @ P + K @ K.T @ P / gamma ** 2
-    assert np.all(np.linalg.eigvals(closed).real < 0), "not the stabilising solution"
+    assert np.all(np.linalg.eigvals(closed).real < 0), 'not the stabilising solution'
     return P
 
 
@@ -26,12 +26,12 @@ def relative_error(weights, target):
 
 
 def test_vamvoudakis_lewis_2010_critic_converges_to_known_value():
-    metrics, trace, _ = simulate(load_scenario(scenario_dir() / "vl2010_nonlinear.yaml"))
+    metrics, trace, _ = simulate(load_scenario(scenario_dir() / 'vl2010_nonlinear.yaml'))
     target = np.array([0.5, 0.0, 1.0])
-    assert relative_error(metrics["weights_final"]["critic"], target) < 0.02
-    assert relative_error(metrics["weights_final"]["actor"], target) < 0.02
+    assert relative_error(metrics['weights_final']['critic'], target) < 0.02
+    assert relative_error(metrics['weights_final']['actor'], target) < 0.02
     # the learned policy is the known optimal one, u* = -(cos 2x1 + 2) x2, on a grid of states
-    actor = np.array(metrics["weights_final"]["actor"])
+    actor = np.array(metrics['weights_final']['actor'])
     for x1 in (-1.0, 0.3, 0.8):
         for x2 in (-0.5, 0.4):
             c = np.cos(2 * x1) + 2
@@ -42,22 +42,22 @@ def test_vamvoudakis_lewis_2010_critic_converges_to_known_value():
 
 
 def test_manipulator_state_error_with_model_feedforward_solves_the_game_riccati():
-    scenario = load_scenario(scenario_dir() / "manipulator_game.yaml")
+    scenario = load_scenario(scenario_dir() / 'manipulator_game.yaml')
     metrics, _, _ = simulate(scenario)
-    c = scenario["controller"]
-    P = game_riccati([[0, 1], [0, 0]], [[0], [1]], [[1], [1]], np.eye(2), c["gamma"])
+    c = scenario['controller']
+    P = game_riccati([[0, 1], [0, 0]], [[0], [1]], [[1], [1]], np.eye(2), c['gamma'])
     target = QuadraticBasis(2).weights_from_matrix(P)
-    assert relative_error(metrics["weights_final"]["critic"], target) < 0.02
-    assert relative_error(metrics["weights_final"]["adversary"], target) < 0.02
+    assert relative_error(metrics['weights_final']['critic'], target) < 0.02
+    assert relative_error(metrics['weights_final']['adversary'], target) < 0.02
 
 
-@pytest.mark.parametrize("A, K, gamma, initial, duration", [
+@pytest.mark.parametrize('A, K, gamma, initial, duration', [
     # open-loop unstable (eigenvalues 1, -2), attack on both states
     ([[0.0, 1.0], [2.0, -1.0]], [[0.5], [0.2]], 4.0, [8.0, 8.0, 3.0], 50.0),
     # the same game from the issue-16 start [5, 5, 5] (closed-loop eigenvalues -0.08, -5.9):
     # with v = 0 the initial pair is admissible, with the adversary at [5, 5, 5] it is not
     ([[0.0, 1.0], [2.0, -1.0]], [[0.5], [0.2]], 4.0,
-     {"critic": [5.0, 5.0, 5.0], "actor": [5.0, 5.0, 5.0]}, 100.0),
+     {'critic': [5.0, 5.0, 5.0], 'actor': [5.0, 5.0, 5.0]}, 100.0),
     # a saddle with strong cross-coupling, the attack mostly on the unactuated state
     ([[-1.0, 2.0], [1.0, -0.5]], [[1.0], [0.3]], 3.0, [1.0, 1.0, 1.0], 50.0),
 ])
@@ -65,29 +65,30 @@ def test_linear_zero_sum_games_converge_to_riccati(A, K, gamma, initial, duratio
     """Games of our own, with the default gains and admissible initial policies."""
     B = [[0.0], [1.0]]
     raw = {
-        "plant": {"type": "linear", "A": A, "B": B, "beta": K, "x0": [1.0, -0.5]},
-        "reference": {"type": "zero"},
-        "controller": {"basis": {"type": "quadratic"}, "delta": 0.0, "gamma": gamma,
-                       "initial_weights": initial,
-                       "probing": {"amplitude": 1.0, "until": 0.8 * duration}},
-        "timing": {"period": 0.01, "duration": duration, "substeps": 2},
+        'plant': {'type': 'linear', 'A': A, 'B': B, 'beta': K, 'x0': [1.0, -0.5]},
+        'reference': {'type': 'zero'},
+        'controller': {'basis': {'type': 'quadratic'}, 'delta': 0.0, 'gamma': gamma,
+                       'initial_weights': initial,
+                       'probing': {'amplitude': 1.0, 'until': 0.8 * duration}},
+        'timing': {'period': 0.01, 'duration': duration, 'substeps': 2},
     }
     metrics, _, _ = simulate(load_scenario(raw))
     P = game_riccati(A, B, K, np.eye(2), gamma)
     target = QuadraticBasis(2).weights_from_matrix(P)
-    assert relative_error(metrics["weights_final"]["critic"], target) < 0.02
-    assert relative_error(metrics["weights_final"]["adversary"], target) < 0.02
-    assert metrics["finite"]
+    assert relative_error(metrics['weights_final']['critic'], target) < 0.02
+    assert relative_error(metrics['weights_final']['adversary'], target) < 0.02
+    assert metrics['finite']
 
 
 def test_f16_zero_sum_game_converges_to_the_game_riccati():
     """The F-16 short-period game of Vamvoudakis & Lewis 2012, with the default gains: the
-    slowest of the shipped ground truths (1000 s of simulated time, about 20 s of CPU)."""
-    scenario = load_scenario(scenario_dir() / "f16_zero_sum.yaml")
+    slowest of the shipped ground truths (1000 s of simulated time, about 20 s of CPU).
+    """
+    scenario = load_scenario(scenario_dir() / 'f16_zero_sum.yaml')
     metrics, _, _ = simulate(scenario)
-    p = scenario["plant"]
-    P = game_riccati(p["A"], p["B"], p["beta"], np.eye(3), scenario["controller"]["gamma"])
+    p = scenario['plant']
+    P = game_riccati(p['A'], p['B'], p['beta'], np.eye(3), scenario['controller']['gamma'])
     target = QuadraticBasis(3).weights_from_matrix(P)
-    assert relative_error(metrics["weights_final"]["critic"], target) < 0.02
-    assert relative_error(metrics["weights_final"]["adversary"], target) < 0.02
-    assert metrics["convergence"]["critic_definite"] and not metrics["convergence"]["warnings"]
+    assert relative_error(metrics['weights_final']['critic'], target) < 0.02
+    assert relative_error(metrics['weights_final']['adversary'], target) < 0.02
+    assert metrics['convergence']['critic_definite'] and not metrics['convergence']['warnings']

@@ -188,7 +188,8 @@ class Suite:
 
     def sent_now(self, name):
         """What ``name`` has sent per topic by now: its second ~/sent_counts from here on (the
-        first may have been on its way already), without its ``done`` flag."""
+        first may have been on its way already), without its ``done`` flag.
+        """
         seen = len(self.sent[name])
         assert self.spin_until(lambda: len(self.sent[name]) >= seen + 2), self.logs()
         return {k: v for k, v in self.sent[name][-1].items() if k != 'done'}
@@ -278,7 +279,8 @@ def refuse_every_kind(s):
 
 def test_nodes_still_compute_the_core_numbers_afterwards(fresh_suite):
     """Step 2 with valid messages, after every refused one: the plant integrates exactly the
-    command it got, the controller's command is the core's for the states it accepted."""
+    command it got, the controller's command is the core's for the states it accepted.
+    """
     s = fresh_suite
     refuse_every_kind(s)
     s.pubs[('plant', 'command')].publish(f64([0.7], 'step:2'))
@@ -308,7 +310,8 @@ def test_raw_garbage_bytes_are_counted_malformed_and_the_next_step_is_exact(fres
     command and adversarial links and the controller's state link: each counted ``malformed``
     (SuiteNode.loop_subscription's CdrError), nothing answered, the nodes alive; then the step
     they waited for, sent valid, is what the core computes (the plant from its last state, the
-    controller's commands those of a clean controller fed the same states)."""
+    controller's commands those of a clean controller fed the same states).
+    """
     s = fresh_suite
     plant_step, x_last, _ = messages.parse_joint_state(s.outputs['/p/joint_states'][-1], JOINTS, 2, 0.1)
     state_step = len(s.outputs['/c/effort_controller/commands'])

@@ -52,7 +52,7 @@ class Peer:
 
 @pytest.fixture
 def ros(tmp_path):
-    """conftest's test node, plus the /diagnostics statuses it has received."""
+    """Conftest's test node, plus the /diagnostics statuses it has received."""
     with rclpy_test_node('safety_test', tmp_path) as (node, executor, procs):
         statuses = []
         node.create_subscription(DiagnosticArray, '/diagnostics',
@@ -79,7 +79,8 @@ def states_of(msgs):
 def start_plant(ros, ns, *params, overrides=('timing.duration=2.0',)):
     """A plant in namespace ``ns``, a peer listening to its states and a publisher of its
     commands; returns (peer, command publisher, states received) once the plant publishes and
-    the command link is matched."""
+    the command link is matched.
+    """
     node, executor, procs, _ = ros
     peer = Peer(node, executor, ns, 'plant')
     peer.listen(JointState, f'{ns}/joint_states')
@@ -112,7 +113,8 @@ def test_lockstep_plant_says_a_controller_restarted_mid_run_cannot_join(ros, res
     """A controller restarted mid-run waits for state 0, the plant for command k: the run
     stalled for good and nothing said so. A new writer of the command link while a step past 0
     waits is an ERROR naming it, also when it replaced the old one between two of the plant's
-    checks (a launch file's respawn)."""
+    checks (a launch file's respawn).
+    """
     node, executor, procs, statuses = ros
     peer, cmd, got = start_plant(ros, f'/joined_{respawn}')
     peer.spin_until(lambda: False, 1.2)           # a check of the plant's sees the first writer
@@ -136,7 +138,8 @@ def test_plant_holds_a_step_while_the_recorder_is_behind_and_not_once_it_left(ro
     test) whose ~/progress says step p, the plant publishes states up to p + 3 and holds the
     next; a higher progress releases it, a lower one (stale, forged) does not hold it back, one
     of another scenario (its steps or period differ) is ignored, and once the progress publisher
-    has left the graph the plant goes on without it."""
+    has left the graph the plant goes on without it.
+    """
     node = ros[0]
     topic = '/flow/recorder/progress'
     steps = 20                                  # timing.duration 2.0 at T = 0.1
@@ -185,7 +188,8 @@ def test_a_stopped_node_keeps_its_writers_until_its_readers_have_acknowledged(ro
     acknowledged them; resumed, it gets them all. (A writer that leaves first may take them
     with it: a stopped reader got 0 of 5, 300 of 300 and 0 of 3000 samples from a plain rclpy
     writer that left without waiting.) A reader that never answers holds the plant
-    SIGNAL_ACK_TIMEOUT s, then it exits naming the topic."""
+    SIGNAL_ACK_TIMEOUT s, then it exits naming the topic.
+    """
     import os
     import signal
 
@@ -232,7 +236,8 @@ def test_recorder_progress_counts_only_the_topics_the_nodes_report_sending(ros, 
     nodes' ~/sent_counts list: nothing before the first counts, and a stray valid message on a
     topic no node sends (here /attacker/injected at step 2, in a run without attacker) does not
     pin it there, which would hold the plant for ever; a gap holds it back until it is filled.
-    It carries the scenario's steps and period."""
+    It carries the scenario's steps and period.
+    """
     from rl_attack_control.protocol import wire
     node, executor, procs, _ = ros
     got = []
@@ -268,7 +273,8 @@ def test_recorder_progress_counts_only_the_topics_the_nodes_report_sending(ros, 
 def test_recorder_writes_what_had_arrived_before_it_was_stopped(ros, tmp_path):
     """SIGTERM to a recorder that is behind (here: SIGSTOPped while 299 more states arrive) still
     logs every message DDS had delivered to it: it takes them before closing the file, so a run
-    stopped while the recorder runs at nice +10 loses no record."""
+    stopped while the recorder runs at nice +10 loses no record.
+    """
     import os
     import signal
 
@@ -308,7 +314,8 @@ def test_the_recorder_survives_bookkeeping_it_cannot_read(ros, tmp_path):
     """A latched Bool on a topic named like the suite's bookkeeping (a robot's own /safety) and
     NaN or fractional counts on ~/sent_counts each ended the recorder with a traceback, the rest
     of the run unrecorded. Now: refused and counted (the counts), or recorded and not read as
-    bookkeeping (another type), and recording goes on."""
+    bookkeeping (another type), and recording goes on.
+    """
     from std_msgs.msg import Bool
 
     from rl_attack_control.protocol import wire
@@ -352,7 +359,8 @@ def test_a_recorder_whose_expected_node_stopped_short_ends_incomplete(ros, tmp_p
     """nodes/recorder.py: an expected node that leaves the graph without reporting done (here
     SIGTERMed at step 3 of 20) no longer keeps the recorder waiting for ever: finish_timeout s
     later it closes the log incomplete and exits 1, naming the node. A recorder itself stopped
-    by a signal before its expected nodes were done exits 128 + signal (it was 0)."""
+    by a signal before its expected nodes were done exits 128 + signal (it was 0).
+    """
     import os
     import signal
 
@@ -387,7 +395,8 @@ def test_a_recorder_whose_expected_node_stopped_short_ends_incomplete(ros, tmp_p
 def test_plant_without_an_attacker_drops_adversarial_input(ros):
     """nodes/plant.py: with expect_adversarial_input false (no attacker in the run) a valid
     message on plant/adversarial_input is dropped as `unexpected` and v = 0 is applied, in
-    realtime as in lockstep (realtime applied it)."""
+    realtime as in lockstep (realtime applied it).
+    """
     node, _, procs, _ = ros
     ns = '/no_attacker'
     adversary = node.create_publisher(Float64MultiArray, f'{ns}/plant/adversarial_input',
@@ -404,7 +413,8 @@ def test_plant_without_an_attacker_drops_adversarial_input(ros):
 def test_a_lockstep_plant_whose_controller_left_says_so(ros):
     """nodes/plant.py, check_peers: a lockstep step waiting PEER_GRACE s for a command that
     nothing publishes any more (its controller died) is reported, with step_timeout 0 too
-    (the wait was silent); once a publisher is back the step goes on."""
+    (the wait was silent); once a publisher is back the step goes on.
+    """
     node, _, procs, statuses = ros
     ns = '/left'
     peer, cmd, got = start_plant(ros, ns)
@@ -429,7 +439,8 @@ def test_a_lockstep_plant_whose_controller_left_says_so(ros):
 
 def attacker_peer(ros, ns):
     """This test as an attacker's plant and controller in ``ns``: a peer listening to what it
-    forwards (states, commands) and the publisher of its true states."""
+    forwards (states, commands) and the publisher of its true states.
+    """
     node, executor, _, _ = ros
     peer = Peer(node, executor, ns, 'attacker')
     peer.listen(JointState, f'{ns}/attacker/joint_states')
@@ -440,7 +451,8 @@ def attacker_peer(ros, ns):
 def test_a_lockstep_attacker_waiting_for_a_controller_that_is_not_there_says_so(ros):
     """nodes/attacker.py, check_peers: the man in the middle forwards state 0 and then waits
     for the controller's command; with nothing publishing it, it says so after PEER_GRACE s
-    (with an attacker in between, the plant still sees a publisher of its commands)."""
+    (with an attacker in between, the plant still sees a publisher of its commands).
+    """
     node, executor, procs, _ = ros
     ns = '/mitm'
     peer, states = attacker_peer(ros, ns)
@@ -533,7 +545,8 @@ def test_realtime_controller_refuses_a_state_ahead_of_the_clock(ros):
     """nodes/common.py, accept_state: in realtime one forged state stamped at step N (it would
     end the run) or far ahead (the real states after it would all be stale) is dropped as
     `future`, and forged states cannot walk the bound forward: it counts from the first state
-    (0.5 s of slack, REALTIME_LEAD); the controller goes on with the real states."""
+    (0.5 s of slack, REALTIME_LEAD); the controller goes on with the real states.
+    """
     node, executor, procs, _ = ros
     ns = '/ahead'
     peer = Peer(node, executor, ns, 'controller')
@@ -578,7 +591,8 @@ def test_realtime_controller_refuses_a_state_ahead_of_the_clock(ros):
 def test_realtime_controller_refuses_a_negative_first_state(ros):
     """The first state is taken as it comes (a restarted node follows the plant), but one
     stamped before 0 made the controller answer step -50 and refuse every real state as
-    future: it is stale."""
+    future: it is stale.
+    """
     node, executor, procs, _ = ros
     ns = '/negative'
     peer = Peer(node, executor, ns, 'controller')
@@ -601,7 +615,8 @@ def test_realtime_controller_refuses_a_negative_first_state(ros):
 def test_realtime_attacker_refuses_commands_and_diagnostics_of_steps_it_has_not_forwarded(ros):
     """One command stamped step 10**6 before the first state made every real command stale for
     the run; diagnostics far ahead stayed worst_case's v_hat for good (realtime) or piled up
-    (lockstep). Both are `future` now, and the real ones go through."""
+    (lockstep). Both are `future` now, and the real ones go through.
+    """
     node, executor, procs, _ = ros
     ns = '/prestate'
     peer, states = attacker_peer(ros, ns)
@@ -637,7 +652,8 @@ def test_realtime_attacker_refuses_commands_and_diagnostics_of_steps_it_has_not_
 
 def test_controller_reports_the_weight_guard_and_the_effort_limit(ros):
     """manipulator_game starts from weights of norm sqrt(3): with max_weight_norm 1.5 the guard
-    scales them back in the very first update."""
+    scales them back in the very first update.
+    """
     node, executor, procs, statuses = ros
     ns = '/guard'
     scenario = SCENARIOS / 'manipulator_game.yaml'
@@ -727,7 +743,8 @@ def test_misconfigured_node_exits_2_naming_the_key(config_runs, label):
 
 def test_use_sim_time_set_at_runtime_is_refused(ros):
     """SetParameters use_sim_time=true answered successful and froze a running plant: the
-    clock is chosen at start (SPEC §6), a change at runtime is refused."""
+    clock is chosen at start (SPEC §6), a change at runtime is refused.
+    """
     from rcl_interfaces.msg import Parameter as ParameterMsg, ParameterType, ParameterValue
     from rcl_interfaces.srv import SetParameters
     node, executor, procs, _ = ros
@@ -747,7 +764,8 @@ def test_use_sim_time_set_at_runtime_is_refused(ros):
 
 def test_a_plant_of_an_attacked_scenario_without_its_attacker_says_it_is_not_attacked(ros):
     """A launch without attacker:=true ran actuator_bias unattacked, the log named the
-    scenario, the numbers were the clean run's, and nothing said so."""
+    scenario, the numbers were the clean run's, and nothing said so.
+    """
     _, _, procs, _ = ros
     procs.start('plant', node_command(
         'plant', '-r', '__ns:=/unattacked', '-p',

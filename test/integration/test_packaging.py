@@ -53,7 +53,7 @@ def test_package_xml_is_format_3_ament_python():
 
 
 def test_versions_agree():
-    """package.xml and rl_attack_control.__version__ (read by setup.py) name one version."""
+    """Packag.xml and rl_attack_control.__version__ (read by setup.py) name one version."""
     xml_version = ET.parse(REPO / 'package.xml').getroot().findtext('version')
     tree = ast.parse((REPO / PACKAGE / '__init__.py').read_text(encoding='utf-8'))
     versions = [
@@ -65,7 +65,7 @@ def test_versions_agree():
 
 
 def test_console_scripts_declared():
-    """setup.py declares every executable of the node suite, pointing at main()."""
+    """Setup.py declares every executable of the node suite, pointing at main()."""
     text = (REPO / 'setup.py').read_text(encoding='utf-8')
     for exe, module in EXECUTABLES.items():
         assert f"'{exe} = {module}:main'" in text, exe
@@ -162,7 +162,8 @@ def test_ros2_run_resolution(colcon_install):
 
 def test_installed_package_imports_from_install_tree(colcon_install, tmp_path):
     """With the install tree's site-packages first on the path (as `setup.bash` arranges),
-    the package imports from there and has the version setup.py installed."""
+    the package imports from there and has the version setup.py installed.
+    """
     installed = _installed_package_dir(colcon_install)
     env = dict(os.environ)
     env['PYTHONPATH'] = os.pathsep.join(
@@ -180,7 +181,8 @@ def test_installed_package_imports_from_install_tree(colcon_install, tmp_path):
 
 def test_launch_file_compiles_and_starts_only_installed_executables():
     """Issue 3: launch is not on PyPI, so the launch file is checked as source: it compiles,
-    and every launch_ros Node it makes is one of this package's console scripts."""
+    and every launch_ros Node it makes is one of this package's console scripts.
+    """
     source = (REPO / 'launch' / 'suite.launch.py').read_text(encoding='utf-8')
     tree = compile(source, 'suite.launch.py', 'exec', ast.PyCF_ONLY_AST)
     compile(tree, 'suite.launch.py', 'exec')
@@ -198,7 +200,8 @@ def test_launch_file_compiles_and_starts_only_installed_executables():
 
 def test_robot_launch_file_compiles_and_starts_only_installed_executables():
     """launch/robot.launch.py (SPEC §6): the controller and, optionally, the attacker and the
-    recorder against a robot (no plant), with the robot's topic names and the joints."""
+    recorder against a robot (no plant), with the robot's topic names and the joints.
+    """
     source = (REPO / 'launch' / 'robot.launch.py').read_text(encoding='utf-8')
     tree = compile(source, 'robot.launch.py', 'exec', ast.PyCF_ONLY_AST)
     compile(tree, 'robot.launch.py', 'exec')
@@ -219,9 +222,12 @@ def test_robot_launch_file_compiles_and_starts_only_installed_executables():
 
 def test_nodes_without_parameters_run_the_default_scenario_from_the_install(colcon_install,
                                                                               tmp_path):
-    """`ros2 run rl_attack_control plant` and `... controller` with no parameter at all (SPEC
-    §6): the colcon build's executables, started outside the source tree, run the shipped
-    paper_manipulator from the install's share directory, lockstep, to the end."""
+    """`ros2 run rl_attack_control plant` and `...
+
+    controller` with no parameter at all (SPEC §6): the colcon build's executables, started outside
+    the source tree, run the shipped paper_manipulator from the install's share directory,
+    lockstep, to the end.
+    """
     env = dict(os.environ)
     env['AMENT_PREFIX_PATH'] = os.pathsep.join([str(colcon_install), sys.prefix])
     env['PYTHONPATH'] = str(_installed_package_dir(colcon_install).parent)
@@ -248,7 +254,8 @@ def test_nodes_without_parameters_run_the_default_scenario_from_the_install(colc
 def test_run_from_an_install_finds_its_executables_and_scenarios(colcon_install, tmp_path):
     """`run` from a colcon install, started anywhere: the nodes are the install's
     lib/rl_attack_control executables (not whatever `controller` sits next to the Python),
-    and `config/scenarios/x.yaml` is found in its share directory, as the nodes find it."""
+    and `config/scenarios/x.yaml` is found in its share directory, as the nodes find it.
+    """
     installed = _installed_package_dir(colcon_install)
     env = dict(os.environ)
     env['AMENT_PREFIX_PATH'] = os.pathsep.join([str(colcon_install), sys.prefix])

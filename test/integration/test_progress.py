@@ -1,5 +1,6 @@
 """The progress bars of simulate (SPEC §4 verbs on a terminal), and simulate --metrics with and
-without --out giving the same metrics, through the command line."""
+without --out giving the same metrics, through the command line.
+"""
 import json
 import subprocess
 import sys
@@ -21,7 +22,7 @@ def test_simulate_metrics_equal_simulate_out_metrics(tmp_path):
 
 
 def run_on_a_terminal(command):
-    """stderr of ``command`` as a 120-column terminal shows it."""
+    """Stderr of ``command`` as a 120-column terminal shows it."""
     import fcntl
     import os
     import pty

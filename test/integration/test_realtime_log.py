@@ -58,7 +58,8 @@ def copy_log(source, path, period, *, skip=(), topics=CONTROLLER_TOPICS, effort=
     effort field, a dict {step: values} replaces it at those steps, 'strip' empties it;
     ``metadata``: {record: {key: value}} merged into the copied records (a value None removes
     the key); ``extra``: (topic, type, CDR bytes, publish time) written after the message of
-    the same log time."""
+    the same log time.
+    """
     meta = {k: dict(v) for k, v in read_metadata(source).items() if k != 'rosbag2'}
     for record, values in (metadata or {}).items():
         for key, value in values.items():
@@ -90,7 +91,8 @@ def copy_log(source, path, period, *, skip=(), topics=CONTROLLER_TOPICS, effort=
 def realtime_stand_in(scenario, path):
     """The log a realtime run of ``scenario`` would write had every step come in its period:
     ``simulate``'s, its metadata made the recorder's (report reads a log of ``simulate`` as
-    lockstep whatever the scenario's mode)."""
+    lockstep whatever the scenario's mode).
+    """
     simulated = path.with_name(path.stem + '.simulated.mcap')
     simulate_to_mcap(scenario, simulated)
     copy_log(simulated, path, scenario['timing']['period'],
@@ -99,7 +101,8 @@ def realtime_stand_in(scenario, path):
 
 def held_index(k, skip=SKIPPED):
     """The step whose value a zero-order hold gives step k: the latest earlier answered step,
-    the first answered one before any."""
+    the first answered one before any.
+    """
     answered = [j for j in range(N) if j not in skip]
     earlier = [j for j in answered if j <= k]
     return earlier[-1] if earlier else answered[0]
@@ -120,7 +123,8 @@ def reported_efforts(path, scenario):
 def realtime_log(request, tmp_path_factory):
     """(scenario, complete realtime log, its load_run, log with SKIPPED dropped, the effort
     field written into it) — the plant applied the held command over a skipped period, and
-    clipped the command of step CLIPPED to half of it."""
+    clipped the command of step CLIPPED to half of it.
+    """
     name = request.param
     tmp = tmp_path_factory.mktemp(name)
     scenario = realtime_scenario(name)
@@ -170,7 +174,7 @@ def test_skipped_steps_are_held(realtime_log):
 
 
 def test_applied_effort_is_what_the_plant_reported(realtime_log):
-    """u[k] is the effort field of /joint_states k + 1, not the command of step k."""
+    """U[k] is the effort field of /joint_states k + 1, not the command of step k."""
     scenario, _, clean, gaps, applied = realtime_log
     log = load_run(gaps)
     field = reported_efforts(gaps, scenario)
@@ -214,7 +218,8 @@ OBSERVER_TOPICS = (wire.REFERENCE, wire.WEIGHTS, wire.DIAGNOSTICS)
 def test_observer_topics_go_out_at_the_state_publish_rate_or_above():
     """The controller's stride between two publications of its observer topics: the whole
     number of periods that keeps them at or above state_publish_rate; every step in lockstep
-    (a lockstep log equals simulate's), at rate 0, or when the period is longer than 1 / rate."""
+    (a lockstep log equals simulate's), at rate 0, or when the period is longer than 1 / rate.
+    """
     from rl_attack_control.nodes.controller import observer_stride
     assert observer_stride(50.0, 0.001, False) == 20
     assert observer_stride(50.0, 0.002, False) == 10
@@ -229,7 +234,8 @@ def test_decimated_observer_topics_keep_error_and_cost_exact(realtime_log, tmp_p
     """The controller's state_publish_rate: reference, weights and diagnostics only every 4th
     step, every command. The error and cost metrics are those of the complete log, bit for
     bit (x_d(kT) comes from the scenario's reference); the weights are held in between, the
-    final ones kept."""
+    final ones kept.
+    """
     scenario, full, clean, _, _ = realtime_log
     decimated = tmp_path / 'decimated.mcap'
     published = [k for k in range(N) if k % 4 == 0]
@@ -292,7 +298,8 @@ def test_the_recorders_mode_makes_a_log_realtime(tmp_path):
 
 def test_without_the_effort_field_the_held_command_is_applied(tmp_path):
     """A plant that does not report its effort: u[k] is the held command; an untagged command
-    (the controller's zero effort on a stale state) is the plant's input from when it was sent."""
+    (the controller's zero effort on a stale state) is the plant's input from when it was sent.
+    """
     scenario = realtime_scenario('paper_manipulator')
     T = scenario['timing']['period']
     full, gaps = tmp_path / 'full.mcap', tmp_path / 'gaps.mcap'
@@ -332,7 +339,8 @@ def test_realtime_run_computes_its_metrics(tmp_path):
     """`run` in realtime at 500 Hz: exit 0, every step has its true state, the steps the
     controller answered are those the log holds its command for, and its observer topics are
     decimated to its state_publish_rate (50 Hz: every 10th step at the most), each the same
-    steps, with the final weights (step N); no /clock (wall time)."""
+    steps, with the final weights (step N); no /clock (wall time).
+    """
     path = SCENARIOS / 'paper_manipulator.yaml'
     overrides = ['timing.mode=realtime', 'timing.period=0.002', 'timing.duration=2']
     out, metrics_path = tmp_path / 'run.mcap', tmp_path / 'metrics.json'

@@ -1,6 +1,8 @@
-"""Issue 14: fewer messages a step in realtime. The realtime plant publishes no /clock (wall time
-needs none) and does not wait for /clock readers that a params or launch file shared with
-lockstep still asks for; the lockstep plant publishes /clock every step, as before.
+"""Issue 14: fewer messages a step in realtime.
+
+The realtime plant publishes no /clock (wall time needs none) and does not wait for /clock readers
+that a params or launch file shared with lockstep still asks for; the lockstep plant publishes
+/clock every step, as before.
 
 A plant process on its own, a test node reading its joint_states and /clock.
 """
@@ -16,7 +18,8 @@ TEST_NODE_NAME = 'realtime_messages_test'
 def start_plant(ros, mode):
     """A plant of paper_manipulator (0.3 s at T = 0.1 s) in ``mode``, with the wait of
     config/params/plant.yaml and the launch file for /clock readers; -> (states, clocks)
-    received by the test node."""
+    received by the test node.
+    """
     node, _, procs = ros
     ns = f'/clock_{mode}'
     states, clocks = [], []

@@ -69,7 +69,8 @@ def observe_run(tmp_path, *extra):
     {node: (thread policies, thread nice values, thread priorities)}; returns (that, metrics).
     Up: the recorder has published its ~/sent_counts (it sets its scheduling before it spins)
     and the controller has published diagnostics (plant and controller apply their scheduling
-    before they spin, and the controller answers the plant's state)."""
+    before they spin, and the controller answers the plant's state).
+    """
     out, metrics = tmp_path / 'run.mcap', tmp_path / 'metrics.json'
     cmd = cli() + ['run', str(SCENARIOS / 'paper_manipulator.yaml'), '--out', str(out),
                    '--metrics', str(metrics), '--domain-id', os.environ['ROS_DOMAIN_ID'],
@@ -157,9 +158,11 @@ def test_lockstep_ignores_the_priority():
 
 
 def test_realtime_worst_case_attack_gets_the_controllers_diagnostics(tmp_path):
-    """The worst_case attacker needs step k's v_hat with step k's command. In realtime it acts
-    on each command as it comes, so the controller sends its diagnostics first there: the
-    attacker then refuses none of them as duplicates and the attack injects something."""
+    """The worst_case attacker needs step k's v_hat with step k's command.
+
+    In realtime it acts on each command as it comes, so the controller sends its diagnostics first
+    there: the attacker then refuses none of them as duplicates and the attack injects something.
+    """
     out = tmp_path / 'run.mcap'
     cmd = cli() + ['run', str(SCENARIOS / 'worst_case.yaml'), '--out', str(out), '--metrics',
                    str(tmp_path / 'm.json'), '--domain-id', os.environ['ROS_DOMAIN_ID'],

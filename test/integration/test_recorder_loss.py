@@ -41,7 +41,8 @@ def record_with_early_steps(tmp_path, early_topics):
     """Start a recorder after publishing steps 0..EARLY-1 of ``early_topics``, then publish the
     rest of both topics and the final ~/sent_counts as /controller, and leave. -> (exit code,
     recorder log, metadata record ``recorder``, whether the log has its summary, seconds from
-    the controller leaving to the recorder's exit)."""
+    the controller leaving to the recorder's exit).
+    """
     import rclpy
     from std_msgs.msg import Float64MultiArray
 
@@ -125,7 +126,8 @@ def test_a_control_link_loss_fails_the_log(tmp_path):
 def test_run_computes_the_metrics_when_only_observers_lost(tmp_path, capsys):
     """A realtime log whose controller published its diagnostics every step and whose recorder
     lost some of them (its record says so): ``run`` finishes with the metrics, exit 0, and a
-    warning naming the topic; the metrics equal those of the log that lost nothing."""
+    warning naming the topic; the metrics equal those of the log that lost nothing.
+    """
     scenario = load_scenario(SCENARIOS / 'paper_manipulator.yaml',
                              ['timing.mode=realtime', 'timing.duration=2'])
     full, lossy = tmp_path / 'full.mcap', tmp_path / 'lossy.mcap'

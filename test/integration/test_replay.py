@@ -75,7 +75,8 @@ def test_load_recording_and_qos(short_log):
 
 def test_a_player_that_cannot_keep_up_still_lets_go_and_an_infinite_rate_is_refused():
     """At a rate beyond what the publisher keeps up with, a looping replay stayed inside
-    publish_due for ever (SIGTERM went unseen); at rate inf every message was due at once."""
+    publish_due for ever (SIGTERM went unseen); at rate inf every message was due at once.
+    """
     records = [(k * 1_000_000, '/a', b'') for k in range(10)]
     sent = []
     player = Player(records, lambda topic, data: sent.append(data), rate=1e6, loop=True)
@@ -89,7 +90,8 @@ def test_a_player_that_cannot_keep_up_still_lets_go_and_an_infinite_rate_is_refu
 
 def _foreign_log(path, with_ok=True):
     """A log of three topics only one of which replays: JSON on /json, a type no package here
-    has on /foo, CDR JointState on /ok (one message each; ``with_ok`` False: without /ok)."""
+    has on /foo, CDR JointState on /ok (one message each; ``with_ok`` False: without /ok).
+    """
     from mcap.writer import Writer
     from rl_attack_control.protocol.serialization import serialize
     from sensor_msgs.msg import JointState
@@ -112,7 +114,8 @@ def _foreign_log(path, with_ok=True):
 
 def test_topics_that_cannot_be_replayed_as_they_are_are_skipped_and_named(tmp_path):
     """replay published any channel's bytes on a publisher of its topic's last type: JSON as
-    CDR, and a type not installed here ended it with a traceback."""
+    CDR, and a type not installed here ended it with a traceback.
+    """
     path = tmp_path / 'foreign.mcap'
     _foreign_log(path)
     rec = load_recording(path)

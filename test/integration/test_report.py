@@ -156,7 +156,8 @@ def test_mcap_ros2_decoder_and_metadata(simulated):
 
 def test_log_holds_what_simulate_computed(simulated):
     """Per step: the true state, the reference, the applied and the commanded effort, the
-    weights and what the attacker did, exactly as the in-process trace has them."""
+    weights and what the attacker did, exactly as the in-process trace has them.
+    """
     name, scenario, path, _ = simulated
     _, trace, comp = simulate(scenario)
     log = load_run(path)
@@ -184,7 +185,8 @@ def test_log_holds_what_simulate_computed(simulated):
 
 def test_same_scenario_same_bytes(tmp_path):
     """CDR padding is zeroed (rclpy's serializer leaves it uninitialised), so a simulated log is
-    reproducible byte for byte."""
+    reproducible byte for byte.
+    """
     scenario = load_scenario(SCENARIOS / 'actuator_dos.yaml', CASES['actuator_dos'])
     a, b = tmp_path / 'a' / 'run.mcap', tmp_path / 'b' / 'run.mcap'     # the name is in the file
     simulate_to_mcap(scenario, a, command_line=['x'])
@@ -238,7 +240,8 @@ def test_report_plots(simulated, tmp_path):
 
 def test_report_of_a_doctored_log(tmp_path):
     """A non-finite applied effort makes `finite` false (the step is kept); a truncated log gives
-    the metrics of the steps it holds, marked incomplete."""
+    the metrics of the steps it holds, marked incomplete.
+    """
     from rl_attack_control.io.mcap.reader import read_metadata, read_raw
     from rl_attack_control.io.mcap.writer import McapRunWriter
 
@@ -288,7 +291,8 @@ def test_report_errors_are_clean(tmp_path):
 def test_report_on_a_run_log_equals_its_metrics(tmp_path):
     """`rl-attack-control run` writes simulate's metrics (computed in this test by `simulate`,
     not from the run's log), and `report` of its MCAP gives them again, with the run's timing
-    and recorder blocks (the wall-clock duration is not in the log)."""
+    and recorder blocks (the wall-clock duration is not in the log).
+    """
     overrides = CASES['actuator_dos']
     out, metrics_path = tmp_path / 'run.mcap', tmp_path / 'run.json'
     args = ['run', SCENARIOS / 'actuator_dos.yaml', '--out', out, '--metrics', metrics_path,
@@ -369,7 +373,8 @@ def test_report_does_not_run_code_a_log_names(tmp_path, capsys):
 
 def test_report_on_corrupted_logs_never_tracebacks(tmp_path, capsys):
     """D5: a log with altered bytes (anywhere: records, chunks, summary) gives metrics (of what
-    can still be read, the broken chunk skipped) or exit 2 naming the file, never a traceback."""
+    can still be read, the broken chunk skipped) or exit 2 naming the file, never a traceback.
+    """
     scenario = load_scenario(SCENARIOS / 'sensor_replay.yaml', CASES['sensor_replay'])
     source = tmp_path / 'source.mcap'
     simulate_to_mcap(scenario, source)
@@ -391,7 +396,8 @@ def test_report_on_corrupted_logs_never_tracebacks(tmp_path, capsys):
 
 def test_report_says_what_a_corrupted_chunk_took(tmp_path, capsys):
     """A chunk that fails its CRC is skipped; the steps after it were read without a word but
-    "holds N of the M steps", as if the recorder had stopped there."""
+    "holds N of the M steps", as if the recorder had stopped there.
+    """
     from mcap.reader import make_reader
     scenario = load_scenario(SCENARIOS / 'paper_manipulator.yaml', ['timing.duration=60'])
     source, path = tmp_path / 'source.mcap', tmp_path / 'corrupted.mcap'
@@ -421,7 +427,8 @@ GUARDED = ['controller.max_weight_norm=0.001', 'timing.duration=3']   # the guar
 
 def test_weight_guard_events_count_the_last_update(tmp_path):
     """D8: the final weights message's guard_events section (after the last update) is what
-    `simulate` counts; the diagnostics of the last step count only the updates before it."""
+    `simulate` counts; the diagnostics of the last step count only the updates before it.
+    """
     from rl_attack_control.io.mcap.reader import read_metadata, read_raw
     from rl_attack_control.io.mcap.writer import McapRunWriter
 
@@ -472,7 +479,8 @@ CLIPPED = ['controller.effort_limit=12', 'attack.0.amplitude=30', 'timing.durati
 
 def test_a_clipped_effort_is_logged_and_costed_as_the_plant_applied_it(tmp_path):
     """The cost is of the effort the plant applied (clipped to effort_limit), from the log as in
-    simulate; the plant's JointState effort field reports the clipped value, as the node does."""
+    simulate; the plant's JointState effort field reports the clipped value, as the node does.
+    """
     scenario = load_scenario(SCENARIOS / 'actuator_bias.yaml', CLIPPED)
     path = tmp_path / 'clipped.mcap'
     written = simulate_to_mcap(scenario, path)
@@ -497,7 +505,8 @@ def test_a_clipped_effort_is_logged_and_costed_as_the_plant_applied_it(tmp_path)
 
 def test_a_simulated_log_of_a_realtime_scenario_reports_as_simulate_did(tmp_path):
     """simulate steps in lockstep whatever timing.mode says, and says so; report of its log
-    added a `realtime` block simulate's metrics did not have (SPEC §4: the same keys)."""
+    added a `realtime` block simulate's metrics did not have (SPEC §4: the same keys).
+    """
     log, metrics = tmp_path / 'rt.mcap', tmp_path / 'sim.json'
     proc = run_cli('simulate', SCENARIOS / 'actuator_bias.yaml', '--set', 'timing.mode=realtime',
                    '--set', 'timing.duration=2', '--out', log, '--metrics', metrics)
@@ -520,7 +529,8 @@ def test_report_refuses_to_write_its_metrics_over_the_log(tmp_path, capsys):
 
 def test_report_warns_about_an_incomplete_log(tmp_path, capsys):
     """D10: a log cut short gives the metrics of its steps (exit 0, `incomplete`) and one
-    warning line on stderr naming the steps logged and expected."""
+    warning line on stderr naming the steps logged and expected.
+    """
     from rl_attack_control.io.mcap.reader import read_metadata, read_raw
     from rl_attack_control.io.mcap.writer import McapRunWriter
 
@@ -551,7 +561,8 @@ def test_report_warns_about_an_incomplete_log(tmp_path, capsys):
 def test_errors_of_a_logs_scenario_and_of_missing_steps_say_where(tmp_path, capsys):
     """D12/D13: a broken embedded scenario is named as the log's 'scenario' metadata record (a
     list or a number included: no traceback); a log without step 0 names the input lacking it
-    and what was refused."""
+    and what was refused.
+    """
     from rl_attack_control.io.mcap.reader import read_metadata, read_raw
     from rl_attack_control.io.mcap.writer import McapRunWriter
 
@@ -588,23 +599,25 @@ def test_a_log_scenario_made_of_aliases_is_refused_at_once():
     """YAML aliases: nine levels of ten aliases each (10**9 paths through a 500-byte record) and
     a list that contains itself. The walk that looks for Python factories visits each container
     once, so both are refused (the factory found, or the unknown key) instead of hanging or
-    overflowing the stack."""
+    overflowing the stack.
+    """
     from rl_attack_control.analysis.runlog import scenario_from_metadata
-    levels = ["a0: &a0 [x, x, x, x, x, x, x, x, x, x]"]
+    levels = ['a0: &a0 [x, x, x, x, x, x, x, x, x, x]']
     for i in range(1, 9):
-        levels.append(f"a{i}: &a{i} [" + ", ".join([f"*a{i - 1}"] * 10) + "]")
-    bomb = "\n".join(levels) + "\nplant: {type: python, factory: 'os:system', args: {command: x}}\n"
-    with pytest.raises(ValueError, match=r"names Python code to import and call \(plant.factory\)"):
-        scenario_from_metadata({"scenario": {"yaml": bomb}}, "x.mcap")
-    with pytest.raises(ValueError, match="a: unknown key"):
-        scenario_from_metadata({"scenario": {"yaml": "a: &r [*r]\nplant: {type: manipulator}\n"}},
-                               "x.mcap", trust=True)
+        levels.append(f'a{i}: &a{i} [' + ', '.join([f'*a{i - 1}'] * 10) + ']')
+    bomb = '\n'.join(levels) + "\nplant: {type: python, factory: 'os:system', args: {command: x}}\n"
+    with pytest.raises(ValueError, match=r'names Python code to import and call \(plant.factory\)'):
+        scenario_from_metadata({'scenario': {'yaml': bomb}}, 'x.mcap')
+    with pytest.raises(ValueError, match='a: unknown key'):
+        scenario_from_metadata({'scenario': {'yaml': 'a: &r [*r]\nplant: {type: manipulator}\n'}},
+                               'x.mcap', trust=True)
 
 
 def test_report_warns_when_the_recorder_lost_messages(tmp_path, capsys):
     """A log whose steps are all there but whose recorder says it did not get everything the
     nodes sent (a realtime run loses the first states when the recorder matched late) gives
-    one warning line naming what was lost; the metrics say so in `recorder`."""
+    one warning line naming what was lost; the metrics say so in `recorder`.
+    """
     from suite_helpers import copy_log
 
     scenario = load_scenario(SCENARIOS / 'paper_manipulator.yaml', ['timing.duration=2'])

@@ -39,7 +39,8 @@ def robot_command(*extra):
 
 class Listener:
     """The test node's subscriptions: the controller's diagnostics (state_error per step) and
-    whatever else a test asks for."""
+    whatever else a test asks for.
+    """
 
     def __init__(self, node):
         self.node = node
@@ -83,7 +84,8 @@ def last_command(log):
 def test_the_paper_scenario_tracks_a_ros_time_robot(ros, attacker):
     """ROS-time stamps (1.8e9 s since the epoch), three joints of which the suite drives one,
     plain-data commands: realtime, the controller tracks (before: every state refused as
-    `future`, then as `unknown joints`)."""
+    `future`, then as `unknown joints`).
+    """
     node, executor, procs = ros
     listener = Listener(node)
     listener.listen(JointState, '/attacker/joint_states')
@@ -115,7 +117,8 @@ def test_the_paper_scenario_tracks_a_ros_time_robot(ros, attacker):
 
 def test_the_paper_scenario_tracks_a_sim_time_robot(ros):
     """use_sim_time: a /clock publisher (at 5000 s), the robot stamping by it, the controller on
-    it (before: refused at start)."""
+    it (before: refused at start).
+    """
     node, executor, procs = ros
     listener = Listener(node)
     procs.start('clock', robot_command('--clock-only', '--clock-start', '5000'))
@@ -135,7 +138,8 @@ def test_the_paper_scenario_tracks_a_sim_time_robot(ros):
 def test_a_stopped_controller_commands_zero_effort(ros, sig):
     """The robot's JointGroupEffortController holds the last command: the controller's last
     word, stopped mid-run, is a zero effort, as ros2_control's effort controllers write when
-    deactivated."""
+    deactivated.
+    """
     node, executor, procs = ros
     listener = Listener(node)
     listener.listen(Float64MultiArray, '/effort_controller/commands')
@@ -153,7 +157,8 @@ def test_a_stopped_controller_commands_zero_effort(ros, sig):
 
 def test_the_recorded_robot_run_reports_its_metrics_and_figures(ros, tmp_path):
     """The recorder beside the controller; `report` of the log: the robot's states put on the
-    controller's steps by its time origin, the paper's tracking in the metrics, the figures."""
+    controller's steps by its time origin, the paper's tracking in the metrics, the figures.
+    """
     node, executor, procs = ros
     out = tmp_path / 'robot.mcap'
     procs.start('robot', robot_command())
@@ -181,7 +186,8 @@ def test_the_recorded_robot_run_reports_its_metrics_and_figures(ros, tmp_path):
 
 def test_a_robot_without_the_driven_joint_is_refused_and_never_commanded(ros):
     """Every state lacks joint1: each is refused and counted (`joint_names`), and the controller
-    commands nothing (no state taken: nothing to answer, nothing gone stale)."""
+    commands nothing (no state taken: nothing to answer, nothing gone stale).
+    """
     node, executor, procs = ros
     listener = Listener(node)
     listener.listen(Float64MultiArray, '/effort_controller/commands')
@@ -199,7 +205,8 @@ def test_a_robot_without_the_driven_joint_is_refused_and_never_commanded(ros):
 
 def test_the_suites_own_plant_runs_realtime_on_an_external_clock(ros):
     """use_sim_time for every node: a realtime plant node steps on the /clock another node
-    publishes (it publishes none itself), the controller's timers run on it too."""
+    publishes (it publishes none itself), the controller's timers run on it too.
+    """
     node, executor, procs = ros
     listener = Listener(node)
     clocks = []

@@ -135,7 +135,8 @@ def run_and_check_causality(tmp_path, stop_at=()):
     ``stop_at`` stop the recorder (SIGSTOP) until the loop has run 300 steps past it. Then
     every step of the log must show publish(state k) < publish(command k) < publish(state k + 1)
     (the controller answers state k with command k, the plant publishes state k + 1 only once
-    command k is in). Returns the stalls as (clock at the stop, clock at the resume)."""
+    command k is in). Returns the stalls as (clock at the stop, clock at the resume).
+    """
     from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
     from rosgraph_msgs.msg import Clock
     from std_msgs.msg import Float64MultiArray
@@ -195,7 +196,8 @@ def test_the_log_carries_when_each_message_was_published(tmp_path):
     """The recorder logs the DDS source timestamp as publish time (its SingleThreadedExecutor
     hands over the MessageInfo), not the time it took the message: so the loop's causality shows
     in the log, publish(state k) < publish(command k) < publish(state k + 1) for every one of
-    8000 steps at T = 1 ms (run_and_check_causality)."""
+    8000 steps at T = 1 ms (run_and_check_causality).
+    """
     assert run_and_check_causality(tmp_path) == []
 
 
@@ -210,7 +212,8 @@ def test_the_log_carries_the_causality_after_two_recorder_stalls(tmp_path):
     and 3000, each time until the loop has run 300 steps past it: the recorder should then get
     its backlog writer by writer, with the source timestamps of when each message was sent. The
     stalls are sure to happen: a stopped recorder holds the loop 500 steps past its progress
-    (recorder_window), so the run cannot end meanwhile."""
+    (recorder_window), so the run cannot end meanwhile.
+    """
     assert len(run_and_check_causality(tmp_path, stop_at=(1000, 3000))) == 2
 
 
@@ -219,7 +222,8 @@ def test_a_stopped_recorder_holds_the_loop_instead_of_losing_messages(tmp_path):
     (SIGSTOP) for 1.5 s mid-run. The plant goes on to exactly the recorder's last progress p plus
     recorder_window (500) steps and holds there, where the loop would otherwise have run
     thousands of steps past what the publishers keep for the recorder; after SIGCONT the run
-    completes, the log has every message and the metrics equal simulate's and count the hold."""
+    completes, the log has every message and the metrics equal simulate's and count the hold.
+    """
     from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
     from sensor_msgs.msg import JointState
     from std_msgs.msg import Float64MultiArray

@@ -47,7 +47,7 @@ def run_command(scenario, out, overrides=(), *extra):
 
 
 def children(pid):
-    """pids whose parent is ``pid`` (from /proc)."""
+    """Pids whose parent is ``pid`` (from /proc)."""
     out = []
     for entry in Path('/proc').iterdir():
         if not entry.name.isdigit():
@@ -99,7 +99,7 @@ def clock():
 
 
 def suite_pids(run_pid, names=('plant', 'controller', 'recorder')):
-    """node name -> pid, among ``run``'s children (waits until they exist)."""
+    """Node name -> pid, among ``run``'s children (waits until they exist)."""
     deadline = time.monotonic() + 30
     while time.monotonic() < deadline:
         pids = {}
@@ -132,7 +132,8 @@ def check_mcap(out, complete):
 
 def interrupted_run(tmp_path, clock, out, interrupt):
     """A long run to ``out``, interrupted by ``interrupt(proc, pids)`` once it reached step 30;
-    returns (proc, stdout, stderr, the nodes' pids) after it ended."""
+    returns (proc, stdout, stderr, the nodes' pids) after it ended.
+    """
     proc = subprocess.Popen(run_command(SCENARIO, out, LONG), cwd=tmp_path, env=environment(),
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
@@ -161,7 +162,8 @@ def test_a_node_killed_mid_run_is_named_and_the_mcap_is_finished(tmp_path, clock
 
 def logged_states(path):
     """step -> true state of every /joint_states the MCAP at ``path`` holds so far (our reader
-    scans a file without summary up to its last complete record)."""
+    scans a file without summary up to its last complete record).
+    """
     states = {}
     with McapRunReader(path) as reader:
         for rec in reader.iter_messages([wire.JOINT_STATES]):
@@ -174,7 +176,8 @@ def test_the_recorder_killed_mid_run_leaves_every_completed_chunk_readable(tmp_p
     """SIGKILL to the recorder node itself (no chance to close its file) once its MCAP holds
     2000 states: the file has no summary, and every chunk it completed reads back, with our
     reader and with mcap's, as consecutive steps from 0 that are simulate's states bit for bit;
-    `run` names the recorder and fails."""
+    `run` names the recorder and fails.
+    """
     out = tmp_path / 'killed_recorder.mcap'
     proc = subprocess.Popen(run_command(SCENARIO, out, LONG), cwd=tmp_path, env=environment(),
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
@@ -232,7 +235,8 @@ def test_ctrl_c_while_the_metrics_are_computed_says_where_the_complete_log_is(
     Ctrl-C then printed a 40-line KeyboardInterrupt traceback and left the node-log folder.
     `run` runs in this process so that the SIGINT arrives exactly when the metrics start: the
     function that computes them sends it to this process before doing its work (a signal from
-    outside could come too early, while the nodes run, or after the metrics on a fast machine)."""
+    outside could come too early, while the nodes run, or after the metrics on a fast machine).
+    """
     computing = []
     real = suite_module.metrics_from_mcap
 
@@ -256,7 +260,8 @@ def test_ctrl_c_while_the_metrics_are_computed_says_where_the_complete_log_is(
 
 def test_nodes_do_not_outlive_a_killed_run(tmp_path, clock):
     """SIGKILL to `run` itself (no chance to clean up): every node gets SIGTERM from the kernel
-    (PR_SET_PDEATHSIG) and shuts down cleanly; the recorder still closes the MCAP."""
+    (PR_SET_PDEATHSIG) and shuts down cleanly; the recorder still closes the MCAP.
+    """
     out = tmp_path / 'orphan.mcap'
     proc = subprocess.Popen(run_command(SCENARIO, out, LONG), cwd=tmp_path, env=environment(),
                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
@@ -282,7 +287,8 @@ def test_nodes_do_not_outlive_a_killed_run(tmp_path, clock):
 
 def test_the_plant_stopping_for_safety_fails_the_run_with_its_reason(tmp_path):
     """x_dot = 500 x: the state overflows to inf within a few steps; the plant stops (exit 5)
-    instead of integrating infinities, the controller never commands a non-finite effort."""
+    instead of integrating infinities, the controller never commands a non-finite effort.
+    """
     scenario = {'name': 'diverging', 'plant': {'type': 'linear', 'A': [[500.0]], 'B': [[0.0]],
                                                'beta': [[0.0]], 'x0': [1.0]},
                 'reference': {'type': 'zero'},

@@ -1,5 +1,6 @@
 """rl-attack-control study (SPEC §7): rows equal simulate to the bit on every engine, resume,
-faults, and the errors that stop a study before it runs."""
+faults, and the errors that stop a study before it runs.
+"""
 import csv
 import json
 import math

@@ -20,7 +20,7 @@ def numeric_jacobian(fun, e, h=1e-6):
     return np.stack(cols, axis=1)
 
 
-@pytest.mark.parametrize("basis", [GaussianBasis(np.linspace(-4, 4, 12), 1.3), QuadraticBasis(3)])
+@pytest.mark.parametrize('basis', [GaussianBasis(np.linspace(-4, 4, 12), 1.3), QuadraticBasis(3)])
 def test_basis_jacobian_matches_finite_differences(basis):
     dim = 3 if isinstance(basis, QuadraticBasis) else 2
     for _ in range(5):
@@ -49,7 +49,7 @@ def random_terms(ne=2, m=1, p=1):
 
 
 def test_policies_are_the_stationary_points_of_the_hamiltonian():
-    """u_hat, v_hat with Wa = Wv = Wc make dH/du = 0 and dH/dv = 0 (SPEC §1.2 corrected eqs. 7-8)."""
+    """U_hat, v_hat with Wa = Wv = Wc make dH/du = 0 and dH/dv = 0 (SPEC §1.2 corrected eqs. 7-8)."""
     terms = random_terms()
     basis = GaussianBasis(np.linspace(-4, 4, 12))
     dS = basis.jacobian(terms.error)
@@ -82,9 +82,10 @@ def test_paper_law_is_gradient_descent_on_the_squared_residual():
 def test_synchronous_law_at_the_hji_solution():
     """At the game's solution from scipy's Riccati solver (Wa = Wv = Wc = P) the Bellman
     residual vanishes and the critic is at rest (the actor and adversary rates: the finite
-    difference and hand-computed tests below)."""
+    difference and hand-computed tests below).
+    """
     plant = Manipulator()
-    form = TrackingFormulation(plant, PaperReference(), "state", "model")
+    form = TrackingFormulation(plant, PaperReference(), 'state', 'model')
     basis = QuadraticBasis(2)
     gamma = 5.0
     import scipy.linalg
@@ -105,7 +106,8 @@ def test_synchronous_law_against_finite_differences_of_the_policies():
     (dv/dWv)'(dv/dWv); m = sigma / (sigma'sigma + 1)^2 and
     Wc_dot = -a1 m phi, Wa_dot = -a2 {F2 (Wa - Wc) - D1 Wa m'Wc / 4},
     Wv_dot = -a3 {F2 (Wv - Wc) + E1 Wv m'Wc / 4}; at three different weight vectors, so that the
-    coupling terms act."""
+    coupling terms act.
+    """
     terms = random_terms(ne=2, m=2, p=1)
     basis = GaussianBasis(np.linspace(-4, 4, 12), 1.3)
     dS = basis.jacobian(terms.error)
@@ -139,7 +141,8 @@ def test_synchronous_law_by_hand_on_a_scalar_game():
     Wc = 1, Wa = 0.5, Wv = 2, gains 10 / 2 / 3, coupling 1, worked on paper:
     u = -G dS Wa / 2 = -0.5, v = K dS Wv / (2 gamma^2) = 0.25, J_e = dS Wc = 1,
     F + G u + K v = -0.55, phi = 0.25 + 0.25 - 4 * 0.0625 - 0.55 = -0.3, sigma = -0.55,
-    m = -0.55 / 1.3025^2; D1 Wa = 4 * 0.5 = 2, E1 Wv = 0.25 * 2 = 0.5."""
+    m = -0.55 / 1.3025^2; D1 Wa = 4 * 0.5 = 2, E1 Wv = 0.25 * 2 = 0.5.
+    """
     terms = ErrorTerms(np.array([0.5]), np.array([0.5]), np.array([0.2]), np.array([[2.0]]),
                        np.array([[1.0]]), np.zeros(1), np.zeros(1))
     basis = QuadraticBasis(1)
@@ -159,7 +162,7 @@ def test_synchronous_law_by_hand_on_a_scalar_game():
 
 def test_model_feedforward_leaves_the_double_integrator():
     plant = Manipulator()
-    form = TrackingFormulation(plant, PaperReference(), "state", "model")
+    form = TrackingFormulation(plant, PaperReference(), 'state', 'model')
     x, t = np.array([1.2, -0.3]), 2.0
     terms = form.evaluate(x, t)
     assert np.allclose(terms.drift, [terms.error[1], 0.0])
@@ -170,7 +173,7 @@ def test_model_feedforward_leaves_the_double_integrator():
 
 def test_filtered_error_is_lambda_e_plus_e_dot():
     plant = Manipulator()
-    form = TrackingFormulation(plant, PaperReference(), "filtered", "model", filter_gain=2.0)
+    form = TrackingFormulation(plant, PaperReference(), 'filtered', 'model', filter_gain=2.0)
     x, t = np.array([1.2, -0.3]), 2.0
     eta = x - PaperReference().state(t)
     terms = form.evaluate(x, t)

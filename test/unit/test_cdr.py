@@ -47,7 +47,7 @@ MSG_TYPE = {'clock': Clock, 'array': Float64MultiArray, 'joint_state': JointStat
 
 
 def encode(msg):
-    """cdr.encode_* of a message object or a view."""
+    """Cdr.encode_* of a message object or a view."""
     if kind(msg) == 'clock':
         return cdr.encode_clock((msg.clock.sec, msg.clock.nanosec))
     if kind(msg) == 'array':
@@ -98,7 +98,8 @@ def assert_view(view, msg):
 def reference_cdr(msg, little=True, pad=0):
     """Plain CDR of ``msg`` by the rules alone: each primitive aligned to its size (counted from
     the end of the 4-byte header), a sequence's elements aligned only when there are any,
-    padding bytes = ``pad``, the whole padded to a multiple of 4."""
+    padding bytes = ``pad``, the whole padded to a multiple of 4.
+    """
     order = '<' if little else '>'
     out = bytearray(LE if little else BE)
 
@@ -293,7 +294,8 @@ def array_msg(dims, data=(), offset=0):
 
 def test_many_layouts_decode_right_every_time():
     """More layouts than the cache keeps (64 lengths, 64 per length), each decoded again and
-    again from our bytes, rclpy's (other padding) and big endian, with other data each time."""
+    again from our bytes, rclpy's (other padding) and big endian, with other data each time.
+    """
     layouts = ([[('x' * n, n, 2 * n)] for n in range(90)]                 # 90 layout lengths
                + [[(f'{i:04d}', i, i), ('é', 1, 1)] for i in range(90)]   # 90 of one length
                + [[], [('step:3', 1, 1)], [('', 0, 0)] * 3])
@@ -372,7 +374,8 @@ def test_attributes_of_a_view_cannot_be_deleted():
 def decode_or_refuse(decode, data):
     """``decode(data)``, or None when it raises CdrError naming a field; any other exception
     fails the test. A decoded buffer holds no more values than it has bytes for, re-encodes and
-    decodes again to the same values, and (strings without NUL) rclpy reads those bytes alike."""
+    decodes again to the same values, and (strings without NUL) rclpy reads those bytes alike.
+    """
     try:
         view = decode(data)
     except cdr.CdrError as exc:

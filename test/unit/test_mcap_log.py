@@ -389,7 +389,8 @@ def _chunked_log(path, steps=300):
 
 def _log_with_a_corrupted_chunk(tmp_path):
     """A 300-step log with 8 bytes in the middle of its middle chunk flipped: (path, that
-    chunk's index record)."""
+    chunk's index record).
+    """
     path = tmp_path / 'log.mcap'
     chunks = _chunked_log(path)
     bad = chunks[len(chunks) // 2]
@@ -403,7 +404,8 @@ def _log_with_a_corrupted_chunk(tmp_path):
 
 def test_a_corrupted_chunk_is_reported_or_skipped(tmp_path):
     """D5: a chunk whose bytes were altered (not cut): via the summary, one McapReadError
-    (not a KeyError or ZstdError); the linear scan skips that chunk and reads the others."""
+    (not a KeyError or ZstdError); the linear scan skips that chunk and reads the others.
+    """
     from rl_attack_control.io.mcap.reader import McapReadError
 
     corrupted, bad = _log_with_a_corrupted_chunk(tmp_path)
@@ -426,7 +428,8 @@ def test_a_corrupted_chunk_is_reported_or_skipped(tmp_path):
 
 def test_replay_reads_a_corrupted_log_record_by_record(tmp_path):
     """replay (the verb and the node share replay_records) plays what is intact of a log whose
-    chunk CRC fails, as report does, instead of refusing the whole file."""
+    chunk CRC fails, as report does, instead of refusing the whole file.
+    """
     from rl_attack_control.nodes.player import load_recording
 
     corrupted, bad = _log_with_a_corrupted_chunk(tmp_path)
@@ -691,7 +694,7 @@ class _HandlerInsidePut:
 
 @pytest.mark.parametrize('when', ['before', 'after'])
 def test_close_from_a_handler_inside_write(tmp_path, when):
-    """close() from a signal handler that interrupted write() just before / after its put."""
+    """Close() from a signal handler that interrupted write() just before / after its put."""
     path = tmp_path / f'handler_{when}.mcap'
     w = McapRunWriter(path, chunk_size=512)
     w.add_topic('/clock', CLK)
@@ -739,12 +742,12 @@ def test_close_from_another_thread_while_writing(tmp_path):
 
 def test_unclosed_writer_is_closed_at_interpreter_exit(tmp_path):
     path = tmp_path / 'atexit.mcap'
-    script = ("import sys\n"
-              "from rosgraph_msgs.msg import Clock\n"
-              "from rl_attack_control.io.mcap.writer import McapRunWriter\nfrom rl_attack_control.protocol.serialization import serialize\n"
-              "w = McapRunWriter(sys.argv[1])\n"
+    script = ('import sys\n'
+              'from rosgraph_msgs.msg import Clock\n'
+              'from rl_attack_control.io.mcap.writer import McapRunWriter\nfrom rl_attack_control.protocol.serialization import serialize\n'
+              'w = McapRunWriter(sys.argv[1])\n'
               "w.add_topic('/clock', 'rosgraph_msgs/msg/Clock')\n"
-              "for k in range(100):\n"
+              'for k in range(100):\n'
               "    w.write('/clock', serialize(Clock()), k)\n")
     proc = subprocess.run([sys.executable, '-c', script, str(path)], env=_env(),
                           capture_output=True, text=True, timeout=120)
@@ -777,9 +780,11 @@ def test_write_errors_surface_naming_the_path(tmp_path):
 
 @pytest.mark.parametrize('signum', [signal.SIGTERM, signal.SIGINT])
 def test_simulate_out_stopped_by_a_signal_closes_its_log(tmp_path, signum):
-    """SPEC §3: a log survives SIGINT/SIGTERM with a valid summary. `simulate --out` ended on
-    SIGTERM without one (rosbags and mcap_ros2 refused the file) and printed a traceback on
-    SIGINT; it now closes the log, says so, and exits 128 + signal."""
+    """SPEC §3: a log survives SIGINT/SIGTERM with a valid summary.
+
+    `simulate --out` ended on SIGTERM without one (rosbags and mcap_ros2 refused the file) and
+    printed a traceback on SIGINT; it now closes the log, says so, and exits 128 + signal.
+    """
     from mcap.reader import make_reader
     scenario = Path(__file__).resolve().parents[2] / 'config' / 'scenarios' / 'sensor_replay.yaml'
     out = tmp_path / 'stopped.mcap'

@@ -1,5 +1,6 @@
 """GrowingLog (io/mcap_progress.py): how far a run log being written has got, from its chunk
-headers, for run's progress bar."""
+headers, for run's progress bar.
+"""
 from rl_attack_control.core.scenario import load_scenario
 from rl_attack_control.io.mcap.progress import GrowingLog
 from rl_attack_control.io.scenarios import scenario_dir

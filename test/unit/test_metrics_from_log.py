@@ -37,7 +37,8 @@ def foreign_messages(scenario, attacked):
     """(topic, type, message, log/publish time, placement, unreadable) of what to add to a clean
     log: placement 'before' writes it just before the real message of the same topic and log
     time, 'after' just after it, 'end' at the end of the file; ``unreadable``: refused by the
-    parsers for more than non-finite values (counted in ``unreadable_messages``)."""
+    parsers for more than non-finite values (counted in ``unreadable_messages``).
+    """
     T = float(scenario['timing']['period'])
     N = int(round(scenario['timing']['duration'] / T))
     joints = list(scenario['plant']['joints'])
@@ -103,7 +104,8 @@ def foreign_messages(scenario, attacked):
 
 def doctor(source, path, extra):
     """Copy the log ``source`` to ``path`` with the ``extra`` messages of
-    :func:`foreign_messages` placed around the real ones."""
+    :func:`foreign_messages` placed around the real ones.
+    """
     clean = load_run(source)
     placed = {}
     for topic, type_name, make, time_ns, where, _ in extra:
@@ -161,7 +163,8 @@ def test_foreign_messages_do_not_change_the_metrics(name, tmp_path):
 
 def test_a_step_known_only_by_a_non_finite_effort_keeps_it(tmp_path):
     """With no accepted message for a step, a non-finite one is used (finite: false), as for a
-    diverged simulate log; an accepted one for the same step published later still wins."""
+    diverged simulate log; an accepted one for the same step published later still wins.
+    """
     scenario = load_scenario(SCENARIOS / 'paper_manipulator.yaml', CASES['paper_manipulator'])
     T = scenario['timing']['period']
     clean, nan, both = tmp_path / 'clean.mcap', tmp_path / 'nan.mcap', tmp_path / 'both.mcap'
@@ -184,7 +187,8 @@ def test_a_step_known_only_by_a_non_finite_effort_keeps_it(tmp_path):
 
 def test_recorder_block_counts_what_the_recorder_accepted():
     """``lost`` compares the nodes' sent counts with what the recorder counted as theirs
-    (``accepted:``), not with everything it wrote (``received:``, foreign messages included)."""
+    (``accepted:``), not with everything it wrote (``received:``, foreign messages included).
+    """
     record = {'complete': 'true',
               'sent:/plant:/joint_states': '21', 'received:/joint_states': '30',
               'accepted:/joint_states': '20',
@@ -208,7 +212,8 @@ GARBAGE = b'\x00\x01\x00\x00\xff\xff\xff\x7f'     # a CDR header, then a sequenc
 
 def test_undecodable_messages_are_skipped_and_counted(tmp_path):
     """D4: bytes that are not CDR of the topic's type (anyone may publish them during `run`,
-    the recorder writes them) are counted in `unreadable_messages`, nothing else changes."""
+    the recorder writes them) are counted in `unreadable_messages`, nothing else changes.
+    """
     scenario = load_scenario(SCENARIOS / 'paper_manipulator.yaml', CASES['paper_manipulator'])
     clean, bad = tmp_path / 'clean.mcap', tmp_path / 'bad.mcap'
     simulate_to_mcap(scenario, clean)

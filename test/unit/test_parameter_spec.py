@@ -1,5 +1,6 @@
 """nodes/parameter_spec.py: every parameter written once; the params files and docs/nodes.md
-agree with it."""
+agree with it.
+"""
 from pathlib import Path
 
 import pytest

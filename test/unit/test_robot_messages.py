@@ -1,5 +1,6 @@
 """SPEC §6 on the wire: a robot's JointState (every joint, its own order, ROS-time stamps) and
-what the attacker forwards of it."""
+what the attacker forwards of it.
+"""
 import numpy as np
 import pytest
 from sensor_msgs.msg import JointState
@@ -59,8 +60,7 @@ def test_forwarding_changes_only_the_driven_joints():
 
 
 def test_forwarding_the_plants_own_state_is_the_bytes_the_plant_sends():
-    """Lockstep equality (SPEC §2): forwarding a plant-node state gives joint_state_cdr's
-    bytes."""
+    """Lockstep equality (SPEC §2): forwarding a plant-node state gives joint_state_cdr's bytes."""
     x = np.array([0.5, -0.25, 1e-17, 3.0])
     for step in (0, 7, 123456):
         sent = messages.joint_state_cdr(JOINTS, x, step, 0.001, [0.1, 0.2])

@@ -24,7 +24,7 @@ def lock_dir(tmp_path, monkeypatch):
 
 
 def test_the_lock_files_are_machine_wide_whatever_tmpdir_says(monkeypatch, tmp_path):
-    """Runs with different $TMPDIR (a CI job's, pam_tmpdir) share the machine's DDS domains."""
+    """Run with different $TMPDIR (a CI job's, pam_tmpdir) share the machine's DDS domains."""
     monkeypatch.delenv(domains.LOCK_DIR_VARIABLE, raising=False)
     monkeypatch.setenv('TMPDIR', str(tmp_path))
     monkeypatch.setattr(tempfile, 'tempdir', None)
@@ -76,8 +76,10 @@ def test_without_a_domain_each_run_gets_a_free_private_one(lock_dir, monkeypatch
 
 def test_a_killed_run_frees_its_domain(lock_dir):
     """The lock is the open descriptor: SIGKILL, with no chance to clean up, still frees it.
-    The holder named is a process that has the file open (found in /proc/*/fd), never merely
-    the pid the file names."""
+
+    The holder named is a process that has the file open (found in /proc/*/fd), never merely the
+    pid the file names.
+    """
     holder = subprocess.Popen(
         [sys.executable, '-c',
          'import time\n'
@@ -116,7 +118,8 @@ def test_run_refuses_a_domain_another_run_holds_before_starting_anything(lock_di
 def test_a_planted_lock_file_is_refused_not_followed(lock_dir, monkeypatch):
     """A symlink or a FIFO where a lock file should be (another user may plant them in /tmp)
     is neither written through nor opened for ever: a requested domain is refused naming the
-    file, and a private domain is looked for elsewhere."""
+    file, and a private domain is looked for elsewhere.
+    """
     victim = lock_dir / 'victim'
     victim.write_text('precious')
     os.symlink(victim, lock_dir / 'rl_attack_control_domain_3.lock')

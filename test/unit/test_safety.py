@@ -1,5 +1,6 @@
 """core.safety: the guards the nodes use, and the H-infinity check of controller.gamma, whose
-game Riccati solution (numpy only, from the Hamiltonian) is compared with scipy's."""
+game Riccati solution (numpy only, from the Hamiltonian) is compared with scipy's.
+"""
 import math
 
 import numpy as np
@@ -74,7 +75,8 @@ def test_watchdog_one_event_per_silence():
 
 def scipy_game(A, B, K, Q, gamma):
     """scipy's stabilising solution of the game ARE, or None (scipy fails, or not stabilising /
-    not P >= 0)."""
+    not P >= 0).
+    """
     A, B, K, Q = (np.atleast_2d(np.asarray(M, float)) for M in (A, B, K, Q))
     try:
         P = scipy.linalg.solve_continuous_are(

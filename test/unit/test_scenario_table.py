@@ -1,4 +1,4 @@
-"""docs/results.md's table of measured results is what the shipped scenarios measure now.
+"""Docs/results.md's table of measured results is what the shipped scenarios measure now.
 
 benchmarks/scenario_table.py runs every shipped scenario through `simulate`; the table between
 the scenario-table markers of docs/results.md must equal a fresh run to the printed precision,
@@ -19,7 +19,7 @@ def load_script():
 
 
 def rows(body):
-    """scenario label -> the row's cells, from a markdown table (header and rule left out)."""
+    """Scenario label -> the row's cells, from a markdown table (header and rule left out)."""
     out = {}
     for line in body.splitlines()[2:]:
         cells = [c.strip() for c in line.strip().strip('|').split('|')]

@@ -1,5 +1,6 @@
 """simulate without a trace (studies, simulate --metrics without --out) computes the metrics
-from arrays it fills as the run goes: they must equal the full trace's to the bit."""
+from arrays it fills as the run goes: they must equal the full trace's to the bit.
+"""
 import json
 
 import pytest

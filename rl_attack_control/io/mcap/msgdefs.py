@@ -66,7 +66,8 @@ _FIELD_TYPE_RE = re.compile(r'^([A-Za-z][A-Za-z0-9_/]*)(<=\d+)?(\[[^\]]*\])?$')
 def _own_prefix_share(pkg: str) -> str | None:
     """``<sys.prefix>/share/<pkg>`` when this interpreter's prefix is an ament prefix that has
     ``pkg`` (a venv with ROS 2 from PyPI), whether or not AMENT_PREFIX_PATH names it: a user who
-    only activated the venv has it unset."""
+    only activated the venv has it unset.
+    """
     marker = os.path.join(sys.prefix, 'share', 'ament_index', 'resource_index', 'packages', pkg)
     share = os.path.join(sys.prefix, 'share', pkg)
     return share if os.path.isfile(marker) and os.path.isdir(share) else None
@@ -112,7 +113,7 @@ def _field_type(line: str) -> str | None:
 
 
 def _resolve(base: str, package_context: str) -> str | None:
-    """Resolve a field's base type to 'pkg/Type', or None for a primitive."""
+    """Resolv a field's base type to 'pkg/Type', or None for a primitive."""
     if base in PRIMITIVE_TYPES:
         return None
     if '/' not in base:

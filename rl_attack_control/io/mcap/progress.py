@@ -20,7 +20,8 @@ _TIMES = struct.Struct('<QQ')
 
 class GrowingLog:
     """``poll()`` -> ``(earliest, latest)`` log time in ns of the chunks written so far, or
-    None before the first chunk (or while the file does not exist yet)."""
+    None before the first chunk (or while the file does not exist yet).
+    """
 
     def __init__(self, path):
         self.path = path

@@ -187,4 +187,3 @@ def _profiles_for_metadata(profiles: list[dict[str, Any]]) -> list[dict[str, Any
             d[key] = {'sec': p[key][0], 'nsec': p[key][1]}
         out.append(d)
     return out
-

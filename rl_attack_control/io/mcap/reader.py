@@ -1,5 +1,6 @@
 """Reading MCAP run logs: the summary when the file has a valid one, else a linear scan that
-stops cleanly at the first incomplete record and counts what it skipped as corrupted."""
+stops cleanly at the first incomplete record and counts what it skipped as corrupted.
+"""
 from __future__ import annotations
 
 import os
@@ -62,12 +63,14 @@ class McapReadError(McapError):
     """A log that cannot be read where its summary says its data are (a corrupted file): the
     underlying error (KeyError, zstandard's ZstdError, MemoryError, a CRC mismatch ...) as
     one McapError, so a caller can fall back to the linear scan (``McapRunReader(path,
-    use_summary=False)``) or report it."""
+    use_summary=False)``) or report it.
+    """
 
 
 class CorruptedRecord(NamedTuple):
     """What :func:`_scan_stream` yields for a record it skips as broken (its body does not
-    parse, a chunk fails to decompress or its CRC): where it is and how long."""
+    parse, a chunk fails to decompress or its CRC): where it is and how long.
+    """
 
     offset: int
     length: int
@@ -137,7 +140,8 @@ def _scan_stream(f) -> Iterator[Any]:
 class McapRunReader:
     """Read an MCAP run log, via its summary if valid (and ``use_summary``), else by a tolerant
     linear scan. Via the summary, chunk CRCs are checked and a file that cannot be read where
-    the summary points raises :class:`McapReadError`."""
+    the summary points raises :class:`McapReadError`.
+    """
 
     def __init__(self, path: str | os.PathLike, *, use_summary: bool = True):
         self._path = Path(os.fspath(path))
@@ -218,13 +222,14 @@ class McapRunReader:
         return schema.name if schema is not None else ''
 
     def topics(self) -> dict[str, str]:
-        """topic -> type name."""
+        """Topic -> type name."""
         schemas, channels = self._schemas_channels()
         return {c.topic: self._type_of(schemas, c) for c in channels.values()}
 
     def channel_types(self) -> dict[str, list[tuple[str, str]]]:
         """topic -> ``(type name, message encoding)`` of each of its channels (a file may hold
-        several channels of one topic; a channel without schema has type name '')."""
+        several channels of one topic; a channel without schema has type name '').
+        """
         schemas, channels = self._schemas_channels()
         out: dict[str, list[tuple[str, str]]] = {}
         for c in channels.values():
@@ -235,12 +240,12 @@ class McapRunReader:
         return McapReadError(f'{self._path}: {type(exc).__name__}: {exc}')
 
     def channel_metadata(self) -> dict[str, dict[str, str]]:
-        """topic -> channel metadata (``offered_qos_profiles``, ``topic_type_hash``)."""
+        """Topic -> channel metadata (``offered_qos_profiles``, ``topic_type_hash``)."""
         _, channels = self._schemas_channels()
         return {c.topic: dict(c.metadata) for c in channels.values()}
 
     def message_counts(self) -> dict[str, int]:
-        """topic -> number of messages (from the summary statistics, or counted by scan)."""
+        """Topic -> number of messages (from the summary statistics, or counted by scan)."""
         schemas, channels = self._schemas_channels()
         if self._summary is not None:
             per = self._summary.statistics.channel_message_counts
@@ -254,7 +259,8 @@ class McapRunReader:
     def _stored_summary(self):
         """The file's summary with its statistics, read once, whether or not the file is read
         through it (a file read by scan because a chunk is corrupted may still have one); None
-        when there is none (a killed writer) or it cannot be read."""
+        when there is none (a killed writer) or it cannot be read.
+        """
         if self._summary is not None:
             return self._summary
         if not self._stored_read:
@@ -269,7 +275,8 @@ class McapRunReader:
 
     def closed_cleanly(self) -> bool:
         """Whether the file ends with a readable summary (its writer closed it), however it is
-        being read."""
+        being read.
+        """
         return self._stored_summary() is not None
 
     def corrupted(self) -> dict[str, Any] | None:
@@ -277,7 +284,8 @@ class McapRunReader:
         "messages_read", "messages_in_summary"}`` (the messages the scan found, and those the
         file's summary statistics count if they can still be read, else None: the difference is
         what was lost), or None if the file was read through its summary or nothing was
-        skipped."""
+        skipped.
+        """
         if not self._corrupted:
             return None
         summary = self._stored_summary()
@@ -368,7 +376,8 @@ def read_raw(path: str | os.PathLike, topics: Iterable[str] | str | None = None,
 def read_tolerantly(read):
     """``read(use_summary)``: first through the file's summary, and when that meets a
     corrupted file (:class:`McapReadError`) once more by the linear scan, which skips the
-    broken records and chunks (``McapRunReader(path, use_summary=False)``)."""
+    broken records and chunks (``McapRunReader(path, use_summary=False)``).
+    """
     try:
         return read(True)
     except McapReadError:
@@ -380,7 +389,8 @@ def replay_records(path: str | os.PathLike, topics=None):
     closed)`` of a log, for replaying it (``topics``: only these), read as
     :func:`read_tolerantly` does; the channel types as :meth:`McapRunReader.channel_types`
     gives them (type and encoding per channel), ``corrupted`` and ``closed`` as
-    :meth:`McapRunReader.corrupted` and :meth:`McapRunReader.closed_cleanly`."""
+    :meth:`McapRunReader.corrupted` and :meth:`McapRunReader.closed_cleanly`.
+    """
     def read(use_summary):
         with McapRunReader(path, use_summary=use_summary) as reader:
             records = [(m.log_time_ns, m.topic, m.data) for m in reader.iter_raw(topics)]
@@ -405,15 +415,14 @@ def read_metadata(path: str | os.PathLike) -> dict[str, dict[str, str]]:
 
 def corrupted_text(path, corrupted) -> str:
     """One line on what a scan of ``path`` skipped as broken (:meth:`McapRunReader.corrupted`)."""
-    return f"{path}: {corrupted_detail(corrupted)}"
+    return f'{path}: {corrupted_detail(corrupted)}'
 
 
 def corrupted_detail(corrupted) -> str:
     """:func:`corrupted_text` without the path."""
-    lost = ""
-    if corrupted.get("messages_in_summary") is not None:
-        missing = corrupted["messages_in_summary"] - corrupted["messages_read"]
+    lost = ''
+    if corrupted.get('messages_in_summary') is not None:
+        missing = corrupted['messages_in_summary'] - corrupted['messages_read']
         lost = (f": {missing} of the {corrupted['messages_in_summary']} messages its summary "
-                f"counts are lost")
+                f'counts are lost')
     return f"{corrupted['records']} corrupted record(s) ({corrupted['bytes']} bytes) skipped{lost}"
-

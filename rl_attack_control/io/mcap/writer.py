@@ -1,4 +1,4 @@
-"""Writing MCAP run logs in the rosbag2 (Jazzy) layout without rosbag2.
+"""Write MCAP run logs in the rosbag2 (Jazzy) layout without rosbag2.
 
 One concern, the threaded crash-safe writer (:class:`McapRunWriter`), hence its length.
 
@@ -271,7 +271,8 @@ class McapRunWriter:
     @property
     def counts(self) -> dict[str, int]:
         """Messages per topic: accepted by :meth:`write` while open; once closed, exactly the
-        messages in the file (a copy)."""
+        messages in the file (a copy).
+        """
         return dict(self._counts if self._done else self._accepted)
 
     @property
@@ -285,7 +286,7 @@ class McapRunWriter:
 
     @property
     def topics(self) -> dict[str, str]:
-        """Registered topic -> type name."""
+        """Regist topic -> type name."""
         return {t: info.type_name for t, info in self._topics.items()}
 
     def has_topic(self, topic: str) -> bool:
@@ -307,7 +308,7 @@ class McapRunWriter:
     # ------------------------------------------------------------------ API (caller thread)
     def add_topic(self, topic: str, type_name: str,
                   offered_qos_profiles: str | None = None) -> int:
-        """Register ``topic`` (schema once per type, one channel per topic); returns channel id.
+        """Regist ``topic`` (schema once per type, one channel per topic); returns channel id.
 
         ``offered_qos_profiles`` is rosbag2 QoS YAML (see :func:`qos_profile_yaml`; integer
         enums are normalized to Jazzy names); None means reliable/volatile/keep_last 10.
@@ -524,7 +525,7 @@ class McapRunWriter:
                     item[1].set()
 
     def bag_metadata(self) -> dict[str, Any]:
-        """rosbag2 ``BagMetadata`` (version 9) of what has been written so far."""
+        """Rosbag2 ``BagMetadata`` (version 9) of what has been written so far."""
         start = self._t_min if self._t_min is not None else 0
         duration = (self._t_max - self._t_min) if self._t_min is not None else 0
         counts = dict(self._counts)

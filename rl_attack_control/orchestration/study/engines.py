@@ -29,7 +29,8 @@ class EngineError(RuntimeError):
 
 def run_one(scenario: dict) -> tuple:
     """``(status, error, metrics)`` of one run: ``ok``, ``diverged`` (metrics ``finite``
-    false) or ``error`` (the run raised: the message, no metrics)."""
+    false) or ``error`` (the run raised: the message, no metrics).
+    """
     try:
         metrics, _, _ = simulate(scenario, trace=False)
     except Exception as exc:        # a user's plant or basis may raise anything: a row says it

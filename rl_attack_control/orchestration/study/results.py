@@ -55,7 +55,8 @@ class Journal:
     def load(self, runs) -> int:
         """Read the journal and keep the records of ``runs`` (index and hash both matching);
         returns how many of them are done. A torn last line (the study was killed while
-        writing it) is ignored."""
+        writing it) is ignored.
+        """
         wanted = {run.run: run.scenario_hash for run in runs}
         self.records = {}
         if not self.path.exists():
@@ -136,7 +137,8 @@ def _as_text(value):
 
 def write_tables(folder: Path, columns: list, table: list):
     """``results.parquet`` and ``results.csv`` (written to temporary files, then renamed: an
-    interrupted write leaves the previous tables)."""
+    interrupted write leaves the previous tables).
+    """
     arrays = {}
     for column in columns:
         values = [row.get(column) for row in table]

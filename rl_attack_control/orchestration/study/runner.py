@@ -1,4 +1,4 @@
-"""Running a study: its folder, the batches on an engine, the faults, the outputs (SPEC §7).
+"""Run a study: its folder, the batches on an engine, the faults, the outputs (SPEC §7).
 
 The folder gets ``study.yaml`` (the resolved study) and ``scenarios/point-NNNN.yaml`` (each
 point's resolved scenario, which ``simulate ... --set seed=S`` reproduces a run from) first;
@@ -77,7 +77,8 @@ def write_outputs(study, journal: Journal, folder: Path):
 
 def run_study(study, folder: Path, engine, *, batch=None, stream=None) -> Outcome:
     """Do the runs of ``study`` that ``folder`` does not hold yet on ``engine`` (started here,
-    stopped before returning) and write the results and the summary."""
+    stopped before returning) and write the results and the summary.
+    """
     stream = sys.stderr if stream is None else stream
     folder = Path(folder)
     prepare_folder(study, folder)

@@ -137,7 +137,7 @@ def _base_scenario(value, study_dir: Path) -> Path:
     if found.is_file():
         return found.resolve()
     raise StudyError('scenario', f'{value!r} is neither a file next to the study nor a shipped '
-                                 f"scenario (those in {scenario_dir()})")
+                                 f'scenario (those in {scenario_dir()})')
 
 
 def _key_values(mapping, name, *, same_length=False) -> dict:
@@ -182,7 +182,8 @@ def _seeds(value) -> list:
 
 def _study_override(raw: dict, assignment: str) -> bool:
     """Apply ``--set`` of a study key (name, scenario, seeds) to ``raw``; False for a scenario
-    key."""
+    key.
+    """
     key, _, text = assignment.partition('=')
     if key.strip() not in STUDY_OVERRIDES:
         return False
@@ -195,7 +196,8 @@ def _study_override(raw: dict, assignment: str) -> bool:
 
 def load_study(source, overrides=()) -> Study:
     """Read a study file (or an already parsed mapping with ``source`` None's directory the
-    working directory), apply ``--set`` and resolve every point (module docstring)."""
+    working directory), apply ``--set`` and resolve every point (module docstring).
+    """
     if isinstance(source, dict):
         raw, path, study_dir = copy.deepcopy(source), None, Path.cwd()
     else:

@@ -65,7 +65,8 @@ def mean_ci(values) -> tuple:
 
 def attack_strength(scenario: dict):
     """``(kind, strength)`` of a scenario with exactly one attack (strength None for a type
-    without a magnitude: replay, worst_case), ``('no attack', 0.0)`` without one, else None."""
+    without a magnitude: replay, worst_case), ``('no attack', 0.0)`` without one, else None.
+    """
     attacks = scenario.get('attack') or []
     if not attacks:
         return 'no attack', 0.0
@@ -203,7 +204,8 @@ def _html(study, summaries, names, plots, header, folder) -> str:
 
 def _series_key(study, point):
     """What tells a point's line apart: the law if it varies, else the keys that are not the
-    x axis (none: one line)."""
+    x axis (none: one line).
+    """
     if 'controller.law' in study.keys:
         return str(point.scenario['controller']['law'])
     return ''
