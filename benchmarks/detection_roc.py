@@ -1,4 +1,5 @@
-"""ROC and detection-delay figures of ``config/studies/detection_roc.yaml``, in-process.
+"""
+ROC and detection-delay figures of ``config/studies/detection_roc.yaml``, in-process.
 
 Runs every point of the study (grid x zip) over its seeds with ``simulate`` (the rows the
 ``study`` verb would compute, serially), then per detector and threshold: the false-alarm rate
@@ -15,12 +16,11 @@ import argparse
 import itertools
 from pathlib import Path
 
-import yaml
-
-from rl_attack_control.io.scenarios import scenario_dir
-from rl_attack_control.report.roc import roc_figures, roc_table
 from rl_attack_control.core.scenario import load_scenario
 from rl_attack_control.core.simulation import simulate
+from rl_attack_control.io.scenarios import scenario_dir
+from rl_attack_control.report.roc import roc_figures, roc_table
+import yaml
 
 STUDY = Path(__file__).resolve().parents[1] / 'config' / 'studies' / 'detection_roc.yaml'
 
@@ -42,8 +42,8 @@ def overrides_of(*mappings):
 
 
 def main():
-    parser = argparse.ArgumentParser(description=__doc__.split('\n')[0])
-    parser.add_argument('--seeds', type=int, default=None, help='default: the study\'s')
+    parser = argparse.ArgumentParser(description=__doc__.strip().split('\n')[0])
+    parser.add_argument('--seeds', type=int, default=None, help="default: the study's")
     parser.add_argument('--plots', type=Path, default=None)
     args = parser.parse_args()
     study = yaml.safe_load(STUDY.read_text())

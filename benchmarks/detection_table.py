@@ -1,4 +1,5 @@
-"""The detection tables of docs/detection.md (SPEC §8), in-process over seeds.
+"""
+The detection tables of docs/detection.md (SPEC §8), in-process over seeds.
 
 1. attack x detector on ``detection_paper``: detection rate (runs with an alarm inside the
    attack window), median delay (first alarm at or after the attack's start), and false alarms
@@ -20,9 +21,9 @@ import statistics
 
 import numpy as np
 
-from rl_attack_control.io.scenarios import scenario_dir
 from rl_attack_control.core.scenario import load_scenario
 from rl_attack_control.core.simulation import simulate
+from rl_attack_control.io.scenarios import scenario_dir
 
 ATTACKS = {
     'bias (actuator, 2 N m)': '{type: bias, link: actuator, start: 5.0, amplitude: 2.0}',
@@ -140,7 +141,7 @@ def response_table(seeds):
 
 
 def main():
-    parser = argparse.ArgumentParser(description=__doc__.split('\n')[0])
+    parser = argparse.ArgumentParser(description=__doc__.strip().split('\n')[0])
     parser.add_argument('--seeds', type=int, default=20)
     args = parser.parse_args()
     seeds = range(args.seeds)

@@ -1,4 +1,7 @@
-"""Headless control steps per second (issues 2 and 18): ``simulate`` end to end on the shipped
+"""
+Benchmark headless control steps per second against gymnasium's Pendulum-v1.
+
+Headless control steps per second (issues 2 and 18): ``simulate`` end to end on the shipped
 paper_manipulator scenario as it is (its 4 RK4 sub-steps, building the objects and computing
 the metrics included) at T = 0.001 s, against gymnasium's Pendulum-v1 in the same process,
 same machine, same run. Prints both and the ratio (goal: >= 1.0). Also the closed loop alone
@@ -17,9 +20,9 @@ import time
 
 import numpy as np
 
-from rl_attack_control.io.scenarios import scenario_dir
 from rl_attack_control.core.scenario import build, load_scenario
 from rl_attack_control.core.simulation import PlantSimulator, run_step, simulate
+from rl_attack_control.io.scenarios import scenario_dir
 
 
 def scenario(steps: int) -> dict:
@@ -28,7 +31,7 @@ def scenario(steps: int) -> dict:
 
 
 def end_to_end(steps: int) -> float:
-    """Simul() as the verb runs it without --out: build, loop, metrics."""
+    """Run simulate() as the verb runs it without --out: build, loop, metrics."""
     resolved = scenario(steps)
     start = time.perf_counter()
     metrics, _, _ = simulate(resolved, trace=False)
@@ -59,7 +62,7 @@ def pendulum(steps: int) -> float:
 
 
 def main():
-    parser = argparse.ArgumentParser(description=__doc__.split('\n')[0])
+    parser = argparse.ArgumentParser(description=__doc__.strip().split('\n')[0])
     parser.add_argument('--steps', type=int, default=20000)
     parser.add_argument('--repeats', type=int, default=3)
     parser.add_argument('--short', action='store_true', help='2000 steps, once')

@@ -1,4 +1,7 @@
-"""Loop rate of the ROS node suite (issue 3): how close lockstep comes to what rclpy over DDS can
+"""
+Benchmark the loop rate of the ROS node suite in lockstep and realtime mode.
+
+Loop rate of the ROS node suite (issue 3): how close lockstep comes to what rclpy over DDS can
 do on this machine, and what realtime mode holds at 100, 500 and 1000 Hz.
 
 Parts (each printed as it finishes; ``--json`` writes everything):
@@ -70,13 +73,13 @@ from __future__ import annotations
 import argparse
 import json
 import os
+from pathlib import Path
 import random
 import statistics
 import subprocess
 import sys
 import tempfile
 import time
-from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 SCENARIO = ROOT / 'config' / 'scenarios' / 'paper_manipulator.yaml'
@@ -127,7 +130,8 @@ def role_main(args) -> int:
     if args.role == 'pong':
         reply_pub = node.create_publisher(Float64MultiArray, 'loop_rate/pong', CONTROL_QOS)
         extras = []
-        if extra:   # the controller's other topics: diagnostics, weights (3 x 12 + step), reference
+        # the controller's other topics: diagnostics, weights (3 x 12 + step), reference
+        if extra:
             extras = [(node.create_publisher(Float64MultiArray, 'loop_rate/diagnostics',
                                              CONTROL_QOS), float_array(17)),
                       (node.create_publisher(Float64MultiArray, 'loop_rate/weights',
@@ -248,7 +252,8 @@ def role_main(args) -> int:
         print(json.dumps({
             'rate': args.timer_rate, 'periods': rt['ticks'],
             'steps_per_second': rt['ticks'] / (state['t1'] - state['t0']),
-            'latency_ms': {'p50': float(np.percentile(rtt, 50)), 'p99': float(np.percentile(rtt, 99)),
+            'latency_ms': {'p50': float(np.percentile(rtt, 50)),
+                           'p99': float(np.percentile(rtt, 99)),
                            'max': float(rtt.max())},
             'deadline_misses': rt['misses']}))
     elif args.role == 'ping':
@@ -282,7 +287,8 @@ def env_for_children(domain_id: int):
 
 def pingpong(executor: str, round_trips: int, domain_id: int, listener=False, pattern='plain',
              timeout=120.0, timer_rate=0, duration=0.0, fifo=0) -> dict:
-    """Run one ping-pong (2 or 3 processes); returns ping's JSON result.
+    """
+    Run one ping-pong (2 or 3 processes); returns ping's JSON result.
 
     With ``timer_rate`` the ping is sent from a timer at that rate for ``duration`` s (the realtime
     floor); with ``fifo`` ping and pong run under SCHED_FIFO at that priority, the listener, like
@@ -317,10 +323,14 @@ def pingpong(executor: str, round_trips: int, domain_id: int, listener=False, pa
     return result
 
 
-# ---------------------------------------------------------------------------- rl-attack-control run
+# ------------------------------------------------------------------------- rl-attack-control run
 
 def suite_run(executor: str, overrides, domain_id: int, timeout: float, priority=0) -> dict:
-    """``rl-attack-control run`` of paper_manipulator with ``overrides``; returns metrics timing."""
+    """
+    Run ``rl-attack-control run`` of paper_manipulator with ``overrides``.
+
+    Returns the metrics' timing.
+    """
     env = env_for_children(domain_id)
     env['RL_ATTACK_CONTROL_EXECUTOR'] = executor
     with tempfile.TemporaryDirectory(prefix='loop_rate_') as tmp:
@@ -351,7 +361,10 @@ def suite_run(executor: str, overrides, domain_id: int, timeout: float, priority
 
 
 def suite_without_recorder(executor: str, duration: float, domain_id: int, timeout=120.0) -> dict:
-    """Lockstep plant + controller only (no recorder, started as ``run`` starts them): what the
+    """
+    Run the lockstep plant and controller alone, to measure what the recorder costs.
+
+    Lockstep plant + controller only (no recorder, started as ``run`` starts them): what the
     recorder costs the loop. Steps/s from the plant's final log line.
     """
     import re
@@ -379,7 +392,11 @@ def suite_without_recorder(executor: str, duration: float, domain_id: int, timeo
 
 
 def plant_timing(path: Path):
-    """The ``/plant/timing`` record of a run log, in the metrics' ``timing`` layout, or None."""
+    """
+    Return the ``/plant/timing`` record of a run log, in the metrics' ``timing`` layout.
+
+    Or None.
+    """
     try:
         from rl_attack_control.protocol import messages
         from rl_attack_control.io.mcap.reader import read_messages
@@ -392,7 +409,8 @@ def plant_timing(path: Path):
     if timing is None:
         return None
     return {'steps_per_second': timing.get('steps_per_second'),
-            'latency_ms': {'p50': timing.get('latency_p50_ms'), 'p99': timing.get('latency_p99_ms'),
+            'latency_ms': {'p50': timing.get('latency_p50_ms'),
+                           'p99': timing.get('latency_p99_ms'),
                            'max': timing.get('latency_max_ms')},
             'deadline_misses': int(timing.get('deadline_misses', 0))}
 
@@ -404,7 +422,10 @@ def fmt(value, spec='.0f'):
 
 
 def lockstep_rounds(args, domain_id):
-    """Each lockstep run between two ping-pongs of the same executor: on a shared machine the
+    """
+    Run each lockstep run between two ping-pong floors of the same executor.
+
+    Each lockstep run between two ping-pongs of the same executor: on a shared machine the
     floor moves by a factor of two within minutes, so it is measured right before and right
     after the run it is compared with, and the mean of the two is used.
     """
@@ -413,7 +434,8 @@ def lockstep_rounds(args, domain_id):
         row = {'pingpong': {}, 'lockstep': {}, 'floor': {}}
         for exe in args.executors:
             before = pingpong(exe, args.round_trips, domain_id)
-            t = suite_run(exe, ['timing.period=0.001', f'timing.duration={args.lockstep_duration}'],
+            t = suite_run(exe, ['timing.period=0.001',
+                                f'timing.duration={args.lockstep_duration}'],
                           domain_id, timeout=120 + 20 * args.lockstep_duration)
             after = pingpong(exe, args.round_trips, domain_id)
             rates = [v['round_trips_per_second'] for v in (before, after) if 'error' not in v]
@@ -461,7 +483,10 @@ def fifo_allowed(priority):
 
 
 def realtime(args, domain_id):
-    """``--repeats`` rounds of every rate, each with normal scheduling and under the priority,
+    """
+    Run the realtime rounds of every rate, with and without the priority.
+
+    ``--repeats`` rounds of every rate, each with normal scheduling and under the priority,
     each run right after its floor. -> {key: [{"floor": ..., executor: ...}, ...]}, key
     ``<rate>`` or ``<rate>@fifo<P>``.
     """
@@ -536,7 +561,10 @@ def _figures(entries, part):
 
 
 def realtime_table(results, duration, executor='events'):
-    """The realtime table of docs/performance.md: one row a rate and scheduling, each figure
+    """
+    Format the realtime table of docs/performance.md.
+
+    The realtime table of docs/performance.md: one row a rate and scheduling, each figure
     the median over the rounds and its range.
     """
     lines = [f'Realtime, recorder on, {duration:g} s a run; median (range) over the rounds; the '
@@ -581,7 +609,10 @@ def realtime_goal(results, duration, priority, executor='events'):
 
 
 def write_table(lines, path=PERFORMANCE):
-    """Put ``lines`` between the loop-rate markers of ``path`` (a section of its own, appended,
+    """
+    Put ``lines`` between the loop-rate markers of ``path``.
+
+    Put ``lines`` between the loop-rate markers of ``path`` (a section of its own, appended,
     when the file has no markers yet; the file is created when missing).
     """
     block = '\n'.join([TABLE_BEGIN, *lines, TABLE_END])

@@ -1,4 +1,5 @@
-"""The table of measured results: every shipped scenario through `simulate`.
+"""
+The table of measured results: every shipped scenario through `simulate`.
 
     python benchmarks/scenario_table.py           # print the markdown table
     python benchmarks/scenario_table.py --write   # and put it into docs/results.md
@@ -12,8 +13,8 @@ documented table to a fresh run.
 from __future__ import annotations
 
 import argparse
-import sys
 from pathlib import Path
+import sys
 
 from rl_attack_control.core.scenario import load_scenario
 from rl_attack_control.core.simulation import simulate
@@ -47,12 +48,12 @@ def row(name, overrides):
 
 
 def table(selected=None):
-    """The markdown table (header and rows) of ``selected`` (default: every case)."""
+    """Return the markdown table of ``selected`` (default: every case), header and rows."""
     return '\n'.join([HEADER] + [row(name, o) for name, o in (selected or cases())])
 
 
 def section(text):
-    """The table between the markers of ``text``, or None when the markers are not there."""
+    """Return the table between the markers of ``text``, or None when the markers are not there."""
     start, stop = text.find(BEGIN), text.find(END)
     if start < 0 or stop < start:
         return None
@@ -60,7 +61,10 @@ def section(text):
 
 
 def write(body, path=RESULTS):
-    """Replace the section between the markers of ``path`` with ``body`` (or create the file
+    """
+    Replace the section between the markers of ``path`` with ``body``.
+
+    Replace the section between the markers of ``path`` with ``body`` (or create the file
     with that section alone, or append the section to a file that has no markers).
     """
     block = f'{BEGIN}\n{body}\n{END}'
@@ -78,7 +82,7 @@ def write(body, path=RESULTS):
 
 
 def main(argv=None):
-    parser = argparse.ArgumentParser(description=__doc__.split('\n')[0])
+    parser = argparse.ArgumentParser(description=__doc__.strip().split('\n')[0])
     parser.add_argument('--write', action='store_true',
                         help=f'replace the table between the markers of {RESULTS}')
     args = parser.parse_args(argv)

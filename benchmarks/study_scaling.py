@@ -1,4 +1,7 @@
-"""Runs per second of one study (issue 18): a plain loop of its runs in this process, then the
+"""
+Benchmark the runs per second of one study, in process, with local jobs and with Dask.
+
+Runs per second of one study (issue 18): a plain loop of its runs in this process, then the
 study with --jobs 1, --jobs 2 and a Dask cluster of two single-threaded worker processes.
 Prints each rate and the ratios the goals are stated in (2 jobs >= 1.8x one job; Dask within
 10 % of the local pool of the same size). The time is the study's execution (first task out to
@@ -12,9 +15,9 @@ from __future__ import annotations
 
 import argparse
 import io
+from pathlib import Path
 import tempfile
 import time
-from pathlib import Path
 
 from rl_attack_control.core.simulation import simulate
 from rl_attack_control.orchestration.study.engines import DaskEngine, LocalEngine
@@ -23,7 +26,11 @@ from rl_attack_control.orchestration.study.spec import load_study
 
 
 def the_study(runs: int):
-    """The paper scenario, learner and H-infinity policy, a noisy sensor: runs / 2 seeds each."""
+    """
+    Load the study: the paper scenario, learner and H-infinity policy, a noisy sensor.
+
+    Runs / 2 seeds each.
+    """
     return load_study({
         'name': 'scaling', 'scenario': 'paper_manipulator',
         'grid': {'controller.law': ['synchronous', 'hinf']},
@@ -56,7 +63,7 @@ def dask_rate(study) -> float:
 
 
 def main():
-    parser = argparse.ArgumentParser(description=__doc__.split('\n')[0])
+    parser = argparse.ArgumentParser(description=__doc__.strip().split('\n')[0])
     parser.add_argument('--runs', type=int, default=200)
     parser.add_argument('--short', action='store_true', help='40 runs, one repeat')
     parser.add_argument('--repeats', type=int, default=3, help='best of this many (default 3)')

@@ -1,4 +1,7 @@
-"""The controller (and optionally the attacker and the recorder) against a running ros2_control
+"""
+Launch the controller against a running ros2_control robot.
+
+The controller (and optionally the attacker and the recorder) against a running ros2_control
 robot (SPEC §6, docs/robot.md): no plant node; the robot's joint_state_broadcaster and its
 JointGroupEffortController are the two ends of the loop.
 

@@ -1,4 +1,7 @@
-"""The node suite (SPEC §2) with launch_ros: plant, controller, recorder and, optionally, the
+"""
+Launch the node suite (SPEC §2) with launch_ros.
+
+The node suite (SPEC §2) with launch_ros: plant, controller, recorder and, optionally, the
 attacker as a man in the middle (the controller's two links remapped onto it).
 
     ros2 launch rl_attack_control suite.launch.py

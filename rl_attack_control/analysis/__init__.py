@@ -1,1 +1,1 @@
-"""Read a run log as steps (alignment) and the metrics of SPEC §4 from it."""
+"""Reading a run log as steps (alignment) and the metrics of SPEC §4 from it."""

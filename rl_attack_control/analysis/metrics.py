@@ -1,4 +1,7 @@
-"""The SPEC §4 metrics of a run log, recomputed from its steps (:mod:`.runlog`) with
+"""
+The SPEC §4 metrics of a run log, recomputed from its steps.
+
+The SPEC §4 metrics of a run log, recomputed from its steps (:mod:`.runlog`) with
 :func:`rl_attack_control.core.metrics.compute_metrics`, exactly as ``simulate`` does.
 """
 from __future__ import annotations
@@ -7,12 +10,12 @@ import math
 
 import numpy as np
 
+from .runlog import load_run, RunLog
 from ..core.convergence import convergence_block, learner_parts
 from ..core.detection import attack_windows, detection_metrics, replay_monitor
 from ..core.metrics import compute_metrics, state_weight
 from ..core.simulation import mark_diverged
 from ..protocol import wire
-from .runlog import RunLog, load_run
 
 
 def _finite_or_none(value):
@@ -34,7 +37,10 @@ def timing_block(timing: dict) -> dict:
 
 
 def recorder_block(record: dict) -> dict:
-    """The metrics' ``recorder`` block from the MCAP's ``recorder`` metadata record:
+    """
+    Return the metrics' ``recorder`` block from the MCAP's ``recorder`` metadata record.
+
+    The metrics' ``recorder`` block from the MCAP's ``recorder`` metadata record:
     ``complete``, ``received`` (messages the recorder wrote) and ``lost`` {topic: what the nodes
     sent (``sent:<node>:<topic>``) - what the recorder counted as theirs (``accepted:<topic>``,
     else ``received:<topic>`` for logs of older recorders), where positive} and
@@ -57,7 +63,10 @@ def recorder_block(record: dict) -> dict:
 
 
 def diverged_at(log: RunLog) -> int | None:
-    """The step whose plant state became non-finite, when the log says the loop stopped there:
+    """
+    Return the step whose plant state became non-finite, if the log says the loop stopped there.
+
+    The step whose plant state became non-finite, when the log says the loop stopped there:
     the plant node's last ``/plant/timing`` (section ``state_non_finite``, its ``step``), or
     ``simulate --out``'s ``stop`` metadata record; else None.
     """
@@ -107,7 +116,10 @@ def metrics_from_run(log: RunLog) -> dict:
 
 
 def run_monitor(log: RunLog):
-    """The controller's detectors (SPEC §8) recomputed from the log: what it received (the
+    """
+    Recompute the controller's detectors (SPEC §8) from the log.
+
+    The controller's detectors (SPEC §8) recomputed from the log: what it received (the
     tampered state, else the plant's) and what it sent; None without ``detection``.
     """
     spec = log.scenario.get('detection')
@@ -131,7 +143,10 @@ def detection_from_run(log: RunLog) -> dict:
 
 
 def convergence_from_log(log: RunLog, weights) -> dict:
-    """The metrics' ``convergence`` block from the log: the controller's diagnostics (error,
+    """
+    Return the metrics' ``convergence`` block from the log.
+
+    The metrics' ``convergence`` block from the log: the controller's diagnostics (error,
     u_hat, v_hat, residual), the state it received and its weights; a key whose inputs the log
     lacks is null.
     """
@@ -153,7 +168,10 @@ def convergence_from_log(log: RunLog, weights) -> dict:
 
 
 def metrics_from_mcap(path, scenario: dict | None = None, trust: bool = False) -> dict:
-    """SPEC §4 metrics recomputed from a run log alone (``scenario``: default, its metadata;
+    """
+    Recompute the SPEC §4 metrics from a run log alone.
+
+    SPEC §4 metrics recomputed from a run log alone (``scenario``: default, its metadata;
     ``run`` passes the scenario it ran, so its Python factories are its own).
     """
     return metrics_from_run(load_run(path, scenario, trust))

@@ -1,4 +1,7 @@
-"""A realtime log of a ros2_control robot (SPEC §6): its states are stamped with ROS time,
+"""
+A realtime log of a ros2_control robot (SPEC §6).
+
+A realtime log of a ros2_control robot (SPEC §6): its states are stamped with ROS time,
 the controller's steps count from the first state it took.
 
 :func:`realtime_origin_ns` finds that origin in the log (the controller's diagnostics carry
@@ -30,7 +33,7 @@ def _first(reader, topic, type_name, value_of):
 
 
 def realtime_origin_ns(reader, period: float, steps: int) -> int:
-    """The stamp (ns) of step 0 of a realtime log (0: the suite's plant, stamped k T)."""
+    """Return the stamp (ns) of step 0 of a realtime log (0: the suite's plant, stamped k T)."""
     origin = _first(reader, wire.DIAGNOSTICS, F64, lambda msg: origin_of_sections(
         messages.parse_sectioned(msg, finite=False)))
     if origin is not None:
@@ -43,7 +46,10 @@ def realtime_origin_ns(reader, period: float, steps: int) -> int:
 
 
 def hold_state_gaps(states: dict, steps: int):
-    """States of steps 0..max (at most ``steps``) with each missing step holding the one before,
+    """
+    Fill the states of steps 0..max, each missing step holding the one before.
+
+    States of steps 0..max (at most ``steps``) with each missing step holding the one before,
     and the steps before the first logged one that first state (a recorder that matched the
     robot's writer after the controller's first state; the robot keeps no history for it), the
     effort field dropped: nothing was measured then; -> (states, steps filled).

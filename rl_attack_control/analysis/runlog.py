@@ -1,4 +1,5 @@
-"""A run log read as steps: the alignment of its messages to steps 0..N, from the log alone.
+"""
+A run log read as steps: the alignment of its messages to steps 0..N, from the log alone.
 
 One concern, the alignment (lockstep and realtime, broken logs), hence its length.
 
@@ -36,9 +37,9 @@ A ``run`` log is the wire: the recorder writes everything published on the run's
 may hold messages no node accepted (a flood of malformed, non-finite, stale, duplicate or future
 ones, from anyone on the domain). For each topic and step k (0..N; others are ignored) the value
 used is that of the earliest published message (publish time, then log order) that the suite's
-own parsers (:mod:`rl_attack_control.protocol.messages`) accept: a stale or duplicate copy of step k can
-only be sent after the real one was (it names a step the loop has passed), and the nodes accept
-the first valid message of a step in lockstep. Only when a step has no such message is a
+own parsers (:mod:`rl_attack_control.protocol.messages`) accept: a stale or duplicate copy of step
+k can only be sent after the real one was (it names a step the loop has passed), and the nodes
+accept the first valid message of a step in lockstep. Only when a step has no such message is a
 message refused for non-finite values alone (an effort, weights, diagnostics) used: non-finite
 weights or efforts in a log make ``finite`` false. Messages the parsers refuse otherwise are
 skipped and counted in ``unreadable_messages``. A state that became non-finite is never in a
@@ -95,22 +96,22 @@ records and chunks; what it cannot read at all is a ``PATH: cannot read the log`
 from __future__ import annotations
 
 import bisect
-import math
 from dataclasses import dataclass, field
+import math
 from pathlib import Path
 
+from mcap.exceptions import McapError
 import numpy as np
 import yaml
-from mcap.exceptions import McapError
 
-from ..protocol import messages, wire
+from .robot_log import hold_state_gaps, realtime_origin_ns
 from ..core.references import sample
 from ..core.safety import saturate
-from ..core.scenario import ScenarioError, build_plant, build_reference, load_scenario
-from ..io.mcap.reader import McapRunReader, corrupted_detail, read_tolerantly
+from ..core.scenario import build_plant, build_reference, load_scenario, ScenarioError
+from ..io.mcap.reader import corrupted_detail, McapRunReader, read_tolerantly
+from ..protocol import messages, wire
 from ..protocol.serialization import deserialize, normalize_type_name
 from ..protocol.wire import F64, TOPIC_TYPES as SUITE_TOPIC_TYPES
-from .robot_log import hold_state_gaps, realtime_origin_ns
 
 TIMING = '/plant/timing'
 TOPIC_TYPES = {**SUITE_TOPIC_TYPES, TIMING: F64}
@@ -164,7 +165,10 @@ TRUST_OPTION = '--trust-log'
 
 
 def python_parts(raw, key='') -> list:
-    """Dotted keys (``plant.factory``, ``reference.factory``, ``controller.basis.factory``...)
+    """
+    Return the dotted keys of the parts of a raw scenario that name Python code.
+
+    Dotted keys (``plant.factory``, ``reference.factory``, ``controller.basis.factory``...)
     of the parts of a raw scenario that name Python code (``type: python`` or a ``factory``),
     anywhere in it: a schema that grows more of them is still covered.
 
@@ -190,7 +194,10 @@ def python_parts(raw, key='') -> list:
 
 
 def scenario_from_metadata(metadata: dict, path='', trust: bool = False) -> dict:
-    """The resolved scenario of a log's ``scenario`` metadata record (SPEC §3: the run's full
+    """
+    Return the resolved scenario of a log's ``scenario`` metadata record.
+
+    The resolved scenario of a log's ``scenario`` metadata record (SPEC §3: the run's full
     configuration is in the MCAP's metadata).
 
     A log is data, perhaps from someone else: a scenario part that names Python code
@@ -215,7 +222,8 @@ def scenario_from_metadata(metadata: dict, path='', trust: bool = False) -> dict
         if code:
             raise ValueError(
                 f"{record} names Python code to import and call ({', '.join(code)}); report does "
-                f'not run code a log names: pass {TRUST_OPTION} if you trust where the log came from')
+                f'not run code a log names: pass {TRUST_OPTION} if you trust where the log came '
+                'from')
     try:
         return load_scenario(raw)
     except ScenarioError as exc:
@@ -223,7 +231,10 @@ def scenario_from_metadata(metadata: dict, path='', trust: bool = False) -> dict
 
 
 def _effort(msg, size):
-    """:func:`messages.parse_effort` -> ``(step or None, values, accepted)``, except that
+    """
+    Parse an effort message as :func:`messages.parse_effort` does, keeping non-finite values.
+
+    :func:`messages.parse_effort` -> ``(step or None, values, accepted)``, except that
     non-finite values are returned with ``accepted`` false instead of refused (they make the
     metrics' ``finite`` false instead of making the step disappear).
     """
@@ -241,7 +252,10 @@ def _effort(msg, size):
 
 
 def _stepped_sections(msg, parse, labels):
-    """A stepped sectioned array -> ``(step, sections, accepted)``: ``parse`` is the suite's
+    """
+    Parse a stepped sectioned array into ``(step, sections, accepted)``.
+
+    A stepped sectioned array -> ``(step, sections, accepted)``: ``parse`` is the suite's
     parser (sections ``labels``); a message it refuses only for non-finite values is returned
     with ``accepted`` false (see :func:`_effort`).
     """
@@ -261,7 +275,10 @@ def _stack(rows, steps, width=None):
 
 
 def load_run(path, scenario: dict | None = None, trust: bool = False) -> RunLog:
-    """Read a run log into a :class:`RunLog` (``scenario``: default, the log's metadata, with
+    """
+    Read a run log into a :class:`RunLog`.
+
+    Read a run log into a :class:`RunLog` (``scenario``: default, the log's metadata, with
     Python factories only if ``trust``: see :func:`scenario_from_metadata`).
     """
     path = Path(path)
@@ -280,7 +297,10 @@ SECTIONED = {wire.WEIGHTS: (messages.parse_weights, ('step', 'critic', 'actor', 
 
 
 def is_realtime(scenario: dict, metadata: dict) -> bool:
-    """Whether a log is a realtime run: its scenario's ``timing.mode``, or the ``mode`` the
+    """
+    Tell whether a log is a realtime run.
+
+    Whether a log is a realtime run: its scenario's ``timing.mode``, or the ``mode`` the
     recorder wrote in the ``rl_attack_control`` metadata record; never a log of ``simulate``,
     which steps in lockstep whatever its scenario's mode.
     """
@@ -300,7 +320,10 @@ def _keep_earliest(table, step, rank, value, last):
 
 
 def _place_by_publish_time(found, floating, last):
-    """Realtime: an untagged effort is the plant's input from when it is sent (the latest one
+    """
+    Place untagged efforts by their publish time (realtime).
+
+    Realtime: an untagged effort is the plant's input from when it is sent (the latest one
     wins there), so it belongs to the step of the latest true state published before it;
     one sent before the first state is ignored (the plant was not stepping yet).
     """
@@ -313,7 +336,10 @@ def _place_by_publish_time(found, floating, last):
 
 
 def _hold(table, steps, held, topic):
-    """Zero-order hold of a step table over steps 0..steps-1: a missing step takes the latest
+    """
+    Zero-order hold a step table over steps 0..steps-1.
+
+    Zero-order hold of a step table over steps 0..steps-1: a missing step takes the latest
     earlier value, the steps before the first message the first one there is; the steps filled
     are recorded in ``held[topic]``. An empty table stays empty.
     """
@@ -330,7 +356,8 @@ def _hold(table, steps, held, topic):
 
 
 def _realtime_steps(path, states, expected, weights):
-    """Realtime: the steps are those with a true state, consecutive from 0 (at most N).
+    """
+    Realtime: the steps are those with a true state, consecutive from 0 (at most N).
 
     The weights need one message at least; the reference none (:func:`_scenario_reference`).
     """
@@ -345,7 +372,10 @@ def _realtime_steps(path, states, expected, weights):
 
 
 def _realtime_effort(path, steps, reported, held_commands, m):
-    """Realtime applied effort u[k]: the effort field of the true state of step k + 1 (what the
+    """
+    Return the realtime applied effort u[k].
+
+    Realtime applied effort u[k]: the effort field of the true state of step k + 1 (what the
     plant held over period k), else the held command of step k. -> (rows, ``applied_effort_from``
     entry).
     """
@@ -376,7 +406,10 @@ def _type_matches(found: str, expected: str) -> bool:
 
 
 def _readable_topics(path, reader, counts, skipped) -> list:
-    """The topics to read: those of the log that carry the type the suite sends on them (SPEC
+    """
+    Return the topics to read: those carrying the type the suite sends on them, in CDR.
+
+    The topics to read: those of the log that carry the type the suite sends on them (SPEC
     §2) in CDR. A required topic without such a channel is an error naming both types; the
     messages of another topic without one are skipped and counted.
     """
@@ -407,7 +440,10 @@ def _count(sections, label='guard_events'):
 
 
 def _guard_events(diags, weights, steps):
-    """The weight guard's interventions in the updates of steps 0..K-1 (K = ``steps``), as
+    """
+    Count the weight guard's interventions in the updates of steps 0..K-1.
+
+    The weight guard's interventions in the updates of steps 0..K-1 (K = ``steps``), as
     ``simulate`` counts them (``controller.guard.events`` after the last update): the final
     weights message's ``guard_events`` (step K = N), else the diagnostics of step K (they count
     the updates before K's), else those of step K - 1, which miss K - 1's update (logs written
@@ -421,7 +457,10 @@ def _guard_events(diags, weights, steps):
 
 
 def _no_complete_step(path, skipped, inputs, corrupted=None) -> str:
-    """The error of a lockstep log without step 0: which input lacks it (the first, in the
+    """
+    Return the error of a lockstep log without step 0.
+
+    The error of a lockstep log without step 0: which input lacks it (the first, in the
     loop's order), the messages refused per topic (joint names or sizes that do not match
     the log's scenario make every message of a topic refused), and the corrupted records
     skipped (step 0 may have been in one).
@@ -464,7 +503,10 @@ def _load_run(path: Path, scenario: dict | None, trust: bool, use_summary: bool)
 
 
 def _read_steps(path, reader, counts, scenario, plant, period, expected, realtime, origin=0):
-    """Every message of the stepped topics, by topic and step: (found, timing, skipped), where
+    """
+    Read every message of the stepped topics, by topic and step.
+
+    Every message of the stepped topics, by topic and step: (found, timing, skipped), where
     found is topic -> step -> (rank, value) and skipped counts the messages refused per topic;
     ``origin``: the stamp of step 0 of the true and measured states (:mod:`.robot_log`).
     """
@@ -526,7 +568,10 @@ def _read_steps(path, reader, counts, scenario, plant, period, expected, realtim
 
 
 def _scenario_reference(refs, steps, scenario, plant, period):
-    """Realtime: x_d(kT) of the steps without a ``/controller/reference`` message (published at
+    """
+    Fill x_d(kT) from the scenario's reference for steps without a reference message.
+
+    Realtime: x_d(kT) of the steps without a ``/controller/reference`` message (published at
     the controller's ``state_publish_rate``, or skipped), from the scenario's reference, the
     function the controller evaluates: the error and cost stay exact where a held value would
     lag by up to a publishing period.
@@ -540,7 +585,10 @@ def _scenario_reference(refs, steps, scenario, plant, period):
 
 
 def _align_realtime(path, tables, expected, scenario, plant, period, origin=0):
-    """Realtime (module docstring): the steps used, the applied effort, the ``realtime`` block
+    """
+    Align the tables of a realtime log (module docstring).
+
+    Realtime (module docstring): the steps used, the applied effort, the ``realtime`` block
     and the topics whose steps were held; the tables' missing steps are filled in place (the
     reference from the scenario, the others by a zero-order hold), and a robot's (``origin``,
     :mod:`.robot_log`) states too.
@@ -590,14 +638,18 @@ def _align_lockstep(path, tables, expected, scenario, skipped, corrupted):
 
 def _run_log(path, scenario, metadata, plant, period, expected, steps, tables, applied,
              timing, counts, skipped, realtime_info, corrupted, held) -> RunLog:
-    """The :class:`RunLog` of the aligned tables (steps 0..steps-1); ``held``: the topics
+    """
+    Return the :class:`RunLog` of the aligned tables (steps 0..steps-1).
+
+    The :class:`RunLog` of the aligned tables (steps 0..steps-1); ``held``: the topics
     whose missing steps were held (realtime).
     """
     states, refs, efforts, weights, diags, measured, commands, adv, injected = (
         tables[t] for t in STEPPED)
     final = weights.get(steps, weights[steps - 1])
     weight_rows = [weights[k] for k in range(steps)] + [final]
-    W = {name: np.array([r[name] for r in weight_rows]) for name in ('critic', 'actor', 'adversary')}
+    W = {name: np.array([r[name] for r in weight_rows]) for name in ('critic', 'actor',
+                                                                     'adversary')}
 
     def sections(table):
         if not all(k in table for k in range(steps)):

@@ -1,9 +1,13 @@
-"""``rl-attack-control``: the command line of SPEC §4 (the parser and the dispatcher).
+"""
+``rl-attack-control``: the command line of SPEC §4 (the parser and the dispatcher).
 
-    rl-attack-control simulate SCENARIO.yaml [--set key=value]... [--out RUN.mcap] [--metrics M.json]
-    rl-attack-control run      SCENARIO.yaml [--set key=value]... [--out RUN.mcap] [--metrics M.json]
+    rl-attack-control simulate SCENARIO.yaml [--set key=value]... [--out RUN.mcap]
+                               [--metrics M.json]
+    rl-attack-control run      SCENARIO.yaml [--set key=value]... [--out RUN.mcap]
+                               [--metrics M.json]
     rl-attack-control report   RUN.mcap [--metrics M.json] [--plots DIR]
-    rl-attack-control replay   RUN.mcap [--rate R] [--topics T ...] [--loop] [--wait-for-subscribers N]
+    rl-attack-control replay   RUN.mcap [--rate R] [--topics T ...] [--loop]
+                               [--wait-for-subscribers N]
     rl-attack-control study    STUDY.yaml [--out DIR] [--jobs N] [--scheduler ADDRESS |
                                --scheduler-file F] [--set key=value]...
 """
@@ -31,7 +35,8 @@ EPILOG = ('Metrics go to the --metrics file, else to stdout as JSON. Exit codes:
 
 def _scenario_args(parser):
     parser.add_argument('scenario', help='scenario YAML file (SPEC §5)')
-    parser.add_argument('--set', dest='overrides', action='append', default=[], metavar='KEY=VALUE',
+    parser.add_argument('--set', dest='overrides', action='append', default=[],
+                        metavar='KEY=VALUE',
                         help='override a dotted scenario key, VALUE parsed as YAML '
                              '(e.g. --set attack.0.amplitude=0.5); repeatable')
     parser.add_argument('--out', metavar='RUN.mcap', help='write the run to this MCAP file')
@@ -45,10 +50,12 @@ def build_parser():
     sub = parser.add_subparsers(dest='verb', required=True)
     sim = sub.add_parser('simulate', help='the closed loop in one process, no ROS')
     _scenario_args(sim)
-    run = sub.add_parser('run', help='the node suite as separate processes over DDS, recorded to MCAP')
+    run = sub.add_parser('run',
+                         help='the node suite as separate processes over DDS, recorded to MCAP')
     _scenario_args(run)
     run.add_argument('--domain-id', type=int, default=None,
-                     help='ROS_DOMAIN_ID for the run (default: $ROS_DOMAIN_ID, else a private one)')
+                     help='ROS_DOMAIN_ID for the run '
+                          '(default: $ROS_DOMAIN_ID, else a private one)')
     run.add_argument('--timeout', type=_positive_seconds, default=None, metavar='S',
                      help='give up if the run has not finished after this many wall-clock seconds')
     run.add_argument('--observers', type=_count, default=0, metavar='N',
@@ -95,7 +102,7 @@ def build_parser():
 
 
 def _at_least_one(text):
-    """Argparse type of --jobs and --batch: a whole number >= 1."""
+    """Parse --jobs and --batch: a whole number >= 1 (argparse type)."""
     try:
         value = int(text)
     except ValueError:
@@ -106,7 +113,10 @@ def _at_least_one(text):
 
 
 def _positive_seconds(text):
-    """argparse type of --timeout: a finite number of seconds > 0 (0 or less stopped the nodes
+    """
+    Parse --timeout: a finite number of seconds > 0 (argparse type).
+
+    argparse type of --timeout: a finite number of seconds > 0 (0 or less stopped the nodes
     as they started; nan meant no timeout).
     """
     try:
@@ -119,7 +129,10 @@ def _positive_seconds(text):
 
 
 def _count(text):
-    """argparse type of --observers: a whole number >= 0 (-5 took the recorder out of the
+    """
+    Parse --observers: a whole number >= 0 (argparse type).
+
+    argparse type of --observers: a whole number >= 0 (-5 took the recorder out of the
     plant's wait).
     """
     try:
@@ -132,7 +145,10 @@ def _count(text):
 
 
 def _os_error_text(exc: OSError) -> str:
-    """An OSError without its ``[Errno N]`` prefix: our own carry the whole message in
+    """
+    Return the text of an OSError without its ``[Errno N]`` prefix.
+
+    An OSError without its ``[Errno N]`` prefix: our own carry the whole message in
     strerror; the system's name the file and say what is wrong with it.
     """
     if not exc.strerror:

@@ -1,4 +1,7 @@
-"""``rl-attack-control replay RUN.mcap [--rate R] [--topics T ...] [--loop]``: republish a log
+"""
+The ``rl-attack-control replay`` verb: republish a log.
+
+``rl-attack-control replay RUN.mcap [--rate R] [--topics T ...] [--loop]``: republish a log
 (the playback itself: :mod:`rl_attack_control.nodes.player`).
 """
 from __future__ import annotations
@@ -13,7 +16,7 @@ from rclpy.duration import Duration
 from rclpy.qos import ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
 
-from ..nodes.player import (ACK_TIMEOUT, Player, check_rate, load_recording, recording_warnings,
+from ..nodes.player import (ACK_TIMEOUT, check_rate, load_recording, Player, recording_warnings,
                             wait_for_subscribers)
 from ..protocol.serialization import get_message_class
 
@@ -43,7 +46,8 @@ def cmd_replay(args) -> int:
         pubs = {topic: node.create_publisher(get_message_class(recording.types[topic]), topic,
                                              recording.qos(topic))
                 for topic in recording.topics}
-        player = Player(recording.records, lambda topic, data: pubs[topic].publish(data), rate, loop)
+        player = Player(recording.records, lambda topic, data: pubs[topic].publish(data), rate,
+                        loop)
         print(f'replaying {len(recording.records)} messages on {len(pubs)} topics from '
               f"{args.mcap} at {rate:g}x{' (looping)' if loop else ''}", file=sys.stderr)
         if wait_count > 0:

@@ -1,8 +1,8 @@
 """``rl-attack-control report RUN.mcap [--metrics M.json] [--plots DIR]``: from the log alone."""
 from __future__ import annotations
 
-import sys
 from pathlib import Path
+import sys
 
 from ..analysis.metrics import metrics_from_run
 from ..analysis.runlog import load_run
@@ -12,11 +12,12 @@ from ..report.figures import write_plots
 
 
 def cmd_report(args) -> int:
-    """SPEC §4 ``report``: metrics (and figures) of a log; exit 0, 1 when not finite, 2 for
+    """
+    Run SPEC §4 ``report``: the metrics (and figures) of a log.
+
+    SPEC §4 ``report``: metrics (and figures) of a log; exit 0, 1 when not finite, 2 for
     bad input (raised as ValueError/OSError, which the command line turns into exit 2).
     """
-
-
     metrics_path = getattr(args, 'metrics', None)
     if same_file(metrics_path, args.mcap):
         raise ValueError(f'--metrics {metrics_path} is the log being read: it would overwrite it')
@@ -27,8 +28,8 @@ def cmd_report(args) -> int:
         # the metrics are those of the logged steps (rms_error_late: the second half of them):
         # say so where a person sees it, not only in a key of the JSON
         print(f"rl-attack-control: warning: {args.mcap} holds {incomplete['steps_logged']} of the "
-              f"{incomplete['steps_expected']} steps of its scenario (incomplete log); the metrics "
-              'are those of the logged steps', file=sys.stderr)
+              f"{incomplete['steps_expected']} steps of its scenario (incomplete log); the "
+              'metrics are those of the logged steps', file=sys.stderr)
     if log.corrupted:
         print(f'rl-attack-control: warning: {corrupted_text(args.mcap, log.corrupted)}; the '
               'metrics are those of what could be read', file=sys.stderr)

@@ -1,4 +1,5 @@
-"""``rl-attack-control run SCENARIO.yaml [--set key=value]...
+"""
+``rl-attack-control run SCENARIO.yaml [--set key=value]...
 
 [--out RUN.mcap]``: the node suite as separate processes over DDS, recorded to MCAP
 (:mod:`rl_attack_control.orchestration`).

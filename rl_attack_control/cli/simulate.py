@@ -1,4 +1,5 @@
-"""``rl-attack-control simulate SCENARIO.yaml [--set key=value]...
+"""
+``rl-attack-control simulate SCENARIO.yaml [--set key=value]...
 
 [--out RUN.mcap]``: the closed loop in one process, no ROS.
 """

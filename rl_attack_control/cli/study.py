@@ -1,16 +1,18 @@
-"""``rl-attack-control study STUDY.yaml``: the verb of SPEC §7 over
-:mod:`..orchestration.study`.
+"""
+The ``rl-attack-control study`` verb of SPEC §7.
+
+``rl-attack-control study STUDY.yaml``: the verb of SPEC §7 over :mod:`..orchestration.study`.
 """
 from __future__ import annotations
 
+from pathlib import Path
 import signal
 import sys
-from pathlib import Path
 
 from ..io.scenarios import find_scenario
 from ..orchestration.study.engines import EngineError, open_engine
 from ..orchestration.study.runner import default_folder, run_study
-from ..orchestration.study.spec import StudyError, load_study
+from ..orchestration.study.spec import load_study, StudyError
 
 
 def cmd_study(args) -> int:

@@ -1,4 +1,5 @@
-"""ROS-free numeric core of rl_attack_control (numpy only).
+"""
+ROS-free numeric core of rl_attack_control (numpy only).
 
 Everything that computes lives here: plants, references, bases, tracking
 formulations, learning laws, attacks, metrics, the scenario schema and the

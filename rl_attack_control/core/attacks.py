@@ -1,4 +1,5 @@
-"""Attacks on the actuator link, the sensor link or the plant's beta channel (SPEC §2).
+"""
+Attacks on the actuator link, the sensor link or the plant's beta channel (SPEC §2).
 
 Each attack is a plain object: ``apply(k, signal, context)`` gets the step index, the true
 signal on its link and a context (the controller's latest ``v_hat`` for ``worst_case``) and
@@ -20,7 +21,10 @@ LINKS = ('actuator', 'sensor', 'beta')
 
 
 def first_step_at(t, period) -> int:
-    """The first control step k with ``k * period >= t`` (a window ``[start, stop)`` holds the
+    """
+    Return the first control step k with ``k * period >= t``.
+
+    The first control step k with ``k * period >= t`` (a window ``[start, stop)`` holds the
     steps ``first_step_at(start) <= k < first_step_at(stop)``). The slack of 1e-9 of a period
     keeps a time written as a multiple of the period on its step despite float rounding.
     """
@@ -28,7 +32,10 @@ def first_step_at(t, period) -> int:
 
 
 def whole_steps(duration, period) -> int:
-    """A duration (a delay, a dos burst) in whole control steps, rounded to the nearest (the
+    """
+    Convert a duration (a delay, a dos burst) to whole control steps.
+
+    A duration (a delay, a dos burst) in whole control steps, rounded to the nearest (the
     scenario check refuses one that rounds to none).
     """
     return int(round(float(duration) / period))
@@ -63,7 +70,7 @@ class Attack:
         return out
 
     def observe(self, k, signal):
-        """Hook for attacks that watch the link whether active or not (replay, delay)."""
+        """Watch the link whether active or not: a hook for attacks that do (replay, delay)."""
 
     def tamper(self, k, signal, context):
         raise NotImplementedError
@@ -148,7 +155,10 @@ class Scaling(Attack):
 
 
 class Replay(Attack):
-    """Record the link during [record_start, record_stop), play the recording back, cyclically,
+    """
+    Replay attack: record the link, then play the recording back while active.
+
+    Record the link during [record_start, record_stop), play the recording back, cyclically,
     while active (Mo & Sinopoli 2009). ``record_stop`` must not exceed ``start``.
     """
 
@@ -175,7 +185,8 @@ class Replay(Attack):
 
 
 class Delay(Attack):
-    """Deliver the signal of ``delay`` seconds ago (rounded to whole steps).
+    """
+    Deliver the signal of ``delay`` seconds ago (rounded to whole steps).
 
     The delay line runs from step 0, so at activation the old samples are real; before the first
     sample, it holds.
@@ -198,7 +209,8 @@ class Delay(Attack):
 
 
 class DenialOfService(Attack):
-    """Drop messages; the receiver holds the last delivered value, as an actuator or estimator does.
+    """
+    Drop messages; the receiver holds the last delivered value, as an actuator or estimator does.
 
     ``probability``: each step is dropped with that probability (seeded). ``burst_on`` /
     ``burst_off`` (seconds): periodic bursts of drops, ``burst_on`` long every
@@ -233,7 +245,8 @@ class DenialOfService(Attack):
 
 
 class WorstCase(Attack):
-    """Inject the controller's own worst-case estimate ``gain * v_hat`` (an eavesdropping insider).
+    """
+    Inject the controller's own worst-case estimate ``gain * v_hat`` (an eavesdropping insider).
 
     Valid on the beta channel (v itself) and on the actuator when m == p (v added to u).
     """
@@ -250,7 +263,8 @@ class WorstCase(Attack):
             return s
         v_hat = np.asarray(v_hat, dtype=float)
         if v_hat.size != s.size:
-            raise ValueError(f'worst_case: v_hat has {v_hat.size} values, link {self.link} has {s.size}')
+            raise ValueError(f'worst_case: v_hat has {v_hat.size} values, link {self.link} has '
+                             f'{s.size}')
         return s + self.gain * v_hat
 
 
@@ -288,7 +302,8 @@ class AttackChain:
 
 
 def build_attacks(specs, period, seed):
-    """Attack objects from the scenario's validated ``attack`` list, grouped by link.
+    """
+    Attack objects from the scenario's validated ``attack`` list, grouped by link.
 
     Attack i draws from ``numpy.random.default_rng([seed, i])``, so its random stream does not
     depend on how many draws other attacks make, nor on which process runs it.

@@ -1,4 +1,5 @@
-"""Baseline control laws, SPEC §7: fixed policies a control engineer would use, no learning.
+"""
+Baseline control laws, SPEC §7: fixed policies a control engineer would use, no learning.
 
 - ``computed_torque``: the known model cancels the dynamics and a PD law acts on the error.
   For a mechanical plant, x = [q; qd] with n/2 joints, the target state derivative is
@@ -143,7 +144,10 @@ class HinfPolicy:
 
 
 def make_baseline_policy(law, plant, formulation, *, gains=None, Q='identity', gamma=5.0):
-    """The policy of baseline ``law`` for this plant and formulation: ``policy(t, x) -> u``
+    """
+    Return the policy of baseline ``law`` for this plant and formulation.
+
+    The policy of baseline ``law`` for this plant and formulation: ``policy(t, x) -> u``
     (and ``policy.evaluate(t, x) -> BaselineAction``). ``gains``: ``kp``, ``kd`` of
     ``computed_torque`` (default :data:`DEFAULT_BASELINE_GAINS`); ``Q`` ('identity' | 'ggT' |
     matrix, in error coordinates) and ``gamma`` those of ``hinf``'s game. Raises
@@ -161,7 +165,10 @@ def make_baseline_policy(law, plant, formulation, *, gains=None, Q='identity', g
 
 @dataclass
 class BaselineController:
-    """A baseline policy behind :class:`~.controller.Controller`'s interface: ``step(k, x)``
+    """
+    A baseline policy behind :class:`~.controller.Controller`'s interface.
+
+    A baseline policy behind :class:`~.controller.Controller`'s interface: ``step(k, x)``
     returns the :class:`~.controller.ControlStep` (empty weights, no probing), and the
     ``effort_limit`` saturates the command as the learner's does.
     """

@@ -1,4 +1,5 @@
-"""Critic bases S(e) and their Jacobians dS (SPEC §1.2, §1.5, §1.6; paper eq. (12)).
+"""
+Critic bases S(e) and their Jacobians dS (SPEC §1.2, §1.5, §1.6; paper eq. (12)).
 
 A basis has ``size`` (L) and ``value(e)`` -> (L,), ``jacobian(e)`` -> (L, len(e)). It may also
 offer, for a one-dimensional error given as a float (the scalar controller kernel's hot path):
@@ -16,7 +17,7 @@ import numpy as np
 
 
 def scalar_jacobian(basis, e: float) -> list:
-    """DS for a one-dimensional error e, as a list of L floats."""
+    """Return dS for a one-dimensional error e, as a list of L floats."""
     own = getattr(basis, 'scalar_jacobian', None)
     if own is not None:
         return own(e)
@@ -32,7 +33,8 @@ def scalar_jacobian_parts(basis):
 
 
 class GaussianBasis:
-    """``s_i(e) = exp(-||e - c_i 1||^2 / width^2)``: the paper's RBFs, SPEC §1.5.
+    """
+    ``s_i(e) = exp(-||e - c_i 1||^2 / width^2)``: the paper's RBFs, SPEC §1.5.
 
     For a vector argument the scalar centre c_i is taken times the ones vector, as SPEC §1.5 says.
     """
@@ -57,7 +59,8 @@ class GaussianBasis:
         return (-2.0 * self._inv_w2) * s[:, None] * d
 
     def scalar_jacobian(self, e: float) -> list:
-        """:meth:`jacobian` of a one-dimensional e, as floats: ``-2/w^2 (e - c_i) s_i``.
+        """
+        :meth:`jacobian` of a one-dimensional e, as floats: ``-2/w^2 (e - c_i) s_i``.
 
         A plain list comprehension beats six numpy calls on twelve elements.
         """
@@ -67,7 +70,8 @@ class GaussianBasis:
         return [scale * (d := e - c) * exp(-(d * d) * inv_w2) for c in self._centre_list]
 
     def scalar_jacobian_parts(self):
-        """``column(e) = [(e - c_i) s_i]`` and ``factor = -2/w^2``.
+        """
+        ``column(e) = [(e - c_i) s_i]`` and ``factor = -2/w^2``.
 
         For the paper's width the factor is -2, a power of two: applying it to the dot products
         instead of to each entry changes no bit.
@@ -107,6 +111,10 @@ class QuadraticBasis:
         return jac
 
     def weights_from_matrix(self, P):
-        """Weights whose ``W' S(e)`` equals ``e' P e``: P_ii for squares, 2 P_ij for cross terms."""
+        """
+        Return the weights whose ``W' S(e)`` equals ``e' P e``.
+
+        P_ii for squares, 2 P_ij for cross terms.
+        """
         P = np.asarray(P, dtype=float)
         return np.array([P[i, j] if i == j else 2.0 * P[i, j] for i, j in self.pairs])

@@ -1,4 +1,5 @@
-"""Attack detection and the response to an alarm, SPEC §8 (ROS-free).
+"""
+Attack detection and the response to an alarm, SPEC §8 (ROS-free).
 
 The residual is what the controller can compute (Assumption 1: f, g, beta known): the state it
 received at step k minus the known model's one-step prediction from the state it received at
@@ -34,9 +35,9 @@ alarm until ``hold`` s after the last one).
 """
 from __future__ import annotations
 
-import math
 from collections import deque
 from dataclasses import dataclass, field
+import math
 from statistics import NormalDist
 
 import numpy as np
@@ -55,7 +56,10 @@ RESPONSE_CODES = {'none': 0, 'freeze_learning': 1, 'fallback': 2}
 
 
 def chi2_survival(x, dof):
-    """P(X > x) for X chi-square with ``dof`` degrees of freedom (closed forms: a Poisson sum
+    """
+    Return P(X > x) for X chi-square with ``dof`` degrees of freedom.
+
+    P(X > x) for X chi-square with ``dof`` degrees of freedom (closed forms: a Poisson sum
     for even dof, erfc plus a sum for odd; the terms in logarithms, so no overflow).
     """
     if x <= 0.0:
@@ -71,7 +75,10 @@ def chi2_survival(x, dof):
 
 
 def chi2_quantile(upper, dof):
-    """The x with ``chi2_survival(x, dof) == upper`` (bisection to the last bit): the
+    """
+    Return the x with ``chi2_survival(x, dof) == upper``.
+
+    The x with ``chi2_survival(x, dof) == upper`` (bisection to the last bit): the
     threshold of a test of false-alarm probability ``upper``.
     """
     low, high = 0.0, max(1.0, float(dof))
@@ -89,7 +96,10 @@ def chi2_quantile(upper, dof):
 
 
 class Watermark:
-    """Gaussian command watermark: step k's value is drawn from its own generator
+    """
+    Gaussian command watermark.
+
+    Gaussian command watermark: step k's value is drawn from its own generator
     ``[seed, NOISE_STREAM, WATERMARK, k]``, so an observer that misses a step (realtime) still
     knows every other step's value.
     """
@@ -119,7 +129,10 @@ class OneStepModel:
 
 
 class Whitener:
-    """``Sigma^-1/2`` of a residual covariance, with its small eigenvalues raised (module
+    """
+    Whitening by ``Sigma^-1/2`` of a residual covariance.
+
+    ``Sigma^-1/2`` of a residual covariance, with its small eigenvalues raised (module
     docstring) and ``dof`` the count of the others.
     """
 
@@ -221,7 +234,10 @@ def build_detector(spec):
 
 @dataclass
 class DetectionRecord:
-    """Per-step rows of a monitor: the steps it observed (thresholds: those in force then,
+    """
+    Per-step rows of a monitor.
+
+    Per-step rows of a monitor: the steps it observed (thresholds: those in force then,
     infinite before the covariance is known), and the response of each step it commanded.
     """
 
@@ -235,7 +251,10 @@ class DetectionRecord:
 
 
 class Monitor:
-    """The residual and the detectors of one scenario, fed step by step: :meth:`observe` with
+    """
+    The residual and the detectors of one scenario, fed step by step.
+
+    The residual and the detectors of one scenario, fed step by step: :meth:`observe` with
     the state received at step k, then :meth:`commanded` with the command sent at step k.
     """
 
@@ -270,7 +289,10 @@ class Monitor:
         return [d.threshold for d in self.detectors]
 
     def observe(self, k, measured):
-        """Step k's statistics and alarms from the state received at k; returns whether any
+        """
+        Compute step k's statistics and alarms from the state received at k.
+
+        Step k's statistics and alarms from the state received at k; returns whether any
         detector is in alarm.
         """
         measured = np.array(measured, dtype=float)
@@ -326,7 +348,7 @@ class Monitor:
         return statistics, alarms
 
     def commanded(self, k, command, watermark=None, response='none'):
-        """The command sent at step k (watermark included) and the watermark in it."""
+        """Take the command sent at step k (watermark included) and the watermark in it."""
         self.previous = (k, self.current[1], np.array(command, dtype=float), watermark)
         responses = self.record.responses
         responses.append(RESPONSE_CODES[response])
@@ -336,7 +358,10 @@ class Monitor:
 
 
 class InitialPolicy:
-    """``fallback.law: initial_policy``: the learner's own policy with its initial weights and
+    """
+    The ``fallback.law: initial_policy``: the learner's policy with its initial weights.
+
+    ``fallback.law: initial_policy``: the learner's own policy with its initial weights and
     without probing (admissible, SPEC §1.3), which no attack during the run has shaped. A
     policy as the baselines' (:mod:`.baselines`): ``policy(t, x) -> u``.
     """
@@ -358,7 +383,10 @@ FALLBACK_LAWS = ('initial_policy',) + BASELINE_LAWS
 
 
 class SupervisedController:
-    """A :class:`~.controller.Controller` with the monitor and the response in front of it:
+    """
+    A :class:`~.controller.Controller` with the monitor and the response in front of it.
+
+    A :class:`~.controller.Controller` with the monitor and the response in front of it:
     the same ``step(k, x) -> ControlStep``, whose ``effort`` is what is sent (the fallback's or
     the learner's, plus the watermark, within the effort limit). Attributes other than its own
     are the learner's (read and set), so the nodes treat it as the controller.
@@ -443,7 +471,10 @@ class SupervisedController:
 
 
 def build_supervision(spec, controller, plant, period, substeps, seed, fallback=None):
-    """The controller to use for a resolved ``detection`` block: ``controller`` itself when
+    """
+    Return the controller to use for a resolved ``detection`` block.
+
+    The controller to use for a resolved ``detection`` block: ``controller`` itself when
     there is none, else a :class:`SupervisedController` (``fallback``: the policy
     ``policy(t, x) -> u`` of ``fallback.law``, needed when ``on_alarm`` is ``fallback``).
     """
@@ -456,7 +487,10 @@ def build_supervision(spec, controller, plant, period, substeps, seed, fallback=
 
 
 def replay_monitor(spec, plant, period, substeps, effort_limit, seed, measured, command):
-    """A monitor fed offline from a log: ``measured`` (N, n) the states the controller received,
+    """
+    Return a monitor fed offline from a log.
+
+    A monitor fed offline from a log: ``measured`` (N, n) the states the controller received,
     ``command`` (N, m) what it sent. It computes what the controller's own monitor computed.
     """
     monitor = Monitor(spec, plant, period, substeps, effort_limit, seed)
@@ -502,7 +536,10 @@ def detection_metrics(names, alarms, windows, period):
 
 
 def detection_sections(monitor, row=-1):
-    """Sections of ``~/detection`` for one observed step of ``monitor`` (the last by default):
+    """
+    Return the sections of ``~/detection`` for one observed step of ``monitor``.
+
+    Sections of ``~/detection`` for one observed step of ``monitor`` (the last by default):
     ``step``, ``residual`` (n), ``response`` (:data:`RESPONSE_CODES`, 0 for an observer), then
     per detector ``statistic:NAME``, ``threshold:NAME``, ``alarm:NAME`` (0/1).
     """
@@ -531,7 +568,10 @@ def alarm_text(monitor, row=-1):
 
 
 def roc(rows, names):
-    """ROC and delay tables from runs' metrics (a study's rows, SPEC §7): ``rows`` are
+    """
+    Compute ROC and delay tables from runs' metrics (a study's rows, SPEC §7).
+
+    ROC and delay tables from runs' metrics (a study's rows, SPEC §7): ``rows`` are
     ``(attack, level, metrics, monitored_steps)``, attack ``'clean'`` for the runs without one,
     level the index of a threshold setting. Returns ``{'levels', 'attacks', 'false_alarm_rate':
     {(name, level): alarm steps per monitored step of the clean runs}, 'detection': {(attack,

@@ -1,4 +1,5 @@
-"""Tracking formulations, SPEC §1.4: which error the learner sees and what feedforward is added.
+"""
+Tracking formulations, SPEC §1.4: which error the learner sees and what feedforward is added.
 
 Every formulation is a linear map of the state error, ``e = C (x - x_d)``, so its dynamics stay
 control-affine: ``e_dot = F + G u_hat + K v`` with
@@ -104,7 +105,10 @@ class TrackingFormulation:
         return float(G[0, 0]), float(K[0, 0]), float(G_plus[0, 0])
 
     def scalar_evaluator(self):
-        """:meth:`evaluate` for the ``scalar`` case, as a function ``(xs, t) -> (eta, x_d, e, F,
+        """
+        Return :meth:`evaluate` for the ``scalar`` case as a function of Python floats.
+
+        :meth:`evaluate` for the ``scalar`` case, as a function ``(xs, t) -> (eta, x_d, e, F,
         u_ff)`` in Python floats bound once to the plant, the reference and the gains: eta and
         x_d are tuples of n floats, e, F and u_ff the single components of e, F and u_ff, and
         ``xs`` is the state as a sequence of floats. The same arithmetic in the same order as
@@ -148,7 +152,10 @@ class TrackingFormulation:
 
 
 def left_inverse(G):
-    """G^+ for a full-column-rank G (the usual case: cheaper than an SVD each step); falls back
+    """
+    Return G^+ for a full-column-rank G.
+
+    G^+ for a full-column-rank G (the usual case: cheaper than an SVD each step); falls back
     to the SVD pseudo-inverse when G'G is singular.
     """
     if G.shape[1] == 1:

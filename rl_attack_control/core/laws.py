@@ -1,4 +1,5 @@
-"""Policies, Bellman residual and learning laws (SPEC §1.2, §1.3; paper eqs. (18)-(24)).
+"""
+Policies, Bellman residual and learning laws (SPEC §1.2, §1.3; paper eqs. (18)-(24)).
 
 All quantities live in the error coordinates of :mod:`formulations`: e, F, G, K. With
 ``dS`` the (L, ne) Jacobian of the basis at e:
@@ -25,8 +26,8 @@ Its ``policy`` argument is ``(u_hat, v_hat, J_e, F + G u_hat + K v_hat, phi)`` a
 """
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
+import math
 
 import numpy as np
 
@@ -44,7 +45,7 @@ class PolicyTerms:
 
 
 def policies(terms, dS, weights, delta, gamma, Q):
-    """Evalu SPEC §1.2 for the given (critic, actor, adversary) weights."""
+    """Evaluate SPEC §1.2 for the given (critic, actor, adversary) weights."""
     critic, actor, adversary = weights
     e, G, K = terms.error, terms.input_gain, terms.adversary_gain
     u_hat = -delta * (G.T @ e) - 0.5 * (G.T @ (dS.T @ actor))
@@ -57,7 +58,8 @@ def policies(terms, dS, weights, delta, gamma, Q):
 
 
 class SynchronousLaw:
-    """Vamvoudakis & Lewis synchronous tuning, SPEC §1.3 ``law: synchronous``.
+    """
+    Vamvoudakis & Lewis synchronous tuning, SPEC §1.3 ``law: synchronous``.
 
     ``sigma = dS (F + G u_hat + K v_hat)``, ``m = sigma / (sigma'sigma + 1)^2``;
     ``Wc_dot = -a1 m phi``; ``Wa_dot = -a2 {F2 (Wa - Wc) - 1/4 D1 Wa m'Wc}``;
@@ -89,7 +91,8 @@ class SynchronousLaw:
         return critic_dot, actor_dot, adversary_dot
 
     def scalar_rates(self, dots, policy, G, K, gamma):
-        """:meth:`rates` for ne = m = p = 1 (module docstring, "Scalar forms").
+        """
+        :meth:`rates` for ne = m = p = 1 (module docstring, "Scalar forms").
 
         ``dots = (s'Wc, s'Wa, s'Wv, s's)``, ``policy`` as in the module docstring.
         sigma = s F_cl, so sigma'sigma = F_cl^2 s's and m = s F_cl / (sigma'sigma + 1)^2;
@@ -107,7 +110,8 @@ class SynchronousLaw:
 
 
 class PaperLaw:
-    """The paper's law as eqs. (22)-(24) intend, SPEC §1.3 ``law: paper``.
+    """
+    The paper's law as eqs. (22)-(24) intend, SPEC §1.3 ``law: paper``.
 
     Simultaneous gradient descent on phi^2 with exact derivatives of SPEC §1.2:
     ``dphi/dWc = dS (F + G u + K v)``, ``dphi/dWa = -1/2 dS G (2 u + G' J_e)``,
@@ -131,7 +135,10 @@ class PaperLaw:
                 -self.adversary_rate * phi * d_adversary)
 
     def scalar_rates(self, dots, policy, G, K, gamma):
-        """:meth:`rates` for ne = m = p = 1 (module docstring, "Scalar forms"): each dphi/dW is
+        """
+        Compute :meth:`rates` for ne = m = p = 1 (module docstring, "Scalar forms").
+
+        :meth:`rates` for ne = m = p = 1 (module docstring, "Scalar forms"): each dphi/dW is
         s times a scalar; no coupling terms.
         """
         u_hat, v_hat, value_gradient, closed, phi = policy
@@ -146,18 +153,23 @@ LAWS = {'synchronous': SynchronousLaw, 'paper': PaperLaw}
 
 
 class ProbingNoise:
-    """Persistent excitation added to the applied u (SPEC §1.3): a sum of sinusoids off after ``until``.
+    """
+    Persistent excitation added to the applied u (SPEC §1.3).
+
+    A sum of sinusoids off after ``until``.
 
     Channel i gets ``amplitude * sum_j sin(w_j t + phase_ij)``; the phases are fixed (not random)
     so a run is reproducible without consuming the scenario's random stream.
     """
 
-    def __init__(self, inputs, amplitude=0.0, until=0.0, frequencies=(1.0, 2.3, 3.7, 5.9, 8.3, 13.1)):
+    def __init__(self, inputs, amplitude=0.0, until=0.0, frequencies=(1.0, 2.3, 3.7, 5.9, 8.3,
+                                                                      13.1)):
         self.amplitude, self.until = float(amplitude), float(until)
         self.frequencies = np.asarray(frequencies, dtype=float)
         golden = 0.6180339887498949
         j = np.arange(self.frequencies.size)
-        self.phases = np.array([2 * np.pi * ((golden * (i * 7 + j + 1)) % 1.0) for i in range(inputs)])
+        self.phases = np.array([2 * np.pi * ((golden * (i * 7 + j + 1)) % 1.0)
+                                for i in range(inputs)])
         self._zero = np.zeros(inputs)
         # channel 0 as floats for scalar(): six sines are cheaper in math than in numpy
         self._channel0 = tuple(zip(self.frequencies.tolist(), self.phases[0].tolist())) \

@@ -1,4 +1,5 @@
-"""Plant noise, SPEC §8 ``plant.noise``: Gaussian process and measurement noise, seeded.
+"""
+Plant noise, SPEC §8 ``plant.noise``: Gaussian process and measurement noise, seeded.
 
 ``process`` (std per state) is added to the state at the end of each zero-order-hold period;
 ``measurement`` (std per state) is added to the state the plant publishes (``/joint_states``
@@ -17,7 +18,7 @@ PROCESS, MEASUREMENT, WATERMARK = 0, 1, 2
 
 
 def stream(seed, which):
-    """The generator of one seeded stream (PROCESS, MEASUREMENT or WATERMARK)."""
+    """Return the generator of one seeded stream: PROCESS, MEASUREMENT or WATERMARK."""
     return np.random.default_rng([int(seed), NOISE_STREAM, int(which)])
 
 
@@ -33,7 +34,10 @@ class GaussianNoise:
 
 
 class PlantNoise:
-    """The ``plant.noise`` of a resolved scenario: ``process`` and ``measurement``, each a
+    """
+    The ``plant.noise`` of a resolved scenario.
+
+    The ``plant.noise`` of a resolved scenario: ``process`` and ``measurement``, each a
     :class:`GaussianNoise` or None.
     """
 

@@ -1,4 +1,5 @@
-"""Control-affine plants, SPEC §1.1 / paper eq. (1): ``xdot = f(x) + g(x) u + beta(x) v``.
+"""
+Control-affine plants, SPEC §1.1 / paper eq. (1): ``xdot = f(x) + g(x) u + beta(x) v``.
 
 A plant is any object with ``n``, ``m``, ``p`` and methods ``f(x)`` (n,), ``g(x)`` (n, m) and
 ``beta(x)`` (n, p). The factories of SPEC §5 build them from a scenario's ``plant`` block.
@@ -13,16 +14,17 @@ Optional extras that the hot path uses when present (none changes the mathematic
 """
 from __future__ import annotations
 
+from dataclasses import dataclass
 import importlib
 import math
-from dataclasses import dataclass
 
 import numpy as np
 
 
 @dataclass
 class Manipulator:
-    """Single-link manipulator of the paper's §III: ``J qdd + B qd + Mgl sin q = tau``.
+    """
+    Single-link manipulator of the paper's §III: ``J qdd + B qd + Mgl sin q = tau``.
 
     State ``x = [q, qd]``; ``g = [0; 1/J]``; the adversary enters through ``beta`` (the paper
     uses ``[1; 1]``). ``joints`` names the joints for the ROS messages.
@@ -64,7 +66,10 @@ class Manipulator:
         return np.array([qd + b1 * w, qdd + b2 * w])
 
     def rk4(self, x, u, v, period, substeps):
-        """:func:`rk4_step` for this plant in Python floats (SPEC §1.5: RK4 sub-steps inside the
+        """
+        Return :func:`rk4_step` for this plant in Python floats.
+
+        :func:`rk4_step` for this plant in Python floats (SPEC §1.5: RK4 sub-steps inside the
         zero-order-hold interval); x, u, v are arrays. u and v are held over the interval, so
         ``qdd = (u - B qd - Mgl sin q) / J + beta_2 v`` is ``a - b qd - c sin q`` with a, b, c
         computed once (the same sum, rounded differently: test/test_fast_path.py holds it to
@@ -122,7 +127,7 @@ class LinearPlant:
 
 
 def default_joint_names(plant) -> tuple:
-    """A mechanical plant (even n) names n/2 joints; otherwise one pseudo-joint per state."""
+    """Name n/2 joints for a mechanical plant (even n), otherwise one pseudo-joint per state."""
     count = plant.n // 2 if plant.n % 2 == 0 else plant.n
     return tuple(f'joint{i + 1}' for i in range(count))
 
@@ -140,7 +145,8 @@ def load_object(spec: str):
 
 
 def rk4_step(plant, x, u, v, period, substeps, fast=True):
-    """Advance the plant one zero-order-hold interval with ``substeps`` RK4 steps (SPEC §1.5).
+    """
+    Advance the plant one zero-order-hold interval with ``substeps`` RK4 steps (SPEC §1.5).
 
     With ``fast`` the plant's own ``rk4`` or ``xdot`` is used when it has one; ``fast=False``
     evaluates ``f + g u + beta v`` from their definitions (the reference that

@@ -1,4 +1,5 @@
-"""Reference trajectories x_d(t) and their rates xd_dot(t) (SPEC §1.5, §5 ``reference``).
+"""
+Reference trajectories x_d(t) and their rates xd_dot(t) (SPEC §1.5, §5 ``reference``).
 
 A reference has ``state(t)`` and ``rate(t)``, arrays of shape (n,). It may also offer
 ``sample(t) -> (x_d, xd_dot)`` as tuples of Python floats, which the scalar controller kernel
@@ -20,7 +21,8 @@ def sample(reference, t):
 
 
 class PaperReference:
-    """The paper's reference, SPEC §1.5: ``xd_dot = [x2d, 2 sin(0.7 t)]``.
+    """
+    The paper's reference, SPEC §1.5: ``xd_dot = [x2d, 2 sin(0.7 t)]``.
 
     The paper gives no x_d(0); we use the zero-mean antiderivative
     ``x_d = [-(2/0.49) sin 0.7t, -(2/0.7) cos 0.7t]``.
@@ -35,7 +37,7 @@ class PaperReference:
         return np.array([-(2.0 / 0.7) * np.cos(0.7 * t), 2.0 * np.sin(0.7 * t)])
 
     def sample(self, t: float):
-        """State(t) and rate(t) in floats, sharing one sine and one cosine."""
+        """Return state(t) and rate(t) in floats, sharing one sine and one cosine."""
         s, c = math.sin(0.7 * t), math.cos(0.7 * t)
         return (-(2.0 / 0.49) * s, -(2.0 / 0.7) * c), (-(2.0 / 0.7) * c, 2.0 * s)
 

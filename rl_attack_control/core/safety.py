@@ -1,4 +1,5 @@
-"""Safety helpers of the node suite and the scenario checks, ROS-free (numpy only).
+"""
+Safety helpers of the node suite and the scenario checks, ROS-free (numpy only).
 
 - :func:`saturate`: effort saturation (``effort_limit``), as an actuator's torque limit;
 - :class:`StateBound`: the plant's ``state_bound`` (a state that leaves ``|x_i| <= bound`` or goes
@@ -17,8 +18,8 @@
 """
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
+import math
 
 import numpy as np
 
@@ -26,7 +27,8 @@ import numpy as np
 # ---------------------------------------------------------------------------- run-time guards
 
 def saturate(values, limit):
-    """``(clip(values, -limit, limit), saturated)``; ``limit`` None = no limit.
+    """
+    ``(clip(values, -limit, limit), saturated)``; ``limit`` None = no limit.
 
     (np.clip keeps a NaN, which then counts as saturated; the nodes reject non-finite efforts
     before this.)
@@ -49,7 +51,8 @@ class StateBound:
         x = np.asarray(x, dtype=float)
         bad = ~np.isfinite(x)
         if np.any(bad):
-            return f'the state is non-finite (components {np.flatnonzero(bad).tolist()}): {x.tolist()}'
+            return (f'the state is non-finite (components {np.flatnonzero(bad).tolist()}): '
+                    f'{x.tolist()}')
         if self.bound is not None and math.isfinite(self.bound):
             over = np.abs(x) > self.bound
             if np.any(over):
@@ -60,7 +63,8 @@ class StateBound:
 
 @dataclass
 class Watchdog:
-    """Silence detector: :meth:`feed` on every new input, :meth:`check` periodically.
+    """
+    Silence detector: :meth:`feed` on every new input, :meth:`check` periodically.
 
     :meth:`check` says whether the last input (before the first one: :meth:`arm`'s time) is older
     than ``timeout``, and whether that silence has just begun. ``events`` counts silences (one
@@ -82,7 +86,7 @@ class Watchdog:
             self.last = now
 
     def feed(self, now) -> bool:
-        """A new input at ``now``; returns True if it ends a silence."""
+        """Take a new input at ``now``; return True if it ends a silence."""
         self.last = now
         ended, self.silent = self.silent, False
         return ended
@@ -125,7 +129,8 @@ def _as_matrices(A, B, K, Q):
 
 
 def matrix_sign(H, tol=1e-13, max_iter=100):
-    """Sign(H) by the scaled Newton iteration Z <- (c Z + (c Z)^-1) / 2, c = |det Z|^(-1/N).
+    """
+    Sign(H) by the scaled Newton iteration Z <- (c Z + (c Z)^-1) / 2, c = |det Z|^(-1/N).
 
     Raises ``np.linalg.LinAlgError`` when H is (numerically) singular or it does not converge.
     """
@@ -145,7 +150,8 @@ def matrix_sign(H, tol=1e-13, max_iter=100):
 
 
 def game_riccati(A, B, K, Q, gamma, *, tol=1e-9) -> GameSolution:
-    """Stabilising solution of ``A'P + PA + Q - P (B B' - K K'/gamma^2) P = 0`` (module doc).
+    """
+    Stabilising solution of ``A'P + PA + Q - P (B B' - K K'/gamma^2) P = 0`` (module doc).
 
     ``gamma`` may be ``math.inf`` (the LQ problem, no adversary).
     """
@@ -161,13 +167,14 @@ def game_riccati(A, B, K, Q, gamma, *, tol=1e-9) -> GameSolution:
         return GameSolution(False, f'the Hamiltonian has eigenvalue(s) on the imaginary axis '
                                    f"({', '.join(f'{z:.4g}' for z in eig[on_axis])})", None, eig)
     if np.count_nonzero(eig.real < 0) != n:
-        return GameSolution(False, 'the Hamiltonian has no n-dimensional stable subspace', None, eig)
+        return GameSolution(False, 'the Hamiltonian has no n-dimensional stable subspace', None,
+                            eig)
     try:
         W = matrix_sign(H)
     except np.linalg.LinAlgError as exc:
         return GameSolution(False, f'no stable subspace ({exc})', None, eig)
     # (W + I) [I; P] = 0 on the stable subspace: [W12; W22 + I] P = -[W11 + I; W21]
-    I = np.eye(n)
+    I = np.eye(n)  # noqa: E741 (the identity matrix, named as in the comment above)
     lhs = np.vstack([W[:n, n:], W[n:, n:] + I])
     rhs = -np.vstack([W[:n, :n] + I, W[n:, :n]])
     if np.linalg.matrix_rank(lhs, tol=1e-10 * max(1.0, np.linalg.norm(lhs, 2))) < n:
@@ -178,7 +185,8 @@ def game_riccati(A, B, K, Q, gamma, *, tol=1e-9) -> GameSolution:
     residual = A.T @ P + P @ A + Q - P @ S @ P
     size = max(1.0, np.linalg.norm(P, 2), np.linalg.norm(Q, 2))
     if not np.all(np.isfinite(P)) or np.abs(residual).max() > 1e-6 * size * size:
-        return GameSolution(False, 'the stable subspace gives no solution (ill-conditioned)', P, eig)
+        return GameSolution(False, 'the stable subspace gives no solution (ill-conditioned)', P,
+                            eig)
     closed = np.linalg.eigvals(A - S @ P)
     if not np.all(closed.real < 0):
         return GameSolution(False, 'the solution is not stabilising', P, eig, closed)
@@ -190,7 +198,8 @@ def game_riccati(A, B, K, Q, gamma, *, tol=1e-9) -> GameSolution:
 
 
 def attenuation_bound(A, B, K, Q, *, rtol=1e-6) -> float | None:
-    """The H-infinity attenuation bound gamma* = inf {gamma : game_riccati(...).ok}.
+    """
+    Return the H-infinity attenuation bound gamma* = inf {gamma : game_riccati(...).ok}.
 
     None when even the LQ problem (gamma = inf) has no stabilising solution (then the trouble is
     not gamma: (A, B) not stabilisable or (Q, A) not detectable); 0.0 when K = 0.
@@ -239,7 +248,8 @@ def _drift_jacobian(plant):
     if hasattr(plant, 'A') and hasattr(plant, 'B') and hasattr(plant, 'K'):     # LinearPlant
         A = np.asarray(plant.A, dtype=float)
         return A, np.ones(A.shape[0], dtype=bool)
-    if all(hasattr(plant, a) for a in ('inertia', 'damping', 'mgl')) and plant.n == 2:  # Manipulator
+    # Manipulator
+    if all(hasattr(plant, a) for a in ('inertia', 'damping', 'mgl')) and plant.n == 2:
         # f = [qd, (-B qd - Mgl sin q) / J]: the first row is linear, the second is not
         J = np.array([[0.0, 1.0], [np.nan, np.nan]])
         return J, np.array([True, False])
@@ -247,7 +257,8 @@ def _drift_jacobian(plant):
 
 
 def error_game(plant, formulation, Q) -> ErrorGame | None:
-    """The linear game of a formulation's error dynamics (SPEC §1.4), when it is one.
+    """
+    Return the linear game of a formulation's error dynamics (SPEC §1.4), when it is one.
 
     - ``feedforward: model`` cancels ``G G^+ C (f - xd_dot)``; what stays,
       ``(I - G G^+) C (f - xd_dot)``, is linear in e when the rows of f it keeps are linear —
@@ -297,7 +308,10 @@ def error_game(plant, formulation, Q) -> ErrorGame | None:
 
 
 def check_gamma(plant, formulation, Q, gamma) -> str | None:
-    """None if ``gamma`` is admissible (or the check does not apply), else the reason, naming the
+    """
+    Check ``gamma`` against the attenuation bound gamma* of the error game.
+
+    None if ``gamma`` is admissible (or the check does not apply), else the reason, naming the
     attenuation bound gamma* of the error game.
     """
     try:
@@ -312,8 +326,8 @@ def check_gamma(plant, formulation, Q, gamma) -> str | None:
         return None
     if bound is None:
         return None                 # even the LQ problem has no solution: not gamma's fault
-    return (f'{gamma:g} is at or below the H-infinity attenuation bound gamma* = {bound:.6g} of the '
-            f'error dynamics ({game.description}: e_dot = A e + B u + K v with A = '
+    return (f'{gamma:g} is at or below the H-infinity attenuation bound gamma* = {bound:.6g} of '
+            f'the error dynamics ({game.description}: e_dot = A e + B u + K v with A = '
             f'{np.round(game.A, 6).tolist()}, B = {np.round(game.B, 6).tolist()}, K = '
             f'{np.round(game.K, 6).tolist()}): the game Riccati equation '
             f"A'P + PA + Q - P (BB' - KK'/gamma^2) P = 0 has no stabilising solution P >= 0 "

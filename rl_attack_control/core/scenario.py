@@ -1,4 +1,5 @@
-"""Scenario files, SPEC §5: load, override (``--set``), validate, fill defaults, build objects.
+"""
+Scenario files, SPEC §5: load, override (``--set``), validate, fill defaults, build objects.
 
 One concern, the scenario schema (every key of SPEC §5 and its check), hence its length.
 
@@ -10,24 +11,24 @@ YAML, and ``build`` turns such a dict into the core objects. Every error is a
 from __future__ import annotations
 
 import copy
-import math
-import re
 from dataclasses import dataclass
+import math
 from pathlib import Path
+import re
 
 import numpy as np
 import yaml
 
 from . import attacks as attacks_mod
 from . import detection as detection_mod
-from .baselines import (BASELINE_GAIN_KEYS, BASELINE_LAWS, DEFAULT_BASELINE_GAINS,
-                        BaselineController, BaselineError, make_baseline_policy)
+from .baselines import (BASELINE_GAIN_KEYS, BASELINE_LAWS, BaselineController, BaselineError,
+                        DEFAULT_BASELINE_GAINS, make_baseline_policy)
 from .bases import GaussianBasis, QuadraticBasis
 from .controller import Controller, WeightGuard
 from .formulations import TrackingFormulation
 from .laws import LAWS, ProbingNoise
 from .noise import PlantNoise
-from .plants import LinearPlant, Manipulator, default_joint_names, load_object
+from .plants import default_joint_names, LinearPlant, load_object, Manipulator
 from .references import PaperReference, ZeroReference
 from .safety import check_gamma
 
@@ -91,12 +92,14 @@ def _choice(value, key, choices):
 
 
 def _array(value, key, *, ndim, shape=None):
-    """A vector (ndim 1) or matrix (ndim 2) of finite numbers; a scalar counts as a 1-vector."""
+    """Return a vector (ndim 1) or matrix (ndim 2) of finite numbers; a scalar is a 1-vector."""
     try:
         arr = np.array(value, dtype=float)
     except (TypeError, ValueError):
-        raise ScenarioError(key, f"expected {'a list of numbers' if ndim == 1 else 'a matrix (list of rows)'}, "
-                                 f'got {value!r}') from None
+        raise ScenarioError(key,
+                            'expected '
+                            f"{'a list of numbers' if ndim == 1 else 'a matrix (list of rows)'}, "
+                            f'got {value!r}') from None
     if ndim == 1 and arr.ndim == 0:
         arr = arr.reshape(1)
     if ndim == 2 and arr.ndim == 1:
@@ -108,8 +111,10 @@ def _array(value, key, *, ndim, shape=None):
     if shape is not None:
         for axis, want in enumerate(shape):
             if want is not None and arr.shape[axis] != want:
-                raise ScenarioError(key, f"expected shape {tuple('*' if s is None else s for s in shape)}, "
-                                         f'got {arr.shape}')
+                raise ScenarioError(key,
+                                    'expected shape '
+                                    f"{tuple('*' if s is None else s for s in shape)}, "
+                                    f'got {arr.shape}')
     return arr
 
 
@@ -127,7 +132,10 @@ def _mapping(value, key, allowed, required=()):
 
 
 def _section(spec, name, key):
-    """An optional sub-mapping: absent or empty (``probing:``) means the defaults; anything else
+    """
+    Return an optional sub-mapping, the defaults when absent or empty.
+
+    An optional sub-mapping: absent or empty (``probing:``) means the defaults; anything else
     that is not a mapping (``probing: false``, ``timing: 0``) is an error, never the defaults.
     """
     value = spec.get(name)
@@ -164,13 +172,15 @@ def _factory(spec, key):
         raise ScenarioError(f'{key}.factory', f"expected 'module:function', got {factory!r}")
     args = {} if spec.get('args') is None else spec['args']
     if not isinstance(args, dict):
-        raise ScenarioError(f'{key}.args', f'expected a mapping of keyword arguments, got {args!r}')
+        raise ScenarioError(f'{key}.args',
+                            f'expected a mapping of keyword arguments, got {args!r}')
     try:
         return load_object(factory)(**args)
     except ScenarioError:
         raise
     except Exception as exc:  # a user's factory may raise anything; name where it came from
-        raise ScenarioError(f'{key}.factory', f'{factory} failed: {type(exc).__name__}: {exc}') from None
+        raise ScenarioError(f'{key}.factory',
+                            f'{factory} failed: {type(exc).__name__}: {exc}') from None
 
 
 # ---------------------------------------------------------------- the schema
@@ -210,7 +220,8 @@ SYNCHRONOUS_CRITIC_STEP = 1.0
 
 
 def default_gains(law, period, basis='quadratic'):
-    """The gains a scenario does not give (docs/method.md, "Default gains and convergence").
+    """
+    Return the gains a scenario does not give (docs/method.md, "Default gains and convergence").
 
     Synchronous: a fast critic (a1 = 100, at most 1/period; 20 for a Gaussian basis) and an
     actor and adversary whose coupling rate a2 F2 = 0.1 (F2 = 10) is a thousandth of it: the
@@ -225,25 +236,29 @@ def default_gains(law, period, basis='quadratic'):
 
 
 class PythonPlant:
-    """Wrap a user's factory object (SPEC §5) and fixes n, m, p from its arrays at x0."""
+    """Wraps a user's factory object (SPEC §5) and fixes n, m, p from its arrays at x0."""
 
     def __init__(self, obj, x0, key):
         self.obj = obj
         for method in ('f', 'g', 'beta'):
             if not callable(getattr(obj, method, None)):
-                raise ScenarioError(f'{key}.factory', f'the plant object has no method {method}(x)')
+                raise ScenarioError(f'{key}.factory',
+                                    f'the plant object has no method {method}(x)')
         n = x0.size
         try:
             f, g, b = (np.asarray(obj.f(x0), float), np.asarray(obj.g(x0), float),
                        np.asarray(obj.beta(x0), float))
         except Exception as exc:
-            raise ScenarioError(f'{key}.factory', f'evaluating f/g/beta at x0 failed: {exc}') from None
+            raise ScenarioError(f'{key}.factory',
+                                f'evaluating f/g/beta at x0 failed: {exc}') from None
         if f.shape != (n,):
-            raise ScenarioError(f'{key}.factory', f'f(x0) has shape {f.shape}, expected ({n},) from x0')
+            raise ScenarioError(f'{key}.factory',
+                                f'f(x0) has shape {f.shape}, expected ({n},) from x0')
         if g.ndim != 2 or g.shape[0] != n:
             raise ScenarioError(f'{key}.factory', f'g(x0) has shape {g.shape}, expected ({n}, m)')
         if b.ndim != 2 or b.shape[0] != n:
-            raise ScenarioError(f'{key}.factory', f'beta(x0) has shape {b.shape}, expected ({n}, p)')
+            raise ScenarioError(f'{key}.factory',
+                                f'beta(x0) has shape {b.shape}, expected ({n}, p)')
         self.n, self.m, self.p = n, g.shape[1], b.shape[1]
         self.key = key
 
@@ -260,7 +275,10 @@ class PythonPlant:
 
 
 def _counted(values, size, what):
-    """``values`` (a sequence of floats: the scalar kernel's fast paths) if it has ``size``
+    """
+    Return ``values`` if it has ``size`` of them, else raise a ValueError.
+
+    ``values`` (a sequence of floats: the scalar kernel's fast paths) if it has ``size``
     of them; else a ValueError naming ``what``, as :func:`_shaped` for arrays.
     """
     if len(values) != size:
@@ -269,7 +287,10 @@ def _counted(values, size, what):
 
 
 def _shaped(value, shape, what):
-    """``value`` as a float array of ``shape``; else a ValueError naming ``what`` (the loop
+    """
+    Return ``value`` as a float array of ``shape``, else raise a ValueError.
+
+    ``value`` as a float array of ``shape``; else a ValueError naming ``what`` (the loop
     reports it with the step, :class:`~.simulation.StepError`).
     """
     arr = np.asarray(value, dtype=float)
@@ -279,7 +300,10 @@ def _shaped(value, shape, what):
 
 
 class PythonReference:
-    """A user's reference object (SPEC §5), its ``state(t)`` and ``rate(t)`` checked to be (n,)
+    """
+    A user's reference object (SPEC §5), checked at every call.
+
+    A user's reference object (SPEC §5), its ``state(t)`` and ``rate(t)`` checked to be (n,)
     at every call.
     """
 
@@ -302,7 +326,10 @@ class PythonReference:
 
 
 class PythonBasis:
-    """A user's basis object (SPEC §5), ``value(e)`` checked to be (L,) and ``jacobian(e)``
+    """
+    A user's basis object (SPEC §5), checked at every call.
+
+    A user's basis object (SPEC §5), ``value(e)`` checked to be (L,) and ``jacobian(e)``
     (L, len(e)) at every call; its ``scalar_jacobian``, if it has one, (L,) as well.
     """
 
@@ -339,14 +366,16 @@ def _check_plant(spec):
     if not isinstance(spec, dict):
         raise ScenarioError(key, 'is required and must be a mapping')
     kind = _choice(spec.get('type'), 'plant.type', tuple(PLANT_KEYS))
-    _mapping(spec, key, PLANT_KEYS[kind], required=('x0',) + (('A', 'B', 'beta') if kind == 'linear' else ())
+    _mapping(spec, key, PLANT_KEYS[kind], required=('x0',) + (('A', 'B',
+                                                               'beta') if kind == 'linear' else ())
              + (('factory',) if kind == 'python' else ()))
     out = {'type': kind}
     if kind == 'manipulator':
         out['inertia'] = _number(spec.get('inertia', 1.0), 'plant.inertia', positive=True)
         out['damping'] = _number(spec.get('damping', 2.0), 'plant.damping')
         out['mgl'] = _number(spec.get('mgl', 10.0), 'plant.mgl')
-        out['beta'] = _array(spec.get('beta', [1.0, 1.0]), 'plant.beta', ndim=1, shape=(2,)).tolist()
+        out['beta'] = _array(spec.get('beta', [1.0, 1.0]), 'plant.beta', ndim=1,
+                             shape=(2,)).tolist()
         out['x0'] = _array(spec['x0'], 'plant.x0', ndim=1, shape=(2,)).tolist()
         plant = Manipulator(out['inertia'], out['damping'], out['mgl'], tuple(out['beta']))
     elif kind == 'linear':
@@ -377,17 +406,20 @@ def _check_reference(spec, plant):
     if not isinstance(spec, dict):
         raise ScenarioError('reference', f'expected a mapping, got {spec!r}')
     kind = _choice(spec.get('type', 'zero'), 'reference.type', tuple(REFERENCE_KEYS))
-    _mapping(spec, 'reference', REFERENCE_KEYS[kind], required=('factory',) if kind == 'python' else ())
+    _mapping(spec, 'reference', REFERENCE_KEYS[kind],
+             required=('factory',) if kind == 'python' else ())
     if kind == 'paper':
         if plant.n != 2:
-            raise ScenarioError('reference.type', f"'paper' is a 2-state reference; the plant has {plant.n} states")
+            raise ScenarioError('reference.type',
+                                f"'paper' is a 2-state reference; the plant has {plant.n} states")
         return {'type': 'paper'}, PaperReference()
     if kind == 'zero':
         return {'type': 'zero'}, ZeroReference(plant.n)
     ref = _factory(spec, 'reference')
     for method in ('state', 'rate'):
         if not callable(getattr(ref, method, None)):
-            raise ScenarioError('reference.factory', f'the reference object has no method {method}(t)')
+            raise ScenarioError('reference.factory',
+                                f'the reference object has no method {method}(t)')
         value = _probe(getattr(ref, method), 0.0, 'reference.factory', f'{method}(0)')
         if np.shape(value) != (plant.n,):
             raise ScenarioError('reference.factory', f'{method}(0) must have shape ({plant.n},)')
@@ -398,7 +430,8 @@ def _check_reference(spec, plant):
 def _check_basis(spec, dimension):
     key = 'controller.basis'
     if not isinstance(spec, dict):
-        raise ScenarioError(key, "is required: a mapping with 'type' (gaussian | quadratic | python)")
+        raise ScenarioError(key,
+                            "is required: a mapping with 'type' (gaussian | quadratic | python)")
     kind = _choice(spec.get('type'), f'{key}.type', tuple(BASIS_KEYS))
     _mapping(spec, key, BASIS_KEYS[kind], required=('factory',) if kind == 'python' else ())
     if kind == 'quadratic':
@@ -406,7 +439,9 @@ def _check_basis(spec, dimension):
     if kind == 'gaussian':
         centres = spec.get('centres', {'start': -4.0, 'stop': 4.0, 'count': 12})
         if isinstance(centres, dict):
-            _mapping(centres, f'{key}.centres', ('start', 'stop', 'count'), required=('start', 'stop', 'count'))
+            _mapping(centres, f'{key}.centres', ('start', 'stop', 'count'), required=('start',
+                                                                                      'stop',
+                                                                                      'count'))
             count = _integer(centres['count'], f'{key}.centres.count', minimum=1)
             centres = np.linspace(_number(centres['start'], f'{key}.centres.start'),
                                   _number(centres['stop'], f'{key}.centres.stop'), count)
@@ -435,7 +470,8 @@ def _check_basis(spec, dimension):
     probe = np.zeros(dimension)
     if np.shape(_probe(basis.jacobian, probe, f'{key}.factory', 'jacobian(0)')) \
             != (basis.size, dimension):
-        raise ScenarioError(f'{key}.factory', f'jacobian(e) must have shape ({basis.size}, {dimension})')
+        raise ScenarioError(f'{key}.factory',
+                            f'jacobian(e) must have shape ({basis.size}, {dimension})')
     return ({'type': 'python', 'factory': spec['factory'], 'args': dict(spec.get('args') or {})},
             PythonBasis(basis))
 
@@ -460,7 +496,10 @@ def _check_weights(spec, size):
 
 
 def _check_gains(gains, defaults, plant):
-    """The law's own gains (``defaults``: the law's, :func:`default_gains`), defaults written
+    """
+    Check the law's own gains and write out their defaults.
+
+    The law's own gains (``defaults``: the law's, :func:`default_gains`), defaults written
     out; the other laws' given gains are checked as well (a typo in them is found now, not when
     a study switches law).
     """
@@ -484,7 +523,10 @@ def _check_gains(gains, defaults, plant):
 
 
 def _check_baseline(out, plant, formulation):
-    """A baseline law's policy built once at validation: a law that does not apply to this
+    """
+    Build a baseline law's policy once at validation.
+
+    A baseline law's policy built once at validation: a law that does not apply to this
     plant or formulation is an error naming the key, before any run.
     """
     Q = out['Q'] if isinstance(out['Q'], str) else np.asarray(out['Q'], dtype=float)
@@ -496,7 +538,10 @@ def _check_baseline(out, plant, formulation):
 
 
 def gaussian_basis(spec):
-    """The Gaussian basis of a resolved ``controller.basis``: its centres and width times its
+    """
+    Return the Gaussian basis of a resolved ``controller.basis``.
+
+    The Gaussian basis of a resolved ``controller.basis``: its centres and width times its
     ``scale`` (an input scaling s = e / scale of the basis as given).
     """
     scale = spec.get('scale', 1.0)
@@ -504,7 +549,10 @@ def gaussian_basis(spec):
 
 
 def extended_centres(initial_error, centres):
-    """``extend: auto``: the centres with more added at the spacing of the outermost pair on
+    """
+    Extend the centres for ``extend: auto``.
+
+    ``extend: auto``: the centres with more added at the spacing of the outermost pair on
     each side, until their hull holds [-r, r], r the initial error's largest component (the
     error decays from there, and may overshoot to the other side).
     """
@@ -527,7 +575,10 @@ def _steps_to(start, spacing, target):
 
 
 def basis_scale_for(initial_error, centres):
-    """``scale: auto``: the factor that stretches the centres' span to the initial error's
+    """
+    Return the basis scale for ``scale: auto``.
+
+    ``scale: auto``: the factor that stretches the centres' span to the initial error's
     largest component (the error an admissible policy starts from and reduces), and 1 when
     the centres already cover it.
     """
@@ -544,16 +595,20 @@ def _check_controller(spec, plant_spec, plant, duration, period, reference=None)
     mechanical = plant_spec['type'] == 'manipulator'
     out = {}
     out['law'] = _choice(spec.get('law', 'synchronous'), 'controller.law', LAW_NAMES)
-    out['error'] = _choice(spec.get('error', 'filtered' if mechanical else 'state'), 'controller.error',
+    out['error'] = _choice(spec.get('error', 'filtered' if mechanical else 'state'),
+                           'controller.error',
                            ('state', 'filtered'))
     out['feedforward'] = _choice(spec.get('feedforward', 'model' if mechanical else 'none'),
                                  'controller.feedforward', ('none', 'model'))
     if out['error'] == 'filtered' and plant.n % 2:
-        raise ScenarioError('controller.error', f"'filtered' needs x = [q; qd] (even n); the plant has n = {plant.n}")
+        raise ScenarioError('controller.error',
+                            f"'filtered' needs x = [q; qd] (even n); the plant has n = {plant.n}")
     fg = spec.get('filter_gain', 1.0)
-    out['filter_gain'] = _number(fg, 'controller.filter_gain', positive=True) if not isinstance(fg, list) else \
+    out['filter_gain'] = _number(fg, 'controller.filter_gain', positive=True) \
+        if not isinstance(fg, list) else \
         _array(fg, 'controller.filter_gain', ndim=1, shape=(plant.n // 2,)).tolist()
-    formulation = TrackingFormulation(plant, None, out['error'], out['feedforward'], out['filter_gain'])
+    formulation = TrackingFormulation(plant, None, out['error'], out['feedforward'],
+                                      out['filter_gain'])
     dimension = formulation.dimension
     out['basis'], basis = _check_basis(spec.get('basis'), dimension)
     if basis is None:        # scale or extend: auto, from the learner's error at t = 0
@@ -590,15 +645,18 @@ def _check_controller(spec, plant_spec, plant, duration, period, reference=None)
     probing = _section(spec, 'probing', 'controller.probing')
     _mapping(probing, 'controller.probing', PROBING_KEYS)
     out['probing'] = {
-        'amplitude': _number(probing.get('amplitude', 0.5), 'controller.probing.amplitude', minimum=0.0),
-        'until': _number(probing.get('until', 0.5 * duration), 'controller.probing.until', minimum=0.0),
+        'amplitude': _number(probing.get('amplitude', 0.5), 'controller.probing.amplitude',
+                             minimum=0.0),
+        'until': _number(probing.get('until', 0.5 * duration), 'controller.probing.until',
+                         minimum=0.0),
         'frequencies': _array(probing.get('frequencies', [1.0, 2.3, 3.7, 5.9, 8.3, 13.1]),
                               'controller.probing.frequencies', ndim=1).tolist(),
     }
     if out['law'] in BASELINE_LAWS:
         # a fixed policy adds no probing noise: the resolved scenario says what runs
         out['probing']['amplitude'] = 0.0
-    out['max_weight_norm'] = _number(spec.get('max_weight_norm', 1.0e3), 'controller.max_weight_norm',
+    out['max_weight_norm'] = _number(spec.get('max_weight_norm', 1.0e3),
+                                     'controller.max_weight_norm',
                                      positive=True)
     for name, weights in out['initial_weights'].items():
         # the guard scales an update beyond max_weight_norm back onto the ball, but one whose
@@ -610,7 +668,8 @@ def _check_controller(spec, plant_spec, plant, duration, period, reference=None)
         if not math.isfinite(norm):
             raise ScenarioError('controller.initial_weights', f"the {name} weights' squared norm "
                                 f'overflows (not a number the weight guard can scale back)')
-    out['effort_limit'] = _number(spec.get('effort_limit'), 'controller.effort_limit', positive=True,
+    out['effort_limit'] = _number(spec.get('effort_limit'), 'controller.effort_limit',
+                                  positive=True,
                                   allow_none=True)
     # SPEC §1.6: where the error dynamics are a linear game, gamma must exceed its H-infinity
     # attenuation bound (else the game Riccati equation has no stabilising solution P >= 0)
@@ -643,20 +702,24 @@ def _check_attacks(specs, plant, period, duration):
         item['start'] = _number(spec.get('start', 0.0), f'{key}.start', minimum=0.0)
         item['stop'] = _number(spec.get('stop'), f'{key}.stop', allow_none=True)
         if item['stop'] is not None and item['stop'] <= item['start']:
-            raise ScenarioError(f'{key}.stop', f"must be after start ({item['start']}), got {item['stop']}")
+            raise ScenarioError(f'{key}.stop',
+                                f"must be after start ({item['start']}), got {item['stop']}")
         if item['stop'] is not None and attacks_mod.first_step_at(item['stop'], period) <= \
                 attacks_mod.first_step_at(item['start'], period):
-            raise ScenarioError(f'{key}.stop', f"the window [{item['start']:g}, {item['stop']:g}) s "
-                                               f'holds no control step (period {period:g} s)')
+            raise ScenarioError(f'{key}.stop',
+                                f"the window [{item['start']:g}, {item['stop']:g}) s "
+                                f'holds no control step (period {period:g} s)')
         if size == 0:
             raise ScenarioError(f'{key}.link', f'the plant has no {link} channel (size 0)')
         comps = spec.get('components')
         if comps is not None:
             if not isinstance(comps, list) or not comps:
-                raise ScenarioError(f'{key}.components', f'expected a non-empty list of indices, got {comps!r}')
+                raise ScenarioError(f'{key}.components',
+                                    f'expected a non-empty list of indices, got {comps!r}')
             item['components'] = [_integer(c, f'{key}.components', minimum=0) for c in comps]
             if max(item['components']) >= size:
-                raise ScenarioError(f'{key}.components', f'index out of range for the {link} link of size {size}')
+                raise ScenarioError(f'{key}.components',
+                                    f'index out of range for the {link} link of size {size}')
         else:
             item['components'] = None
         if kind == 'dos' and item['components'] is not None:
@@ -669,7 +732,9 @@ def _check_attacks(specs, plant, period, duration):
             if name in ('amplitude', 'slope', 'factor'):
                 arr = _array(value, f'{key}.{name}', ndim=1)
                 if arr.size not in (1, size):
-                    raise ScenarioError(f'{key}.{name}', f'expected 1 or {size} values for the {link} link, got {arr.size}')
+                    raise ScenarioError(f'{key}.{name}',
+                                        f'expected 1 or {size} values for the {link} link, got '
+                                        f'{arr.size}')
                 if name == 'amplitude' and kind == 'noise' and np.any(arr < 0):
                     raise ScenarioError(f'{key}.{name}', 'a noise standard deviation must be >= 0')
                 item[name] = arr.tolist() if arr.size > 1 else float(arr[0])
@@ -688,12 +753,14 @@ def _check_attacks(specs, plant, period, duration):
             rec_stop = item.get('record_stop', item['start'])
             rec_start = item.get('record_start', 0.0)
             if rec_stop > item['start']:
-                raise ScenarioError(f'{key}.record_stop', 'the recording must end before the replay starts')
+                raise ScenarioError(f'{key}.record_stop',
+                                    'the recording must end before the replay starts')
             if attacks_mod.first_step_at(rec_stop, period) <= \
                     attacks_mod.first_step_at(rec_start, period):
                 raise ScenarioError(f'{key}.record_start', f'the recording window [{rec_start:g}, '
                                     f'{rec_stop:g}) s holds no sample (period {period:g} s)')
-        if kind == 'dos' and item.get('probability', 0.0) == 0.0 and item.get('burst_on', 0.0) == 0.0:
+        if kind == 'dos' and item.get('probability', 0.0) == 0.0 and item.get('burst_on',
+                                                                              0.0) == 0.0:
             raise ScenarioError(key, "a dos attack needs 'probability' > 0 or 'burst_on' > 0")
         for name in ('burst_on', 'burst_off') if kind == 'dos' else ():
             # bursts are whole steps (rounded as the attack rounds them): a shorter one would
@@ -704,7 +771,9 @@ def _check_attacks(specs, plant, period, duration):
                                                      f'{item[name]:g}')
         if kind == 'worst_case':
             if link == 'sensor' or (link == 'actuator' and plant.m != plant.p):
-                raise ScenarioError(f'{key}.link', 'worst_case injects v_hat: use link beta, or actuator when m == p')
+                raise ScenarioError(f'{key}.link',
+                                    'worst_case injects v_hat: use link beta, or actuator when m '
+                                    '== p')
         magnitude = ATTACK_MAGNITUDE.get(kind)
         if magnitude is not None and magnitude not in spec:
             # its default (0, or a factor of 1) injects nothing: a run "under attack" that is not
@@ -722,7 +791,9 @@ ATTACK_MAGNITUDE = {'bias': 'amplitude', 'ramp': 'slope', 'sinusoid': 'amplitude
 def validate(raw: dict) -> dict:
     """Check a raw scenario dict and return it fully resolved (all defaults written out)."""
     if not isinstance(raw, dict):
-        raise ScenarioError('', f'a scenario must be a mapping at the top level, got {type(raw).__name__}')
+        raise ScenarioError('',
+                            'a scenario must be a mapping at the top level, got '
+                            f'{type(raw).__name__}')
     _mapping(raw, '', TOP_KEYS, required=('plant', 'controller'))
     timing = _section(raw, 'timing', 'timing')
     _mapping(timing, 'timing', TIMING_KEYS)
@@ -736,15 +807,17 @@ def validate(raw: dict) -> dict:
     if abs(steps - round(steps)) > 1e-6 + 1e-12 * steps:
         # the loop runs whole periods: 1 s at 0.3 s would silently be 0.9 s
         low, high = math.floor(steps) * period, math.ceil(steps) * period
-        raise ScenarioError('timing.duration', f'must be a whole number of periods of {period:g} s '
-                                               f'({duration:.12g} s is {steps:.10g} periods; use '
-                                               f'{low:.12g} or {high:.12g})')
+        raise ScenarioError('timing.duration',
+                            f'must be a whole number of periods of {period:g} s '
+                            f'({duration:.12g} s is {steps:.10g} periods; use '
+                            f'{low:.12g} or {high:.12g})')
     resolved = {
         'name': str(raw.get('name') or 'scenario'),
         'description': str(raw.get('description') or ''),
         'timing': {'period': period, 'duration': duration,
                    'substeps': _integer(timing.get('substeps', 4), 'timing.substeps', minimum=1),
-                   'mode': _choice(timing.get('mode', 'lockstep'), 'timing.mode', ('lockstep', 'realtime'))},
+                   'mode': _choice(timing.get('mode', 'lockstep'), 'timing.mode', ('lockstep',
+                                                                                   'realtime'))},
         'seed': _integer(raw.get('seed', 0), 'seed', minimum=0),
     }
     resolved['plant'], plant = _check_plant(raw.get('plant'))
@@ -896,7 +969,7 @@ def check_detection(spec, plant, period, duration, controller):
 
 
 def _fallback_policy(law, plant, formulation, controller):
-    """A baseline law (SPEC §7) as the fallback: its default gains, the controller's Q, gamma."""
+    """Use a baseline law (SPEC §7) as the fallback: its default gains, controller's Q, gamma."""
     Q = controller['Q'] if isinstance(controller['Q'], str) else \
         np.asarray(controller['Q'], dtype=float)
     return make_baseline_policy(law, plant, formulation, Q=Q, gamma=controller['gamma'])
@@ -917,7 +990,10 @@ def apply_override(raw: dict, assignment: str) -> dict:
 
 
 def set_key(raw: dict, path: str, value) -> dict:
-    """Set the dotted key ``path`` of ``raw`` to ``value`` (a copy of it), as ``--set`` does:
+    """
+    Set the dotted key ``path`` of ``raw`` to ``value``, as ``--set`` does.
+
+    Set the dotted key ``path`` of ``raw`` to ``value`` (a copy of it), as ``--set`` does:
     list indices are integers, the index one past the end appends, missing mappings are made.
     """
     value = copy.deepcopy(value)
@@ -934,7 +1010,8 @@ def set_key(raw: dict, path: str, value) -> dict:
             index = int(part)
             if index > len(node) or (index == len(node) and not last):
                 raise ScenarioError(here, f'index out of range (the list has {len(node)} items; '
-                                          f"{'.'.join(parts[:depth])}.{len(node)}=VALUE appends one)")
+                                          f"{'.'.join(parts[:depth])}.{len(node)}=VALUE appends "
+                                          'one)')
             if last:
                 if index == len(node):
                     node.append(value)
@@ -955,7 +1032,10 @@ def set_key(raw: dict, path: str, value) -> dict:
 
 
 def _check_unique_keys(node, key='', seen_nodes=None):
-    """A key given twice in one mapping of a YAML node tree is an error naming its dotted key
+    """
+    Refuse a key given twice in one mapping of a YAML node tree.
+
+    A key given twice in one mapping of a YAML node tree is an error naming its dotted key
     and both lines (PyYAML keeps the last one without a word: ``delta: 3`` then ``delta: 0``
     ran with 0). Each node is visited once: an alias is the node it names (a self-referencing
     one would recurse for ever, nested ones multiply the walk).
@@ -980,7 +1060,8 @@ def _check_unique_keys(node, key='', seen_nodes=None):
 
 
 def ineffective_settings(raw, resolved) -> list:
-    """Set the user gave that the resolved scenario does not use: ``["key: why", ...]``.
+    """
+    Set the user gave that the resolved scenario does not use: ``["key: why", ...]``.
 
     Not errors (a scenario may keep a key for when it switches law or error), but a run that
     ignored them should say so; a value equal to the default is not reported, so a resolved
@@ -1021,7 +1102,8 @@ def ineffective_settings(raw, resolved) -> list:
 
 
 def load_scenario(source, overrides=(), notes=None) -> dict:
-    """Read a scenario (a path, or an already parsed dict), apply ``--set`` overrides, validate.
+    """
+    Read a scenario (a path, or an already parsed dict), apply ``--set`` overrides, validate.
 
     ``notes``, if a list, receives :func:`ineffective_settings`.
     """
@@ -1045,7 +1127,10 @@ def load_scenario(source, overrides=(), notes=None) -> dict:
 
 
 def read_scenario_file(source):
-    """The raw (unvalidated) scenario of a YAML file, named after the file unless it names
+    """
+    Read the raw (unvalidated) scenario of a YAML file.
+
+    The raw (unvalidated) scenario of a YAML file, named after the file unless it names
     itself; a key given twice, a file that cannot be read or is no YAML: ScenarioError.
     """
     path = Path(source)
@@ -1117,7 +1202,8 @@ def build(scenario: dict) -> Components:
     plant = build_plant(scenario['plant'])
     reference = build_reference(scenario['reference'], plant)
     c = scenario['controller']
-    formulation = TrackingFormulation(plant, reference, c['error'], c['feedforward'], c['filter_gain'])
+    formulation = TrackingFormulation(plant, reference, c['error'], c['feedforward'],
+                                      c['filter_gain'])
     basis = build_basis(c['basis'], formulation.dimension)
     timing = scenario['timing']
     period = timing['period']

@@ -1,4 +1,5 @@
-"""The nonlinear example of Vamvoudakis & Lewis (Automatica 2010), SPEC §1.6.
+"""
+The nonlinear example of Vamvoudakis & Lewis (Automatica 2010), SPEC §1.6.
 
 ``x1_dot = -x1 + x2``, ``x2_dot = -0.5 x1 - 0.5 x2 (1 - (cos 2x1 + 2)^2) + (cos 2x1 + 2) u``.
 With Q = I, R = 1 the optimal value is ``V* = 0.5 x1^2 + x2^2`` (critic [0.5, 0, 1] on the basis

@@ -5,11 +5,10 @@ import errno
 import json
 import math
 import os
+from pathlib import Path
 import stat
 import sys
 import tempfile
-from pathlib import Path
-
 
 
 def _clean(value):
@@ -23,7 +22,10 @@ def _clean(value):
 
 
 def check_writable(path, option, *, regular=False) -> None:
-    """``path`` (given as ``option``) can be written before anything runs: its directory is
+    """
+    Check that ``path`` (given as ``option``) can be written before anything runs.
+
+    ``path`` (given as ``option``) can be written before anything runs: its directory is
     made, and it is no directory; an existing file must be writable, and (``regular``) a
     regular file, not a device or FIFO (``--out /dev/null`` ran the whole suite, then failed);
     a new one must be creatable there, which is asked of the file system with a temporary file
@@ -65,7 +67,10 @@ def write_metrics(metrics: dict, path) -> Path:
 
 
 def same_file(a, b) -> bool:
-    """Whether two paths name one file (so that writing one would destroy the other): links
+    """
+    Tell whether two paths name one file.
+
+    Whether two paths name one file (so that writing one would destroy the other): links
     and other spellings included; False when either is unset.
     """
     if not a or not b:
@@ -78,14 +83,20 @@ def same_file(a, b) -> bool:
 
 
 def say_wrote(what: str, metrics_path=None) -> None:
-    """``wrote <what>`` for a file a verb wrote besides its metrics: on stdout when the metrics
+    """
+    Say ``wrote <what>`` for a file a verb wrote besides its metrics.
+
+    ``wrote <what>`` for a file a verb wrote besides its metrics: on stdout when the metrics
     go to a file, else on stderr, so that stdout then holds nothing but their JSON.
     """
     print(f'wrote {what}', file=sys.stdout if metrics_path else sys.stderr)
 
 
 def emit_metrics(metrics: dict, path=None) -> None:
-    """What every verb does with its metrics: write them to ``path`` (and say so), or print them
+    """
+    Write the metrics to ``path`` or print them as JSON on stdout.
+
+    What every verb does with its metrics: write them to ``path`` (and say so), or print them
     as JSON on stdout, non-finite numbers as null in both cases. A learner that has not
     converged is said on stderr (the ``convergence`` block's warnings).
     """

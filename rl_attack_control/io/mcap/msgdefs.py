@@ -1,4 +1,5 @@
-"""ROS 2 message definitions (``ros2msg`` schema text) the way rosbag2 writes them into MCAP.
+"""
+ROS 2 message definitions (``ros2msg`` schema text) the way rosbag2 writes them into MCAP.
 
 ``message_definition('sensor_msgs/msg/JointState')`` returns the root ``.msg`` file text
 unchanged (comments kept), followed, for every dependency, by::
@@ -28,10 +29,10 @@ import os
 import re
 import sys
 
-from ament_index_python.packages import PackageNotFoundError, get_package_share_directory
+from ament_index_python.packages import get_package_share_directory, PackageNotFoundError
 
 from ...protocol.serialization import (MessageDefinitionError, normalize_type_name,
-                                      split_type_name)
+                                       split_type_name)
 
 __all__ = [
     'MessageDefinitionError',
@@ -64,7 +65,10 @@ _FIELD_TYPE_RE = re.compile(r'^([A-Za-z][A-Za-z0-9_/]*)(<=\d+)?(\[[^\]]*\])?$')
 
 
 def _own_prefix_share(pkg: str) -> str | None:
-    """``<sys.prefix>/share/<pkg>`` when this interpreter's prefix is an ament prefix that has
+    """
+    Return ``<sys.prefix>/share/<pkg>`` when this interpreter's prefix has ``pkg``.
+
+    ``<sys.prefix>/share/<pkg>`` when this interpreter's prefix is an ament prefix that has
     ``pkg`` (a venv with ROS 2 from PyPI), whether or not AMENT_PREFIX_PATH names it: a user who
     only activated the venv has it unset.
     """
@@ -89,7 +93,11 @@ def _share_dir(pkg: str, type_name: str) -> str:
 
 @functools.lru_cache(maxsize=None)
 def msg_file_text(type_name: str) -> str:
-    """The exact text of the type's ``.msg`` file (bytes decoded as UTF-8, newlines untouched)."""
+    """
+    Return the exact text of the type's ``.msg`` file.
+
+    Bytes decoded as UTF-8, newlines untouched.
+    """
     pkg, ns, name = split_type_name(type_name)
     path = os.path.join(_share_dir(pkg, type_name), ns, name + '.msg')
     try:
@@ -101,7 +109,7 @@ def msg_file_text(type_name: str) -> str:
 
 
 def _field_type(line: str) -> str | None:
-    """Base type of a field or constant line, or None for blank/comment lines."""
+    """Return the base type of a field or constant line, or None for blank/comment lines."""
     code = line.split('#', 1)[0].strip()
     if not code:
         return None
@@ -113,7 +121,7 @@ def _field_type(line: str) -> str | None:
 
 
 def _resolve(base: str, package_context: str) -> str | None:
-    """Resolv a field's base type to 'pkg/Type', or None for a primitive."""
+    """Resolve a field's base type to 'pkg/Type', or None for a primitive."""
     if base in PRIMITIVE_TYPES:
         return None
     if '/' not in base:
@@ -170,7 +178,11 @@ def message_definition(type_name: str) -> str:
 
 @functools.lru_cache(maxsize=None)
 def type_hash(type_name: str) -> str:
-    """The type's RIHS01 type-description hash from ``share/<pkg>/msg/<Type>.json``, or ''."""
+    """
+    Return the type's RIHS01 type-description hash.
+
+    From ``share/<pkg>/msg/<Type>.json``, or ''.
+    """
     try:
         pkg, ns, name = split_type_name(type_name)
         path = os.path.join(_share_dir(pkg, type_name), ns, name + '.json')

@@ -1,4 +1,5 @@
-"""How far a run log that is still being written has got, read from its chunks' headers.
+"""
+How far a run log that is still being written has got, read from its chunks' headers.
 
 The recorder's writer (:mod:`.mcap_log`) hands every completed chunk to the OS at once, at
 least once a second. Each MCAP record is an opcode byte, a little-endian u64 length and the
@@ -19,7 +20,10 @@ _TIMES = struct.Struct('<QQ')
 
 
 class GrowingLog:
-    """``poll()`` -> ``(earliest, latest)`` log time in ns of the chunks written so far, or
+    """
+    Follow the chunks of an MCAP file that is still being written.
+
+    ``poll()`` -> ``(earliest, latest)`` log time in ns of the chunks written so far, or
     None before the first chunk (or while the file does not exist yet).
     """
 

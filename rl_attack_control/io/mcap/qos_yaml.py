@@ -1,4 +1,7 @@
-"""The ``offered_qos_profiles`` YAML of rosbag2 Jazzy (bag metadata version 9): QoS profiles
+"""
+The ``offered_qos_profiles`` YAML of rosbag2 Jazzy (bag metadata version 9).
+
+The ``offered_qos_profiles`` YAML of rosbag2 Jazzy (bag metadata version 9): QoS profiles
 to and from the text an MCAP channel carries.
 
 rosbag2 Jazzy writes the policies as the lower-case names of rmw_qos_*_policy_to_str and the
@@ -8,12 +11,11 @@ reports for "no deadline / lifespan / lease".
 """
 from __future__ import annotations
 
-import operator
 from collections.abc import Iterable, Mapping
+import operator
 from typing import Any
 
 import yaml
-
 
 
 INFINITE = (9223372036, 854775807)
@@ -136,7 +138,8 @@ def qos_profile_yaml(reliability: str = 'reliable', durability: str = 'volatile'
                      deadline: Any = None, lifespan: Any = None,
                      liveliness: str = 'automatic', liveliness_lease_duration: Any = None,
                      avoid_ros_namespace_conventions: bool = False) -> str:
-    """``offered_qos_profiles`` YAML (rosbag2 Jazzy format) for a single offered profile.
+    """
+    ``offered_qos_profiles`` YAML (rosbag2 Jazzy format) for a single offered profile.
 
     Durations are nanoseconds, ``(sec, nsec)``, ``{'sec', 'nsec'}`` or None (= infinite, as a
     DDS endpoint reports it). Example output::

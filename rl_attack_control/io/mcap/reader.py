@@ -1,24 +1,27 @@
-"""Reading MCAP run logs: the summary when the file has a valid one, else a linear scan that
+"""
+Reading MCAP run logs, by their summary or by a tolerant linear scan.
+
+Reading MCAP run logs: the summary when the file has a valid one, else a linear scan that
 stops cleanly at the first incomplete record and counts what it skipped as corrupted.
 """
 from __future__ import annotations
 
-import os
 from collections.abc import Iterable, Iterator
 from io import BytesIO
+import os
 from pathlib import Path
 from typing import Any, NamedTuple
 
-import yaml
 from mcap.data_stream import ReadDataStream
 from mcap.exceptions import McapError
 from mcap.opcode import Opcode
 from mcap.reader import SeekingReader
 from mcap.records import Channel, Chunk, Footer, Message, Metadata, Schema
-from mcap.stream_reader import MAGIC_SIZE, breakup_chunk
+from mcap.stream_reader import breakup_chunk, MAGIC_SIZE
+import yaml
 
-from ...protocol.serialization import deserialize
 from .writer import MCAP_MAGIC
+from ...protocol.serialization import deserialize
 
 __all__ = [
     'DecodedMessage',
@@ -31,7 +34,6 @@ __all__ = [
     'read_tolerantly',
     'replay_records',
 ]
-
 
 
 class RawMessage(NamedTuple):
@@ -60,7 +62,10 @@ _RECORD_READERS = {
 
 
 class McapReadError(McapError):
-    """A log that cannot be read where its summary says its data are (a corrupted file): the
+    """
+    A log that cannot be read where its summary says its data are (a corrupted file).
+
+    A log that cannot be read where its summary says its data are (a corrupted file): the
     underlying error (KeyError, zstandard's ZstdError, MemoryError, a CRC mismatch ...) as
     one McapError, so a caller can fall back to the linear scan (``McapRunReader(path,
     use_summary=False)``) or report it.
@@ -68,7 +73,10 @@ class McapReadError(McapError):
 
 
 class CorruptedRecord(NamedTuple):
-    """What :func:`_scan_stream` yields for a record it skips as broken (its body does not
+    """
+    A record that :func:`_scan_stream` skips as broken.
+
+    What :func:`_scan_stream` yields for a record it skips as broken (its body does not
     parse, a chunk fails to decompress or its CRC): where it is and how long.
     """
 
@@ -77,7 +85,8 @@ class CorruptedRecord(NamedTuple):
 
 
 def _scan_records(path: Path) -> Iterator[Any]:
-    """Complete top-level records (chunks broken up) of an MCAP file, in file order.
+    """
+    Complete top-level records (chunks broken up) of an MCAP file, in file order.
 
     Stops silently at the end of data and at the first incomplete record (a file cut by a
     crash, or a length field larger than the rest of the file). Skips a record whose body does
@@ -138,7 +147,10 @@ def _scan_stream(f) -> Iterator[Any]:
 
 
 class McapRunReader:
-    """Read an MCAP run log, via its summary if valid (and ``use_summary``), else by a tolerant
+    """
+    Read an MCAP run log, via its summary if valid, else by a tolerant linear scan.
+
+    Read an MCAP run log, via its summary if valid (and ``use_summary``), else by a tolerant
     linear scan. Via the summary, chunk CRCs are checked and a file that cannot be read where
     the summary points raises :class:`McapReadError`.
     """
@@ -176,7 +188,11 @@ class McapRunReader:
 
     @property
     def has_summary(self) -> bool:
-        """True for a cleanly closed file; False after a crash (data read by linear scan)."""
+        """
+        Return True for a cleanly closed file.
+
+        False after a crash (data read by linear scan).
+        """
         return self._summary is not None
 
     def close(self) -> None:
@@ -189,7 +205,7 @@ class McapRunReader:
         self.close()
 
     def header(self):
-        """The MCAP Header record (profile, library)."""
+        """Return the MCAP Header record (profile, library)."""
         return self._reader.get_header()
 
     def _scan(self) -> dict[str, Any]:
@@ -222,12 +238,15 @@ class McapRunReader:
         return schema.name if schema is not None else ''
 
     def topics(self) -> dict[str, str]:
-        """Topic -> type name."""
+        """Return topic -> type name."""
         schemas, channels = self._schemas_channels()
         return {c.topic: self._type_of(schemas, c) for c in channels.values()}
 
     def channel_types(self) -> dict[str, list[tuple[str, str]]]:
-        """topic -> ``(type name, message encoding)`` of each of its channels (a file may hold
+        """
+        Return the ``(type name, message encoding)`` of each channel of each topic.
+
+        topic -> ``(type name, message encoding)`` of each of its channels (a file may hold
         several channels of one topic; a channel without schema has type name '').
         """
         schemas, channels = self._schemas_channels()
@@ -240,12 +259,12 @@ class McapRunReader:
         return McapReadError(f'{self._path}: {type(exc).__name__}: {exc}')
 
     def channel_metadata(self) -> dict[str, dict[str, str]]:
-        """Topic -> channel metadata (``offered_qos_profiles``, ``topic_type_hash``)."""
+        """Return topic -> channel metadata (``offered_qos_profiles``, ``topic_type_hash``)."""
         _, channels = self._schemas_channels()
         return {c.topic: dict(c.metadata) for c in channels.values()}
 
     def message_counts(self) -> dict[str, int]:
-        """Topic -> number of messages (from the summary statistics, or counted by scan)."""
+        """Return topic -> number of messages (from the summary statistics, or counted by scan)."""
         schemas, channels = self._schemas_channels()
         if self._summary is not None:
             per = self._summary.statistics.channel_message_counts
@@ -257,7 +276,10 @@ class McapRunReader:
         return out
 
     def _stored_summary(self):
-        """The file's summary with its statistics, read once, whether or not the file is read
+        """
+        Return the file's summary with its statistics, read once.
+
+        The file's summary with its statistics, read once, whether or not the file is read
         through it (a file read by scan because a chunk is corrupted may still have one); None
         when there is none (a killed writer) or it cannot be read.
         """
@@ -274,13 +296,19 @@ class McapRunReader:
         return self._stored
 
     def closed_cleanly(self) -> bool:
-        """Whether the file ends with a readable summary (its writer closed it), however it is
+        """
+        Tell whether the file ends with a readable summary (its writer closed it).
+
+        Whether the file ends with a readable summary (its writer closed it), however it is
         being read.
         """
         return self._stored_summary() is not None
 
     def corrupted(self) -> dict[str, Any] | None:
-        """What a scan of the file skipped as broken so far: ``{"records", "bytes",
+        """
+        Return what a scan of the file skipped as broken so far.
+
+        What a scan of the file skipped as broken so far: ``{"records", "bytes",
         "messages_read", "messages_in_summary"}`` (the messages the scan found, and those the
         file's summary statistics count if they can still be read, else None: the difference is
         what was lost), or None if the file was read through its summary or nothing was
@@ -306,7 +334,11 @@ class McapRunReader:
         return {m.name: dict(m.metadata) for m in records}
 
     def bag_metadata(self) -> dict[str, Any] | None:
-        """The parsed rosbag2 ``serialized_metadata`` (None if the file was never closed)."""
+        """
+        Return the parsed rosbag2 ``serialized_metadata``.
+
+        None if the file was never closed.
+        """
         text = self.metadata().get('rosbag2', {}).get('serialized_metadata')
         return yaml.safe_load(text) if text else None
 
@@ -374,7 +406,10 @@ def read_raw(path: str | os.PathLike, topics: Iterable[str] | str | None = None,
 
 
 def read_tolerantly(read):
-    """``read(use_summary)``: first through the file's summary, and when that meets a
+    """
+    Call ``read(use_summary)`` through the summary, then by the linear scan if corrupted.
+
+    ``read(use_summary)``: first through the file's summary, and when that meets a
     corrupted file (:class:`McapReadError`) once more by the linear scan, which skips the
     broken records and chunks (``McapRunReader(path, use_summary=False)``).
     """
@@ -385,7 +420,10 @@ def read_tolerantly(read):
 
 
 def replay_records(path: str | os.PathLike, topics=None):
-    """``(channel types, channel metadata, [(log_time_ns, topic, cdr_bytes)], corrupted,
+    """
+    Return the channels and the raw records of a log, for replaying it.
+
+    ``(channel types, channel metadata, [(log_time_ns, topic, cdr_bytes)], corrupted,
     closed)`` of a log, for replaying it (``topics``: only these), read as
     :func:`read_tolerantly` does; the channel types as :meth:`McapRunReader.channel_types`
     gives them (type and encoding per channel), ``corrupted`` and ``closed`` as
@@ -410,7 +448,6 @@ def read_metadata(path: str | os.PathLike) -> dict[str, dict[str, str]]:
     """All metadata records of a run log, name -> dict."""
     with McapRunReader(path) as r:
         return r.metadata()
-
 
 
 def corrupted_text(path, corrupted) -> str:
