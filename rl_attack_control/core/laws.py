@@ -1,4 +1,5 @@
-"""Policies, Bellman residual and learning laws (SPEC §1.2, §1.3; paper eqs. (18)-(24)).
+"""
+Policies, Bellman residual and learning laws (SPEC §1.2, §1.3; paper eqs. (18)-(24)).
 
 All quantities live in the error coordinates of :mod:`formulations`: e, F, G, K. With
 ``dS`` the (L, ne) Jacobian of the basis at e:
@@ -25,8 +26,8 @@ Its ``policy`` argument is ``(u_hat, v_hat, J_e, F + G u_hat + K v_hat, phi)`` a
 """
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
+import math
 
 import numpy as np
 
@@ -57,7 +58,8 @@ def policies(terms, dS, weights, delta, gamma, Q):
 
 
 class SynchronousLaw:
-    """Vamvoudakis & Lewis synchronous tuning, SPEC §1.3 ``law: synchronous``.
+    """
+    Vamvoudakis & Lewis synchronous tuning, SPEC §1.3 ``law: synchronous``.
 
     ``sigma = dS (F + G u_hat + K v_hat)``, ``m = sigma / (sigma'sigma + 1)^2``;
     ``Wc_dot = -a1 m phi``; ``Wa_dot = -a2 {F2 (Wa - Wc) - 1/4 D1 Wa m'Wc}``;
@@ -65,7 +67,7 @@ class SynchronousLaw:
     F2 is ``coupling`` times the identity.
     """
 
-    name = "synchronous"
+    name = 'synchronous'
 
     def __init__(self, critic=10.0, actor=1.0, adversary=1.0, coupling=1.0):
         self.critic_rate, self.actor_rate = float(critic), float(actor)
@@ -89,7 +91,8 @@ class SynchronousLaw:
         return critic_dot, actor_dot, adversary_dot
 
     def scalar_rates(self, dots, policy, G, K, gamma):
-        """:meth:`rates` for ne = m = p = 1 (module docstring, "Scalar forms").
+        """
+        :meth:`rates` for ne = m = p = 1 (module docstring, "Scalar forms").
 
         ``dots = (s'Wc, s'Wa, s'Wv, s's)``, ``policy`` as in the module docstring.
         sigma = s F_cl, so sigma'sigma = F_cl^2 s's and m = s F_cl / (sigma'sigma + 1)^2;
@@ -107,14 +110,15 @@ class SynchronousLaw:
 
 
 class PaperLaw:
-    """The paper's law as eqs. (22)-(24) intend, SPEC §1.3 ``law: paper``.
+    """
+    The paper's law as eqs. (22)-(24) intend, SPEC §1.3 ``law: paper``.
 
     Simultaneous gradient descent on phi^2 with exact derivatives of SPEC §1.2:
     ``dphi/dWc = dS (F + G u + K v)``, ``dphi/dWa = -1/2 dS G (2 u + G' J_e)``,
     ``dphi/dWv = 1/(2 gamma^2) dS K (K' J_e - 2 gamma^2 v)``; ``W_dot = -alpha phi dphi/dW``.
     """
 
-    name = "paper"
+    name = 'paper'
 
     def __init__(self, critic=1.0, actor=1.0, adversary=1.0, coupling=None):
         self.critic_rate, self.actor_rate = float(critic), float(actor)
@@ -131,8 +135,12 @@ class PaperLaw:
                 -self.adversary_rate * phi * d_adversary)
 
     def scalar_rates(self, dots, policy, G, K, gamma):
-        """:meth:`rates` for ne = m = p = 1 (module docstring, "Scalar forms"): each dphi/dW is
-        s times a scalar; no coupling terms."""
+        """
+        Compute :meth:`rates` for ne = m = p = 1 (module docstring, "Scalar forms").
+
+        :meth:`rates` for ne = m = p = 1 (module docstring, "Scalar forms"): each dphi/dW is
+        s times a scalar; no coupling terms.
+        """
         u_hat, v_hat, value_gradient, closed, phi = policy
         d_actor = -0.5 * (G * (2.0 * u_hat + G * value_gradient))
         d_adversary = ((K * (K * value_gradient - 2.0 * gamma * gamma * v_hat))
@@ -141,22 +149,27 @@ class PaperLaw:
                 -self.adversary_rate * phi * d_adversary, 0.0, 0.0)
 
 
-LAWS = {"synchronous": SynchronousLaw, "paper": PaperLaw}
+LAWS = {'synchronous': SynchronousLaw, 'paper': PaperLaw}
 
 
 class ProbingNoise:
-    """Persistent excitation added to the applied u (SPEC §1.3): a sum of sinusoids off after ``until``.
+    """
+    Persistent excitation added to the applied u (SPEC §1.3).
+
+    A sum of sinusoids off after ``until``.
 
     Channel i gets ``amplitude * sum_j sin(w_j t + phase_ij)``; the phases are fixed (not random)
     so a run is reproducible without consuming the scenario's random stream.
     """
 
-    def __init__(self, inputs, amplitude=0.0, until=0.0, frequencies=(1.0, 2.3, 3.7, 5.9, 8.3, 13.1)):
+    def __init__(self, inputs, amplitude=0.0, until=0.0, frequencies=(1.0, 2.3, 3.7, 5.9, 8.3,
+                                                                      13.1)):
         self.amplitude, self.until = float(amplitude), float(until)
         self.frequencies = np.asarray(frequencies, dtype=float)
         golden = 0.6180339887498949
         j = np.arange(self.frequencies.size)
-        self.phases = np.array([2 * np.pi * ((golden * (i * 7 + j + 1)) % 1.0) for i in range(inputs)])
+        self.phases = np.array([2 * np.pi * ((golden * (i * 7 + j + 1)) % 1.0)
+                                for i in range(inputs)])
         self._zero = np.zeros(inputs)
         # channel 0 as floats for scalar(): six sines are cheaper in math than in numpy
         self._channel0 = tuple(zip(self.frequencies.tolist(), self.phases[0].tolist())) \

@@ -1,4 +1,5 @@
-"""Control-affine plants, SPEC §1.1 / paper eq. (1): ``xdot = f(x) + g(x) u + beta(x) v``.
+"""
+Control-affine plants, SPEC §1.1 / paper eq. (1): ``xdot = f(x) + g(x) u + beta(x) v``.
 
 A plant is any object with ``n``, ``m``, ``p`` and methods ``f(x)`` (n,), ``g(x)`` (n, m) and
 ``beta(x)`` (n, p). The factories of SPEC §5 build them from a scenario's ``plant`` block.
@@ -13,16 +14,17 @@ Optional extras that the hot path uses when present (none changes the mathematic
 """
 from __future__ import annotations
 
+from dataclasses import dataclass
 import importlib
 import math
-from dataclasses import dataclass
 
 import numpy as np
 
 
 @dataclass
 class Manipulator:
-    """Single-link manipulator of the paper's §III: ``J qdd + B qd + Mgl sin q = tau``.
+    """
+    Single-link manipulator of the paper's §III: ``J qdd + B qd + Mgl sin q = tau``.
 
     State ``x = [q, qd]``; ``g = [0; 1/J]``; the adversary enters through ``beta`` (the paper
     uses ``[1; 1]``). ``joints`` names the joints for the ROS messages.
@@ -32,7 +34,7 @@ class Manipulator:
     damping: float = 2.0
     mgl: float = 10.0
     beta_vector: tuple = (1.0, 1.0)
-    joints: tuple = ("joint1",)
+    joints: tuple = ('joint1',)
 
     n = 2
     m = 1
@@ -51,12 +53,12 @@ class Manipulator:
         return np.asarray(self.beta_vector, dtype=float).reshape(2, 1)
 
     def f_floats(self, x):
-        """f(x) of eq. (1) in Python floats, for the scalar controller kernel."""
+        """F(x) of eq. (1) in Python floats, for the scalar controller kernel."""
         q, qd = x
         return qd, (-self.damping * qd - self.mgl * math.sin(q)) / self.inertia
 
     def xdot(self, x, u, v):
-        """f + g u + beta v in scalars: the plant's hot path (RK4 calls it 4 times a sub-step)."""
+        """F + g u + beta v in scalars: the plant's hot path (RK4 calls it 4 times a sub-step)."""
         b1, b2 = self.beta_vector
         w = float(v[0]) if len(v) else 0.0
         qd = float(x[1])
@@ -64,11 +66,15 @@ class Manipulator:
         return np.array([qd + b1 * w, qdd + b2 * w])
 
     def rk4(self, x, u, v, period, substeps):
-        """:func:`rk4_step` for this plant in Python floats (SPEC §1.5: RK4 sub-steps inside the
+        """
+        Return :func:`rk4_step` for this plant in Python floats.
+
+        :func:`rk4_step` for this plant in Python floats (SPEC §1.5: RK4 sub-steps inside the
         zero-order-hold interval); x, u, v are arrays. u and v are held over the interval, so
         ``qdd = (u - B qd - Mgl sin q) / J + beta_2 v`` is ``a - b qd - c sin q`` with a, b, c
         computed once (the same sum, rounded differently: test/test_fast_path.py holds it to
-        the generic step)."""
+        the generic step).
+        """
         b1, b2 = self.beta_vector
         J = self.inertia
         w = v.item(0) if v.size else 0.0
@@ -121,36 +127,37 @@ class LinearPlant:
 
 
 def default_joint_names(plant) -> tuple:
-    """A mechanical plant (even n) names n/2 joints; otherwise one pseudo-joint per state."""
+    """Name n/2 joints for a mechanical plant (even n), otherwise one pseudo-joint per state."""
     count = plant.n // 2 if plant.n % 2 == 0 else plant.n
-    return tuple(f"joint{i + 1}" for i in range(count))
+    return tuple(f'joint{i + 1}' for i in range(count))
 
 
 def load_object(spec: str):
     """Import ``module:attribute`` (SPEC §5 ``factory``)."""
-    if not isinstance(spec, str) or ":" not in spec:
+    if not isinstance(spec, str) or ':' not in spec:
         raise ValueError(f"expected 'module:function', got {spec!r}")
-    module_name, attr = spec.split(":", 1)
+    module_name, attr = spec.split(':', 1)
     module = importlib.import_module(module_name)
     try:
         return getattr(module, attr)
     except AttributeError:
-        raise ValueError(f"module {module_name!r} has no attribute {attr!r}") from None
+        raise ValueError(f'module {module_name!r} has no attribute {attr!r}') from None
 
 
 def rk4_step(plant, x, u, v, period, substeps, fast=True):
-    """Advance the plant one zero-order-hold interval with ``substeps`` RK4 steps (SPEC §1.5).
+    """
+    Advance the plant one zero-order-hold interval with ``substeps`` RK4 steps (SPEC §1.5).
 
     With ``fast`` the plant's own ``rk4`` or ``xdot`` is used when it has one; ``fast=False``
     evaluates ``f + g u + beta v`` from their definitions (the reference that
     test/test_fast_path.py holds the specialised versions to).
     """
     if fast:
-        own = getattr(plant, "rk4", None)
+        own = getattr(plant, 'rk4', None)
         if own is not None:
             return own(x, u, v, period, substeps)
     h = period / substeps
-    xdot_fast = getattr(plant, "xdot", None) if fast else None
+    xdot_fast = getattr(plant, 'xdot', None) if fast else None
 
     def xdot(state):
         if xdot_fast is not None:
