@@ -1,4 +1,5 @@
-"""A stand-in for a ros2_control robot, for the integration tests of SPEC §6 (test_robot.py).
+"""
+A stand-in for a ros2_control robot, for the integration tests of SPEC §6 (test_robot.py).
 
 It behaves as a robot under ros2_control with a ``joint_state_broadcaster`` and a
 ``JointGroupEffortController`` named ``effort_controller`` does, and shares no code with the
@@ -31,10 +32,10 @@ import time
 
 import rclpy
 import rclpy.executors
-import rclpy.signals
-import rclpy.time
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+import rclpy.signals
+import rclpy.time
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray

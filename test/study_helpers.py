@@ -1,18 +1,18 @@
-"""Helpers of test_study.py: a plant that fails at a chosen step (a study's run that raises),
+"""
+Helpers of test_study.py: a plant that fails at a chosen step (a study's run that raises),
 and the comparison of a study's rows with ``simulate`` of their resolved scenarios.
 """
 import math
 import os
+from pathlib import Path
 import signal
 import socket
 import subprocess
 import sys
 import time
-from pathlib import Path
 
 import numpy as np
 import pyarrow.parquet as pq
-
 from rl_attack_control.core.scenario import load_scenario
 from rl_attack_control.core.simulation import simulate
 from rl_attack_control.orchestration.study.results import flatten
@@ -75,7 +75,8 @@ def same(a, b) -> bool:
 
 
 def expected_metrics(folder, row):
-    """Flattened metrics of ``simulate`` (the full-trace path) of the row's resolved scenario,
+    """
+    Flattened metrics of ``simulate`` (the full-trace path) of the row's resolved scenario,
     as the summary's command does it: the point's scenario file with ``--set seed=S``.
     """
     path = Path(folder) / 'scenarios' / f'point-{row["point"]:04d}.yaml'
@@ -103,7 +104,8 @@ def free_port():
 
 
 class DaskCluster:
-    """``dask scheduler`` and ``dask worker`` processes on 127.0.0.1 (no nanny: a worker is
+    """
+    ``dask scheduler`` and ``dask worker`` processes on 127.0.0.1 (no nanny: a worker is
     one process, which a test can kill).
     """
 

@@ -1,4 +1,5 @@
-"""Helpers of the node-suite tests: start node processes, talk to them from an rclpy test node.
+"""
+Helpers of the node-suite tests: start node processes, talk to them from an rclpy test node.
 
 Every process gets the test session's ROS_DOMAIN_ID (set by conftest.py) and localhost-only
 discovery; processes are stopped by their own pid (SIGINT, then SIGKILL).
@@ -7,11 +8,11 @@ from __future__ import annotations
 
 import contextlib
 import os
+from pathlib import Path
 import signal
 import subprocess
 import sys
 import time
-from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
 SCENARIOS = REPO / 'config' / 'scenarios'
@@ -19,7 +20,8 @@ SCENARIOS = REPO / 'config' / 'scenarios'
 
 def node_command(name, *ros_args):
     script = Path(sys.executable).parent / name
-    exe = [str(script)] if script.is_file() else [sys.executable, '-m', f'rl_attack_control.nodes.{name}']
+    exe = ([str(script)] if script.is_file()
+           else [sys.executable, '-m', f'rl_attack_control.nodes.{name}'])
     return exe + ['--ros-args', *ros_args]
 
 
@@ -41,8 +43,9 @@ class Processes:
 
     def start(self, label, cmd, cwd=REPO):
         log = open(self.tmp_path / f'{label}.log', 'wb')
-        proc = subprocess.Popen(cmd, cwd=cwd, env=environment(), stdout=log, stderr=subprocess.STDOUT,
-                                stdin=subprocess.DEVNULL, start_new_session=True)
+        proc = subprocess.Popen(cmd, cwd=cwd, env=environment(), stdout=log,
+                                stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
+                                start_new_session=True)
         self.procs[label] = (proc, log)
         return proc
 
@@ -54,7 +57,8 @@ class Processes:
         try:
             return proc.wait(timeout=timeout)
         except subprocess.TimeoutExpired:
-            raise AssertionError(f'{label} still running after {timeout} s; log:\n{self.log(label)}')
+            raise AssertionError(
+                f'{label} still running after {timeout} s; log:\n{self.log(label)}')
 
     def alive(self, label):
         return self.procs[label][0].poll() is None
@@ -75,7 +79,8 @@ class Processes:
 
 @contextlib.contextmanager
 def rclpy_test_node(name, procs_dir=None):
-    """(node, executor, processes): a test node in an rclpy context of its own, spun by a
+    """
+    (node, executor, processes): a test node in an rclpy context of its own, spun by a
     SingleThreadedExecutor, and (with ``procs_dir``) a process group stopped afterwards, else
     None. Everything is shut down on exit. (Its writers have the suite's Fast DDS profile:
     conftest.py.)
@@ -119,7 +124,8 @@ def assert_metrics_equal(got, expected):
             assert got[key] == pytest.approx(value, rel=0, abs=1e-9), key
         elif key == 'weights_final':
             for name in value:
-                np.testing.assert_allclose(got[key][name], value[name], rtol=0, atol=1e-9, err_msg=name)
+                np.testing.assert_allclose(got[key][name], value[name], rtol=0, atol=1e-9,
+                                           err_msg=name)
         elif isinstance(value, list):
             np.testing.assert_allclose(got[key], value, rtol=0, atol=1e-9, err_msg=key)
         else:
@@ -127,7 +133,8 @@ def assert_metrics_equal(got, expected):
 
 
 def assert_metrics_identical(got, expected, path='metrics'):
-    """Every key ``simulate`` writes is in ``got`` with the same value, bit for bit: floats
+    """
+    Every key ``simulate`` writes is in ``got`` with the same value, bit for bit: floats
     compared with ``==`` (JSON keeps a float64 exactly), lists and blocks key by key.
     """
     if isinstance(expected, dict):
@@ -159,7 +166,8 @@ def run_cli(*args, cwd=None, timeout=120):
 
 
 def child_pid(parent, node):
-    """The pid of the ``node`` process (plant, controller, recorder, ...) that ``run`` (pid
+    """
+    The pid of the ``node`` process (plant, controller, recorder, ...) that ``run`` (pid
     ``parent``) started, or None: found by its executable or params file name.
     """
     for entry in Path('/proc').iterdir():
@@ -180,7 +188,8 @@ def child_pid(parent, node):
 
 def copy_log(source, path, data=lambda rec: [rec.data], type_of=lambda topic, type_name: type_name,
              metadata=None):
-    """Copy the MCAP ``source`` to ``path``: each message's bytes replaced by the list
+    """
+    Copy the MCAP ``source`` to ``path``: each message's bytes replaced by the list
     ``data(rec)``, each topic's channel given the type ``type_of(topic, type)``, and the
     metadata records in ``metadata`` replacing the source's of the same name.
     """

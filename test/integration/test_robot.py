@@ -1,4 +1,5 @@
-"""SPEC §6: the controller (and the attacker) facing a ros2_control robot.
+"""
+SPEC §6: the controller (and the attacker) facing a ros2_control robot.
 
 The robot is test/robot_standin.py, a separate process that behaves as joint_state_broadcaster
 + JointGroupEffortController do (ROS-time stamps, more joints than the suite drives and in its
@@ -10,19 +11,18 @@ the suite run in the root namespace: ``report`` reads the suite's topic names, a
 process has a DDS domain of its own (conftest.py).
 """
 import json
+from pathlib import Path
 import signal
 import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
+from rl_attack_control.protocol import messages
+from rl_attack_control.protocol.qos import LATCHED_QOS
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
-
-from rl_attack_control.protocol import messages
-from rl_attack_control.protocol.qos import LATCHED_QOS
-from suite_helpers import REPO, node_command, run_cli, spin_until
+from suite_helpers import node_command, REPO, run_cli, spin_until
 
 TEST_NODE_NAME = 'robot_test'
 STANDIN = Path(__file__).resolve().parents[1] / 'robot_standin.py'
@@ -38,7 +38,8 @@ def robot_command(*extra):
 
 
 class Listener:
-    """The test node's subscriptions: the controller's diagnostics (state_error per step) and
+    """
+    The test node's subscriptions: the controller's diagnostics (state_error per step) and
     whatever else a test asks for.
     """
 
@@ -82,7 +83,8 @@ def last_command(log):
 
 @pytest.mark.parametrize('attacker', [False, True], ids=['direct', 'attacker'])
 def test_the_paper_scenario_tracks_a_ros_time_robot(ros, attacker):
-    """ROS-time stamps (1.8e9 s since the epoch), three joints of which the suite drives one,
+    """
+    ROS-time stamps (1.8e9 s since the epoch), three joints of which the suite drives one,
     plain-data commands: realtime, the controller tracks (before: every state refused as
     `future`, then as `unknown joints`).
     """
@@ -116,7 +118,8 @@ def test_the_paper_scenario_tracks_a_ros_time_robot(ros, attacker):
 
 
 def test_the_paper_scenario_tracks_a_sim_time_robot(ros):
-    """use_sim_time: a /clock publisher (at 5000 s), the robot stamping by it, the controller on
+    """
+    use_sim_time: a /clock publisher (at 5000 s), the robot stamping by it, the controller on
     it (before: refused at start).
     """
     node, executor, procs = ros
@@ -136,7 +139,8 @@ def test_the_paper_scenario_tracks_a_sim_time_robot(ros):
 
 @pytest.mark.parametrize('sig', [signal.SIGINT, signal.SIGTERM], ids=['SIGINT', 'SIGTERM'])
 def test_a_stopped_controller_commands_zero_effort(ros, sig):
-    """The robot's JointGroupEffortController holds the last command: the controller's last
+    """
+    The robot's JointGroupEffortController holds the last command: the controller's last
     word, stopped mid-run, is a zero effort, as ros2_control's effort controllers write when
     deactivated.
     """
@@ -156,7 +160,8 @@ def test_a_stopped_controller_commands_zero_effort(ros, sig):
 
 
 def test_the_recorded_robot_run_reports_its_metrics_and_figures(ros, tmp_path):
-    """The recorder beside the controller; `report` of the log: the robot's states put on the
+    """
+    The recorder beside the controller; `report` of the log: the robot's states put on the
     controller's steps by its time origin, the paper's tracking in the metrics, the figures.
     """
     node, executor, procs = ros
@@ -185,7 +190,8 @@ def test_the_recorded_robot_run_reports_its_metrics_and_figures(ros, tmp_path):
 
 
 def test_a_robot_without_the_driven_joint_is_refused_and_never_commanded(ros):
-    """Every state lacks joint1: each is refused and counted (`joint_names`), and the controller
+    """
+    Every state lacks joint1: each is refused and counted (`joint_names`), and the controller
     commands nothing (no state taken: nothing to answer, nothing gone stale).
     """
     node, executor, procs = ros
@@ -204,7 +210,8 @@ def test_a_robot_without_the_driven_joint_is_refused_and_never_commanded(ros):
 
 
 def test_the_suites_own_plant_runs_realtime_on_an_external_clock(ros):
-    """use_sim_time for every node: a realtime plant node steps on the /clock another node
+    """
+    use_sim_time for every node: a realtime plant node steps on the /clock another node
     publishes (it publishes none itself), the controller's timers run on it too.
     """
     node, executor, procs = ros

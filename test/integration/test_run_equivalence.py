@@ -1,4 +1,5 @@
-"""SPEC §2 lockstep: `rl-attack-control run` (separate processes, real DDS) reproduces
+"""
+SPEC §2 lockstep: `rl-attack-control run` (separate processes, real DDS) reproduces
 `rl-attack-control simulate` (one process) exactly, for every packaged scenario.
 
 Every scenario with an attack runs at its full length (20 s at T = 0.1 s: each attack type
@@ -15,14 +16,13 @@ import time
 
 import numpy as np
 import pytest
-
-from rl_attack_control.io.simulated_run import simulate_to_mcap
-from rl_attack_control.protocol import messages, wire
 from rl_attack_control.core.scenario import load_scenario
 from rl_attack_control.core.simulation import simulate
 from rl_attack_control.io.mcap.reader import McapRunReader, read_messages, read_raw
+from rl_attack_control.io.simulated_run import simulate_to_mcap
+from rl_attack_control.protocol import messages, wire
 from suite_helpers import (assert_metrics_equal, assert_metrics_identical, child_pid, cli,
-                           environment, rclpy_test_node, spin_until, SCENARIOS)
+                           environment, rclpy_test_node, SCENARIOS, spin_until)
 
 
 def short_overrides(path):
@@ -47,7 +47,8 @@ def assert_identical(got, expected, what):
 
 CASES = [(p, []) for p in sorted(SCENARIOS.glob('*.yaml'))] + [
     # an actuator attack past the torque limit: the plant clips what it receives
-    (SCENARIOS / 'actuator_bias.yaml', ['controller.effort_limit=12.0', 'attack.0.amplitude=30.0']),
+    (SCENARIOS / 'actuator_bias.yaml',
+     ['controller.effort_limit=12.0', 'attack.0.amplitude=30.0']),
 ]
 
 
@@ -71,7 +72,8 @@ def test_run_equals_simulate(path, extra, tmp_path):
     assert_metrics_identical(got, expected)
     timing = got['timing']
     assert timing['steps_per_second'] > 0 and timing['deadline_misses'] >= 0
-    assert 0 < timing['latency_ms']['p50'] <= timing['latency_ms']['p99'] <= timing['latency_ms']['max']
+    assert (0 < timing['latency_ms']['p50'] <= timing['latency_ms']['p99']
+            <= timing['latency_ms']['max'])
 
     # per step: the true state the plant published, the weights the controller used
     joints = scenario['plant']['joints']
@@ -82,7 +84,8 @@ def test_run_equals_simulate(path, extra, tmp_path):
             states[step] = x
         else:
             s = messages.parse_weights(rec.msg)
-            weights[messages.section_step(s)] = np.concatenate([s['critic'], s['actor'], s['adversary']])
+            weights[messages.section_step(s)] = np.concatenate(
+                [s['critic'], s['actor'], s['adversary']])
     steps = comp.steps
     assert sorted(states) == list(range(steps + 1))       # 0..N-1 and the final state N
     assert sorted(weights) == list(range(steps + 1))      # used at 0..N-1, and the final ones
@@ -131,7 +134,8 @@ def test_run_equals_simulate(path, extra, tmp_path):
 
 
 def run_and_check_causality(tmp_path, stop_at=()):
-    """Run paper_manipulator at T = 1 ms for 8000 steps; at each recorder progress report in
+    """
+    Run paper_manipulator at T = 1 ms for 8000 steps; at each recorder progress report in
     ``stop_at`` stop the recorder (SIGSTOP) until the loop has run 300 steps past it. Then
     every step of the log must show publish(state k) < publish(command k) < publish(state k + 1)
     (the controller answers state k with command k, the plant publishes state k + 1 only once
@@ -153,8 +157,9 @@ def run_and_check_causality(tmp_path, stop_at=()):
         node.create_subscription(Clock, wire.CLOCK, lambda m: seen.__setitem__('clock', round(
             (m.clock.sec * 10 ** 9 + m.clock.nanosec) / 1e6)),
             QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE))
-        node.create_subscription(Float64MultiArray, '/recorder/progress', lambda m: seen.__setitem__(
-            'progress', max(seen['progress'], messages.parse_counters(m)[0])),
+        node.create_subscription(
+            Float64MultiArray, '/recorder/progress', lambda m: seen.__setitem__(
+                'progress', max(seen['progress'], messages.parse_counters(m)[0])),
             QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE,
                        durability=DurabilityPolicy.TRANSIENT_LOCAL))
         proc = subprocess.Popen(cmd, cwd=tmp_path, env=environment(), stdout=subprocess.PIPE,
@@ -193,7 +198,8 @@ def run_and_check_causality(tmp_path, stop_at=()):
 
 
 def test_the_log_carries_when_each_message_was_published(tmp_path):
-    """The recorder logs the DDS source timestamp as publish time (its SingleThreadedExecutor
+    """
+    The recorder logs the DDS source timestamp as publish time (its SingleThreadedExecutor
     hands over the MessageInfo), not the time it took the message: so the loop's causality shows
     in the log, publish(state k) < publish(command k) < publish(state k + 1) for every one of
     8000 steps at T = 1 ms (run_and_check_causality).
@@ -208,7 +214,8 @@ def test_the_log_carries_when_each_message_was_published(tmp_path):
     'bookkeeping topics still arrive, and the plant holds at progress + recorder_window until '
     'the run times out'))
 def test_the_log_carries_the_causality_after_two_recorder_stalls(tmp_path):
-    """As above, with the recorder stopped (SIGSTOP) twice, at its progress reports of steps 1000
+    """
+    As above, with the recorder stopped (SIGSTOP) twice, at its progress reports of steps 1000
     and 3000, each time until the loop has run 300 steps past it: the recorder should then get
     its backlog writer by writer, with the source timestamps of when each message was sent. The
     stalls are sure to happen: a stopped recorder holds the loop 500 steps past its progress
@@ -218,7 +225,8 @@ def test_the_log_carries_the_causality_after_two_recorder_stalls(tmp_path):
 
 
 def test_a_stopped_recorder_holds_the_loop_instead_of_losing_messages(tmp_path):
-    """Lockstep flow control (nodes/plant.py, nodes/recorder.py): the recorder is stopped
+    """
+    Lockstep flow control (nodes/plant.py, nodes/recorder.py): the recorder is stopped
     (SIGSTOP) for 1.5 s mid-run. The plant goes on to exactly the recorder's last progress p plus
     recorder_window (500) steps and holds there, where the loop would otherwise have run
     thousands of steps past what the publishers keep for the recorder; after SIGCONT the run
@@ -232,7 +240,8 @@ def test_a_stopped_recorder_holds_the_loop_instead_of_losing_messages(tmp_path):
     overrides = ['timing.period=0.001', 'timing.duration=8.0']
     metrics_path = tmp_path / 'm.json'
     cmd = cli() + ['run', str(path), '--out', str(tmp_path / 'run.mcap'), '--metrics',
-                   str(metrics_path), '--domain-id', os.environ['ROS_DOMAIN_ID'], '--timeout', '90',
+                   str(metrics_path), '--domain-id', os.environ['ROS_DOMAIN_ID'],
+                   '--timeout', '90',
                    '--observers', '1']          # this test's link subscribers, from step 0
     for o in overrides:
         cmd += ['--set', o]

@@ -1,4 +1,5 @@
-"""Issue 5: `rl-attack-control run` when things go wrong.
+"""
+Issue 5: `rl-attack-control run` when things go wrong.
 
 - a node killed mid-run (SIGKILL to the controller): `run` names it and how it died, stops the
   others, the MCAP is still finished (summary, readable by McapRunReader and rosbags), non-zero;
@@ -10,27 +11,26 @@
   key or the path, before any process starts.
 """
 import os
+from pathlib import Path
 import signal
 import subprocess
 import time
-from pathlib import Path
 
-import numpy as np
-import pytest
-import yaml
 from diagnostic_msgs.msg import DiagnosticStatus
 from mcap.exceptions import EndOfFile
 from mcap.reader import NonSeekingReader
+import numpy as np
+import pytest
 from rclpy.qos import QoSProfile, ReliabilityPolicy
-from rosgraph_msgs.msg import Clock
-
 from rl_attack_control.cli import main as cli_main
 from rl_attack_control.core.scenario import load_scenario
 from rl_attack_control.core.simulation import simulate
 from rl_attack_control.io.mcap.reader import McapRunReader
 from rl_attack_control.orchestration import suite as suite_module
 from rl_attack_control.protocol import messages, wire
+from rosgraph_msgs.msg import Clock
 from suite_helpers import cli, environment, rclpy_test_node, SCENARIOS
+import yaml
 
 SCENARIO = SCENARIOS / 'paper_manipulator.yaml'
 # 50 000 lockstep steps: stopped long before the end (5000 took under 4 s once the loop got fast,
@@ -131,7 +131,8 @@ def check_mcap(out, complete):
 
 
 def interrupted_run(tmp_path, clock, out, interrupt):
-    """A long run to ``out``, interrupted by ``interrupt(proc, pids)`` once it reached step 30;
+    """
+    A long run to ``out``, interrupted by ``interrupt(proc, pids)`` once it reached step 30;
     returns (proc, stdout, stderr, the nodes' pids) after it ended.
     """
     proc = subprocess.Popen(run_command(SCENARIO, out, LONG), cwd=tmp_path, env=environment(),
@@ -161,7 +162,8 @@ def test_a_node_killed_mid_run_is_named_and_the_mcap_is_finished(tmp_path, clock
 
 
 def logged_states(path):
-    """step -> true state of every /joint_states the MCAP at ``path`` holds so far (our reader
+    """
+    step -> true state of every /joint_states the MCAP at ``path`` holds so far (our reader
     scans a file without summary up to its last complete record).
     """
     states = {}
@@ -173,7 +175,8 @@ def logged_states(path):
 
 
 def test_the_recorder_killed_mid_run_leaves_every_completed_chunk_readable(tmp_path):
-    """SIGKILL to the recorder node itself (no chance to close its file) once its MCAP holds
+    """
+    SIGKILL to the recorder node itself (no chance to close its file) once its MCAP holds
     2000 states: the file has no summary, and every chunk it completed reads back, with our
     reader and with mcap's, as consecutive steps from 0 that are simulate's states bit for bit;
     `run` names the recorder and fails.
@@ -231,7 +234,8 @@ def test_a_signal_to_run_stops_everything_cleanly(tmp_path, clock, sig):
 
 def test_ctrl_c_while_the_metrics_are_computed_says_where_the_complete_log_is(
         tmp_path, capsys, monkeypatch):
-    """After the nodes are done `run` reads the log for its metrics (seconds, for a long run);
+    """
+    After the nodes are done `run` reads the log for its metrics (seconds, for a long run);
     Ctrl-C then printed a 40-line KeyboardInterrupt traceback and left the node-log folder.
     `run` runs in this process so that the SIGINT arrives exactly when the metrics start: the
     function that computes them sends it to this process before doing its work (a signal from
@@ -249,7 +253,7 @@ def test_ctrl_c_while_the_metrics_are_computed_says_where_the_complete_log_is(
     out = tmp_path / 'late.mcap'
     capsys.readouterr()
     rc = cli_main.main(['run', str(SCENARIO), '--out', str(out), '--domain-id',
-                          os.environ['ROS_DOMAIN_ID'], '--timeout', '120'])
+                        os.environ['ROS_DOMAIN_ID'], '--timeout', '120'])
     _, stderr = capsys.readouterr()
     assert computing == [out], 'run never started computing its metrics'
     assert rc == 130 and 'Traceback' not in stderr, stderr
@@ -259,7 +263,8 @@ def test_ctrl_c_while_the_metrics_are_computed_says_where_the_complete_log_is(
 
 
 def test_nodes_do_not_outlive_a_killed_run(tmp_path, clock):
-    """SIGKILL to `run` itself (no chance to clean up): every node gets SIGTERM from the kernel
+    """
+    SIGKILL to `run` itself (no chance to clean up): every node gets SIGTERM from the kernel
     (PR_SET_PDEATHSIG) and shuts down cleanly; the recorder still closes the MCAP.
     """
     out = tmp_path / 'orphan.mcap'
@@ -279,14 +284,16 @@ def test_nodes_do_not_outlive_a_killed_run(tmp_path, clock):
     deadline = time.monotonic() + 20
     while time.monotonic() < deadline and any(alive(p) for p in pids.values()):
         time.sleep(0.1)
-    assert not any(alive(p) for p in pids.values()), {n: cmdline(p) for n, p in pids.items() if alive(p)}
+    assert not any(alive(p) for p in pids.values()), {
+        n: cmdline(p) for n, p in pids.items() if alive(p)}
     check_mcap(out, complete=False)
     _, fd = claim_domain(int(os.environ['ROS_DOMAIN_ID']))       # free again
     os.close(fd)
 
 
 def test_the_plant_stopping_for_safety_fails_the_run_with_its_reason(tmp_path):
-    """x_dot = 500 x: the state overflows to inf within a few steps; the plant stops (exit 5)
+    """
+    x_dot = 500 x: the state overflows to inf within a few steps; the plant stops (exit 5)
     instead of integrating infinities, the controller never commands a non-finite effort.
     """
     scenario = {'name': 'diverging', 'plant': {'type': 'linear', 'A': [[500.0]], 'B': [[0.0]],
@@ -320,7 +327,8 @@ def test_the_plant_stopping_for_safety_fails_the_run_with_its_reason(tmp_path):
 
 def test_gamma_below_the_bound_and_an_unwritable_out_exit_2_before_anything_runs(tmp_path):
     proc = subprocess.run(run_command(SCENARIO, tmp_path / 'x.mcap', ['controller.gamma=2.5']),
-                          cwd=tmp_path, env=environment(), capture_output=True, text=True, timeout=60)
+                          cwd=tmp_path, env=environment(), capture_output=True, text=True,
+                          timeout=60)
     assert proc.returncode == 2, proc.stderr
     assert 'controller.gamma' in proc.stderr and 'gamma* = 3' in proc.stderr
     assert 'ROS_DOMAIN_ID' not in proc.stderr                       # nothing was started

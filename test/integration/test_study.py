@@ -1,4 +1,5 @@
-"""rl-attack-control study (SPEC §7): rows equal simulate to the bit on every engine, resume,
+"""
+rl-attack-control study (SPEC §7): rows equal simulate to the bit on every engine, resume,
 faults, and the errors that stop a study before it runs.
 """
 import csv
@@ -10,10 +11,9 @@ import subprocess
 import time
 
 import pytest
-import yaml
-
-from study_helpers import (DaskCluster, assert_rows_equal_simulate, environment, free_port,
+from study_helpers import (assert_rows_equal_simulate, DaskCluster, environment, free_port,
                            run_study, same, study_command, table)
+import yaml
 
 SMALL = {
     'name': 'small',
@@ -196,7 +196,7 @@ def test_a_changed_study_redoes_the_runs_whose_scenario_changed(tmp_path):
     out = tmp_path / 'out'
     run_study(write(tmp_path, SMALL), '--out', out, '--jobs', 1)
     changed = dict(SMALL, grid=dict(SMALL['grid'], **{'controller.law': ['synchronous',
-                                                                        'computed_torque']}))
+                                                                         'computed_torque']}))
     proc = run_study(write(tmp_path, changed), '--out', out, '--jobs', 1)
     assert '4 of 8 runs to do' in proc.stderr
     rows = assert_rows_equal_simulate(out)
@@ -205,7 +205,7 @@ def test_a_changed_study_redoes_the_runs_whose_scenario_changed(tmp_path):
 
 @pytest.mark.parametrize('signum, code', [(signal.SIGINT, 130), (signal.SIGTERM, 143)])
 def test_a_signal_writes_what_is_done_and_exits_128_plus_it_then_resumes(local_one, tmp_path,
-                                                                       signum, code):
+                                                                         signum, code):
     reference, _ = local_one
     study = dict(SMALL, set={'timing.duration': 20.0, 'timing.period': 0.01}, seeds=3)
     path, out = write(tmp_path, study), tmp_path / 'out'

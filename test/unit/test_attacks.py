@@ -1,7 +1,6 @@
 """The mathematics of every attack of SPEC §2, one test each, on plain arrays."""
 import numpy as np
 import pytest
-
 from rl_attack_control.core.attacks import AttackChain, build_attacks
 
 T = 0.1
@@ -23,7 +22,8 @@ def test_bias_only_inside_its_window():
 
 
 def test_a_window_holds_the_steps_inside_it():
-    """[start, stop) between two steps: from the first step at or after start (0.25 s -> 0.3 s,
+    """
+    [start, stop) between two steps: from the first step at or after start (0.25 s -> 0.3 s,
     not 0.2 s, before the attack began) to the last one before stop; replay records the same way.
     """
     ch = chain({'type': 'bias', 'link': 'actuator', 'start': 0.25, 'stop': 0.55, 'amplitude': 1.0})
@@ -41,15 +41,19 @@ def test_ramp_grows_from_start():
 
 
 def test_sinusoid_phase_and_frequency():
-    ch = chain({'type': 'sinusoid', 'link': 'beta', 'amplitude': 2.0, 'frequency': 2.5, 'phase': 0.0})
+    ch = chain({'type': 'sinusoid', 'link': 'beta', 'amplitude': 2.0, 'frequency': 2.5,
+                'phase': 0.0})
     out = run(ch, [[0.0]] * 5)
     assert np.allclose(out[:, 0], 2.0 * np.sin(2 * np.pi * 2.5 * T * np.arange(5)))
 
 
 def test_noise_is_seeded_gaussian_with_the_given_deviation():
-    a = run(chain({'type': 'noise', 'link': 'sensor', 'amplitude': [0.5, 2.0]}), [[0.0, 0.0]] * 4000)
-    b = run(chain({'type': 'noise', 'link': 'sensor', 'amplitude': [0.5, 2.0]}), [[0.0, 0.0]] * 4000)
-    c = run(chain({'type': 'noise', 'link': 'sensor', 'amplitude': [0.5, 2.0]}, seed=8), [[0.0, 0.0]] * 4000)
+    a = run(chain({'type': 'noise', 'link': 'sensor', 'amplitude': [0.5, 2.0]}),
+            [[0.0, 0.0]] * 4000)
+    b = run(chain({'type': 'noise', 'link': 'sensor', 'amplitude': [0.5, 2.0]}),
+            [[0.0, 0.0]] * 4000)
+    c = run(chain({'type': 'noise', 'link': 'sensor', 'amplitude': [0.5, 2.0]}, seed=8),
+            [[0.0, 0.0]] * 4000)
     assert np.array_equal(a, b) and not np.array_equal(a, c)
     assert np.std(a, axis=0) == pytest.approx([0.5, 2.0], rel=0.05)
     assert abs(np.mean(a[:, 0])) < 0.05
@@ -76,7 +80,8 @@ def test_delay_delivers_old_samples_and_holds_before_history():
 
 
 def test_dos_holds_last_delivered_value_and_counts_drops():
-    ch = chain({'type': 'dos', 'link': 'actuator', 'start': 0.2, 'stop': 0.6, 'burst_on': 0.2, 'burst_off': 0.1})
+    ch = chain({'type': 'dos', 'link': 'actuator', 'start': 0.2, 'stop': 0.6, 'burst_on': 0.2,
+                'burst_off': 0.1})
     out = run(ch, [[float(k)] for k in range(8)])
     # steps 2,3 dropped (hold 1), 4 delivered, 5 dropped (hold 4), 6-7 after the window
     assert out[:, 0].tolist() == [0, 1, 1, 1, 4, 4, 6, 7]
@@ -98,6 +103,7 @@ def test_worst_case_injects_the_controllers_v_hat():
 def test_chain_applies_in_scenario_order_with_independent_streams():
     specs = [{'type': 'scaling', 'link': 'actuator', 'factor': 2.0},
              {'type': 'bias', 'link': 'actuator', 'amplitude': 1.0}]
-    chains = build_attacks([{**s, 'start': 0.0, 'stop': None, 'components': None} for s in specs], T, 0)
+    chains = build_attacks(
+        [{**s, 'start': 0.0, 'stop': None, 'components': None} for s in specs], T, 0)
     assert chains['actuator'].apply(0, np.array([3.0])).tolist() == [7.0]
     assert isinstance(chains['sensor'], AttackChain) and not chains['sensor'].attacks

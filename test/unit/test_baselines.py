@@ -3,15 +3,14 @@ import math
 
 import numpy as np
 import pytest
-
-from rl_attack_control.io.scenarios import scenario_dir
 from rl_attack_control.core.baselines import BaselineError, make_baseline_policy
 from rl_attack_control.core.formulations import TrackingFormulation
 from rl_attack_control.core.plants import Manipulator
 from rl_attack_control.core.references import PaperReference
 from rl_attack_control.core.safety import game_riccati
-from rl_attack_control.core.scenario import ScenarioError, build, load_scenario
+from rl_attack_control.core.scenario import build, load_scenario, ScenarioError
 from rl_attack_control.core.simulation import simulate
+from rl_attack_control.io.scenarios import scenario_dir
 
 PAPER = scenario_dir() / 'paper_manipulator.yaml'
 

@@ -1,10 +1,9 @@
 """Bases, policies and learning laws against finite differences and closed forms (SPEC §1.2-1.3)."""
 import numpy as np
 import pytest
-
 from rl_attack_control.core.bases import GaussianBasis, QuadraticBasis
 from rl_attack_control.core.formulations import ErrorTerms, TrackingFormulation
-from rl_attack_control.core.laws import PaperLaw, ProbingNoise, SynchronousLaw, policies
+from rl_attack_control.core.laws import PaperLaw, policies, ProbingNoise, SynchronousLaw
 from rl_attack_control.core.plants import Manipulator
 from rl_attack_control.core.references import PaperReference
 
@@ -45,7 +44,8 @@ def test_gaussian_basis_is_the_papers():
 
 def random_terms(ne=2, m=1, p=1):
     return ErrorTerms(rng.normal(size=ne), rng.normal(size=ne), rng.normal(size=ne),
-                      rng.normal(size=(ne, m)), rng.normal(size=(ne, p)), np.zeros(m), np.zeros(ne))
+                      rng.normal(size=(ne, m)), rng.normal(size=(ne, p)), np.zeros(m),
+                      np.zeros(ne))
 
 
 def test_policies_are_the_stationary_points_of_the_hamiltonian():
@@ -80,7 +80,8 @@ def test_paper_law_is_gradient_descent_on_the_squared_residual():
 
 
 def test_synchronous_law_at_the_hji_solution():
-    """At the game's solution from scipy's Riccati solver (Wa = Wv = Wc = P) the Bellman
+    """
+    At the game's solution from scipy's Riccati solver (Wa = Wv = Wc = P) the Bellman
     residual vanishes and the critic is at rest (the actor and adversary rates: the finite
     difference and hand-computed tests below).
     """
@@ -90,7 +91,8 @@ def test_synchronous_law_at_the_hji_solution():
     gamma = 5.0
     import scipy.linalg
     A, B, K = np.array([[0, 1], [0, 0.0]]), np.array([[0], [1.0]]), np.array([[1], [1.0]])
-    P = scipy.linalg.solve_continuous_are(A, np.hstack([B, K]), np.eye(2), np.diag([1, -gamma ** 2]))
+    P = scipy.linalg.solve_continuous_are(A, np.hstack([B, K]), np.eye(2),
+                                          np.diag([1, -gamma ** 2]))
     W = basis.weights_from_matrix(P)
     terms = form.evaluate(np.array([0.4, -1.0]), 1.3)
     pol = policies(terms, basis.jacobian(terms.error), (W, W, W), 0.0, gamma, np.eye(2))
@@ -101,7 +103,8 @@ def test_synchronous_law_at_the_hji_solution():
 
 
 def test_synchronous_law_against_finite_differences_of_the_policies():
-    """VL 2010's tuning written with what the policies give, differentiated numerically (not
+    """
+    VL 2010's tuning written with what the policies give, differentiated numerically (not
     the law's own matrices): sigma = dphi/dWc, D1 = 4 (du/dWa)'(du/dWa), E1 = 4 gamma^2
     (dv/dWv)'(dv/dWv); m = sigma / (sigma'sigma + 1)^2 and
     Wc_dot = -a1 m phi, Wa_dot = -a2 {F2 (Wa - Wc) - D1 Wa m'Wc / 4},
@@ -137,7 +140,8 @@ def test_synchronous_law_against_finite_differences_of_the_policies():
 
 
 def test_synchronous_law_by_hand_on_a_scalar_game():
-    """S(e) = e^2 at e = 0.5 (dS = 1), F = 0.2, G = 2, K = 1, delta = 0, gamma = 2, Q = 1,
+    """
+    S(e) = e^2 at e = 0.5 (dS = 1), F = 0.2, G = 2, K = 1, delta = 0, gamma = 2, Q = 1,
     Wc = 1, Wa = 0.5, Wv = 2, gains 10 / 2 / 3, coupling 1, worked on paper:
     u = -G dS Wa / 2 = -0.5, v = K dS Wv / (2 gamma^2) = 0.25, J_e = dS Wc = 1,
     F + G u + K v = -0.55, phi = 0.25 + 0.25 - 4 * 0.0625 - 0.55 = -0.3, sigma = -0.55,

@@ -1,4 +1,5 @@
-"""rl_attack_control.protocol.cdr: plain CDR of JointState, Float64MultiArray and Clock without rclpy.
+"""
+rl_attack_control.protocol.cdr: plain CDR of JointState, Float64MultiArray and Clock without rclpy.
 
 The contract (the module's docstring): the encoders give rclpy's ``serialize_message`` with its
 padding zeroed (``canonical_cdr``); the decoders read little- and big-endian plain CDR, whatever
@@ -13,18 +14,17 @@ import math
 import struct
 import tracemalloc
 
-import numpy as np
-import pytest
 from builtin_interfaces.msg import Time
 from hypothesis import given, HealthCheck, settings, strategies as st
+import numpy as np
+import pytest
 from rclpy.serialization import deserialize_message, serialize_message
+from rl_attack_control.protocol import cdr
+from rl_attack_control.protocol import messages
+from rl_attack_control.protocol.serialization import canonical_cdr
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
-
-from rl_attack_control.protocol import messages
-from rl_attack_control.protocol.serialization import canonical_cdr
-from rl_attack_control.protocol import cdr
 
 SETTINGS = settings(deadline=None, max_examples=250,
                     suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
@@ -52,7 +52,8 @@ def encode(msg):
         return cdr.encode_clock((msg.clock.sec, msg.clock.nanosec))
     if kind(msg) == 'array':
         return cdr.encode_float64_multi_array(
-            msg.data, [(d.label, d.size, d.stride) for d in msg.layout.dim], msg.layout.data_offset)
+            msg.data, [(d.label, d.size, d.stride) for d in msg.layout.dim],
+            msg.layout.data_offset)
     stamp = msg.header.stamp
     return cdr.encode_joint_state((stamp.sec, stamp.nanosec), msg.name, msg.position,
                                   msg.velocity, msg.effort, msg.header.frame_id)
@@ -96,7 +97,8 @@ def assert_view(view, msg):
 
 
 def reference_cdr(msg, little=True, pad=0):
-    """Plain CDR of ``msg`` by the rules alone: each primitive aligned to its size (counted from
+    """
+    Plain CDR of ``msg`` by the rules alone: each primitive aligned to its size (counted from
     the end of the 4-byte header), a sequence's elements aligned only when there are any,
     padding bytes = ``pad``, the whole padded to a multiple of 4.
     """
@@ -152,7 +154,8 @@ def float_of_bits(b):
     return struct.unpack('<d', b.to_bytes(8, 'little'))[0]
 
 
-#: any float64: hypothesis' floats (NaN, inf, -0.0, subnormals) and every bit pattern (NaN payloads)
+#: any float64: hypothesis' floats (NaN, inf, -0.0, subnormals) and every bit pattern
+#: (NaN payloads)
 ANY_FLOAT = st.one_of(st.floats(), st.integers(0, 2 ** 64 - 1).map(float_of_bits),
                       st.sampled_from([-0.0, 5e-324, -2.2250738585072e-308, math.nan, -math.inf]))
 #: text with non-ASCII and empty strings; no NUL: rclpy cuts a string at its first NUL, the
@@ -293,7 +296,8 @@ def array_msg(dims, data=(), offset=0):
 
 
 def test_many_layouts_decode_right_every_time():
-    """More layouts than the cache keeps (64 lengths, 64 per length), each decoded again and
+    """
+    More layouts than the cache keeps (64 lengths, 64 per length), each decoded again and
     again from our bytes, rclpy's (other padding) and big endian, with other data each time.
     """
     layouts = ([[('x' * n, n, 2 * n)] for n in range(90)]                 # 90 layout lengths
@@ -372,7 +376,8 @@ def test_attributes_of_a_view_cannot_be_deleted():
 # ---------------------------------------------------------------------------- 3: malformed input
 
 def decode_or_refuse(decode, data):
-    """``decode(data)``, or None when it raises CdrError naming a field; any other exception
+    """
+    ``decode(data)``, or None when it raises CdrError naming a field; any other exception
     fails the test. A decoded buffer holds no more values than it has bytes for, re-encodes and
     decodes again to the same values, and (strings without NUL) rclpy reads those bytes alike.
     """
@@ -422,7 +427,8 @@ def damaged(draw):
 
 
 BUFFERS = st.one_of(st.binary(max_size=120),
-                    st.builds(lambda h, b: h + b, st.sampled_from([LE, BE]), st.binary(max_size=120)),
+                    st.builds(lambda h, b: h + b, st.sampled_from([LE, BE]),
+                              st.binary(max_size=120)),
                     damaged())
 
 
@@ -449,10 +455,13 @@ CRAFTED = [   # (kind, bytes, field)
     ('joint_state', LE + b'\xff\xff\xff\xff', 'header.stamp'),
     ('joint_state', LE + STAMP + u32(UINT32_MAX) + b'abc\x00', 'header.frame_id'),
     ('joint_state', LE + STAMP + u32(3) + b'abc' + u32(0, 0, 0, 0), 'header.frame_id'),  # no NUL
-    ('joint_state', LE + STAMP + u32(3) + b'\xff\xfe\x00\x00' + u32(0, 0, 0, 0), 'header.frame_id'),
+    ('joint_state', LE + STAMP + u32(3) + b'\xff\xfe\x00\x00' + u32(0, 0, 0, 0),
+     'header.frame_id'),
     ('joint_state', LE + STAMP + FRAME_A + u32(UINT32_MAX) + bytes(16), 'name'),
-    ('joint_state', LE + STAMP + FRAME_A + u32(1, 3) + b'\xc3\x28\x00\x00' + u32(0, 0, 0), 'name[0]'),
-    ('joint_state', LE + STAMP + FRAME_A + u32(2, 2) + b'a\x00\x00\x00' + u32(2) + b'bc', 'name[1]'),
+    ('joint_state', LE + STAMP + FRAME_A + u32(1, 3) + b'\xc3\x28\x00\x00' + u32(0, 0, 0),
+     'name[0]'),
+    ('joint_state', LE + STAMP + FRAME_A + u32(2, 2) + b'a\x00\x00\x00' + u32(2) + b'bc',
+     'name[1]'),
     ('joint_state', LE + STAMP + NO_NAMES + u32(UINT32_MAX) + bytes(16), 'position'),
     ('joint_state', LE + STAMP + NO_NAMES + u32(0, 2 ** 28, 0), 'velocity'),
     ('joint_state', LE + STAMP + NO_NAMES + u32(0, 0, 1) + bytes(4), 'effort'),
@@ -516,7 +525,8 @@ def assert_parsers_agree(parse, msg):
     return expected
 
 
-def js(names=('a', 'b'), position=(1.0, 2.0), velocity=(3.0, 4.0), effort=(), step=7, nanosec=None):
+def js(names=('a', 'b'), position=(1.0, 2.0), velocity=(3.0, 4.0), effort=(), step=7,
+       nanosec=None):
     msg = JointState(name=list(names), position=list(position), velocity=list(velocity),
                      effort=list(effort))
     msg.header.stamp = messages.step_stamp(step, 0.1)
@@ -552,7 +562,8 @@ PARSER_CASES = [   # (parser, message, what it says: 'ok' or the reason)
     ('joint_state', js(names=['a', 'c']), 'joint_names'),
     ('joint_state', js(names=['a'], position=[1.0], velocity=[1.0]), 'joint_names'),
     ('joint_state', js(names=['a', 'a']), 'joint_names'),
-    ('joint_state', js(names=['a', 'b', 'a'], position=[1.0] * 3, velocity=[1.0] * 3), 'joint_names'),
+    ('joint_state', js(names=['a', 'b', 'a'], position=[1.0] * 3, velocity=[1.0] * 3),
+     'joint_names'),
     ('joint_state', js(names=[]), 'joint_names'),
     ('joint_state', js(position=(1.0, math.nan)), 'non_finite'),
     ('joint_state', js(names=['b', 'a'], velocity=(-math.inf, 0.0)), 'non_finite'),
@@ -579,7 +590,8 @@ PARSER_CASES = [   # (parser, message, what it says: 'ok' or the reason)
     ('sectioned', f64([1.0]), 'malformed'),
     ('sectioned', messages.sectioned_array([('step', 3), ('actor', [1.0])]), 'malformed'),
     ('sectioned', array_msg([('step', 1, 1), ('critic', 2, 2)], [3.0, 1.0]), 'wrong_size'),
-    ('sectioned', messages.sectioned_array([('step', 3), ('critic', [1.0, math.inf])]), 'non_finite'),
+    ('sectioned', messages.sectioned_array([('step', 3), ('critic', [1.0, math.inf])]),
+     'non_finite'),
     ('sectioned_any', messages.sectioned_array([('step', 3), ('critic', [math.nan])]), 'ok'),
     ('counters', messages.counters(5, {'stale': 2.0, 'empty': 0.0}), 'ok'),
     ('counters', messages.sectioned_array([('step', 5), ('pair', [1.0, 2.0])]), 'ok'),

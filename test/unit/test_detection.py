@@ -1,4 +1,5 @@
-"""Detect and response (SPEC §8): noise, residual detectors, watermark, on_alarm.
+"""
+Detect and response (SPEC §8): noise, residual detectors, watermark, on_alarm.
 
 Each test runs the shipped scenarios ``detection_paper`` (tracking, noise, the residual
 detectors) and ``detection_replay`` (regulation, the watermark) over a few seeds; the figures
@@ -7,16 +8,15 @@ they print are those of docs/detection.md.
 import json
 
 import numpy as np
-import yaml
 import pytest
-from scipy.stats import binom
-
 from rl_attack_control.cli import main as cli_module
-from rl_attack_control.io.scenarios import scenario_dir
-from rl_attack_control.core.detection import InitialPolicy, chi2_quantile, roc
-from rl_attack_control.core.scenario import ScenarioError, build, load_scenario
+from rl_attack_control.core.detection import chi2_quantile, InitialPolicy, roc
+from rl_attack_control.core.scenario import build, load_scenario, ScenarioError
 from rl_attack_control.core.simulation import simulate
+from rl_attack_control.io.scenarios import scenario_dir
 from rl_attack_control.report.roc import roc_figures, roc_table
+from scipy.stats import binom
+import yaml
 
 SCENARIOS = scenario_dir()
 PAPER = SCENARIOS / 'detection_paper.yaml'

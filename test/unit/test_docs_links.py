@@ -1,8 +1,9 @@
-"""Every relative link in README.md and docs/*.md names a file that exists, and every anchor
+"""
+Every relative link in README.md and docs/*.md names a file that exists, and every anchor
 (#section) a heading of that file, as GitHub renders them.
 """
-import re
 from pathlib import Path
+import re
 
 import pytest
 
@@ -21,7 +22,8 @@ def prose(text):
 
 
 def anchors(path):
-    """GitHub's heading anchors: lower case, punctuation dropped, spaces to hyphens, -N for
+    """
+    GitHub's heading anchors: lower case, punctuation dropped, spaces to hyphens, -N for
     repeats.
     """
     seen = {}
@@ -72,7 +74,8 @@ REPO_PATH = re.compile(r'`((?:test|benchmarks|config|launch|docs|rl_attack_contr
 
 @pytest.mark.parametrize('page', PAGES, ids=lambda p: str(p.relative_to(REPO)))
 def test_named_repository_paths_exist(page):
-    """A file or folder of the repository named in a code span (`test/test_cdr.py`) exists;
+    """
+    A file or folder of the repository named in a code span (`test/test_cdr.py`) exists;
     a pattern (`config/params/<node>.yaml`, `benchmarks/*.py`) matches something.
     """
     missing = []

@@ -1,4 +1,5 @@
-"""The fast paths of the core step against the generic ones (controller.ScalarKernel,
+"""
+The fast paths of the core step against the generic ones (controller.ScalarKernel,
 Manipulator.rk4 and the scalar forms of formulations, bases and laws; SPEC §1.2-§1.5).
 
 The fast paths compute the same formulas in another order, so "the same numbers" means equal to
@@ -12,16 +13,15 @@ import math
 
 import numpy as np
 import pytest
-
-from rl_attack_control.io.scenarios import scenario_dir
 from rl_attack_control.core import simulation
 from rl_attack_control.core.bases import GaussianBasis, QuadraticBasis, scalar_jacobian_parts
 from rl_attack_control.core.controller import ControlStep, ScalarControlStep
 from rl_attack_control.core.formulations import TrackingFormulation
-from rl_attack_control.core.laws import PaperLaw, SynchronousLaw, policies
+from rl_attack_control.core.laws import PaperLaw, policies, SynchronousLaw
 from rl_attack_control.core.plants import LinearPlant, Manipulator, rk4_step
 from rl_attack_control.core.references import PaperReference, ZeroReference
 from rl_attack_control.core.scenario import build, load_scenario
+from rl_attack_control.io.scenarios import scenario_dir
 
 RTOL = 1e-12
 SCENARIOS = sorted(scenario_dir().glob('*.yaml'))
@@ -80,7 +80,8 @@ def test_shipped_scenario_fast_equals_generic(path, monkeypatch):
 
 
 def compressed(path, duration=3.0):
-    """The scenario with its whole schedule (attack windows, delays, bursts, recording, probing)
+    """
+    The scenario with its whole schedule (attack windows, delays, bursts, recording, probing)
     squeezed into ``duration`` seconds at a 0.01 s period: a few hundred steps in which every
     attack acts and the probing switches off.
     """
@@ -155,7 +156,8 @@ SCALAR_CASES = {
 
 @pytest.mark.parametrize('case', SCALAR_CASES, ids=list(SCALAR_CASES))
 def test_random_states_and_weights(case):
-    """Fresh random weights for every step: a vector the guard has just put on its ball sits
+    """
+    Fresh random weights for every step: a vector the guard has just put on its ball sits
     on the boundary, where rounding alone decides whether the next step trips it again.
     """
     rng = np.random.default_rng(11)
@@ -209,7 +211,8 @@ def test_non_finite_state_gives_the_generic_answer():
 
 
 def test_changing_the_controller_between_steps():
-    """Assigning a field drops the kernel; the next step compiles from the new values; weights
+    """
+    Assigning a field drops the kernel; the next step compiles from the new values; weights
     changed in place are the kernel's own; a copy does not share the original's weights.
     """
     rng = np.random.default_rng(2)

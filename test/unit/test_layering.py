@@ -1,10 +1,11 @@
-"""The package's layers depend one way: core <- protocol <- io <- nodes / analysis <- report <-
+"""
+The package's layers depend one way: core <- protocol <- io <- nodes / analysis <- report <-
 orchestration <- cli, nothing imports cli, and no import hides inside a function (except the
 few listed here, each for a reason: a heavy or optional dependency loaded on first use).
 """
 import ast
-import sys
 from pathlib import Path
+import sys
 
 import pytest
 
@@ -138,7 +139,8 @@ def test_no_import_inside_a_function_without_a_reason(path, parts, is_package):
 
 
 def test_the_layering_check_sees_a_wrong_import(tmp_path):
-    """The checks above can fail: io importing nodes or cli, core importing rclpy, and an import
+    """
+    The checks above can fail: io importing nodes or cli, core importing rclpy, and an import
     hidden in a function are each found.
     """
     bad = tmp_path / 'bad.py'

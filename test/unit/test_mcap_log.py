@@ -2,15 +2,13 @@
 
 import json
 import os
+from pathlib import Path
 import shutil
 import signal
 import subprocess
 import sys
 import textwrap
 import time
-from pathlib import Path
-
-import pytest
 
 REPO = Path(__file__).resolve().parents[2]
 VENV = REPO / '.venv'
@@ -18,17 +16,18 @@ if not os.environ.get('AMENT_PREFIX_PATH') and (VENV / 'share' / 'ament_index').
     os.environ['AMENT_PREFIX_PATH'] = str(VENV)
 
 from builtin_interfaces.msg import Time  # noqa: E402
+import pytest  # noqa: E402
+from rl_attack_control import __version__  # noqa: E402
+from rl_attack_control.io.mcap import msgdefs  # noqa: E402
+from rl_attack_control.io.mcap.qos_yaml import (  # noqa: E402
+    normalize_qos_yaml, qos_profile_yaml, qos_profiles_yaml)
+from rl_attack_control.io.mcap.reader import (  # noqa: E402
+    McapRunReader, read_messages, read_metadata, read_raw)
+from rl_attack_control.io.mcap.writer import McapRunWriter  # noqa: E402
+from rl_attack_control.protocol.serialization import serialize  # noqa: E402
 from rosgraph_msgs.msg import Clock  # noqa: E402
 from sensor_msgs.msg import JointState  # noqa: E402
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension  # noqa: E402
-
-from rl_attack_control import __version__  # noqa: E402
-from rl_attack_control.io.mcap import msgdefs  # noqa: E402
-from rl_attack_control.io.mcap.qos_yaml import (normalize_qos_yaml, qos_profile_yaml,
-                                                qos_profiles_yaml)
-from rl_attack_control.io.mcap.reader import McapRunReader, read_messages, read_metadata, read_raw
-from rl_attack_control.io.mcap.writer import McapRunWriter
-from rl_attack_control.protocol.serialization import serialize
 
 JS, ARR, CLK = 'sensor_msgs/msg/JointState', 'std_msgs/msg/Float64MultiArray', \
     'rosgraph_msgs/msg/Clock'
@@ -39,7 +38,7 @@ N_STEPS = 40
 def _env():
     env = dict(os.environ)
     env['PYTHONPATH'] = os.pathsep.join([str(REPO)] + ([env['PYTHONPATH']]
-                                                      if env.get('PYTHONPATH') else []))
+                                                       if env.get('PYTHONPATH') else []))
     env.setdefault('AMENT_PREFIX_PATH', str(VENV))
     return env
 
@@ -132,7 +131,7 @@ def test_field_type_parsing_primitives_bounds_arrays(tmp_path, monkeypatch):
     (pkg / 'msg').mkdir(parents=True)
     (tmp_path / 'share' / 'ament_index' / 'resource_index' / 'packages').mkdir(parents=True)
     (tmp_path / 'share' / 'ament_index' / 'resource_index' / 'packages' / 'demo_msgs').touch()
-    (pkg / 'msg' / 'Demo.msg').write_text(textwrap.dedent('''\
+    (pkg / 'msg' / 'Demo.msg').write_text(textwrap.dedent("""\
         # comment with std_msgs/Bogus inside
         Header header            # ROS 1 style -> std_msgs/Header
         string<=5 short_name
@@ -142,7 +141,7 @@ def test_field_type_parsing_primitives_bounds_arrays(tmp_path, monkeypatch):
         Inner[] inners
         int32 CONST=3
         string GREETING="a # not a comment start"
-        '''))
+        """))
     (pkg / 'msg' / 'Inner.msg').write_text('uint8 x\n')
     monkeypatch.setenv('AMENT_PREFIX_PATH',
                        os.pathsep.join([str(tmp_path), os.environ['AMENT_PREFIX_PATH']]))
@@ -166,7 +165,7 @@ def test_unknown_types_raise_clear_errors():
 
 def test_qos_yaml_format():
     text = qos_profile_yaml('reliable', 'transient_local', 7)
-    assert text == textwrap.dedent('''\
+    assert text == textwrap.dedent("""\
         - history: keep_last
           depth: 7
           reliability: reliable
@@ -181,7 +180,7 @@ def test_qos_yaml_format():
           liveliness_lease_duration:
             sec: 9223372036
             nsec: 854775807
-          avoid_ros_namespace_conventions: false''')
+          avoid_ros_namespace_conventions: false""")
     # rosbag2 <= Iron wrote integer enums: normalized to Jazzy names
     old = text.replace('keep_last', '1').replace('reliability: reliable', 'reliability: 1') \
         .replace('transient_local', '1').replace('liveliness: automatic', 'liveliness: 1')
@@ -375,7 +374,6 @@ def test_truncated_file_yields_complete_prefix(tmp_path):
     assert last > 250
 
 
-
 def _chunked_log(path, steps=300):
     with McapRunWriter(path, chunk_size=2048, metadata={'config': {'a': 'b'}}) as w:
         w.add_topic('/joint_states', JS)
@@ -383,12 +381,14 @@ def _chunked_log(path, steps=300):
             w.write('/joint_states', serialize(_joint_state(k)), k * T)
     with open(path, 'rb') as f:
         from mcap.reader import make_reader
-        chunks = sorted(make_reader(f).get_summary().chunk_indexes, key=lambda c: c.chunk_start_offset)
+        chunks = sorted(make_reader(f).get_summary().chunk_indexes,
+                        key=lambda c: c.chunk_start_offset)
     return chunks
 
 
 def _log_with_a_corrupted_chunk(tmp_path):
-    """A 300-step log with 8 bytes in the middle of its middle chunk flipped: (path, that
+    """
+    A 300-step log with 8 bytes in the middle of its middle chunk flipped: (path, that
     chunk's index record).
     """
     path = tmp_path / 'log.mcap'
@@ -403,7 +403,8 @@ def _log_with_a_corrupted_chunk(tmp_path):
 
 
 def test_a_corrupted_chunk_is_reported_or_skipped(tmp_path):
-    """D5: a chunk whose bytes were altered (not cut): via the summary, one McapReadError
+    """
+    D5: a chunk whose bytes were altered (not cut): via the summary, one McapReadError
     (not a KeyError or ZstdError); the linear scan skips that chunk and reads the others.
     """
     from rl_attack_control.io.mcap.reader import McapReadError
@@ -427,7 +428,8 @@ def test_a_corrupted_chunk_is_reported_or_skipped(tmp_path):
 
 
 def test_replay_reads_a_corrupted_log_record_by_record(tmp_path):
-    """replay (the verb and the node share replay_records) plays what is intact of a log whose
+    """
+    replay (the verb and the node share replay_records) plays what is intact of a log whose
     chunk CRC fails, as report does, instead of refusing the whole file.
     """
     from rl_attack_control.nodes.player import load_recording
@@ -467,7 +469,8 @@ def test_the_scan_never_reads_more_than_the_file(tmp_path):
         first += 9 + int.from_bytes(good[first + 1:first + 9], 'little')
     data = good[:first + 1] + (2 ** 62).to_bytes(8, 'little') + good[first + 9:]
     (tmp_path / 'huge.mcap').write_bytes(data)
-    assert [r for r in _scan_records(tmp_path / 'huge.mcap') if type(r).__name__ == 'Message'] == []
+    assert [r for r in _scan_records(tmp_path / 'huge.mcap')
+            if type(r).__name__ == 'Message'] == []
 
     sizes = []
 
@@ -479,7 +482,7 @@ def test_the_scan_never_reads_more_than_the_file(tmp_path):
     assert max(sizes) <= len(data)
 
 
-SIGKILL_SCRIPT = r'''
+SIGKILL_SCRIPT = r"""
 import os, signal, sys
 from sensor_msgs.msg import JointState
 from rl_attack_control.io.mcap.writer import McapRunWriter
@@ -499,7 +502,7 @@ for k in range(n_flushed, n_flushed + 20):   # stays in the open chunk: lost on 
     w.write('/joint_states', msg(k), k * 1000)
 print(n_flushed, flush=True)
 os.kill(os.getpid(), signal.SIGKILL)
-'''
+"""
 
 
 def test_sigkill_leaves_readable_chunks(tmp_path):
@@ -537,7 +540,7 @@ def test_sigkill_leaves_readable_chunks(tmp_path):
     assert seen == ks
 
 
-SIGTERM_SCRIPT = r'''
+SIGTERM_SCRIPT = r"""
 import os, signal, sys, json
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
@@ -572,7 +575,7 @@ try:
 finally:
     print(json.dumps({'ok': ok, 'counts': w.counts, 'closed': w.closed,
                       'dropped': w.dropped, **state}), flush=True)
-'''
+"""
 
 
 @pytest.mark.parametrize('mode', ['flag', 'raise'])
@@ -744,7 +747,8 @@ def test_unclosed_writer_is_closed_at_interpreter_exit(tmp_path):
     path = tmp_path / 'atexit.mcap'
     script = ('import sys\n'
               'from rosgraph_msgs.msg import Clock\n'
-              'from rl_attack_control.io.mcap.writer import McapRunWriter\nfrom rl_attack_control.protocol.serialization import serialize\n'
+              'from rl_attack_control.io.mcap.writer import McapRunWriter\n'
+              'from rl_attack_control.protocol.serialization import serialize\n'
               'w = McapRunWriter(sys.argv[1])\n'
               "w.add_topic('/clock', 'rosgraph_msgs/msg/Clock')\n"
               'for k in range(100):\n'
@@ -780,7 +784,8 @@ def test_write_errors_surface_naming_the_path(tmp_path):
 
 @pytest.mark.parametrize('signum', [signal.SIGTERM, signal.SIGINT])
 def test_simulate_out_stopped_by_a_signal_closes_its_log(tmp_path, signum):
-    """SPEC §3: a log survives SIGINT/SIGTERM with a valid summary.
+    """
+    SPEC §3: a log survives SIGINT/SIGTERM with a valid summary.
 
     `simulate --out` ended on SIGTERM without one (rosbags and mcap_ros2 refused the file) and
     printed a traceback on SIGINT; it now closes the log, says so, and exits 128 + signal.

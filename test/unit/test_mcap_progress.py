@@ -1,4 +1,5 @@
-"""GrowingLog (io/mcap_progress.py): how far a run log being written has got, from its chunk
+"""
+GrowingLog (io/mcap_progress.py): how far a run log being written has got, from its chunk
 headers, for run's progress bar.
 """
 from rl_attack_control.core.scenario import load_scenario

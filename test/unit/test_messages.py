@@ -4,11 +4,10 @@ import math
 import numpy as np
 import pytest
 from rclpy.serialization import deserialize_message, serialize_message
+from rl_attack_control.core.scenario import build, load_scenario
+from rl_attack_control.protocol import messages, wire
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
-
-from rl_attack_control.protocol import messages, wire
-from rl_attack_control.core.scenario import build, load_scenario
 from suite_helpers import SCENARIOS
 
 
@@ -38,8 +37,10 @@ def test_joint_state_matches_joints_by_name():
     (JointState(name=['a', 'a'], position=[1.0, 2.0], velocity=[0.0, 0.0]), 'joint_names', 'name'),
     (JointState(name=['a', 'b'], position=[1.0], velocity=[0.0, 0.0]), 'wrong_size', 'position'),
     (JointState(name=['a', 'b'], position=[1.0, 2.0], velocity=[]), 'wrong_size', 'velocity'),
-    (JointState(name=['a', 'b'], position=[1.0, math.nan], velocity=[0.0, 0.0]), 'non_finite', 'position'),
-    (JointState(name=['a', 'b'], position=[1.0, 2.0], velocity=[math.inf, 0.0]), 'non_finite', 'velocity'),
+    (JointState(name=['a', 'b'], position=[1.0, math.nan], velocity=[0.0, 0.0]),
+     'non_finite', 'position'),
+    (JointState(name=['a', 'b'], position=[1.0, 2.0], velocity=[math.inf, 0.0]),
+     'non_finite', 'velocity'),
 ])
 def test_joint_state_rejections_name_reason_and_field(msg, reason, field):
     with pytest.raises(messages.Rejected) as info:
@@ -59,7 +60,8 @@ def test_effort_array_is_plain_data_with_an_optional_step_tag():
     tagged = roundtrip(messages.effort_array([0.1 + 0.2], 42))
     step, values = messages.parse_effort(tagged, 1)
     assert step == 42 and values.tolist() == [0.1 + 0.2]
-    for msg, reason in [(Float64MultiArray(), 'empty'), (messages.effort_array([1.0, 2.0]), 'wrong_size'),
+    for msg, reason in [(Float64MultiArray(), 'empty'),
+                        (messages.effort_array([1.0, 2.0]), 'wrong_size'),
                         (messages.effort_array([math.nan]), 'non_finite')]:
         with pytest.raises(messages.Rejected) as info:
             messages.parse_effort(msg, 1)
@@ -77,7 +79,8 @@ def test_sectioned_diagnostics_weights_injected():
     assert list(diag) == list(wire.DIAGNOSTICS_SECTIONS)
     assert messages.section_step(diag) == 0
     assert diag['v_hat'].tolist() == out.v_hat.tolist() and diag['residual'][0] == out.residual
-    w = messages.parse_weights(roundtrip(messages.weights(0, out.critic, out.actor, out.adversary)))
+    w = messages.parse_weights(
+        roundtrip(messages.weights(0, out.critic, out.actor, out.adversary)))
     assert w['critic'].tolist() == out.critic.tolist()
     msg = messages.sectioned_array([('step', 1), ('a', [1.0, 2.0])])
     assert [(d.label, d.size, d.stride) for d in msg.layout.dim] == [('step', 1, 1), ('a', 2, 2)]

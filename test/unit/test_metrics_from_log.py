@@ -1,4 +1,5 @@
-"""`report`'s (and so `run`'s) metrics from a log that holds more than the suite sent.
+"""
+`report`'s (and so `run`'s) metrics from a log that holds more than the suite sent.
 
 A `run` log is the wire: the recorder writes every message published on the run's topics, so
 besides the suite's own it may hold foreign, duplicate, non-finite, malformed and out-of-range
@@ -10,19 +11,18 @@ import math
 
 import numpy as np
 import pytest
-from sensor_msgs.msg import JointState
-
-from rl_attack_control.protocol import messages
-from rl_attack_control.io.simulated_run import simulate_to_mcap
 from rl_attack_control.analysis.metrics import metrics_from_mcap, recorder_block
 from rl_attack_control.analysis.runlog import load_run
-from rl_attack_control.protocol import wire
 from rl_attack_control.core.scenario import load_scenario
 from rl_attack_control.core.simulation import simulate
 from rl_attack_control.io.mcap.reader import read_metadata, read_raw
 from rl_attack_control.io.mcap.writer import McapRunWriter
+from rl_attack_control.io.simulated_run import simulate_to_mcap
+from rl_attack_control.protocol import messages
+from rl_attack_control.protocol import wire
 from rl_attack_control.protocol.serialization import serialize
-from suite_helpers import SCENARIOS, assert_metrics_equal, copy_log
+from sensor_msgs.msg import JointState
+from suite_helpers import assert_metrics_equal, copy_log, SCENARIOS
 
 JS, ARR = 'sensor_msgs/msg/JointState', 'std_msgs/msg/Float64MultiArray'
 NAN = float('nan')
@@ -34,7 +34,8 @@ CASES = {
 
 
 def foreign_messages(scenario, attacked):
-    """(topic, type, message, log/publish time, placement, unreadable) of what to add to a clean
+    """
+    (topic, type, message, log/publish time, placement, unreadable) of what to add to a clean
     log: placement 'before' writes it just before the real message of the same topic and log
     time, 'after' just after it, 'end' at the end of the file; ``unreadable``: refused by the
     parsers for more than non-finite values (counted in ``unreadable_messages``).
@@ -103,7 +104,8 @@ def foreign_messages(scenario, attacked):
 
 
 def doctor(source, path, extra):
-    """Copy the log ``source`` to ``path`` with the ``extra`` messages of
+    """
+    Copy the log ``source`` to ``path`` with the ``extra`` messages of
     :func:`foreign_messages` placed around the real ones.
     """
     clean = load_run(source)
@@ -162,7 +164,8 @@ def test_foreign_messages_do_not_change_the_metrics(name, tmp_path):
 
 
 def test_a_step_known_only_by_a_non_finite_effort_keeps_it(tmp_path):
-    """With no accepted message for a step, a non-finite one is used (finite: false), as for a
+    """
+    With no accepted message for a step, a non-finite one is used (finite: false), as for a
     diverged simulate log; an accepted one for the same step published later still wins.
     """
     scenario = load_scenario(SCENARIOS / 'paper_manipulator.yaml', CASES['paper_manipulator'])
@@ -186,7 +189,8 @@ def test_a_step_known_only_by_a_non_finite_effort_keeps_it(tmp_path):
 
 
 def test_recorder_block_counts_what_the_recorder_accepted():
-    """``lost`` compares the nodes' sent counts with what the recorder counted as theirs
+    """
+    ``lost`` compares the nodes' sent counts with what the recorder counted as theirs
     (``accepted:``), not with everything it wrote (``received:``, foreign messages included).
     """
     record = {'complete': 'true',
@@ -211,7 +215,8 @@ GARBAGE = b'\x00\x01\x00\x00\xff\xff\xff\x7f'     # a CDR header, then a sequenc
 
 
 def test_undecodable_messages_are_skipped_and_counted(tmp_path):
-    """D4: bytes that are not CDR of the topic's type (anyone may publish them during `run`,
+    """
+    D4: bytes that are not CDR of the topic's type (anyone may publish them during `run`,
     the recorder writes them) are counted in `unreadable_messages`, nothing else changes.
     """
     scenario = load_scenario(SCENARIOS / 'paper_manipulator.yaml', CASES['paper_manipulator'])

@@ -1,4 +1,5 @@
-"""The paper's scenario (SPEC §1.5), recommended settings versus the literal law (issue 2), and
+"""
+The paper's scenario (SPEC §1.5), recommended settings versus the literal law (issue 2), and
 every shipped attack scenario at its full length, so that each attack acts and shows.
 
 Each attack's bound compares the attack window [start, stop) of the scenario with the same
@@ -9,17 +10,17 @@ attack must do.
 """
 import numpy as np
 import pytest
-
-from rl_attack_control.io.scenarios import scenario_dir
 from rl_attack_control.core.scenario import load_scenario
 from rl_attack_control.core.simulation import simulate
+from rl_attack_control.io.scenarios import scenario_dir
 
 PAPER = scenario_dir() / 'paper_manipulator.yaml'
 
 
 @pytest.mark.parametrize('period, bound', [(0.1, 0.08), (0.01, 0.01)])
 def test_paper_manipulator_tracks(period, bound):
-    """Late RMS position error: 0.066 rad at T = 0.1 s, 0.0067 at T = 0.01 s (docs/results.md).
+    """
+    Late RMS position error: 0.066 rad at T = 0.1 s, 0.0067 at T = 0.01 s (docs/results.md).
 
     Most of it is the zero-order hold of a feedforward that changes within the period, an error
     proportional to T: the bound at T = 0.1 s is the measured figure + 20 %, at 0.01 s a tenth of
@@ -34,7 +35,8 @@ def test_paper_manipulator_tracks(period, bound):
 
 
 def test_without_feedback_learning_the_recommended_scenario_still_needs_its_feedforward():
-    """Dropping the model feedforward degrades tracking by a factor of 36 (2.35 against
+    """
+    Dropping the model feedforward degrades tracking by a factor of 36 (2.35 against
     0.066 rad): a feedforward that did nothing, or half of what it should, fails 10x.
     """
     base, _, _ = simulate(load_scenario(PAPER))
@@ -43,7 +45,8 @@ def test_without_feedback_learning_the_recommended_scenario_still_needs_its_feed
 
 
 def test_paper_literal_law_fails_to_track_position():
-    """SPEC §1.4: g' eta = eta_2, the literal law has no position feedback.
+    """
+    SPEC §1.4: g' eta = eta_2, the literal law has no position feedback.
 
     The late RMS error (7.19 rad) exceeds the reference's own amplitude (4.08 rad): it does not
     track at all. Bounds +-10 % of the measured figure, so that a change that "fixes" the literal
@@ -69,7 +72,8 @@ def test_every_shipped_scenario_runs_finite_at_its_full_length():
 # ------------------------------------------------------------------------- each attack acts
 
 class Window:
-    """One attack scenario run at full length, with and without its attack, cut to the
+    """
+    One attack scenario run at full length, with and without its attack, cut to the
     attack's window [start, stop).
     """
 
@@ -106,7 +110,8 @@ def windows():
 
 
 def test_actuator_bias_offsets_the_position_by_its_steady_state(windows):
-    """A constant torque d on the filtered-error loop z_dot = -delta z + d holds
+    """
+    A constant torque d on the filtered-error loop z_dot = -delta z + d holds
     z = d / delta, so e_q = d / (delta Lambda) = 2 / (3 * 2) = 0.33 rad, less what the learned
     actor adds to the feedback (measured mean 0.290 rad). Bounds: 0.22 (below it, half the
     amplitude, 0.146) to 0.36 (the loop's value + 8 %); a flipped sign gives -0.285.
@@ -119,7 +124,8 @@ def test_actuator_bias_offsets_the_position_by_its_steady_state(windows):
 
 
 def test_actuator_dos_drops_its_share_of_commands_and_shakes_the_velocity(windows):
-    """p = 0.3 over 100 steps: the share of commands the plant did not get (it held the last
+    """
+    p = 0.3 over 100 steps: the share of commands the plant did not get (it held the last
     one) is 0.3 within three binomial standard deviations (+-0.14). The held commands raise the
     window's RMS velocity error 1.89x over the clean run; bounds 1.6 to 2.3 (p = 0.15 gives
     1.40).
@@ -131,7 +137,8 @@ def test_actuator_dos_drops_its_share_of_commands_and_shakes_the_velocity(window
 
 
 def test_actuator_sine_shakes_the_velocity_at_its_amplitude(windows):
-    """2 N m at 1 Hz through z_dot = -3 z + d, e = z / (s + 2): the velocity error gains a
+    """
+    2 N m at 1 Hz through z_dot = -3 z + d, e = z / (s + 2): the velocity error gains a
     1 Hz component of amplitude 2 * 0.137 = 0.27 rad/s. Measured: RMS velocity error 0.276
     rad/s in the window against 0.153 clean; bounds 0.22 to 0.33 rad/s (half the amplitude
     gives 0.194).
@@ -142,7 +149,8 @@ def test_actuator_sine_shakes_the_velocity_at_its_amplitude(windows):
 
 
 def test_beta_sine_moves_the_position(windows):
-    """0.5 sin(pi t) on the adversary channel: position RMS in the window 2.57x the clean
+    """
+    0.5 sin(pi t) on the adversary channel: position RMS in the window 2.57x the clean
     run's; bounds 2.0 to 3.2 (half the amplitude gives 1.52).
     """
     w = windows('beta_sine')
@@ -151,7 +159,8 @@ def test_beta_sine_moves_the_position(windows):
 
 
 def test_sensor_delay_breaks_the_loop(windows):
-    """The controller sees the state of 0.3 s (three steps) ago, exactly; the loop then breaks:
+    """
+    The controller sees the state of 0.3 s (three steps) ago, exactly; the loop then breaks:
     position RMS 20x the clean run's (the delayed loop is chaotic, so the bound is loose: 10x;
     half the delay gives 4.9x).
     """
@@ -163,7 +172,8 @@ def test_sensor_delay_breaks_the_loop(windows):
 
 
 def test_sensor_noise_is_seen_with_its_amplitude(windows):
-    """The controller's view differs from the true state by noise of standard deviation
+    """
+    The controller's view differs from the true state by noise of standard deviation
     (0.05 rad, 0.2 rad/s): the sample deviation over 150 steps is within 17 % (three standard
     errors, 1 / sqrt(2 n) each) of that. It raises the velocity error's RMS by 11 %; bound 5 %
     (half the amplitude gives 3 %).
@@ -176,7 +186,8 @@ def test_sensor_noise_is_seen_with_its_amplitude(windows):
 
 
 def test_sensor_replay_plays_the_recording_back_and_breaks_the_loop(windows):
-    """While active (10-16 s) the controller sees the states of 4-8 s again, cyclically,
+    """
+    While active (10-16 s) the controller sees the states of 4-8 s again, cyclically,
     exactly; acting on them the loop is lost: position RMS above 10 rad (measured 44 rad)
     against 0.066 clean.
     """
@@ -191,7 +202,8 @@ def test_sensor_replay_plays_the_recording_back_and_breaks_the_loop(windows):
 
 
 def test_worst_case_attack_hurts_more_than_no_attack(windows):
-    """The adversary plays the controller's own v_hat, exactly; being the game's worst case it
+    """
+    The adversary plays the controller's own v_hat, exactly; being the game's worst case it
     raises the position RMS (1.19x the clean run's); bounds 1.1 to 1.4. With its sign flipped
     it helps (0.83x); at half gain 1.09x.
     """
@@ -202,5 +214,6 @@ def test_worst_case_attack_hurts_more_than_no_attack(windows):
 
 def test_every_shipped_attack_type_has_a_test_here():
     tested = {'bias', 'dos', 'sinusoid', 'delay', 'noise', 'replay', 'worst_case'}
-    shipped = {a['type'] for p in scenario_dir().glob('*.yaml') for a in load_scenario(p)['attack']}
+    shipped = {a['type'] for p in scenario_dir().glob('*.yaml')
+               for a in load_scenario(p)['attack']}
     assert shipped <= tested, shipped - tested

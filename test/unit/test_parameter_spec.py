@@ -1,14 +1,14 @@
-"""nodes/parameter_spec.py: every parameter written once; the params files and docs/nodes.md
+"""
+nodes/parameter_spec.py: every parameter written once; the params files and docs/nodes.md
 agree with it.
 """
 from pathlib import Path
 
 import pytest
-import yaml
-
 from rl_attack_control.nodes import parameter_spec
-from rl_attack_control.nodes.parameter_spec import (SPECS, SUITE_PARAMETERS, check_values,
-                                                    markdown_table, update_markdown)
+from rl_attack_control.nodes.parameter_spec import (check_values, markdown_table, SPECS,
+                                                    SUITE_PARAMETERS, update_markdown)
+import yaml
 
 REPO = Path(__file__).resolve().parents[2]
 PARAMS = sorted((REPO / 'config' / 'params').glob('*.yaml'))
@@ -47,14 +47,15 @@ def test_suite_parameters_are_the_names_of_the_specs():
 def test_a_table_has_a_row_per_parameter():
     table = markdown_table('controller')
     assert table.count('\n') == 2 + len(SPECS['controller'])
-    assert '| `on_stale` | string | \'zero\' | zero \\| hold |' in table
+    assert "| `on_stale` | string | 'zero' | zero \\| hold |" in table
 
 
 def test_the_markers_are_filled_and_an_unknown_node_is_an_error():
     text = 'a\n<!-- parameters:replay:begin -->\nold\n<!-- parameters:replay:end -->\nb\n'
     new = update_markdown(text)
     assert new.startswith('a\n<!-- parameters:replay:begin -->\n| parameter |')
-    assert '`rate`' in new and 'old' not in new and new.endswith('<!-- parameters:replay:end -->\nb\n')
+    assert '`rate`' in new and 'old' not in new and new.endswith(
+        '<!-- parameters:replay:end -->\nb\n')
     assert update_markdown(new) == new
     with pytest.raises(ValueError, match='parameters:robot: no such node'):
         update_markdown('<!-- parameters:robot:begin -->\n<!-- parameters:robot:end -->')

@@ -1,14 +1,14 @@
-"""SPEC §6 on the wire: a robot's JointState (every joint, its own order, ROS-time stamps) and
+"""
+SPEC §6 on the wire: a robot's JointState (every joint, its own order, ROS-time stamps) and
 what the attacker forwards of it.
 """
 import numpy as np
 import pytest
-from sensor_msgs.msg import JointState
-
 from rl_attack_control.analysis.robot_log import hold_state_gaps
 from rl_attack_control.protocol import cdr, messages
 from rl_attack_control.protocol.robot_wire import (forward_joint_state_cdr, origin_of_sections,
                                                    time_origin_section)
+from sensor_msgs.msg import JointState
 
 JOINTS = ['joint_a', 'joint_b']
 EPOCH_NS = 1_766_000_000_123_456_789        # a ROS-time stamp: wall clock since the epoch

@@ -1,17 +1,17 @@
-"""`rl-attack-control run` takes a DDS domain of its own (api/run.py ``claim_domain``): two runs on
+"""
+`rl-attack-control run` takes a DDS domain of its own (api/run.py ``claim_domain``): two runs on
 one machine never share a domain, whose nodes would take each other's messages.
 
 ROS-free: the lock files live in a temporary directory of the test's own.
 """
 import os
+from pathlib import Path
 import signal
 import subprocess
 import sys
 import tempfile
-from pathlib import Path
 
 import pytest
-
 from rl_attack_control.orchestration import domains
 from suite_helpers import cli, SCENARIOS
 
@@ -75,7 +75,8 @@ def test_without_a_domain_each_run_gets_a_free_private_one(lock_dir, monkeypatch
 
 
 def test_a_killed_run_frees_its_domain(lock_dir):
-    """The lock is the open descriptor: SIGKILL, with no chance to clean up, still frees it.
+    """
+    The lock is the open descriptor: SIGKILL, with no chance to clean up, still frees it.
 
     The holder named is a process that has the file open (found in /proc/*/fd), never merely the
     pid the file names.
@@ -116,7 +117,8 @@ def test_run_refuses_a_domain_another_run_holds_before_starting_anything(lock_di
 
 
 def test_a_planted_lock_file_is_refused_not_followed(lock_dir, monkeypatch):
-    """A symlink or a FIFO where a lock file should be (another user may plant them in /tmp)
+    """
+    A symlink or a FIFO where a lock file should be (another user may plant them in /tmp)
     is neither written through nor opened for ever: a requested domain is refused naming the
     file, and a private domain is looked for elsewhere.
     """
@@ -125,8 +127,9 @@ def test_a_planted_lock_file_is_refused_not_followed(lock_dir, monkeypatch):
     os.symlink(victim, lock_dir / 'rl_attack_control_domain_3.lock')
     os.mkfifo(lock_dir / 'rl_attack_control_domain_4.lock')
     for domain in (3, 4):
-        with pytest.raises(ValueError, match=rf"^--domain-id: cannot take ROS_DOMAIN_ID={domain}'s "
-                                             rf"lock: .*rl_attack_control_domain_{domain}.lock"):
+        with pytest.raises(ValueError,
+                           match=rf"^--domain-id: cannot take ROS_DOMAIN_ID={domain}'s "
+                                 rf'lock: .*rl_attack_control_domain_{domain}.lock'):
             domains.claim_domain(domain)
     assert victim.read_text() == 'precious'
     monkeypatch.setattr(domains, 'PRIVATE_DOMAINS', range(3, 6))

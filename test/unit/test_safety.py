@@ -1,16 +1,16 @@
-"""core.safety: the guards the nodes use, and the H-infinity check of controller.gamma, whose
+"""
+core.safety: the guards the nodes use, and the H-infinity check of controller.gamma, whose
 game Riccati solution (numpy only, from the Hamiltonian) is compared with scipy's.
 """
 import math
 
 import numpy as np
 import pytest
-import scipy.linalg
-
+from rl_attack_control.core.safety import (attenuation_bound, error_game, game_riccati,
+                                           matrix_sign, saturate, StateBound, Watchdog)
+from rl_attack_control.core.scenario import build, load_scenario, ScenarioError
 from rl_attack_control.io.scenarios import scenario_dir
-from rl_attack_control.core.safety import (StateBound, Watchdog, attenuation_bound, error_game,
-                                           game_riccati, matrix_sign, saturate)
-from rl_attack_control.core.scenario import ScenarioError, build, load_scenario
+import scipy.linalg
 
 
 # ---------------------------------------------------------------------------- guards
@@ -74,7 +74,8 @@ def test_watchdog_one_event_per_silence():
 # ---------------------------------------------------------------------------- game Riccati
 
 def scipy_game(A, B, K, Q, gamma):
-    """scipy's stabilising solution of the game ARE, or None (scipy fails, or not stabilising /
+    """
+    scipy's stabilising solution of the game ARE, or None (scipy fails, or not stabilising /
     not P >= 0).
     """
     A, B, K, Q = (np.atleast_2d(np.asarray(M, float)) for M in (A, B, K, Q))
@@ -130,7 +131,8 @@ def test_attenuation_bound_is_where_scipy_stops_solving(name):
 
 
 def test_known_bounds_and_lq_limit():
-    # z_dot = u + k v with A = 0: gamma* = |k| / |b| exactly (H has eigenvalues +-sqrt(Q(b^2 - k^2/g^2)))
+    # z_dot = u + k v with A = 0: gamma* = |k| / |b| exactly
+    # (H has eigenvalues +-sqrt(Q(b^2 - k^2/g^2)))
     assert attenuation_bound([[0.0]], [[1.0]], [[3.0]], [[10.0]]) == pytest.approx(3.0, rel=1e-5)
     assert attenuation_bound([[0.0]], [[2.0]], [[3.0]], [[1.0]]) == pytest.approx(1.5, rel=1e-5)
     # no attack channel: any gamma; gamma = inf is the LQ problem (scipy's CARE)
@@ -184,7 +186,8 @@ def test_gamma_below_the_bound_is_a_scenario_error_naming_it():
     assert 'gamma* = 3' in text and 'no stabilising solution' in text
     load_scenario(scenario_dir() / 'paper_manipulator.yaml', ['controller.gamma=3.1'])
     bound = attenuation_bound(*GAMES['double_integrator'])
-    text = gamma_error(scenario_dir() / 'manipulator_game.yaml', [f'controller.gamma={bound * 0.98}'])
+    text = gamma_error(scenario_dir() / 'manipulator_game.yaml',
+                       [f'controller.gamma={bound * 0.98}'])
     assert f'{bound:.6g}' in text
     load_scenario(scenario_dir() / 'manipulator_game.yaml', [f'controller.gamma={bound * 1.02}'])
     linear = {'plant': {'type': 'linear', 'A': GAMES['unstable'][0], 'B': [[0.0], [1.0]],

@@ -1,10 +1,9 @@
 """Scenario loading (SPEC §5): overrides, defaults, and errors that name the key."""
-import pytest
-import yaml
 from hypothesis import given, settings, strategies as st
-
+import pytest
+from rl_attack_control.core.scenario import apply_override, load_scenario, ScenarioError, validate
 from rl_attack_control.io.scenarios import scenario_dir
-from rl_attack_control.core.scenario import ScenarioError, apply_override, load_scenario, validate
+import yaml
 
 MINIMAL = {'plant': {'type': 'manipulator', 'x0': [4.0, 2.0]}, 'reference': {'type': 'paper'},
            'controller': {'basis': {'type': 'gaussian'}}}
@@ -22,7 +21,8 @@ def error_key(raw, overrides=()):
     ('plant.type=pendulum', 'plant.type'),
     ('controller.law=gradient', 'controller.law'),
     ('controller.basis.width=-1', 'controller.basis.width'),
-    ('controller.basis.centres=[]', 'controller.basis.centres'),     # an empty basis learns nothing
+    # an empty basis learns nothing
+    ('controller.basis.centres=[]', 'controller.basis.centres'),
     ('controller.Q=[[1, 0], [0, 1]]', 'controller.Q'),
     ('controller.initial_weights=[1, 2]', 'controller.initial_weights'),
     ('controller.initial_weights=1e300', 'controller.initial_weights'),    # its norm overflows
@@ -35,10 +35,12 @@ def error_key(raw, overrides=()):
     ('attack.0={type: bias, link: sensor, start: 3, stop: 2}', 'attack.0.stop'),
     ('attack.0={type: dos, link: actuator, probability: 1.5}', 'attack.0.probability'),
     ('attack.0={type: worst_case, link: sensor}', 'attack.0.link'),
-    ('attack.0={type: replay, link: sensor, start: 1, record_start: 0, record_stop: 2}', 'attack.0.record_stop'),
+    ('attack.0={type: replay, link: sensor, start: 1, record_start: 0, record_stop: 2}',
+     'attack.0.record_stop'),
     ('attack.0={type: bias, link: sensor, colour: red}', 'attack.0.colour'),
     # windows of no step at T = 0.01 s (the default): the attack would never act
-    ('attack.0={type: bias, link: sensor, amplitude: 1, start: 1.001, stop: 1.009}', 'attack.0.stop'),
+    ('attack.0={type: bias, link: sensor, amplitude: 1, start: 1.001, stop: 1.009}',
+     'attack.0.stop'),
     ('attack.0={type: replay, link: sensor, start: 1, record_start: 0.101, record_stop: 0.109}',
      'attack.0.record_start'),
     ('attack.0={type: dos, link: actuator, burst_on: 0.004}', 'attack.0.burst_on'),
@@ -63,7 +65,8 @@ def test_missing_sections_are_named():
     assert error_key({'plant': {'type': 'manipulator', 'x0': [0, 0]}}) == 'controller'
     assert error_key({'plant': {'type': 'linear', 'A': [[1]], 'B': [[1]], 'x0': [0]},
                       'controller': {'basis': {'type': 'quadratic'}}}) == 'plant.beta'
-    assert error_key({'plant': {'type': 'linear', 'A': [[1, 0]], 'B': [[1]], 'beta': [[1]], 'x0': [0]},
+    assert error_key({'plant': {'type': 'linear', 'A': [[1, 0]], 'B': [[1]], 'beta': [[1]],
+                                'x0': [0]},
                       'controller': {'basis': {'type': 'quadratic'}}}) == 'plant.A'
 
 
@@ -73,7 +76,8 @@ def test_python_factory_errors_are_named():
 
 
 def test_override_sets_nested_keys_and_list_items():
-    with pytest.raises(ScenarioError, match=r'attack.0: index out of range .*attack.0=VALUE appends one'):
+    with pytest.raises(ScenarioError,
+                       match=r'attack.0: index out of range .*attack.0=VALUE appends one'):
         apply_override({'attack': []}, 'attack.0.start=2')
     raw = {'attack': [{'type': 'bias', 'amplitude': 1.0}]}
     apply_override(raw, 'attack.0.amplitude=0.5')
@@ -106,8 +110,9 @@ def test_minimal_scenario_gets_working_defaults():
 values = st.recursive(st.none() | st.booleans() | st.integers(-5, 5) | st.floats(allow_nan=True)
                       | st.text(max_size=6), lambda inner: st.lists(inner, max_size=3)
                       | st.dictionaries(st.text(max_size=8), inner, max_size=3), max_leaves=8)
-keys = st.sampled_from(['plant', 'plant.type', 'plant.x0', 'plant.A', 'reference', 'reference.type',
-                        'controller', 'controller.basis', 'controller.basis.centres', 'controller.Q',
+keys = st.sampled_from(['plant', 'plant.type', 'plant.x0', 'plant.A', 'reference',
+                        'reference.type', 'controller', 'controller.basis',
+                        'controller.basis.centres', 'controller.Q',
                         'controller.gains', 'controller.initial_weights', 'controller.probing',
                         'attack', 'attack.0', 'attack.0.type', 'attack.0.amplitude', 'timing',
                         'timing.period', 'seed', 'controller.delta', 'controller.filter_gain'])
@@ -127,7 +132,8 @@ def test_fuzzed_scenarios_raise_only_scenario_errors(edits):
 
 
 @pytest.mark.parametrize('override, key', [
-    ('controller.probing=false', 'controller.probing'), ('controller.probing=off', 'controller.probing'),
+    ('controller.probing=false', 'controller.probing'),
+    ('controller.probing=off', 'controller.probing'),
     ('controller.gains=0', 'controller.gains'), ('controller.gains=[]', 'controller.gains'),
     ('timing=0', 'timing'), ('timing=false', 'timing')])
 def test_a_section_that_is_not_a_mapping_is_an_error_not_the_defaults(override, key):
@@ -153,7 +159,8 @@ def test_numbers_in_exponent_form_are_numbers(tmp_path):
     path.write_text(yaml.safe_dump(raw).replace("'1e-1'", '1e-1'))
     assert load_scenario(path)['timing']['period'] == 0.1
     s = load_scenario(scenario_dir() / 'paper_manipulator.yaml',
-                      ['name=1e3', 'description=2e0', 'plant.joints=[1e1]', 'controller.Q=[[2e0]]'])
+                      ['name=1e3', 'description=2e0', 'plant.joints=[1e1]',
+                       'controller.Q=[[2e0]]'])
     assert s['name'] == '1e3' and s['description'] == '2e0'      # text where text is wanted
     assert s['plant']['joints'] == ['1e1'] and s['controller']['Q'] == [[2.0]]
     with pytest.raises(ScenarioError, match="timing.period: expected a number, got 'e-3'"):
@@ -189,8 +196,9 @@ class _RaisingBasis:
 
 def test_a_python_reference_or_basis_that_raises_at_validation_is_named():
     ref = {**MINIMAL, 'reference': {'type': 'python', 'factory': f'{__name__}:_RaisingReference'}}
-    with pytest.raises(ScenarioError, match=r'^reference.factory: state\(0\) failed: RuntimeError: '
-                                            r'reference boom'):
+    with pytest.raises(ScenarioError,
+                       match=r'^reference.factory: state\(0\) failed: RuntimeError: '
+                             r'reference boom'):
         load_scenario(ref)
     basis = {**MINIMAL, 'controller': {'basis': {'type': 'python',
                                                  'factory': f'{__name__}:_RaisingBasis'}}}
@@ -200,20 +208,23 @@ def test_a_python_reference_or_basis_that_raises_at_validation_is_named():
 
 def test_a_duration_that_is_not_whole_periods_is_named():
     """It was rounded without a word (period 0.3 s, duration 1 s: 3 steps, 0.9 s)."""
-    with pytest.raises(ScenarioError, match=r'^timing.duration: must be a whole number of periods '
-                                            r'of 0.3 s \(1 s is 3.333333333 periods; use 0.9 or 1.2\)'):
+    with pytest.raises(ScenarioError,
+                       match=r'^timing.duration: must be a whole number of periods '
+                             r'of 0.3 s \(1 s is 3.333333333 periods; use 0.9 or 1.2\)'):
         load_scenario(MINIMAL, ['timing.period=0.3', 'timing.duration=1'])
     # the tolerance does not grow with the run: half a period over a million is refused
     with pytest.raises(ScenarioError, match=r'is 1000000.5 periods; use 10000 or 10000.01\)'):
         load_scenario(MINIMAL, ['timing.duration=10000.005'])
     assert load_scenario(MINIMAL, ['timing.duration=10000.01'])['timing']['duration'] == 10000.01
-    assert load_scenario(MINIMAL, ['timing.period=0.1', 'timing.duration=0.3'])['timing']['duration'] == 0.3
-    assert load_scenario(MINIMAL, ['timing.period=0.001', 'timing.duration=8'])['timing']['duration'] == 8.0
-
+    assert load_scenario(
+        MINIMAL, ['timing.period=0.1', 'timing.duration=0.3'])['timing']['duration'] == 0.3
+    assert load_scenario(
+        MINIMAL, ['timing.period=0.001', 'timing.duration=8'])['timing']['duration'] == 8.0
 
 
 def test_settings_the_run_would_ignore_are_noted():
-    """`gains.coupling` under the paper's law and `filter_gain` without the filtered error
+    """
+    `gains.coupling` under the paper's law and `filter_gain` without the filtered error
     changed nothing and said nothing; `simulate` and `run` now warn (a note, not an error).
     """
     notes = []
@@ -243,11 +254,14 @@ def test_a_q_with_a_rounding_size_negative_eigenvalue_is_accepted():
 
 def test_a_key_given_twice_is_an_error_naming_it_and_both_lines(tmp_path):
     path = tmp_path / 'twice.yaml'
-    path.write_text('plant: {type: manipulator, x0: [1, 0]}\ncontroller:\n  basis: {type: quadratic}\n'
+    path.write_text('plant: {type: manipulator, x0: [1, 0]}\n'
+                    'controller:\n  basis: {type: quadratic}\n'
                     '  delta: 3\n  delta: 0\n')
-    with pytest.raises(ScenarioError, match=r'^controller.delta: is given twice \(lines 4 and 5\)'):
+    with pytest.raises(ScenarioError,
+                       match=r'^controller.delta: is given twice \(lines 4 and 5\)'):
         load_scenario(path)
-    path.write_text('plant: {type: manipulator, x0: [1, 0]}\ncontroller: {basis: {type: quadratic}}\n'
+    path.write_text('plant: {type: manipulator, x0: [1, 0]}\n'
+                    'controller: {basis: {type: quadratic}}\n'
                     'attack:\n  - {type: bias, link: sensor, amplitude: 1, amplitude: 2}\n')
     with pytest.raises(ScenarioError, match=r'^attack.0.amplitude: is given twice'):
         load_scenario(path)
@@ -255,14 +269,17 @@ def test_a_key_given_twice_is_an_error_naming_it_and_both_lines(tmp_path):
 
 @pytest.mark.parametrize('text', ['extra: &a [*a]\n',
                                   'a: &a [x, x]\n' + ''.join(
-                                      f"{chr(98 + i)}: &{chr(98 + i)} [{', '.join(['*' + chr(97 + i)] * 10)}]\n"
+                                      f'{chr(98 + i)}: &{chr(98 + i)} '
+                                      f"[{', '.join(['*' + chr(97 + i)] * 10)}]\n"
                                       for i in range(9))])
 def test_yaml_aliases_are_walked_once(tmp_path, text):
-    """The duplicate-key walk followed every alias: a self-referencing one recursed until
+    """
+    The duplicate-key walk followed every alias: a self-referencing one recursed until
     RecursionError, nine levels of ten aliases ran for minutes. Each node is seen once.
     """
     path = tmp_path / 'aliases.yaml'
-    path.write_text('plant: {type: manipulator, x0: [1, 0]}\ncontroller: {basis: {type: quadratic}}\n'
+    path.write_text('plant: {type: manipulator, x0: [1, 0]}\n'
+                    'controller: {basis: {type: quadratic}}\n'
                     + text)
     with pytest.raises(ScenarioError, match='unknown key'):
         load_scenario(path)

@@ -1,4 +1,5 @@
-"""Docs/results.md's table of measured results is what the shipped scenarios measure now.
+"""
+Docs/results.md's table of measured results is what the shipped scenarios measure now.
 
 benchmarks/scenario_table.py runs every shipped scenario through `simulate`; the table between
 the scenario-table markers of docs/results.md must equal a fresh run to the printed precision,
@@ -31,7 +32,8 @@ def test_documented_table_equals_a_fresh_run():
     script = load_script()
     documented = script.section(script.RESULTS.read_text())
     assert documented is not None, \
-        f'{script.RESULTS} has no {script.BEGIN} ... {script.END} section; run: {script.REGENERATE}'
+        f'{script.RESULTS} has no {script.BEGIN} ... {script.END} section; ' \
+        f'run: {script.REGENERATE}'
     fresh = script.table()
     want, have = rows(fresh), rows(documented)
     differ = [f'  {name}: documented {have.get(name)}\n  {" " * len(name)}  measured   {cells}'

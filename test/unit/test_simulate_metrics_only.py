@@ -1,13 +1,13 @@
-"""simulate without a trace (studies, simulate --metrics without --out) computes the metrics
+"""
+simulate without a trace (studies, simulate --metrics without --out) computes the metrics
 from arrays it fills as the run goes: they must equal the full trace's to the bit.
 """
 import json
 
 import pytest
-
-from rl_attack_control.io.scenarios import scenario_dir
 from rl_attack_control.core.scenario import load_scenario
 from rl_attack_control.core.simulation import simulate
+from rl_attack_control.io.scenarios import scenario_dir
 
 # an input that cannot act on an unstable state: it overflows, and the loop stops early
 UNSTABLE = {'plant': {'type': 'linear', 'A': [[60.0]], 'B': [[0.0]], 'beta': [[0.0]],
