@@ -1,4 +1,6 @@
 """
+Helpers of test_study.py: a failing plant and the row comparison with simulate.
+
 Helpers of test_study.py: a plant that fails at a chosen step (a study's run that raises),
 and the comparison of a study's rows with ``simulate`` of their resolved scenarios.
 """
@@ -44,7 +46,7 @@ def failing_plant(after=10 ** 9):
 
 
 def environment():
-    """The test process's environment with this folder importable (the failing plant)."""
+    """Return the test process's environment with this folder importable (the failing plant)."""
     env = dict(os.environ)
     env['PYTHONPATH'] = os.pathsep.join([str(HERE), env.get('PYTHONPATH', '')]).rstrip(os.pathsep)
     return env
@@ -76,6 +78,8 @@ def same(a, b) -> bool:
 
 def expected_metrics(folder, row):
     """
+    Return the flattened metrics of ``simulate`` of the row's resolved scenario.
+
     Flattened metrics of ``simulate`` (the full-trace path) of the row's resolved scenario,
     as the summary's command does it: the point's scenario file with ``--set seed=S``.
     """
@@ -105,6 +109,8 @@ def free_port():
 
 class DaskCluster:
     """
+    ``dask scheduler`` and ``dask worker`` processes for a test.
+
     ``dask scheduler`` and ``dask worker`` processes on 127.0.0.1 (no nanny: a worker is
     one process, which a test can kill).
     """

@@ -80,6 +80,8 @@ class Processes:
 @contextlib.contextmanager
 def rclpy_test_node(name, procs_dir=None):
     """
+    Yield a test node in an rclpy context of its own.
+
     (node, executor, processes): a test node in an rclpy context of its own, spun by a
     SingleThreadedExecutor, and (with ``procs_dir``) a process group stopped afterwards, else
     None. Everything is shut down on exit. (Its writers have the suite's Fast DDS profile:
@@ -134,6 +136,8 @@ def assert_metrics_equal(got, expected):
 
 def assert_metrics_identical(got, expected, path='metrics'):
     """
+    Assert that ``got`` has every key ``simulate`` writes, bit for bit.
+
     Every key ``simulate`` writes is in ``got`` with the same value, bit for bit: floats
     compared with ``==`` (JSON keeps a float64 exactly), lists and blocks key by key.
     """
@@ -152,7 +156,11 @@ def assert_metrics_identical(got, expected, path='metrics'):
 
 
 def cli():
-    """The ``rl-attack-control`` command of this venv (or ``python -m`` when not installed)."""
+    """
+    Return the ``rl-attack-control`` command of this venv.
+
+    Or ``python -m`` when not installed.
+    """
     script = Path(sys.executable).parent / 'rl-attack-control'
     return [str(script)] if script.is_file() else [sys.executable, '-m', 'rl_attack_control.cli']
 
@@ -167,6 +175,8 @@ def run_cli(*args, cwd=None, timeout=120):
 
 def child_pid(parent, node):
     """
+    Return the pid of the ``node`` process that ``run`` started, or None.
+
     The pid of the ``node`` process (plant, controller, recorder, ...) that ``run`` (pid
     ``parent``) started, or None: found by its executable or params file name.
     """
@@ -189,6 +199,8 @@ def child_pid(parent, node):
 def copy_log(source, path, data=lambda rec: [rec.data], type_of=lambda topic, type_name: type_name,
              metadata=None):
     """
+    Copy the MCAP ``source`` to ``path`` with messages, types and metadata replaced.
+
     Copy the MCAP ``source`` to ``path``: each message's bytes replaced by the list
     ``data(rec)``, each topic's channel given the type ``type_of(topic, type)``, and the
     metadata records in ``metadata`` replacing the source's of the same name.

@@ -39,6 +39,8 @@ def robot_command(*extra):
 
 class Listener:
     """
+    Subscribe the test node to the controller's diagnostics and other topics.
+
     The test node's subscriptions: the controller's diagnostics (state_error per step) and
     whatever else a test asks for.
     """
@@ -84,6 +86,8 @@ def last_command(log):
 @pytest.mark.parametrize('attacker', [False, True], ids=['direct', 'attacker'])
 def test_the_paper_scenario_tracks_a_ros_time_robot(ros, attacker):
     """
+    Check that the paper scenario tracks a robot stamping in ROS time.
+
     ROS-time stamps (1.8e9 s since the epoch), three joints of which the suite drives one,
     plain-data commands: realtime, the controller tracks (before: every state refused as
     `future`, then as `unknown joints`).
@@ -119,6 +123,8 @@ def test_the_paper_scenario_tracks_a_ros_time_robot(ros, attacker):
 
 def test_the_paper_scenario_tracks_a_sim_time_robot(ros):
     """
+    Check that the paper scenario tracks a robot on use_sim_time.
+
     use_sim_time: a /clock publisher (at 5000 s), the robot stamping by it, the controller on
     it (before: refused at start).
     """
@@ -140,6 +146,8 @@ def test_the_paper_scenario_tracks_a_sim_time_robot(ros):
 @pytest.mark.parametrize('sig', [signal.SIGINT, signal.SIGTERM], ids=['SIGINT', 'SIGTERM'])
 def test_a_stopped_controller_commands_zero_effort(ros, sig):
     """
+    Check that a stopped controller leaves the robot a zero effort.
+
     The robot's JointGroupEffortController holds the last command: the controller's last
     word, stopped mid-run, is a zero effort, as ros2_control's effort controllers write when
     deactivated.
@@ -161,6 +169,8 @@ def test_a_stopped_controller_commands_zero_effort(ros, sig):
 
 def test_the_recorded_robot_run_reports_its_metrics_and_figures(ros, tmp_path):
     """
+    Check that a recorded robot run reports its metrics and figures.
+
     The recorder beside the controller; `report` of the log: the robot's states put on the
     controller's steps by its time origin, the paper's tracking in the metrics, the figures.
     """
@@ -191,6 +201,8 @@ def test_the_recorded_robot_run_reports_its_metrics_and_figures(ros, tmp_path):
 
 def test_a_robot_without_the_driven_joint_is_refused_and_never_commanded(ros):
     """
+    Check that a robot lacking the driven joint is refused and never commanded.
+
     Every state lacks joint1: each is refused and counted (`joint_names`), and the controller
     commands nothing (no state taken: nothing to answer, nothing gone stale).
     """
@@ -211,6 +223,8 @@ def test_a_robot_without_the_driven_joint_is_refused_and_never_commanded(ros):
 
 def test_the_suites_own_plant_runs_realtime_on_an_external_clock(ros):
     """
+    Check that the suite's plant runs realtime on a /clock another node publishes.
+
     use_sim_time for every node: a realtime plant node steps on the /clock another node
     publishes (it publishes none itself), the controller's timers run on it too.
     """

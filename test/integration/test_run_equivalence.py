@@ -1,4 +1,6 @@
 """
+SPEC §2 lockstep: `run` reproduces `simulate` exactly, for every packaged scenario.
+
 SPEC §2 lockstep: `rl-attack-control run` (separate processes, real DDS) reproduces
 `rl-attack-control simulate` (one process) exactly, for every packaged scenario.
 
@@ -135,6 +137,8 @@ def test_run_equals_simulate(path, extra, tmp_path):
 
 def run_and_check_causality(tmp_path, stop_at=()):
     """
+    Run paper_manipulator with recorder stalls and check the causality of its log.
+
     Run paper_manipulator at T = 1 ms for 8000 steps; at each recorder progress report in
     ``stop_at`` stop the recorder (SIGSTOP) until the loop has run 300 steps past it. Then
     every step of the log must show publish(state k) < publish(command k) < publish(state k + 1)
@@ -199,6 +203,8 @@ def run_and_check_causality(tmp_path, stop_at=()):
 
 def test_the_log_carries_when_each_message_was_published(tmp_path):
     """
+    Check that the log carries the DDS source timestamp as publish time.
+
     The recorder logs the DDS source timestamp as publish time (its SingleThreadedExecutor
     hands over the MessageInfo), not the time it took the message: so the loop's causality shows
     in the log, publish(state k) < publish(command k) < publish(state k + 1) for every one of
@@ -215,6 +221,8 @@ def test_the_log_carries_when_each_message_was_published(tmp_path):
     'the run times out'))
 def test_the_log_carries_the_causality_after_two_recorder_stalls(tmp_path):
     """
+    Check the causality in the log after two recorder stalls.
+
     As above, with the recorder stopped (SIGSTOP) twice, at its progress reports of steps 1000
     and 3000, each time until the loop has run 300 steps past it: the recorder should then get
     its backlog writer by writer, with the source timestamps of when each message was sent. The
@@ -226,6 +234,8 @@ def test_the_log_carries_the_causality_after_two_recorder_stalls(tmp_path):
 
 def test_a_stopped_recorder_holds_the_loop_instead_of_losing_messages(tmp_path):
     """
+    Check that a stopped recorder holds the loop instead of losing messages.
+
     Lockstep flow control (nodes/plant.py, nodes/recorder.py): the recorder is stopped
     (SIGSTOP) for 1.5 s mid-run. The plant goes on to exactly the recorder's last progress p plus
     recorder_window (500) steps and holds there, where the loop would otherwise have run

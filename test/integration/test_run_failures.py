@@ -132,6 +132,8 @@ def check_mcap(out, complete):
 
 def interrupted_run(tmp_path, clock, out, interrupt):
     """
+    Start a long run and interrupt it once it reached step 30.
+
     A long run to ``out``, interrupted by ``interrupt(proc, pids)`` once it reached step 30;
     returns (proc, stdout, stderr, the nodes' pids) after it ended.
     """
@@ -163,6 +165,8 @@ def test_a_node_killed_mid_run_is_named_and_the_mcap_is_finished(tmp_path, clock
 
 def logged_states(path):
     """
+    Map step to true state for every /joint_states the MCAP holds so far.
+
     step -> true state of every /joint_states the MCAP at ``path`` holds so far (our reader
     scans a file without summary up to its last complete record).
     """
@@ -176,6 +180,8 @@ def logged_states(path):
 
 def test_the_recorder_killed_mid_run_leaves_every_completed_chunk_readable(tmp_path):
     """
+    Check that a recorder killed mid-run leaves every completed chunk readable.
+
     SIGKILL to the recorder node itself (no chance to close its file) once its MCAP holds
     2000 states: the file has no summary, and every chunk it completed reads back, with our
     reader and with mcap's, as consecutive steps from 0 that are simulate's states bit for bit;
@@ -235,6 +241,8 @@ def test_a_signal_to_run_stops_everything_cleanly(tmp_path, clock, sig):
 def test_ctrl_c_while_the_metrics_are_computed_says_where_the_complete_log_is(
         tmp_path, capsys, monkeypatch):
     """
+    Check that Ctrl-C while the metrics are computed says where the complete log is.
+
     After the nodes are done `run` reads the log for its metrics (seconds, for a long run);
     Ctrl-C then printed a 40-line KeyboardInterrupt traceback and left the node-log folder.
     `run` runs in this process so that the SIGINT arrives exactly when the metrics start: the
@@ -264,6 +272,8 @@ def test_ctrl_c_while_the_metrics_are_computed_says_where_the_complete_log_is(
 
 def test_nodes_do_not_outlive_a_killed_run(tmp_path, clock):
     """
+    Check that the nodes do not outlive a `run` killed with SIGKILL.
+
     SIGKILL to `run` itself (no chance to clean up): every node gets SIGTERM from the kernel
     (PR_SET_PDEATHSIG) and shuts down cleanly; the recorder still closes the MCAP.
     """
@@ -293,6 +303,8 @@ def test_nodes_do_not_outlive_a_killed_run(tmp_path, clock):
 
 def test_the_plant_stopping_for_safety_fails_the_run_with_its_reason(tmp_path):
     """
+    Check that the plant stopping for safety fails the run with its reason.
+
     x_dot = 500 x: the state overflows to inf within a few steps; the plant stops (exit 5)
     instead of integrating infinities, the controller never commands a non-finite effort.
     """

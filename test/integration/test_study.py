@@ -1,4 +1,6 @@
 """
+Integration tests of rl-attack-control study (SPEC §7).
+
 rl-attack-control study (SPEC §7): rows equal simulate to the bit on every engine, resume,
 faults, and the errors that stop a study before it runs.
 """
@@ -34,7 +36,7 @@ def write(tmp_path, study, name='study.yaml'):
 
 @pytest.fixture(scope='module')
 def local_one(tmp_path_factory):
-    """The small study with --jobs 1: the reference the other engines must equal."""
+    """Run the small study with --jobs 1: the reference the other engines must equal."""
     tmp = tmp_path_factory.mktemp('local1')
     out = tmp / 'out'
     proc = run_study(write(tmp, SMALL), '--out', out, '--jobs', 1)

@@ -23,6 +23,8 @@ def test_bias_only_inside_its_window():
 
 def test_a_window_holds_the_steps_inside_it():
     """
+    Check that an attack window [start, stop) holds the steps inside it.
+
     [start, stop) between two steps: from the first step at or after start (0.25 s -> 0.3 s,
     not 0.2 s, before the attack began) to the last one before stop; replay records the same way.
     """

@@ -1,4 +1,8 @@
-"""Bases, policies and learning laws against finite differences and closed forms (SPEC §1.2-1.3)."""
+"""
+Bases, policies and learning laws against finite differences and closed forms.
+
+SPEC §1.2-1.3.
+"""
 import numpy as np
 import pytest
 from rl_attack_control.core.bases import GaussianBasis, QuadraticBasis
@@ -49,7 +53,11 @@ def random_terms(ne=2, m=1, p=1):
 
 
 def test_policies_are_the_stationary_points_of_the_hamiltonian():
-    """U_hat, v_hat with Wa = Wv = Wc make dH/du = 0 and dH/dv = 0 (SPEC §1.2 corrected eqs. 7-8)."""
+    """
+    Check that the policies are the stationary points of the Hamiltonian.
+
+    U_hat, v_hat with Wa = Wv = Wc make dH/du = 0 and dH/dv = 0 (SPEC §1.2 corrected eqs. 7-8).
+    """
     terms = random_terms()
     basis = GaussianBasis(np.linspace(-4, 4, 12))
     dS = basis.jacobian(terms.error)
@@ -81,6 +89,8 @@ def test_paper_law_is_gradient_descent_on_the_squared_residual():
 
 def test_synchronous_law_at_the_hji_solution():
     """
+    Check the synchronous law at the game's solution from scipy's Riccati solver.
+
     At the game's solution from scipy's Riccati solver (Wa = Wv = Wc = P) the Bellman
     residual vanishes and the critic is at rest (the actor and adversary rates: the finite
     difference and hand-computed tests below).
@@ -104,6 +114,8 @@ def test_synchronous_law_at_the_hji_solution():
 
 def test_synchronous_law_against_finite_differences_of_the_policies():
     """
+    Check the synchronous law against finite differences of the policies.
+
     VL 2010's tuning written with what the policies give, differentiated numerically (not
     the law's own matrices): sigma = dphi/dWc, D1 = 4 (du/dWa)'(du/dWa), E1 = 4 gamma^2
     (dv/dWv)'(dv/dWv); m = sigma / (sigma'sigma + 1)^2 and
@@ -141,6 +153,8 @@ def test_synchronous_law_against_finite_differences_of_the_policies():
 
 def test_synchronous_law_by_hand_on_a_scalar_game():
     """
+    Check the synchronous law against a scalar game worked by hand.
+
     S(e) = e^2 at e = 0.5 (dS = 1), F = 0.2, G = 2, K = 1, delta = 0, gamma = 2, Q = 1,
     Wc = 1, Wa = 0.5, Wv = 2, gains 10 / 2 / 3, coupling 1, worked on paper:
     u = -G dS Wa / 2 = -0.5, v = K dS Wv / (2 gamma^2) = 0.25, J_e = dS Wc = 1,

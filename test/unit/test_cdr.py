@@ -98,6 +98,8 @@ def assert_view(view, msg):
 
 def reference_cdr(msg, little=True, pad=0):
     """
+    Return the plain CDR of ``msg`` by the rules alone.
+
     Plain CDR of ``msg`` by the rules alone: each primitive aligned to its size (counted from
     the end of the 4-byte header), a sequence's elements aligned only when there are any,
     padding bytes = ``pad``, the whole padded to a multiple of 4.
@@ -297,6 +299,8 @@ def array_msg(dims, data=(), offset=0):
 
 def test_many_layouts_decode_right_every_time():
     """
+    Check that more layouts than the cache keeps decode right every time.
+
     More layouts than the cache keeps (64 lengths, 64 per length), each decoded again and
     again from our bytes, rclpy's (other padding) and big endian, with other data each time.
     """
@@ -377,6 +381,8 @@ def test_attributes_of_a_view_cannot_be_deleted():
 
 def decode_or_refuse(decode, data):
     """
+    Return ``decode(data)``, or None when it raises CdrError naming a field.
+
     ``decode(data)``, or None when it raises CdrError naming a field; any other exception
     fails the test. A decoded buffer holds no more values than it has bytes for, re-encodes and
     decodes again to the same values, and (strings without NUL) rclpy reads those bytes alike.
@@ -411,7 +417,7 @@ def test_every_truncation_is_refused_and_complete_prefixes_decode(msg):
 
 @st.composite
 def damaged(draw):
-    """A valid encoding (ours, rclpy's or big endian) with bytes or words overwritten."""
+    """Build a valid encoding (ours, rclpy's or big endian) with bytes or words overwritten."""
     msg = draw(MESSAGES)
     data = bytearray(draw(st.sampled_from([encode, serialize_message,
                                            lambda m: reference_cdr(m, little=False)]))(msg))
@@ -499,7 +505,7 @@ def test_crafted_malformed_bytes_raise_cdr_error_naming_the_field(which, data, f
 # ---------------------------------------------------------------------------- 4: the parsers
 
 def normalized(value):
-    """A parser's result, comparable with == (arrays by dtype, shape and bits)."""
+    """Return a parser's result comparable with == (arrays by dtype, shape and bits)."""
     if isinstance(value, np.ndarray):
         return value.dtype.str, value.shape, value.tobytes()
     if isinstance(value, dict):

@@ -1,4 +1,6 @@
 """
+Check the relative links and anchors in README.md and docs/*.md.
+
 Every relative link in README.md and docs/*.md names a file that exists, and every anchor
 (#section) a heading of that file, as GitHub renders them.
 """
@@ -17,12 +19,14 @@ HEADING = re.compile(r'^#{1,6}\s+(.*?)\s*#*\s*$', re.MULTILINE)
 
 
 def prose(text):
-    """The page without fenced code blocks and code spans (links there are not links)."""
+    """Return the page without fenced code blocks and code spans (links there are not links)."""
     return CODE_SPAN.sub('', FENCE.sub('', text))
 
 
 def anchors(path):
     """
+    Return a page's heading anchors as GitHub makes them.
+
     GitHub's heading anchors: lower case, punctuation dropped, spaces to hyphens, -N for
     repeats.
     """
@@ -75,6 +79,8 @@ REPO_PATH = re.compile(r'`((?:test|benchmarks|config|launch|docs|rl_attack_contr
 @pytest.mark.parametrize('page', PAGES, ids=lambda p: str(p.relative_to(REPO)))
 def test_named_repository_paths_exist(page):
     """
+    Check that the repository paths named in code spans exist.
+
     A file or folder of the repository named in a code span (`test/test_cdr.py`) exists;
     a pattern (`config/params/<node>.yaml`, `benchmarks/*.py`) matches something.
     """

@@ -1,4 +1,6 @@
 """
+The fast paths of the core step against the generic ones.
+
 The fast paths of the core step against the generic ones (controller.ScalarKernel,
 Manipulator.rk4 and the scalar forms of formulations, bases and laws; SPEC §1.2-§1.5).
 
@@ -42,7 +44,7 @@ def assert_close(a, b, what):
 
 
 def generic_simulate(scenario, monkeypatch):
-    """Simul() with the controller's generic step and the generic RK4 of f + g u + beta v."""
+    """Simulate with the controller's generic step and the generic RK4 of f + g u + beta v."""
     real_build, real_sim = simulation.build, simulation.PlantSimulator
 
     def generic_build(s):
@@ -81,6 +83,8 @@ def test_shipped_scenario_fast_equals_generic(path, monkeypatch):
 
 def compressed(path, duration=3.0):
     """
+    Return the scenario with its whole schedule squeezed into ``duration`` seconds.
+
     The scenario with its whole schedule (attack windows, delays, bursts, recording, probing)
     squeezed into ``duration`` seconds at a 0.01 s period: a few hundred steps in which every
     attack acts and the probing switches off.
@@ -157,6 +161,8 @@ SCALAR_CASES = {
 @pytest.mark.parametrize('case', SCALAR_CASES, ids=list(SCALAR_CASES))
 def test_random_states_and_weights(case):
     """
+    Compare the paths with fresh random weights for every step.
+
     Fresh random weights for every step: a vector the guard has just put on its ball sits
     on the boundary, where rounding alone decides whether the next step trips it again.
     """
@@ -212,6 +218,8 @@ def test_non_finite_state_gives_the_generic_answer():
 
 def test_changing_the_controller_between_steps():
     """
+    Check that changing the controller between steps is seen by the kernel.
+
     Assigning a field drops the kernel; the next step compiles from the new values; weights
     changed in place are the kernel's own; a copy does not share the original's weights.
     """

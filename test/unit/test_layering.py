@@ -1,4 +1,6 @@
 """
+The package's layers depend one way, and no import hides inside a function.
+
 The package's layers depend one way: core <- protocol <- io <- nodes / analysis <- report <-
 orchestration <- cli, nothing imports cli, and no import hides inside a function (except the
 few listed here, each for a reason: a heavy or optional dependency loaded on first use).
@@ -46,7 +48,7 @@ def modules():
 
 
 def imports(path, parts, is_package):
-    """(imported module as a dotted name, line, inside a function) for each import."""
+    """Return (imported module as a dotted name, line, inside a function) for each import."""
     tree = ast.parse(path.read_text(encoding='utf-8'))
     package = [PACKAGE, *(parts if is_package else parts[:-1])]
     found = []
@@ -76,7 +78,7 @@ def imports(path, parts, is_package):
 
 
 def layer(dotted):
-    """The layer of a module of the package ('' for the package's own __init__), else None."""
+    """Return the layer of a module of the package ('' for its own __init__), else None."""
     names = dotted.split('.')
     if names[0] != PACKAGE:
         return None
@@ -96,7 +98,11 @@ def test_every_module_is_in_a_layer():
 
 
 def layer_violations(own, found):
-    """What is wrong with the imports ``found`` (see :func:`imports`) of a module of ``own``."""
+    """
+    Return what is wrong with the imports ``found`` (see :func:`imports`) of ``own``.
+
+    ``own`` is a module of the package.
+    """
     wrong = []
     for module, line, _ in found:
         target = layer(module)
@@ -115,7 +121,7 @@ def layer_violations(own, found):
 
 
 def hidden_imports(name, found):
-    """The imports inside a function of module ``name`` that LAZY_IMPORTS does not list."""
+    """Return the imports inside a function of module ``name`` that LAZY_IMPORTS does not list."""
     return [f'line {line}: {module}' for module, line, in_function in found
             if in_function and (name, local(module)) not in LAZY_IMPORTS]
 
@@ -140,6 +146,8 @@ def test_no_import_inside_a_function_without_a_reason(path, parts, is_package):
 
 def test_the_layering_check_sees_a_wrong_import(tmp_path):
     """
+    Check that the layering check sees a wrong import.
+
     The checks above can fail: io importing nodes or cli, core importing rclpy, and an import
     hidden in a function are each found.
     """

@@ -388,6 +388,8 @@ def _chunked_log(path, steps=300):
 
 def _log_with_a_corrupted_chunk(tmp_path):
     """
+    Write a 300-step log with a corrupted middle chunk.
+
     A 300-step log with 8 bytes in the middle of its middle chunk flipped: (path, that
     chunk's index record).
     """
@@ -404,6 +406,8 @@ def _log_with_a_corrupted_chunk(tmp_path):
 
 def test_a_corrupted_chunk_is_reported_or_skipped(tmp_path):
     """
+    Check that a corrupted chunk is reported via the summary or skipped by the scan.
+
     D5: a chunk whose bytes were altered (not cut): via the summary, one McapReadError
     (not a KeyError or ZstdError); the linear scan skips that chunk and reads the others.
     """
@@ -429,6 +433,8 @@ def test_a_corrupted_chunk_is_reported_or_skipped(tmp_path):
 
 def test_replay_reads_a_corrupted_log_record_by_record(tmp_path):
     """
+    Check that replay reads a log with a corrupted chunk record by record.
+
     replay (the verb and the node share replay_records) plays what is intact of a log whose
     chunk CRC fails, as report does, instead of refusing the whole file.
     """

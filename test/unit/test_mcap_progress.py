@@ -1,4 +1,6 @@
 """
+GrowingLog (io/mcap_progress.py): how far a run log being written has got.
+
 GrowingLog (io/mcap_progress.py): how far a run log being written has got, from its chunk
 headers, for run's progress bar.
 """

@@ -1,4 +1,8 @@
-"""rl_attack_control.protocol.messages: core numbers <-> ROS messages, exact, with named rejections."""
+"""
+rl_attack_control.protocol.messages: core numbers <-> ROS messages.
+
+Exact, with named rejections.
+"""
 import math
 
 import numpy as np

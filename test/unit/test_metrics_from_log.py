@@ -35,6 +35,8 @@ CASES = {
 
 def foreign_messages(scenario, attacked):
     """
+    Return the foreign messages to add to a clean log.
+
     (topic, type, message, log/publish time, placement, unreadable) of what to add to a clean
     log: placement 'before' writes it just before the real message of the same topic and log
     time, 'after' just after it, 'end' at the end of the file; ``unreadable``: refused by the
@@ -105,6 +107,8 @@ def foreign_messages(scenario, attacked):
 
 def doctor(source, path, extra):
     """
+    Copy the log ``source`` to ``path`` with the ``extra`` messages added.
+
     Copy the log ``source`` to ``path`` with the ``extra`` messages of
     :func:`foreign_messages` placed around the real ones.
     """
@@ -165,6 +169,8 @@ def test_foreign_messages_do_not_change_the_metrics(name, tmp_path):
 
 def test_a_step_known_only_by_a_non_finite_effort_keeps_it(tmp_path):
     """
+    Check that a step known only by a non-finite effort keeps it.
+
     With no accepted message for a step, a non-finite one is used (finite: false), as for a
     diverged simulate log; an accepted one for the same step published later still wins.
     """
@@ -190,6 +196,8 @@ def test_a_step_known_only_by_a_non_finite_effort_keeps_it(tmp_path):
 
 def test_recorder_block_counts_what_the_recorder_accepted():
     """
+    Check that the recorder block counts what the recorder accepted.
+
     ``lost`` compares the nodes' sent counts with what the recorder counted as theirs
     (``accepted:``), not with everything it wrote (``received:``, foreign messages included).
     """
@@ -216,6 +224,8 @@ GARBAGE = b'\x00\x01\x00\x00\xff\xff\xff\x7f'     # a CDR header, then a sequenc
 
 def test_undecodable_messages_are_skipped_and_counted(tmp_path):
     """
+    Check that undecodable messages are skipped and counted.
+
     D4: bytes that are not CDR of the topic's type (anyone may publish them during `run`,
     the recorder writes them) are counted in `unreadable_messages`, nothing else changes.
     """

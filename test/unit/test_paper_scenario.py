@@ -1,4 +1,6 @@
 """
+The paper's scenario and every shipped attack scenario at its full length.
+
 The paper's scenario (SPEC §1.5), recommended settings versus the literal law (issue 2), and
 every shipped attack scenario at its full length, so that each attack acts and shows.
 
@@ -36,6 +38,8 @@ def test_paper_manipulator_tracks(period, bound):
 
 def test_without_feedback_learning_the_recommended_scenario_still_needs_its_feedforward():
     """
+    Check that the recommended scenario still needs its model feedforward.
+
     Dropping the model feedforward degrades tracking by a factor of 36 (2.35 against
     0.066 rad): a feedforward that did nothing, or half of what it should, fails 10x.
     """
@@ -73,6 +77,8 @@ def test_every_shipped_scenario_runs_finite_at_its_full_length():
 
 class Window:
     """
+    One attack scenario run with and without its attack, cut to its window.
+
     One attack scenario run at full length, with and without its attack, cut to the
     attack's window [start, stop).
     """
@@ -111,6 +117,8 @@ def windows():
 
 def test_actuator_bias_offsets_the_position_by_its_steady_state(windows):
     """
+    Check that an actuator bias offsets the position by its steady state.
+
     A constant torque d on the filtered-error loop z_dot = -delta z + d holds
     z = d / delta, so e_q = d / (delta Lambda) = 2 / (3 * 2) = 0.33 rad, less what the learned
     actor adds to the feedback (measured mean 0.290 rad). Bounds: 0.22 (below it, half the
@@ -125,6 +133,8 @@ def test_actuator_bias_offsets_the_position_by_its_steady_state(windows):
 
 def test_actuator_dos_drops_its_share_of_commands_and_shakes_the_velocity(windows):
     """
+    Check that actuator DoS drops its share of commands and shakes the velocity.
+
     p = 0.3 over 100 steps: the share of commands the plant did not get (it held the last
     one) is 0.3 within three binomial standard deviations (+-0.14). The held commands raise the
     window's RMS velocity error 1.89x over the clean run; bounds 1.6 to 2.3 (p = 0.15 gives
@@ -138,6 +148,8 @@ def test_actuator_dos_drops_its_share_of_commands_and_shakes_the_velocity(window
 
 def test_actuator_sine_shakes_the_velocity_at_its_amplitude(windows):
     """
+    Check that an actuator sine shakes the velocity at its amplitude.
+
     2 N m at 1 Hz through z_dot = -3 z + d, e = z / (s + 2): the velocity error gains a
     1 Hz component of amplitude 2 * 0.137 = 0.27 rad/s. Measured: RMS velocity error 0.276
     rad/s in the window against 0.153 clean; bounds 0.22 to 0.33 rad/s (half the amplitude
@@ -150,6 +162,8 @@ def test_actuator_sine_shakes_the_velocity_at_its_amplitude(windows):
 
 def test_beta_sine_moves_the_position(windows):
     """
+    Check that a sine on the adversary channel moves the position.
+
     0.5 sin(pi t) on the adversary channel: position RMS in the window 2.57x the clean
     run's; bounds 2.0 to 3.2 (half the amplitude gives 1.52).
     """
@@ -160,6 +174,8 @@ def test_beta_sine_moves_the_position(windows):
 
 def test_sensor_delay_breaks_the_loop(windows):
     """
+    Check that a sensor delay breaks the loop.
+
     The controller sees the state of 0.3 s (three steps) ago, exactly; the loop then breaks:
     position RMS 20x the clean run's (the delayed loop is chaotic, so the bound is loose: 10x;
     half the delay gives 4.9x).
@@ -173,6 +189,8 @@ def test_sensor_delay_breaks_the_loop(windows):
 
 def test_sensor_noise_is_seen_with_its_amplitude(windows):
     """
+    Check that sensor noise is seen with its amplitude.
+
     The controller's view differs from the true state by noise of standard deviation
     (0.05 rad, 0.2 rad/s): the sample deviation over 150 steps is within 17 % (three standard
     errors, 1 / sqrt(2 n) each) of that. It raises the velocity error's RMS by 11 %; bound 5 %
@@ -187,6 +205,8 @@ def test_sensor_noise_is_seen_with_its_amplitude(windows):
 
 def test_sensor_replay_plays_the_recording_back_and_breaks_the_loop(windows):
     """
+    Check that a sensor replay plays the recording back and breaks the loop.
+
     While active (10-16 s) the controller sees the states of 4-8 s again, cyclically,
     exactly; acting on them the loop is lost: position RMS above 10 rad (measured 44 rad)
     against 0.066 clean.
@@ -203,6 +223,8 @@ def test_sensor_replay_plays_the_recording_back_and_breaks_the_loop(windows):
 
 def test_worst_case_attack_hurts_more_than_no_attack(windows):
     """
+    Check that the worst-case attack hurts more than no attack.
+
     The adversary plays the controller's own v_hat, exactly; being the game's worst case it
     raises the position RMS (1.19x the clean run's); bounds 1.1 to 1.4. With its sign flipped
     it helps (0.83x); at half gain 1.09x.

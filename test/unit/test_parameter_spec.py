@@ -1,4 +1,6 @@
 """
+nodes/parameter_spec.py against the params files and docs/nodes.md.
+
 nodes/parameter_spec.py: every parameter written once; the params files and docs/nodes.md
 agree with it.
 """

@@ -1,4 +1,6 @@
 """
+SPEC §6 on the wire: a robot's JointState and what the attacker forwards of it.
+
 SPEC §6 on the wire: a robot's JointState (every joint, its own order, ROS-time stamps) and
 what the attacker forwards of it.
 """

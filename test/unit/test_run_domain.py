@@ -1,4 +1,6 @@
 """
+`rl-attack-control run` takes a DDS domain of its own.
+
 `rl-attack-control run` takes a DDS domain of its own (api/run.py ``claim_domain``): two runs on
 one machine never share a domain, whose nodes would take each other's messages.
 
@@ -118,6 +120,8 @@ def test_run_refuses_a_domain_another_run_holds_before_starting_anything(lock_di
 
 def test_a_planted_lock_file_is_refused_not_followed(lock_dir, monkeypatch):
     """
+    Check that a planted lock file is refused, not followed.
+
     A symlink or a FIFO where a lock file should be (another user may plant them in /tmp)
     is neither written through nor opened for ever: a requested domain is refused naming the
     file, and a private domain is looked for elsewhere.

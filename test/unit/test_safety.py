@@ -1,4 +1,6 @@
 """
+core.safety: the guards the nodes use and the H-infinity check of controller.gamma.
+
 core.safety: the guards the nodes use, and the H-infinity check of controller.gamma, whose
 game Riccati solution (numpy only, from the Hamiltonian) is compared with scipy's.
 """
@@ -75,6 +77,8 @@ def test_watchdog_one_event_per_silence():
 
 def scipy_game(A, B, K, Q, gamma):
     """
+    Return scipy's stabilising solution of the game ARE, or None.
+
     scipy's stabilising solution of the game ARE, or None (scipy fails, or not stabilising /
     not P >= 0).
     """

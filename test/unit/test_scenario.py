@@ -224,6 +224,8 @@ def test_a_duration_that_is_not_whole_periods_is_named():
 
 def test_settings_the_run_would_ignore_are_noted():
     """
+    Check that settings the run would ignore are noted.
+
     `gains.coupling` under the paper's law and `filter_gain` without the filtered error
     changed nothing and said nothing; `simulate` and `run` now warn (a note, not an error).
     """
@@ -274,6 +276,8 @@ def test_a_key_given_twice_is_an_error_naming_it_and_both_lines(tmp_path):
                                       for i in range(9))])
 def test_yaml_aliases_are_walked_once(tmp_path, text):
     """
+    Check that the duplicate-key walk sees each YAML alias once.
+
     The duplicate-key walk followed every alias: a self-referencing one recursed until
     RecursionError, nine levels of ten aliases ran for minutes. Each node is seen once.
     """

@@ -1,4 +1,6 @@
 """
+Simulate without a trace computes the same metrics as the full trace.
+
 simulate without a trace (studies, simulate --metrics without --out) computes the metrics
 from arrays it fills as the run goes: they must equal the full trace's to the bit.
 """
