@@ -99,9 +99,9 @@ def test_every_module_is_in_a_layer():
 
 def layer_violations(own, found):
     """
-    Return what is wrong with the imports ``found`` (see :func:`imports`) of ``own``.
+    Return what is wrong with the imports ``found`` of a module of ``own``.
 
-    ``own`` is a module of the package.
+    ``found`` as :func:`imports` gives them.
     """
     wrong = []
     for module, line, _ in found:
