@@ -1,18 +1,20 @@
-"""Helpers of test_study.py: a plant that fails at a chosen step (a study's run that raises),
+"""
+Helpers of test_study.py: a failing plant and the row comparison with simulate.
+
+Helpers of test_study.py: a plant that fails at a chosen step (a study's run that raises),
 and the comparison of a study's rows with ``simulate`` of their resolved scenarios.
 """
 import math
 import os
+from pathlib import Path
 import signal
 import socket
 import subprocess
 import sys
 import time
-from pathlib import Path
 
 import numpy as np
 import pyarrow.parquet as pq
-
 from rl_attack_control.core.scenario import load_scenario
 from rl_attack_control.core.simulation import simulate
 from rl_attack_control.orchestration.study.results import flatten
@@ -44,7 +46,7 @@ def failing_plant(after=10 ** 9):
 
 
 def environment():
-    """The test process's environment with this folder importable (the failing plant)."""
+    """Return the test process's environment with this folder importable (the failing plant)."""
     env = dict(os.environ)
     env['PYTHONPATH'] = os.pathsep.join([str(HERE), env.get('PYTHONPATH', '')]).rstrip(os.pathsep)
     return env
@@ -75,7 +77,10 @@ def same(a, b) -> bool:
 
 
 def expected_metrics(folder, row):
-    """Flattened metrics of ``simulate`` (the full-trace path) of the row's resolved scenario,
+    """
+    Return the flattened metrics of ``simulate`` of the row's resolved scenario.
+
+    Flattened metrics of ``simulate`` (the full-trace path) of the row's resolved scenario,
     as the summary's command does it: the point's scenario file with ``--set seed=S``.
     """
     path = Path(folder) / 'scenarios' / f'point-{row["point"]:04d}.yaml'
@@ -103,7 +108,10 @@ def free_port():
 
 
 class DaskCluster:
-    """``dask scheduler`` and ``dask worker`` processes on 127.0.0.1 (no nanny: a worker is
+    """
+    ``dask scheduler`` and ``dask worker`` processes for a test.
+
+    ``dask scheduler`` and ``dask worker`` processes on 127.0.0.1 (no nanny: a worker is
     one process, which a test can kill).
     """
 

@@ -1,4 +1,7 @@
-"""rl-attack-control study (SPEC §7): rows equal simulate to the bit on every engine, resume,
+"""
+Integration tests of rl-attack-control study (SPEC §7).
+
+rl-attack-control study (SPEC §7): rows equal simulate to the bit on every engine, resume,
 faults, and the errors that stop a study before it runs.
 """
 import csv
@@ -10,10 +13,9 @@ import subprocess
 import time
 
 import pytest
-import yaml
-
-from study_helpers import (DaskCluster, assert_rows_equal_simulate, environment, free_port,
+from study_helpers import (assert_rows_equal_simulate, DaskCluster, environment, free_port,
                            run_study, same, study_command, table)
+import yaml
 
 SMALL = {
     'name': 'small',
@@ -34,7 +36,7 @@ def write(tmp_path, study, name='study.yaml'):
 
 @pytest.fixture(scope='module')
 def local_one(tmp_path_factory):
-    """The small study with --jobs 1: the reference the other engines must equal."""
+    """Run the small study with --jobs 1: the reference the other engines must equal."""
     tmp = tmp_path_factory.mktemp('local1')
     out = tmp / 'out'
     proc = run_study(write(tmp, SMALL), '--out', out, '--jobs', 1)
@@ -196,7 +198,7 @@ def test_a_changed_study_redoes_the_runs_whose_scenario_changed(tmp_path):
     out = tmp_path / 'out'
     run_study(write(tmp_path, SMALL), '--out', out, '--jobs', 1)
     changed = dict(SMALL, grid=dict(SMALL['grid'], **{'controller.law': ['synchronous',
-                                                                        'computed_torque']}))
+                                                                         'computed_torque']}))
     proc = run_study(write(tmp_path, changed), '--out', out, '--jobs', 1)
     assert '4 of 8 runs to do' in proc.stderr
     rows = assert_rows_equal_simulate(out)
@@ -205,7 +207,7 @@ def test_a_changed_study_redoes_the_runs_whose_scenario_changed(tmp_path):
 
 @pytest.mark.parametrize('signum, code', [(signal.SIGINT, 130), (signal.SIGTERM, 143)])
 def test_a_signal_writes_what_is_done_and_exits_128_plus_it_then_resumes(local_one, tmp_path,
-                                                                       signum, code):
+                                                                         signum, code):
     reference, _ = local_one
     study = dict(SMALL, set={'timing.duration': 20.0, 'timing.period': 0.01}, seeds=3)
     path, out = write(tmp_path, study), tmp_path / 'out'
