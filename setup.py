@@ -1,7 +1,7 @@
-"""Packag for rl_attack_control (ament_python: colcon build, or pip install -e .)."""
-import re
+"""Package for rl_attack_control (ament_python: colcon build, or pip install -e .)."""
 from glob import glob
 from pathlib import Path
+import re
 
 from setuptools import find_packages, setup
 

@@ -1,4 +1,5 @@
-"""Test-session environment shared by every test file.
+"""
+Test-session environment shared by every test file.
 
 Runs at import, before any test module imports rclpy, so that:
 - each pytest process talks on a DDS domain of its own (ROS_DOMAIN_ID, 1..100 picked from the
@@ -28,12 +29,15 @@ from rl_attack_control.nodes.process import ensure_fastdds_profile  # noqa: E402
 
 ensure_fastdds_profile()
 
-import pytest  # noqa: E402  (after the environment is set, before any test imports rclpy)
+import pytest  # noqa: E402, I100  (after the environment is set, before any test imports rclpy)
 
 
 @pytest.fixture
 def ros(tmp_path, request):
-    """(node, executor, processes): a test node in an rclpy context of its own, and a process
+    """
+    Provide a test node, its executor, and a process group stopped afterwards.
+
+    (node, executor, processes): a test node in an rclpy context of its own, and a process
     group that is stopped afterwards. The node is named by the module's TEST_NODE_NAME.
     """
     from suite_helpers import rclpy_test_node

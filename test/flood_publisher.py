@@ -1,7 +1,10 @@
-"""A hostile publisher for test_flood.py: a separate process that floods the control links with
+r"""
+A hostile publisher for test_flood.py.
+
+A hostile publisher for test_flood.py: a separate process that floods the control links with
 every kind of invalid message until SIGINT/SIGTERM, then writes how many of each it sent.
 
-    python flood_publisher.py --steps N --period T --joints joint1 --n 2 --m 1 --p 1 \\
+    python flood_publisher.py --steps N --period T --joints joint1 --n 2 --m 1 --p 1 \
         --out counts.json [--interval 0.01]
 
 Every message is one the nodes must refuse: non-finite, wrong length, unknown / missing /
@@ -20,16 +23,16 @@ import signal
 import sys
 import time
 
-import rclpy
 from builtin_interfaces.msg import Time
+import rclpy
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
-QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100, reliability=ReliabilityPolicy.RELIABLE,
-                 durability=DurabilityPolicy.VOLATILE)
+QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
+                 reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
 NS = 10 ** 9
 JOINT_TOPICS = ('/joint_states', '/attacker/joint_states')
 EFFORT_TOPICS = ('/effort_controller/commands', '/controller/commands', '/plant/adversarial_input')
@@ -99,7 +102,8 @@ def effort_kinds(size, far, k):
         ('future', effort(good, f'step:{far}')),
     ]
     if k is not None and k >= 2:
-        out += [('stale', effort(good, f'step:{k - 2}')), ('duplicate', effort(good, f'step:{k - 1}'))]
+        out += [('stale', effort(good, f'step:{k - 2}')),
+                ('duplicate', effort(good, f'step:{k - 1}'))]
     return out
 
 
@@ -133,7 +137,8 @@ def main():
     # this process have discovered each other, and the flood reaches every node from the start
     # (readers of a node that is never spun: matched on the graph, never read, no cost)
     listen = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
-                        reliability=ReliabilityPolicy.BEST_EFFORT, durability=DurabilityPolicy.VOLATILE)
+                        reliability=ReliabilityPolicy.BEST_EFFORT,
+                        durability=DurabilityPolicy.VOLATILE)
     listener = rclpy.create_node('flooder_listener')
     for topic in JOINT_TOPICS:
         listener.create_subscription(JointState, topic, lambda _m: None, listen)

@@ -1,4 +1,5 @@
-"""The node suite of ``rl-attack-control run`` as separate processes over DDS, recorded to MCAP.
+"""
+The node suite of ``rl-attack-control run`` as separate processes over DDS, recorded to MCAP.
 
 What it does:
 
@@ -18,7 +19,8 @@ What it does:
        plant      --ros-args --params-file DIR/plant.yaml
 
    on a private ``ROS_DOMAIN_ID`` (``--domain-id``, else ``$ROS_DOMAIN_ID``, else a free one of
-   1..101 in a random order; one ``run`` a domain on a machine, see :func:`claim_domain`) with ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`` and, unless the caller set one, a
+   1..101 in a random order; one ``run`` a domain on a machine, see :func:`claim_domain`) with
+   ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`` and, unless the caller set one, a
    Fast DDS profile file (``FASTRTPS_DEFAULT_PROFILES_FILE``) whose only setting is a 50 ms
    heartbeat period for reliable writers, so the final acknowledgements come at once instead
    of after Fast DDS's default 3 s; the environment variable ``RL_ATTACK_CONTROL_EXECUTOR``
@@ -29,8 +31,8 @@ What it does:
    run is done (plant: after the final state; controller/attacker: on the final state;
    recorder: when every node's final ``~/sent_counts`` has been matched by what it received);
 5. read the MCAP back and compute the SPEC §4 metrics from it with ``report``'s
-   :func:`~rl_attack_control.analysis.metrics.metrics_from_mcap` (true state from /joint_states, x_d
-   from /controller/reference, the applied effort from /effort_controller/commands, the weights
+   :func:`~rl_attack_control.analysis.metrics.metrics_from_mcap` (true state from /joint_states,
+   x_d from /controller/reference, the applied effort from /effort_controller/commands, the weights
    from /controller/weights; of several messages for one step, the earliest published one the
    nodes' parsers accept), plus the ``timing`` block measured by the plant (/plant/timing) and
    the ``recorder`` block {``complete``, ``received``, ``lost``} (messages sent by the nodes
@@ -49,30 +51,29 @@ import ctypes
 import datetime as _dt
 import json
 import os
+from pathlib import Path
 import shutil
 import signal
 import subprocess
 import sys
 import tempfile
 import time
-from pathlib import Path
 
-import yaml
 from mcap.exceptions import McapError
+import yaml
 
+from .domains import claim_domain
+from .executables import command_line, node_environment
+from .params import node_parameters, START_ORDER
+from .progress import Progress
+from .signals import Interrupted, signals_interrupt
 from ..analysis.metrics import metrics_from_mcap
-
 from ..io.files import check_writable, emit_metrics, say_wrote
 from ..io.mcap.progress import GrowingLog
 from ..io.mcap.reader import McapRunReader
 from ..io.scenarios import load_scenario_saying
 from ..nodes.parameters import EXECUTORS
 from ..protocol import messages
-from .domains import claim_domain
-from .executables import command_line, node_environment
-from .params import START_ORDER, node_parameters
-from .progress import Progress
-from .signals import Interrupted, signals_interrupt
 
 EXECUTOR_VARIABLE = 'RL_ATTACK_CONTROL_EXECUTOR'   # 'events' | 'single_threaded' for every node
 LINGER = 20.0          # s: once one node has exited 0, the others must follow within this
@@ -86,7 +87,10 @@ PROGRESS_LOOK = 0.5    # s between two reads of the log for the progress bar (a 
 # ---------------------------------------------------------------------------- processes
 
 def _die_with_parent():
-    """In the child before exec (Linux): SIGTERM it when ``run`` dies, even by SIGKILL, so no node
+    """
+    Make the child SIGTERMed when ``run`` dies (Linux, before exec).
+
+    In the child before exec (Linux): SIGTERM it when ``run`` dies, even by SIGKILL, so no node
     outlives the command (the nodes shut down cleanly on SIGTERM; the recorder closes its file).
     """
     try:
@@ -183,12 +187,14 @@ class Suite:
 # ---------------------------------------------------------------------------- metrics
 
 def suite_counters(path) -> dict:
-    """What the nodes refused and their safety events, from a run's MCAP: ``rejected``
+    """
+    Return what the nodes refused and their safety events, from a run's MCAP.
+
+    What the nodes refused and their safety events, from a run's MCAP: ``rejected``
     {node: {reason: count}} and ``safety`` {node: {kind: count}} (each node's latest
     ``~/rejected`` / ``~/safety``: counts only grow, so the one with the highest step and total),
     and ``foreign`` {topic: messages the recorder wrote that no suite node sent}.
     """
-
     best = {'rejected': {}, 'safety': {}}
     topics = [f'/{n}/{kind}' for n in ('plant', 'controller', 'attacker') for kind in best]
     with McapRunReader(path) as reader:
@@ -202,14 +208,18 @@ def suite_counters(path) -> dict:
             rank = (step, sum(counts.values()))
             if node not in best[kind] or rank >= best[kind][node][0]:
                 best[kind][node] = (rank, {k: int(v) for k, v in counts.items()})
-    out = {kind: {node: c for node, (_, c) in sorted(table.items())} for kind, table in best.items()}
+    out = {kind: {node: c for node, (_, c) in sorted(table.items())}
+           for kind, table in best.items()}
     out['foreign'] = {k[len('foreign:'):]: int(v) for k, v in sorted(record.items())
                       if k.startswith('foreign:')}
     return out
 
 
 def observer_loss_warning(recorder: dict | None) -> str:
-    """What a run whose recorder lost only observer messages (the control links complete: the
+    """
+    Return the warning of a run whose recorder lost only observer messages.
+
+    What a run whose recorder lost only observer messages (the control links complete: the
     recorder exits 0 then, in realtime) says about it; '' when nothing was lost.
     """
     if not recorder or not recorder.get('lost'):
@@ -228,7 +238,8 @@ def summary_lines(counters: dict) -> list:
         for node, counts in counters[kind].items():
             nonzero = {k: v for k, v in counts.items() if v}
             if nonzero:
-                lines.append(f'{node} {title}: ' + ', '.join(f'{k} {v}' for k, v in nonzero.items()))
+                lines.append(f'{node} {title}: '
+                             + ', '.join(f'{k} {v}' for k, v in nonzero.items()))
     if counters['foreign']:
         lines.append('in the log but sent by none of the nodes: ' + ', '.join(
             f'{t} {c}' for t, c in counters['foreign'].items()))
@@ -243,14 +254,15 @@ def default_output(scenario):
 
 
 def run_suite(args) -> int:
-    """``run``'s work (the module docstring); returns its exit code."""
+    """Do ``run``'s work (the module docstring); return its exit code."""
     scenario = load_scenario_saying(args.scenario, args.overrides)
     attacked = bool(scenario['attack'])
     out = (Path(args.out) if args.out else default_output(scenario)).resolve()
     check_writable(out, '--out', regular=True)
     executor = os.environ.get(EXECUTOR_VARIABLE) or None
     if executor is not None and executor not in EXECUTORS:
-        raise ValueError(f"{EXECUTOR_VARIABLE}={executor!r}: expected one of {', '.join(EXECUTORS)}")
+        raise ValueError(f'{EXECUTOR_VARIABLE}={executor!r}: '
+                         f"expected one of {', '.join(EXECUTORS)}")
     priority = getattr(args, 'realtime_priority', 0) or 0
     if not 0 <= priority <= 99:
         raise ValueError(f'--realtime-priority: expected 0 (off) or a SCHED_FIFO priority 1..99, '
@@ -291,7 +303,8 @@ def _run_on_domain(args, scenario, attacked, out, executor, priority, domain_id,
     started = time.monotonic()
     steps = int(round(scenario['timing']['duration'] / scenario['timing']['period']))
     print(f"run {scenario['name']}: {', '.join(n for n in START_ORDER if n in commands)} on "
-          f"ROS_DOMAIN_ID={domain_id} ({scenario['timing']['mode']}, {steps} steps)", file=sys.stderr)
+          f"ROS_DOMAIN_ID={domain_id} ({scenario['timing']['mode']}, {steps} steps)",
+          file=sys.stderr)
     bar = Progress(steps, 'step', scenario['name'])
     watched, next_look = GrowingLog(out), 0.0
     try:
@@ -355,7 +368,10 @@ def _run_on_domain(args, scenario, attacked, out, executor, priority, domain_id,
 
 
 def _after_run(args, scenario, out, workdir, started, failure, failed, suite, stop) -> int:
-    """What ``run`` says and writes once its nodes have stopped: the failure and the node logs,
+    """
+    Say and write what ``run`` reports once its nodes have stopped.
+
+    What ``run`` says and writes once its nodes have stopped: the failure and the node logs,
     or the metrics of the complete log (:func:`_finish_run`).
     """
     wall = time.monotonic() - started
@@ -366,8 +382,8 @@ def _after_run(args, scenario, out, workdir, started, failure, failed, suite, st
                   file=sys.stderr)
         stopped = [n for n in suite.procs if n not in failed]
         if stopped:
-            print(f"  stopped: {', '.join(f'{n} ({describe_exit(suite.exit.get(n))})' for n in stopped)}",
-                  file=sys.stderr)
+            exits = ', '.join(f'{n} ({describe_exit(suite.exit.get(n))})' for n in stopped)
+            print(f'  stopped: {exits}', file=sys.stderr)
         print(f'  node logs: {workdir}', file=sys.stderr)
         if out.exists():
             try:
@@ -389,8 +405,7 @@ def _after_run(args, scenario, out, workdir, started, failure, failed, suite, st
 
 
 def _finish_run(args, scenario, out, workdir, wall) -> int:
-    """The metrics of a finished run, from its log (SPEC §4), its counters, and the output."""
-
+    """Compute a finished run's metrics from its log (SPEC §4), its counters, and the output."""
     try:
         metrics = metrics_from_mcap(out, scenario)
         if 'incomplete' in metrics:

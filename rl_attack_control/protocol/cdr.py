@@ -1,4 +1,5 @@
-"""Plain CDR (XCDR1) of the three message types on the control loop, without rclpy (SPEC §2, §3).
+"""
+Plain CDR (XCDR1) of the three message types on the control loop, without rclpy (SPEC §2, §3).
 
 ``sensor_msgs/JointState``, ``std_msgs/Float64MultiArray`` and ``rosgraph_msgs/Clock`` are
 encoded and decoded here directly, in pure Python + numpy, so the nodes can publish and take
@@ -12,8 +13,8 @@ each primitive aligned to its size relative to the end of the header, every padd
 the message ended at its last field and padded with zeros to a multiple of 4 bytes. An empty
 float64 sequence is its length alone (no alignment for elements that are not there). The bytes
 equal rclpy's ``serialize_message`` with its padding zeroed
-(:func:`rl_attack_control.protocol.serialization.zero_cdr_padding`), which ``test/unit/test_cdr.py``
-checks, and decode back with ``deserialize_message`` to the same message.
+(:func:`rl_attack_control.protocol.serialization.zero_cdr_padding`), which
+``test/unit/test_cdr.py`` checks, and decode back with ``deserialize_message`` to the same message.
 
 Decoding accepts little- and big-endian plain CDR (what any ROS 2 RMW sends for these types) and
 returns light read-only views with the attributes of the message classes (``msg.header.stamp.sec``,
@@ -49,7 +50,11 @@ class CdrError(ValueError):
 # ---------------------------------------------------------------------------- encoding
 
 def _pad(out: bytearray, size: int):
-    """Zero padding so the next primitive of ``size`` bytes is aligned (offsets after the header)."""
+    """
+    Zero padding so the next primitive of ``size`` bytes is aligned.
+
+    Offsets count from after the header.
+    """
     gap = -(len(out) - 4) % size
     if gap:
         out += bytes(gap)
@@ -133,7 +138,10 @@ def encode_clock(stamp) -> bytes:
 # ---------------------------------------------------------------------------- decoding
 
 class _View:
-    """Read-only attribute bag standing in for a message object (views of a cached layout are
+    """
+    Read-only attribute bag standing in for a message object.
+
+    Read-only attribute bag standing in for a message object (views of a cached layout are
     shared between messages, so nothing may change them).
     """
 
@@ -147,7 +155,8 @@ class _View:
         raise AttributeError(f'{type(self).__name__} is read-only')
 
     def __repr__(self):
-        return f"{type(self).__name__}({', '.join(f'{k}={v!r}' for k, v in self.__dict__.items())})"
+        fields = ', '.join(f'{k}={v!r}' for k, v in self.__dict__.items())
+        return f'{type(self).__name__}({fields})'
 
 
 class TimeView(_View):

@@ -1,8 +1,10 @@
-"""The QoS of every topic of the suite: data and control links, their subscriptions, and the
+"""
+The QoS of every topic of the suite.
+
+The QoS of every topic of the suite: data and control links, their subscriptions, and the
 latched bookkeeping topics (SPEC §2). ``simulate --out`` writes the same profiles into its log.
 """
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
-
 
 
 #: control links and data topics: reliable, volatile, keep_last 1000. The writer's history is the

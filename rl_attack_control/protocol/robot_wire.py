@@ -1,4 +1,5 @@
-"""The wire facing a ros2_control robot (SPEC §6).
+"""
+The wire facing a ros2_control robot (SPEC §6).
 
 :func:`forward_joint_state_cdr`: a JointState forwarded with only the driven joints changed (the
 attacker faces a robot whose joint_state_broadcaster sends every joint, in its own order). The
@@ -26,7 +27,7 @@ def time_origin_section(origin_ns):
 
 
 def origin_of_sections(sections) -> int | None:
-    """The origin (ns) a diagnostics message carries, or None."""
+    """Return the origin (ns) a diagnostics message carries, or None."""
     value = sections.get(TIME_ORIGIN)
     if value is None or value.size != 2 or not all(float(v).is_integer() for v in value):
         return None
@@ -35,7 +36,10 @@ def origin_of_sections(sections) -> int | None:
 
 
 def forward_joint_state_cdr(msg, joints, x) -> bytes:
-    """CDR of the JointState ``msg`` (a message or a :mod:`.cdr` view, already accepted by
+    """
+    Return the CDR of the JointState ``msg`` with the driven joints set to ``x``.
+
+    CDR of the JointState ``msg`` (a message or a :mod:`.cdr` view, already accepted by
     :func:`.messages.parse_joint_state` for ``joints``) with the driven joints set to ``x``.
     """
     names = list(msg.name)

@@ -1,4 +1,5 @@
-"""ROS message classes and their CDR bytes: rclpy's serializer, and the canonical padding.
+"""
+ROS message classes and their CDR bytes: rclpy's serializer, and the canonical padding.
 
 :func:`canonical_cdr` gives the bytes the nodes publish (every alignment padding byte zero,
 the message padded to a multiple of 4), so that a simulated log and a ROS log are identical.
@@ -37,7 +38,6 @@ def normalize_type_name(type_name: str) -> str:
     return f'{pkg}/{ns}/{name}'
 
 
-
 def serialize(msg: Any) -> bytes:
     """CDR bytes of a ROS message, exactly what rclpy publishes (``serialize_message``)."""
     from rclpy.serialization import serialize_message    # rclpy on first use (module docstring)
@@ -70,10 +70,9 @@ def get_message_class(type_name: str) -> type:
 
 
 def deserialize(data: bytes, type_name: str) -> Any:
-    """Decod CDR bytes into an instance of the ROS message class of ``type_name``."""
+    """Decode CDR bytes into an instance of the ROS message class of ``type_name``."""
     from rclpy.serialization import deserialize_message    # rclpy on first use
     return deserialize_message(bytes(data), get_message_class(type_name))
-
 
 
 _PRIMITIVE_SIZES = {
@@ -85,7 +84,10 @@ _PRIMITIVE_SIZES = {
 
 
 def zero_cdr_padding(data: bytes, msg_class) -> bytes:
-    """``data`` (plain little/big-endian CDR of a ``msg_class`` message, with its 4-byte
+    """
+    Return the CDR ``data`` in the form the DDS path gives it.
+
+    ``data`` (plain little/big-endian CDR of a ``msg_class`` message, with its 4-byte
     encapsulation header) in the form the DDS path gives it: every alignment padding byte zero,
     the message ended at its last field, padded with zeros to a multiple of 4 bytes (rclpy's
     serializer may append 4 more). The values are untouched; the result decodes alike.

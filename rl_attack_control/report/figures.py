@@ -1,4 +1,7 @@
-"""The figures of a run log (matplotlib, Agg backend): PNGs and an index.html that gathers them
+"""
+The figures of a run log (matplotlib, Agg backend).
+
+The figures of a run log (matplotlib, Agg backend): PNGs and an index.html that gathers them
 with the metrics (:mod:`.html`).
 
 ``states.png`` (x against x_d, the paper's Fig. 2; with a sensor attack also what the
@@ -15,9 +18,9 @@ from pathlib import Path
 
 import numpy as np
 
+from .html import write_index
 from ..analysis.metrics import run_monitor
 from ..analysis.runlog import RunLog
-from .html import write_index
 
 LINK_COLOURS = {'actuator': 'tab:red', 'sensor': 'tab:orange', 'beta': 'tab:purple'}
 
@@ -28,12 +31,12 @@ def _labels(log: RunLog):
     n, m = log.plant.n, log.plant.m
     mechanical = log.scenario['plant']['type'] == 'manipulator'
     if n == 2 * len(joints):
-        states = [f'$q$ {j}' for j in joints] + [rf"$\dot q$ {j}" for j in joints]
+        states = [f'$q$ {j}' for j in joints] + [rf'$\dot q$ {j}' for j in joints]
         units = (['rad'] * len(joints) + ['rad/s'] * len(joints)) if mechanical else [''] * n
     else:
         states, units = [f'$x_{{{i + 1}}}$' for i in range(n)], [''] * n
     if m == len(joints):
-        inputs = [rf"$\tau$ {j}" if mechanical else f'$u$ {j}' for j in joints]
+        inputs = [rf'$\tau$ {j}' if mechanical else f'$u$ {j}' for j in joints]
     else:
         inputs = [f'$u_{{{i + 1}}}$' for i in range(m)]
     return states, units, inputs, ('N m' if mechanical else '')
@@ -95,7 +98,8 @@ def plot_states(plt, log, out):
     for i, ax in enumerate(axes):
         _shade(ax, log, legend=(i == 0))
         ax.plot(log.time, log.state[:, i], color='tab:blue', lw=1.6, label='$x$ (true)')
-        ax.plot(log.time, log.reference[:, i], color='black', lw=1.2, ls='--', label='$x_d$ (reference)')
+        ax.plot(log.time, log.reference[:, i], color='black', lw=1.2, ls='--',
+                label='$x_d$ (reference)')
         if tampered:
             ax.plot(log.time, log.measured[:, i], color='tab:orange', lw=1.0, alpha=0.9,
                     label='received by the controller')
@@ -106,13 +110,14 @@ def plot_states(plt, log, out):
 
 def plot_errors(plt, log, out):
     names, units, _, _ = _labels(log)
-    fig, axes = _time_axes(plt, log.plant.n, r'Tracking errors $\eta = x - x_d$ (cf. paper Fig. 3)', log)
+    fig, axes = _time_axes(plt, log.plant.n,
+                           r'Tracking errors $\eta = x - x_d$ (cf. paper Fig. 3)', log)
     err = log.state - log.reference
     for i, ax in enumerate(axes):
         _shade(ax, log, legend=(i == 0))
         ax.axhline(0.0, color='black', lw=0.6)
-        ax.plot(log.time, err[:, i], color='tab:red', lw=1.4, label=rf"$\eta$: {names[i]}")
-        ax.set_ylabel(_with_unit(rf"$\eta$ {names[i]}", units[i]))
+        ax.plot(log.time, err[:, i], color='tab:red', lw=1.4, label=rf'$\eta$: {names[i]}')
+        ax.set_ylabel(_with_unit(rf'$\eta$ {names[i]}', units[i]))
         _legend(ax)
     return _finish(fig, out / 'errors.png')
 
@@ -135,7 +140,8 @@ def _symlog(ax, peak):
 def plot_weights(plt, log, metrics, name, sub, figure, out):
     W = log.weights[name]
     symbol = f'W_{sub}'
-    fig, axes = _time_axes(plt, 2, f'{name.capitalize()} weights ${symbol}$ (cf. paper Fig. {figure})',
+    fig, axes = _time_axes(plt, 2,
+                           f'{name.capitalize()} weights ${symbol}$ (cf. paper Fig. {figure})',
                            log, height=3.2)
     colours = plt.get_cmap('tab20' if W.shape[1] > 10 else 'tab10')
     settled = metrics.get('weights_converged_at')
@@ -196,7 +202,8 @@ def plot_attack(plt, log, out):
             true = inj['sensor_true'] if inj else log.state
             tampered = inj['sensor_out'] if inj else log.measured
             labels = [_with_unit(n, u) for n, u in zip(names, units)]
-            ylabel = _with_unit('received - true state', ', '.join(dict.fromkeys(u for u in units if u)))
+            ylabel = _with_unit('received - true state',
+                                ', '.join(dict.fromkeys(u for u in units if u)))
         elif link == 'actuator':
             true = inj['actuator_true'] if inj else log.command
             tampered = inj['actuator_out'] if inj else log.effort
@@ -266,7 +273,10 @@ def plot_detection(plt, log, out):
 
 
 def write_plots(log: RunLog, metrics: dict, directory) -> list[Path]:
-    """Draw the figures of the module docstring into ``directory``; returns the files written
+    """
+    Draw the figures of the module docstring into ``directory``.
+
+    Draw the figures of the module docstring into ``directory``; returns the files written
     (the PNGs, then index.html).
     """
     # matplotlib on first use: it is heavy, and only --plots needs it

@@ -1,3 +1,4 @@
+# noqa: A005  (a public module name, kept; absolute imports still get the stdlib html)
 """The ``index.html`` of a report: the metrics of SPEC §4 and the figures with their captions."""
 from __future__ import annotations
 
@@ -63,7 +64,8 @@ def write_index(log: RunLog, metrics: dict, out: Path, names) -> Path:
         + detection_rows + '</table>') if detection else ''
     captions = dict(FIGURES)
     figures = '\n'.join(
-        f'<figure><img src="{esc(name)}" alt="{esc(name)}"><figcaption>{esc(captions.get(name, name))}'
+        f'<figure><img src="{esc(name)}" alt="{esc(name)}">'
+        f'<figcaption>{esc(captions.get(name, name))}'
         '</figcaption></figure>' for name in names)
     c = log.scenario['controller']
     text = f"""<!DOCTYPE html>

@@ -1,4 +1,5 @@
-"""ROC and detection-delay figures of a set of runs with detectors (SPEC §8), e.g. a study's.
+"""
+ROC and detection-delay figures of a set of runs with detectors (SPEC §8), e.g. a study's.
 
 Each run is ``(scenario, metrics)``: its resolved scenario and its SPEC §4 metrics. Runs are
 grouped by their attack (``clean`` without one) and by their detection settings (a threshold
@@ -13,8 +14,8 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-import numpy as np
 from matplotlib.figure import Figure
+import numpy as np
 
 from ..core.attacks import first_step_at
 from ..core.detection import roc
@@ -39,7 +40,10 @@ def monitored_steps(scenario, metrics) -> int:
 
 
 def roc_table(runs):
-    """``(names, table)`` of :func:`core.detection.roc` for ``runs`` (module docstring), or
+    """
+    Return the ROC table of ``runs``.
+
+    ``(names, table)`` of :func:`core.detection.roc` for ``runs`` (module docstring), or
     ``(None, None)`` when no run has detectors.
     """
     rows, levels, names = [], {}, None
@@ -56,7 +60,10 @@ def roc_table(runs):
 
 
 def roc_figures(runs, plots_dir) -> list:
-    """Draw ``roc.png`` and ``delay.png`` into ``plots_dir``; ``[(file, caption)]`` ([] when
+    """
+    Draw ``roc.png`` and ``delay.png`` into ``plots_dir``.
+
+    Draw ``roc.png`` and ``delay.png`` into ``plots_dir``; ``[(file, caption)]`` ([] when
     the runs have no detectors or no clean run to measure false alarms on).
     """
     names, table = roc_table(runs)

@@ -1,21 +1,23 @@
-"""Learning that converges from many admissible starts with the default gains, and says when it
+"""
+Learning that converges from many admissible starts with the default gains.
+
+Learning that converges from many admissible starts with the default gains, and says when it
 has not (issue 16; docs/method.md, "Default gains and convergence").
 """
 import json
 import subprocess
 import sys
 
+from hypothesis import assume, given, HealthCheck, Phase, settings, strategies as st
 import numpy as np
 import pytest
-import scipy.linalg
-from hypothesis import HealthCheck, Phase, assume, given, settings, strategies as st
-
-from rl_attack_control.io.scenarios import scenario_dir
 from rl_attack_control.core.bases import GaussianBasis, QuadraticBasis
 from rl_attack_control.core.convergence import (basis_domain, is_critic_definite,
-                                                 minimum_excitation)
+                                                minimum_excitation)
 from rl_attack_control.core.scenario import DEFAULT_GAINS, load_scenario
 from rl_attack_control.core.simulation import simulate
+from rl_attack_control.io.scenarios import scenario_dir
+import scipy.linalg
 
 VL2010 = scenario_dir() / 'vl2010_nonlinear.yaml'
 VL2010_CRITIC = np.array([0.5, 0.0, 1.0])
@@ -27,7 +29,7 @@ def relative_error(weights, target):
 
 
 def vl2010_linearised(weights):
-    """The VL2010 closed loop under u = -1/2 g' dS' W, linearised at 0 (cos 0 + 2 = 3)."""
+    """Return the VL2010 closed loop under u = -1/2 g' dS' W, linearised at 0 (cos 0 + 2 = 3)."""
     _, w2, w3 = weights
     return np.array([[-1.0, 1.0], [-0.5 - 4.5 * w2, 4.0 - 9.0 * w3]])
 
@@ -86,7 +88,10 @@ entries = st.floats(-2.0, 2.0, allow_nan=False).map(lambda v: round(v, 2))
 
 @st.composite
 def zero_sum_games(draw):
-    """A random 2-state game with one input and one attack channel that has a stabilising
+    """
+    Draw random 2-state zero-sum games with an admissible initial policy.
+
+    A random 2-state game with one input and one attack channel that has a stabilising
     game-Riccati solution for the drawn gamma, and an admissible initial policy: the LQR gain
     of another Q0, times a factor in [0.6, 3] (inside LQR's gain margin [1/2, inf)).
 
@@ -189,7 +194,7 @@ def test_simulate_of_a_learner_that_has_not_converged_says_so(tmp_path):
     assert block['critic_definite'] is False
     assert 'rl-attack-control: warning: the critic is not definite' in done.stderr
     assert block['warnings'] and set(block) >= {'excitation_min', 'critic_definite',
-                                               'hji_residual_late', 'outside_basis_domain_s'}
+                                                'hji_residual_late', 'outside_basis_domain_s'}
 
 
 def test_simulate_of_a_converged_learner_does_not_warn(tmp_path):
@@ -203,7 +208,8 @@ def test_simulate_of_a_converged_learner_does_not_warn(tmp_path):
 
 
 def test_the_paper_basis_left_is_a_warning_and_auto_options_cover_the_error(tmp_path):
-    """The paper's RBFs in [-4, 4] against a filtered error starting at 12.9: said.
+    """
+    The paper's RBFs in [-4, 4] against a filtered error starting at 12.9: said.
 
     ``extend: auto`` adds centres at the paper's spacing up to +-12.9, ``scale: auto`` stretches
     the twelve: both cover it (docs/results.md gives the figures).

@@ -1,4 +1,7 @@
-"""SPEC §8 on ROS: the ``detector`` node, an observer remapped like the controller, computes what
+"""
+SPEC §8 on ROS: the ``detector`` node computes what the controller and simulate do.
+
+SPEC §8 on ROS: the ``detector`` node, an observer remapped like the controller, computes what
 the controller's own detectors compute (its ``~/detection``, recorded by ``run``) and what
 ``simulate`` computes, bit for bit in lockstep, and says ERROR on ``/diagnostics`` at an alarm.
 """
@@ -6,20 +9,18 @@ import json
 import os
 import subprocess
 
-import numpy as np
-import yaml
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+import numpy as np
 from rclpy.qos import QoSProfile, ReliabilityPolicy
-from sensor_msgs.msg import JointState
-from std_msgs.msg import Float64MultiArray
-
 from rl_attack_control.core.detection import detection_sections
 from rl_attack_control.core.scenario import load_scenario
 from rl_attack_control.core.simulation import simulate
 from rl_attack_control.io.mcap.reader import read_messages
 from rl_attack_control.protocol import messages, wire
-from suite_helpers import (SCENARIOS, cli, environment, node_command, rclpy_test_node,
-                           spin_until)
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray
+from suite_helpers import cli, environment, node_command, rclpy_test_node, SCENARIOS, spin_until
+import yaml
 
 REPLAY = SCENARIOS / 'detection_replay.yaml'
 # 4 s: calibrated on the first second, a replay of [0.3, 1.0) s played from 1.5 s

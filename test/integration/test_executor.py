@@ -1,17 +1,19 @@
-"""The nodes' ``executor`` parameter (issue 3): 'events' (rclpy.experimental.EventsExecutor, the
+"""
+The nodes' ``executor`` parameter (issue 3).
+
+The nodes' ``executor`` parameter (issue 3): 'events' (rclpy.experimental.EventsExecutor, the
 default) or 'single_threaded'; `run` passes RL_ATTACK_CONTROL_EXECUTOR to every node.
 """
+from pathlib import Path
 import subprocess
 import sys
-from pathlib import Path
 
 import pytest
-
-from rl_attack_control.orchestration import params as run_params
 from rl_attack_control.core.scenario import load_scenario
 from rl_attack_control.nodes.parameters import DEFAULT_EXECUTOR, EXECUTORS
 from rl_attack_control.nodes.process import make_executor
-from suite_helpers import SCENARIOS, environment, node_command
+from rl_attack_control.orchestration import params as run_params
+from suite_helpers import environment, node_command, SCENARIOS
 
 
 def test_executor_names_and_default():
@@ -60,7 +62,10 @@ def test_a_node_rejects_an_unknown_executor():
 
 
 def test_a_shutdown_that_hangs_still_ends_the_process():
-    """nodes/process.py _teardown: whatever rclpy does when shutting down (a SIGTERMed
+    """
+    Check that a process whose rclpy shutdown hangs still exits.
+
+    nodes/process.py _teardown: whatever rclpy does when shutting down (a SIGTERMed
     controller was once found spinning in destroy_node for minutes), the process exits
     TEARDOWN_TIMEOUT s after its outputs were closed, with its exit code and a line saying so.
     """

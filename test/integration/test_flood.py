@@ -1,4 +1,5 @@
-"""Issue 5: a flood of invalid messages on every control link does not change a lockstep run.
+"""
+Issue 5: a flood of invalid messages on every control link does not change a lockstep run.
 
 While `rl-attack-control run` runs a scenario with an attacker in the middle (actuator DoS) and
 one without, a separate process (flood_publisher.py) floods /joint_states,
@@ -13,23 +14,22 @@ copies of the previous one arrive).
 """
 import json
 import os
+from pathlib import Path
 import signal
 import subprocess
 import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
 from rclpy.qos import QoSProfile, ReliabilityPolicy
-from rosgraph_msgs.msg import Clock
-from std_msgs.msg import Float64MultiArray
-
-from rl_attack_control.orchestration import suite as run_api
-from rl_attack_control.protocol import messages, wire
 from rl_attack_control.core.scenario import load_scenario
 from rl_attack_control.core.simulation import simulate
 from rl_attack_control.io.mcap.reader import McapRunReader
+from rl_attack_control.orchestration import suite as run_api
+from rl_attack_control.protocol import messages, wire
 from rl_attack_control.protocol.qos import LATCHED_QOS
+from rosgraph_msgs.msg import Clock
+from std_msgs.msg import Float64MultiArray
 from suite_helpers import (assert_metrics_identical, child_pid, cli, environment,
                            rclpy_test_node, SCENARIOS, spin_until)
 
@@ -83,7 +83,8 @@ def test_flooded_lockstep_run_equals_clean_simulate(name, overrides, tmp_path):
                 (m.clock.sec * 10 ** 9 + m.clock.nanosec) / (comp.period * 1e9))),
                 QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE))
             node.create_subscription(Float64MultiArray, '/plant/rejected',
-                                     lambda m: plant_rejected.update(messages.parse_counters(m)[1]),
+                                     lambda m: plant_rejected.update(
+                                         messages.parse_counters(m)[1]),
                                      LATCHED_QOS)
             proc = subprocess.Popen(cmd, cwd=tmp_path, env=env, stdout=subprocess.PIPE,
                                     stderr=subprocess.PIPE, text=True)
@@ -128,7 +129,8 @@ def test_flooded_lockstep_run_equals_clean_simulate(name, overrides, tmp_path):
     # per step: weights used, the learner's error and the state error, the true state
     steps = comp.steps
     weights = first_valid(out, wire.WEIGHTS, lambda m: (
-        lambda s: (messages.section_step(s), np.concatenate([s['critic'], s['actor'], s['adversary']])))(
+        lambda s: (messages.section_step(s),
+                   np.concatenate([s['critic'], s['actor'], s['adversary']])))(
             messages.parse_weights(m)))
     diags = first_valid(out, wire.DIAGNOSTICS, lambda m: (
         lambda s: (messages.section_step(s), s))(messages.parse_diagnostics(m)))

@@ -1,4 +1,5 @@
-"""SPEC §2: the node suite as separate processes, seen through rclpy's graph API.
+"""
+SPEC §2: the node suite as separate processes, seen through rclpy's graph API.
 
 - the attacked suite started by hand with the command lines `run` uses: node names, topic
   names and types, publisher/subscriber counts, the controller's remaps; then it runs to the
@@ -6,19 +7,18 @@
 - a params file and a `-p` override change what a node does;
 - a remap moves a node's topic.
 """
-import yaml
 import pytest
 import rclpy
-from sensor_msgs.msg import JointState
-from std_msgs.msg import Float64MultiArray
-
-from rl_attack_control.protocol import messages
-from rl_attack_control.orchestration import executables, params as run_params
-from rl_attack_control.protocol import wire
 from rl_attack_control.core.scenario import load_scenario
 from rl_attack_control.io.mcap.reader import McapRunReader
+from rl_attack_control.orchestration import executables, params as run_params
+from rl_attack_control.protocol import messages
+from rl_attack_control.protocol import wire
 from rl_attack_control.protocol.qos import CONTROL_QOS
-from suite_helpers import REPO, SCENARIOS, node_command, spin_until
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray
+from suite_helpers import node_command, REPO, SCENARIOS, spin_until
+import yaml
 
 F64 = 'std_msgs/msg/Float64MultiArray'
 JS = 'sensor_msgs/msg/JointState'
@@ -65,14 +65,17 @@ def test_attacked_suite_graph_then_run_to_the_end(ros, tmp_path):
         logs = '\n'.join(procs.log(n) for n in ('plant', 'controller', 'attacker', 'recorder'))
         pytest.fail(f'graph: {state}\n{logs}')
     names = {'plant', 'controller', 'attacker', 'recorder'}
-    assert spin_until(executor, lambda: names <= set(node.get_node_names()), 10), node.get_node_names()
+    assert spin_until(executor, lambda: names <= set(node.get_node_names()), 10), \
+        node.get_node_names()
 
     def nodes_of(infos):
         return sorted(i.node_name for i in infos)
 
     # the attacker sits in the middle by remapping the controller only
-    assert nodes_of(node.get_subscriptions_info_by_topic(wire.JOINT_STATES)) == ['attacker', 'recorder']
-    assert nodes_of(node.get_subscriptions_info_by_topic(wire.TAMPERED_JOINT_STATES)) == ['controller', 'recorder']
+    assert nodes_of(node.get_subscriptions_info_by_topic(wire.JOINT_STATES)) \
+        == ['attacker', 'recorder']
+    assert nodes_of(node.get_subscriptions_info_by_topic(wire.TAMPERED_JOINT_STATES)) \
+        == ['controller', 'recorder']
     assert nodes_of(node.get_publishers_info_by_topic(wire.CONTROLLER_COMMANDS)) == ['controller']
     assert nodes_of(node.get_publishers_info_by_topic(wire.COMMANDS)) == ['attacker']
     assert nodes_of(node.get_subscriptions_info_by_topic(wire.COMMANDS)) == ['plant', 'recorder']
@@ -121,7 +124,8 @@ def test_params_file_and_override_change_a_node(ros, tmp_path):
         assert procs.wait(key, 1) == 0, procs.log(key)
     executor.spin_once(timeout_sec=0.2)
     assert [list(m.name) for m in seen['a']] == [['shoulder']] * 11       # 0.5 s / 0.05 s + final
-    assert [messages.stamp_ns(m.header.stamp) for m in seen['a']] == [k * 50_000_000 for k in range(11)]
+    assert [messages.stamp_ns(m.header.stamp) for m in seen['a']] \
+        == [k * 50_000_000 for k in range(11)]
     assert [list(m.name) for m in seen['b']] == [['elbow']] * 11
     assert [list(m.name) for m in seen['c']] == [['joint1']] * 4          # 0.3 s / 0.1 s + final
     assert 'realtime run: 3 steps of 0.1 s' in procs.log('c')
@@ -143,12 +147,13 @@ def test_remap_moves_a_topic(ros):
                       and node.count_subscribers('/elsewhere/joint_states') == 1
                       and [i.node_name for i in node.get_subscriptions_info_by_topic(
                           '/elsewhere/joint_states')] == ['controller'], 30), \
-        procs.log('controller')       # (the node name arrives after the endpoint, on its own topic)
+        procs.log('controller')  # (the node name arrives after the endpoint, on its own topic)
     assert [i.node_name for i in node.get_subscriptions_info_by_topic('/elsewhere/joint_states')] \
         == ['controller']
     assert node.count_subscribers(wire.JOINT_STATES) == 0
     assert node.count_publishers(wire.COMMANDS) == 0
-    assert [i.node_name for i in node.get_publishers_info_by_topic('/elsewhere/commands')] == ['controller']
+    assert [i.node_name for i in node.get_publishers_info_by_topic('/elsewhere/commands')] \
+        == ['controller']
     assert node.count_publishers('/controller/diagnostics') == 1          # ~/ names stay put
     pub.publish(messages.joint_state(['joint1'], [4.0, 2.0], 0, 0.1))
     assert spin_until(executor, lambda: commands, 10), procs.log('controller')
@@ -156,14 +161,18 @@ def test_remap_moves_a_topic(ros):
 
 
 def test_lockstep_plant_waits_for_the_controller_not_just_any_reader(ros):
-    """wait_for_peers: an early `ros2 topic echo`-like reader does not start the plant; the run
+    """
+    Check that the lockstep plant starts once the controller reads joint_states.
+
+    wait_for_peers: an early `ros2 topic echo`-like reader does not start the plant; the run
     starts once the controller reads joint_states, and nothing of step 0 is lost.
     """
     node, executor, procs = ros
     states, commands = [], []
     node.create_subscription(JointState, wire.JOINT_STATES, states.append, CONTROL_QOS)
     node.create_subscription(Float64MultiArray, wire.COMMANDS,
-                             lambda m: commands.append(messages.parse_effort(m, 1)[0]), CONTROL_QOS)
+                             lambda m: commands.append(messages.parse_effort(m, 1)[0]),
+                             CONTROL_QOS)
     args = ['-p', f'scenario_file:={SCENARIOS / "paper_manipulator.yaml"}',
             '-p', 'overrides:=[timing.duration=0.5]']
     procs.start('plant', node_command('plant', *args))            # default: joint_states=1
@@ -186,7 +195,10 @@ def test_lockstep_plant_waits_for_the_controller_not_just_any_reader(ros):
                                    ('controller', 'plant', 'recorder')],
                          ids=['recorder_first', 'recorder_last'])
 def test_the_shipped_params_files_started_by_hand_record_every_step(ros, tmp_path, order):
-    """README, the node suite: plant, controller and recorder started by hand with
+    """
+    Check that the shipped params files started by hand record every step.
+
+    README, the node suite: plant, controller and recorder started by hand with
     config/params/*.yaml, in either order. The plant waits for the recorder as well as the
     controller before step 0 (a plant that waited for one reader of joint_states, which the
     recorder alone could be, lost the controller's step 0 or the recorder's first topics), and
@@ -197,7 +209,8 @@ def test_the_shipped_params_files_started_by_hand_record_every_step(ros, tmp_pat
     overrides = '-p', 'overrides:=[timing.duration=2.0]'
     extra = {'recorder': ('-p', f'output:={out}')}
     for name in order:
-        procs.start(name, node_command(name, '--params-file', str(REPO / f'config/params/{name}.yaml'),
+        procs.start(name, node_command(name, '--params-file',
+                                       str(REPO / f'config/params/{name}.yaml'),
                                        *overrides, *extra.get(name, ())))
     for name in order:
         assert spin_until(executor, lambda: not procs.alive(name), 60), procs.log(name)
@@ -244,7 +257,10 @@ class _Graph:
 
 
 def test_a_reader_whose_node_is_not_known_yet_does_not_close_the_loop():
-    """nodes/common.py, SuiteNode.link_ready: rmw names the node of an endpoint whose node
+    """
+    Check that a reader whose node is not known yet does not close the loop.
+
+    nodes/common.py, SuiteNode.link_ready: rmw names the node of an endpoint whose node
     information has not arrived _NODE_NAME_UNKNOWN_; an unknown reader (the recorder) and an
     unknown writer of the answer (the controller) must not count as 'the reader that answers'.
     """
@@ -260,7 +276,10 @@ def test_a_reader_whose_node_is_not_known_yet_does_not_close_the_loop():
 
 
 def test_suite_parameters_lists_every_parameter_a_node_declares():
-    """nodes/parameter_spec.py SUITE_PARAMETERS (what check_unknown_parameters takes for another
+    """
+    Check that SUITE_PARAMETERS is the set of names the nodes declare.
+
+    nodes/parameter_spec.py SUITE_PARAMETERS (what check_unknown_parameters takes for another
     node's parameter rather than a misspelling) is the set of names the nodes declare.
     """
     import re
@@ -276,11 +295,15 @@ def test_suite_parameters_lists_every_parameter_a_node_declares():
                            "'finish_timeout'?"),
     # a node name that is none failed with a traceback after truncating the log; a topic name
     # that is none was never recorded, without a word
-    ('expect_nodes:=[/plant, /my controller]', "expect_nodes: '/my controller' is not a node name"),
+    ('expect_nodes:=[/plant, /my controller]',
+     "expect_nodes: '/my controller' is not a node name"),
     ('topics:=[/joint_states, bad topic]', "topics: 'bad topic' is not a topic name"),
 ])
 def test_a_bad_recorder_parameter_leaves_an_existing_log_alone(tmp_path, param, message):
-    """A recorder refusing its parameters (exit 2) has not opened its output yet: a typo must
+    """
+    Check that a bad recorder parameter leaves an existing log alone.
+
+    A recorder refusing its parameters (exit 2) has not opened its output yet: a typo must
     not truncate the log a previous run wrote there.
     """
     import subprocess
@@ -297,7 +320,8 @@ def test_a_bad_recorder_parameter_leaves_an_existing_log_alone(tmp_path, param, 
 def test_a_topic_parameter_that_is_no_topic_name_exits_2():
     import subprocess
     from suite_helpers import environment
-    proc = subprocess.run(node_command('plant', '-p', f'scenario_file:={SCENARIOS}/paper_manipulator.yaml',
+    proc = subprocess.run(node_command('plant',
+                                       '-p', f'scenario_file:={SCENARIOS}/paper_manipulator.yaml',
                                        '-p', 'recorder_progress_topic:=bad topic'),
                           env=environment(), capture_output=True, text=True, timeout=60)
     assert proc.returncode == 2 and 'Traceback' not in proc.stderr, proc.stderr

@@ -1,12 +1,11 @@
 """The learning checked against known answers (SPEC §1.6), through the real scenario loader."""
 import numpy as np
 import pytest
-import scipy.linalg
-
 from rl_attack_control.core.bases import QuadraticBasis
 from rl_attack_control.core.scenario import load_scenario
 from rl_attack_control.core.simulation import simulate
 from rl_attack_control.io.scenarios import scenario_dir
+import scipy.linalg
 
 
 def game_riccati(A, B, K, Q, gamma):
@@ -81,7 +80,10 @@ def test_linear_zero_sum_games_converge_to_riccati(A, K, gamma, initial, duratio
 
 
 def test_f16_zero_sum_game_converges_to_the_game_riccati():
-    """The F-16 short-period game of Vamvoudakis & Lewis 2012, with the default gains: the
+    """
+    Check that the F-16 zero-sum game converges to the game Riccati solution.
+
+    The F-16 short-period game of Vamvoudakis & Lewis 2012, with the default gains: the
     slowest of the shipped ground truths (1000 s of simulated time, about 20 s of CPU).
     """
     scenario = load_scenario(scenario_dir() / 'f16_zero_sum.yaml')

@@ -1,4 +1,7 @@
-"""Issue 5: every kind of invalid message, on every input of the plant, the controller and the
+"""
+Issue 5: every kind of invalid message is refused by the nodes.
+
+Issue 5: every kind of invalid message, on every input of the plant, the controller and the
 attacker: each is refused, counted under its reason on the node's ~/rejected, answered with
 nothing, and the node keeps running — and still computes what the core computes from the valid
 messages that follow.
@@ -15,14 +18,13 @@ import math
 
 import numpy as np
 import pytest
-from sensor_msgs.msg import JointState
-from std_msgs.msg import Float64MultiArray, MultiArrayDimension
-
-from rl_attack_control.protocol import messages
 from rl_attack_control.core.scenario import build, load_scenario
 from rl_attack_control.core.simulation import PlantSimulator
+from rl_attack_control.protocol import messages
 from rl_attack_control.protocol.qos import CONTROL_QOS, LATCHED_QOS
-from suite_helpers import SCENARIOS, node_command, rclpy_test_node, spin_until
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray, MultiArrayDimension
+from suite_helpers import node_command, rclpy_test_node, SCENARIOS, spin_until
 
 SCENARIO = SCENARIOS / 'worst_case.yaml'          # an attack that reads the controller's v_hat
 OVERRIDES = ['timing.duration=1.0', 'attack.0.start=0.0']
@@ -54,7 +56,8 @@ def f64(values, label=None, dims=1, offset=0):
     msg = Float64MultiArray()
     msg.data = [float(v) for v in values]
     if label is not None:
-        msg.layout.dim = [MultiArrayDimension(label=label, size=len(msg.data), stride=len(msg.data))
+        msg.layout.dim = [MultiArrayDimension(label=label, size=len(msg.data),
+                                              stride=len(msg.data))
                           for _ in range(dims)]
     msg.layout.data_offset = offset
     return msg
@@ -65,7 +68,8 @@ JOINT_STATE_KINDS = [      # (kind, message, reason)
     ('inf_velocity', lambda: js(2, velocity=[math.inf]), 'non_finite'),
     ('wrong_size_position', lambda: js(2, position=[1.0, 2.0]), 'wrong_size'),
     ('missing_velocity', lambda: js(2, velocity=[]), 'wrong_size'),
-    ('wrong_size_effort', lambda: (lambda m: (setattr(m, 'effort', [1.0, 2.0]), m)[1])(js(2)), 'wrong_size'),
+    ('wrong_size_effort', lambda: (lambda m: (setattr(m, 'effort', [1.0, 2.0]), m)[1])(js(2)),
+     'wrong_size'),
     ('unknown_joint', lambda: js(2, names=['intruder']), 'joint_names'),
     ('missing_joint_name', lambda: js(2, names=[]), 'joint_names'),
     ('repeated_joint', lambda: js(2, names=JOINTS * 2, position=[1.0, 1.0], velocity=[0.0, 0.0]),
@@ -121,7 +125,8 @@ def diagnostics_kinds(good):
     return [
         ('empty', lambda: Float64MultiArray(), 'empty'),
         ('no_sections', edit(lambda m: setattr(m.layout, 'dim', [])), 'malformed'),
-        ('wrong_sections', edit(lambda m: setattr(m.layout.dim[1], 'label', 'resid')), 'malformed'),
+        ('wrong_sections', edit(lambda m: setattr(m.layout.dim[1], 'label', 'resid')),
+         'malformed'),
         ('sizes_disagree', edit(lambda m: setattr(m, 'data', list(m.data)[:-1])), 'wrong_size'),
         ('nan_v_hat', edit(nan_v_hat), 'non_finite'),
         ('v_hat_wrong_size', edit(wrong_v_hat), 'wrong_size'),
@@ -137,7 +142,7 @@ class Suite:
     def __init__(self, node, executor, procs, prefix=''):
         self.node, self.executor, self.procs, self.prefix = node, executor, procs, prefix
         self.comp = build(load_scenario(SCENARIO, OVERRIDES))
-        self.rejected = {name: None for name in NAMESPACES}
+        self.rejected = dict.fromkeys(NAMESPACES)
         self.sent = {name: [] for name in NAMESPACES}       # each ~/sent_counts, in order
         self.outputs = {}
         for name, ns in NAMESPACES.items():
@@ -154,12 +159,18 @@ class Suite:
             self.listen(JointState if topic.endswith('joint_states') else Float64MultiArray,
                         topic, 'attacker')
         self.pubs = {
-            ('plant', 'command'): node.create_publisher(Float64MultiArray, prefix + '/p/effort_controller/commands', CONTROL_QOS),
-            ('plant', 'adversarial'): node.create_publisher(Float64MultiArray, prefix + '/p/plant/adversarial_input', CONTROL_QOS),
-            ('controller', 'state'): node.create_publisher(JointState, prefix + '/c/joint_states', CONTROL_QOS),
-            ('attacker', 'state'): node.create_publisher(JointState, prefix + '/a/joint_states', CONTROL_QOS),
-            ('attacker', 'command'): node.create_publisher(Float64MultiArray, prefix + '/a/controller/commands', CONTROL_QOS),
-            ('attacker', 'diagnostics'): node.create_publisher(Float64MultiArray, prefix + '/a/controller/diagnostics', CONTROL_QOS),
+            ('plant', 'command'): node.create_publisher(
+                Float64MultiArray, prefix + '/p/effort_controller/commands', CONTROL_QOS),
+            ('plant', 'adversarial'): node.create_publisher(
+                Float64MultiArray, prefix + '/p/plant/adversarial_input', CONTROL_QOS),
+            ('controller', 'state'): node.create_publisher(
+                JointState, prefix + '/c/joint_states', CONTROL_QOS),
+            ('attacker', 'state'): node.create_publisher(
+                JointState, prefix + '/a/joint_states', CONTROL_QOS),
+            ('attacker', 'command'): node.create_publisher(
+                Float64MultiArray, prefix + '/a/controller/commands', CONTROL_QOS),
+            ('attacker', 'diagnostics'): node.create_publisher(
+                Float64MultiArray, prefix + '/a/controller/diagnostics', CONTROL_QOS),
         }
         # the controller the test compares with, and the diagnostics it feeds the attacker
         self.reference = build(load_scenario(SCENARIO, OVERRIDES)).controller
@@ -187,7 +198,10 @@ class Suite:
         return {t: len(v) for t, v in self.outputs.items()}
 
     def sent_now(self, name):
-        """What ``name`` has sent per topic by now: its second ~/sent_counts from here on (the
+        """
+        Return what ``name`` has sent per topic by now.
+
+        What ``name`` has sent per topic by now: its second ~/sent_counts from here on (the
         first may have been on its way already), without its ``done`` flag.
         """
         seen = len(self.sent[name])
@@ -197,7 +211,7 @@ class Suite:
 
 @contextlib.contextmanager
 def started_suite(tmp_path, prefix=''):
-    """The three nodes advanced to step 2, and this test's side of their links."""
+    """Return the three nodes advanced to step 2, and this test's side of their links."""
     with rclpy_test_node('hostile_input_test' + prefix.replace('/', '_'), tmp_path) as (
             node, executor, procs):
         s = Suite(node, executor, procs, prefix)
@@ -206,9 +220,10 @@ def started_suite(tmp_path, prefix=''):
         procs.start('attacker', node_args('attacker', prefix))
         logs = lambda: '\n'.join(f'--- {n}\n{procs.log(n)}' for n in NAMESPACES)  # noqa: E731
         s.logs = logs
-        pubs_matched = lambda: all(p.get_subscription_count() >= 1 for p in s.pubs.values())  # noqa: E731
-        assert s.spin_until(lambda: pubs_matched() and len(s.outputs['/p/joint_states']) >= 1, 60), \
-            logs()
+        pubs_matched = lambda: all(  # noqa: E731
+            p.get_subscription_count() >= 1 for p in s.pubs.values())
+        assert s.spin_until(
+            lambda: pubs_matched() and len(s.outputs['/p/joint_states']) >= 1, 60), logs()
         # advance every node to step 2 with valid messages
         for k in (0, 1):
             s.pubs[('plant', 'command')].publish(f64([0.5 * (k + 1)], f'step:{k}'))
@@ -254,7 +269,7 @@ CASES = ([('plant', 'command', *k) for k in EFFORT_KINDS]
                          ids=[f'{c[0]}-{c[1]}-{c[2]}' for c in CASES])
 def test_invalid_message_is_refused_and_counted(suite, name, link, kind, make, reason):
     if make is None:
-        make = dict((k, m) for k, m, _ in diagnostics_kinds(suite.diagnostics))[kind]
+        make = {k: m for k, m, _ in diagnostics_kinds(suite.diagnostics)}[kind]
     before = suite.count(name, reason)
     suite.pubs[(name, link)].publish(make())
     assert suite.spin_until(lambda: suite.count(name, reason) >= before + 1, 10), \
@@ -269,7 +284,7 @@ def refuse_every_kind(s):
     expected = {name: sum(s.rejected[name].values()) for name in NAMESPACES}
     for name, link, kind, make, _reason in CASES:
         if make is None:
-            make = dict((k, m) for k, m, _ in diagnostics_kinds(s.diagnostics))[kind]
+            make = {k: m for k, m, _ in diagnostics_kinds(s.diagnostics)}[kind]
         s.pubs[(name, link)].publish(make())
         expected[name] += 1
     assert s.spin_until(lambda: all(sum(s.rejected[n].values()) >= c
@@ -278,7 +293,10 @@ def refuse_every_kind(s):
 
 
 def test_nodes_still_compute_the_core_numbers_afterwards(fresh_suite):
-    """Step 2 with valid messages, after every refused one: the plant integrates exactly the
+    """
+    Check that the nodes still compute the core numbers after refused messages.
+
+    Step 2 with valid messages, after every refused one: the plant integrates exactly the
     command it got, the controller's command is the core's for the states it accepted.
     """
     s = fresh_suite
@@ -302,34 +320,43 @@ def test_nodes_still_compute_the_core_numbers_afterwards(fresh_suite):
     total = {name: sum(s.rejected[name].values()) for name in NAMESPACES}
     assert total['plant'] == 2 * len(EFFORT_KINDS)
     assert total['controller'] == len(JOINT_STATE_KINDS)
-    assert total['attacker'] == len(JOINT_STATE_KINDS) + len(EFFORT_KINDS) + len(diagnostics_kinds(None))
+    assert total['attacker'] \
+        == len(JOINT_STATE_KINDS) + len(EFFORT_KINDS) + len(diagnostics_kinds(None))
 
 
 def test_raw_garbage_bytes_are_counted_malformed_and_the_next_step_is_exact(fresh_suite):
-    """Serialized bytes that are no CDR message (``Publisher.publish(bytes)``) on the plant's
+    """
+    Check that raw garbage bytes are counted malformed and the next step is exact.
+
+    Serialized bytes that are no CDR message (``Publisher.publish(bytes)``) on the plant's
     command and adversarial links and the controller's state link: each counted ``malformed``
     (SuiteNode.loop_subscription's CdrError), nothing answered, the nodes alive; then the step
     they waited for, sent valid, is what the core computes (the plant from its last state, the
     controller's commands those of a clean controller fed the same states).
     """
     s = fresh_suite
-    plant_step, x_last, _ = messages.parse_joint_state(s.outputs['/p/joint_states'][-1], JOINTS, 2, 0.1)
+    plant_step, x_last, _ = messages.parse_joint_state(s.outputs['/p/joint_states'][-1],
+                                                       JOINTS, 2, 0.1)
     state_step = len(s.outputs['/c/effort_controller/commands'])
     head = b'\x00\x01\x00\x00\xff\xff\xff\xff'         # layout.dim / header.stamp run past the end
     # link -> bytes; the last one is the awaited message cut short by 4 bytes (DDS pads a payload
     # with zeros to a multiple of 4, so a cut of 1..3 bytes can arrive as a valid message)
     garbage = {
-        ('plant', 'command'): [head, b'\x01\x00' + bytes(10), messages.effort_cdr([0.4], plant_step)[:-4]],
+        ('plant', 'command'): [head, b'\x01\x00' + bytes(10),
+                               messages.effort_cdr([0.4], plant_step)[:-4]],
         ('plant', 'adversarial'): [head, messages.effort_cdr([0.1], plant_step)[:-4]],
-        ('controller', 'state'): [head, messages.joint_state_cdr(JOINTS, X[2], state_step, 0.1)[:-4]],
+        ('controller', 'state'): [head,
+                                  messages.joint_state_cdr(JOINTS, X[2], state_step, 0.1)[:-4]],
     }
-    expected = {name: s.count(name, 'malformed') + sum(len(v) for (n, _), v in garbage.items() if n == name)
+    expected = {name: s.count(name, 'malformed')
+                + sum(len(v) for (n, _), v in garbage.items() if n == name)
                 for name in ('plant', 'controller')}
     outputs = s.output_counts()
     for link, payloads in garbage.items():
         for data in payloads:
             s.pubs[link].publish(data)
-    assert s.spin_until(lambda: all(s.count(n, 'malformed') >= c for n, c in expected.items()), 10), \
+    assert s.spin_until(
+        lambda: all(s.count(n, 'malformed') >= c for n, c in expected.items()), 10), \
         (s.rejected, s.logs())
     for name in expected:
         assert s.sent_now(name) == s.baseline[name], f'garbage was answered by the {name}'

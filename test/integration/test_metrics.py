@@ -6,12 +6,11 @@ import sys
 
 import numpy as np
 import pytest
-
-from rl_attack_control.io.scenarios import scenario_dir
 from rl_attack_control.core.metrics import compute_metrics, weights_converged_at
+from rl_attack_control.io.scenarios import scenario_dir
 
-KEYS = {'scenario', 'steps', 'duration', 'rms_error', 'rms_error_late', 'max_abs_error_late', 'cost',
-        'weights_final', 'weights_converged_at', 'finite'}
+KEYS = {'scenario', 'steps', 'duration', 'rms_error', 'rms_error_late', 'max_abs_error_late',
+        'cost', 'weights_final', 'weights_converged_at', 'finite'}
 
 
 def test_converged_at_is_the_first_time_after_which_weights_stay_in_the_band():
@@ -43,7 +42,8 @@ def test_rms_cost_and_late_window():
 def test_simulate_cli_writes_every_metrics_key(tmp_path):
     out = tmp_path / 'm.json'
     proc = subprocess.run([sys.executable, '-m', 'rl_attack_control.cli', 'simulate',
-                           str(scenario_dir() / 'actuator_bias.yaml'), '--set', 'timing.duration=6',
+                           str(scenario_dir() / 'actuator_bias.yaml'),
+                           '--set', 'timing.duration=6',
                            '--set', 'attack.0.amplitude=0.5', '--metrics', str(out)],
                           capture_output=True, text=True, timeout=120)
     assert proc.returncode == 0, proc.stderr
@@ -56,7 +56,8 @@ def test_simulate_cli_writes_every_metrics_key(tmp_path):
 
 def test_simulate_cli_names_a_bad_key_and_exits_2(tmp_path):
     proc = subprocess.run([sys.executable, '-m', 'rl_attack_control.cli', 'simulate',
-                           str(scenario_dir() / 'paper_manipulator.yaml'), '--set', 'controller.gains.critc=1'],
+                           str(scenario_dir() / 'paper_manipulator.yaml'),
+                           '--set', 'controller.gains.critc=1'],
                           capture_output=True, text=True, timeout=120)
     assert proc.returncode == 2
     assert 'controller.gains.critc' in proc.stderr and 'Traceback' not in proc.stderr
@@ -65,14 +66,18 @@ def test_simulate_cli_names_a_bad_key_and_exits_2(tmp_path):
 @pytest.mark.parametrize('damping, duration', [(-1000.0, 20.0), (-200.0, 5.0)],
                          ids=['state_overflows_to_inf', 'state_huge_but_finite'])
 def test_a_diverged_simulate_is_not_a_success(tmp_path, damping, duration):
-    """A state that blows up (to inf at step 21, or to about 1e278 with every sample finite)
+    """
+    Check that a diverged simulate is not a success.
+
+    A state that blows up (to inf at step 21, or to about 1e278 with every sample finite)
     gives finite false and exit 1, not a run that looks fine with null errors; when the loop
     had to stop, ``incomplete`` says at which step and why. No overflow warnings on stderr.
     """
     out = tmp_path / 'm.json'
     proc = subprocess.run([sys.executable, '-m', 'rl_attack_control.cli', 'simulate',
                            str(scenario_dir() / 'paper_manipulator.yaml'),
-                           '--set', f'plant.damping={damping}', '--set', f'timing.duration={duration}',
+                           '--set', f'plant.damping={damping}',
+                           '--set', f'timing.duration={duration}',
                            '--metrics', str(out)], capture_output=True, text=True, timeout=120)
     assert proc.returncode == 1, proc.stderr
     assert 'RuntimeWarning' not in proc.stderr
@@ -91,7 +96,8 @@ def test_a_diverged_simulate_is_not_a_success(tmp_path, damping, duration):
     log = tmp_path / 'run.mcap'
     proc = subprocess.run([sys.executable, '-m', 'rl_attack_control.cli', 'simulate',
                            str(scenario_dir() / 'paper_manipulator.yaml'),
-                           '--set', f'plant.damping={damping}', '--set', f'timing.duration={duration}',
+                           '--set', f'plant.damping={damping}',
+                           '--set', f'timing.duration={duration}',
                            '--out', str(log), '--metrics', str(tmp_path / 'sim.json')],
                           capture_output=True, text=True, timeout=120)
     assert proc.returncode == 1 and 'RuntimeWarning' not in proc.stderr, proc.stderr
@@ -103,7 +109,8 @@ def test_a_diverged_simulate_is_not_a_success(tmp_path, damping, duration):
 
 
 def test_simulate_out_works_in_a_venv_that_was_only_activated(tmp_path):
-    """`.
+    """
+    `.
 
     .venv/bin/activate` sets no AMENT_PREFIX_PATH: the .msg files of the schemas are then found in
     the interpreter's own prefix (the README's simulate --out example).
@@ -112,7 +119,8 @@ def test_simulate_out_works_in_a_venv_that_was_only_activated(tmp_path):
     env = {k: v for k, v in os.environ.items() if k != 'AMENT_PREFIX_PATH'}
     out = tmp_path / 'bias.mcap'
     proc = subprocess.run([sys.executable, '-m', 'rl_attack_control.cli', 'simulate',
-                           str(scenario_dir() / 'actuator_bias.yaml'), '--set', 'timing.duration=1',
+                           str(scenario_dir() / 'actuator_bias.yaml'),
+                           '--set', 'timing.duration=1',
                            '--out', str(out), '--metrics', str(tmp_path / 'm.json')],
                           capture_output=True, text=True, timeout=120, env=env)
     assert proc.returncode == 0, proc.stderr
@@ -124,14 +132,15 @@ def test_simulate_out_works_in_a_venv_that_was_only_activated(tmp_path):
 def test_simulate_refuses_one_file_for_log_and_metrics_and_keeps_stdout_json(tmp_path):
     same = tmp_path / 'run.x'
     proc = subprocess.run([sys.executable, '-m', 'rl_attack_control.cli', 'simulate',
-                           str(scenario_dir() / 'paper_manipulator.yaml'), '--set', 'timing.duration=1',
+                           str(scenario_dir() / 'paper_manipulator.yaml'),
+                           '--set', 'timing.duration=1',
                            '--out', str(same), '--metrics', str(same)],
                           capture_output=True, text=True, timeout=120)
     assert proc.returncode == 2 and '--out and --metrics are the same file' in proc.stderr
     assert not same.exists()                                  # refused before anything ran
     proc = subprocess.run([sys.executable, '-m', 'rl_attack_control.cli', 'simulate',
-                           str(scenario_dir() / 'paper_manipulator.yaml'), '--set', 'timing.duration=1',
-                           '--out', str(tmp_path / 'run.mcap')],
+                           str(scenario_dir() / 'paper_manipulator.yaml'),
+                           '--set', 'timing.duration=1', '--out', str(tmp_path / 'run.mcap')],
                           capture_output=True, text=True, timeout=120)
     assert proc.returncode == 0, proc.stderr
     assert json.loads(proc.stdout)['steps'] == 10             # stdout is the metrics alone
@@ -140,7 +149,8 @@ def test_simulate_refuses_one_file_for_log_and_metrics_and_keeps_stdout_json(tmp
 
 def test_a_metrics_path_that_is_a_directory_is_refused_before_the_run(tmp_path):
     proc = subprocess.run([sys.executable, '-m', 'rl_attack_control.cli', 'simulate',
-                           str(scenario_dir() / 'paper_manipulator.yaml'), '--metrics', str(tmp_path)],
+                           str(scenario_dir() / 'paper_manipulator.yaml'),
+                           '--metrics', str(tmp_path)],
                           capture_output=True, text=True, timeout=120)
     assert proc.returncode == 2 and f'--metrics {tmp_path}: is a directory' in proc.stderr
 
@@ -159,7 +169,10 @@ class _Oscillator:
 
 
 class JumpsToNaN(_Oscillator):
-    """A plant whose state goes from ordinary values to NaN in one step (once |x0| < 0.95):
+    """
+    A plant whose state goes from ordinary values to NaN in one step.
+
+    A plant whose state goes from ordinary values to NaN in one step (once |x0| < 0.95):
     the last logged state is small, so only the log's stop record can tell.
     """
 
@@ -224,7 +237,10 @@ def test_user_code_that_raises_mid_run_is_named_with_its_step(tmp_path):
 
 
 class ShrinksLater(_Oscillator):
-    """f of the right shape at x0, of one value once the state has swung below 0.9: numpy
+    """
+    A dynamics f that shrinks to one value once the state has swung below 0.9.
+
+    f of the right shape at x0, of one value once the state has swung below 0.9: numpy
     broadcast it into the state, and the run ended with exit 0 on the wrong dynamics.
     """
 
@@ -275,7 +291,10 @@ def jacobian_changes_shape():
      'controller.basis.factory: jacobian(e) returned shape (2, 2), expected (3, 2)'),
 ])
 def test_user_objects_are_held_to_their_shapes_at_every_step(section, message):
-    """Checked at x0 and t = 0 only, a shape that changed later was broadcast silently (f), or
+    """
+    Check that user objects are held to their shapes at every step.
+
+    Checked at x0 and t = 0 only, a shape that changed later was broadcast silently (f), or
     failed at the end naming no key (the reference), or deep inside our own code (g, the basis).
     """
     from rl_attack_control.core.scenario import load_scenario
@@ -342,7 +361,10 @@ def counting_gaussian_basis():
 
 
 def test_the_shape_checks_keep_a_user_objects_fast_paths():
-    """Wrapped for the shape checks, a user's reference lost its ``sample`` and a basis its
+    """
+    Check that the shape checks keep a user object's fast paths.
+
+    Wrapped for the shape checks, a user's reference lost its ``sample`` and a basis its
     ``scalar_jacobian_parts`` (the scalar kernel's hooks): both are forwarded, and the run is
     the built-in objects' run bit for bit.
     """
@@ -362,7 +384,10 @@ def test_the_shape_checks_keep_a_user_objects_fast_paths():
 
 
 def test_the_output_checks_touch_no_existing_target(tmp_path):
-    """check_writable (the --out and --metrics checks before a run) probes with a file of its
+    """
+    Check that the output checks touch no existing target.
+
+    check_writable (the --out and --metrics checks before a run) probes with a file of its
     own: a dangling link stays a link, a FIFO is not opened (it blocked, or handed its reader
     an end of file), /dev/stdout passes, a directory where the file system refuses does not.
     """

@@ -1,4 +1,5 @@
-"""Issue 5: the nodes' safety behaviour, each node alone with this test as its peers.
+"""
+Issue 5: the nodes' safety behaviour, each node alone with this test as its peers.
 
 - plant: effort saturation (``effort_limit``), zero effort after ``command_timeout`` without a
   command (realtime), the run stopped with exit 5 when the state leaves ``state_bound``;
@@ -10,17 +11,16 @@
 import math
 import time
 
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 import numpy as np
 import pytest
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
-from sensor_msgs.msg import JointState
-from std_msgs.msg import Float64MultiArray
-
-from rl_attack_control.protocol import messages
 from rl_attack_control.core.scenario import build, load_scenario
 from rl_attack_control.core.simulation import PlantSimulator
+from rl_attack_control.protocol import messages
 from rl_attack_control.protocol.qos import CONTROL_QOS, LATCHED_QOS
-from suite_helpers import SCENARIOS, Processes, node_command, rclpy_test_node, spin_until
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray
+from suite_helpers import node_command, Processes, rclpy_test_node, SCENARIOS, spin_until
 
 SCENARIO = SCENARIOS / 'paper_manipulator.yaml'
 JOINTS = ['joint1']
@@ -44,7 +44,8 @@ class Peer:
 
     def listen(self, msg_type, topic):
         self.got[topic] = []
-        self.node.create_subscription(msg_type, topic, lambda m: self.got[topic].append(m), CONTROL_QOS)
+        self.node.create_subscription(msg_type, topic, lambda m: self.got[topic].append(m),
+                                      CONTROL_QOS)
 
     def spin_until(self, predicate, timeout=10.0):
         return spin_until(self.executor, predicate, timeout)
@@ -77,7 +78,10 @@ def states_of(msgs):
 # ---------------------------------------------------------------------------- plant
 
 def start_plant(ros, ns, *params, overrides=('timing.duration=2.0',)):
-    """A plant in namespace ``ns``, a peer listening to its states and a publisher of its
+    """
+    Start a plant in namespace ``ns`` with a peer and a command publisher.
+
+    A plant in namespace ``ns``, a peer listening to its states and a publisher of its
     commands; returns (peer, command publisher, states received) once the plant publishes and
     the command link is matched.
     """
@@ -87,7 +91,8 @@ def start_plant(ros, ns, *params, overrides=('timing.duration=2.0',)):
     cmd = node.create_publisher(Float64MultiArray, f'{ns}/effort_controller/commands', CONTROL_QOS)
     procs.start('plant', node_command('plant', *args(ns, *params, overrides=overrides)))
     got = peer.got[f'{ns}/joint_states']
-    assert peer.spin_until(lambda: got and cmd.get_subscription_count() >= 1, 30), procs.log('plant')
+    assert peer.spin_until(lambda: got and cmd.get_subscription_count() >= 1, 30), \
+        procs.log('plant')
     return peer, cmd, got
 
 
@@ -104,13 +109,17 @@ def test_plant_saturates_the_effort_it_applies(ros):
         x, held = states[k + 1]
         assert x.tolist() == sim.advance(np.array([applied]), np.zeros(1)).tolist()
         assert held.tolist() == [applied]           # JointState.effort: what was applied
-    assert peer.spin_until(lambda: peer.safety and peer.safety['saturated_steps'] == 2, 5), peer.safety
+    assert peer.spin_until(lambda: peer.safety and peer.safety['saturated_steps'] == 2, 5), \
+        peer.safety
     assert 'clipped to the effort limit 1.5' in procs.log('plant')
 
 
 @pytest.mark.parametrize('respawn', ['slow', 'fast'])
 def test_lockstep_plant_says_a_controller_restarted_mid_run_cannot_join(ros, respawn):
-    """A controller restarted mid-run waits for state 0, the plant for command k: the run
+    """
+    Check that a lockstep plant says a controller restarted mid-run cannot join.
+
+    A controller restarted mid-run waits for state 0, the plant for command k: the run
     stalled for good and nothing said so. A new writer of the command link while a step past 0
     waits is an ERROR naming it, also when it replaced the old one between two of the plant's
     checks (a launch file's respawn).
@@ -134,7 +143,10 @@ def test_lockstep_plant_says_a_controller_restarted_mid_run_cannot_join(ros, res
 
 
 def test_plant_holds_a_step_while_the_recorder_is_behind_and_not_once_it_left(ros):
-    """Lockstep flow control (nodes/plant.py): with recorder_window 3 and a recorder (here this
+    """
+    Check that the plant holds a step while the recorder is behind, not once it left.
+
+    Lockstep flow control (nodes/plant.py): with recorder_window 3 and a recorder (here this
     test) whose ~/progress says step p, the plant publishes states up to p + 3 and holds the
     next; a higher progress releases it, a lower one (stale, forged) does not hold it back, one
     of another scenario (its steps or period differ) is ignored, and once the progress publisher
@@ -182,8 +194,12 @@ def test_plant_holds_a_step_while_the_recorder_is_behind_and_not_once_it_left(ro
 
 
 @pytest.mark.parametrize('resumed', [True, False], ids=['reader_resumes', 'reader_stays_stopped'])
-def test_a_stopped_node_keeps_its_writers_until_its_readers_have_acknowledged(ros, tmp_path, resumed):
-    """nodes/common.py, SuiteNode.on_signal: a plant SIGINTed while a recorder is stopped
+def test_a_stopped_node_keeps_its_writers_until_its_readers_have_acknowledged(ros, tmp_path,
+                                                                              resumed):
+    """
+    Check that a stopped node keeps its writers until its readers acknowledged.
+
+    nodes/common.py, SuiteNode.on_signal: a plant SIGINTed while a recorder is stopped
     (SIGSTOP) with five of its states still to receive does not exit until the recorder has
     acknowledged them; resumed, it gets them all. (A writer that leaves first may take them
     with it: a stopped reader got 0 of 5, 300 of 300 and 0 of 3000 samples from a plain rclpy
@@ -232,7 +248,10 @@ def test_a_stopped_node_keeps_its_writers_until_its_readers_have_acknowledged(ro
 
 
 def test_recorder_progress_counts_only_the_topics_the_nodes_report_sending(ros, tmp_path):
-    """The recorder's ~/progress (nodes/recorder.py) is the latest step it has of every topic the
+    """
+    Check that the recorder's progress counts only the topics the nodes send.
+
+    The recorder's ~/progress (nodes/recorder.py) is the latest step it has of every topic the
     nodes' ~/sent_counts list: nothing before the first counts, and a stray valid message on a
     topic no node sends (here /attacker/injected at step 2, in a run without attacker) does not
     pin it there, which would hold the plant for ever; a gap holds it back until it is filled.
@@ -271,7 +290,10 @@ def test_recorder_progress_counts_only_the_topics_the_nodes_report_sending(ros, 
 
 
 def test_recorder_writes_what_had_arrived_before_it_was_stopped(ros, tmp_path):
-    """SIGTERM to a recorder that is behind (here: SIGSTOPped while 299 more states arrive) still
+    """
+    Check that a stopped recorder writes what had arrived before.
+
+    SIGTERM to a recorder that is behind (here: SIGSTOPped while 299 more states arrive) still
     logs every message DDS had delivered to it: it takes them before closing the file, so a run
     stopped while the recorder runs at nice +10 loses no record.
     """
@@ -311,7 +333,10 @@ def test_recorder_writes_what_had_arrived_before_it_was_stopped(ros, tmp_path):
 
 
 def test_the_recorder_survives_bookkeeping_it_cannot_read(ros, tmp_path):
-    """A latched Bool on a topic named like the suite's bookkeeping (a robot's own /safety) and
+    """
+    Check that the recorder survives bookkeeping it cannot read.
+
+    A latched Bool on a topic named like the suite's bookkeeping (a robot's own /safety) and
     NaN or fractional counts on ~/sent_counts each ended the recorder with a traceback, the rest
     of the run unrecorded. Now: refused and counted (the counts), or recorded and not read as
     bookkeeping (another type), and recording goes on.
@@ -356,7 +381,10 @@ def test_the_recorder_survives_bookkeeping_it_cannot_read(ros, tmp_path):
 
 @pytest.mark.parametrize('stopped', ['plant', 'recorder'])
 def test_a_recorder_whose_expected_node_stopped_short_ends_incomplete(ros, tmp_path, stopped):
-    """nodes/recorder.py: an expected node that leaves the graph without reporting done (here
+    """
+    Check that a recorder whose expected node stopped short ends incomplete.
+
+    nodes/recorder.py: an expected node that leaves the graph without reporting done (here
     SIGTERMed at step 3 of 20) no longer keeps the recorder waiting for ever: finish_timeout s
     later it closes the log incomplete and exits 1, naming the node. A recorder itself stopped
     by a signal before its expected nodes were done exits 128 + signal (it was 0).
@@ -393,7 +421,10 @@ def test_a_recorder_whose_expected_node_stopped_short_ends_incomplete(ros, tmp_p
 
 
 def test_plant_without_an_attacker_drops_adversarial_input(ros):
-    """nodes/plant.py: with expect_adversarial_input false (no attacker in the run) a valid
+    """
+    Check that a plant without an attacker drops adversarial input.
+
+    nodes/plant.py: with expect_adversarial_input false (no attacker in the run) a valid
     message on plant/adversarial_input is dropped as `unexpected` and v = 0 is applied, in
     realtime as in lockstep (realtime applied it).
     """
@@ -411,7 +442,10 @@ def test_plant_without_an_attacker_drops_adversarial_input(ros):
 
 
 def test_a_lockstep_plant_whose_controller_left_says_so(ros):
-    """nodes/plant.py, check_peers: a lockstep step waiting PEER_GRACE s for a command that
+    """
+    Check that a lockstep plant whose controller left says so.
+
+    nodes/plant.py, check_peers: a lockstep step waiting PEER_GRACE s for a command that
     nothing publishes any more (its controller died) is reported, with step_timeout 0 too
     (the wait was silent); once a publisher is back the step goes on.
     """
@@ -438,7 +472,10 @@ def test_a_lockstep_plant_whose_controller_left_says_so(ros):
 
 
 def attacker_peer(ros, ns):
-    """This test as an attacker's plant and controller in ``ns``: a peer listening to what it
+    """
+    Act as an attacker's plant and controller in ``ns``.
+
+    This test as an attacker's plant and controller in ``ns``: a peer listening to what it
     forwards (states, commands) and the publisher of its true states.
     """
     node, executor, _, _ = ros
@@ -449,7 +486,10 @@ def attacker_peer(ros, ns):
 
 
 def test_a_lockstep_attacker_waiting_for_a_controller_that_is_not_there_says_so(ros):
-    """nodes/attacker.py, check_peers: the man in the middle forwards state 0 and then waits
+    """
+    Check that a lockstep attacker waiting for a missing controller says so.
+
+    nodes/attacker.py, check_peers: the man in the middle forwards state 0 and then waits
     for the controller's command; with nothing publishing it, it says so after PEER_GRACE s
     (with an attacker in between, the plant still sees a publisher of its commands).
     """
@@ -486,7 +526,8 @@ def test_plant_applies_zero_effort_after_the_command_timeout(ros):
     _, _, procs, statuses = ros
     peer, cmd, got = start_plant(ros, '/rt', '-p', 'mode:=realtime', '-p', 'command_timeout:=0.3',
                                  overrides=('timing.duration=3.0',))
-    held = lambda: states_of(got)[max(states_of(got))][1].tolist()  # noqa: E731  effort of the last period
+    # effort of the last period
+    held = lambda: states_of(got)[max(states_of(got))][1].tolist()  # noqa: E731
     for _ in range(4):                              # commands for a while: held and applied
         cmd.publish(effort(2.0))
         peer.spin_until(lambda: False, 0.1)
@@ -534,7 +575,8 @@ def test_controller_reports_a_stale_state(ros, on_stale):
     count = len(got)
     # a plant that went on while silent: a few steps ahead (as far as the time since allows)
     pub.publish(messages.joint_state(JOINTS, [3.5, 1.0], 6, 0.1))
-    assert peer.spin_until(lambda: any(messages.parse_effort(m, 1)[0] == 6 for m in got[count:]), 5)
+    assert peer.spin_until(
+        lambda: any(messages.parse_effort(m, 1)[0] == 6 for m in got[count:]), 5)
     log = procs.log('controller')
     assert 'stale state: nothing new on' in log and 'resuming' in log
     levels = [s.level for s in statuses if 'controller' in s.name]
@@ -542,7 +584,10 @@ def test_controller_reports_a_stale_state(ros, on_stale):
 
 
 def test_realtime_controller_refuses_a_state_ahead_of_the_clock(ros):
-    """nodes/common.py, accept_state: in realtime one forged state stamped at step N (it would
+    """
+    Check that the realtime controller refuses a state ahead of the clock.
+
+    nodes/common.py, accept_state: in realtime one forged state stamped at step N (it would
     end the run) or far ahead (the real states after it would all be stale) is dropped as
     `future`, and forged states cannot walk the bound forward: it counts from the first state
     (0.5 s of slack, REALTIME_LEAD); the controller goes on with the real states.
@@ -589,7 +634,10 @@ def test_realtime_controller_refuses_a_state_ahead_of_the_clock(ros):
 
 
 def test_realtime_controller_refuses_a_negative_first_state(ros):
-    """The first state is taken as it comes (a restarted node follows the plant), but one
+    """
+    Check that the realtime controller refuses a negative first state.
+
+    The first state is taken as it comes (a restarted node follows the plant), but one
     stamped before 0 made the controller answer step -50 and refuse every real state as
     future: it is stale.
     """
@@ -613,7 +661,10 @@ def test_realtime_controller_refuses_a_negative_first_state(ros):
 
 
 def test_realtime_attacker_refuses_commands_and_diagnostics_of_steps_it_has_not_forwarded(ros):
-    """One command stamped step 10**6 before the first state made every real command stale for
+    """
+    Check that the realtime attacker refuses messages of steps it has not forwarded.
+
+    One command stamped step 10**6 before the first state made every real command stale for
     the run; diagnostics far ahead stayed worst_case's v_hat for good (realtime) or piled up
     (lockstep). Both are `future` now, and the real ones go through.
     """
@@ -651,13 +702,17 @@ def test_realtime_attacker_refuses_commands_and_diagnostics_of_steps_it_has_not_
 
 
 def test_controller_reports_the_weight_guard_and_the_effort_limit(ros):
-    """manipulator_game starts from weights of norm sqrt(3): with max_weight_norm 1.5 the guard
+    """
+    Check that the controller reports the weight guard and the effort limit.
+
+    manipulator_game starts from weights of norm sqrt(3): with max_weight_norm 1.5 the guard
     scales them back in the very first update.
     """
     node, executor, procs, statuses = ros
     ns = '/guard'
     scenario = SCENARIOS / 'manipulator_game.yaml'
-    overrides = ['timing.duration=1.0', 'controller.max_weight_norm=1.5', 'controller.effort_limit=0.5']
+    overrides = ['timing.duration=1.0', 'controller.max_weight_norm=1.5',
+                 'controller.effort_limit=0.5']
     peer = Peer(node, executor, ns, 'controller')
     peer.listen(Float64MultiArray, f'{ns}/effort_controller/commands')
     peer.listen(Float64MultiArray, f'{ns}/controller/diagnostics')
@@ -679,8 +734,10 @@ def test_controller_reports_the_weight_guard_and_the_effort_limit(ros):
         out = reference.step(k, np.array(x))
         assert messages.parse_effort(m, 1)[1].tolist() == out.effort.tolist() == [0.5]
         assert d['saturated'][0] == 1.0 and d['guard_events'][0] == out.guard_events
-    assert diags[0]['guard_events'][0] == 0 and diags[1]['guard_events'][0] >= 1   # acted at step 0
-    assert peer.spin_until(lambda: peer.safety and peer.safety['guard_events'] == reference.guard.events
+    # acted at step 0
+    assert diags[0]['guard_events'][0] == 0 and diags[1]['guard_events'][0] >= 1
+    assert peer.spin_until(lambda: peer.safety
+                           and peer.safety['guard_events'] == reference.guard.events
                            and peer.safety['saturated_steps'] == 3, 5), peer.safety
     assert any(s.level == DiagnosticStatus.WARN and 'weight guard acted in the update of step 0'
                in s.message for s in statuses)
@@ -695,8 +752,10 @@ CONFIG_ERRORS = {   # label: (node, parameters, text the error must contain)
     'attack_type': ('attacker', {}, 'attack.0.type'),
     'attack_link': ('attacker', {}, 'attack.0.link'),
     'attack_window': ('attacker', {}, 'attack.0.stop'),
-    'gamma_controller': ('controller', {'overrides': ['controller.gamma=2.0']}, 'controller.gamma'),
-    'gamma_plant': ('plant', {'overrides': ['controller.gamma=2.0']}, 'attenuation bound gamma* = 3'),
+    'gamma_controller': ('controller', {'overrides': ['controller.gamma=2.0']},
+                         'controller.gamma'),
+    'gamma_plant': ('plant', {'overrides': ['controller.gamma=2.0']},
+                    'attenuation bound gamma* = 3'),
     'plant_bound': ('plant', {'state_bound': -1.0}, 'state_bound'),
     'controller_on_stale': ('controller', {'on_stale': 'maybe'}, 'on_stale'),
     'recorder_unwritable': ('recorder', {'output': '/proc/rl_attack_control/run.mcap'},
@@ -716,13 +775,15 @@ def config_runs(tmp_path_factory):
     started = {}
     try:
         for label, (name, params, _) in CONFIG_ERRORS.items():
-            values = {'scenario_file': str(SCENARIO), **params} if name != 'recorder' else dict(params)
+            values = ({'scenario_file': str(SCENARIO), **params} if name != 'recorder'
+                      else dict(params))
             if label in ATTACKS:
                 values['overrides'] = [f'attack.0={ATTACKS[label]}']
             path = tmp / f'{label}.yaml'
             path.write_text(yaml.safe_dump({f'/{label}/{name}': {'ros__parameters': values}}))
             started[label] = time.monotonic()
-            procs.start(label, node_command(name, '-r', f'__ns:=/{label}', '--params-file', str(path)))
+            procs.start(label, node_command(name, '-r', f'__ns:=/{label}',
+                                            '--params-file', str(path)))
         out = {}
         for label in CONFIG_ERRORS:
             code = procs.wait(label, 60)
@@ -742,7 +803,10 @@ def test_misconfigured_node_exits_2_naming_the_key(config_runs, label):
 
 
 def test_use_sim_time_set_at_runtime_is_refused(ros):
-    """SetParameters use_sim_time=true answered successful and froze a running plant: the
+    """
+    Check that use_sim_time set at runtime is refused.
+
+    SetParameters use_sim_time=true answered successful and froze a running plant: the
     clock is chosen at start (SPEC §6), a change at runtime is refused.
     """
     from rcl_interfaces.msg import Parameter as ParameterMsg, ParameterType, ParameterValue
@@ -763,7 +827,10 @@ def test_use_sim_time_set_at_runtime_is_refused(ros):
 
 
 def test_a_plant_of_an_attacked_scenario_without_its_attacker_says_it_is_not_attacked(ros):
-    """A launch without attacker:=true ran actuator_bias unattacked, the log named the
+    """
+    Check that a plant of an attacked scenario without attacker says so.
+
+    A launch without attacker:=true ran actuator_bias unattacked, the log named the
     scenario, the numbers were the clean run's, and nothing said so.
     """
     _, _, procs, _ = ros

@@ -1,4 +1,5 @@
-"""Issue 5: the nodes validate every message they receive and never crash on a bad one.
+"""
+Issue 5: the nodes validate every message they receive and never crash on a bad one.
 
 A separate publisher (this test process) sends the controller and the plant a NaN, a wrong
 length, a wrong joint name, an empty message and old / duplicate / future steps; the nodes count
@@ -8,14 +9,13 @@ core computes from the good messages.
 import math
 
 import numpy as np
-from sensor_msgs.msg import JointState
-from std_msgs.msg import Float64MultiArray
-
-from rl_attack_control.protocol import messages
 from rl_attack_control.core.scenario import build, load_scenario
 from rl_attack_control.core.simulation import PlantSimulator
+from rl_attack_control.protocol import messages
 from rl_attack_control.protocol.qos import CONTROL_QOS, LATCHED_QOS
-from suite_helpers import SCENARIOS, node_command, spin_until
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray
+from suite_helpers import node_command, SCENARIOS, spin_until
 
 SCENARIO = SCENARIOS / 'paper_manipulator.yaml'
 OVERRIDES = ['timing.duration=1.0']
@@ -58,7 +58,8 @@ def test_controller_rejects_bad_states_and_keeps_running(ros):
     node.create_subscription(Float64MultiArray, '/controller/rejected', rejected, LATCHED_QOS)
     pub = node.create_publisher(JointState, '/joint_states', CONTROL_QOS)
     procs.start('controller', node_command('controller', *scenario_args()))
-    assert spin_until(executor, lambda: pub.get_subscription_count() >= 1, 30), procs.log('controller')
+    assert spin_until(executor, lambda: pub.get_subscription_count() >= 1, 30), \
+        procs.log('controller')
 
     x0, x1 = [4.0, 2.0], [3.9, 1.5]
     pub.publish(js(['joint1'], [math.nan], [2.0], 0))                  # non_finite
@@ -99,7 +100,8 @@ def test_plant_rejects_bad_inputs_and_keeps_stepping(ros):
     node.create_subscription(Float64MultiArray, '/plant/rejected', rejected, LATCHED_QOS)
     cmd = node.create_publisher(Float64MultiArray, '/effort_controller/commands', CONTROL_QOS)
     adv = node.create_publisher(Float64MultiArray, '/plant/adversarial_input', CONTROL_QOS)
-    procs.start('plant', node_command('plant', *scenario_args('-p', 'expect_adversarial_input:=true')))
+    procs.start('plant', node_command('plant',
+                                      *scenario_args('-p', 'expect_adversarial_input:=true')))
     assert spin_until(executor, lambda: 0 in states and cmd.get_subscription_count() >= 1
                       and adv.get_subscription_count() >= 1, 30), procs.log('plant')
 
@@ -117,7 +119,8 @@ def test_plant_rejects_bad_inputs_and_keeps_stepping(ros):
     adv.publish(f64([math.inf], 0))            # non_finite
     cmd.publish(f64([0.5], 0))                 # good
     cmd.publish(f64([0.7], 0))                 # duplicate
-    assert spin_until(executor, lambda: counts_reach(rejected, {'duplicate': 1}), 10), rejected.value
+    assert spin_until(executor, lambda: counts_reach(rejected, {'duplicate': 1}), 10), \
+        rejected.value
     assert 1 not in states                     # still waiting for the adversarial input
     adv.publish(f64([0.0], 0))                 # good: the plant advances to step 1
     assert spin_until(executor, lambda: 1 in states, 10), procs.log('plant')

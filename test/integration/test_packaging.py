@@ -1,4 +1,5 @@
-"""The package builds with colcon and installs the way `ros2 run` looks for it.
+"""
+The package builds with colcon and installs the way `ros2 run` looks for it.
 
 `ros2 run rl_attack_control plant` finds the package prefix through the ament index
 (share/ament_index/resource_index/packages/rl_attack_control under a prefix of
@@ -7,10 +8,10 @@ repository with colcon into a temporary build/install base and checks exactly th
 """
 import ast
 import os
+from pathlib import Path
 import subprocess
 import sys
 import xml.etree.ElementTree as ET
-from pathlib import Path
 
 import pytest
 
@@ -161,7 +162,10 @@ def test_ros2_run_resolution(colcon_install):
 
 
 def test_installed_package_imports_from_install_tree(colcon_install, tmp_path):
-    """With the install tree's site-packages first on the path (as `setup.bash` arranges),
+    """
+    Check that the installed package imports from the install tree.
+
+    With the install tree's site-packages first on the path (as `setup.bash` arranges),
     the package imports from there and has the version setup.py installed.
     """
     installed = _installed_package_dir(colcon_install)
@@ -180,7 +184,10 @@ def test_installed_package_imports_from_install_tree(colcon_install, tmp_path):
 
 
 def test_launch_file_compiles_and_starts_only_installed_executables():
-    """Issue 3: launch is not on PyPI, so the launch file is checked as source: it compiles,
+    """
+    Check that the launch file compiles and starts only installed executables.
+
+    Issue 3: launch is not on PyPI, so the launch file is checked as source: it compiles,
     and every launch_ros Node it makes is one of this package's console scripts.
     """
     source = (REPO / 'launch' / 'suite.launch.py').read_text(encoding='utf-8')
@@ -191,7 +198,8 @@ def test_launch_file_compiles_and_starts_only_installed_executables():
     for call in ast.walk(tree):
         if isinstance(call, ast.Call) and getattr(call.func, 'id', None) == 'Node':
             keywords = {k.arg: k.value for k in call.keywords}
-            assert isinstance(keywords['package'], ast.Name) and keywords['package'].id == 'PACKAGE'
+            assert isinstance(keywords['package'], ast.Name) \
+                and keywords['package'].id == 'PACKAGE'
             started.append(keywords['executable'].value)
     assert set(started) == {'plant', 'controller', 'attacker', 'recorder'}, started
     assert set(started) <= scripts
@@ -199,7 +207,10 @@ def test_launch_file_compiles_and_starts_only_installed_executables():
 
 
 def test_robot_launch_file_compiles_and_starts_only_installed_executables():
-    """launch/robot.launch.py (SPEC §6): the controller and, optionally, the attacker and the
+    """
+    Check that the robot launch file compiles and starts only installed executables.
+
+    launch/robot.launch.py (SPEC §6): the controller and, optionally, the attacker and the
     recorder against a robot (no plant), with the robot's topic names and the joints.
     """
     source = (REPO / 'launch' / 'robot.launch.py').read_text(encoding='utf-8')
@@ -209,7 +220,8 @@ def test_robot_launch_file_compiles_and_starts_only_installed_executables():
     for call in ast.walk(tree):
         if isinstance(call, ast.Call) and getattr(call.func, 'id', None) == 'Node':
             keywords = {k.arg: k.value for k in call.keywords}
-            assert isinstance(keywords['package'], ast.Name) and keywords['package'].id == 'PACKAGE'
+            assert isinstance(keywords['package'], ast.Name) \
+                and keywords['package'].id == 'PACKAGE'
             started.append(keywords['executable'].value)
     assert set(started) == {'controller', 'attacker', 'recorder'}, started
     assert set(started) <= set(EXECUTABLES)
@@ -221,8 +233,9 @@ def test_robot_launch_file_compiles_and_starts_only_installed_executables():
 
 
 def test_nodes_without_parameters_run_the_default_scenario_from_the_install(colcon_install,
-                                                                              tmp_path):
-    """`ros2 run rl_attack_control plant` and `...
+                                                                            tmp_path):
+    """
+    `ros2 run rl_attack_control plant` and `...
 
     controller` with no parameter at all (SPEC §6): the colcon build's executables, started outside
     the source tree, run the shipped paper_manipulator from the install's share directory,
@@ -252,7 +265,10 @@ def test_nodes_without_parameters_run_the_default_scenario_from_the_install(colc
 
 
 def test_run_from_an_install_finds_its_executables_and_scenarios(colcon_install, tmp_path):
-    """`run` from a colcon install, started anywhere: the nodes are the install's
+    """
+    Check that `run` from an install finds its executables and scenarios.
+
+    `run` from a colcon install, started anywhere: the nodes are the install's
     lib/rl_attack_control executables (not whatever `controller` sits next to the Python),
     and `config/scenarios/x.yaml` is found in its share directory, as the nodes find it.
     """

@@ -1,4 +1,7 @@
-"""The progress bars of simulate (SPEC §4 verbs on a terminal), and simulate --metrics with and
+"""
+The progress bars of simulate, and simulate --metrics with and without --out.
+
+The progress bars of simulate (SPEC §4 verbs on a terminal), and simulate --metrics with and
 without --out giving the same metrics, through the command line.
 """
 import json
@@ -6,7 +9,6 @@ import subprocess
 import sys
 
 import pytest
-
 from rl_attack_control.io.scenarios import scenario_dir
 
 

@@ -1,4 +1,5 @@
-"""`report`'s (and so `run`'s) reading of a realtime log, where the controller skips steps.
+"""
+`report`'s (and so `run`'s) reading of a realtime log, where the controller skips steps.
 
 In realtime the nodes take only the newest message of a control link (keep_last 1, as
 ros2_control's realtime buffer does), so after a scheduling hiccup the controller skips stale
@@ -20,19 +21,18 @@ import os
 
 import numpy as np
 import pytest
-
-from rl_attack_control.protocol import messages
-from rl_attack_control.io.simulated_run import simulate_to_mcap
 from rl_attack_control.analysis.metrics import metrics_from_mcap
 from rl_attack_control.analysis.runlog import load_run
-from rl_attack_control.report.figures import write_plots
-from rl_attack_control.protocol import wire
 from rl_attack_control.core.metrics import compute_metrics, state_weight
 from rl_attack_control.core.scenario import load_scenario
 from rl_attack_control.io.mcap.reader import McapRunReader, read_metadata, read_raw
 from rl_attack_control.io.mcap.writer import McapRunWriter
+from rl_attack_control.io.simulated_run import simulate_to_mcap
+from rl_attack_control.protocol import messages
+from rl_attack_control.protocol import wire
 from rl_attack_control.protocol.serialization import deserialize, serialize
-from suite_helpers import SCENARIOS, run_cli
+from rl_attack_control.report.figures import write_plots
+from suite_helpers import run_cli, SCENARIOS
 
 N = 20                                           # T = 0.1 s, 2 s
 SHORT = ['timing.duration=2']
@@ -53,7 +53,10 @@ def step_of(rec, period):
 
 def copy_log(source, path, period, *, skip=(), topics=CONTROLLER_TOPICS, effort=None,
              metadata=None, extra=()):
-    """Copy the log ``source`` to ``path`` without the messages of ``topics`` of the steps
+    """
+    Copy the log ``source`` to ``path`` with the changes the arguments name.
+
+    Copy the log ``source`` to ``path`` without the messages of ``topics`` of the steps
     ``skip`` (the final weights, step N, are kept); ``effort``: None keeps the /joint_states
     effort field, a dict {step: values} replaces it at those steps, 'strip' empties it;
     ``metadata``: {record: {key: value}} merged into the copied records (a value None removes
@@ -89,7 +92,10 @@ def copy_log(source, path, period, *, skip=(), topics=CONTROLLER_TOPICS, effort=
 
 
 def realtime_stand_in(scenario, path):
-    """The log a realtime run of ``scenario`` would write had every step come in its period:
+    """
+    Return the log a realtime run of ``scenario`` would write on time.
+
+    The log a realtime run of ``scenario`` would write had every step come in its period:
     ``simulate``'s, its metadata made the recorder's (report reads a log of ``simulate`` as
     lockstep whatever the scenario's mode).
     """
@@ -100,7 +106,10 @@ def realtime_stand_in(scenario, path):
 
 
 def held_index(k, skip=SKIPPED):
-    """The step whose value a zero-order hold gives step k: the latest earlier answered step,
+    """
+    Return the step whose value a zero-order hold gives step k.
+
+    The step whose value a zero-order hold gives step k: the latest earlier answered step,
     the first answered one before any.
     """
     answered = [j for j in range(N) if j not in skip]
@@ -121,7 +130,10 @@ def reported_efforts(path, scenario):
 
 @pytest.fixture(scope='module', params=sorted(CASES))
 def realtime_log(request, tmp_path_factory):
-    """(scenario, complete realtime log, its load_run, log with SKIPPED dropped, the effort
+    """
+    Provide a complete realtime log and the variants derived from it.
+
+    (scenario, complete realtime log, its load_run, log with SKIPPED dropped, the effort
     field written into it) — the plant applied the held command over a skipped period, and
     clipped the command of step CLIPPED to half of it.
     """
@@ -204,7 +216,8 @@ def test_realtime_metrics_use_the_held_values(realtime_log):
     expected = compute_metrics(
         scenario_name=scenario['name'], period=clean.period,
         state_error=clean.state - clean.reference, effort=u,
-        weight_times=clean.weight_time, weights=np.hstack([W['critic'], W['actor'], W['adversary']]),
+        weight_times=clean.weight_time,
+        weights=np.hstack([W['critic'], W['actor'], W['adversary']]),
         cost_weights=np.array([state_weight(Q, clean.plant, x) for x in clean.state]),
         critic=W['critic'][-1], actor=W['actor'][-1], adversary=W['adversary'][-1])
     for key, value in expected.items():
@@ -216,7 +229,10 @@ OBSERVER_TOPICS = (wire.REFERENCE, wire.WEIGHTS, wire.DIAGNOSTICS)
 
 
 def test_observer_topics_go_out_at_the_state_publish_rate_or_above():
-    """The controller's stride between two publications of its observer topics: the whole
+    """
+    Check the stride of the observer topics against state_publish_rate.
+
+    The controller's stride between two publications of its observer topics: the whole
     number of periods that keeps them at or above state_publish_rate; every step in lockstep
     (a lockstep log equals simulate's), at rate 0, or when the period is longer than 1 / rate.
     """
@@ -231,7 +247,10 @@ def test_observer_topics_go_out_at_the_state_publish_rate_or_above():
 
 
 def test_decimated_observer_topics_keep_error_and_cost_exact(realtime_log, tmp_path):
-    """The controller's state_publish_rate: reference, weights and diagnostics only every 4th
+    """
+    Check that decimated observer topics keep the error and cost exact.
+
+    The controller's state_publish_rate: reference, weights and diagnostics only every 4th
     step, every command. The error and cost metrics are those of the complete log, bit for
     bit (x_d(kT) comes from the scenario's reference); the weights are held in between, the
     final ones kept.
@@ -297,7 +316,10 @@ def test_the_recorders_mode_makes_a_log_realtime(tmp_path):
 
 
 def test_without_the_effort_field_the_held_command_is_applied(tmp_path):
-    """A plant that does not report its effort: u[k] is the held command; an untagged command
+    """
+    Check that without the effort field the held command is applied.
+
+    A plant that does not report its effort: u[k] is the held command; an untagged command
     (the controller's zero effort on a stale state) is the plant's input from when it was sent.
     """
     scenario = realtime_scenario('paper_manipulator')
@@ -336,7 +358,10 @@ def test_plots_of_a_realtime_log(realtime_log, tmp_path):
 # ---------------------------------------------------------------------------- a real run
 
 def test_realtime_run_computes_its_metrics(tmp_path):
-    """`run` in realtime at 500 Hz: exit 0, every step has its true state, the steps the
+    """
+    Check that a realtime run computes its metrics.
+
+    `run` in realtime at 500 Hz: exit 0, every step has its true state, the steps the
     controller answered are those the log holds its command for, and its observer topics are
     decimated to its state_publish_rate (50 Hz: every 10th step at the most), each the same
     steps, with the final weights (step N); no /clock (wall time).

@@ -1,4 +1,5 @@
-"""Issue 14: fewer messages a step in realtime.
+"""
+Issue 14: fewer messages a step in realtime.
 
 The realtime plant publishes no /clock (wall time needs none) and does not wait for /clock readers
 that a params or launch file shared with lockstep still asks for; the lockstep plant publishes
@@ -6,17 +7,19 @@ that a params or launch file shared with lockstep still asks for; the lockstep p
 
 A plant process on its own, a test node reading its joint_states and /clock.
 """
+from rl_attack_control.protocol.qos import CONTROL_QOS
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
-
-from rl_attack_control.protocol.qos import CONTROL_QOS
-from suite_helpers import SCENARIOS, node_command, spin_until
+from suite_helpers import node_command, SCENARIOS, spin_until
 
 TEST_NODE_NAME = 'realtime_messages_test'
 
 
 def start_plant(ros, mode):
-    """A plant of paper_manipulator (0.3 s at T = 0.1 s) in ``mode``, with the wait of
+    """
+    Start a plant of paper_manipulator in ``mode``.
+
+    A plant of paper_manipulator (0.3 s at T = 0.1 s) in ``mode``, with the wait of
     config/params/plant.yaml and the launch file for /clock readers; -> (states, clocks)
     received by the test node.
     """

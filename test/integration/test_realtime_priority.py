@@ -1,4 +1,5 @@
-"""Scheduling of the node suite in realtime mode (issue 3: 1 kHz with p99 <= 1 ms).
+"""
+Scheduling of the node suite in realtime mode (issue 3: 1 kHz with p99 <= 1 ms).
 
 `run --realtime-priority P` runs every thread of the plant and controller (and attacker) under
 SCHED_FIFO P, as ros2_control's controller_manager runs its loop, and the recorder under
@@ -15,15 +16,14 @@ import sys
 import numpy as np
 import pytest
 from rclpy.qos import QoSProfile, ReliabilityPolicy
-from std_msgs.msg import Float64MultiArray
-
-from rl_attack_control.orchestration import params as run_params, suite as run_api
-from rl_attack_control.protocol import messages, wire
 from rl_attack_control.core.scenario import load_scenario
 from rl_attack_control.io.mcap.reader import McapRunReader
+from rl_attack_control.orchestration import params as run_params
+from rl_attack_control.protocol import messages, wire
 from rl_attack_control.protocol.qos import LATCHED_QOS
-from suite_helpers import (SCENARIOS, child_pid, cli, environment, node_command,
-                           rclpy_test_node, spin_until)
+from std_msgs.msg import Float64MultiArray
+from suite_helpers import (child_pid, cli, environment, node_command, rclpy_test_node, SCENARIOS,
+                           spin_until)
 
 
 def fifo_allowed():
@@ -65,7 +65,10 @@ def nice_values(pid):
 
 
 def observe_run(tmp_path, *extra):
-    """Start a 3 s realtime run at 100 Hz, and once its nodes are up read their scheduling:
+    """
+    Start a 3 s realtime run at 100 Hz and read its nodes' scheduling.
+
+    Start a 3 s realtime run at 100 Hz, and once its nodes are up read their scheduling:
     {node: (thread policies, thread nice values, thread priorities)}; returns (that, metrics).
     Up: the recorder has published its ~/sent_counts (it sets its scheduling before it spins)
     and the controller has published diagnostics (plant and controller apply their scheduling
@@ -91,7 +94,7 @@ def observe_run(tmp_path, *extra):
                               60), up
             assert proc.poll() is None, 'the run ended before its nodes were seen up'
             pids = {name: child_pid(proc.pid, name) for name in ('plant', 'controller',
-                                                                  'recorder')}
+                                                                 'recorder')}
             for name, pid in pids.items():
                 assert pid is not None, (name, pids)
                 seen[name] = (policies(pid), nice_values(pid), fifo_priorities(pid))
@@ -158,7 +161,8 @@ def test_lockstep_ignores_the_priority():
 
 
 def test_realtime_worst_case_attack_gets_the_controllers_diagnostics(tmp_path):
-    """The worst_case attacker needs step k's v_hat with step k's command.
+    """
+    The worst_case attacker needs step k's v_hat with step k's command.
 
     In realtime it acts on each command as it comes, so the controller sends its diagnostics first
     there: the attacker then refuses none of them as duplicates and the attack injects something.

@@ -1,4 +1,7 @@
-"""Issue 14: what the recorder loses in realtime is counted per topic, and only a loss on a
+"""
+Issue 14: what the recorder loses in realtime is counted per topic.
+
+Issue 14: what the recorder loses in realtime is counted per topic, and only a loss on a
 control link (a state or a command) fails the log.
 
 A recorder process records a realtime scenario's command topic (a control link) and the
@@ -28,7 +31,7 @@ from rl_attack_control.io.mcap.reader import McapRunReader
 from rl_attack_control.orchestration import suite as run_api
 from rl_attack_control.protocol import messages, wire
 from rl_attack_control.protocol.qos import CONTROL_QOS, LATCHED_QOS
-from suite_helpers import SCENARIOS, Processes, node_command, spin_until
+from suite_helpers import node_command, Processes, SCENARIOS, spin_until
 from test_realtime_log import copy_log, realtime_stand_in
 
 OVERRIDES = ['timing.mode=realtime', 'timing.period=0.01', 'timing.duration=0.2']
@@ -38,7 +41,10 @@ FINISH_TIMEOUT = 20.0
 
 
 def record_with_early_steps(tmp_path, early_topics):
-    """Start a recorder after publishing steps 0..EARLY-1 of ``early_topics``, then publish the
+    """
+    Start a recorder after publishing the early steps of ``early_topics``.
+
+    Start a recorder after publishing steps 0..EARLY-1 of ``early_topics``, then publish the
     rest of both topics and the final ~/sent_counts as /controller, and leave. -> (exit code,
     recorder log, metadata record ``recorder``, whether the log has its summary, seconds from
     the controller leaving to the recorder's exit).
@@ -124,7 +130,10 @@ def test_a_control_link_loss_fails_the_log(tmp_path):
 
 
 def test_run_computes_the_metrics_when_only_observers_lost(tmp_path, capsys):
-    """A realtime log whose controller published its diagnostics every step and whose recorder
+    """
+    Check that ``run`` computes the metrics when only observers lost messages.
+
+    A realtime log whose controller published its diagnostics every step and whose recorder
     lost some of them (its record says so): ``run`` finishes with the metrics, exit 0, and a
     warning naming the topic; the metrics equal those of the log that lost nothing.
     """

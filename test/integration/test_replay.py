@@ -1,4 +1,5 @@
-"""`rl-attack-control replay`: republish a simulated log with its recorded timing (SPEC §4).
+"""
+`rl-attack-control replay`: republish a simulated log with its recorded timing (SPEC §4).
 
 The replay runs in a subprocess (the test session's ROS_DOMAIN_ID, localhost discovery); a
 listener node in this process, on an rclpy context of its own, checks it receives every message
@@ -9,12 +10,11 @@ import signal
 import subprocess
 
 import pytest
-
-from rl_attack_control.io.simulated_run import simulate_to_mcap
-from rl_attack_control.nodes.player import Player, load_recording, qos_from_offered
-from rl_attack_control.protocol import wire
 from rl_attack_control.core.scenario import load_scenario
 from rl_attack_control.io.mcap.reader import read_messages
+from rl_attack_control.io.simulated_run import simulate_to_mcap
+from rl_attack_control.nodes.player import load_recording, Player, qos_from_offered
+from rl_attack_control.protocol import wire
 from suite_helpers import cli, environment, rclpy_test_node, SCENARIOS, spin_until
 
 PERIOD = 0.1
@@ -23,7 +23,8 @@ STEPS = 20
 
 @pytest.fixture(scope='module')
 def short_log(tmp_path_factory):
-    scenario = load_scenario(SCENARIOS / 'paper_manipulator.yaml', [f'timing.duration={STEPS * PERIOD}'])
+    scenario = load_scenario(SCENARIOS / 'paper_manipulator.yaml',
+                             [f'timing.duration={STEPS * PERIOD}'])
     path = tmp_path_factory.mktemp('replay') / 'short.mcap'
     simulate_to_mcap(scenario, path)
     return path
@@ -65,7 +66,8 @@ def test_load_recording_and_qos(short_log):
     stamps = [r[0] for r in rec.records]
     assert stamps == sorted(stamps)
     qos = rec.qos(wire.JOINT_STATES)
-    assert qos.reliability == ReliabilityPolicy.RELIABLE and qos.durability == DurabilityPolicy.VOLATILE
+    assert qos.reliability == ReliabilityPolicy.RELIABLE \
+        and qos.durability == DurabilityPolicy.VOLATILE
     latched = qos_from_offered('- reliability: best_effort\n  durability: transient_local\n')
     assert latched.reliability == ReliabilityPolicy.BEST_EFFORT
     assert latched.durability == DurabilityPolicy.TRANSIENT_LOCAL and latched.depth == 1
@@ -74,7 +76,10 @@ def test_load_recording_and_qos(short_log):
 
 
 def test_a_player_that_cannot_keep_up_still_lets_go_and_an_infinite_rate_is_refused():
-    """At a rate beyond what the publisher keeps up with, a looping replay stayed inside
+    """
+    Check that a slow player still lets go and an infinite rate is refused.
+
+    At a rate beyond what the publisher keeps up with, a looping replay stayed inside
     publish_due for ever (SIGTERM went unseen); at rate inf every message was due at once.
     """
     records = [(k * 1_000_000, '/a', b'') for k in range(10)]
@@ -89,7 +94,10 @@ def test_a_player_that_cannot_keep_up_still_lets_go_and_an_infinite_rate_is_refu
 
 
 def _foreign_log(path, with_ok=True):
-    """A log of three topics only one of which replays: JSON on /json, a type no package here
+    """
+    Write a log of three topics only one of which replays.
+
+    A log of three topics only one of which replays: JSON on /json, a type no package here
     has on /foo, CDR JointState on /ok (one message each; ``with_ok`` False: without /ok).
     """
     from mcap.writer import Writer
@@ -113,7 +121,10 @@ def _foreign_log(path, with_ok=True):
 
 
 def test_topics_that_cannot_be_replayed_as_they_are_are_skipped_and_named(tmp_path):
-    """replay published any channel's bytes on a publisher of its topic's last type: JSON as
+    """
+    Check that topics that cannot be replayed as they are are skipped and named.
+
+    replay published any channel's bytes on a publisher of its topic's last type: JSON as
     CDR, and a type not installed here ended it with a traceback.
     """
     path = tmp_path / 'foreign.mcap'
@@ -181,11 +192,13 @@ def test_replay_republishes_every_message_in_order_at_rate(short_log, listener):
 
     proc = _start_replay(short_log, '--rate', '2')
     try:
-        done = spin_until(executor, lambda: all(len(got[t]) >= len(expected[t]) for t in got), 60.0)
+        done = spin_until(executor, lambda: all(len(got[t]) >= len(expected[t]) for t in got),
+                          60.0)
         out, err = proc.communicate(timeout=30)
     finally:
         _stop(proc)
-    assert done, f'received {({t: len(v) for t, v in got.items()})}; replay stderr:\n{err if not done else ""}'
+    assert done, (f'received {({t: len(v) for t, v in got.items()})}; '
+                  f'replay stderr:\n{err if not done else ""}')
     assert proc.returncode == 0, err
     assert f'replayed {2 * (STEPS + 1)} messages' in err
 
@@ -196,7 +209,8 @@ def test_replay_republishes_every_message_in_order_at_rate(short_log, listener):
         assert msgs == expected[topic], topic                    # same contents, same order
     steps = [int(m.data[0]) for _, m in got[wire.WEIGHTS]]
     assert steps == list(range(STEPS + 1))
-    stamps = [m.header.stamp.sec * 10 ** 9 + m.header.stamp.nanosec for _, m in got[wire.JOINT_STATES]]
+    stamps = [m.header.stamp.sec * 10 ** 9 + m.header.stamp.nanosec
+              for _, m in got[wire.JOINT_STATES]]
     assert stamps == [k * 100_000_000 for k in range(STEPS + 1)]
 
     # the pace: the schedule at 2x is test_player_schedule_rate_and_loop's (a

@@ -1,4 +1,5 @@
-"""`simulate --out` logs (SPEC §3) and `report` (SPEC §4): metrics and figures from the log alone.
+"""
+`simulate --out` logs (SPEC §3) and `report` (SPEC §4): metrics and figures from the log alone.
 
 The logs are opened with third-party readers (rosbags' AnyReader, mcap's reader with the
 mcap_ros2 decoder) and our own; `report` must give back the metrics `simulate` wrote (1e-9),
@@ -10,23 +11,23 @@ import subprocess
 
 import numpy as np
 import pytest
-import yaml
-
 from rl_attack_control import __version__
-from rl_attack_control.protocol import messages
-from rl_attack_control.io.simulated_run import simulate_to_mcap
-from rl_attack_control.protocol.serialization import canonical_cdr
 from rl_attack_control.analysis.metrics import metrics_from_mcap
 from rl_attack_control.analysis.runlog import load_run
-from rl_attack_control.protocol import wire
 from rl_attack_control.core.scenario import load_scenario
 from rl_attack_control.core.simulation import simulate
 from rl_attack_control.io.mcap.reader import McapRunReader, read_messages
-from rl_attack_control.protocol.serialization import deserialize, serialize
+from rl_attack_control.io.simulated_run import simulate_to_mcap
+from rl_attack_control.protocol import messages
+from rl_attack_control.protocol import wire
 from rl_attack_control.protocol.qos import CONTROL_QOS
+from rl_attack_control.protocol.serialization import canonical_cdr
+from rl_attack_control.protocol.serialization import deserialize, serialize
 from suite_helpers import cli, environment, run_cli, SCENARIOS
+import yaml
 
-JS, ARR, CLK = 'sensor_msgs/msg/JointState', 'std_msgs/msg/Float64MultiArray', 'rosgraph_msgs/msg/Clock'
+JS, ARR, CLK = ('sensor_msgs/msg/JointState', 'std_msgs/msg/Float64MultiArray',
+                'rosgraph_msgs/msg/Clock')
 
 CASES = {
     'paper_manipulator': ['timing.duration=4'],
@@ -110,8 +111,9 @@ def test_rosbags_reads_the_simulated_log(simulated):
     for k, msg in enumerate(seen[wire.JOINT_STATES]):
         assert (msg.header.stamp.sec, msg.header.stamp.nanosec) == divmod(k * 100_000_000, 10 ** 9)
         assert list(msg.name) == ['joint1'] and len(msg.position) == len(msg.velocity) == 1
-        assert len(msg.effort) == 1                                  # held effort, plant m == joints
-    assert [m.layout.dim[0].label for m in seen[wire.COMMANDS]] == [f'step:{k}' for k in range(steps)]
+        assert len(msg.effort) == 1                              # held effort, plant m == joints
+    assert [m.layout.dim[0].label for m in seen[wire.COMMANDS]] \
+        == [f'step:{k}' for k in range(steps)]
 
 
 def test_mcap_ros2_decoder_and_metadata(simulated):
@@ -155,7 +157,10 @@ def test_mcap_ros2_decoder_and_metadata(simulated):
 
 
 def test_log_holds_what_simulate_computed(simulated):
-    """Per step: the true state, the reference, the applied and the commanded effort, the
+    """
+    Check that the log holds what simulate computed, per step.
+
+    Per step: the true state, the reference, the applied and the commanded effort, the
     weights and what the attacker did, exactly as the in-process trace has them.
     """
     name, scenario, path, _ = simulated
@@ -176,7 +181,8 @@ def test_log_holds_what_simulate_computed(simulated):
         assert np.array_equal(log.adversarial_input, t['adversarial_input'])
         dropped = log.injected['dropped'][-1]
         assert dropped.tolist() == [float(c.dropped) for c in
-                                    (comp.attacks['sensor'], comp.attacks['actuator'], comp.attacks['beta'])]
+                                    (comp.attacks['sensor'], comp.attacks['actuator'],
+                                     comp.attacks['beta'])]
         if name == 'actuator_dos':
             assert dropped[1] > 0                                    # the DoS did drop commands
     else:
@@ -184,7 +190,10 @@ def test_log_holds_what_simulate_computed(simulated):
 
 
 def test_same_scenario_same_bytes(tmp_path):
-    """CDR padding is zeroed (rclpy's serializer leaves it uninitialised), so a simulated log is
+    """
+    Check that the same scenario gives the same log bytes.
+
+    CDR padding is zeroed (rclpy's serializer leaves it uninitialised), so a simulated log is
     reproducible byte for byte.
     """
     scenario = load_scenario(SCENARIOS / 'actuator_dos.yaml', CASES['actuator_dos'])
@@ -202,9 +211,10 @@ def test_canonical_cdr_zeroes_padding_and_keeps_values():
     assert len(raw) % 4 == 0
     # header (4), stamp (8), frame_id: length 1 + NUL, then 3 padding bytes before name's length
     assert raw[16:17] == b'\x00' and raw[17:20] == bytes(3)
-    arr = messages.diagnostics(type('Step', (), dict(
-        step=3, residual=0.5, u_hat=[1.0], v_hat=[2.0], feedforward=[3.0], probing=[0.0],
-        error=[0.1], state_error=[0.1, 0.2], effort=[4.0], guard_events=0, saturated=False))())
+    arr = messages.diagnostics(type('Step', (), {
+        'step': 3, 'residual': 0.5, 'u_hat': [1.0], 'v_hat': [2.0], 'feedforward': [3.0],
+        'probing': [0.0], 'error': [0.1], 'state_error': [0.1, 0.2], 'effort': [4.0],
+        'guard_events': 0, 'saturated': False})())
     assert deserialize(canonical_cdr(arr), ARR) == arr
     assert deserialize(serialize(arr), ARR) == deserialize(canonical_cdr(arr), ARR)
 
@@ -239,7 +249,10 @@ def test_report_plots(simulated, tmp_path):
 
 
 def test_report_of_a_doctored_log(tmp_path):
-    """A non-finite applied effort makes `finite` false (the step is kept); a truncated log gives
+    """
+    Check the report of a doctored log.
+
+    A non-finite applied effort makes `finite` false (the step is kept); a truncated log gives
     the metrics of the steps it holds, marked incomplete.
     """
     from rl_attack_control.io.mcap.reader import read_metadata, read_raw
@@ -289,7 +302,10 @@ def test_report_errors_are_clean(tmp_path):
 # ---------------------------------------------------------------------------- a `run` log
 
 def test_report_on_a_run_log_equals_its_metrics(tmp_path):
-    """`rl-attack-control run` writes simulate's metrics (computed in this test by `simulate`,
+    """
+    Check that the report on a run log equals its metrics.
+
+    `rl-attack-control run` writes simulate's metrics (computed in this test by `simulate`,
     not from the run's log), and `report` of its MCAP gives them again, with the run's timing
     and recorder blocks (the wall-clock duration is not in the log).
     """
@@ -318,7 +334,7 @@ def test_report_on_a_run_log_equals_its_metrics(tmp_path):
     assert ran['timing']['steps_per_second'] > 0
 
 
-# ---------------------------------------------------------------------------- hostile or broken logs
+# ----------------------------------------------------------------------- hostile or broken logs
 
 def report(capsys, *args):
     """``rl-attack-control report ARGS`` in this process -> (exit code, stdout, stderr)."""
@@ -333,7 +349,7 @@ FACTORY_CALLS = []
 
 
 def counting_plant(**kwargs):
-    """A Python plant factory that records that it ran (what a log must not make report do)."""
+    """Return a Python plant factory recording that it ran (what a log must not make report do)."""
     from rl_attack_control.examples.vamvoudakis_lewis import make
     FACTORY_CALLS.append(kwargs)
     return make()
@@ -372,7 +388,10 @@ def test_report_does_not_run_code_a_log_names(tmp_path, capsys):
 
 
 def test_report_on_corrupted_logs_never_tracebacks(tmp_path, capsys):
-    """D5: a log with altered bytes (anywhere: records, chunks, summary) gives metrics (of what
+    """
+    Check that the report on corrupted logs never tracebacks.
+
+    D5: a log with altered bytes (anywhere: records, chunks, summary) gives metrics (of what
     can still be read, the broken chunk skipped) or exit 2 naming the file, never a traceback.
     """
     scenario = load_scenario(SCENARIOS / 'sensor_replay.yaml', CASES['sensor_replay'])
@@ -395,7 +414,10 @@ def test_report_on_corrupted_logs_never_tracebacks(tmp_path, capsys):
 
 
 def test_report_says_what_a_corrupted_chunk_took(tmp_path, capsys):
-    """A chunk that fails its CRC is skipped; the steps after it were read without a word but
+    """
+    Check that the report says what a corrupted chunk took.
+
+    A chunk that fails its CRC is skipped; the steps after it were read without a word but
     "holds N of the M steps", as if the recorder had stopped there.
     """
     from mcap.reader import make_reader
@@ -426,7 +448,10 @@ GUARDED = ['controller.max_weight_norm=0.001', 'timing.duration=3']   # the guar
 
 
 def test_weight_guard_events_count_the_last_update(tmp_path):
-    """D8: the final weights message's guard_events section (after the last update) is what
+    """
+    Check that weight guard events count the last update.
+
+    D8: the final weights message's guard_events section (after the last update) is what
     `simulate` counts; the diagnostics of the last step count only the updates before it.
     """
     from rl_attack_control.io.mcap.reader import read_metadata, read_raw
@@ -442,7 +467,7 @@ def test_weight_guard_events_count_the_last_update(tmp_path):
     end = wire.stamp_of(N, scenario['timing']['period'])
 
     def copy(path, guard_events, diagnostics=True):
-        """The log with its final weights message carrying ``guard_events`` (None: without)."""
+        """Return the log whose final weights message carries ``guard_events`` (None: without)."""
         with McapRunWriter(path, metadata=meta) as w:
             for rec in read_raw(source, log_time_order=False):
                 if rec.topic == wire.DIAGNOSTICS and not diagnostics:
@@ -478,7 +503,10 @@ CLIPPED = ['controller.effort_limit=12', 'attack.0.amplitude=30', 'timing.durati
 
 
 def test_a_clipped_effort_is_logged_and_costed_as_the_plant_applied_it(tmp_path):
-    """The cost is of the effort the plant applied (clipped to effort_limit), from the log as in
+    """
+    Check that a clipped effort is logged and costed as the plant applied it.
+
+    The cost is of the effort the plant applied (clipped to effort_limit), from the log as in
     simulate; the plant's JointState effort field reports the clipped value, as the node does.
     """
     scenario = load_scenario(SCENARIOS / 'actuator_bias.yaml', CLIPPED)
@@ -504,7 +532,10 @@ def test_a_clipped_effort_is_logged_and_costed_as_the_plant_applied_it(tmp_path)
 
 
 def test_a_simulated_log_of_a_realtime_scenario_reports_as_simulate_did(tmp_path):
-    """simulate steps in lockstep whatever timing.mode says, and says so; report of its log
+    """
+    Check that a simulated log of a realtime scenario reports as simulate did.
+
+    simulate steps in lockstep whatever timing.mode says, and says so; report of its log
     added a `realtime` block simulate's metrics did not have (SPEC §4: the same keys).
     """
     log, metrics = tmp_path / 'rt.mcap', tmp_path / 'sim.json'
@@ -528,7 +559,10 @@ def test_report_refuses_to_write_its_metrics_over_the_log(tmp_path, capsys):
 
 
 def test_report_warns_about_an_incomplete_log(tmp_path, capsys):
-    """D10: a log cut short gives the metrics of its steps (exit 0, `incomplete`) and one
+    """
+    Check that the report warns about an incomplete log.
+
+    D10: a log cut short gives the metrics of its steps (exit 0, `incomplete`) and one
     warning line on stderr naming the steps logged and expected.
     """
     from rl_attack_control.io.mcap.reader import read_metadata, read_raw
@@ -559,7 +593,10 @@ def test_report_warns_about_an_incomplete_log(tmp_path, capsys):
 
 
 def test_errors_of_a_logs_scenario_and_of_missing_steps_say_where(tmp_path, capsys):
-    """D12/D13: a broken embedded scenario is named as the log's 'scenario' metadata record (a
+    """
+    Check that errors of a log's scenario and of missing steps say where.
+
+    D12/D13: a broken embedded scenario is named as the log's 'scenario' metadata record (a
     list or a number included: no traceback); a log without step 0 names the input lacking it
     and what was refused.
     """
@@ -592,11 +629,15 @@ def test_errors_of_a_logs_scenario_and_of_missing_steps_say_where(tmp_path, caps
     assert rc == 2 and f'step 0 on {wire.REFERENCE}' in err, err
     renamed = {**scenario, 'plant': {**scenario['plant'], 'joints': ['elbow']}}
     rc, out, err = copy('joints.mcap', yaml.safe_dump(renamed))
-    assert rc == 2 and f'step 0 on {wire.JOINT_STATES}' in err and f'{wire.JOINT_STATES} 6' in err, err
+    assert rc == 2 and f'step 0 on {wire.JOINT_STATES}' in err \
+        and f'{wire.JOINT_STATES} 6' in err, err
 
 
 def test_a_log_scenario_made_of_aliases_is_refused_at_once():
-    """YAML aliases: nine levels of ten aliases each (10**9 paths through a 500-byte record) and
+    """
+    Check that a log scenario made of aliases is refused at once.
+
+    YAML aliases: nine levels of ten aliases each (10**9 paths through a 500-byte record) and
     a list that contains itself. The walk that looks for Python factories visits each container
     once, so both are refused (the factory found, or the unknown key) instead of hanging or
     overflowing the stack.
@@ -605,8 +646,10 @@ def test_a_log_scenario_made_of_aliases_is_refused_at_once():
     levels = ['a0: &a0 [x, x, x, x, x, x, x, x, x, x]']
     for i in range(1, 9):
         levels.append(f'a{i}: &a{i} [' + ', '.join([f'*a{i - 1}'] * 10) + ']')
-    bomb = '\n'.join(levels) + "\nplant: {type: python, factory: 'os:system', args: {command: x}}\n"
-    with pytest.raises(ValueError, match=r'names Python code to import and call \(plant.factory\)'):
+    bomb = ('\n'.join(levels)
+            + "\nplant: {type: python, factory: 'os:system', args: {command: x}}\n")
+    with pytest.raises(ValueError,
+                       match=r'names Python code to import and call \(plant.factory\)'):
         scenario_from_metadata({'scenario': {'yaml': bomb}}, 'x.mcap')
     with pytest.raises(ValueError, match='a: unknown key'):
         scenario_from_metadata({'scenario': {'yaml': 'a: &r [*r]\nplant: {type: manipulator}\n'}},
@@ -614,7 +657,10 @@ def test_a_log_scenario_made_of_aliases_is_refused_at_once():
 
 
 def test_report_warns_when_the_recorder_lost_messages(tmp_path, capsys):
-    """A log whose steps are all there but whose recorder says it did not get everything the
+    """
+    Check that the report warns when the recorder lost messages.
+
+    A log whose steps are all there but whose recorder says it did not get everything the
     nodes sent (a realtime run loses the first states when the recorder matched late) gives
     one warning line naming what was lost; the metrics say so in `recorder`.
     """
