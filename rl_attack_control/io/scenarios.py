@@ -1,8 +1,8 @@
 """Where the package's scenarios are: the source tree, or a colcon install's share directory."""
 from __future__ import annotations
 
-import sys
 from pathlib import Path
+import sys
 
 from ..core.scenario import load_scenario
 
@@ -23,7 +23,7 @@ PACKAGE = 'rl_attack_control'
 
 
 def package_prefix():
-    """The ament prefix the package is installed in (a colcon install), or None."""
+    """Return the ament prefix the package is installed in (a colcon install), or None."""
     try:        # ament_index_python: only where the package is installed through ament
         from ament_index_python.packages import get_package_prefix
         return Path(get_package_prefix(PACKAGE))
@@ -32,9 +32,11 @@ def package_prefix():
 
 
 def scenario_places() -> list:
-    """Where a relative scenario path is looked for, in order: the working directory, the
-    package's share directory (a colcon install: ``config/scenarios/x.yaml`` from anywhere),
-    the source tree.
+    """
+    Return where a relative scenario path is looked for, in order.
+
+    The places: the working directory, the package's share directory (a colcon install:
+    ``config/scenarios/x.yaml`` from anywhere), the source tree.
     """
     places = [Path.cwd()]
     prefix = package_prefix()
@@ -45,7 +47,8 @@ def scenario_places() -> list:
 
 
 def find_scenario(path) -> Path:
-    """A scenario path as given, else in the first of :func:`scenario_places` that holds it.
+    """
+    Return a scenario path as given, else in the first of :func:`scenario_places` holding it.
 
     A path found nowhere is returned as given (its reader then says it does not exist).
     """
@@ -59,7 +62,10 @@ def find_scenario(path) -> Path:
 
 
 def load_scenario_saying(source, overrides=()) -> dict:
-    """:func:`~..core.scenario.load_scenario` for a verb: a setting the scenario gives but the
+    """
+    Load a scenario for a verb, warning of settings the run will not use.
+
+    :func:`~..core.scenario.load_scenario` for a verb: a setting the scenario gives but the
     run will not use is said on stderr (``rl-attack-control: warning: <key>: ...``).
     """
     notes = []

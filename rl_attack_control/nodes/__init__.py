@@ -1,9 +1,11 @@
-"""The ROS 2 node suite (SPEC §2): thin rclpy shells around :mod:`rl_attack_control.core`.
+"""
+The ROS 2 node suite (SPEC §2): thin rclpy shells around :mod:`rl_attack_control.core`.
 
 One module per executable, each with ``main(args=None)``: :mod:`.plant`, :mod:`.controller`,
 :mod:`.attacker`, :mod:`.recorder`, :mod:`.replay`, :mod:`.detector` (SPEC §8). What they
-share: :mod:`.base` (``SuiteNode``: publishing, counting, validation), :mod:`.parameters`, :mod:`.discovery` (discovery waits,
-acknowledgements), :mod:`.peers` and :mod:`.step_gate` (plain classes, no rclpy),
+share: :mod:`.base` (``SuiteNode``: publishing, counting, validation), :mod:`.parameters`,
+:mod:`.discovery` (discovery waits, acknowledgements), :mod:`.peers` and :mod:`.step_gate` (plain
+classes, no rclpy),
 :mod:`.diagnostics` (safety counts, ``/diagnostics``), :mod:`.process` (executor, clean shutdown,
 exit codes), :mod:`.player` (what a replay publishes when). Message layouts are in
 :mod:`rl_attack_control.protocol.messages`; topic names in :mod:`..protocol.wire`.
@@ -26,10 +28,11 @@ the root namespace; the attacker enters by remapping the controller only)::
                 (and /controller/detection: the controller's own, with a detection block)
     every node  ~/sent_counts, ~/rejected
 
-QoS: data and control links reliable, volatile, keep_last 1000 (:data:`..protocol.qos.CONTROL_QOS`);
-bookkeeping (``~/sent_counts``, ``~/rejected``, ``/plant/timing``) reliable, transient_local,
-keep_last 1 (:data:`..protocol.qos.LATCHED_QOS`). The recorder requests reliable (best effort when a
-publisher offers only that) with depth 10000 (a flood from elsewhere shares that history),
+QoS: data and control links reliable, volatile, keep_last 1000
+(:data:`..protocol.qos.CONTROL_QOS`); bookkeeping (``~/sent_counts``, ``~/rejected``,
+``/plant/timing``) reliable, transient_local,
+keep_last 1 (:data:`..protocol.qos.LATCHED_QOS`). The recorder requests reliable (best effort
+when a publisher offers only that) with depth 10000 (a flood from elsewhere shares that history),
 transient_local for bookkeeping topics.
 
 Lockstep step k: plant publishes /joint_states (stamp k T), then /clock -> [attacker: sensor

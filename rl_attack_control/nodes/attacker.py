@@ -1,4 +1,5 @@
-"""``attacker`` node: a man in the middle on the control links, :class:`core.attacks.AttackChain`.
+"""
+``attacker`` node: a man in the middle on the control links, :class:`core.attacks.AttackChain`.
 
 It enters by remapping the controller only (``joint_states:=/attacker/joint_states``,
 ``effort_controller/commands:=/controller/commands``); the plant keeps ros2_control's names.
@@ -30,11 +31,11 @@ import numpy as np
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
-from ..protocol import messages
-from ..core.attacks import first_step_at
-from ..protocol.robot_wire import forward_joint_state_cdr
 from .base import PEER_GRACE, SuiteNode
 from .process import console_main, run_node
+from ..core.attacks import first_step_at
+from ..protocol import messages
+from ..protocol.robot_wire import forward_joint_state_cdr
 
 
 #: realtime: steps by which the v_hat used may trail the command before the attacker warns
@@ -50,7 +51,8 @@ class AttackerNode(SuiteNode):
         worst = any(a['type'] == 'worst_case' for a in self.scenario['attack'])
         self.use_diagnostics = self.declare('use_diagnostics', worst)
         if worst and not self.use_diagnostics:
-            self.get_logger().warning('worst_case attack without use_diagnostics: it injects nothing')
+            self.get_logger().warning(
+                'worst_case attack without use_diagnostics: it injects nothing')
         duration = self.scenario['timing']['duration']
         for i, attack in enumerate(self.scenario['attack']):
             # core.scenario rejects impossible windows (stop <= start, replay windows); a window
@@ -79,7 +81,8 @@ class AttackerNode(SuiteNode):
         self.diag_topic = self.resolve_topic_name('controller/diagnostics')
         self.loop_subscription(Float64MultiArray, 'controller/commands', self.on_command)
         if self.use_diagnostics:
-            self.loop_subscription(Float64MultiArray, 'controller/diagnostics', self.on_diagnostics)
+            self.loop_subscription(
+                Float64MultiArray, 'controller/diagnostics', self.on_diagnostics)
         self.start_when_matched(self.subscribe)
 
     def default_wait_for(self):
@@ -91,11 +94,15 @@ class AttackerNode(SuiteNode):
             self._moved_at = time.monotonic()
             self.create_timer(1.0, self.check_peers)
         links = sorted({a['link'] for a in self.scenario['attack']})
-        self.get_logger().info(f"{len(self.scenario['attack'])} attack(s) on {', '.join(links) or 'nothing'} "
+        self.get_logger().info(f"{len(self.scenario['attack'])} attack(s) on "
+                               f"{', '.join(links) or 'nothing'} "
                                f'({self.mode})')
 
     def check_peers(self):
-        """Lockstep: report the link this step waits for when nothing publishes it any more
+        """
+        Report, in lockstep, a waited-for link that nothing publishes any more.
+
+        Lockstep: report the link this step waits for when nothing publishes it any more
         (the plant or the controller died): the man in the middle would wait silently too.
         """
         if self.done:
@@ -152,7 +159,8 @@ class AttackerNode(SuiteNode):
 
     def end(self, step, why='the run is done'):
         self.get_logger().info(f'done at step {step}; DoS drops: '
-                               + ', '.join(f'{link} {c.dropped}' for link, c in self.chains.items()))
+                               + ', '.join(f'{link} {c.dropped}'
+                                           for link, c in self.chains.items()))
         self.command_zero(why)
         self.finish()
 
@@ -230,7 +238,10 @@ class AttackerNode(SuiteNode):
         self.process(step)
 
     def command_zero(self, why):
-        """Realtime: one zero effort (untagged) to what this node commands, as the controller
+        """
+        Send one zero effort (untagged) to what this node commands, in realtime.
+
+        Realtime: one zero effort (untagged) to what this node commands, as the controller
         sends when it stops: the controller's own zero comes to this node after it is gone, and
         a robot's JointGroupEffortController holds the last effort.
         """
@@ -246,7 +257,10 @@ class AttackerNode(SuiteNode):
             super().publish_stop_status()
 
     def process_untagged(self, step, u):
-        """Realtime: an untagged command through the actuator and beta chains at ``step``,
+        """
+        Pass an untagged command through the chains and forward it untagged, in realtime.
+
+        Realtime: an untagged command through the actuator and beta chains at ``step``,
         forwarded untagged (it counts no step: the tagged ones of ``step`` still go through).
         """
         latest = self.v_hat[max(self.v_hat)] if self.use_diagnostics and self.v_hat else None
@@ -291,7 +305,8 @@ class AttackerNode(SuiteNode):
             self.send(self.adv_pub, messages.effort_cdr(v, step))
             self.send(self.injected_pub, injected)
 
-        self.when_links_ready([(self.command_pub, self.state_topic), (self.adv_pub, self.state_topic)],
+        self.when_links_ready([(self.command_pub, self.state_topic),
+                               (self.adv_pub, self.state_topic)],
                               publish)
 
 

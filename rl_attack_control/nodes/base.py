@@ -1,9 +1,13 @@
-"""What every node of the suite shares: parameters, QoS, validation counters, discovery waits,
-the per-topic sent counts, and a ``main`` that shuts down cleanly on SIGINT/SIGTERM.
+"""
+What every node of the suite shares.
+
+Parameters, QoS, validation counters, discovery waits, the per-topic sent counts, and a
+``main`` that shuts down cleanly on SIGINT/SIGTERM.
 
 Parameters common to every node (all declared with a descriptor, all read-only):
 
-``scenario``            resolved scenario as a YAML string (``yaml.safe_dump(load_scenario(...))``);
+``scenario``            resolved scenario as a YAML string
+                        (``yaml.safe_dump(load_scenario(...))``);
                         takes precedence over ``scenario_file``
 ``scenario_file``       path of a scenario YAML; a relative path is looked up in the current
                         directory, then in the package's share directory (``ros2 pkg prefix``
@@ -40,8 +44,8 @@ Parameters common to every node (all declared with a descriptor, all read-only):
 
 Bookkeeping topics of every node (reliable, transient_local, depth 1: a late ``ros2 topic echo``
 sees the latest): ``~/rejected`` — sections ``step`` then one count per reason of
-:data:`rl_attack_control.protocol.messages.REASONS`; ``~/sent_counts`` — sections ``step``, ``done``
-(1 on the node's last message) then one count per data topic it publishes (resolved name).
+:data:`rl_attack_control.protocol.messages.REASONS`; ``~/sent_counts`` — sections ``step``,
+``done`` (1 on the node's last message) then one count per data topic it publishes (resolved name).
 
 DDS: unless ``FASTRTPS_DEFAULT_PROFILES_FILE`` (or ``FASTDDS_DEFAULT_PROFILES_FILE``) is set, each
 node points Fast DDS at a profile whose only setting is a 50 ms heartbeat period for reliable
@@ -66,21 +70,21 @@ import os
 import signal
 import time
 
-import yaml
 from rclpy.node import Node
 from std_msgs.msg import Float64MultiArray
+import yaml
 
-from ..core.scenario import build, load_scenario
-from ..protocol import cdr, messages
-from ..protocol.qos import CONTROL_QOS, INPUT_QOS, LATCHED_QOS, LATEST_INPUT_QOS
-from .diagnostics import ReportsSafety
 from .default_scenario import DEFAULT_SCENARIO, default_scenario_path
+from .diagnostics import ReportsSafety
 from .discovery import Discovers
-from .parameters import DEFAULT_EXECUTOR, ConfigError, DeclaresParameters, resolve_scenario_path
+from .parameters import ConfigError, DeclaresParameters, DEFAULT_EXECUTOR, resolve_scenario_path
 from .peers import WriterWatch
 from .process import EXIT_OK, for_each_thread
 from .robot_time import RobotTime
-from .step_gate import ClockLimit, check_step
+from .step_gate import check_step, ClockLimit
+from ..core.scenario import build, load_scenario
+from ..protocol import cdr, messages
+from ..protocol.qos import CONTROL_QOS, INPUT_QOS, LATCHED_QOS, LATEST_INPUT_QOS
 
 
 SIGNAL_ACK_TIMEOUT = 2.0   # s at most that a node stopped by a signal waits for acknowledgements
@@ -108,7 +112,7 @@ class SuiteNode(RobotTime, DeclaresParameters, Discovers, ReportsSafety, Node):
         self._pubs = {}            # code name -> publisher (data topics, counted)
         self._topic_of = {}        # publisher -> its resolved name (send runs every step)
         self._sent = {}            # resolved name -> count
-        self._rejected = {r: 0 for r in messages.REASONS}
+        self._rejected = dict.fromkeys(messages.REASONS, 0)
         self._rejected_dirty = True        # the first status publishes the (zero) counts
         self._warned = {}
         self._status_step = 0
@@ -148,7 +152,8 @@ class SuiteNode(RobotTime, DeclaresParameters, Discovers, ReportsSafety, Node):
                 raise ConfigError(f'parameter scenario is not valid YAML: {exc}') from None
             self.scenario = load_scenario(raw)
         elif self.scenario_file:
-            self.scenario = load_scenario(resolve_scenario_path(self.scenario_file), self.overrides)
+            self.scenario = load_scenario(resolve_scenario_path(self.scenario_file),
+                                          self.overrides)
         elif self.needs_scenario:
             path = default_scenario_path()
             self.get_logger().info(f'no scenario or scenario_file given: running the shipped '
@@ -185,18 +190,24 @@ class SuiteNode(RobotTime, DeclaresParameters, Discovers, ReportsSafety, Node):
         return pub
 
     def send(self, pub, msg):
-        """Publish a message object or its CDR bytes (:mod:`..protocol.cdr`, the loop's hot path) and
-        count it.
+        """
+        Publish a message object or its CDR bytes and count it.
+
+        CDR bytes: :mod:`..protocol.cdr`, the loop's hot path.
         """
         pub.publish(msg)
         self._sent[self._topic_of[pub]] += 1
 
     def loop_subscription(self, msg_type, name, callback):
-        """A control-link subscription (:data:`INPUT_QOS` in lockstep, :data:`LATEST_INPUT_QOS`
+        """
+        Create a control-link subscription that decodes the serialized message with CDR.
+
+        A control-link subscription (:data:`INPUT_QOS` in lockstep, :data:`LATEST_INPUT_QOS`
         in realtime) that takes the serialized message (``raw=True``) and decodes it with
-        :mod:`..protocol.cdr` into a view the parsers of :mod:`..protocol.messages` accept: rclpy's own
-        conversion to a Python message costs several times more. Bytes that are not a CDR
-        message of ``msg_type`` are counted ``malformed`` (field ``cdr.<field>``) and dropped.
+        :mod:`..protocol.cdr` into a view the parsers of :mod:`..protocol.messages` accept:
+        rclpy's own conversion to a Python message costs several times more. Bytes that are
+        not a CDR message of ``msg_type`` are counted ``malformed`` (field ``cdr.<field>``)
+        and dropped.
         """
         qos = INPUT_QOS if self.lockstep else LATEST_INPUT_QOS
         decode = cdr.DECODERS[f"{msg_type.__module__.split('.')[0]}/msg/{msg_type.__name__}"]
@@ -217,7 +228,10 @@ class SuiteNode(RobotTime, DeclaresParameters, Discovers, ReportsSafety, Node):
         return dict(self._sent)
 
     def _publish_status(self, done=False, final=False):
-        """``~/rejected`` and ``~/safety`` when they changed, and on the last call (``done``,
+        """
+        Publish ``~/rejected``, ``~/safety`` and then ``~/sent_counts``.
+
+        ``~/rejected`` and ``~/safety`` when they changed, and on the last call (``done``,
         or ``final`` when stopped by a signal) even if not, so that the latched copies carry
         the step the node ended at; then ``~/sent_counts``.
         """
@@ -259,7 +273,8 @@ class SuiteNode(RobotTime, DeclaresParameters, Discovers, ReportsSafety, Node):
 
     # ------------------------------------------------------------------ safety
     def gate_step(self, topic, step, expected, last):
-        """Step check: lockstep wants exactly ``expected``; realtime anything newer than ``last``.
+        """
+        Step check: lockstep wants exactly ``expected``; realtime anything newer than ``last``.
 
         Returns True to accept, else counts the rejection and returns False.
         """
@@ -271,7 +286,10 @@ class SuiteNode(RobotTime, DeclaresParameters, Discovers, ReportsSafety, Node):
         return True
 
     def accept_state(self, msg):
-        """The state link of the controller and the attacker: parse a JointState
+        """
+        Accept a state on the state link of the controller and the attacker.
+
+        The state link of the controller and the attacker: parse a JointState
         (``self.state_topic``) and gate its step — lockstep: exactly ``self.next_state``;
         realtime: anything newer than ``self.last_state`` (one past N is the state of N), and no
         further ahead of the first state than the time since it allows (``REALTIME_LEAD`` s of
@@ -323,7 +341,8 @@ class SuiteNode(RobotTime, DeclaresParameters, Discovers, ReportsSafety, Node):
             self.done = True
 
     def apply_realtime_priority(self):
-        """``realtime_priority`` > 0 in realtime: SCHED_FIFO for every thread of the process.
+        """
+        ``realtime_priority`` > 0 in realtime: SCHED_FIFO for every thread of the process.
 
         Linux schedules threads one by one, and rclpy and Fast DDS have started theirs by now,
         so each task of ``/proc/self/task`` gets the policy (threads started later inherit it).
@@ -351,7 +370,8 @@ class SuiteNode(RobotTime, DeclaresParameters, Discovers, ReportsSafety, Node):
                                f'({len(done)} threads)')
 
     def on_signal(self, signum):
-        """Stop by SIGINT/SIGTERM before the end; returns the exit code.
+        """
+        Stop by SIGINT/SIGTERM before the end; returns the exit code.
 
         The node publishes its counters (not done) and keeps its writers until every reliable
         reader has acknowledged what they sent, at most SIGNAL_ACK_TIMEOUT s (and never more than
@@ -370,7 +390,9 @@ class SuiteNode(RobotTime, DeclaresParameters, Discovers, ReportsSafety, Node):
         """Close what the node writes (its files), before rclpy is shut down; no-op here."""
 
     def publish_stop_status(self):
-        """What a node stopped by a signal publishes before it waits (its counters; a subclass
-        adds its own bookkeeping).
+        """
+        Publish what a node stopped by a signal publishes before it waits.
+
+        That is its counters; a subclass adds its own bookkeeping.
         """
         self._publish_status(final=True)

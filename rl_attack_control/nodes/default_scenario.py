@@ -9,8 +9,11 @@ DEFAULT_SCENARIO = 'paper_manipulator'
 
 
 def default_scenario_path():
-    """The shipped default scenario: config/scenarios/paper_manipulator.yaml of the package's
-    share directory, else of the source tree (never the working directory's).
+    """
+    Return the shipped default scenario.
+
+    It is config/scenarios/paper_manipulator.yaml of the package's share directory, else of
+    the source tree (never the working directory's).
     """
     relative = Path('config') / 'scenarios' / f'{DEFAULT_SCENARIO}.yaml'
     for place in scenario_places()[1:]:

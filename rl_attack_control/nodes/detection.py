@@ -1,4 +1,7 @@
-"""``~/detection`` and ``/diagnostics`` for a node that runs a :class:`core.detection.Monitor`
+"""
+Detection output for a node that runs a :class:`core.detection.Monitor`.
+
+``~/detection`` and ``/diagnostics`` for a node that runs a :class:`core.detection.Monitor`
 (the controller, and the ``detector`` observer): after each observed step the monitor's
 sections (:func:`core.detection.detection_sections`: step, residual, response, then each
 detector's statistic, threshold and alarm) go out on ``~/detection``; a step that starts an
@@ -9,8 +12,8 @@ from __future__ import annotations
 
 from std_msgs.msg import Float64MultiArray
 
-from ..protocol import messages
 from ..core.detection import alarm_text, detection_sections
+from ..protocol import messages
 
 
 class DetectionReporter:

@@ -1,5 +1,8 @@
-"""``detector`` node: the scenario's detectors (SPEC §8, :class:`core.detection.Monitor`) as an
-observer on the controller's side of the links.
+"""
+The ``detector`` node: the scenario's detectors as an observer of the controller's links.
+
+The scenario's detectors (SPEC §8, :class:`core.detection.Monitor`) as an observer on the
+controller's side of the links.
 
 Remapped like the controller (``joint_states:=/attacker/joint_states``,
 ``effort_controller/commands:=/controller/commands`` when an attacker sits in between), it
@@ -21,12 +24,12 @@ from __future__ import annotations
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
-from ..core.detection import Monitor
-from ..protocol import messages
 from .base import SuiteNode
+from .detection import DetectionReporter
 from .parameters import ConfigError
 from .process import console_main, run_node
-from .detection import DetectionReporter
+from ..core.detection import Monitor
+from ..protocol import messages
 
 SAFETY_KINDS = ('alarm_onsets',)        # steps that start an alarm
 

@@ -14,8 +14,12 @@ class ReportsSafety:
     """The safety and diagnostics side of :class:`.base.SuiteNode` (a mixin over rclpy's Node)."""
 
     def declare_safety(self, kinds):
-        """Publish ``~/safety`` (one count per kind) and ``/diagnostics`` (see module docstring)."""
-        self._safety = {k: 0 for k in kinds}
+        """
+        Publish ``~/safety`` (one count per kind) and ``/diagnostics``.
+
+        See the module docstring.
+        """
+        self._safety = dict.fromkeys(kinds, 0)
         self._safety_dirty = True
         self._safety_pub = self.create_publisher(Float64MultiArray, '~/safety', LATCHED_QOS)
         self._final_pubs.append(self._safety_pub)
@@ -33,9 +37,11 @@ class ReportsSafety:
         return dict(self._safety)
 
     def report_status(self, level, message, values=None, topic='safety'):
-        """One ``DiagnosticStatus`` on ``/diagnostics``, named ``<node>: <topic>``: level 'OK' |
-        'WARN' | 'ERROR'; ``values`` become its key/value pairs (after the safety counts).
-        Stamped with the step time when the node has a scenario, else the wall clock.
+        """
+        Publish one ``DiagnosticStatus`` on ``/diagnostics``, named ``<node>: <topic>``.
+
+        Level 'OK' | 'WARN' | 'ERROR'; ``values`` become its key/value pairs (after the safety
+        counts). Stamped with the step time when the node has a scenario, else the wall clock.
         """
         if self._diagnostics_pub is None:
             return

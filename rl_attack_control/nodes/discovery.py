@@ -1,5 +1,8 @@
-"""Discovery of a node's peers: waiting for subscribers and for the node that answers a link,
-watching for peers that left or restarted, and the acknowledgements at the end.
+"""
+Discovery of a node's peers.
+
+Waiting for subscribers and for the node that answers a link, watching for peers that left or
+restarted, and the acknowledgements at the end.
 """
 from __future__ import annotations
 
@@ -16,7 +19,10 @@ class Discovers:
     """The discovery side of :class:`.base.SuiteNode` (a mixin over rclpy's Node)."""
 
     def report_unpublished(self, topics, waiting=''):
-        """Lockstep: warn (every 30 s, and WARN on /diagnostics) for each of ``topics`` that no
+        """
+        Warn, in lockstep, of waited-for topics that no node publishes any more.
+
+        Lockstep: warn (every 30 s, and WARN on /diagnostics) for each of ``topics`` that no
         node publishes any more while ``waiting`` (e.g. "step 12") waits for it: a peer that
         died leaves a lockstep node waiting, which must not be silent. A topic reported before
         that has a publisher again, or is no longer waited for, is logged and reported OK.
@@ -37,7 +43,10 @@ class Discovers:
         self._unpublished = missing
 
     def report_joiners(self, topics, step, armed=True):
-        """Lockstep: a writer of one of ``topics`` that appeared while the loop stood still at
+        """
+        Report, in lockstep, writers that appeared while the loop stood still (restarts).
+
+        Lockstep: a writer of one of ``topics`` that appeared while the loop stood still at
         ``step`` (the step the caller waits on, the same as at the last call) is a node
         restarted mid-run: it starts from step 0 and waits for a state that was sent before it
         existed, the loop stalls for good. Said as an ERROR (every 30 s) instead of the silence
@@ -61,9 +70,12 @@ class Discovers:
                 self.report_status('ERROR', text, topic='peers')
 
     def link_ready(self, pub, loop_topic=None):
-        """A reply link is usable: its writer has matched every reader the graph knows of (and at
-        least one), and one of those readers belongs to a node that publishes ``loop_topic`` (the
-        node that will answer, closing the lockstep loop). True once, True for good.
+        """
+        Tell whether a reply link is usable; True once, True for good.
+
+        Usable: its writer has matched every reader the graph knows of (and at least one), and
+        one of those readers belongs to a node that publishes ``loop_topic`` (the node that
+        will answer, closing the lockstep loop).
         """
         key = (pub.topic_name, loop_topic)
         if key in self._links_ok:
@@ -107,8 +119,10 @@ class Discovers:
             self._deferred_timer = None
 
     def start_when_matched(self, callback, links=()):
-        """Call ``callback`` once every ``wait_for_subscribers`` publisher has its subscribers
-        (and, in lockstep with ``wait_for_peers``, the ``links`` are :meth:`link_ready`).
+        """
+        Call ``callback`` once every ``wait_for_subscribers`` publisher has its subscribers.
+
+        In lockstep with ``wait_for_peers``, also once the ``links`` are :meth:`link_ready`.
         """
         targets = {}
         by_resolved = {pub.topic_name: pub for pub in self._pubs.values()}
@@ -121,8 +135,8 @@ class Discovers:
                 except Exception:
                     pub = None
             if pub is None:
-                raise ConfigError(f'wait_for_subscribers: {name!r} is not a topic this node publishes '
-                                  f'(it publishes {sorted(by_resolved)})')
+                raise ConfigError(f'wait_for_subscribers: {name!r} is not a topic this node '
+                                  f'publishes (it publishes {sorted(by_resolved)})')
             targets[pub.topic_name] = (pub, count)
         started = time.monotonic()
         state = {'last_log': started}
@@ -133,13 +147,15 @@ class Discovers:
             missing = {t: (pub.get_subscription_count(), c) for t, (pub, c) in targets.items()
                        if pub.get_subscription_count() < c}
             if not missing and not self.links_ready(links):
-                missing = {pub.topic_name: (pub.get_subscription_count(), f'a reader publishing {loop}')
+                missing = {pub.topic_name: (pub.get_subscription_count(),
+                                            f'a reader publishing {loop}')
                            for pub, loop in links if not self.link_ready(pub, loop)}
             if not missing:
                 self._ready = True
                 timer.cancel()
                 self.destroy_timer(timer)
-                self.get_logger().info(f'discovery complete after {time.monotonic() - started:.2f} s')
+                self.get_logger().info(
+                    f'discovery complete after {time.monotonic() - started:.2f} s')
                 callback()
                 return
             now = time.monotonic()
@@ -155,9 +171,11 @@ class Discovers:
         timer = self.create_timer(0.02, check)
 
     def wait_for_acknowledgements(self, limit):
-        """Keep the writers until every reliable reader has acknowledged everything they sent, at
-        most ``limit`` s in all; warns naming each topic still unacknowledged. Returns True when
-        all were acknowledged.
+        """
+        Keep the writers until every reliable reader has acknowledged everything they sent.
+
+        At most ``limit`` s in all; warns naming each topic still unacknowledged. Returns True
+        when all were acknowledged.
 
         A writer that leaves earlier may take its unacknowledged samples with it: a reader that
         was behind (a recorder starved of CPU or stopped, a link matched on the writer's side

@@ -1,5 +1,8 @@
-"""Parameters of the suite's nodes: declaring them (with a descriptor and range checks), the
-ones every node shares, and the check of values given for parameters no node declares.
+"""
+Parameters of the suite's nodes.
+
+Declaring them (with a descriptor and range checks), the ones every node shares, and the check
+of values given for parameters no node declares.
 """
 from __future__ import annotations
 
@@ -11,8 +14,8 @@ from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescr
 from rclpy.exceptions import InvalidParameterValueException, ParameterUninitializedException
 from rclpy.parameter import Parameter
 
+from .parameter_spec import node_specs, OTHER_PARAMETER_PREFIXES, SUITE_PARAMETERS
 from ..io.scenarios import find_scenario, scenario_places
-from .parameter_spec import OTHER_PARAMETER_PREFIXES, SUITE_PARAMETERS, node_specs
 
 #: values of the ``executor`` parameter; see :func:`.process.make_executor`
 EXECUTORS = ('events', 'single_threaded')
@@ -30,8 +33,11 @@ class ConfigError(ValueError):
 
 
 def resolve_scenario_path(path: str) -> Path:
-    """A scenario path as given, else relative to CWD, the package share dir, the source tree
-    (:func:`..io.scenarios.find_scenario`); ConfigError naming where it looked.
+    """
+    Resolve a scenario path; ConfigError naming where it looked.
+
+    A scenario path as given, else relative to CWD, the package share dir, the source tree
+    (:func:`..io.scenarios.find_scenario`).
     """
     found = find_scenario(path)
     if found.is_file():
@@ -47,7 +53,8 @@ def descriptor(description, *, read_only=True, floating=None, integer=None, cons
         d.floating_point_range = [FloatingPointRange(from_value=float(floating[0]),
                                                      to_value=float(floating[1]), step=0.0)]
     if integer is not None:
-        d.integer_range = [IntegerRange(from_value=int(integer[0]), to_value=int(integer[1]), step=1)]
+        d.integer_range = [IntegerRange(from_value=int(integer[0]), to_value=int(integer[1]),
+                                        step=1)]
     return d
 
 
@@ -64,15 +71,19 @@ def parse_counts(entries, what='wait_for_subscribers'):
     return out
 
 
-
 class DeclaresParameters:
-    """The parameter side of :class:`.base.SuiteNode` (a mixin over rclpy's Node): each
-    parameter is declared from its spec (:mod:`.parameter_spec`, by the node's code name).
+    """
+    The parameter side of :class:`.base.SuiteNode` (a mixin over rclpy's Node).
+
+    Each parameter is declared from its spec (:mod:`.parameter_spec`, by the node's code name).
     """
 
     def declare(self, name, default=None):
-        """Declare parameter ``name`` of this node's spec; ``default``: the value computed at
-        start for a spec without a fixed default (read it from the spec otherwise).
+        """
+        Declare parameter ``name`` of this node's spec.
+
+        ``default``: the value computed at start for a spec without a fixed default (read it
+        from the spec otherwise).
         """
         spec = node_specs(self.spec_node)[name]
         kw = {}
@@ -88,7 +99,7 @@ class DeclaresParameters:
         return self.param(name, value, spec.description, **kw)
 
     def param(self, name, default, description, **kw):
-        """Declar a parameter; list defaults may be empty (typed by ``type_``)."""
+        """Declare a parameter; list defaults may be empty (typed by ``type_``)."""
         type_ = kw.pop('type_', None)
         desc = descriptor(description, **kw)
         if type_ is not None:
@@ -135,7 +146,10 @@ class DeclaresParameters:
         self.realtime_priority = self.declare('realtime_priority')
 
     def check_unknown_parameters(self):
-        """A value given (params file, ``-p``) for a parameter the node does not declare is a
+        """
+        Refuse or warn of values given for parameters the node does not declare.
+
+        A value given (params file, ``-p``) for a parameter the node does not declare is a
         ConfigError when it looks like a misspelt one (``comand_timeout``), else a warning: a
         params file shared by several nodes (``/**``) may carry another node's parameters.
         """
@@ -154,8 +168,11 @@ class DeclaresParameters:
                                       f"{self.get_name()} (another node's, in a shared file?)")
 
     def _refuse_sim_time(self, parameters):
-        """rclpy's own ``use_sim_time`` is not read-only like the suite's parameters: changed
-        at runtime it switched the node's loop timers to another clock without a word.
+        """
+        Refuse changes to rclpy's own ``use_sim_time``.
+
+        It is not read-only like the suite's parameters: changed at runtime it switched the
+        node's loop timers to another clock without a word.
         """
         start = getattr(self, '_sim_time_at_start', None)
         for parameter in parameters:

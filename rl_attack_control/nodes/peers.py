@@ -1,4 +1,5 @@
-"""Lockstep peer tracking without rclpy: the writers of each topic, learnt while the loop moves.
+"""
+Lockstep peer tracking without rclpy: the writers of each topic, learnt while the loop moves.
 
 A writer that appears while the loop stands still at one step is a node restarted mid-run: it
 starts from step 0 and waits for a state sent before it existed, so the loop stalls for good.
@@ -26,8 +27,11 @@ class WriterWatch:
         return progressed
 
     def new_writers(self, topic, gids, learn) -> set:
-        """The writers of ``topic`` (``gids``) not known before; with ``learn`` (the loop moved,
-        or no step past 0 waits) they become the known ones instead and none is new.
+        """
+        Return the writers of ``topic`` (``gids``) not known before.
+
+        With ``learn`` (the loop moved, or no step past 0 waits) they become the known ones
+        instead and none is new.
         """
         previous = self._seen.get(topic, gids)
         self._seen[topic] = gids

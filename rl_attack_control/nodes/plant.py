@@ -1,4 +1,5 @@
-"""``plant`` node: the plant of eq. (1), integrated by :class:`core.simulation.PlantSimulator`.
+"""
+``plant`` node: the plant of eq. (1), integrated by :class:`core.simulation.PlantSimulator`.
 
 Publishes ``joint_states`` (true state, stamp k T), ``/clock`` (k T; lockstep only: realtime runs
 on the wall clock, or under ``use_sim_time`` on another node's /clock), and at the end
@@ -44,9 +45,9 @@ counted (``recorder_holds``, ``recorder_hold_s`` in ``~/timing``); a hold longer
 Timing (``~/timing``, sections step, steps_per_second, latency_p50_ms, latency_p99_ms,
 latency_max_ms, deadline_misses, latency_samples, recorder_holds, recorder_hold_s, and
 state_non_finite = 1 in a run stopped because the state of that step was non-finite): latency is
-from publishing the state of step k to receiving the command of step k (wall clock, measured here). A deadline miss is, in
-realtime, a period that ended without the command of its step (the plant held an older one);
-in lockstep, a step whose command took longer than T to come back.
+from publishing the state of step k to receiving the command of step k (wall clock, measured
+here). A deadline miss is, in realtime, a period that ended without the command of its step (the
+plant held an older one); in lockstep, a step whose command took longer than T to come back.
 """
 from __future__ import annotations
 
@@ -57,12 +58,12 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
-from ..protocol import messages
-from ..core.safety import StateBound, Watchdog, saturate
-from ..core.simulation import PlantSimulator
-from ..protocol.qos import LATCHED_QOS
 from .base import PEER_GRACE, SuiteNode
-from .process import EXIT_STALL, EXIT_UNSAFE, console_main, run_node
+from .process import console_main, EXIT_STALL, EXIT_UNSAFE, run_node
+from ..core.safety import saturate, StateBound, Watchdog
+from ..core.simulation import PlantSimulator
+from ..protocol import messages
+from ..protocol.qos import LATCHED_QOS
 
 SAFETY_KINDS = ('saturated_steps', 'command_timeouts', 'zero_effort_steps', 'state_bound_exceeded')
 
@@ -161,9 +162,12 @@ class PlantNode(SuiteNode):
             self.loop_timer(self.period, self.on_tick)
 
     def recorder_behind(self):
-        """Whether step k must wait for the recorder (module docstring): it has reported (only
-        possible in lockstep with a window: the progress subscription exists then), it is more
-        than recorder_window steps behind, and it is still there.
+        """
+        Tell whether step k must wait for the recorder (module docstring).
+
+        It must when the recorder has reported (only possible in lockstep with a window: the
+        progress subscription exists then), it is more than recorder_window steps behind, and
+        it is still there.
         """
         return (self.recorder_progress is not None
                 and self.k - self.recorder_progress > self.recorder_window
@@ -197,8 +201,8 @@ class PlantNode(SuiteNode):
         u, saturated = saturate(u, self.effort_limit)
         if saturated:
             self.count_safety('saturated_steps')
-            self.warn_throttled('saturated', f'effort {np.asarray(wanted).tolist()} clipped to the '
-                                f'effort limit {self.effort_limit:g} at step {self.k} '
+            self.warn_throttled('saturated', f'effort {np.asarray(wanted).tolist()} clipped to '
+                                f'the effort limit {self.effort_limit:g} at step {self.k} '
                                 f"[{self._safety['saturated_steps']} step(s) so far]")
         self.sim.advance(u, v)
         self.last_applied = np.array(u, dtype=float)
@@ -210,7 +214,7 @@ class PlantNode(SuiteNode):
         self.publish_step()
 
     def stop_unsafe(self, problem):
-        """The state of step k left the bound: report and end the run (exit 5)."""
+        """Handle the state of step k leaving the bound: report and end the run (exit 5)."""
         self._status_step = self.k
         self.stopped_non_finite = not np.all(np.isfinite(self.sim.state))
         self.count_safety('state_bound_exceeded')
@@ -278,7 +282,10 @@ class PlantNode(SuiteNode):
             self.publish_step()
 
     def check_peers(self):
-        """Lockstep: a step waiting PEER_GRACE s for an input that nothing publishes any more
+        """
+        Report, in lockstep, a step waiting for an input that nothing publishes any more.
+
+        Lockstep: a step waiting PEER_GRACE s for an input that nothing publishes any more
         (the controller or attacker died) is reported, so that waiting is not silent.
         """
         if self.done:
@@ -315,22 +322,23 @@ class PlantNode(SuiteNode):
                 missing.append(self.command_topic)
             if self.expect_adv and self.pending_v is None:
                 missing.append(self.adv_topic)
-            self.get_logger().error(f"lockstep stall: no {' and '.join(missing)} for step {self.k} "
-                                    f'after {self.step_timeout} s')
+            self.get_logger().error(f"lockstep stall: no {' and '.join(missing)} "
+                                    f'for step {self.k} after {self.step_timeout} s')
             self.publish_timing()
             self.finish(EXIT_STALL)
 
     # ------------------------------------------------------------------ inputs
     def _input(self, topic, msg, size, last_step):
-        """Valid one input message; returns (step, values) or None if rejected."""
+        """Validate one input message; returns (step, values) or None if rejected."""
         try:
             step, values = messages.parse_effort(msg, size)
         except messages.Rejected as exc:
             self.reject(topic, exc)
             return None
         if self.started_wall is None or self.k >= self.steps:
-            self.reject(topic, messages.Rejected('future' if self.started_wall is None else 'stale',
-                                                 'data', 'no step is waiting for input'))
+            self.reject(topic, messages.Rejected(
+                'future' if self.started_wall is None else 'stale',
+                'data', 'no step is waiting for input'))
             return None
         if step is None:
             if not self.lockstep:

@@ -1,5 +1,8 @@
-"""Replaying a log: what ``rl-attack-control replay`` (:mod:`..cli.replay`) and the ``replay``
-node (:mod:`.replay`) republish, and when.
+"""
+Replaying a log: what the ``replay`` verb and node republish, and when.
+
+What ``rl-attack-control replay`` (:mod:`..cli.replay`) and the ``replay`` node
+(:mod:`.replay`) republish, and when.
 
 Every recorded message goes out as recorded: its raw CDR bytes (rclpy's ``Publisher.publish``
 takes serialized bytes and sends them unchanged), on a publisher of the recorded type whose QoS
@@ -20,15 +23,15 @@ The pieces:
 """
 from __future__ import annotations
 
+from dataclasses import dataclass
 import math
 import statistics
 import sys
 import time
-from dataclasses import dataclass
 
-import yaml
 from mcap.exceptions import McapError
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+import yaml
 
 from ..io.mcap.reader import corrupted_text, replay_records
 from ..protocol.serialization import get_message_class
@@ -38,9 +41,12 @@ ACK_TIMEOUT = 5.0        # s: at the end, for reliable subscribers to acknowledg
 
 
 def qos_from_offered(text):
-    """A publisher QoS from rosbag2 ``offered_qos_profiles`` YAML that every subscriber the
-    original publisher matched also matches: the recorded reliability and durability (the first
-    profile's; reliable / volatile when absent or unreadable), keep_last 100 (1 when latched).
+    """
+    Return a publisher QoS from rosbag2 ``offered_qos_profiles`` YAML.
+
+    Every subscriber the original publisher matched also matches it: the recorded reliability
+    and durability (the first profile's; reliable / volatile when absent or unreadable),
+    keep_last 100 (1 when latched).
     """
     reliable, latched = True, False
     try:
@@ -56,14 +62,19 @@ def qos_from_offered(text):
         reliable = str(first.get('reliability', 'reliable')).lower() not in ('best_effort', '2')
         latched = str(first.get('durability', 'volatile')).lower() in ('transient_local', '1')
     return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1 if latched else 100,
-                      reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
-                      durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE)
+                      reliability=(ReliabilityPolicy.RELIABLE if reliable
+                                   else ReliabilityPolicy.BEST_EFFORT),
+                      durability=(DurabilityPolicy.TRANSIENT_LOCAL if latched
+                                  else DurabilityPolicy.VOLATILE))
 
 
 @dataclass
 class Recording:
-    """What a replay needs from a log: ``records`` are ``(log_time_ns, topic, cdr_bytes)`` in
-    log-time order; ``types`` and ``offered_qos`` (YAML text) per replayed topic.
+    """
+    What a replay needs from a log.
+
+    ``records`` are ``(log_time_ns, topic, cdr_bytes)`` in log-time order; ``types`` and
+    ``offered_qos`` (YAML text) per replayed topic.
     """
 
     path: str
@@ -91,9 +102,11 @@ def load_recording(path, topics=None) -> Recording:
 
 
 def replayable_type(channels):
-    """``(type name, None)`` of a topic whose channels (``[(type, encoding), ...]``) can be
-    republished as they are — every one CDR of one installed message type — else
-    ``(None, why not)``.
+    """
+    Return ``(type name, None)`` of a republishable topic, else ``(None, why not)``.
+
+    Republishable: its channels (``[(type, encoding), ...]``) can be republished as they are
+    — every one CDR of one installed message type.
     """
     encodings = sorted({encoding for _, encoding in channels})
     types = sorted({type_name for type_name, _ in channels})
@@ -140,8 +153,10 @@ def _load_recording(path, topics):
 
 
 def recording_warnings(recording) -> list:
-    """What a replay of ``recording`` leaves out, one line each (the verb prints them, the node
-    logs them).
+    """
+    Return what a replay of ``recording`` leaves out, one line each.
+
+    The verb prints them, the node logs them.
     """
     lines = [f'not replaying {topic}: {why}' for topic, why in (recording.skipped or {}).items()]
     if recording.corrupted:
@@ -153,7 +168,8 @@ def recording_warnings(recording) -> list:
 
 
 class Player:
-    """The schedule of a replay.
+    """
+    The schedule of a replay.
 
     ``send(topic, data)`` publishes one message; the caller calls :meth:`start` once, then
     :meth:`publish_due` whenever it likes (a timer, or sleeping until :meth:`next_due`); it returns
@@ -190,8 +206,10 @@ class Player:
         return self.t0 + self.passes * self.pass_length + self.offsets[self.index]
 
     def publish_due(self, now: float) -> bool:
-        """Send the messages due at ``now`` (at most :data:`BURST`: call again while
-        :meth:`next_due` is past); False when the replay is over.
+        """
+        Send the messages due at ``now``; False when the replay is over.
+
+        At most :data:`BURST`: call again while :meth:`next_due` is past.
         """
         for _ in range(self.BURST):
             due = self.next_due()
@@ -213,8 +231,11 @@ class Player:
 
 
 def check_rate(rate) -> float:
-    """The playback speed factor, a finite number > 0 (at an infinite one every message of
-    a pass is due at once, and a looping replay never lets go of the loop).
+    """
+    Check the playback speed factor, a finite number > 0.
+
+    At an infinite one every message of a pass is due at once, and a looping replay never
+    lets go of the loop.
     """
     rate = float(rate)
     if not (rate > 0 and math.isfinite(rate)):
@@ -231,7 +252,8 @@ def wait_for_subscribers(pubs, count, stop, timeout=WAIT_TIMEOUT):
             return True
         if time.monotonic() > deadline:
             print('rl-attack-control replay: still waiting for subscribers after '
-                  f"{timeout:.0f} s ({', '.join(f'{t} {c}/{count}' for t, c in missing.items())}); "
+                  f'{timeout:.0f} s ('
+                  f"{', '.join(f'{t} {c}/{count}' for t, c in missing.items())}); "
                   'starting anyway', file=sys.stderr)
             return False
         stop.wait(0.02)

@@ -1,25 +1,28 @@
-"""A node's process: exit codes, the executor that spins it, the Fast DDS profile, thread
-scheduling, and a ``main`` that shuts down cleanly on SIGINT/SIGTERM (teardown with a deadline).
+"""
+A node's process: exit codes, executor, Fast DDS profile, scheduling and ``main``.
+
+Exit codes, the executor that spins it, the Fast DDS profile, thread scheduling, and a
+``main`` that shuts down cleanly on SIGINT/SIGTERM (teardown with a deadline).
 """
 from __future__ import annotations
 
 import faulthandler
 import gc
 import os
+from pathlib import Path
 import signal
 import sys
 import tempfile
 import threading
 import traceback
-from pathlib import Path
 
 import rclpy
 from rclpy.exceptions import NameValidationException, ParameterException
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.signals import SignalHandlerOptions
 
+from .parameters import ConfigError, DEFAULT_EXECUTOR
 from ..core.scenario import ScenarioError
-from .parameters import DEFAULT_EXECUTOR, ConfigError
 
 EXIT_OK, EXIT_ERROR, EXIT_CONFIG, EXIT_DISCOVERY, EXIT_STALL = 0, 1, 2, 3, 4
 EXIT_UNSAFE = 5
@@ -47,8 +50,11 @@ PROFILE_VARIABLES = ('FASTRTPS_DEFAULT_PROFILES_FILE', 'FASTDDS_DEFAULT_PROFILES
 
 
 def ensure_fastdds_profile(env=os.environ) -> str | None:
-    """Point ``FASTRTPS_DEFAULT_PROFILES_FILE`` at :data:`FASTDDS_PROFILE` unless the caller set a
-    profile file (or another RMW is selected). Returns the file used, or None.
+    """
+    Point ``FASTRTPS_DEFAULT_PROFILES_FILE`` at :data:`FASTDDS_PROFILE`; return the file used.
+
+    Unless the caller set a profile file (or another RMW is selected). Returns the file used,
+    or None.
     """
     if any(env.get(v) for v in PROFILE_VARIABLES):
         return None
@@ -68,10 +74,12 @@ def ensure_fastdds_profile(env=os.environ) -> str | None:
 
 
 def for_each_thread(apply):
-    """Call ``apply(tid)`` for every thread of this process (Linux schedules threads one by one:
-    a policy or nice value set on one thread does not reach those already started). Threads that
-    ended meanwhile are skipped. Returns (tids done, the first other error or None), stopping
-    at that error.
+    """
+    Call ``apply(tid)`` for every thread of this process.
+
+    Linux schedules threads one by one: a policy or nice value set on one thread does not
+    reach those already started. Threads that ended meanwhile are skipped. Returns (tids
+    done, the first other error or None), stopping at that error.
     """
     try:
         tasks = [int(t) for t in os.listdir('/proc/self/task')]
@@ -90,10 +98,13 @@ def for_each_thread(apply):
 
 
 def make_executor(kind, node=None):
-    """``events``: rclpy.experimental.EventsExecutor (callbacks dispatched from rmw events in C++,
-    no wait set rebuilt per spin: a lockstep step costs markedly less, see benchmarks/loop_rate.py);
-    ``single_threaded``: rclpy.executors.SingleThreadedExecutor. Falls back to the latter (with a
-    warning) when this rclpy has no EventsExecutor.
+    """
+    Make the executor: ``events`` or ``single_threaded``.
+
+    ``events``: rclpy.experimental.EventsExecutor (callbacks dispatched from rmw events in
+    C++, no wait set rebuilt per spin: a lockstep step costs markedly less, see
+    benchmarks/loop_rate.py); ``single_threaded``: rclpy.executors.SingleThreadedExecutor.
+    Falls back to the latter (with a warning) when this rclpy has no EventsExecutor.
     """
     if kind == 'events':
         try:
@@ -138,7 +149,8 @@ def _run_node(factory, args, held) -> int:
     # that is no valid ROS name
     except (ConfigError, ScenarioError, ParameterException, NameValidationException,
             OSError) as exc:
-        print(f"[ERROR] [{getattr(factory, 'node_name', factory.__name__)}]: {exc}", file=sys.stderr)
+        print(f"[ERROR] [{getattr(factory, 'node_name', factory.__name__)}]: {exc}",
+              file=sys.stderr)
         return EXIT_CONFIG
     except Exception:
         print(f"[ERROR] [{getattr(factory, 'node_name', factory.__name__)}]: cannot start:\n"
@@ -173,14 +185,14 @@ def _run_node(factory, args, held) -> int:
 
 
 def _teardown(held, code):
-    """The node's outputs (the recorder's MCAP) first, then the executor, the node, rclpy.
+    """
+    Tear down the node's outputs (the recorder's MCAP) first, then the executor, node, rclpy.
 
     The EventsExecutor marks the node's entities in use: a node destroyed under it was seen
     spinning at 100 % CPU in destroy_node for minutes after SIGTERM, an orphan holding its run's
     domain. Whatever rclpy does, the process ends within TEARDOWN_TIMEOUT s of the outputs being
     closed.
     """
-
     node = held['node']
     name = 'node'
     if node is not None:

@@ -1,4 +1,5 @@
-"""``recorder`` node: every topic of the run, as raw CDR, into one MCAP file (SPEC §3).
+"""
+``recorder`` node: every topic of the run, as raw CDR, into one MCAP file (SPEC §3).
 
 One concern, the recorder node (its discovery, wait set, flow control and completion), hence
 its length.
@@ -71,8 +72,8 @@ Counts received per topic are logged at the end and written as the ``recorder`` 
 (with the senders' counts and ``complete``): ``received:<topic>`` every message written,
 ``accepted:<topic>`` those that count against the senders' ``sent:<node>:<topic>`` — with a
 scenario, a message that carries a step counts once per step 0..N and only if the suite's parsers
-accept it, so a flood of malformed, stale, duplicate or future messages from elsewhere on the domain
-(still written: the log is the wire) neither fakes completeness nor hides a loss —
+accept it, so a flood of malformed, stale, duplicate or future messages from elsewhere on the
+domain (still written: the log is the wire) neither fakes completeness nor hides a loss —
 ``foreign:<topic>`` the rest, ``lost:<topic>`` what the senders sent that the recorder did
 not count (sent - accepted, where positive) and ``control_links_complete`` whether the control
 links lost nothing. In sim time a foreign message is logged at the latest /clock.
@@ -83,7 +84,6 @@ import datetime as _dt
 import os
 import time
 
-import yaml
 from rclpy.exceptions import NameValidationException
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -91,16 +91,17 @@ from rclpy.serialization import deserialize_message
 from rclpy.validate_namespace import validate_namespace
 from rclpy.validate_node_name import validate_node_name
 from std_msgs.msg import Float64MultiArray
+import yaml
 
-from .. import __version__
-from ..protocol import cdr, messages, wire
-from ..io.mcap.qos_yaml import qos_profiles_yaml
-from ..protocol.qos import LATCHED_QOS
-from ..protocol.wire import CLOCK_TYPE as CLOCK, F64, JOINT_STATE
 from .base import SuiteNode
 from .parameter_spec import NICENESS
 from .parameters import ConfigError
-from .process import EXIT_ERROR, EXIT_OK, console_main, for_each_thread, run_node
+from .process import console_main, EXIT_ERROR, EXIT_OK, for_each_thread, run_node
+from .. import __version__
+from ..io.mcap.qos_yaml import qos_profiles_yaml
+from ..protocol import cdr, messages, wire
+from ..protocol.qos import LATCHED_QOS
+from ..protocol.wire import CLOCK_TYPE as CLOCK, F64, JOINT_STATE
 
 DIAGNOSTIC_ARRAY = 'diagnostic_msgs/msg/DiagnosticArray'
 KNOWN_TYPES = {
@@ -117,7 +118,8 @@ SIGNAL_QUIET = 0.3     # s: ...and stop once none came for this long (6 heartbea
 SERVICE_PERIOD = 0.01  # s between the executor's turns (timers, parameter services)
 PROGRESS_STRIDE = 50   # steps between ~/progress publications, at the most
 PROGRESS_PERIOD = 0.02  # s: ~/progress also goes out this often while it moves
-BOOKKEEPING = ('/sent_counts', '/rejected', '/timing', '/safety')   # suffixes of latched node topics
+# suffixes of latched node topics
+BOOKKEEPING = ('/sent_counts', '/rejected', '/timing', '/safety')
 FINAL_BOOKKEEPING = ('/rejected', '/safety')   # the recorder waits for each done node's final ones
 OBSERVER_GRACE = 1.0   # s: only observer topics missing, every expected node gone this long: close
 
@@ -127,8 +129,10 @@ def is_bookkeeping(topic):
 
 
 def is_control_link(topic):
-    """A topic of the loop itself (``wire.CONTROL_LINKS``), the rest being for observers; a key
-    of :meth:`RecorderNode.missing` names its topic first.
+    """
+    Tell whether a topic is of the loop itself (``wire.CONTROL_LINKS``).
+
+    The rest are for observers; a key of :meth:`RecorderNode.missing` names its topic first.
     """
     return topic.split(' ', 1)[0] in wire.CONTROL_LINKS
 
@@ -166,7 +170,8 @@ class RecorderNode(SuiteNode):
         self.output = self.declare('output', f'runs/recording_{stamp}.mcap')
         self.topics_param = self.declare('topics')
         self.exclude = set(self.declare('exclude'))
-        self.expect_nodes = [n if n.startswith('/') else '/' + n for n in self.declare('expect_nodes')]
+        self.expect_nodes = [n if n.startswith('/') else '/' + n
+                             for n in self.declare('expect_nodes')]
         self.finish_timeout = self.declare('finish_timeout')
         self.discovery_period = self.declare('discovery_period')
         time_source = self.declare('time_source')
@@ -185,7 +190,8 @@ class RecorderNode(SuiteNode):
                 loaded = yaml.safe_load(extra) or {}
             except yaml.YAMLError as exc:
                 raise ConfigError(f'metadata is not valid YAML: {exc}') from None
-            if not isinstance(loaded, dict) or not all(isinstance(v, dict) for v in loaded.values()):
+            if not isinstance(loaded, dict) or not all(isinstance(v, dict)
+                                                       for v in loaded.values()):
                 raise ConfigError('metadata: expected a mapping of name -> {key: value}')
             metadata = {str(k): {str(a): str(b) for a, b in v.items()} for k, v in loaded.items()}
         if self.scenario is not None:
@@ -208,7 +214,8 @@ class RecorderNode(SuiteNode):
         # an output that cannot be written fails here (exit 2, naming the path), not at the end
         self.writer = McapRunWriter(self.output, metadata=metadata)
         self.received = {}        # topic -> messages written
-        self.accepted = {}        # topic -> of those, the ones that count as the suite's (classify)
+        # topic -> of those, the ones that count as the suite's (classify)
+        self.accepted = {}
         self.foreign = {}         # topic -> the others (invalid, out of range, repeated steps)
         self.steps_seen = {}
         self.done_step = {}       # node -> step of its final ~/sent_counts
@@ -310,13 +317,17 @@ class RecorderNode(SuiteNode):
                 self.drain(topic)
                 self.report_progress()
 
-        self.subs[topic] = self.create_subscription(cls, topic, callback, self.qos_for(topic), raw=True)
+        self.subs[topic] = self.create_subscription(cls, topic, callback, self.qos_for(topic),
+                                                    raw=True)
         self._classes[topic] = cls
         self._wait_set = None
         self._progress_topics = None
 
     def spin_once(self, executor, timeout_sec):
-        """Wait on the recorder's own wait set of its subscriptions and take every ready topic's
+        """
+        Take every ready topic's backlog from the recorder's own wait set.
+
+        Wait on the recorder's own wait set of its subscriptions and take every ready topic's
         backlog; every SERVICE_PERIOD s a non-blocking turn of the executor instead (module
         docstring).
         """
@@ -363,8 +374,10 @@ class RecorderNode(SuiteNode):
         return DRAIN_LIMIT
 
     def report_progress(self):
-        """Publish ``~/progress`` (module docstring) when it moved by PROGRESS_STRIDE steps, or
-        at all in the last PROGRESS_PERIOD s.
+        """
+        Publish ``~/progress`` (module docstring) when due.
+
+        When it moved by PROGRESS_STRIDE steps, or at all in the last PROGRESS_PERIOD s.
         """
         if self.progress_pub is None:
             return
@@ -396,9 +409,11 @@ class RecorderNode(SuiteNode):
 
     # ------------------------------------------------------------------ messages
     def check_names(self):
-        """``topics``, ``exclude`` and ``expect_nodes`` hold valid ROS names (a topic that is
-        none was never recorded, without a word; a node name that is none failed after the
-        output had been truncated).
+        """
+        Check that ``topics``, ``exclude`` and ``expect_nodes`` hold valid ROS names.
+
+        A topic that is none was never recorded, without a word; a node name that is none
+        failed after the output had been truncated.
         """
         for key, names in (('topics', self.topics_param), ('exclude', sorted(self.exclude))):
             for name in names:
@@ -416,9 +431,11 @@ class RecorderNode(SuiteNode):
                 raise ConfigError(f'expect_nodes: {name!r} is not a node name: {exc}') from None
 
     def decode(self, topic, data):
-        """The message (None if the bytes are not one): the suite's own types through
-        :mod:`..protocol.cdr` (views, several times cheaper than rclpy's Python messages), the rest
-        through rclpy.
+        """
+        Return the message (None if the bytes are not one).
+
+        The suite's own types through :mod:`..protocol.cdr` (views, several times cheaper than
+        rclpy's Python messages), the rest through rclpy.
         """
         fast = cdr.DECODERS.get(self.types[topic])
         if fast is not None:
@@ -449,9 +466,12 @@ class RecorderNode(SuiteNode):
         return 'sectioned' if topic in KNOWN_TYPES else 'unstepped'
 
     def classify(self, topic, msg):
-        """``(step, valid)`` of a suite message: its step, None when it carries none (untagged
-        effort, /diagnostics, bookkeeping, foreign topics); valid False when the suite's own
-        parsers refuse it or its step is outside 0..N (a message no node would have sent).
+        """
+        Return ``(step, valid)`` of a suite message.
+
+        Its step, None when it carries none (untagged effort, /diagnostics, bookkeeping,
+        foreign topics); valid False when the suite's own parsers refuse it or its step is
+        outside 0..N (a message no node would have sent).
         """
         if msg is None:
             return None, False
@@ -469,7 +489,8 @@ class RecorderNode(SuiteNode):
             elif kind == 'adversarial':
                 step, _ = messages.parse_effort(msg, self.p)
             else:
-                step = messages.section_step(messages.parse_sectioned(msg, ('step',), finite=False))
+                step = messages.section_step(
+                    messages.parse_sectioned(msg, ('step',), finite=False))
         except messages.Rejected:
             return None, False
         if step is not None and self.scenario is not None and not 0 <= step <= self.steps:
@@ -477,7 +498,10 @@ class RecorderNode(SuiteNode):
         return step, True
 
     def robot_origin(self, topic, msg):
-        """Realtime: a robot's states are stamped with ROS time (SPEC §6); their steps count
+        """
+        Return, in realtime, the origin of a robot's state steps.
+
+        Realtime: a robot's states are stamped with ROS time (SPEC §6); their steps count
         from the first true or measured state the recorder sees whose stamp is no step of the
         run (0: the suite's plant, stamped k T). The reference is stamped k T.
         """
@@ -590,7 +614,10 @@ class RecorderNode(SuiteNode):
         return out
 
     def check_gone(self, now):
-        """An expected node that was in the graph and left without reporting done (killed, or
+        """
+        Close the log incomplete when an expected node left without reporting done.
+
+        An expected node that was in the graph and left without reporting done (killed, or
         stopped before its final counts reached us) cannot finish the log: after
         ``finish_timeout`` s gone, close it incomplete (exit 1) instead of waiting for ever. A
         node not seen yet is waited for: it may simply be started later.
@@ -644,8 +671,11 @@ class RecorderNode(SuiteNode):
             self.finish(EXIT_ERROR)
 
     def nodes_gone(self, now):
-        """Every expected node has been out of the graph for OBSERVER_GRACE s (what it sent
-        and no reader acknowledged has gone with its writers: nothing more can come).
+        """
+        Tell whether every expected node has been out of the graph for OBSERVER_GRACE s.
+
+        What it sent and no reader acknowledged has gone with its writers: nothing more can
+        come.
         """
         present = {ns.rstrip('/') + '/' + name for name, ns in
                    self.get_node_names_and_namespaces()}

@@ -1,4 +1,5 @@
-"""``replay`` node: republish a run's MCAP log onto its ROS topics with the recorded timing.
+"""
+``replay`` node: republish a run's MCAP log onto its ROS topics with the recorded timing.
 
 The raw CDR bytes of each message are published as recorded (rclpy publishes serialized bytes
 unchanged), on a publisher of the recorded type whose QoS follows the recorded
@@ -20,11 +21,11 @@ import time
 
 from mcap.exceptions import McapError
 
-from ..protocol.serialization import get_message_class
 from .base import SuiteNode
 from .parameters import ConfigError
-from .player import Player, load_recording, recording_warnings
+from .player import load_recording, Player, recording_warnings
 from .process import console_main, run_node
+from ..protocol.serialization import get_message_class
 
 
 class ReplayNode(SuiteNode):

@@ -1,4 +1,5 @@
-"""Time of a node facing a ros2_control robot (SPEC §6): the step origin, ``use_sim_time``.
+"""
+Time of a node facing a ros2_control robot (SPEC §6): the step origin, ``use_sim_time``.
 
 Realtime: step k = round((stamp - stamp0) / T), stamp0 the stamp of the first state the node
 takes (a robot's joint_state_broadcaster stamps with ROS time, wall clock since the epoch, or
@@ -30,14 +31,20 @@ class RobotTime(Node):
 
     def create_timer(self, timer_period_sec, callback, callback_group=None, clock=None,
                      **kw):
-        """Housekeeping timer on the steady clock unless a ``clock`` is given
-        (:meth:`loop_timer` gives the node's ROS clock).
+        """
+        Create a housekeeping timer on the steady clock unless a ``clock`` is given.
+
+        :meth:`loop_timer` gives the node's ROS clock.
         """
         return super().create_timer(timer_period_sec, callback, callback_group,
                                     clock=STEADY if clock is None else clock, **kw)
 
     def loop_timer(self, period, callback):
-        """A timer of the control loop: on the ROS clock (``/clock`` under ``use_sim_time``)."""
+        """
+        Create a timer of the control loop.
+
+        It runs on the ROS clock (``/clock`` under ``use_sim_time``).
+        """
         return super().create_timer(period, callback, clock=self.get_clock())
 
     @property
@@ -55,9 +62,12 @@ class RobotTime(Node):
         return time.monotonic()
 
     def state_origin(self, msg) -> int:
-        """The stamp (ns) of step 0 for a state ``msg``: 0 in lockstep; in realtime the stamp
-        of the first state taken (a ROS-time stamp: no step of the run), or this message's own
-        when none was taken yet (it becomes the origin once accepted: :meth:`take_origin`).
+        """
+        Return the stamp (ns) of step 0 for a state ``msg``.
+
+        0 in lockstep; in realtime the stamp of the first state taken (a ROS-time stamp: no
+        step of the run), or this message's own when none was taken yet (it becomes the origin
+        once accepted: :meth:`take_origin`).
         """
         if self.lockstep:
             return 0

@@ -1,6 +1,9 @@
-"""Which step a node accepts next, without rclpy: lockstep wants exactly the expected step,
-realtime anything newer than the last one, never further ahead of the first state than the
-wall clock since then allows. A refusal is a :class:`..protocol.messages.Rejected`.
+"""
+Which step a node accepts next, without rclpy.
+
+Lockstep wants exactly the expected step, realtime anything newer than the last one, never
+further ahead of the first state than the wall clock since then allows. A refusal is a
+:class:`..protocol.messages.Rejected`.
 """
 from __future__ import annotations
 
@@ -14,8 +17,11 @@ REALTIME_LEAD = 0.5
 
 
 def check_step(step, expected, last, lockstep) -> None:
-    """Lockstep: ``step`` must be exactly ``expected``; realtime: newer than ``last`` and not
-    beyond ``expected`` (None: no bound). Raises :class:`messages.Rejected` naming why not.
+    """
+    Check ``step`` against the expected one; raise :class:`messages.Rejected` naming why not.
+
+    Lockstep: ``step`` must be exactly ``expected``; realtime: newer than ``last`` and not
+    beyond ``expected`` (None: no bound).
     """
     if step < 0:
         # a realtime node takes its first state as it comes: a negative one made it
@@ -36,7 +42,10 @@ def check_step(step, expected, last, lockstep) -> None:
 
 
 class ClockLimit:
-    """Realtime: the plant steps at most once a period, so a state cannot be further from the
+    """
+    Realtime limit: a state no further from the first one than the time since allows.
+
+    Realtime: the plant steps at most once a period, so a state cannot be further from the
     first one than the time since allows; measured from the first, not the last accepted state,
     which forged states could walk forward ``lead`` s at a time.
     """
@@ -46,8 +55,10 @@ class ClockLimit:
         self.first = None       # (step, monotonic time) of the first state checked
 
     def check(self, step, now, period) -> None:
-        """Raises :class:`messages.Rejected` ('future') for a step ahead of the clock; the first
-        step checked is taken as it comes.
+        """
+        Raise :class:`messages.Rejected` ('future') for a step ahead of the clock.
+
+        The first step checked is taken as it comes.
         """
         if self.first is None:
             self.first = (step, now)

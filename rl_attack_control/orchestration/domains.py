@@ -3,11 +3,11 @@ from __future__ import annotations
 
 import fcntl
 import os
+from pathlib import Path
 import random
 import stat
 import tempfile
 import time
-from pathlib import Path
 
 
 LOCK_DIR_VARIABLE = 'RL_ATTACK_CONTROL_LOCK_DIR'
@@ -21,8 +21,11 @@ MAX_DOMAIN_ID = 232
 
 
 def domain_lock_path(domain_id: int) -> Path:
-    """One file per domain in ``/tmp`` whatever ``$TMPDIR`` says, shared by every user and job of
-    the machine (DDS domains are too); ``$RL_ATTACK_CONTROL_LOCK_DIR`` moves it (tests).
+    """
+    Return the lock file of a domain: one file per domain in ``/tmp``.
+
+    In ``/tmp`` whatever ``$TMPDIR`` says, shared by every user and job of the machine (DDS
+    domains are too); ``$RL_ATTACK_CONTROL_LOCK_DIR`` moves it (tests).
     """
     folder = os.environ.get(LOCK_DIR_VARIABLE) or ('/tmp' if os.path.isdir('/tmp')
                                                    else tempfile.gettempdir())
@@ -34,9 +37,12 @@ class _Unusable(Exception):
 
 
 def _try_lock(domain_id: int):
-    """An open, flock-ed descriptor of the domain's lock file, or None while another ``run``
-    (or a node it started) holds it; _Unusable when the file cannot be used. The lock lasts as
-    long as a descriptor: ``run`` passes it to its nodes, so it is free once the last ends.
+    """
+    Return an open, flock-ed descriptor of the domain's lock file, or None while held.
+
+    None while another ``run`` (or a node it started) holds it; _Unusable when the file cannot
+    be used. The lock lasts as long as a descriptor: ``run`` passes it to its nodes, so it is
+    free once the last ends.
     """
     path = domain_lock_path(domain_id)
     # no symlinks (a planted one would have the pid written through it), no blocking open (a
@@ -75,8 +81,11 @@ def _try_lock(domain_id: int):
 
 
 def _holder(domain_id: int) -> str:
-    """' (pid N: command)' of a process holding the domain's lock file open (``run`` or a node
-    of its), found through ``/proc/*/fd``; '' when none can be seen (another user's).
+    """
+    Return ' (pid N: command)' of a process holding the domain's lock file open.
+
+    The process is ``run`` or a node of its, found through ``/proc/*/fd``; '' when none can
+    be seen (another user's).
     """
     try:
         target = os.stat(domain_lock_path(domain_id))
@@ -102,11 +111,14 @@ def _holder(domain_id: int) -> str:
 
 
 def claim_domain(requested):
-    """``(domain_id, lock fd)`` for this run, so that two runs on one machine never share a
-    domain (their nodes would take each other's messages: a plant stepping on another run's
-    commands). A domain given by ``--domain-id`` or ``$ROS_DOMAIN_ID`` that another ``run``
-    holds is a ValueError naming it; without one, the first free private domain in a random
-    order (the lock file is :func:`domain_lock_path`; nodes started by hand take no lock).
+    """
+    Claim ``(domain_id, lock fd)`` for this run, so that two runs never share a domain.
+
+    Two runs on one machine never share a domain (their nodes would take each other's
+    messages: a plant stepping on another run's commands). A domain given by ``--domain-id``
+    or ``$ROS_DOMAIN_ID`` that another ``run`` holds is a ValueError naming it; without one,
+    the first free private domain in a random order (the lock file is
+    :func:`domain_lock_path`; nodes started by hand take no lock).
     """
     source = '--domain-id'
     if requested is None and os.environ.get('ROS_DOMAIN_ID'):

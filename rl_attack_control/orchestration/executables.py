@@ -1,21 +1,26 @@
-"""How ``run`` starts a node: its executable (as ``ros2 run`` finds it), command line and
-environment.
+"""
+How ``run`` starts a node.
+
+Its executable (as ``ros2 run`` finds it), command line and environment.
 """
 from __future__ import annotations
 
 import os
-import sys
 from pathlib import Path
+import sys
 
+from .params import CONTROLLER_REMAPS
 from ..io.scenarios import PACKAGE, package_prefix
 from ..nodes.process import FASTDDS_PROFILE, PROFILE_VARIABLES
-from .params import CONTROLLER_REMAPS
 
 
 def executable(name: str):
-    """The node's executable: ``lib/rl_attack_control/<name>`` of the package's ament prefix
-    (what ``ros2 run`` starts), else the console script next to this Python (a venv) if it is
-    ours, else ``python -m``. A system Python's ``/usr/bin/controller`` is somebody else's.
+    """
+    Return the node's executable.
+
+    ``lib/rl_attack_control/<name>`` of the package's ament prefix (what ``ros2 run``
+    starts), else the console script next to this Python (a venv) if it is ours, else
+    ``python -m``. A system Python's ``/usr/bin/controller`` is somebody else's.
     """
     prefix = package_prefix()
     here = Path(__file__).resolve()
@@ -31,9 +36,11 @@ def executable(name: str):
 
 
 def _is_ours(script: Path, name: str) -> bool:
-    """Whether an executable is this package's entry point for node ``name``: a console
-    script names its module (pip) or its distribution (setuptools' entry-point scripts, as
-    colcon installs them) in its first lines.
+    """
+    Tell whether an executable is this package's entry point for node ``name``.
+
+    A console script names its module (pip) or its distribution (setuptools' entry-point
+    scripts, as colcon installs them) in its first lines.
     """
     try:
         with open(script, 'rb') as f:

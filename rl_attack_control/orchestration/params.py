@@ -1,6 +1,8 @@
-"""The params file of each node of a run: the resolved scenario and the discovery expectations
-of the graph (``wait_for_subscribers``: how many subscriptions each publisher must have matched
-before the run starts).
+"""
+The params file of each node of a run.
+
+The resolved scenario and the discovery expectations of the graph (``wait_for_subscribers``:
+how many subscriptions each publisher must have matched before the run starts).
 """
 from __future__ import annotations
 
@@ -41,7 +43,7 @@ RECORDER_PRIORITY_BELOW = 10
 
 
 def recorder_priority(loop_priority: int) -> int:
-    """The recorder's SCHED_FIFO priority under a loop at ``loop_priority`` (0: none)."""
+    """Return the recorder's SCHED_FIFO priority under a loop at ``loop_priority`` (0: none)."""
     if loop_priority <= 1:
         return 0
     return max(1, int(loop_priority) - RECORDER_PRIORITY_BELOW)
@@ -50,7 +52,8 @@ def recorder_priority(loop_priority: int) -> int:
 def node_parameters(scenario: dict, attacked: bool, mcap_path: Path, metadata: dict,
                     executor: str | None = None, observers: int = 0,
                     realtime_priority: int = 0):
-    """ROS parameters of each node of a run (the contents of the generated params files).
+    """
+    ROS parameters of each node of a run (the contents of the generated params files).
 
     ``executor`` sets the loop nodes' ``executor`` parameter (None: the nodes' default; the
     recorder always keeps its own, see nodes/recorder.py). ``observers``: subscribers outside the
@@ -75,7 +78,8 @@ def node_parameters(scenario: dict, attacked: bool, mcap_path: Path, metadata: d
         common = dict(common, niceness=0, realtime_priority=recorder_priority(realtime_priority))
     detection = scenario.get('detection') is not None
     topics, nodes = run_topics(attacked, detection)
-    link = 2 + int(observers)            # a control link's readers: its consumer, the recorder, ...
+    # a control link's readers: its consumer, the recorder, ...
+    link = 2 + int(observers)
     # how many subscriptions each publisher must have matched before the run starts
     # (the recorder subscribes to everything; see nodes/common.py for the causal chain)
     # /clock: the recorder, in lockstep (a realtime plant publishes none)
@@ -83,8 +87,10 @@ def node_parameters(scenario: dict, attacked: bool, mcap_path: Path, metadata: d
     if attacked:
         plant_wait = [f'joint_states={link}', *clock, '/diagnostics=1']   # attacker, recorder
         worst = any(a['type'] == 'worst_case' for a in scenario['attack'])
-        controller_wait = [f'effort_controller/commands={link}',  # -> /controller/commands: attacker, recorder
-                           f'~/diagnostics={2 if worst else 1}',  # the attacker reads it for worst_case
+        # effort_controller/commands -> /controller/commands: attacker, recorder;
+        # ~/diagnostics: the attacker reads it for worst_case
+        controller_wait = [f'effort_controller/commands={link}',
+                           f'~/diagnostics={2 if worst else 1}',
                            '~/weights=1', '~/reference=1', '/diagnostics=1']
         attacker_wait = [f'~/joint_states={link}', f'effort_controller/commands={link}',
                          f'plant/adversarial_input={link}', '~/injected=1']

@@ -1,5 +1,8 @@
-"""Progress bars with an ETA (tqdm) on a terminal only: quiet when stderr is not a TTY (a log
-file, CI, a pipe), so that nothing but the verbs' own lines lands there.
+"""
+Progress bars with an ETA (tqdm) on a terminal only.
+
+Quiet when stderr is not a TTY (a log file, CI, a pipe), so that nothing but the verbs' own
+lines lands there.
 """
 from __future__ import annotations
 

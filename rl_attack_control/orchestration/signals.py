@@ -5,10 +5,12 @@ import contextlib
 import signal
 
 
-
 class Interrupted(BaseException):
-    """SIGINT or SIGTERM as :func:`signals_interrupt` raises it (a BaseException, as
-    KeyboardInterrupt is, so that no ``except Exception`` on the way takes it for an error).
+    """
+    SIGINT or SIGTERM as :func:`signals_interrupt` raises it.
+
+    A BaseException, as KeyboardInterrupt is, so that no ``except Exception`` on the way takes
+    it for an error.
     """
 
     def __init__(self, signum):
@@ -18,9 +20,11 @@ class Interrupted(BaseException):
 
 @contextlib.contextmanager
 def signals_interrupt():
-    """While the block runs, SIGINT and SIGTERM raise :class:`Interrupted` in the main thread
-    (a SIGTERM would end the process where it stood: an MCAP without its summary, a traceback
-    for SIGINT). Once: after the first, both are ignored, so that a second cannot interrupt
+    """
+    Raise :class:`Interrupted` in the main thread on SIGINT and SIGTERM while the block runs.
+
+    A SIGTERM would end the process where it stood: an MCAP without its summary, a traceback
+    for SIGINT. Once: after the first, both are ignored, so that a second cannot interrupt
     the cleanup the first began (a log's writer closing its file). The handlers before the
     block are restored after it.
     """

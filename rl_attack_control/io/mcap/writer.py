@@ -1,4 +1,5 @@
-"""Write MCAP run logs in the rosbag2 (Jazzy) layout without rosbag2.
+"""
+Write MCAP run logs in the rosbag2 (Jazzy) layout without rosbag2.
 
 One concern, the threaded crash-safe writer (:class:`McapRunWriter`), hence its length.
 
@@ -12,8 +13,8 @@ metadata record (``serialized_metadata``: rosbag2 ``BagMetadata`` version 9) and
 Crash behaviour: every completed chunk (``chunk_size`` bytes, or older than ``flush_interval``
 seconds of wall clock, or on :meth:`McapRunWriter.flush`) goes straight to the OS with one
 ``write`` call (no user-space buffering), so a SIGKILL loses at most the open chunk (and what
-was still queued). Such a file has no summary; :class:`.reader.McapRunReader` then scans it linearly
-and returns every complete record. All mcap work runs in a background thread, so SIGINT's
+was still queued). Such a file has no summary; :class:`.reader.McapRunReader` then scans it
+linearly and returns every complete record. All mcap work runs in a background thread, so SIGINT's
 ``KeyboardInterrupt`` or a raising signal handler cannot corrupt the file, and
 :meth:`McapRunWriter.close` is safe to call from a signal handler.
 
@@ -25,25 +26,25 @@ Only rclpy's serialization functions and the ament index are used from ROS (no `
 from __future__ import annotations
 
 import atexit
+from collections.abc import Mapping
 import functools
 import operator
 import os
+from pathlib import Path
 import queue
 import sys
 import threading
 import time
-import weakref
-from collections.abc import Mapping
-from pathlib import Path
 from typing import Any, NamedTuple
+import weakref
 
-import yaml
 from mcap import writer as _mcap_writer
+import yaml
 
-from ... import __version__
-from ...protocol.serialization import normalize_type_name
 from .msgdefs import message_definition, type_hash
 from .qos_yaml import _profiles_for_metadata, normalize_qos_yaml, qos_profile_yaml
+from ... import __version__
+from ...protocol.serialization import normalize_type_name
 
 __all__ = [
     'DEFAULT_CHUNK_SIZE',
@@ -162,7 +163,8 @@ BATCH_PAUSE = 0.005
 
 
 class McapRunWriter:
-    """Write one run to an MCAP file that rosbag2, rosbags, mcap_ros2 and Foxglove can open.
+    """
+    Write one run to an MCAP file that rosbag2, rosbags, mcap_ros2 and Foxglove can open.
 
     ``metadata`` maps record names to str->str dicts; they are written immediately after the
     header (so they survive a hard kill). ``custom_data`` goes into the rosbag2 bag metadata.
@@ -265,13 +267,16 @@ class McapRunWriter:
 
     @property
     def closed(self) -> bool:
-        """True once the summary is written and the file closed."""
+        """Return True once the summary is written and the file closed."""
         return self._closed
 
     @property
     def counts(self) -> dict[str, int]:
-        """Messages per topic: accepted by :meth:`write` while open; once closed, exactly the
-        messages in the file (a copy).
+        """
+        Return the message count per topic.
+
+        Messages accepted by :meth:`write` while open; once closed, exactly the messages in
+        the file (a copy).
         """
         return dict(self._counts if self._done else self._accepted)
 
@@ -286,7 +291,7 @@ class McapRunWriter:
 
     @property
     def topics(self) -> dict[str, str]:
-        """Regist topic -> type name."""
+        """Return the registered topics: topic -> type name."""
         return {t: info.type_name for t, info in self._topics.items()}
 
     def has_topic(self, topic: str) -> bool:
@@ -295,7 +300,7 @@ class McapRunWriter:
 
     @property
     def error(self) -> BaseException | None:
-        """The exception that stopped the background writer, if any."""
+        """Return the exception that stopped the background writer, if any."""
         return self._error
 
     def _raise_if_failed(self) -> None:
@@ -308,7 +313,8 @@ class McapRunWriter:
     # ------------------------------------------------------------------ API (caller thread)
     def add_topic(self, topic: str, type_name: str,
                   offered_qos_profiles: str | None = None) -> int:
-        """Regist ``topic`` (schema once per type, one channel per topic); returns channel id.
+        """
+        Register ``topic`` (schema once per type, one channel per topic); return channel id.
 
         ``offered_qos_profiles`` is rosbag2 QoS YAML (see :func:`qos_profile_yaml`; integer
         enums are normalized to Jazzy names); None means reliable/volatile/keep_last 10.
@@ -342,7 +348,8 @@ class McapRunWriter:
 
     def write(self, topic: str, cdr_bytes: bytes | bytearray | memoryview, log_time_ns: int,
               publish_time_ns: int | None = None) -> bool:
-        """Queue the raw CDR bytes of one message; False if the writer is already closed.
+        """
+        Queue the raw CDR bytes of one message; False if the writer is already closed.
 
         ``publish_time_ns`` defaults to ``log_time_ns``. Sequence numbers count from 1 per
         channel. True means the message will be in the file once :meth:`close` returns.
@@ -384,7 +391,8 @@ class McapRunWriter:
             self._q.put((_META, name, clean))
 
     def flush(self, timeout: float | None = None) -> bool:
-        """End the open chunk and hand everything queued so far to the OS; wait for it.
+        """
+        End the open chunk and hand everything queued so far to the OS; wait for it.
 
         Returns False if the writer is closed or ``timeout`` expired.
         """
@@ -404,7 +412,8 @@ class McapRunWriter:
         return ev.is_set() and not self._done
 
     def close(self) -> bool:
-        """Write everything queued, the rosbag2 metadata record and the summary; close the file.
+        """
+        Write everything queued, the rosbag2 metadata record and the summary; close the file.
 
         Idempotent, thread-safe and safe to call from a signal handler: it enqueues the end and
         waits for the background thread, which never needs anything the interrupted code could

@@ -1,4 +1,5 @@
-"""Where a study's runs execute: one ``concurrent.futures.Executor`` interface, two engines.
+"""
+Where a study's runs execute: one ``concurrent.futures.Executor`` interface, two engines.
 
 - :class:`LocalEngine`: a process pool on this machine (``--jobs N``, default one per CPU).
   Its workers ignore SIGINT: Ctrl-C is the study's to handle (it writes what is done).
@@ -12,10 +13,10 @@ its seed, so no result depends on the engine, the worker count or the order.
 """
 from __future__ import annotations
 
-import os
-import signal
 from concurrent.futures import ProcessPoolExecutor
 from concurrent.futures.process import BrokenProcessPool
+import os
+import signal
 
 from ...core.simulation import simulate
 
@@ -28,8 +29,11 @@ class EngineError(RuntimeError):
 
 
 def run_one(scenario: dict) -> tuple:
-    """``(status, error, metrics)`` of one run: ``ok``, ``diverged`` (metrics ``finite``
-    false) or ``error`` (the run raised: the message, no metrics).
+    """
+    Return ``(status, error, metrics)`` of one run.
+
+    ``ok``, ``diverged`` (metrics ``finite`` false) or ``error`` (the run raised: the
+    message, no metrics).
     """
     try:
         metrics, _, _ = simulate(scenario, trace=False)
@@ -39,7 +43,11 @@ def run_one(scenario: dict) -> tuple:
 
 
 def run_batch(batch: list) -> list:
-    """The task of every engine: ``[(run, scenario), ...] -> [(run, status, error, metrics)]``."""
+    """
+    Run the task of every engine.
+
+    ``[(run, scenario), ...] -> [(run, status, error, metrics)]``.
+    """
     return [(run, *run_one(scenario)) for run, scenario in batch]
 
 
@@ -64,7 +72,7 @@ class LocalEngine:
         return self.executor
 
     def restart(self):
-        """A new pool after a worker died (the old one is broken for good)."""
+        """Make a new pool after a worker died (the old one is broken for good)."""
         self.stop(cancel=True)
         return self.start()
 
@@ -127,7 +135,11 @@ class DaskEngine:
 
 
 def open_engine(jobs=None, scheduler=None, scheduler_file=None):
-    """The engine the options ask for: Dask with an address or a scheduler file, else local."""
+    """
+    Open the engine the options ask for.
+
+    Dask with an address or a scheduler file, else local.
+    """
     if scheduler is not None or scheduler_file is not None:
         if jobs is not None:
             raise EngineError('--jobs is for the local engine; a Dask cluster has the workers '

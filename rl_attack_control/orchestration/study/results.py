@@ -1,5 +1,8 @@
-"""A study's results, SPEC §7: one tidy row per run, kept as the runs finish and written as
-``results.parquet`` (pyarrow) and ``results.csv``.
+"""
+A study's results, SPEC §7: one tidy row per run, written as parquet and CSV.
+
+One tidy row per run, kept as the runs finish and written as ``results.parquet`` (pyarrow)
+and ``results.csv``.
 
 Every finished run is appended to ``runs.jsonl`` in the output folder at once (one JSON line:
 run, point, seed, status, error, scenario_hash, metrics; floats as Python writes them, which
@@ -53,9 +56,11 @@ class Journal:
         self.records = {}           # run -> record
 
     def load(self, runs) -> int:
-        """Read the journal and keep the records of ``runs`` (index and hash both matching);
-        returns how many of them are done. A torn last line (the study was killed while
-        writing it) is ignored.
+        """
+        Read the journal and keep the records of ``runs``; return how many of them are done.
+
+        Records of ``runs``: index and hash both matching. A torn last line (the study was
+        killed while writing it) is ignored.
         """
         wanted = {run.run: run.scenario_hash for run in runs}
         self.records = {}
@@ -79,7 +84,7 @@ class Journal:
                 handle.write(json.dumps(self.records[run]) + '\n')
         os.replace(temporary, self.path)
 
-    def open(self):
+    def open(self):  # noqa: A003 public Journal method; renaming changes its API
         self._handle = self.path.open('a', encoding='utf-8')
 
     def add(self, run, status, error, metrics):
@@ -136,8 +141,10 @@ def _as_text(value):
 
 
 def write_tables(folder: Path, columns: list, table: list):
-    """``results.parquet`` and ``results.csv`` (written to temporary files, then renamed: an
-    interrupted write leaves the previous tables).
+    """
+    Write ``results.parquet`` and ``results.csv``.
+
+    Written to temporary files, then renamed: an interrupted write leaves the previous tables.
     """
     arrays = {}
     for column in columns:

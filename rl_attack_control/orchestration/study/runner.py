@@ -1,4 +1,5 @@
-"""Run a study: its folder, the batches on an engine, the faults, the outputs (SPEC §7).
+"""
+Run a study: its folder, the batches on an engine, the faults, the outputs (SPEC §7).
 
 The folder gets ``study.yaml`` (the resolved study) and ``scenarios/point-NNNN.yaml`` (each
 point's resolved scenario, which ``simulate ... --set seed=S`` reproduces a run from) first;
@@ -13,20 +14,20 @@ stops the engine, writes what is done and returns 128 + the signal.
 """
 from __future__ import annotations
 
-import signal
-import sys
-import time
 from concurrent.futures import FIRST_COMPLETED, wait
 from dataclasses import dataclass
 from pathlib import Path
+import signal
+import sys
+import time
 
 import yaml
 
-from ..progress import Progress
-from ..signals import Interrupted, signals_interrupt
 from .engines import run_batch
 from .results import Journal, rows, write_tables
 from .summary import summarise
+from ..progress import Progress
+from ..signals import Interrupted, signals_interrupt
 
 #: submissions of one batch before its runs are rows saying their worker kept dying
 ATTEMPTS = 3
@@ -76,8 +77,11 @@ def write_outputs(study, journal: Journal, folder: Path):
 
 
 def run_study(study, folder: Path, engine, *, batch=None, stream=None) -> Outcome:
-    """Do the runs of ``study`` that ``folder`` does not hold yet on ``engine`` (started here,
-    stopped before returning) and write the results and the summary.
+    """
+    Do the runs of ``study`` that ``folder`` does not hold yet and write the results.
+
+    The runs go on ``engine`` (started here, stopped before returning); then the results and
+    the summary are written.
     """
     stream = sys.stderr if stream is None else stream
     folder = Path(folder)

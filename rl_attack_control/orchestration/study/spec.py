@@ -1,4 +1,5 @@
-"""Study files, SPEC §7: read, resolve into points and runs, validate every point first.
+"""
+Study files, SPEC §7: read, resolve into points and runs, validate every point first.
 
 A study names a base scenario, the overrides of every run (``set``, then the command line's
 ``--set``), a cartesian ``grid`` and a ``zip`` of dotted scenario keys, and the ``seeds``. Point
@@ -11,16 +12,16 @@ a :class:`StudyError` naming the point and the key, and each run's scenario is i
 from __future__ import annotations
 
 import copy
+from dataclasses import dataclass
 import hashlib
 import itertools
 import json
-from dataclasses import dataclass
 from pathlib import Path
 
 import yaml
 
+from ...core.scenario import apply_override, read_scenario_file, ScenarioError, set_key, validate
 from ...io.scenarios import find_scenario, scenario_dir
-from ...core.scenario import ScenarioError, apply_override, read_scenario_file, set_key, validate
 
 STUDY_KEYS = ('name', 'description', 'scenario', 'set', 'grid', 'zip', 'seeds')
 #: ``--set`` keys that set the study's own entries; every other key is a scenario key
@@ -61,10 +62,10 @@ class Study:
     description: str
     source: Path | None     # the study file
     scenario_path: Path
-    set: dict
+    set: dict  # noqa: A003 public field: the study's own --set keys
     overrides: list         # the command line's --set of scenario keys
     grid: dict
-    zip: dict
+    zip: dict  # noqa: A003 public field: the study file's zip key
     seeds: list
     points: list
 
@@ -86,7 +87,7 @@ class Study:
                           scenario_hash(scenario))
 
     def resolved(self) -> dict:
-        """The study as it runs (``study.yaml``): every list written out."""
+        """Return the study as it runs (``study.yaml``): every list written out."""
         return {'name': self.name, 'description': self.description,
                 'scenario': str(self.scenario_path), 'set': self.set,
                 'overrides': list(self.overrides), 'grid': self.grid, 'zip': self.zip,
@@ -94,7 +95,7 @@ class Study:
 
 
 def compact(value) -> str:
-    """A value as a results column holds a list or a mapping: one line of flow-style YAML."""
+    """Return a value as a results column holds a list or a mapping: one line of flow YAML."""
     if isinstance(value, (list, dict)):
         return yaml.safe_dump(value, default_flow_style=True, width=10 ** 9,
                               sort_keys=False).strip()
@@ -102,7 +103,7 @@ def compact(value) -> str:
 
 
 def scenario_hash(scenario: dict) -> str:
-    """A resolved scenario's identity: sha256 of its canonical JSON, 16 hex digits."""
+    """Return a resolved scenario's identity: sha256 of its canonical JSON, 16 hex digits."""
     text = json.dumps(scenario, sort_keys=True, separators=(',', ':'))
     return hashlib.sha256(text.encode()).hexdigest()[:16]
 
@@ -155,7 +156,7 @@ def _key_values(mapping, name, *, same_length=False) -> dict:
                                               f'got {values!r}')
         if same_length:
             if length is not None and len(values) != length:
-                raise StudyError(f'{name}.{key}', f'has {len(values)} values; the zip\'s '
+                raise StudyError(f'{name}.{key}', f"has {len(values)} values; the zip's "
                                                   f'first key has {length}: zip lists advance '
                                                   f'together')
             length = len(values)
@@ -181,8 +182,10 @@ def _seeds(value) -> list:
 
 
 def _study_override(raw: dict, assignment: str) -> bool:
-    """Apply ``--set`` of a study key (name, scenario, seeds) to ``raw``; False for a scenario
-    key.
+    """
+    Apply ``--set`` of a study key (name, scenario, seeds) to ``raw``.
+
+    False for a scenario key.
     """
     key, _, text = assignment.partition('=')
     if key.strip() not in STUDY_OVERRIDES:
@@ -195,8 +198,11 @@ def _study_override(raw: dict, assignment: str) -> bool:
 
 
 def load_study(source, overrides=()) -> Study:
-    """Read a study file (or an already parsed mapping with ``source`` None's directory the
-    working directory), apply ``--set`` and resolve every point (module docstring).
+    """
+    Read a study file, apply ``--set`` and resolve every point (module docstring).
+
+    The study file may be an already parsed mapping, with ``source`` None's directory the
+    working directory.
     """
     if isinstance(source, dict):
         raw, path, study_dir = copy.deepcopy(source), None, Path.cwd()

@@ -1,4 +1,5 @@
-"""A study's summary, SPEC §7: ``summary.md``, ``summary.html`` and the plots in ``plots/``.
+"""
+A study's summary, SPEC §7: ``summary.md``, ``summary.html`` and the plots in ``plots/``.
 
 Per point: its runs, the failure rate (runs ``diverged`` or ``error``), the mean and the 95 %
 confidence interval (Student t, over the point's ``ok`` runs) of each late RMS error and of
@@ -19,16 +20,16 @@ from __future__ import annotations
 
 import html
 import math
-import shlex
 from pathlib import Path
+import shlex
 
-import numpy as np
 # the object-oriented API: no pyplot, so no backend is chosen for a caller's session
 from matplotlib.colors import LogNorm
 from matplotlib.figure import Figure
+import numpy as np
 
-from ...report.roc import roc_figures
 from .spec import compact
+from ...report.roc import roc_figures
 
 #: the parameter that measures an attack's strength, per type (the others have none)
 STRENGTH = {'bias': 'amplitude', 'ramp': 'slope', 'sinusoid': 'amplitude', 'noise': 'amplitude',
@@ -44,7 +45,7 @@ _T95 = (12.706, 4.303, 3.182, 2.776, 2.571, 2.447, 2.365, 2.306, 2.262, 2.228, 2
 
 
 def t95(dof: int) -> float:
-    """The 97.5 % quantile of Student's t (Cornish-Fisher beyond the table)."""
+    """Return the 97.5 % quantile of Student's t (Cornish-Fisher beyond the table)."""
     if dof <= len(_T95):
         return _T95[dof - 1]
     z = 1.959963984540054
@@ -64,8 +65,11 @@ def mean_ci(values) -> tuple:
 
 
 def attack_strength(scenario: dict):
-    """``(kind, strength)`` of a scenario with exactly one attack (strength None for a type
-    without a magnitude: replay, worst_case), ``('no attack', 0.0)`` without one, else None.
+    """
+    Return ``(kind, strength)`` of a scenario with exactly one attack.
+
+    Strength None for a type without a magnitude: replay, worst_case; ``('no attack', 0.0)``
+    without one, else None.
     """
     attacks = scenario.get('attack') or []
     if not attacks:
@@ -203,8 +207,10 @@ def _html(study, summaries, names, plots, header, folder) -> str:
 
 
 def _series_key(study, point):
-    """What tells a point's line apart: the law if it varies, else the keys that are not the
-    x axis (none: one line).
+    """
+    Return what tells a point's line apart.
+
+    The law if it varies, else the keys that are not the x axis (none: one line).
     """
     if 'controller.law' in study.keys:
         return str(point.scenario['controller']['law'])
@@ -216,8 +222,8 @@ def strength_plots(study, summaries, names, plots_dir) -> list:
     panels = {}             # kind -> series -> [(x, summary)]
     attacks_vary = any(k == 'attack' or k.startswith('attack.') for k in study.keys)
     numeric = [k for k in study.keys if all(isinstance(p.values[k], (int, float))
-                                           and not isinstance(p.values[k], bool)
-                                           for p in study.points)]
+                                            and not isinstance(p.values[k], bool)
+                                            for p in study.points)]
     for s in summaries:
         if attacks_vary:
             found = attack_strength(s.point.scenario)
@@ -273,7 +279,7 @@ def strength_plots(study, summaries, names, plots_dir) -> list:
 
 
 def _tick(key, value) -> str:
-    """A heat map's tick: an attack list as its kind and strength, anything else as text."""
+    """Return a heat map's tick: an attack list as its kind and strength, anything else as text."""
     if key == 'attack' and isinstance(value, list):
         if not value:
             return 'no attack'
