@@ -35,7 +35,7 @@ def environment():
 
 
 class Processes:
-    """Start node processes, stopped (by pid) at the end of a test."""
+    """Started node processes, stopped (by pid) at the end of a test."""
 
     def __init__(self, tmp_path):
         self.tmp_path = Path(tmp_path)

@@ -1061,7 +1061,9 @@ def _check_unique_keys(node, key='', seen_nodes=None):
 
 def ineffective_settings(raw, resolved) -> list:
     """
-    Set the user gave that the resolved scenario does not use: ``["key: why", ...]``.
+    List the settings the user gave that the resolved scenario does not use.
+
+    ``["key: why", ...]``.
 
     Not errors (a scenario may keep a key for when it switches law or error), but a run that
     ignored them should say so; a value equal to the default is not reported, so a resolved

@@ -371,7 +371,7 @@ class SuiteNode(RobotTime, DeclaresParameters, Discovers, ReportsSafety, Node):
 
     def on_signal(self, signum):
         """
-        Stop by SIGINT/SIGTERM before the end; returns the exit code.
+        Stop on SIGINT/SIGTERM before the end and return the exit code.
 
         The node publishes its counters (not done) and keeps its writers until every reliable
         reader has acknowledged what they sent, at most SIGNAL_ACK_TIMEOUT s (and never more than

@@ -29,7 +29,7 @@ def attack_label(scenario) -> str:
 
 
 def monitored_steps(scenario, metrics) -> int:
-    """Step a run's detectors watched: from the end of the calibration to the end."""
+    """Count the steps a run's detectors watched: from the end of the calibration to the end."""
     detection = scenario['detection']
     if detection.get('covariance') is not None:
         start = 1

@@ -54,7 +54,7 @@ def test_package_xml_is_format_3_ament_python():
 
 
 def test_versions_agree():
-    """Packag.xml and rl_attack_control.__version__ (read by setup.py) name one version."""
+    """package.xml and rl_attack_control.__version__ (read by setup.py) name one version."""
     xml_version = ET.parse(REPO / 'package.xml').getroot().findtext('version')
     tree = ast.parse((REPO / PACKAGE / '__init__.py').read_text(encoding='utf-8'))
     versions = [

@@ -1,5 +1,5 @@
 """
-Detect and response (SPEC §8): noise, residual detectors, watermark, on_alarm.
+Detection and response (SPEC §8): noise, residual detectors, watermark, on_alarm.
 
 Each test runs the shipped scenarios ``detection_paper`` (tracking, noise, the residual
 detectors) and ``detection_replay`` (regulation, the watermark) over a few seeds; the figures

@@ -26,7 +26,7 @@ def lock_dir(tmp_path, monkeypatch):
 
 
 def test_the_lock_files_are_machine_wide_whatever_tmpdir_says(monkeypatch, tmp_path):
-    """Run with different $TMPDIR (a CI job's, pam_tmpdir) share the machine's DDS domains."""
+    """Check that runs with different $TMPDIR (a CI job's, pam_tmpdir) share the DDS domains."""
     monkeypatch.delenv(domains.LOCK_DIR_VARIABLE, raising=False)
     monkeypatch.setenv('TMPDIR', str(tmp_path))
     monkeypatch.setattr(tempfile, 'tempdir', None)

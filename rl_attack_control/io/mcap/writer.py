@@ -1,5 +1,5 @@
 """
-Write MCAP run logs in the rosbag2 (Jazzy) layout without rosbag2.
+Writing MCAP run logs in the rosbag2 (Jazzy) layout without rosbag2.
 
 One concern, the threaded crash-safe writer (:class:`McapRunWriter`), hence its length.
 

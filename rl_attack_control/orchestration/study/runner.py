@@ -1,5 +1,5 @@
 """
-Run a study: its folder, the batches on an engine, the faults, the outputs (SPEC §7).
+Running a study: its folder, the batches on an engine, the faults, the outputs (SPEC §7).
 
 The folder gets ``study.yaml`` (the resolved study) and ``scenarios/point-NNNN.yaml`` (each
 point's resolved scenario, which ``simulate ... --set seed=S`` reproduces a run from) first;
