@@ -21,6 +21,7 @@ from rl_attack_control.core.simulation import simulate
 from rl_attack_control.io.scenarios import scenario_dir
 
 RESULTS = Path(__file__).resolve().parents[1] / 'docs' / 'results.md'
+README = RESULTS.parents[1] / 'README.md'      # shows the same table between the same markers
 BEGIN, END = '<!-- scenario-table:begin -->', '<!-- scenario-table:end -->'
 EXTRA = [('paper_literal', ['timing.period=0.01']), ('paper_manipulator', ['timing.period=0.01'])]
 HEADER = ('| scenario | law / error / feedforward | attack | late RMS q (rad) | '
@@ -84,7 +85,7 @@ def write(body, path=RESULTS):
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.strip().split('\n')[0])
     parser.add_argument('--write', action='store_true',
-                        help=f'replace the table between the markers of {RESULTS}')
+                        help=f'replace the table between the markers of {RESULTS} and {README}')
     args = parser.parse_args(argv)
     body = table()
     print(body)
@@ -92,6 +93,9 @@ def main(argv=None):
     if args.write:
         write(body)
         print(f'wrote {RESULTS}', file=sys.stderr)
+        if section(README.read_text()) is not None:
+            write(body, README)
+            print(f'wrote {README}', file=sys.stderr)
     return 0
 
 

@@ -46,6 +46,13 @@ def test_documented_table_equals_a_fresh_run():
         + (f'\n  rows of no shipped scenario: {stale}' if stale else ''))
 
 
+def test_readme_shows_the_documented_table():
+    """Check that the README's results table is the one docs/results.md documents."""
+    script = load_script()
+    assert script.section(script.README.read_text()) == script.section(script.RESULTS.read_text()), \
+        f'README.md and docs/results.md show different tables; run: {script.REGENERATE}'
+
+
 def test_write_replaces_only_the_marked_section(tmp_path):
     script = load_script()
     path = tmp_path / 'results.md'
