@@ -48,7 +48,7 @@ def basis_domain(basis):
         return float(np.min(basis.centres)), float(np.max(basis.centres))
     if isinstance(basis, QuadraticBasis):
         return -math.inf, math.inf
-    domain = getattr(getattr(basis, "obj", basis), "domain", None)
+    domain = getattr(getattr(basis, 'obj', basis), 'domain', None)
     if domain is None:
         return None
     low, high = (float(v) for v in domain)
@@ -128,7 +128,7 @@ def is_critic_definite(basis, critic, delta, box):
     dimension = box[0].size
     per_axis = max(3, int(GRID_POINTS ** (1.0 / dimension)))
     axes = [np.linspace(lo, hi, per_axis) for lo, hi in zip(box[0], box[1])]
-    grid = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, dimension)
+    grid = np.stack(np.meshgrid(*axes, indexing='ij'), axis=-1).reshape(-1, dimension)
     grid = grid[np.linalg.norm(grid, axis=1) > 1e-9 * max(1.0, float(np.max(np.abs(grid))))]
     values = learned_value(basis, critic, delta, grid)
     return bool(np.all(values > 0.0))
@@ -137,9 +137,9 @@ def is_critic_definite(basis, critic, delta, box):
 def excitation_window(probing, duration, period):
     """``(end, T_w)``: the probing window's end (the run's without probing) and the Gram
     window of the module docstring, both in seconds."""
-    on = probing["amplitude"] > 0.0 and probing["until"] > 0.0
-    end = min(probing["until"], duration) if on else duration
-    frequencies = [w for w in probing.get("frequencies", ()) if w > 0.0]
+    on = probing['amplitude'] > 0.0 and probing['until'] > 0.0
+    end = min(probing['until'], duration) if on else duration
+    frequencies = [w for w in probing.get('frequencies', ()) if w > 0.0]
     slowest = 2.0 * math.pi / min(frequencies) if frequencies else end
     return end, max(period, min(slowest, end))
 
@@ -213,32 +213,32 @@ def convergence_block(*, controller, formulation, basis, period, time, measured,
     step from the scalar kernel, or None (the formulation is evaluated again)."""
     if np.size(critic) == 0:
         # a baseline law (SPEC §7) has no weights: no learner to diagnose
-        return {"excitation_min": None, "critic_definite": None, "hji_residual_late": None,
-                "outside_basis_domain_s": None, "warnings": []}
+        return {'excitation_min': None, 'critic_definite': None, 'hji_residual_late': None,
+                'outside_basis_domain_s': None, 'warnings': []}
     steps = len(time)
-    end, window = excitation_window(controller["probing"], duration, period)
+    end, window = excitation_window(controller['probing'], duration, period)
     window_steps = max(1, int(round(window / period)))
     end_step = min(steps, int(round(end / period)))
-    block = {"excitation_min": None, "critic_definite": None, "hji_residual_late": None,
-             "outside_basis_domain_s": None}
+    block = {'excitation_min': None, 'critic_definite': None, 'hji_residual_late': None,
+             'outside_basis_domain_s': None}
     warnings = []
     if measured is not None and u_hat is not None and v_hat is not None and end_step > 0:
-        with np.errstate(over="ignore", invalid="ignore"):
+        with np.errstate(over='ignore', invalid='ignore'):
             scalar_terms = None if drift is None or error is None else \
                 (error[:end_step], drift[:end_step])
             regressors = normalised_regressors(formulation, basis, time[:end_step],
                                                measured[:end_step], u_hat[:end_step],
                                                v_hat[:end_step], scalar_terms)
-        block["excitation_min"] = minimum_excitation(regressors, window_steps)
+        block['excitation_min'] = minimum_excitation(regressors, window_steps)
     domain = basis_domain(basis)
     error = None if error is None else np.asarray(error, dtype=float)
     if error is not None and domain is not None:
         low, high = domain
         outside = np.any((error < low) | (error > high) | ~np.isfinite(error), axis=1)
-        block["outside_basis_domain_s"] = float(np.count_nonzero(outside) * period)
-    delta = controller["delta"]
+        block['outside_basis_domain_s'] = float(np.count_nonzero(outside) * period)
+    delta = controller['delta']
     if isinstance(basis, QuadraticBasis):
-        block["critic_definite"] = is_critic_definite(basis, critic, delta, None)
+        block['critic_definite'] = is_critic_definite(basis, critic, delta, None)
     else:
         box = None
         if domain is not None and all(math.isfinite(b) for b in domain):
@@ -247,35 +247,35 @@ def convergence_block(*, controller, formulation, basis, period, time, measured,
         elif error is not None and error.size and np.all(np.isfinite(error)):
             box = (np.min(error, axis=0), np.max(error, axis=0))
         if box is not None:
-            block["critic_definite"] = is_critic_definite(basis, critic, delta, box)
+            block['critic_definite'] = is_critic_definite(basis, critic, delta, box)
     if residual is not None and steps:
         late = np.asarray(residual, dtype=float).reshape(steps, -1)[steps // 2:]
-        with np.errstate(over="ignore", invalid="ignore"):
-            block["hji_residual_late"] = float(np.sqrt(np.mean(late * late)))
-    if block["critic_definite"] is False:
-        warnings.append("the critic is not definite: the learned value is not a value function "
-                        "(the learner has not converged; its policy may not stabilise)")
-    probing = controller["probing"]
-    if probing["amplitude"] > 0.0 and 0.0 < probing["until"] < duration and end_step < steps:
+        with np.errstate(over='ignore', invalid='ignore'):
+            block['hji_residual_late'] = float(np.sqrt(np.mean(late * late)))
+    if block['critic_definite'] is False:
+        warnings.append('the critic is not definite: the learned value is not a value function '
+                        '(the learner has not converged; its policy may not stabilise)')
+    probing = controller['probing']
+    if probing['amplitude'] > 0.0 and 0.0 < probing['until'] < duration and end_step < steps:
         settled = weights_converged_at(np.arange(steps + 1) * period, weights)
-        if settled is None or settled > probing["until"]:
+        if settled is None or settled > probing['until']:
             warnings.append(
-                f"excitation was lost before the weights settled: probing stopped at "
+                f'excitation was lost before the weights settled: probing stopped at '
                 f"{probing['until']:g} s (controller.probing.until) and the weights "
-                + ("never stayed" if settled is None else f"only stayed from {settled:g} s")
-                + f" within {CONVERGENCE_TOLERANCE:.0%} of their final value")
-    if block["outside_basis_domain_s"]:
+                + ('never stayed' if settled is None else f'only stayed from {settled:g} s')
+                + f' within {CONVERGENCE_TOLERANCE:.0%} of their final value')
+    if block['outside_basis_domain_s']:
         warnings.append(f"the learner's error spent {block['outside_basis_domain_s']:g} s "
                         f"outside the basis' domain [{domain[0]:g}, {domain[1]:g}] "
-                        f"(controller.basis): the critic there is an extrapolation")
-    block["warnings"] = warnings
+                        f'(controller.basis): the critic there is an extrapolation')
+    block['warnings'] = warnings
     return block
 
 
 def learner_parts(scenario, plant):
     """``(formulation, basis)`` of a resolved scenario's learner, for a plant already built
     (``report`` builds one from a log's scenario)."""
-    c = scenario["controller"]
-    formulation = TrackingFormulation(plant, build_reference(scenario["reference"], plant),
-                                      c["error"], c["feedforward"], c["filter_gain"])
-    return formulation, build_basis(c["basis"], formulation.dimension)
+    c = scenario['controller']
+    formulation = TrackingFormulation(plant, build_reference(scenario['reference'], plant),
+                                      c['error'], c['feedforward'], c['filter_gain'])
+    return formulation, build_basis(c['basis'], formulation.dimension)

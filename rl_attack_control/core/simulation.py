@@ -42,7 +42,7 @@ class PlantSimulator:
         self.noise = noise          # core.noise.PlantNoise (SPEC §8) or None
         self._output = None         # (step, the reading of that step's state)
         # rk4_step would look the plant's own integrator up every period
-        own = getattr(plant, "rk4", None) if fast else None
+        own = getattr(plant, 'rk4', None) if fast else None
         self._integrate = own if own is not None else \
             (lambda x, u, v, period, substeps: rk4_step(plant, x, u, v, period, substeps, fast))
 
@@ -106,24 +106,24 @@ def run_step(k, sim, controller, attacks, p):
     is always applied.
     """
     x = sim.output()
-    sensor, actuator, beta = attacks["sensor"], attacks["actuator"], attacks["beta"]
-    measured = sensor.apply(k, x) if getattr(sensor, "attacks", True) else x
+    sensor, actuator, beta = attacks['sensor'], attacks['actuator'], attacks['beta']
+    measured = sensor.apply(k, x) if getattr(sensor, 'attacks', True) else x
     out = controller.step(k, measured)
     effort, v = out.effort, np.zeros(p)
-    if getattr(actuator, "attacks", True) or getattr(beta, "attacks", True):
-        context = {"v_hat": out.v_hat}
+    if getattr(actuator, 'attacks', True) or getattr(beta, 'attacks', True):
+        context = {'v_hat': out.v_hat}
         effort = actuator.apply(k, effort, context)
         v = beta.apply(k, v, context)
     return measured, out, effort, v
 
 
 #: the attacked links, in the order of :func:`dropped_counts`
-LINKS = ("sensor", "actuator", "beta")
+LINKS = ('sensor', 'actuator', 'beta')
 
 
 def dropped_counts(attacks) -> list:
     """The messages each link's attack chain has dropped so far (DoS), in :data:`LINKS` order."""
-    return [getattr(attacks[link], "dropped", 0) for link in LINKS]
+    return [getattr(attacks[link], 'dropped', 0) for link in LINKS]
 
 
 class StepError(RuntimeError):
@@ -132,27 +132,27 @@ class StepError(RuntimeError):
 
     def __init__(self, step, period, exc):
         frames = traceback.extract_tb(exc.__traceback__)
-        where = f" (raised at {frames[-1].filename}:{frames[-1].lineno}, in {frames[-1].name})" \
-            if frames else ""
-        super().__init__(f"the loop failed at step {step} (t = {step * period:g} s): "
-                         f"{type(exc).__name__}: {exc}{where}")
+        where = f' (raised at {frames[-1].filename}:{frames[-1].lineno}, in {frames[-1].name})' \
+            if frames else ''
+        super().__init__(f'the loop failed at step {step} (t = {step * period:g} s): '
+                         f'{type(exc).__name__}: {exc}{where}')
         self.step = step
 
 
 def divergence_reason(step, period) -> str:
     """``incomplete.reason`` of a run whose plant state became non-finite at ``step`` (the
     same words from ``simulate`` and from ``report`` of its log or of a ``run`` log)."""
-    return f"the plant state became non-finite at step {step} (t = {step * period:g} s)"
+    return f'the plant state became non-finite at step {step} (t = {step * period:g} s)'
 
 
 def mark_diverged(metrics, step, period, steps_logged, steps_expected) -> None:
     """A run whose plant state became non-finite at ``step`` is not a success, however finite
     its recorded steps: ``finite`` false and ``incomplete`` with its ``reason`` (``simulate``
     and ``report`` alike)."""
-    metrics["finite"] = False
-    metrics.setdefault("incomplete", {"steps_logged": steps_logged,
-                                      "steps_expected": steps_expected})
-    metrics["incomplete"]["reason"] = divergence_reason(step, period)
+    metrics['finite'] = False
+    metrics.setdefault('incomplete', {'steps_logged': steps_logged,
+                                      'steps_expected': steps_expected})
+    metrics['incomplete']['reason'] = divergence_reason(step, period)
 
 
 class TraceRecorder:
@@ -160,7 +160,7 @@ class TraceRecorder:
 
     def __init__(self, scenario, plant, steps):
         self.trace = Trace()
-        self.Q, self.plant = scenario["controller"]["Q"], plant
+        self.Q, self.plant = scenario['controller']['Q'], plant
 
     def record(self, k, x, measured, out, effort, v):
         trace, x_d = self.trace, out.reference
@@ -202,11 +202,11 @@ class MetricsRecorder:
     metrics are the same to the bit."""
 
     def __init__(self, scenario, plant, steps, error_dimension):
-        c = scenario["controller"]
-        self.Q, self.plant, self.rows = c["Q"], plant, 0
+        c = scenario['controller']
+        self.Q, self.plant, self.rows = c['Q'], plant, 0
         n, m = plant.n, plant.m
-        sizes = [len(c["initial_weights"][name]) if c["law"] in LEARNING_LAWS else 0
-                 for name in ("critic", "actor", "adversary")]
+        sizes = [len(c['initial_weights'][name]) if c['law'] in LEARNING_LAWS else 0
+                 for name in ('critic', 'actor', 'adversary')]
         self.bounds = (sizes[0], sizes[0] + sizes[1])
         self.state_error = np.empty((steps, n))
         self.effort = np.empty((steps, m))
@@ -217,7 +217,7 @@ class MetricsRecorder:
         self.v_hat = np.empty((steps, plant.p))
         self.residual = np.empty(steps)
         # g(x) g(x)' varies with x unless g is constant; every other Q is one matrix
-        self.varying = self.Q == "ggT" and not getattr(plant, "constant_gains", False)
+        self.varying = self.Q == 'ggT' and not getattr(plant, 'constant_gains', False)
         self.cost_weight = np.empty((steps, n, n)) if self.varying else None
         # the scalar kernel's steps, and F of each (the convergence block's sigma_bar reads it)
         self.scalar_steps, self.all_scalar = [], not self.varying
@@ -280,7 +280,7 @@ class MetricsRecorder:
             cost_weight = np.empty((rows, self.plant.n, self.plant.n))
             cost_weight[:] = state_weight(self.Q, self.plant, np.zeros(self.plant.n))
         metrics = compute_metrics(
-            scenario_name=scenario["name"], period=period, state_error=self.state_error[:rows],
+            scenario_name=scenario['name'], period=period, state_error=self.state_error[:rows],
             effort=self.effort[:rows], weight_times=np.arange(rows + 1) * period,
             weights=weights, cost_weights=cost_weight, critic=weights[-1, :a],
             actor=weights[-1, a:b], adversary=weights[-1, b:])
@@ -292,16 +292,16 @@ class MetricsRecorder:
         weights = self.weights[:rows + 1]
         drift = self.drift[:rows] if self.all_scalar else None
         return convergence_block(
-            controller=scenario["controller"], formulation=comp.formulation,
+            controller=scenario['controller'], formulation=comp.formulation,
             basis=learner_basis(comp), period=comp.period, time=np.arange(rows) * comp.period,
             measured=self.measured[:rows], error=self.error[:rows], u_hat=self.u_hat[:rows],
             v_hat=self.v_hat[:rows], residual=self.residual[:rows], weights=weights,
-            critic=weights[-1, :a], duration=scenario["timing"]["duration"], drift=drift)
+            critic=weights[-1, :a], duration=scenario['timing']['duration'], drift=drift)
 
 
 # overflow or NaN on the way to a diverged state is reported by the metrics (finite false,
 # incomplete), not by numpy warnings from deep inside the plant and the learning laws
-@np.errstate(over="ignore", invalid="ignore")
+@np.errstate(over='ignore', invalid='ignore')
 def simulate(scenario: dict, observer=None, *, trace=True, progress=None, components=None):
     """Run a resolved scenario in-process. Returns ``(metrics, trace, components)``.
 
@@ -319,7 +319,7 @@ def simulate(scenario: dict, observer=None, *, trace=True, progress=None, compon
     recorder = TraceRecorder(scenario, plant, comp.steps) if trace else \
         MetricsRecorder(scenario, plant, comp.steps, comp.formulation.dimension)
     record = recorder.record
-    effort_limit = scenario["controller"].get("effort_limit") or None
+    effort_limit = scenario['controller'].get('effort_limit') or None
     report_every = max(1, comp.steps // 200)
     for k in range(comp.steps):
         # what /joint_states carries: the reading, which the metrics are of (core/noise.py)
@@ -351,9 +351,9 @@ def simulate(scenario: dict, observer=None, *, trace=True, progress=None, compon
         kept.final = sim.output().copy()
     if progress is not None:
         progress(comp.steps if diverged_at is None else diverged_at)
-    metrics["weight_guard_events"] = controller.guard.events
-    metrics["convergence"] = recorder.convergence(scenario, comp)
-    metrics["detection"] = detection_block(scenario, controller, recorder_rows(recorder, kept),
+    metrics['weight_guard_events'] = controller.guard.events
+    metrics['convergence'] = recorder.convergence(scenario, comp)
+    metrics['detection'] = detection_block(scenario, controller, recorder_rows(recorder, kept),
                                            comp.period)
     if diverged_at is not None:
         # the loop stops, as the plant node does (exit 5)
@@ -369,23 +369,23 @@ def recorder_rows(recorder, trace):
 
 def detection_block(scenario, controller, steps, period):
     """SPEC §8 metrics ``detection`` from the controller's own monitor ({} without one)."""
-    monitor = getattr(controller, "monitor", None)
+    monitor = getattr(controller, 'monitor', None)
     if monitor is None:
         return {}
     return detection_metrics(monitor.names, monitor.record.alarms[:steps],
-                             attack_windows(scenario["attack"], period, steps), period)
+                             attack_windows(scenario['attack'], period, steps), period)
 
 
 def metrics_from_trace(scenario, trace, period):
     a = trace.arrays()
     n_rows = len(trace.time)
-    weights = np.hstack([a["critic"], a["actor"], a["adversary"]])
+    weights = np.hstack([a['critic'], a['actor'], a['adversary']])
     weight_times = np.arange(n_rows + 1) * period
     return compute_metrics(
-        scenario_name=scenario["name"], period=period, state_error=a["state_error"],
-        effort=a["effort"], weight_times=weight_times, weights=weights,
-        cost_weights=a["cost_weight"], critic=a["critic"][-1], actor=a["actor"][-1],
-        adversary=a["adversary"][-1])
+        scenario_name=scenario['name'], period=period, state_error=a['state_error'],
+        effort=a['effort'], weight_times=weight_times, weights=weights,
+        cost_weights=a['cost_weight'], critic=a['critic'][-1], actor=a['actor'][-1],
+        adversary=a['adversary'][-1])
 
 
 def convergence_from_trace(scenario, trace, comp):
@@ -393,14 +393,14 @@ def convergence_from_trace(scenario, trace, comp):
     a = trace.arrays()
     steps = len(trace.time)
     return convergence_block(
-        controller=scenario["controller"], formulation=comp.formulation,
-        basis=learner_basis(comp), period=comp.period, time=a["time"],
-        measured=a["measured"].reshape(steps, -1), error=a["error"].reshape(steps, -1),
-        u_hat=a["u_hat"].reshape(steps, -1), v_hat=a["v_hat"].reshape(steps, -1),
-        residual=a["residual"], weights=np.hstack([a["critic"], a["actor"], a["adversary"]]),
-        critic=a["critic"][-1], duration=scenario["timing"]["duration"])
+        controller=scenario['controller'], formulation=comp.formulation,
+        basis=learner_basis(comp), period=comp.period, time=a['time'],
+        measured=a['measured'].reshape(steps, -1), error=a['error'].reshape(steps, -1),
+        u_hat=a['u_hat'].reshape(steps, -1), v_hat=a['v_hat'].reshape(steps, -1),
+        residual=a['residual'], weights=np.hstack([a['critic'], a['actor'], a['adversary']]),
+        critic=a['critic'][-1], duration=scenario['timing']['duration'])
 
 
 def learner_basis(comp):
     """The learner's basis; None for a baseline law (SPEC §7), which has no critic to check."""
-    return getattr(comp.controller, "basis", None)
+    return getattr(comp.controller, 'basis', None)

@@ -89,17 +89,17 @@ def data_topic_qos_yaml() -> str:
 
 def simulation_metadata(scenario: dict, command_line=None) -> dict:
     """MCAP metadata records of a simulated log (see the module docstring)."""
-    run = {"command": "simulate"}
+    run = {'command': 'simulate'}
     if command_line is not None:
-        run["command_line"] = json.dumps([str(a) for a in command_line])
+        run['command_line'] = json.dumps([str(a) for a in command_line])
     return {
-        "rl_attack_control": {"version": __version__, "source": "simulate",
+        'rl_attack_control': {'version': __version__, 'source': 'simulate',
                               # simulate steps in lockstep whatever timing.mode says (that
                               # is run's choice): report reads the log as the lockstep run it is
-                              "mode": "lockstep", "time_source": "sim"},
-        "scenario": {"name": str(scenario["name"]),
-                     "yaml": yaml.safe_dump(scenario, sort_keys=False)},
-        "run": run,
+                              'mode': 'lockstep', 'time_source': 'sim'},
+        'scenario': {'name': str(scenario['name']),
+                     'yaml': yaml.safe_dump(scenario, sort_keys=False)},
+        'run': run,
     }
 
 
@@ -124,9 +124,9 @@ def simulate_to_mcap(scenario: dict, path, command_line=None, progress=None) -> 
 
     Node-health topics (``~/rejected``, ``~/sent_counts``, ``/plant/timing``) are not written.
     """
-    period = float(scenario["timing"]["period"])
-    joints = list(scenario["plant"]["joints"])
-    attacked = bool(scenario["attack"])
+    period = float(scenario['timing']['period'])
+    joints = list(scenario['plant']['joints'])
+    attacked = bool(scenario['attack'])
     command_topic = wire.CONTROLLER_COMMANDS if attacked else wire.COMMANDS
     comp = build(scenario)
     plant = comp.plant
@@ -134,8 +134,8 @@ def simulate_to_mcap(scenario: dict, path, command_line=None, progress=None) -> 
     # the plant reports in JointState.effort the effort it held over the period that ended at
     # step k (zeros at k = 0), when it has one input per joint
     reports_effort = plant.m == len(joints)
-    effort_limit = scenario["controller"].get("effort_limit") or None
-    held = {"effort": np.zeros(plant.m) if reports_effort else None}
+    effort_limit = scenario['controller'].get('effort_limit') or None
+    held = {'effort': np.zeros(plant.m) if reports_effort else None}
 
     with McapRunWriter(path, metadata=simulation_metadata(scenario, command_line)) as writer:
         log = _Log(writer)
@@ -144,10 +144,10 @@ def simulate_to_mcap(scenario: dict, path, command_line=None, progress=None) -> 
             stamp = wire.stamp_of(k, period)
             log.put(wire.CLOCK, messages.clock_cdr(k, period), stamp)
             log.put(wire.JOINT_STATES,
-                    messages.joint_state_cdr(joints, x, k, period, held["effort"]), stamp)
+                    messages.joint_state_cdr(joints, x, k, period, held['effort']), stamp)
             if attacked:
                 log.put(wire.TAMPERED_JOINT_STATES,
-                        messages.joint_state_cdr(joints, measured, k, period, held["effort"]), stamp)
+                        messages.joint_state_cdr(joints, measured, k, period, held['effort']), stamp)
             live, _ = convergence.update(out, measured)    # the node logs the warnings
             log.put(wire.DIAGNOSTICS, messages.sectioned_cdr(
                 messages.diagnostics_sections(out, convergence=live)), stamp)
@@ -162,20 +162,20 @@ def simulate_to_mcap(scenario: dict, path, command_line=None, progress=None) -> 
                     k, x, measured, out.effort, effort, v, dropped)), stamp)
             if reports_effort:
                 # the plant node reports the effort it applied: clipped to the torque limit
-                held["effort"] = saturate(effort, effort_limit)[0]
+                held['effort'] = saturate(effort, effort_limit)[0]
 
         metrics, trace, comp = simulate(scenario, observer, progress=progress, components=comp)
 
         steps_done = len(trace.time)
         final_step = steps_done
         stamp = wire.stamp_of(final_step, period)
-        reason = metrics.get("incomplete", {}).get("reason")
+        reason = metrics.get('incomplete', {}).get('reason')
         if reason is not None:
             # the diverged state is not logged (the plant node never publishes one): the log
             # says where the loop stopped, so that report's metrics say finite false as these do
-            writer.add_metadata("stop", {"step": str(steps_done), "state_non_finite": "true",
-                                         "reason": reason})
-        monitor = getattr(comp.controller, "monitor", None)
+            writer.add_metadata('stop', {'step': str(steps_done), 'state_non_finite': 'true',
+                                         'reason': reason})
+        monitor = getattr(comp.controller, 'monitor', None)
         if monitor is not None:
             # the controller's ~/detection of each step (published after its command)
             for row, k in enumerate(monitor.record.steps[:steps_done]):
@@ -185,7 +185,7 @@ def simulate_to_mcap(scenario: dict, path, command_line=None, progress=None) -> 
         final = np.asarray(trace.final, dtype=float)
         if np.all(np.isfinite(final)):
             log.put(wire.CLOCK, messages.clock_cdr(final_step, period), stamp)
-            final_msg = messages.joint_state_cdr(joints, final, final_step, period, held["effort"])
+            final_msg = messages.joint_state_cdr(joints, final, final_step, period, held['effort'])
             log.put(wire.JOINT_STATES, final_msg, stamp)
             if attacked:
                 log.put(wire.TAMPERED_JOINT_STATES, final_msg, stamp)

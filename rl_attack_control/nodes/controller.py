@@ -77,9 +77,9 @@ from .detection import DetectionReporter
 from .parameters import ConfigError
 from .process import console_main, run_node
 
-SAFETY_KINDS = ("saturated_steps", "guard_events", "stale_events", "stale_periods",
-                "non_finite_efforts")
-STALE_ACTIONS = ("zero", "hold")
+SAFETY_KINDS = ('saturated_steps', 'guard_events', 'stale_events', 'stale_periods',
+                'non_finite_efforts')
+STALE_ACTIONS = ('zero', 'hold')
 
 
 def observer_stride(rate, period, lockstep):
@@ -91,52 +91,52 @@ def observer_stride(rate, period, lockstep):
 
 
 class ControllerNode(SuiteNode):
-    node_name = "controller"
+    node_name = 'controller'
 
     def __init__(self):
         super().__init__(self.node_name)
         self.controller = self.comp.controller
-        limit = self.scenario["controller"].get("effort_limit")
-        effort_limit = self.declare("effort_limit", float(limit or 0.0))
+        limit = self.scenario['controller'].get('effort_limit')
+        effort_limit = self.declare('effort_limit', float(limit or 0.0))
         self.controller.effort_limit = effort_limit or None
-        self.stale_timeout = self.declare("stale_timeout", 5.0 * self.period)
-        self.on_stale = self.declare("on_stale")
+        self.stale_timeout = self.declare('stale_timeout', 5.0 * self.period)
+        self.on_stale = self.declare('on_stale')
         if self.on_stale not in STALE_ACTIONS:
             raise ConfigError(f"on_stale: expected one of {', '.join(STALE_ACTIONS)}, "
-                              f"got {self.on_stale!r}")
+                              f'got {self.on_stale!r}')
         self.watchdog = Watchdog(None if self.lockstep else self.stale_timeout)
         self.guard_seen = self.controller.guard.events
         self.declare_safety(SAFETY_KINDS)
         self.next_state = 0
         self.last_state = None
         self.convergence = ConvergenceMonitor.for_run(self.scenario, self.comp)
-        self.diagnostics_first = any(a["type"] == "worst_case" for a in self.scenario["attack"])
-        self.state_publish_rate = self.declare("state_publish_rate")
+        self.diagnostics_first = any(a['type'] == 'worst_case' for a in self.scenario['attack'])
+        self.state_publish_rate = self.declare('state_publish_rate')
         self.observer_stride = observer_stride(self.state_publish_rate, self.period,
                                                self.lockstep)
         self.next_observed = 0    # the first step whose observer topics go out
-        self.diag_pub = self.data_publisher(Float64MultiArray, "~/diagnostics")
-        self.weights_pub = self.data_publisher(Float64MultiArray, "~/weights")
-        self.reference_pub = self.data_publisher(JointState, "~/reference")
-        self.command_pub = self.data_publisher(Float64MultiArray, "effort_controller/commands")
+        self.diag_pub = self.data_publisher(Float64MultiArray, '~/diagnostics')
+        self.weights_pub = self.data_publisher(Float64MultiArray, '~/weights')
+        self.reference_pub = self.data_publisher(JointState, '~/reference')
+        self.command_pub = self.data_publisher(Float64MultiArray, 'effort_controller/commands')
         # SPEC §8: the scenario's detectors run in the controller's own step (core.detection)
-        monitor = getattr(self.controller, "monitor", None)
+        monitor = getattr(self.controller, 'monitor', None)
         self.detection = DetectionReporter(self, monitor) if monitor is not None else None
-        self.state_topic = self.resolve_topic_name("joint_states")
+        self.state_topic = self.resolve_topic_name('joint_states')
         self.start_when_matched(self.subscribe)
 
     def default_wait_for(self):
-        return ["effort_controller/commands=1"]
+        return ['effort_controller/commands=1']
 
     def subscribe(self):
-        self.loop_subscription(JointState, "joint_states", self.on_state)
-        self.get_logger().info(f"listening on {self.state_topic} ({self.mode})")
+        self.loop_subscription(JointState, 'joint_states', self.on_state)
+        self.get_logger().info(f'listening on {self.state_topic} ({self.mode})')
         if self.observer_stride > 1:
-            every = ("; ~/diagnostics every step (a worst_case attack reads its v_hat)"
-                     if self.diagnostics_first else "")
+            every = ('; ~/diagnostics every step (a worst_case attack reads its v_hat)'
+                     if self.diagnostics_first else '')
             self.get_logger().info(
-                f"~/weights, ~/reference and ~/diagnostics every {self.observer_stride} steps "
-                f"(state_publish_rate {self.state_publish_rate:g} Hz){every}")
+                f'~/weights, ~/reference and ~/diagnostics every {self.observer_stride} steps '
+                f'(state_publish_rate {self.state_publish_rate:g} Hz){every}')
         if self.watchdog.enabled:
             # armed by the first state: before it, the plant has not started, nothing is stale
             self.loop_timer(self.period, self.check_stale)
@@ -150,7 +150,7 @@ class ControllerNode(SuiteNode):
         if self.done:
             return
         waiting = time.monotonic() - max(self._waiting_since, self._last_state_at) >= PEER_GRACE
-        self.report_unpublished([self.state_topic] if waiting else [], f"step {self.next_state}")
+        self.report_unpublished([self.state_topic] if waiting else [], f'step {self.next_state}')
 
     def check_stale(self):
         if self.done:
@@ -159,22 +159,22 @@ class ControllerNode(SuiteNode):
         silent, started = self.watchdog.check(now)
         if not silent:
             return
-        self.count_safety("stale_periods")
+        self.count_safety('stale_periods')
         if started:
-            self.count_safety("stale_events")
-            self.report_status("WARN", f"no new state on {self.state_topic} for "
-                               f"{self.stale_timeout:g} s (stale_timeout): learning frozen, "
-                               + ("commanding zero effort" if self.on_stale == "zero" else
-                                  "no command (the plant holds the last one)"))
+            self.count_safety('stale_events')
+            self.report_status('WARN', f'no new state on {self.state_topic} for '
+                               f'{self.stale_timeout:g} s (stale_timeout): learning frozen, '
+                               + ('commanding zero effort' if self.on_stale == 'zero' else
+                                  'no command (the plant holds the last one)'))
         age = now - self.watchdog.last
-        key = "stale"
+        key = 'stale'
         if started or now - self._warned.get(key, -1e9) >= 5.0:
             self._warned[key] = now
             self.get_logger().warning(
-                f"stale state: nothing new on {self.state_topic} for {age:.2f} s (last step "
-                f"{self.last_state}); " + ("publishing zero effort" if self.on_stale == "zero"
-                                          else "holding (publishing nothing)"))
-        if self.on_stale == "zero":
+                f'stale state: nothing new on {self.state_topic} for {age:.2f} s (last step '
+                f'{self.last_state}); ' + ('publishing zero effort' if self.on_stale == 'zero'
+                                          else 'holding (publishing nothing)'))
+        if self.on_stale == 'zero':
             self.send(self.command_pub, messages.effort_cdr(np.zeros(self.m)))
 
     def on_state(self, msg):
@@ -183,9 +183,9 @@ class ControllerNode(SuiteNode):
             return
         step, x, _ = accepted
         if self.watchdog.feed(self.loop_now()):
-            text = f"fresh state on {self.state_topic} again at step {step}: resuming"
+            text = f'fresh state on {self.state_topic} again at step {step}: resuming'
             self.get_logger().info(text)
-            self.report_status("OK", text)
+            self.report_status('OK', text)
         if step >= self.steps:
             self.end(step)
             return
@@ -231,7 +231,7 @@ class ControllerNode(SuiteNode):
         live, warnings = self.convergence.update(out, x)
         for text in warnings:
             self.get_logger().warning(text)
-            self.report_status("WARN", text, topic="convergence")
+            self.report_status('WARN', text, topic='convergence')
         return live
 
     def check_safety(self, step, out):
@@ -240,26 +240,26 @@ class ControllerNode(SuiteNode):
         if not np.all(np.isfinite(effort)):
             # a huge state can overflow the policy: command zero, as a controller that fails is
             # deactivated in ros2_control (and its effort interface written to zero)
-            self.count_safety("non_finite_efforts")
-            text = (f"the effort of step {step} is non-finite ({np.asarray(effort).tolist()}): "
-                    f"commanding zero instead")
-            if self.warn_throttled("non_finite", text):
-                self.report_status("ERROR", text)
+            self.count_safety('non_finite_efforts')
+            text = (f'the effort of step {step} is non-finite ({np.asarray(effort).tolist()}): '
+                    f'commanding zero instead')
+            if self.warn_throttled('non_finite', text):
+                self.report_status('ERROR', text)
             effort = np.zeros(self.m)
         if out.saturated:
-            self.count_safety("saturated_steps")
-            self.warn_throttled("saturated", f"effort clipped to the effort limit "
-                                f"{self.controller.effort_limit:g} at step {step} "
+            self.count_safety('saturated_steps')
+            self.warn_throttled('saturated', f'effort clipped to the effort limit '
+                                f'{self.controller.effort_limit:g} at step {step} '
                                 f"[{self._safety['saturated_steps']} step(s) so far]")
         events = self.controller.guard.events
         if events != self.guard_seen:
-            self.count_safety("guard_events", total=events)
-            text = (f"weight guard acted in the update of step {step}: {events - self.guard_seen} "
-                    f"intervention(s) (max_weight_norm "
-                    f"{self.controller.guard.max_norm:g}; {events} so far)")
+            self.count_safety('guard_events', total=events)
+            text = (f'weight guard acted in the update of step {step}: {events - self.guard_seen} '
+                    f'intervention(s) (max_weight_norm '
+                    f'{self.controller.guard.max_norm:g}; {events} so far)')
             self.guard_seen = events
-            if self.warn_throttled("guard", text):
-                self.report_status("WARN", text)
+            if self.warn_throttled('guard', text):
+                self.report_status('WARN', text)
         return effort
 
     def end(self, step):
@@ -268,8 +268,8 @@ class ControllerNode(SuiteNode):
         self.send(self.weights_pub, messages.sectioned_cdr(
             messages.weights_sections(step, c.critic, c.actor, c.adversary,
                                       guard_events=c.guard.events)))
-        self.get_logger().info(f"done at step {step}; weight guard events: {c.guard.events}")
-        self.command_zero("the run is done")
+        self.get_logger().info(f'done at step {step}; weight guard events: {c.guard.events}')
+        self.command_zero('the run is done')
         self.finish()
 
     def command_zero(self, why):
@@ -279,11 +279,11 @@ class ControllerNode(SuiteNode):
         if self.lockstep:
             return
         self.send(self.command_pub, messages.effort_cdr(np.zeros(self.m)))
-        self.get_logger().info(f"{why}: commanded zero effort on {self.command_pub.topic_name}")
+        self.get_logger().info(f'{why}: commanded zero effort on {self.command_pub.topic_name}')
 
     def publish_stop_status(self):
         try:
-            self.command_zero("stopped")
+            self.command_zero('stopped')
         finally:
             super().publish_stop_status()
 
@@ -292,5 +292,5 @@ def main(args=None):
     return run_node(ControllerNode, args)
 
 
-if __name__ == "__main__":
+if __name__ == '__main__':
     console_main(ControllerNode)

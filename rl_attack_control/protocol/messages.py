@@ -45,11 +45,11 @@ from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 from . import cdr, wire
 
 NS = 10 ** 9
-STEP_TAG = "step:"
+STEP_TAG = 'step:'
 
 #: why a message was refused (the keys of every node's ``~/rejected``)
-REASONS = ("empty", "malformed", "wrong_size", "non_finite", "joint_names",
-           "stale", "duplicate", "future", "unexpected")
+REASONS = ('empty', 'malformed', 'wrong_size', 'non_finite', 'joint_names',
+           'stale', 'duplicate', 'future', 'unexpected')
 
 
 class Rejected(ValueError):
@@ -58,7 +58,7 @@ class Rejected(ValueError):
     def __init__(self, reason, field, detail):
         assert reason in REASONS, reason
         self.reason, self.field, self.detail = reason, field, detail
-        super().__init__(f"{reason}: {field}: {detail}")
+        super().__init__(f'{reason}: {field}: {detail}')
 
 
 # ---------------------------------------------------------------------------- time
@@ -129,32 +129,32 @@ def parse_sectioned(msg: Float64MultiArray, expected=None, *, finite=True) -> di
     except (AttributeError, TypeError, ValueError):
         # another type on a topic the suite reads (a robot's own latched /safety Bool): the
         # recorder subscribes to whatever type the graph offers there
-        raise Rejected("malformed", "type", f"not a Float64MultiArray: {type(msg).__name__}") \
+        raise Rejected('malformed', 'type', f'not a Float64MultiArray: {type(msg).__name__}') \
             from None
     if not dims and data.size == 0:
-        raise Rejected("empty", "layout.dim", "no sections and no data")
+        raise Rejected('empty', 'layout.dim', 'no sections and no data')
     if not dims:
-        raise Rejected("malformed", "layout.dim", "a sectioned array needs its sections in layout.dim")
+        raise Rejected('malformed', 'layout.dim', 'a sectioned array needs its sections in layout.dim')
     labels = [d.label for d in dims]
     sizes = [int(d.size) for d in dims]
     if sum(sizes) != data.size:
-        raise Rejected("wrong_size", "data", f"sections add up to {sum(sizes)} values, data has {data.size}")
+        raise Rejected('wrong_size', 'data', f'sections add up to {sum(sizes)} values, data has {data.size}')
     if expected is not None and tuple(labels[:len(expected)]) != tuple(expected):
-        raise Rejected("malformed", "layout.dim",
-                       f"expected sections {list(expected)}, got {labels}")
+        raise Rejected('malformed', 'layout.dim',
+                       f'expected sections {list(expected)}, got {labels}')
     if finite and not np.all(np.isfinite(data)):
         # walk the sections by position: a label given twice would hide the first in a dict
         ends = np.cumsum(sizes)
         bad = next(lab for lab, end, size in zip(labels, ends, sizes)
                    if not np.all(np.isfinite(data[end - size:end])))
-        raise Rejected("non_finite", f"data[{bad}]", "contains NaN or inf")
+        raise Rejected('non_finite', f'data[{bad}]', 'contains NaN or inf')
     return wire.unpack_sections(labels, sizes, data)
 
 
 def section_step(sections: dict) -> int:
-    step = sections.get("step")
+    step = sections.get('step')
     if step is None or step.size != 1 or not float(step[0]).is_integer():
-        raise Rejected("malformed", "data[step]", "the first section must be one integer step")
+        raise Rejected('malformed', 'data[step]', 'the first section must be one integer step')
     return int(step[0])
 
 
@@ -164,42 +164,42 @@ def effort_array(values, step=None) -> Float64MultiArray:
     msg.data = _floats(values)
     if step is not None:
         n = len(msg.data)
-        msg.layout.dim = [MultiArrayDimension(label=f"{STEP_TAG}{int(step)}", size=n, stride=n)]
+        msg.layout.dim = [MultiArrayDimension(label=f'{STEP_TAG}{int(step)}', size=n, stride=n)]
     return msg
 
 
 def effort_cdr(values, step=None) -> bytes:
     """:func:`effort_array` as CDR bytes (:mod:`.cdr`)."""
     data = np.asarray(values, dtype=float).reshape(-1)
-    dims = () if step is None else [(f"{STEP_TAG}{int(step)}", data.size, data.size)]
+    dims = () if step is None else [(f'{STEP_TAG}{int(step)}', data.size, data.size)]
     return cdr.encode_float64_multi_array(data, dims)
 
 
-def parse_effort(msg: Float64MultiArray, size: int, field="data"):
+def parse_effort(msg: Float64MultiArray, size: int, field='data'):
     """-> ``(step or None, values)``; checks emptiness, length, finiteness and the tag."""
     data = np.asarray(msg.data, dtype=float)
     if data.size == 0:
-        raise Rejected("empty", field, "no values")
+        raise Rejected('empty', field, 'no values')
     if data.size != size:
-        raise Rejected("wrong_size", field, f"expected {size} value(s), got {data.size}")
+        raise Rejected('wrong_size', field, f'expected {size} value(s), got {data.size}')
     if not np.all(np.isfinite(data)):
-        raise Rejected("non_finite", field, f"contains NaN or inf: {data.tolist()}")
+        raise Rejected('non_finite', field, f'contains NaN or inf: {data.tolist()}')
     if msg.layout.data_offset != 0:
-        raise Rejected("malformed", "layout.data_offset", f"must be 0, got {msg.layout.data_offset}")
+        raise Rejected('malformed', 'layout.data_offset', f'must be 0, got {msg.layout.data_offset}')
     step = None
     dims = list(msg.layout.dim)
     if dims:
         label = dims[0].label
         if len(dims) != 1 or not label.startswith(STEP_TAG):
-            raise Rejected("malformed", "layout.dim",
+            raise Rejected('malformed', 'layout.dim',
                            f"expected no layout or one dimension labelled '{STEP_TAG}<k>', got "
-                           f"{[d.label for d in dims]}")
+                           f'{[d.label for d in dims]}')
         try:
             step = int(label[len(STEP_TAG):])
         except ValueError:
-            raise Rejected("malformed", "layout.dim[0].label", f"bad step tag {label!r}") from None
+            raise Rejected('malformed', 'layout.dim[0].label', f'bad step tag {label!r}') from None
         if step < 0:
-            raise Rejected("malformed", "layout.dim[0].label", f"negative step {step}")
+            raise Rejected('malformed', 'layout.dim[0].label', f'negative step {step}')
     return step, data
 
 
@@ -234,43 +234,43 @@ def parse_joint_state(msg: JointState, joints, n: int, period: float, origin_ns:
     pos = np.asarray(msg.position, dtype=float)
     vel = np.asarray(msg.velocity, dtype=float)
     if not names and pos.size == 0 and vel.size == 0:
-        raise Rejected("empty", "name", "no joints, no positions")
+        raise Rejected('empty', 'name', 'no joints, no positions')
     in_order = names == list(joints)       # the suite's own messages: no search, no reindexing
     if not in_order:
         if len(set(names)) != len(names):
-            raise Rejected("joint_names", "name", f"repeated joint names {names}")
+            raise Rejected('joint_names', 'name', f'repeated joint names {names}')
         missing = [j for j in joints if j not in names]
         if missing:
-            raise Rejected("joint_names", "name", f"missing {missing} (expected {list(joints)}, "
-                           f"got {names})")
+            raise Rejected('joint_names', 'name', f'missing {missing} (expected {list(joints)}, '
+                           f'got {names})')
     count = len(names)
     if pos.size != count:
-        raise Rejected("wrong_size", "position", f"expected {count} value(s), got {pos.size}")
+        raise Rejected('wrong_size', 'position', f'expected {count} value(s), got {pos.size}')
     need_velocity = n == 2 * len(joints)
     if need_velocity and vel.size != count:
-        raise Rejected("wrong_size", "velocity", f"expected {count} value(s), got {vel.size}")
+        raise Rejected('wrong_size', 'velocity', f'expected {count} value(s), got {vel.size}')
     if not need_velocity and vel.size not in (0, count):
-        raise Rejected("wrong_size", "velocity", f"expected 0 or {count} value(s), got {vel.size}")
+        raise Rejected('wrong_size', 'velocity', f'expected 0 or {count} value(s), got {vel.size}')
     if len(msg.effort) not in (0, count):
-        raise Rejected("wrong_size", "effort", f"expected 0 or {count} value(s), got {len(msg.effort)}")
+        raise Rejected('wrong_size', 'effort', f'expected 0 or {count} value(s), got {len(msg.effort)}')
     order = None if in_order else [names.index(j) for j in joints]
     if order is not None:
         pos = pos[order]
     if not np.isfinite(pos).all():
-        raise Rejected("non_finite", "position", f"contains NaN or inf: {pos.tolist()}")
+        raise Rejected('non_finite', 'position', f'contains NaN or inf: {pos.tolist()}')
     if need_velocity:
         if order is not None:
             vel = vel[order]
         if not np.isfinite(vel).all():
-            raise Rejected("non_finite", "velocity", f"contains NaN or inf: {vel.tolist()}")
+            raise Rejected('non_finite', 'velocity', f'contains NaN or inf: {vel.tolist()}')
         x = wire.joints_to_state(pos, vel, joints)
     else:
         x = pos.copy()         # never a view of the message's buffer
     if x.size != n:
-        raise Rejected("wrong_size", "position", f"state has {x.size} values, the plant {n}")
+        raise Rejected('wrong_size', 'position', f'state has {x.size} values, the plant {n}')
     stamp = msg.header.stamp
     if stamp.nanosec >= NS:
-        raise Rejected("malformed", "header.stamp.nanosec", f"{stamp.nanosec} >= 1e9")
+        raise Rejected('malformed', 'header.stamp.nanosec', f'{stamp.nanosec} >= 1e9')
     effort = None
     if len(msg.effort):
         effort = np.asarray(msg.effort, dtype=float)
@@ -294,10 +294,10 @@ def diagnostics_sections(control_step, effort=None, convergence=None) -> list:
     """
     c = control_step
     values = {
-        "step": c.step, "residual": c.residual, "u_hat": c.u_hat, "v_hat": c.v_hat,
-        "feedforward": c.feedforward, "probing": c.probing, "error": c.error,
-        "state_error": c.state_error, "effort": c.effort if effort is None else effort,
-        "guard_events": c.guard_events, "saturated": 1.0 if c.saturated else 0.0,
+        'step': c.step, 'residual': c.residual, 'u_hat': c.u_hat, 'v_hat': c.v_hat,
+        'feedforward': c.feedforward, 'probing': c.probing, 'error': c.error,
+        'state_error': c.state_error, 'effort': c.effort if effort is None else effort,
+        'guard_events': c.guard_events, 'saturated': 1.0 if c.saturated else 0.0,
     }
     sections = [(name, values[name]) for name in wire.DIAGNOSTICS_SECTIONS]
     if convergence is not None:
@@ -323,9 +323,9 @@ def weights_sections(step, critic, actor, adversary, guard_events=None) -> list:
     diagnostics of step k count those before step k's update, so without it a log cannot tell
     whether the guard acted in the update of step N - 1; a trailing section leaves
     :func:`parse_weights` (and older readers) unchanged."""
-    sections = [("step", step), ("critic", critic), ("actor", actor), ("adversary", adversary)]
+    sections = [('step', step), ('critic', critic), ('actor', actor), ('adversary', adversary)]
     if guard_events is not None:
-        sections.append(("guard_events", guard_events))
+        sections.append(('guard_events', guard_events))
     return sections
 
 
@@ -335,7 +335,7 @@ def weights(step, critic, actor, adversary, guard_events=None) -> Float64MultiAr
 
 
 def parse_weights(msg) -> dict:
-    return parse_sectioned(msg, ("step", "critic", "actor", "adversary"))
+    return parse_sectioned(msg, ('step', 'critic', 'actor', 'adversary'))
 
 
 # ---------------------------------------------------------------------------- attacker
@@ -347,9 +347,9 @@ def injected_sections(step, sensor_true, sensor_out, actuator_true, actuator_out
     ``dropped``: cumulative DoS drops per link, ``[sensor, actuator, beta]`` (AttackChain.dropped
     after step k), so one message per step says both how many and whether this step dropped.
     """
-    values = {"step": step, "sensor_true": sensor_true, "sensor_out": sensor_out,
-              "actuator_true": actuator_true, "actuator_out": actuator_out,
-              "beta_out": beta_out, "dropped": dropped}
+    values = {'step': step, 'sensor_true': sensor_true, 'sensor_out': sensor_out,
+              'actuator_true': actuator_true, 'actuator_out': actuator_out,
+              'beta_out': beta_out, 'dropped': dropped}
     return [(name, values[name]) for name in wire.INJECTED_SECTIONS]
 
 
@@ -361,7 +361,7 @@ def injected(*args) -> Float64MultiArray:
 def injected_from_chains(step, chains, sensor_true, sensor_out, actuator_true, actuator_out,
                          beta_out) -> list:
     """:func:`injected_sections` with the drop counts read from the attack ``chains``."""
-    dropped = [chains[link].dropped for link in ("sensor", "actuator", "beta")]
+    dropped = [chains[link].dropped for link in ('sensor', 'actuator', 'beta')]
     return injected_sections(step, sensor_true, sensor_out, actuator_true, actuator_out,
                              beta_out, dropped)
 
@@ -374,12 +374,12 @@ def parse_injected(msg) -> dict:
 
 def counters(step, counts: dict) -> Float64MultiArray:
     """``~/rejected`` and ``~/sent_counts``: sections ``step`` then one 1-value section per key."""
-    return sectioned_array([("step", step)] + [(str(k), float(v)) for k, v in counts.items()])
+    return sectioned_array([('step', step)] + [(str(k), float(v)) for k, v in counts.items()])
 
 
 def parse_counters(msg) -> tuple[int, dict]:
     """``(step, {name: value})`` of a counters message (``~/sent_counts``, ``~/rejected``,
     ``~/safety``, the recorder's progress); every value finite."""
-    sections = parse_sectioned(msg, ("step",))
+    sections = parse_sectioned(msg, ('step',))
     step = section_step(sections)
-    return step, {k: float(v[0]) for k, v in sections.items() if k != "step" and v.size == 1}
+    return step, {k: float(v[0]) for k, v in sections.items() if k != 'step' and v.size == 1}

@@ -31,30 +31,30 @@ from __future__ import annotations
 
 import numpy as np
 
-JOINT_STATES = "/joint_states"
-COMMANDS = "/effort_controller/commands"
-ADVERSARIAL_INPUT = "/plant/adversarial_input"
-CLOCK = "/clock"
-REFERENCE = "/controller/reference"
-WEIGHTS = "/controller/weights"
-DIAGNOSTICS = "/controller/diagnostics"
-TAMPERED_JOINT_STATES = "/attacker/joint_states"
-CONTROLLER_COMMANDS = "/controller/commands"
-INJECTED = "/attacker/injected"
-DETECTION = "/controller/detection"
+JOINT_STATES = '/joint_states'
+COMMANDS = '/effort_controller/commands'
+ADVERSARIAL_INPUT = '/plant/adversarial_input'
+CLOCK = '/clock'
+REFERENCE = '/controller/reference'
+WEIGHTS = '/controller/weights'
+DIAGNOSTICS = '/controller/diagnostics'
+TAMPERED_JOINT_STATES = '/attacker/joint_states'
+CONTROLLER_COMMANDS = '/controller/commands'
+INJECTED = '/attacker/injected'
+DETECTION = '/controller/detection'
 #: the loop's own links, states and commands (the rest is for observers): a realtime recorder
 #: must never lose these, and the error and cost metrics are computed from them
 CONTROL_LINKS = (JOINT_STATES, COMMANDS, ADVERSARIAL_INPUT, TAMPERED_JOINT_STATES,
                  CONTROLLER_COMMANDS)
 
-DIAGNOSTICS_SECTIONS = ("step", "residual", "u_hat", "v_hat", "feedforward", "probing", "error",
-                        "state_error", "effort", "guard_events", "saturated")
+DIAGNOSTICS_SECTIONS = ('step', 'residual', 'u_hat', 'v_hat', 'feedforward', 'probing', 'error',
+                        'state_error', 'effort', 'guard_events', 'saturated')
 #: trailing sections of /controller/diagnostics: the live convergence diagnostics
 #: (core.live_convergence); a reader that expects DIAGNOSTICS_SECTIONS only reads them as extras
-CONVERGENCE_SECTIONS = ("excitation", "excitation_min", "outside_basis_domain",
-                        "outside_basis_domain_s", "critic_min_eigenvalue")
-INJECTED_SECTIONS = ("step", "sensor_true", "sensor_out", "actuator_true", "actuator_out",
-                     "beta_out", "dropped")
+CONVERGENCE_SECTIONS = ('excitation', 'excitation_min', 'outside_basis_domain',
+                        'outside_basis_domain_s', 'critic_min_eigenvalue')
+INJECTED_SECTIONS = ('step', 'sensor_true', 'sensor_out', 'actuator_true', 'actuator_out',
+                     'beta_out', 'dropped')
 
 
 def pack_sections(sections):
@@ -72,7 +72,7 @@ def unpack_sections(labels, sizes, data):
     """Inverse of :func:`pack_sections`; raises ValueError if sizes and data disagree."""
     data = np.asarray(data, dtype=float)
     if sum(sizes) != data.size:
-        raise ValueError(f"sections add up to {sum(sizes)} values, data has {data.size}")
+        raise ValueError(f'sections add up to {sum(sizes)} values, data has {data.size}')
     out, start = {}, 0
     for label, size in zip(labels, sizes):
         out[label] = data[start:start + size]
