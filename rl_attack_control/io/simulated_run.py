@@ -1,4 +1,5 @@
-"""``rl-attack-control simulate --out RUN.mcap``: the in-process loop, logged like ``run``.
+"""
+``rl-attack-control simulate --out RUN.mcap``: the in-process loop, logged like ``run``.
 
 :func:`simulate_to_mcap` runs :func:`rl_attack_control.core.simulation.simulate` with an
 observer that writes, at every step, the messages the node suite publishes for that step, built
@@ -37,18 +38,19 @@ Differences from a ``run`` log, by design:
   timestamp (wall clock);
 - channel QoS metadata is the QoS the nodes offer on their data topics
   (:data:`rl_attack_control.protocol.qos.CONTROL_QOS`: reliable, volatile, keep_last 1000, as
-  :func:`~rl_attack_control.io.mcap.qos_yaml.qos_profile_yaml` writes it), where ``run`` records what
-  DDS reports for the remote publishers (history ``unknown``, depth 0);
+  :func:`~rl_attack_control.io.mcap.qos_yaml.qos_profile_yaml` writes it), where ``run`` records
+  what DDS reports for the remote publishers (history ``unknown``, depth 0);
 - if the state becomes non-finite (``simulate`` stops), the non-finite state is not written (the
   plant node would not publish it either) but the final weights still are, so ``report``
   recomputes the same metrics as ``simulate``.
 
 Bytes: every message is built by the byte builders of :mod:`rl_attack_control.protocol.messages`
-(``*_cdr``, on :mod:`rl_attack_control.protocol.cdr`), the ones the nodes publish, so the logged bytes
-equal a ``run``'s bytes and the same scenario always gives the same file contents. They equal
-:func:`~..protocol.serialization.canonical_cdr` of the message objects: rclpy's ``serialize_message`` (what
-:func:`~rl_attack_control.protocol.serialization.serialize` returns) leaves the CDR alignment padding
-uninitialised (heap garbage); :func:`~rl_attack_control.protocol.serialization.canonical_cdr` zeroes it
+(``*_cdr``, on :mod:`rl_attack_control.protocol.cdr`), the ones the nodes publish, so the logged
+bytes equal a ``run``'s bytes and the same scenario always gives the same file contents. They equal
+:func:`~..protocol.serialization.canonical_cdr` of the message objects: rclpy's
+``serialize_message`` (what :func:`~rl_attack_control.protocol.serialization.serialize` returns)
+leaves the CDR alignment padding uninitialised (heap garbage);
+:func:`~rl_attack_control.protocol.serialization.canonical_cdr` zeroes it
 (``test/unit/test_cdr.py``).
 
 The DoS drop counts of ``/attacker/injected`` are those of ``simulate``'s own attack chains,
@@ -66,16 +68,16 @@ import json
 import numpy as np
 import yaml
 
-from .. import __version__
-from ..protocol import messages, wire
-from ..protocol.qos import CONTROL_QOS
-from ..core.detection import detection_sections
-from ..core.safety import saturate
-from ..core.live_convergence import ConvergenceMonitor
-from ..core.scenario import build
-from ..core.simulation import simulate
 from .mcap.qos_yaml import qos_profile_yaml
 from .mcap.writer import McapRunWriter
+from .. import __version__
+from ..core.detection import detection_sections
+from ..core.live_convergence import ConvergenceMonitor
+from ..core.safety import saturate
+from ..core.scenario import build
+from ..core.simulation import simulate
+from ..protocol import messages, wire
+from ..protocol.qos import CONTROL_QOS
 
 
 def data_topic_qos_yaml() -> str:
@@ -111,14 +113,21 @@ class _Log:
         self.qos = data_topic_qos_yaml()
 
     def put(self, topic, data: bytes, stamp_ns):
-        """``data``: the message's CDR bytes, from the byte builders the nodes publish with."""
+        """
+        Write ``data`` to ``topic`` at ``stamp_ns``.
+
+        ``data``: the message's CDR bytes, from the byte builders the nodes publish with.
+        """
         if not self.writer.has_topic(topic):
             self.writer.add_topic(topic, wire.TOPIC_TYPES[topic], self.qos)
         self.writer.write(topic, data, stamp_ns, stamp_ns)
 
 
 def simulate_to_mcap(scenario: dict, path, command_line=None, progress=None) -> dict:
-    """Run ``scenario`` (resolved, as :func:`load_scenario` returns it) in-process and write the
+    """
+    Run ``scenario`` in-process and write its MCAP log to ``path``.
+
+    Run ``scenario`` (resolved, as :func:`load_scenario` returns it) in-process and write the
     MCAP log of the module docstring to ``path``. Returns ``simulate``'s SPEC §4 metrics.
     ``progress(steps_done)`` as :func:`~..core.simulation.simulate` calls it.
 
@@ -147,13 +156,15 @@ def simulate_to_mcap(scenario: dict, path, command_line=None, progress=None) -> 
                     messages.joint_state_cdr(joints, x, k, period, held['effort']), stamp)
             if attacked:
                 log.put(wire.TAMPERED_JOINT_STATES,
-                        messages.joint_state_cdr(joints, measured, k, period, held['effort']), stamp)
+                        messages.joint_state_cdr(joints, measured, k, period, held['effort']),
+                        stamp)
             live, _ = convergence.update(out, measured)    # the node logs the warnings
             log.put(wire.DIAGNOSTICS, messages.sectioned_cdr(
                 messages.diagnostics_sections(out, convergence=live)), stamp)
             log.put(wire.WEIGHTS, messages.sectioned_cdr(
                 messages.weights_sections(k, out.critic, out.actor, out.adversary)), stamp)
-            log.put(wire.REFERENCE, messages.joint_state_cdr(joints, out.reference, k, period), stamp)
+            log.put(wire.REFERENCE, messages.joint_state_cdr(joints, out.reference, k, period),
+                    stamp)
             log.put(command_topic, messages.effort_cdr(out.effort, k), stamp)
             if attacked:
                 log.put(wire.COMMANDS, messages.effort_cdr(effort, k), stamp)

@@ -1,4 +1,5 @@
-"""``controller`` node: the actor-critic-adversary learner, :class:`core.controller.Controller`.
+"""
+``controller`` node: the actor-critic-adversary learner, :class:`core.controller.Controller`.
 
 Subscribes ``joint_states`` (the measured state; remapped to ``/attacker/joint_states`` when an
 attacker sits in between). For each JointState of step k < N it runs ``Controller.step(k, x)``
@@ -68,14 +69,14 @@ import numpy as np
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
-from ..protocol import messages
-from ..core.live_convergence import ConvergenceMonitor
-from ..core.safety import Watchdog
-from ..protocol.robot_wire import time_origin_section
 from .base import PEER_GRACE, SuiteNode
 from .detection import DetectionReporter
 from .parameters import ConfigError
 from .process import console_main, run_node
+from ..core.live_convergence import ConvergenceMonitor
+from ..core.safety import Watchdog
+from ..protocol import messages
+from ..protocol.robot_wire import time_origin_section
 
 SAFETY_KINDS = ('saturated_steps', 'guard_events', 'stale_events', 'stale_periods',
                 'non_finite_efforts')
@@ -83,8 +84,12 @@ STALE_ACTIONS = ('zero', 'hold')
 
 
 def observer_stride(rate, period, lockstep):
-    """Steps between two publications of the observer topics: every step in lockstep or at
-    rate 0, else the whole number of periods that keeps them at or above ``rate``."""
+    """
+    Return the steps between two publications of the observer topics.
+
+    Steps between two publications of the observer topics: every step in lockstep or at
+    rate 0, else the whole number of periods that keeps them at or above ``rate``.
+    """
     if lockstep or rate <= 0.0:
         return 1
     return max(1, int(math.floor(1.0 / (rate * period) + 1e-9)))
@@ -145,8 +150,12 @@ class ControllerNode(SuiteNode):
             self.create_timer(1.0, self.check_peers)
 
     def check_peers(self):
-        """Lockstep: report a state that nothing publishes any more (the plant or attacker died:
-        the controller would wait for it for ever, silently)."""
+        """
+        Report a state that nothing publishes any more (lockstep).
+
+        Lockstep: report a state that nothing publishes any more (the plant or attacker died:
+        the controller would wait for it for ever, silently).
+        """
         if self.done:
             return
         waiting = time.monotonic() - max(self._waiting_since, self._last_state_at) >= PEER_GRACE
@@ -173,7 +182,7 @@ class ControllerNode(SuiteNode):
             self.get_logger().warning(
                 f'stale state: nothing new on {self.state_topic} for {age:.2f} s (last step '
                 f'{self.last_state}); ' + ('publishing zero effort' if self.on_stale == 'zero'
-                                          else 'holding (publishing nothing)'))
+                                           else 'holding (publishing nothing)'))
         if self.on_stale == 'zero':
             self.send(self.command_pub, messages.effort_cdr(np.zeros(self.m)))
 
@@ -189,11 +198,13 @@ class ControllerNode(SuiteNode):
         if step >= self.steps:
             self.end(step)
             return
-        self.when_links_ready([(self.command_pub, self.state_topic)], lambda: self.compute(step, x))
+        self.when_links_ready([(self.command_pub, self.state_topic)],
+                              lambda: self.compute(step, x))
 
     def compute(self, step, x):
         out = self.controller.step(step, x)
         effort = self.check_safety(step, out)
+
         # the command first: the plant waits for it; the rest only goes to observers, and is
         # encoded after it (but a worst_case attacker needs step k's diagnostics with step k's
         # command: in realtime it acts on the command as it comes, so there they go first)
@@ -226,8 +237,12 @@ class ControllerNode(SuiteNode):
             self.detection.publish()
 
     def watch_convergence(self, out, x):
-        """The live convergence sections of this step; their warnings, once a run each, logged
-        and WARN on /diagnostics (core.live_convergence)."""
+        """
+        Return the live convergence sections of this step, reporting their warnings.
+
+        The live convergence sections of this step; their warnings, once a run each, logged
+        and WARN on /diagnostics (core.live_convergence).
+        """
         live, warnings = self.convergence.update(out, x)
         for text in warnings:
             self.get_logger().warning(text)
@@ -273,9 +288,13 @@ class ControllerNode(SuiteNode):
         self.finish()
 
     def command_zero(self, why):
-        """Realtime: one zero-effort command (untagged), as ros2_control's effort controllers
+        """
+        Command zero effort once (realtime only).
+
+        Realtime: one zero-effort command (untagged), as ros2_control's effort controllers
         write when deactivated: a robot's JointGroupEffortController would otherwise hold the
-        last effort after this node is gone. Lockstep: nothing (the plant has ended or waits)."""
+        last effort after this node is gone. Lockstep: nothing (the plant has ended or waits).
+        """
         if self.lockstep:
             return
         self.send(self.command_pub, messages.effort_cdr(np.zeros(self.m)))

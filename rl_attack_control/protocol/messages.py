@@ -1,4 +1,5 @@
-"""Core numbers <-> ROS messages, shared by the nodes and by ``simulate --out``.
+"""
+Core numbers <-> ROS messages, shared by the nodes and by ``simulate --out``.
 
 Everything here is exact: float64 values are copied into the messages' float64 fields
 unchanged (CDR carries IEEE doubles bit for bit), and time is the integer step index
@@ -7,7 +8,8 @@ never a float rebuilt from seconds.
 
 Message layouts (topic names: :mod:`rl_attack_control.protocol.wire`):
 
-``sensor_msgs/JointState`` (``/joint_states``, ``/attacker/joint_states``, ``/controller/reference``)
+``sensor_msgs/JointState`` (``/joint_states``, ``/attacker/joint_states``,
+``/controller/reference``)
     ``header.stamp`` = k T, ``name`` = the joints, ``position``/``velocity`` =
     :func:`wire.state_to_joints` of the state (x = [q; qd] when n = 2 * joints, else position = x
     and velocity empty). ``effort`` is empty, or one value per joint when given: the plant puts
@@ -36,8 +38,8 @@ Parse functions raise :class:`Rejected` with a ``reason`` (one of :data:`REASONS
 """
 from __future__ import annotations
 
-import numpy as np
 from builtin_interfaces.msg import Time
+import numpy as np
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
@@ -119,7 +121,8 @@ def sectioned_cdr(sections) -> bytes:
 
 
 def parse_sectioned(msg: Float64MultiArray, expected=None, *, finite=True) -> dict:
-    """Sectioned Float64MultiArray -> ``{label: np.ndarray}`` (insertion order kept).
+    """
+    Sectioned Float64MultiArray -> ``{label: np.ndarray}`` (insertion order kept).
 
     ``expected``: the labels that must be present, in this order (extra trailing ones allowed).
     """
@@ -134,11 +137,13 @@ def parse_sectioned(msg: Float64MultiArray, expected=None, *, finite=True) -> di
     if not dims and data.size == 0:
         raise Rejected('empty', 'layout.dim', 'no sections and no data')
     if not dims:
-        raise Rejected('malformed', 'layout.dim', 'a sectioned array needs its sections in layout.dim')
+        raise Rejected('malformed', 'layout.dim',
+                       'a sectioned array needs its sections in layout.dim')
     labels = [d.label for d in dims]
     sizes = [int(d.size) for d in dims]
     if sum(sizes) != data.size:
-        raise Rejected('wrong_size', 'data', f'sections add up to {sum(sizes)} values, data has {data.size}')
+        raise Rejected('wrong_size', 'data',
+                       f'sections add up to {sum(sizes)} values, data has {data.size}')
     if expected is not None and tuple(labels[:len(expected)]) != tuple(expected):
         raise Rejected('malformed', 'layout.dim',
                        f'expected sections {list(expected)}, got {labels}')
@@ -185,7 +190,8 @@ def parse_effort(msg: Float64MultiArray, size: int, field='data'):
     if not np.all(np.isfinite(data)):
         raise Rejected('non_finite', field, f'contains NaN or inf: {data.tolist()}')
     if msg.layout.data_offset != 0:
-        raise Rejected('malformed', 'layout.data_offset', f'must be 0, got {msg.layout.data_offset}')
+        raise Rejected('malformed', 'layout.data_offset',
+                       f'must be 0, got {msg.layout.data_offset}')
     step = None
     dims = list(msg.layout.dim)
     if dims:
@@ -224,7 +230,8 @@ def joint_state_cdr(joints, x, step: int, period: float, effort=None) -> bytes:
 
 
 def parse_joint_state(msg: JointState, joints, n: int, period: float, origin_ns: int = 0):
-    """-> ``(step, x, effort or None)`` with x in the order of ``joints``.
+    """
+    -> ``(step, x, effort or None)`` with x in the order of ``joints``.
 
     ``n`` is the plant's state size: velocities are required when n == 2 * len(joints).
     ``origin_ns``: the stamp of step 0 (SPEC §6: realtime counts from the first state taken;
@@ -252,7 +259,8 @@ def parse_joint_state(msg: JointState, joints, n: int, period: float, origin_ns:
     if not need_velocity and vel.size not in (0, count):
         raise Rejected('wrong_size', 'velocity', f'expected 0 or {count} value(s), got {vel.size}')
     if len(msg.effort) not in (0, count):
-        raise Rejected('wrong_size', 'effort', f'expected 0 or {count} value(s), got {len(msg.effort)}')
+        raise Rejected('wrong_size', 'effort',
+                       f'expected 0 or {count} value(s), got {len(msg.effort)}')
     order = None if in_order else [names.index(j) for j in joints]
     if order is not None:
         pos = pos[order]
@@ -283,7 +291,8 @@ def parse_joint_state(msg: JointState, joints, n: int, period: float, origin_ns:
 # ---------------------------------------------------------------------------- controller
 
 def diagnostics_sections(control_step, effort=None, convergence=None) -> list:
-    """Sections of ``/controller/diagnostics`` for one :class:`~.core.controller.ControlStep`.
+    """
+    Sections of ``/controller/diagnostics`` for one :class:`~.core.controller.ControlStep`.
 
     Sections (wire.DIAGNOSTICS_SECTIONS): step, residual, u_hat, v_hat, feedforward, probing,
     error, state_error, effort (what the controller commands; ``control_step.effort`` unless
@@ -315,14 +324,18 @@ def parse_diagnostics(msg) -> dict:
 
 
 def weights_sections(step, critic, actor, adversary, guard_events=None) -> list:
-    """``/controller/weights``: sections step, critic, actor, adversary (the weights used at
+    """
+    Return the sections of ``/controller/weights`` for step k.
+
+    ``/controller/weights``: sections step, critic, actor, adversary (the weights used at
     step k, before its update; the controller's last message, step N, has the final weights).
 
     ``guard_events`` (the last message only): a trailing section with the weight guard's
     interventions after the last update (SPEC §1.3, §4 ``weight_guard_events``). The
     diagnostics of step k count those before step k's update, so without it a log cannot tell
     whether the guard acted in the update of step N - 1; a trailing section leaves
-    :func:`parse_weights` (and older readers) unchanged."""
+    :func:`parse_weights` (and older readers) unchanged.
+    """
     sections = [('step', step), ('critic', critic), ('actor', actor), ('adversary', adversary)]
     if guard_events is not None:
         sections.append(('guard_events', guard_events))
@@ -342,7 +355,8 @@ def parse_weights(msg) -> dict:
 
 def injected_sections(step, sensor_true, sensor_out, actuator_true, actuator_out, beta_out,
                       dropped) -> list:
-    """Sections of ``/attacker/injected`` (evaluation only): what the attacker did at step k.
+    """
+    Sections of ``/attacker/injected`` (evaluation only): what the attacker did at step k.
 
     ``dropped``: cumulative DoS drops per link, ``[sensor, actuator, beta]`` (AttackChain.dropped
     after step k), so one message per step says both how many and whether this step dropped.
@@ -378,8 +392,12 @@ def counters(step, counts: dict) -> Float64MultiArray:
 
 
 def parse_counters(msg) -> tuple[int, dict]:
-    """``(step, {name: value})`` of a counters message (``~/sent_counts``, ``~/rejected``,
-    ``~/safety``, the recorder's progress); every value finite."""
+    """
+    Return ``(step, {name: value})`` of a counters message.
+
+    ``(step, {name: value})`` of a counters message (``~/sent_counts``, ``~/rejected``,
+    ``~/safety``, the recorder's progress); every value finite.
+    """
     sections = parse_sectioned(msg, ('step',))
     step = section_step(sections)
     return step, {k: float(v[0]) for k, v in sections.items() if k != 'step' and v.size == 1}

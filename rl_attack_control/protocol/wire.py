@@ -1,4 +1,5 @@
-"""What crosses the wire, ROS-free (SPEC §2): topic names, and how numbers map onto messages.
+"""
+What crosses the wire, ROS-free (SPEC §2): topic names, and how numbers map onto messages.
 
 The nodes and ``simulate --out`` both use these, so a simulated log and a ROS log carry the
 same topics with the same contents.

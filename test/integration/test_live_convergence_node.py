@@ -1,5 +1,9 @@
-"""The controller node's live convergence diagnostics (issue 16): the trailing sections of
-``/controller/diagnostics`` and the one-off WARN on ``/diagnostics``, through a real ``run``."""
+"""
+Test the controller node's live convergence diagnostics through a real ``run``.
+
+The controller node's live convergence diagnostics (issue 16): the trailing sections of
+``/controller/diagnostics`` and the one-off WARN on ``/diagnostics``, through a real ``run``.
+"""
 import json
 import os
 import subprocess

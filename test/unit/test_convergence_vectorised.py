@@ -1,14 +1,17 @@
-"""The convergence block evaluates the basis at many points at once (core/convergence.py): its
+"""
+Test the vectorised convergence block against the per-point loop it replaced.
+
+The convergence block evaluates the basis at many points at once (core/convergence.py): its
 numbers must be those of the per-point loop it replaced, to the bit, on the shipped scenarios'
-runs and for a user's (``type: python``) basis, which is evaluated point by point."""
+runs and for a user's (``type: python``) basis, which is evaluated point by point.
+"""
 import numpy as np
 import pytest
-
-from rl_attack_control.io.scenarios import scenario_dir
 from rl_attack_control.core.convergence import (basis_domain, learned_value,
-                                                 normalised_regressors)
-from rl_attack_control.core.scenario import PythonBasis, load_scenario
+                                                normalised_regressors)
+from rl_attack_control.core.scenario import load_scenario, PythonBasis
 from rl_attack_control.core.simulation import simulate
+from rl_attack_control.io.scenarios import scenario_dir
 
 # (scenario, overrides): Gaussian bases of one and two error components, quadratic bases of
 # two and three, an attacked run, a baseline-free learner with its own law
@@ -24,7 +27,7 @@ CASES = [
 
 
 def reference_regressors(formulation, basis, time, measured, u_hat, v_hat):
-    """The per-step loop the block computed sigma_bar with."""
+    """Return the rows of the per-step loop the block computed sigma_bar with."""
     rows = []
     for t, x, u, v in zip(time, measured, u_hat, v_hat):
         terms = formulation.evaluate(np.asarray(x, dtype=float), float(t))
@@ -35,7 +38,7 @@ def reference_regressors(formulation, basis, time, measured, u_hat, v_hat):
 
 
 def reference_value(basis, critic, delta, grid):
-    """The per-point V(e) of the definiteness check."""
+    """Return the per-point V(e) of the definiteness check."""
     origin = basis.value(np.zeros(grid.shape[1]))
     return np.array([delta * (e @ e) + critic @ (basis.value(e) - origin) for e in grid])
 
@@ -76,7 +79,7 @@ def grid_of(error, basis):
     low = np.where(np.isfinite(low), low, error.min(axis=0))
     high = np.where(np.isfinite(high), high, error.max(axis=0))
     axes = [np.linspace(lo, hi, 41) for lo, hi in zip(np.broadcast_to(low, error.shape[1]),
-                                                     np.broadcast_to(high, error.shape[1]))]
+                                                      np.broadcast_to(high, error.shape[1]))]
     grid = np.stack(np.meshgrid(*axes[:2], indexing='ij'), axis=-1).reshape(-1, len(axes[:2]))
     if error.shape[1] > 2:
         grid = np.hstack([grid, np.zeros((len(grid), error.shape[1] - 2))])

@@ -1,13 +1,16 @@
-"""The live convergence diagnostics (core.live_convergence) against the batch definitions of
-core.convergence, the metrics' ``convergence`` block."""
+"""
+Test the live convergence diagnostics against the batch definitions.
+
+The live convergence diagnostics (core.live_convergence) against the batch definitions of
+core.convergence, the metrics' ``convergence`` block.
+"""
 import dataclasses
 
 import numpy as np
 import pytest
-
 from rl_attack_control.core.convergence import (critic_matrix, excitation_window,
                                                 minimum_excitation, normalised_regressors)
-from rl_attack_control.core.live_convergence import LIVE_KEYS, UNKNOWN, ConvergenceMonitor
+from rl_attack_control.core.live_convergence import ConvergenceMonitor, LIVE_KEYS, UNKNOWN
 from rl_attack_control.core.scenario import build, load_scenario
 from rl_attack_control.core.simulation import simulate
 from rl_attack_control.protocol import messages, wire
@@ -15,8 +18,12 @@ from suite_helpers import SCENARIOS
 
 
 def monitored(path, overrides):
-    """``(scenario, comp, metrics, trace, rows)``: simulate with a monitor watching each step;
-    ``rows`` per step ``(values, warnings)``."""
+    """
+    Return ``(scenario, comp, metrics, trace, rows)`` of a monitored simulation.
+
+    ``(scenario, comp, metrics, trace, rows)``: simulate with a monitor watching each step;
+    ``rows`` per step ``(values, warnings)``.
+    """
     scenario = load_scenario(SCENARIOS / path, overrides)
     comp = build(scenario)
     monitor = ConvergenceMonitor.for_run(scenario, comp)
