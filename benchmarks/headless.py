@@ -1,4 +1,7 @@
-"""Headless control steps per second (issues 2 and 18): ``simulate`` end to end on the shipped
+"""
+Benchmark headless control steps per second against gymnasium's Pendulum-v1.
+
+Headless control steps per second (issues 2 and 18): ``simulate`` end to end on the shipped
 paper_manipulator scenario as it is (its 4 RK4 sub-steps) at T = 0.001 s, through the verb a
 user runs (``rl-attack-control simulate ... --metrics M.json``, in-process: loading and
 validating the scenario, building the objects, the loop, the metrics, writing them), against
@@ -25,10 +28,10 @@ import time
 
 import numpy as np
 
-from rl_attack_control.io.scenarios import scenario_dir
-from rl_attack_control.core.scenario import build, load_scenario
 from rl_attack_control.cli.main import main as cli_main
+from rl_attack_control.core.scenario import build, load_scenario
 from rl_attack_control.core.simulation import PlantSimulator, run_step
+from rl_attack_control.io.scenarios import scenario_dir
 
 try:
     import gymnasium as gym

@@ -1,4 +1,5 @@
-"""The learning controller: one step of SPEC §1.2-§1.4 at the control period.
+"""
+The learning controller: one step of SPEC §1.2-§1.4 at the control period.
 
 :class:`Controller` is what the ``controller`` node wraps and what ``simulate`` calls: given the
 step index and the (possibly tampered) measured state, it returns the effort to command and
@@ -17,8 +18,8 @@ holds them to 1e-12 relative); ``fast_path=False`` forces the generic path.
 """
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
+import math
 
 import numpy as np
 
@@ -49,7 +50,10 @@ class ControlStep:
 
 
 class _FromFloats:
-    """A :class:`ControlStep` array field that :class:`ScalarControlStep` builds on first read
+    """
+    Array field of a :class:`ScalarControlStep`, built on first read.
+
+    A :class:`ControlStep` array field that :class:`ScalarControlStep` builds on first read
     from the floats the kernel stored, then keeps in the instance dict. A non-data descriptor, so
     later reads are plain attribute reads and assignment behaves as on any dataclass field.
     """
@@ -69,14 +73,17 @@ class _FromFloats:
 
 
 class ScalarControlStep(ControlStep):
-    """The :class:`ControlStep` of the scalar kernel: the same public fields, but only the
+    """
+    The :class:`ControlStep` of the scalar kernel, its arrays built on first read.
+
+    The :class:`ControlStep` of the scalar kernel: the same public fields, but only the
     effort, which every consumer reads, is an array from the start. u_hat ... reference are
     built on first read from ``_floats = (u_hat, v_hat, feedforward, probing, error,
     state_error, reference, drift)``, a float for each one-element field and a tuple of floats
     for state_error and reference (drift, the formulation's F, is for the metrics recorder, which
-    reads these floats as they are): a headless loop reads the effort alone, and the other seven arrays would be a good
-    part of its step. The dataclass ``__init__`` (and so ``dataclasses.replace``) still works
-    and stores the arrays given.
+    reads these floats as they are): a headless loop reads the effort alone, and the other seven
+    arrays would be a good part of its step. The dataclass ``__init__`` (and so
+    ``dataclasses.replace``) still works and stores the arrays given.
     """
 
     u_hat = _FromFloats(0)
@@ -90,7 +97,10 @@ class ScalarControlStep(ControlStep):
 
 @dataclass
 class WeightGuard:
-    """Bounded-norm guard (SPEC §1.3): a vector whose update is non-finite keeps its old value
+    """
+    Bounded-norm guard (SPEC §1.3) on the learner's weight vectors.
+
+    Bounded-norm guard (SPEC §1.3): a vector whose update is non-finite keeps its old value
     (scaled onto the ball if it lies outside it: initial weights of 1e150 made every update
     overflow, and were kept as they were for the run), one whose norm exceeds ``max_norm`` is
     scaled back onto the ball. Every intervention counts.
@@ -196,7 +206,8 @@ class Controller:
 
 
 class ScalarKernel:
-    """:meth:`Controller.step` for ne = m = p = 1 with constant gains (module docstring).
+    """
+    :meth:`Controller.step` for ne = m = p = 1 with constant gains (module docstring).
 
     The formulation, policies and laws are evaluated in floats (the formulation's
     ``scalar_evaluator``, the policies of :func:`~.laws.policies` written out for one dimension,
@@ -259,8 +270,8 @@ class ScalarKernel:
                 and hasattr(controller.law, 'scalar_rates'))
 
     @classmethod
-    def compile(cls, controller):
-        """The kernel for this controller, or None when it does not apply (generic path)."""
+    def compile(cls, controller):  # noqa: A003 (public API name; never the builtin here)
+        """Return the kernel for this controller, or None when it does not apply (generic path)."""
         return cls(controller) if cls.applies(controller) else None
 
     def weighting(self, Q):

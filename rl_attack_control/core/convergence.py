@@ -1,4 +1,5 @@
-"""Convergence diagnostics of the learner (issue 16): the metrics' ``convergence`` block.
+"""
+Convergence diagnostics of the learner (issue 16): the metrics' ``convergence`` block.
 
 The synchronous law converges under two conditions (Vamvoudakis & Lewis 2010, Thm. 2): the
 critic's normalised regressor ``sigma_bar = sigma / (sigma'sigma + 1)`` is persistently exciting,
@@ -39,11 +40,13 @@ GRID_POINTS = 4001
 
 
 def basis_domain(basis):
-    """``(low, high)`` per error component of the region the basis covers, or None.
+    """
+    ``(low, high)`` per error component of the region the basis covers, or None.
 
     Gaussian: the hull of the centres (each component, the centres being scalars times the ones
     vector, SPEC §1.5). Quadratic: the whole space, ``(-inf, inf)``. Other bases: their
-    ``domain`` attribute (a pair of bounds) when they have one."""
+    ``domain`` attribute (a pair of bounds) when they have one.
+    """
     if isinstance(basis, GaussianBasis):
         return float(np.min(basis.centres)), float(np.max(basis.centres))
     if isinstance(basis, QuadraticBasis):
@@ -69,9 +72,13 @@ def critic_matrix(basis, critic, delta):
 
 
 def basis_values(basis, points):
-    """``S(e)`` at each row of ``points`` (N, ne), as rows (N, L): at once for the Gaussian and
+    """
+    Return the basis values ``S(e)`` at each row of ``points``.
+
+    ``S(e)`` at each row of ``points`` (N, ne), as rows (N, L): at once for the Gaussian and
     quadratic bases (the same operations as their ``value``, so the same bits), point by point
-    for any other basis."""
+    for any other basis.
+    """
     points = np.asarray(points, dtype=float)
     if type(basis) is GaussianBasis:
         d = points[:, None, :] - basis.centres[None, :, None]
@@ -101,16 +108,24 @@ def basis_jacobians(basis, points):
 
 
 def row_dots(a, b):
-    """``a[i] @ b[i]`` for each row: a stack of 1 x n by n x 1 products, which numpy computes
+    """
+    Return ``a[i] @ b[i]`` for each row.
+
+    ``a[i] @ b[i]`` for each row: a stack of 1 x n by n x 1 products, which numpy computes
     as it does the 1-D ``@`` of one contiguous pair (BLAS; strided rows take numpy's own loop,
-    which rounds differently), so the same bits as a loop over the rows."""
+    which rounds differently), so the same bits as a loop over the rows.
+    """
     a, b = np.ascontiguousarray(a), np.ascontiguousarray(b)
     return (a[:, None, :] @ b[:, :, None])[:, 0, 0]
 
 
 def learned_value(basis, critic, delta, points):
-    """``V(e) = delta e'e + Wc'(S(e) - S(0))`` at each row of ``points`` (N, ne), each product
-    as the 1-D ``@`` of a single point computes it (:func:`row_dots`)."""
+    """
+    Return the learned value ``V(e)`` at each row of ``points``.
+
+    ``V(e) = delta e'e + Wc'(S(e) - S(0))`` at each row of ``points`` (N, ne), each product
+    as the 1-D ``@`` of a single point computes it (:func:`row_dots`).
+    """
     if len(points) == 0:
         return np.empty(0)
     shifted = basis_values(basis, points) - basis.value(np.zeros(points.shape[1]))
@@ -135,8 +150,12 @@ def is_critic_definite(basis, critic, delta, box):
 
 
 def excitation_window(probing, duration, period):
-    """``(end, T_w)``: the probing window's end (the run's without probing) and the Gram
-    window of the module docstring, both in seconds."""
+    """
+    Return the probing window's end and the Gram window, in seconds.
+
+    ``(end, T_w)``: the probing window's end (the run's without probing) and the Gram
+    window of the module docstring, both in seconds.
+    """
     on = probing['amplitude'] > 0.0 and probing['until'] > 0.0
     end = min(probing['until'], duration) if on else duration
     frequencies = [w for w in probing.get('frequencies', ()) if w > 0.0]
@@ -145,13 +164,17 @@ def excitation_window(probing, duration, period):
 
 
 def normalised_regressors(formulation, basis, time, measured, u_hat, v_hat, scalar_terms=None):
-    """sigma_bar per step: ``sigma = dS(e) (F + G u_hat + K v_hat)`` at the state the
+    """
+    Return the critic's normalised regressor sigma_bar per step.
+
+    sigma_bar per step: ``sigma = dS(e) (F + G u_hat + K v_hat)`` at the state the
     controller received, as the law computes it (SPEC §1.3). The formulation is evaluated step
     by step (plants and references take one state); the rest at once, each product computed as
     numpy computes it for one step (stacked ``@``), so the rows are those of a per-step loop.
 
     ``scalar_terms``: ``(e, F)`` per step as the scalar kernel computed them (the same arithmetic
-    as the formulation's, SPEC §1.4), with its constant G and K: no formulation evaluated."""
+    as the formulation's, SPEC §1.4), with its constant G and K: no formulation evaluated.
+    """
     steps = len(time)
     if steps == 0:
         return np.array([])
@@ -185,8 +208,12 @@ def normalised_regressor(formulation, basis, t, measured, u_hat, v_hat):
 
 
 def minimum_excitation(regressors, window_steps):
-    """``excitation_min`` from sigma_bar rows (the module docstring), windows a quarter of a
-    window apart; None without a complete window or with a non-finite regressor."""
+    """
+    Return ``excitation_min`` from sigma_bar rows.
+
+    ``excitation_min`` from sigma_bar rows (the module docstring), windows a quarter of a
+    window apart; None without a complete window or with a non-finite regressor.
+    """
     count = regressors.shape[0]
     if count == 0 or window_steps < 1 or not np.all(np.isfinite(regressors)):
         return None
@@ -205,12 +232,15 @@ def minimum_excitation(regressors, window_steps):
 
 def convergence_block(*, controller, formulation, basis, period, time, measured, error, u_hat,
                       v_hat, residual, weights, critic, duration, drift=None):
-    """The metrics' ``convergence`` block (module docstring) from per-step arrays.
+    """
+    Return the metrics' ``convergence`` block (module docstring) from per-step arrays.
 
     ``controller``: the resolved scenario's controller section. ``measured``, ``u_hat``,
     ``v_hat``, ``error`` and ``residual`` may be None (a log without them): the keys that need
-    them are null; all are null for a law without weights (``critic`` empty, ``basis`` None). ``weights`` (N + 1, 3L) the concatenated weights; ``critic`` the final one. ``drift``: F per
-    step from the scalar kernel, or None (the formulation is evaluated again)."""
+    them are null; all are null for a law without weights (``critic`` empty, ``basis`` None).
+    ``weights`` (N + 1, 3L) the concatenated weights; ``critic`` the final one. ``drift``: F per
+    step from the scalar kernel, or None (the formulation is evaluated again).
+    """
     if np.size(critic) == 0:
         # a baseline law (SPEC §7) has no weights: no learner to diagnose
         return {'excitation_min': None, 'critic_definite': None, 'hji_residual_late': None,
@@ -273,8 +303,12 @@ def convergence_block(*, controller, formulation, basis, period, time, measured,
 
 
 def learner_parts(scenario, plant):
-    """``(formulation, basis)`` of a resolved scenario's learner, for a plant already built
-    (``report`` builds one from a log's scenario)."""
+    """
+    Return the formulation and basis of a resolved scenario's learner.
+
+    ``(formulation, basis)`` of a resolved scenario's learner, for a plant already built
+    (``report`` builds one from a log's scenario).
+    """
     c = scenario['controller']
     formulation = TrackingFormulation(plant, build_reference(scenario['reference'], plant),
                                       c['error'], c['feedforward'], c['filter_gain'])

@@ -1,4 +1,5 @@
-"""The convergence diagnostics step by step (issue 16): what ``~/diagnostics`` says as a run goes.
+"""
+The convergence diagnostics step by step (issue 16): what ``~/diagnostics`` says as a run goes.
 
 :class:`ConvergenceMonitor` sees each step the controller computed and gives the values of the
 diagnostics' trailing sections (``protocol.wire.CONVERGENCE_SECTIONS``), with the definitions
@@ -43,10 +44,12 @@ _EMPTY = np.zeros(0)
 
 
 class ConvergenceMonitor:
-    """Per-step convergence diagnostics of one run (module docstring).
+    """
+    Per-step convergence diagnostics of one run (module docstring).
 
     ``basis`` None: a law without weights, nothing to diagnose. ``probing`` the resolved
-    scenario's ``controller.probing``, ``duration`` its ``timing.duration``."""
+    scenario's ``controller.probing``, ``duration`` its ``timing.duration``.
+    """
 
     def __init__(self, formulation, basis, delta, probing, period, duration):
         self.formulation, self.basis, self.delta = formulation, basis, float(delta)
@@ -70,14 +73,18 @@ class ConvergenceMonitor:
 
     @classmethod
     def for_run(cls, scenario, comp):
-        """The monitor of a resolved scenario's run, built from its components."""
+        """Return the monitor of a resolved scenario's run, built from its components."""
         c = scenario['controller']
         return cls(comp.formulation, getattr(comp.controller, 'basis', None), c['delta'],
                    c['probing'], comp.period, scenario['timing']['duration'])
 
     def update(self, out, measured):
-        """``(values, warnings)`` of step ``out`` (a ControlStep) computed at the ``measured``
-        state: ``values`` maps :data:`LIVE_KEYS` to arrays, ``warnings`` the new warnings."""
+        """
+        Return the live values and the new warnings of step ``out``.
+
+        ``(values, warnings)`` of step ``out`` (a ControlStep) computed at the ``measured``
+        state: ``values`` maps :data:`LIVE_KEYS` to arrays, ``warnings`` the new warnings.
+        """
         if self.basis is None:
             return {key: _EMPTY for key in LIVE_KEYS}, []
         warnings = []

@@ -1,4 +1,5 @@
-"""Run metrics, SPEC §4: the same keys from ``simulate``, ``run`` and ``report``.
+"""
+Run metrics, SPEC §4: the same keys from ``simulate``, ``run`` and ``report``.
 
 ``cost`` integrates ``eta' Q eta + u' u`` over the run (rectangle rule at the control period),
 with eta = x - x_d the true state error and u the effort the plant applied. Q is the
@@ -24,7 +25,8 @@ def state_weight(Q, plant, x):
 
 
 def weights_converged_at(times, weights):
-    """First time after which the concatenated weights stay within 5 % of ||W(end)|| of W(end).
+    """
+    First time after which the concatenated weights stay within 5 % of ||W(end)|| of W(end).
 
     ``weights`` has one row per entry of ``times``; the last row is W(end). None if the weights
     never settle before the end (only the final sample is within the band).
@@ -48,7 +50,8 @@ def weights_converged_at(times, weights):
 @np.errstate(over='ignore', invalid='ignore')   # a diverged run: finite says so, not a warning
 def compute_metrics(*, scenario_name, period, state_error, effort, weight_times, weights,
                     cost_weights, critic, actor, adversary):
-    """SPEC §4 metrics from step arrays.
+    """
+    SPEC §4 metrics from step arrays.
 
     state_error (N, n) and effort (N, m) at steps 0..N-1; weights (N+1, 3L) with their times;
     cost_weights (N, n, n) the state-space Q at each step; critic/actor/adversary: final weights.
@@ -79,7 +82,8 @@ def compute_metrics(*, scenario_name, period, state_error, effort, weight_times,
         'rms_error_late': listed(np.sqrt(np.mean(late ** 2, axis=0))),
         'max_abs_error_late': listed(np.max(np.abs(late), axis=0)),
         'cost': cost,
-        'weights_final': {'critic': listed(critic), 'actor': listed(actor), 'adversary': listed(adversary)},
+        'weights_final': {'critic': listed(critic), 'actor': listed(actor),
+                          'adversary': listed(adversary)},
         'weights_converged_at': weights_converged_at(weight_times, weights),
         'finite': finite,
     }

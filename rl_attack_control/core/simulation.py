@@ -1,4 +1,7 @@
-"""The closed loop in one process (SPEC §4 ``simulate``), composed of exactly the objects that
+"""
+Closed loop in one process (SPEC §4 ``simulate``).
+
+The closed loop in one process (SPEC §4 ``simulate``), composed of exactly the objects that
 the nodes wrap: :class:`PlantSimulator` (plant node), :class:`~.controller.Controller`
 (controller node) and the :class:`~.attacks.AttackChain` of each link (attacker node).
 
@@ -11,9 +14,9 @@ One step k, at t = k T:
 """
 from __future__ import annotations
 
+from dataclasses import dataclass, field
 import math
 import traceback
-from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -28,7 +31,8 @@ from .scenario import build
 
 
 class PlantSimulator:
-    """The plant node's numbers: the state, advanced one zero-order-hold period at a time.
+    """
+    The plant node's numbers: the state, advanced one zero-order-hold period at a time.
 
     ``fast`` (fixed at construction) lets the plant integrate itself (its ``rk4`` in floats,
     :mod:`plants`); False uses the generic RK4 on ``f + g u + beta v``.
@@ -60,8 +64,12 @@ class PlantSimulator:
         return self.state
 
     def output(self):
-        """The state as the sensor reads it at this step: the state itself, or with measurement
-        noise drawn once per step (a step published twice reads the same)."""
+        """
+        Return the state as the sensor reads it at this step.
+
+        The state as the sensor reads it at this step: the state itself, or with measurement
+        noise drawn once per step (a step published twice reads the same).
+        """
         if self.noise is None or self.noise.measurement is None:
             return self.state
         if self._output is None or self._output[0] != self.step_index:
@@ -98,7 +106,8 @@ class Trace:
 
 
 def run_step(k, sim, controller, attacks, p):
-    """One closed-loop step; returns (measured, control step, applied effort, v).
+    """
+    One closed-loop step; returns (measured, control step, applied effort, v).
 
     A link whose AttackChain holds no attacks passes its signal through unchanged, which is
     what applying the empty chain returns; skipping it also spares building the context (and
@@ -122,13 +131,17 @@ LINKS = ('sensor', 'actuator', 'beta')
 
 
 def dropped_counts(attacks) -> list:
-    """The messages each link's attack chain has dropped so far (DoS), in :data:`LINKS` order."""
+    """Count the messages each link's attack chain dropped so far (DoS), in :data:`LINKS` order."""
     return [getattr(attacks[link], 'dropped', 0) for link in LINKS]
 
 
 class StepError(RuntimeError):
-    """Code called by the loop (a user's Python plant, reference or basis, mostly) raised at a
-    step: the message names the step, the exception and where it was raised."""
+    """
+    Error raised at a step by code that the loop called.
+
+    Code called by the loop (a user's Python plant, reference or basis, mostly) raised at a
+    step: the message names the step, the exception and where it was raised.
+    """
 
     def __init__(self, step, period, exc):
         frames = traceback.extract_tb(exc.__traceback__)
@@ -140,15 +153,23 @@ class StepError(RuntimeError):
 
 
 def divergence_reason(step, period) -> str:
-    """``incomplete.reason`` of a run whose plant state became non-finite at ``step`` (the
-    same words from ``simulate`` and from ``report`` of its log or of a ``run`` log)."""
+    """
+    Return the ``incomplete.reason`` of a run whose plant state became non-finite.
+
+    ``incomplete.reason`` of a run whose plant state became non-finite at ``step`` (the
+    same words from ``simulate`` and from ``report`` of its log or of a ``run`` log).
+    """
     return f'the plant state became non-finite at step {step} (t = {step * period:g} s)'
 
 
 def mark_diverged(metrics, step, period, steps_logged, steps_expected) -> None:
-    """A run whose plant state became non-finite at ``step`` is not a success, however finite
+    """
+    Mark a run whose plant state became non-finite as not a success.
+
+    A run whose plant state became non-finite at ``step`` is not a success, however finite
     its recorded steps: ``finite`` false and ``incomplete`` with its ``reason`` (``simulate``
-    and ``report`` alike)."""
+    and ``report`` alike).
+    """
     metrics['finite'] = False
     metrics.setdefault('incomplete', {'steps_logged': steps_logged,
                                       'steps_expected': steps_expected})
@@ -195,11 +216,15 @@ class TraceRecorder:
 
 
 class MetricsRecorder:
-    """Keeps only what the metrics read, in arrays allocated once: the state error, the applied
+    """
+    Recorder of only what the metrics read, in arrays allocated once.
+
+    Keeps only what the metrics read, in arrays allocated once: the state error, the applied
     effort, the weights and (when it varies) the cost weight of each step, and for the
     ``convergence`` block what the controller received and computed (measured state, error,
     u_hat, v_hat, residual). The arrays hold the same numbers the :class:`Trace` would, so the
-    metrics are the same to the bit."""
+    metrics are the same to the bit.
+    """
 
     def __init__(self, scenario, plant, steps, error_dimension):
         c = scenario['controller']
@@ -224,7 +249,7 @@ class MetricsRecorder:
         self.drift = np.empty(steps)
 
     def _store_scalar(self):
-        """The kept scalar steps into the arrays: the same floats as record() would write."""
+        """Store the kept scalar steps into the arrays: the same floats as record() would write."""
         if not self.scalar_steps:
             return
         k, x, measured, effort, floats, residual, critic, actor, adversary = \
@@ -303,7 +328,8 @@ class MetricsRecorder:
 # incomplete), not by numpy warnings from deep inside the plant and the learning laws
 @np.errstate(over='ignore', invalid='ignore')
 def simulate(scenario: dict, observer=None, *, trace=True, progress=None, components=None):
-    """Run a resolved scenario in-process. Returns ``(metrics, trace, components)``.
+    """
+    Run a resolved scenario in-process. Returns ``(metrics, trace, components)``.
 
     ``observer(k, x, measured, out, effort, v, dropped)``, if given, sees every step (used to
     write the MCAP of ``simulate --out`` with the same topics as ``run``); ``dropped`` is
@@ -363,7 +389,7 @@ def simulate(scenario: dict, observer=None, *, trace=True, progress=None, compon
 
 
 def recorder_rows(recorder, trace):
-    """Steps recorded: the trace's length, or the metrics recorder's row count."""
+    """Return the steps recorded: the trace's length, or the metrics recorder's row count."""
     return len(trace.time) if trace is not None else recorder.rows
 
 
@@ -389,7 +415,7 @@ def metrics_from_trace(scenario, trace, period):
 
 
 def convergence_from_trace(scenario, trace, comp):
-    """The metrics' ``convergence`` block (:mod:`.convergence`) of a simulated run."""
+    """Return the metrics' ``convergence`` block (:mod:`.convergence`) of a simulated run."""
     a = trace.arrays()
     steps = len(trace.time)
     return convergence_block(
@@ -402,5 +428,5 @@ def convergence_from_trace(scenario, trace, comp):
 
 
 def learner_basis(comp):
-    """The learner's basis; None for a baseline law (SPEC §7), which has no critic to check."""
+    """Return the learner's basis; None for a baseline law (SPEC §7), with no critic to check."""
     return getattr(comp.controller, 'basis', None)
