@@ -275,7 +275,7 @@ class ScalarKernel:
         return cls(controller) if cls.applies(controller) else None
 
     def weighting(self, Q):
-        """Control.weighting's 1 x 1 Q as a float."""
+        """Return Controller.weighting's 1 x 1 Q as a float."""
         if isinstance(Q, str):
             return self.G * self.G if Q == 'ggT' else 1.0
         return float(np.asarray(Q)[0, 0])

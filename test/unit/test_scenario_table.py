@@ -49,7 +49,8 @@ def test_documented_table_equals_a_fresh_run():
 def test_readme_shows_the_documented_table():
     """Check that the README's results table is the one docs/results.md documents."""
     script = load_script()
-    assert script.section(script.README.read_text()) == script.section(script.RESULTS.read_text()), \
+    readme, results = script.README.read_text(), script.RESULTS.read_text()
+    assert script.section(readme) == script.section(results), \
         f'README.md and docs/results.md show different tables; run: {script.REGENERATE}'
 
 
