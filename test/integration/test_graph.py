@@ -286,7 +286,7 @@ def test_suite_parameters_lists_every_parameter_a_node_declares():
 
     from rl_attack_control.nodes.parameters import SUITE_PARAMETERS
     source = '\n'.join(p.read_text() for p in (REPO / 'rl_attack_control' / 'nodes').glob('*.py'))
-    declared = set(re.findall(r'self\.declare\(\s*"([a-z_]+)"', source))
+    declared = set(re.findall(r'self\.declare\(\s*[\'"]([a-z_]+)[\'"]', source))
     assert declared == SUITE_PARAMETERS, (declared ^ SUITE_PARAMETERS)
 
 

@@ -579,7 +579,7 @@ def test_controller_reports_a_stale_state(ros, on_stale):
         lambda: any(messages.parse_effort(m, 1)[0] == 6 for m in got[count:]), 5)
     log = procs.log('controller')
     assert 'stale state: nothing new on' in log and 'resuming' in log
-    levels = [s.level for s in statuses if 'controller' in s.name]
+    levels = [s.level for s in statuses if s.name == 'controller: safety']
     assert levels[:2] == [DiagnosticStatus.WARN, DiagnosticStatus.OK]
 
 

@@ -8,8 +8,10 @@ import csv
 import json
 import math
 import os
+from pathlib import Path
 import signal
 import subprocess
+import sys
 import time
 
 import pytest
@@ -95,6 +97,9 @@ def test_the_summarys_command_reproduces_its_run(local_one, tmp_path):
     out, _ = local_one
     command = [line for line in (out / 'summary.md').read_text().splitlines()
                if '| 3 |' in line][0].split('`')[1].split()
+    assert command[0] == 'rl-attack-control', command
+    # the command as printed, run from this interpreter's environment (a user's activated venv)
+    command[0] = str(Path(sys.executable).parent / 'rl-attack-control')
     metrics = tmp_path / 'm.json'
     subprocess.run(command + ['--metrics', str(metrics)], check=True, env=environment(),
                    capture_output=True)
