@@ -187,6 +187,8 @@ def test_realtime_worst_case_attack_gets_the_controllers_diagnostics(tmp_path):
                 step = messages.parse_effort(rec.msg, 1)[0]
             published[rec.topic].setdefault(step, rec.publish_time_ns)
     diagnostics, commands = published[wire.DIAGNOSTICS], published[wire.CONTROLLER_COMMANDS]
+    # the zero effort the realtime controller sends at the end carries no step (SPEC §6)
+    assert commands.pop(None, None) is not None, 'no final zero-effort command'
     assert len(commands) > 100 and set(commands) == set(diagnostics)
     late = [k for k in commands if not diagnostics[k] < commands[k]]
     assert not late, f'{len(late)} commands published before their diagnostics: {late[:5]}'
