@@ -3,19 +3,22 @@ Benchmark the runs per second of one study, in process, with local jobs and with
 
 Runs per second of one study (issue 18): a plain loop of its runs in this process, then the
 study with --jobs 1, --jobs 2 and a Dask cluster of two single-threaded worker processes.
-Prints each rate and the ratios the goals are stated in (2 jobs >= 1.8x one job; Dask within
-10 % of the local pool of the same size). The time is the study's execution (first task out to
-last result in, as the verb reports it); the summary's plots are not in it.
+Prints each rate's median and range over the repeats and the ratios the goals are stated in
+(2 jobs >= 1.8x one job; Dask within 10 % of the local pool of the same size), each ratio taken
+within a repeat (the engines run interleaved, so that a change in the machine's load hits all of
+them), as its median and range. The time is the study's execution (first task out to last result
+in, as the verb reports it); the summary's plots are not in it.
 
     python benchmarks/study_scaling.py            # the 200-run study (take figures on a quiet
                                                   # machine with at least two free cores)
-    python benchmarks/study_scaling.py --short    # 40 runs: checks that everything works
+    python benchmarks/study_scaling.py --short    # 40 runs, one repeat: checks that it works
 """
 from __future__ import annotations
 
 import argparse
 import io
 from pathlib import Path
+import statistics
 import tempfile
 import time
 
@@ -62,29 +65,40 @@ def dask_rate(study) -> float:
         return on_engine(study, DaskEngine(cluster.scheduler_address))
 
 
+def spread(values) -> str:
+    """Return ``median (min-max)`` of one figure's repeats."""
+    return f'{statistics.median(values):8.2f} ({min(values):.2f}-{max(values):.2f})'
+
+
+ENGINES = ('plain loop, one process', '--jobs 1', '--jobs 2', 'Dask, 2 workers')
+
+
 def main():
     parser = argparse.ArgumentParser(description=__doc__.strip().split('\n')[0])
     parser.add_argument('--runs', type=int, default=200)
     parser.add_argument('--short', action='store_true', help='40 runs, one repeat')
-    parser.add_argument('--repeats', type=int, default=3, help='best of this many (default 3)')
+    parser.add_argument('--repeats', type=int, default=3,
+                        help='rounds of all four, interleaved (default 3)')
     args = parser.parse_args()
     runs, repeats = (40, 1) if args.short else (args.runs, args.repeats)
     study = the_study(runs)
-    rates = {
-        'plain loop, one process': max(plain_loop(study) for _ in range(repeats)),
-        '--jobs 1': max(on_engine(study, LocalEngine(1)) for _ in range(repeats)),
-        '--jobs 2': max(on_engine(study, LocalEngine(2)) for _ in range(repeats)),
-        'Dask, 2 workers': max(dask_rate(study) for _ in range(repeats)),
-    }
-    print(f'{study.run_count} runs of paper_manipulator (200 steps each)')
-    for name, rate in rates.items():
-        print(f'{name:26s} {rate:8.1f} runs/s')
-    print(f'{"--jobs 2 / --jobs 1":26s} {rates["--jobs 2"] / rates["--jobs 1"]:8.2f}  '
-          f'(goal >= 1.8)')
-    print(f'{"Dask / --jobs 2":26s} {rates["Dask, 2 workers"] / rates["--jobs 2"]:8.2f}  '
-          f'(goal >= 0.9)')
-    print(f'{"--jobs 1 / plain loop":26s} '
-          f'{rates["--jobs 1"] / rates["plain loop, one process"]:8.2f}')
+    rates = {name: [] for name in ENGINES}
+    for _ in range(repeats):
+        rates[ENGINES[0]].append(plain_loop(study))
+        rates[ENGINES[1]].append(on_engine(study, LocalEngine(1)))
+        rates[ENGINES[2]].append(on_engine(study, LocalEngine(2)))
+        rates[ENGINES[3]].append(dask_rate(study))
+    print(f'{study.run_count} runs of paper_manipulator (200 steps each), median (range) of '
+          f'{repeats} round(s)')
+    for name, values in rates.items():
+        print(f'{name:26s} {spread(values)} runs/s')
+
+    def ratios(a, b):
+        return [x / y for x, y in zip(rates[a], rates[b])]
+
+    print(f'{"--jobs 2 / --jobs 1":26s} {spread(ratios(ENGINES[2], ENGINES[1]))}  (goal >= 1.8)')
+    print(f'{"Dask / --jobs 2":26s} {spread(ratios(ENGINES[3], ENGINES[2]))}  (goal >= 0.9)')
+    print(f'{"--jobs 1 / plain loop":26s} {spread(ratios(ENGINES[1], ENGINES[0]))}')
 
 
 if __name__ == '__main__':
