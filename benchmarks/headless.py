@@ -7,8 +7,11 @@ user runs (``rl-attack-control simulate ... --metrics M.json``, in-process: load
 validating the scenario, building the objects, the loop, the metrics, writing them), against
 gymnasium's Pendulum-v1 as its user runs it (``gym.make``, ``reset``, the same number of
 ``step`` calls with a random action), in the same process, repeats interleaved. Prints the
-median of each, the ratio's median with its range over the repeats (goal: >= 1.0), and the
-closed loop alone (no metrics, no building), the figure earlier rounds reported.
+median of each, the ratio's median with its range over the repeats (goal: >= 1.0), and beside
+it, to say where the time goes: ``simulate()`` of the scenario already loaded (building the
+objects, the loop, the metrics; no YAML, no JSON) and the closed loop alone (the general loop's
+run_step and plant simulator, as the nodes step: no metrics, no building), the figure earlier
+rounds reported, each with its ratio to Pendulum-v1 in the same repeat.
 
 Ours does more per step (RBF critic, three learning laws, error formulation, RK4 plant); the
 baseline is a classic-control environment step.
@@ -30,7 +33,7 @@ import numpy as np
 
 from rl_attack_control.cli.main import main as cli_main
 from rl_attack_control.core.scenario import build, load_scenario
-from rl_attack_control.core.simulation import PlantSimulator, run_step
+from rl_attack_control.core.simulation import PlantSimulator, run_step, simulate
 from rl_attack_control.io.scenarios import scenario_dir
 
 try:
@@ -57,6 +60,14 @@ def end_to_end(steps: int) -> float:
             elapsed = time.perf_counter() - start
     assert code == 0, f'simulate exited {code}'
     return steps / elapsed
+
+
+def in_process(steps: int) -> float:
+    """``simulate(scenario, trace=False)`` of the loaded scenario: the verb after the YAML."""
+    loaded = scenario(steps)
+    start = time.perf_counter()
+    simulate(loaded, trace=False)
+    return steps / (time.perf_counter() - start)
 
 
 def loop_only(steps: int) -> float:
@@ -92,25 +103,29 @@ def main():
     end_to_end(10)          # first use imports the verb's module: not a per-run cost
     if gym is not None:
         pendulum(10)
-    ours, loop, base = [], [], []
-    for _ in range(repeats):    # interleaved, so that a change in the machine's load hits both
-        ours.append(end_to_end(steps))
-        loop.append(loop_only(steps))
+    figures = {'simulate end to end': end_to_end, 'simulate() in process': in_process,
+               'closed loop alone': loop_only}
+    rates = {name: [] for name in figures}
+    base = []
+    for _ in range(repeats):    # interleaved, so that a change in the machine's load hits all
+        for name, measure in figures.items():
+            rates[name].append(measure(steps))
         if gym is not None:
             base.append(pendulum(steps))
-    print(f'rl_attack_control simulate, paper_manipulator T=0.001 (4 sub-steps, metrics): '
-          f'{statistics.median(ours):10.0f} steps/s (median of {repeats})')
-    print(f'  the closed loop alone:                                            '
-          f'{statistics.median(loop):10.0f} steps/s')
+    print(f'paper_manipulator T=0.001 (4 sub-steps), {steps} steps, median (range) of '
+          f'{repeats} repeats')
+    for name, values in rates.items():
+        line = f'  {name:24s} {statistics.median(values):9.0f} steps/s'
+        if base:
+            ratios = [a / b for a, b in zip(values, base)]
+            line += (f'   / Pendulum-v1 {statistics.median(ratios):5.2f} '
+                     f'({min(ratios):.2f}-{max(ratios):.2f})')
+        print(line)
     if gym is None:
         print('gymnasium is not installed (pip install gymnasium): no Pendulum-v1 figure')
         return
-    print(f'gymnasium Pendulum-v1:                                              '
-          f'{statistics.median(base):10.0f} steps/s')
-    ratios = [a / b for a, b in zip(ours, base)]
-    print(f'ratio (simulate / Pendulum-v1, goal >= 1.0):                        '
-          f'{statistics.median(ratios):10.2f} (range {min(ratios):.2f}-{max(ratios):.2f} '
-          f'over {repeats} repeats)')
+    print(f'  {"gymnasium Pendulum-v1":24s} {statistics.median(base):9.0f} steps/s')
+    print('goal: simulate end to end / Pendulum-v1 >= 1.0')
 
 
 if __name__ == '__main__':

@@ -27,6 +27,10 @@ from .bases import scalar_jacobian_parts
 from .laws import policies
 
 _new = object.__new__
+# the kernel's bounds of the weights' norms: grown by far more than the rounding of a step's
+# products and sums (a few units in the last place), compared with a limit a little below the
+# guard's
+_INFLATE, _DEFLATE = 1.0 + 1e-12, 1.0 - 1e-9
 
 
 @dataclass
@@ -167,13 +171,18 @@ class Controller:
     def weights(self):
         return self.critic, self.actor, self.adversary
 
+    def scalar_kernel(self):
+        """Return this controller's :class:`ScalarKernel` (compiled now if need be), or None."""
+        if self._kernel is None and self.fast_path:
+            object.__setattr__(self, '_kernel', ScalarKernel.compile(self))
+        return self._kernel
+
     def step(self, k: int, x_measured: np.ndarray) -> ControlStep:
         kernel = self._kernel
         if kernel is None:
-            kernel = ScalarKernel.compile(self) if self.fast_path else None
+            kernel = self.scalar_kernel()
             if kernel is None:
                 return self.generic_step(k, x_measured)
-            object.__setattr__(self, '_kernel', kernel)
         try:
             return kernel.step(self, k, x_measured)
         except ValueError:
@@ -225,6 +234,9 @@ class ScalarKernel:
 
     Each step writes a new array (the ControlStep of step k keeps the weights it used, as on
     the generic path); the controller's critic/actor/adversary are views of its rows.
+    :meth:`advance` is the step without the ControlStep and without those views (the headless
+    loop of :func:`~.simulation.simulate` keeps each step's array as it is); :meth:`sync` then
+    makes the controller's weights the current rows again.
 
     The controller's own settings (delta, gamma, Q, period, effort_limit, guard, the objects)
     are read at compilation: assigning any of them drops the kernel (Controller.__setattr__).
@@ -237,6 +249,7 @@ class ScalarKernel:
         self.formulation = formulation = c.formulation
         basis, probing = c.basis, c.probing
         self.law = c.law
+        self.rates = c.law.scalar_rates         # reads the law's gains at every call
         self.evaluate = formulation.scalar_evaluator()
         self.column, self.factor = scalar_jacobian_parts(basis)     # dS = factor * column(e)
         self.probe = getattr(probing, 'scalar', None) or (lambda t: float(probing(t)[0]))
@@ -256,12 +269,13 @@ class ScalarKernel:
         self.mix[0, 0] = self.mix[3, 3] = 1.0
         self._mix_flat = self.mix.reshape(-1)     # a view: 1-D indexing is the cheaper write
         self._coupling = None       # (T k_a, T k_v) now in mix: rewritten only when they change
+        # bounds of the weight vectors' norms from one advance() to the next, or None (unknown)
+        self._norm_bounds = None
         stack = np.empty((4, np.size(c.critic)))
         stack[0], stack[1], stack[2] = c.critic, c.actor, c.adversary
         stack[3] = 0.0
-        self.stack, self.rows, self.column_row = stack, (stack[0], stack[1], stack[2]), stack[3]
-        fields = c.__dict__         # the controller's weights become views of the kernel's rows
-        fields['critic'], fields['actor'], fields['adversary'] = self.rows
+        self.stack = stack
+        self.sync(c)                # the controller's weights become views of the kernel's rows
 
     @staticmethod
     def applies(controller) -> bool:
@@ -280,23 +294,55 @@ class ScalarKernel:
             return self.G * self.G if Q == 'ggT' else 1.0
         return float(np.asarray(Q)[0, 0])
 
+    def sync(self, c: Controller):
+        """Make the controller's critic, actor and adversary the views of the current rows."""
+        stack = self.stack
+        self.rows = stack[0], stack[1], stack[2]
+        # past Controller.__setattr__: these are the kernel's own rows, not a new setting
+        fields = c.__dict__
+        fields['critic'], fields['actor'], fields['adversary'] = self.rows
+
     def step(self, c: Controller, k, x_measured):
-        T = self.period
-        t = k * T
-        stack, rows, column_row = self.stack, self.rows, self.column_row
         try:
             xs = x_measured.tolist()
         except AttributeError:                      # a sequence rather than an array
             xs = [float(v) for v in x_measured]
+        rows, events = self.rows, self.guard.events     # the weights used, before the update
+        # the controller's weights may have been written in place since the last step
+        self._norm_bounds = None
+        effort, residual, saturated, floats, _ = self.advance(k, xs)
+        self.sync(c)
+        out = _new(ScalarControlStep)           # its fields set here; see the class docstring
+        out.step, out.time, out.effort, out.residual = k, k * self.period, np.array((effort,)), \
+            residual
+        out.critic, out.actor, out.adversary = rows
+        out.guard_events, out.saturated = events, saturated
+        out._floats = floats
+        return out
+
+    def advance(self, k, xs):
+        """
+        Compute step k from the measured state as floats; advance the weights.
+
+        :meth:`step` for the measured state ``xs`` (a sequence of floats), without the
+        :class:`ScalarControlStep` and without the controller's views of the new weights
+        (:meth:`sync` makes them): returns ``(effort, residual, saturated, floats, stack)``,
+        the effort and the residual as floats, ``floats`` the step's ``_floats`` and ``stack``
+        the (4, L) array whose rows 0-2 are the weights this step used (no step writes it
+        again). Raises ValueError, before it changes anything, where math.sin meets an infinite
+        angle (:meth:`Controller.step` then takes the step with arrays).
+        """
+        T = self.period
+        t = k * T
+        stack = self.stack
         eta, x_d, e, drift, u_ff = self.evaluate(xs, t)
 
         # SPEC §1.2: basis Jacobian s = dS (row 3 holds s / factor), the four dot products,
         # then laws.policies with dS a column (G' dS' W = G s'W, and so on; see __init__)
-        column_row[:] = self.column(e)
+        stack[3] = self.column(e)
         f = self.factor
-        w_critic, w_actor, w_adversary, w_s = stack.dot(column_row).tolist()
+        w_critic, w_actor, w_adversary, w_s = stack.dot(stack[3]).tolist()
         s_critic, s_actor, s_adversary = f * w_critic, f * w_actor, f * w_adversary
-        dots = (s_critic, s_actor, s_adversary, f * f * w_s)
         G, K = self.G, self.K
         u_hat = self.u_e * e + self.u_s * s_actor
         v_hat = self.v_e * e + self.v_s * s_adversary
@@ -304,7 +350,6 @@ class ScalarKernel:
         closed_loop = drift + G * u_hat + K * v_hat
         residual = (e * self.q * e + u_hat * u_hat - self.gamma2 * (v_hat * v_hat)
                     + value_gradient * closed_loop)
-        policy = (u_hat, v_hat, value_gradient, closed_loop, residual)
 
         probe = self.probe(t)
         effort = u_ff + u_hat + probe
@@ -314,34 +359,50 @@ class ScalarKernel:
             clipped = min(max(effort, -limit), limit)
             saturated = clipped != effort           # NaN counts as saturated, as with np.clip
             effort = clipped
-        guard = self.guard
-        out = _new(ScalarControlStep)           # its fields set here; see the class docstring
-        out.step, out.time, out.effort, out.residual = k, t, np.array((effort,)), residual
-        out.critic, out.actor, out.adversary = rows
-        out.guard_events, out.saturated = guard.events, saturated
-        out._floats = (u_hat, v_hat, u_ff, probe, e, eta, x_d, drift)
 
         # SPEC §1.3: one Euler step of the three weight ODEs, then the guard
-        c_c, c_a, c_v, k_a, k_v = self.law.scalar_rates(dots, policy, G, K, self.gamma)
+        c_c, c_a, c_v, k_a, k_v = self.rates(
+            (s_critic, s_actor, s_adversary, f * f * w_s),
+            (u_hat, v_hat, value_gradient, closed_loop, residual), G, K, self.gamma)
         mix = self._mix_flat
         Tf = T * f                                  # row 3 of the stack is s / factor
-        mix[3], mix[7], mix[11] = Tf * c_c, Tf * c_a, Tf * c_v       # column 3
+        m_c, m_a, m_v = Tf * c_c, Tf * c_a, Tf * c_v
+        mix[3], mix[7], mix[11] = m_c, m_a, m_v     # column 3
         coupling = (T * k_a, T * k_v)
         if coupling != self._coupling:
             mix[4], mix[5] = coupling[0], 1.0 - coupling[0]          # row 1
             mix[8], mix[10] = coupling[1], 1.0 - coupling[1]         # row 2
             self._coupling = coupling
-        new = self.mix.dot(stack)
-        flat = new.ravel()
-        # the sum of all four squared norms bounds each weight vector's (and is NaN if any is):
-        # below the bound nothing can trip, otherwise apply the guard vector by vector
-        if not flat.dot(flat) <= guard.max_norm * guard.max_norm:
-            for old, row in zip(rows, new):
-                kept = guard.apply(old, row)
-                if kept is not row:
-                    row[:] = kept
-        self.stack, self.rows, self.column_row = new, (new[0], new[1], new[2]), new[3]
-        # past Controller.__setattr__: these are the kernel's own rows, not a new setting
-        fields = c.__dict__
-        fields['critic'], fields['actor'], fields['adversary'] = self.rows
-        return out
+        self.stack = new = self.mix.dot(stack)
+
+        # The guard can trip only for a weight vector whose norm may exceed max_norm. Bounds of
+        # the three norms, carried from step to step (the triangle inequality on each row of
+        # mix, with s's = w_s, inflated beyond any rounding of the products), tell on most steps
+        # that none can; NaN anywhere fails them. Otherwise: the sum of all four squared norms
+        # bounds each (and is NaN if any is), below max_norm^2 nothing can trip, above it the
+        # guard looks at each vector. Either way each vector is what the guard would make of it.
+        guard = self.guard
+        limit = guard.max_norm
+        bounds = self._norm_bounds
+        if bounds is not None:
+            n_c, n_a, n_v = bounds
+            ka, kv, s_norm = coupling[0], coupling[1], math.sqrt(w_s)
+            n_c, n_a, n_v = ((n_c + abs(m_c) * s_norm) * _INFLATE,
+                             (abs(ka) * n_c + abs(1.0 - ka) * n_a + abs(m_a) * s_norm) * _INFLATE,
+                             (abs(kv) * n_c + abs(1.0 - kv) * n_v + abs(m_v) * s_norm) * _INFLATE)
+            below = limit * _DEFLATE
+            bounds = self._norm_bounds = (n_c, n_a, n_v) \
+                if n_c <= below and n_a <= below and n_v <= below else None
+        if bounds is None:
+            flat = new.ravel()
+            total = flat.dot(flat)
+            if total <= limit * limit:
+                bound = math.sqrt(total) * _INFLATE
+                self._norm_bounds = bound, bound, bound
+            else:
+                self._norm_bounds = None            # known again after the next full check
+                for old, row in zip((stack[0], stack[1], stack[2]), new):
+                    kept = guard.apply(old, row)
+                    if kept is not row:
+                        row[:] = kept
+        return effort, residual, saturated, (u_hat, v_hat, u_ff, probe, e, eta, x_d, drift), stack

@@ -230,8 +230,12 @@ def minimum_excitation(regressors, window_steps):
     return max(0.0, smallest)       # the Gram is positive semi-definite: below 0 is rounding
 
 
+#: ``convergence_block(settled=...)`` not given: the block computes it from the weights
+NOT_GIVEN = object()
+
+
 def convergence_block(*, controller, formulation, basis, period, time, measured, error, u_hat,
-                      v_hat, residual, weights, critic, duration, drift=None):
+                      v_hat, residual, weights, critic, duration, drift=None, settled=NOT_GIVEN):
     """
     Return the metrics' ``convergence`` block (module docstring) from per-step arrays.
 
@@ -239,7 +243,8 @@ def convergence_block(*, controller, formulation, basis, period, time, measured,
     ``v_hat``, ``error`` and ``residual`` may be None (a log without them): the keys that need
     them are null; all are null for a law without weights (``critic`` empty, ``basis`` None).
     ``weights`` (N + 1, 3L) the concatenated weights; ``critic`` the final one. ``drift``: F per
-    step from the scalar kernel, or None (the formulation is evaluated again).
+    step from the scalar kernel, or None (the formulation is evaluated again). ``settled``: the
+    metrics' ``weights_converged_at`` of these weights, when the caller has it already.
     """
     if np.size(critic) == 0:
         # a baseline law (SPEC §7) has no weights: no learner to diagnose
@@ -287,7 +292,8 @@ def convergence_block(*, controller, formulation, basis, period, time, measured,
                         '(the learner has not converged; its policy may not stabilise)')
     probing = controller['probing']
     if probing['amplitude'] > 0.0 and 0.0 < probing['until'] < duration and end_step < steps:
-        settled = weights_converged_at(np.arange(steps + 1) * period, weights)
+        if settled is NOT_GIVEN:
+            settled = weights_converged_at(np.arange(steps + 1) * period, weights)
         if settled is None or settled > probing['until']:
             warnings.append(
                 f'excitation was lost before the weights settled: probing stopped at '

@@ -10,7 +10,10 @@ Optional extras that the hot path uses when present (none changes the mathematic
   laws may compute ``C g``, ``C beta`` and their products once (:mod:`formulations`);
 - ``f_floats(x)``: f(x) for a sequence of Python floats, as a tuple of floats (the scalar
   controller kernel of :mod:`controller` avoids a tiny array per step with it);
-- ``rk4(x, u, v, period, substeps)``: :func:`rk4_step` for this plant in Python floats.
+- ``rk4(x, u, v, period, substeps)``: :func:`rk4_step` for this plant in Python floats;
+- ``rk4_floats(x, u, w, period, substeps)``: the same for a state, an effort and an adversarial
+  input given as Python floats (x a sequence of n floats; one input, one attack channel),
+  returning a tuple of floats (the headless loop of :func:`~.simulation.simulate`).
 """
 from __future__ import annotations
 
@@ -70,18 +73,28 @@ class Manipulator:
         Return :func:`rk4_step` for this plant in Python floats.
 
         :func:`rk4_step` for this plant in Python floats (SPEC §1.5: RK4 sub-steps inside the
-        zero-order-hold interval); x, u, v are arrays. u and v are held over the interval, so
-        ``qdd = (u - B qd - Mgl sin q) / J + beta_2 v`` is ``a - b qd - c sin q`` with a, b, c
-        computed once (the same sum, rounded differently: test/test_fast_path.py holds it to
-        the generic step).
+        zero-order-hold interval); x, u, v are arrays. The arithmetic is :meth:`rk4_floats`'.
+        """
+        w = v.item(0) if v.size else 0.0
+        return np.array(self.rk4_floats(x.tolist(), u.item(0), w, period, substeps))
+
+    def rk4_floats(self, x, u, w, period, substeps):
+        """
+        Return :meth:`rk4` of a state given as a pair of floats, u and v as floats.
+
+        :meth:`rk4` of the state ``x = (q, qd)`` (floats), the effort u and the adversarial
+        input w (floats), as a pair of floats: the headless loop of
+        :func:`~.simulation.simulate` keeps the state in floats. u and v are held over the
+        interval, so ``qdd = (u - B qd - Mgl sin q) / J + beta_2 v`` is ``a - b qd - c sin q``
+        with a, b, c computed once (the same sum, rounded differently: test/test_fast_path.py
+        holds it to the generic step).
         """
         b1, b2 = self.beta_vector
         J = self.inertia
-        w = v.item(0) if v.size else 0.0
         bw1 = b1 * w
-        a, b, c = u.item(0) / J + b2 * w, self.damping / J, self.mgl / J
+        a, b, c = u / J + b2 * w, self.damping / J, self.mgl / J
         sin = math.sin
-        q, qd = x.tolist()
+        q, qd = x
         h = period / substeps
         half, sixth = 0.5 * h, h / 6.0
         try:
@@ -97,8 +110,10 @@ class Manipulator:
                 qd = qd + sixth * (k1d + 2.0 * k2d + 2.0 * k3d + k4d)
         except ValueError:
             # math.sin of an infinite angle (a diverged state) raises where numpy gives NaN
-            return rk4_step(self, x, u, v, period, substeps, fast=False)
-        return np.array((q, qd))
+            x = rk4_step(self, np.array(x, dtype=float), np.array((u,)), np.array((w,)), period,
+                         substeps, fast=False)
+            return tuple(x.tolist())
+        return q, qd
 
 
 class LinearPlant:

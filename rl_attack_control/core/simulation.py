@@ -20,8 +20,8 @@ import traceback
 
 import numpy as np
 
-from .controller import ScalarControlStep
-from .convergence import convergence_block
+from .controller import Controller, ScalarControlStep
+from .convergence import convergence_block, NOT_GIVEN
 from .detection import attack_windows, detection_metrics
 from .laws import LAWS as LEARNING_LAWS
 from .metrics import compute_metrics, state_weight
@@ -211,8 +211,12 @@ class TraceRecorder:
         trace.adversary.append(controller.adversary)
         return metrics_from_trace(scenario, trace, period), trace
 
-    def convergence(self, scenario, comp):
-        return convergence_from_trace(scenario, self.trace, comp)
+    def convergence(self, scenario, comp, settled):
+        return convergence_from_trace(scenario, self.trace, comp, settled)
+
+
+#: what the loop in floats keeps of a step after its state and reference (MetricsRecorder)
+FLOAT_ROW = ('effort', 'residual', 'u_hat', 'v_hat', 'error', 'drift')
 
 
 class MetricsRecorder:
@@ -224,6 +228,13 @@ class MetricsRecorder:
     ``convergence`` block what the controller received and computed (measured state, error,
     u_hat, v_hat, residual). The arrays hold the same numbers the :class:`Trace` would, so the
     metrics are the same to the bit.
+
+    The scalar kernel's steps are kept as the kernel computed them and stored into the arrays
+    at once (:meth:`_store_scalar`): from :meth:`record` (its :class:`ScalarControlStep`) or,
+    from the loop in floats of :func:`simulate`, for steps 0, 1, ... in order, in
+    ``float_values`` (a list, a row of floats a step: the state and the reference, n floats
+    each, then :data:`FLOAT_ROW`) and ``float_stacks`` (the (4, L) weight stack each step used,
+    of :meth:`~.controller.ScalarKernel.advance`).
     """
 
     def __init__(self, scenario, plant, steps, error_dimension):
@@ -246,29 +257,55 @@ class MetricsRecorder:
         self.cost_weight = np.empty((steps, n, n)) if self.varying else None
         # the scalar kernel's steps, and F of each (the convergence block's sigma_bar reads it)
         self.scalar_steps, self.all_scalar = [], not self.varying
+        self.float_values, self.float_stacks = [], []
         self.drift = np.empty(steps)
 
     def _store_scalar(self):
         """Store the kept scalar steps into the arrays: the same floats as record() would write."""
+        self._store_floats()
         if not self.scalar_steps:
             return
         k, x, measured, effort, floats, residual, critic, actor, adversary = \
             zip(*self.scalar_steps)
         self.scalar_steps = []
+        count = len(k)
         k = np.array(k, dtype=np.intp)
         u_hat, v_hat, _, _, error, _, reference, drift = zip(*floats)
-        # np.stack copies each array's buffer; np.array would inspect every one as a sequence
-        self.state_error[k] = np.stack(x) - np.array(reference)
-        self.effort[k] = np.stack(effort)
-        self.measured[k] = np.stack(measured)
+
+        def rows(arrays):
+            # one copy of each array's buffer, in order (np.stack would add a view of each)
+            return np.concatenate(arrays).reshape(count, -1)
+
+        self.state_error[k] = rows(x) - np.array(reference)
+        self.effort[k] = rows(effort)
+        self.measured[k] = rows(measured)
         self.error[k, 0] = error
         self.u_hat[k, 0] = u_hat
         self.v_hat[k, 0] = v_hat
         self.residual[k] = residual
         self.drift[k] = drift
         a, b = self.bounds
-        self.weights[k, :a], self.weights[k, a:b] = np.stack(critic), np.stack(actor)
-        self.weights[k, b:] = np.stack(adversary)
+        self.weights[k, :a], self.weights[k, a:b] = rows(critic), rows(actor)
+        self.weights[k, b:] = rows(adversary)
+
+    def _store_floats(self):
+        """Store ``float_values`` and ``float_stacks`` into rows 0, 1, ... of the arrays."""
+        count = len(self.float_stacks)
+        if not count:
+            return
+        n = self.plant.n
+        table = np.array(self.float_values).reshape(count, 2 * n + len(FLOAT_ROW))
+        stacks, self.float_values, self.float_stacks = self.float_stacks, [], []
+        x, reference = table[:, :n], table[:, n:2 * n]
+        self.state_error[:count] = x - reference
+        self.measured[:count] = x
+        (self.effort[:count, 0], self.residual[:count], self.u_hat[:count, 0],
+         self.v_hat[:count, 0], self.error[:count, 0], self.drift[:count]) = table[:, 2 * n:].T
+        a, b = self.bounds
+        # rows 0-2 of each step's (4, L) stack: critic, actor, adversary
+        weights = np.concatenate(stacks).reshape(count, 4, -1)
+        self.weights[:count, :a], self.weights[:count, a:b] = weights[:, 0], weights[:, 1]
+        self.weights[:count, b:] = weights[:, 2]
 
     def record(self, k, x, measured, out, effort, v):
         if type(out) is ScalarControlStep:
@@ -311,7 +348,7 @@ class MetricsRecorder:
             actor=weights[-1, a:b], adversary=weights[-1, b:])
         return metrics, None
 
-    def convergence(self, scenario, comp):
+    def convergence(self, scenario, comp, settled):
         self._store_scalar()
         rows, a = self.rows, self.bounds[0]
         weights = self.weights[:rows + 1]
@@ -321,7 +358,118 @@ class MetricsRecorder:
             basis=learner_basis(comp), period=comp.period, time=np.arange(rows) * comp.period,
             measured=self.measured[:rows], error=self.error[:rows], u_hat=self.u_hat[:rows],
             v_hat=self.v_hat[:rows], residual=self.residual[:rows], weights=weights,
-            critic=weights[-1, :a], duration=scenario['timing']['duration'], drift=drift)
+            critic=weights[-1, :a], duration=scenario['timing']['duration'], drift=drift,
+            settled=settled)
+
+
+class StepLoop:
+    """
+    The steps of one :func:`simulate` run, in one of two loops that compute the same numbers.
+
+    :meth:`run` is the general loop: :func:`run_step` (the attack chains, the controller's
+    :meth:`~.controller.Controller.step`), the observer, the recorder, the plant simulator, for
+    any plant, controller, attack and noise. :meth:`run_in_floats` is the headless case (no
+    observer, no trace, no attack, no noise: ``simulate --metrics`` without ``--out``, a study's
+    clean runs) with the scalar kernel and a plant of two states (one joint) that integrates in
+    floats (:meth:`~.plants.Manipulator.rk4_floats`): the state stays a pair of floats from step to
+    step, and the kernel's floats go to the recorder as they are, so that no array is built
+    per step but the kernel's own. Each expression is the general loop's, evaluated in the same
+    order: the same bits (test/unit/test_simulate_metrics_only.py).
+    """
+
+    def __init__(self, comp, sim, recorder, observer, effort_limit, progress):
+        self.comp, self.sim, self.recorder, self.observer = comp, sim, recorder, observer
+        self.effort_limit = effort_limit or None
+        self.progress = progress
+        self.report_every = max(1, comp.steps // 200)   # progress about 200 times a run
+
+    def kernel_in_floats(self):
+        """Return the scalar kernel if :meth:`run_in_floats` applies to this run, else None."""
+        comp, sim = self.comp, self.sim
+        if self.observer is not None or type(self.recorder) is not MetricsRecorder \
+                or sim.noise is not None or not sim.fast \
+                or getattr(comp.plant, 'rk4_floats', None) is None or comp.plant.n != 2 \
+                or type(comp.controller) is not Controller \
+                or any(getattr(comp.attacks[link], 'attacks', True) for link in LINKS):
+            return None
+        return comp.controller.scalar_kernel()
+
+    def run_in_floats(self, kernel):
+        """
+        Run steps 0, 1, ... in floats; return the step the state became non-finite at, or None.
+
+        Stops early, leaving the plant simulator at the step reached, where the kernel raises
+        ValueError (math.sin of an infinite angle: the controller's step would take it over
+        with arrays): :meth:`run` goes on from there.
+        """
+        comp, sim, recorder = self.comp, self.sim, self.recorder
+        period, substeps = comp.period, comp.substeps
+        advance, integrate = kernel.advance, comp.plant.rk4_floats
+        keep, keep_stack = recorder.float_values.extend, recorder.float_stacks.append
+        limit, progress, report_every = self.effort_limit, self.progress, self.report_every
+        isfinite = math.isfinite
+        x = q, qd = tuple(sim.state.tolist())
+        diverged_at = None
+        try:
+            for k in range(comp.steps):
+                try:
+                    effort, residual, _, floats, stack = advance(k, x)
+                except ValueError:
+                    break
+                except Exception as exc:     # a Python reference or basis of the user's
+                    raise StepError(k, period, exc) from exc
+                if limit is not None:
+                    # the plant's clip of what it receives (as saturate, np.clip, does)
+                    effort = min(max(effort, -limit), limit)
+                u_hat, v_hat, _, _, e, _, reference, drift = floats
+                keep(x)
+                keep(reference)
+                keep((effort, residual, u_hat, v_hat, e, drift))      # FLOAT_ROW
+                keep_stack(stack)
+                try:
+                    x = q, qd = integrate(x, effort, 0.0, period, substeps)   # v = 0: no attack
+                except Exception as exc:
+                    raise StepError(k, period, exc) from exc
+                if not (isfinite(q) and isfinite(qd)):
+                    diverged_at = k + 1
+                    break
+                if progress is not None and k % report_every == 0:
+                    progress(k + 1)
+        finally:
+            kernel.sync(comp.controller)        # its weights: the kernel's current rows
+        steps_done = len(recorder.float_stacks)
+        recorder.rows = steps_done
+        sim.state, sim.step_index = np.array(x, dtype=float), steps_done
+        return diverged_at
+
+    def run(self, first):
+        """Run steps ``first`` ... in the general loop; return the divergence step or None."""
+        comp, sim, record, observer = self.comp, self.sim, self.recorder.record, self.observer
+        controller, attacks, p = comp.controller, comp.attacks, comp.plant.p
+        effort_limit, progress = self.effort_limit, self.progress
+        for k in range(first, comp.steps):
+            # what /joint_states carries: the reading, which the metrics are of (core/noise.py)
+            x = sim.output().copy()
+            try:
+                measured, out, effort, v = run_step(k, sim, controller, attacks, p)
+            except Exception as exc:     # a Python plant, reference or basis of the user's
+                raise StepError(k, comp.period, exc) from exc
+            if observer is not None:
+                observer(k, x, measured, out, effort, v, dropped_counts(attacks))
+            if effort_limit is not None:
+                # the plant node clips what it receives (an actuator's torque limit): only an
+                # actuator attack can push a command past the controller's own saturation
+                effort, _ = saturate(effort, effort_limit)
+            record(k, x, measured, out, effort, v)
+            try:
+                sim.advance(effort, v)
+            except Exception as exc:
+                raise StepError(k, comp.period, exc) from exc
+            if not all(map(math.isfinite, sim.state.tolist())):   # cheaper than numpy for few
+                return k + 1
+            if progress is not None and k % self.report_every == 0:
+                progress(k + 1)
+        return None
 
 
 # overflow or NaN on the way to a diverged state is reported by the metrics (finite false,
@@ -340,45 +488,28 @@ def simulate(scenario: dict, observer=None, *, trace=True, progress=None, compon
     (built here unless given: an observer that needs them builds them first).
     """
     comp = build(scenario) if components is None else components
-    plant, controller, attacks = comp.plant, comp.controller, comp.attacks
-    sim = PlantSimulator(plant, comp.x0, comp.period, comp.substeps, noise=comp.noise)
-    recorder = TraceRecorder(scenario, plant, comp.steps) if trace else \
-        MetricsRecorder(scenario, plant, comp.steps, comp.formulation.dimension)
-    record = recorder.record
-    effort_limit = scenario['controller'].get('effort_limit') or None
-    report_every = max(1, comp.steps // 200)
-    for k in range(comp.steps):
-        # what /joint_states carries: the reading, which the metrics are of (core/noise.py)
-        x = sim.output().copy()
-        try:
-            measured, out, effort, v = run_step(k, sim, controller, attacks, plant.p)
-        except Exception as exc:     # a Python plant, reference or basis of the user's
-            raise StepError(k, comp.period, exc) from exc
-        if observer is not None:
-            observer(k, x, measured, out, effort, v, dropped_counts(attacks))
-        if effort_limit is not None:
-            # the plant node clips what it receives (an actuator's torque limit): only an
-            # actuator attack can push a command past the controller's own saturation
-            effort, _ = saturate(effort, effort_limit)
-        record(k, x, measured, out, effort, v)
-        try:
-            sim.advance(effort, v)
-        except Exception as exc:
-            raise StepError(k, comp.period, exc) from exc
-        if not all(map(math.isfinite, sim.state.tolist())):    # cheaper than numpy for few states
-            diverged_at = k + 1
-            break
-        if progress is not None and k % report_every == 0:
-            progress(k + 1)
+    controller = comp.controller
+    sim = PlantSimulator(comp.plant, comp.x0, comp.period, comp.substeps, noise=comp.noise)
+    recorder = TraceRecorder(scenario, comp.plant, comp.steps) if trace else \
+        MetricsRecorder(scenario, comp.plant, comp.steps, comp.formulation.dimension)
+    loop = StepLoop(comp, sim, recorder, observer, scenario['controller'].get('effort_limit'),
+                    progress)
+    kernel = loop.kernel_in_floats()
+    if kernel is not None:
+        diverged_at = loop.run_in_floats(kernel)
+        if diverged_at is None and sim.step_index < comp.steps:
+            # the kernel stepped aside (a state it cannot take in floats): the general loop
+            diverged_at = loop.run(sim.step_index)
     else:
-        diverged_at = None
+        diverged_at = loop.run(0)
     metrics, kept = recorder.finish(scenario, controller, comp.period)
     if kept is not None:
         kept.final = sim.output().copy()
     if progress is not None:
         progress(comp.steps if diverged_at is None else diverged_at)
     metrics['weight_guard_events'] = controller.guard.events
-    metrics['convergence'] = recorder.convergence(scenario, comp)
+    # the weights the metrics' weights_converged_at is of: the block's warning reads it
+    metrics['convergence'] = recorder.convergence(scenario, comp, metrics['weights_converged_at'])
     metrics['detection'] = detection_block(scenario, controller, recorder_rows(recorder, kept),
                                            comp.period)
     if diverged_at is not None:
@@ -414,8 +545,12 @@ def metrics_from_trace(scenario, trace, period):
         adversary=a['adversary'][-1])
 
 
-def convergence_from_trace(scenario, trace, comp):
-    """Return the metrics' ``convergence`` block (:mod:`.convergence`) of a simulated run."""
+def convergence_from_trace(scenario, trace, comp, settled=NOT_GIVEN):
+    """
+    Return the metrics' ``convergence`` block (:mod:`.convergence`) of a simulated run.
+
+    ``settled``: the metrics' ``weights_converged_at`` of the trace, if known.
+    """
     a = trace.arrays()
     steps = len(trace.time)
     return convergence_block(
@@ -424,7 +559,7 @@ def convergence_from_trace(scenario, trace, comp):
         measured=a['measured'].reshape(steps, -1), error=a['error'].reshape(steps, -1),
         u_hat=a['u_hat'].reshape(steps, -1), v_hat=a['v_hat'].reshape(steps, -1),
         residual=a['residual'], weights=np.hstack([a['critic'], a['actor'], a['adversary']]),
-        critic=a['critic'][-1], duration=scenario['timing']['duration'])
+        critic=a['critic'][-1], duration=scenario['timing']['duration'], settled=settled)
 
 
 def learner_basis(comp):
