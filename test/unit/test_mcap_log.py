@@ -594,8 +594,7 @@ def test_sigterm_closes_with_summary(tmp_path, mode):
     try:
         line = proc.stdout.readline()
         assert line.strip() == 'ready', proc.stderr.read()
-        time.sleep(0.2)
-        proc.send_signal(signal.SIGTERM)
+        proc.send_signal(signal.SIGTERM)            # while it writes on (it printed mid-loop)
         out, err = proc.communicate(timeout=60)
     finally:
         if proc.poll() is None:
@@ -729,6 +728,7 @@ def test_close_from_another_thread_while_writing(tmp_path):
     w = McapRunWriter(path, chunk_size=1024)
     w.add_topic('/clock', CLK)
     ok = []
+    writing = threading.Event()
 
     def writer():
         k = 0
@@ -737,10 +737,12 @@ def test_close_from_another_thread_while_writing(tmp_path):
                 break
             ok.append(k)
             k += 1
+            if k == 1000:
+                writing.set()                   # several chunks written, and it goes on
 
     th = threading.Thread(target=writer)
     th.start()
-    time.sleep(0.2)
+    assert writing.wait(60)
     assert w.close() is True
     th.join(timeout=10)
     assert not th.is_alive()
@@ -804,8 +806,10 @@ def test_simulate_out_stopped_by_a_signal_closes_its_log(tmp_path, signum):
          '--set', 'timing.duration=1000000', '--out', str(out)],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
-        deadline = time.monotonic() + 60
-        while (not out.exists() or out.stat().st_size < 200_000) and time.monotonic() < deadline:
+        # the signal comes once the log holds some chunks (a file's content, polled)
+        deadline = time.monotonic() + 120
+        while not out.exists() or out.stat().st_size < 200_000:
+            assert proc.poll() is None and time.monotonic() < deadline, proc.stderr.read()
             time.sleep(0.05)
         proc.send_signal(signum)
         _, err = proc.communicate(timeout=30)
