@@ -89,7 +89,8 @@ def test_attacked_suite_graph_then_run_to_the_end(ros, tmp_path):
         deadline = 30 if name == 'plant' else 15
         assert spin_until(executor, lambda: not procs.alive(name), deadline), procs.log(name)
         assert procs.wait(name, 1) == 0, procs.log(name)
-    executor.spin_once(timeout_sec=0.1)
+    # the nodes may exit before this process has taken every delivered message off its queue
+    assert spin_until(executor, lambda: len(states) >= 11, 10), len(states)
     assert len(states) == 11
     with McapRunReader(out) as reader:
         assert reader.metadata()['recorder']['complete'] == 'true'
@@ -122,7 +123,9 @@ def test_params_file_and_override_change_a_node(ros, tmp_path):
     for key in seen:
         assert spin_until(executor, lambda: not procs.alive(key), 30), procs.log(key)
         assert procs.wait(key, 1) == 0, procs.log(key)
-    executor.spin_once(timeout_sec=0.2)
+    assert spin_until(executor, lambda: all(
+        len(seen[k]) >= n for k, n in zip('abc', (11, 11, 4))), 10), \
+        {k: len(v) for k, v in seen.items()}
     assert [list(m.name) for m in seen['a']] == [['shoulder']] * 11       # 0.5 s / 0.05 s + final
     assert [messages.stamp_ns(m.header.stamp) for m in seen['a']] \
         == [k * 50_000_000 for k in range(11)]
@@ -176,7 +179,9 @@ def test_lockstep_plant_waits_for_the_controller_not_just_any_reader(ros):
     args = ['-p', f'scenario_file:={SCENARIOS / "paper_manipulator.yaml"}',
             '-p', 'overrides:=[timing.duration=0.5]']
     procs.start('plant', node_command('plant', *args))            # default: joint_states=1
-    spin_until(executor, lambda: False, 2.0)
+    # the plant has matched this test's reader and still waits (it says so after 5 s)
+    assert spin_until(executor, lambda: '/joint_states 1/a reader publishing'
+                      in procs.log('plant'), 30), procs.log('plant')
     assert states == [] and procs.alive('plant'), procs.log('plant')
     # the controller is started after this test's reader of its commands: it waits for both
     # (the plant's and ours), or it could run all 5 steps before its graph shows our reader
