@@ -23,7 +23,6 @@ and the warning names the observer topics.
 """
 import argparse
 import json
-import time
 
 from rl_attack_control.analysis.metrics import metrics_from_mcap
 from rl_attack_control.core.scenario import load_scenario
@@ -38,16 +37,18 @@ OVERRIDES = ['timing.mode=realtime', 'timing.period=0.01', 'timing.duration=0.2'
 STEPS = 20
 EARLY = 5                      # steps published before the recorder exists
 FINISH_TIMEOUT = 20.0
+#: a finish_timeout the test never waits for: an exit within the test's own timeout (60 s) is
+#: the recorder's, not the timeout's
+NEVER = 3600.0
 
 
-def record_with_early_steps(tmp_path, early_topics):
+def record_with_early_steps(tmp_path, early_topics, finish_timeout=FINISH_TIMEOUT):
     """
     Start a recorder after publishing the early steps of ``early_topics``.
 
     Start a recorder after publishing steps 0..EARLY-1 of ``early_topics``, then publish the
     rest of both topics and the final ~/sent_counts as /controller, and leave. -> (exit code,
-    recorder log, metadata record ``recorder``, whether the log has its summary, seconds from
-    the controller leaving to the recorder's exit).
+    recorder log, metadata record ``recorder``, whether the log has its summary).
     """
     import rclpy
     from std_msgs.msg import Float64MultiArray
@@ -79,7 +80,7 @@ def record_with_early_steps(tmp_path, early_topics):
             'recorder', '-p', f'scenario_file:={SCENARIOS / "paper_manipulator.yaml"}',
             '-p', f'overrides:=[{",".join(OVERRIDES)}]', '-p', f'output:={out}',
             '-p', f'topics:=[{wire.COMMANDS},{wire.DIAGNOSTICS}]',
-            '-p', 'expect_nodes:=[/controller]', '-p', f'finish_timeout:={FINISH_TIMEOUT}'))
+            '-p', 'expect_nodes:=[/controller]', '-p', f'finish_timeout:={finish_timeout}'))
         matched = spin_until(executor, lambda: all(
             p.get_subscription_count() >= 1 for p in (*pubs.values(), counts_pub)), 60)
         assert matched, procs.log('recorder')
@@ -95,20 +96,20 @@ def record_with_early_steps(tmp_path, early_topics):
         executor.shutdown()
         node.destroy_node()
         rclpy.try_shutdown(context=context)
-    left = time.monotonic()
     try:
-        code = recorder.wait(timeout=FINISH_TIMEOUT + 30)
-        waited = time.monotonic() - left
+        code = recorder.wait(timeout=min(finish_timeout, FINISH_TIMEOUT) + 40)
     finally:
         procs.stop_all()
     with McapRunReader(out) as reader:
         record = reader.metadata().get('recorder', {})
         closed = reader.has_summary
-    return code, procs.log('recorder'), record, closed, waited
+    return code, procs.log('recorder'), record, closed
 
 
 def test_an_observer_loss_is_counted_and_the_log_kept(tmp_path):
-    code, log, record, closed, waited = record_with_early_steps(tmp_path, [wire.DIAGNOSTICS])
+    # it does not sit out finish_timeout: once the controller has left nothing more can come
+    code, log, record, closed = record_with_early_steps(tmp_path, [wire.DIAGNOSTICS],
+                                                        finish_timeout=NEVER)
     assert code == 0, log
     assert closed
     assert record[f'lost:{wire.DIAGNOSTICS}'] == str(EARLY), record
@@ -116,12 +117,10 @@ def test_an_observer_loss_is_counted_and_the_log_kept(tmp_path):
     assert record[f'accepted:{wire.COMMANDS}'] == str(STEPS)
     assert record['control_links_complete'] == 'true' and record['complete'] == 'false'
     assert 'observer topics lost messages' in log and wire.DIAGNOSTICS in log, log
-    # it did not sit out finish_timeout: the controller had left, nothing more could come
-    assert waited < FINISH_TIMEOUT, (waited, log)
 
 
 def test_a_control_link_loss_fails_the_log(tmp_path):
-    code, log, record, closed, _ = record_with_early_steps(tmp_path, [wire.COMMANDS])
+    code, log, record, closed = record_with_early_steps(tmp_path, [wire.COMMANDS])
     assert code == 1, log
     assert closed
     assert record[f'lost:{wire.COMMANDS}'] == str(EARLY), record
