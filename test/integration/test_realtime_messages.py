@@ -7,9 +7,11 @@ that a params or launch file shared with lockstep still asks for; the lockstep p
 
 A plant process on its own, a test node reading its joint_states and /clock.
 """
-from rl_attack_control.protocol.qos import CONTROL_QOS
+from rl_attack_control.protocol import messages
+from rl_attack_control.protocol.qos import CONTROL_QOS, LATCHED_QOS
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray
 from suite_helpers import node_command, SCENARIOS, spin_until
 
 TEST_NODE_NAME = 'realtime_messages_test'
@@ -38,13 +40,17 @@ def start_plant(ros, mode):
 
 
 def test_the_realtime_plant_publishes_no_clock(ros):
-    _, executor, procs = ros
+    node, executor, procs = ros
+    counts = []
+    node.create_subscription(Float64MultiArray, '/plant/sent_counts',
+                             lambda m: counts.append(messages.parse_counters(m)[1]), LATCHED_QOS)
     states, clocks = start_plant(ros, 'realtime')
     assert spin_until(executor, lambda: not procs.alive('plant'), 60), procs.log('plant')
     assert procs.wait('plant', 1) == 0, procs.log('plant')
     assert spin_until(executor, lambda: len(states) == 4, 5), procs.log('plant')   # 3 + final
-    executor.spin_once(timeout_sec=0.2)
-    assert clocks == [], procs.log('plant')
+    # its final counts (it waited for them to be acknowledged) say it sent no /clock
+    assert spin_until(executor, lambda: counts and counts[-1]['done'] == 1.0, 10), counts
+    assert clocks == [] and not counts[-1].get('/clock_realtime/clock'), (counts[-1], clocks)
 
 
 def test_the_lockstep_plant_publishes_clock_with_each_state(ros):
