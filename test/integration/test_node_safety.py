@@ -9,11 +9,11 @@ Issue 5: the nodes' safety behaviour, each node alone with this test as its peer
   the key, parameter or path, before anything runs.
 """
 import math
-import time
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 import numpy as np
 import pytest
+from rclpy.duration import Duration
 from rl_attack_control.core.scenario import build, load_scenario
 from rl_attack_control.core.simulation import PlantSimulator
 from rl_attack_control.protocol import messages
@@ -125,21 +125,31 @@ def test_lockstep_plant_says_a_controller_restarted_mid_run_cannot_join(ros, res
     checks (a launch file's respawn).
     """
     node, executor, procs, statuses = ros
+    topic = f'/joined_{respawn}/effort_controller/commands'
     peer, cmd, got = start_plant(ros, f'/joined_{respawn}')
-    peer.spin_until(lambda: False, 1.2)           # a check of the plant's sees the first writer
     for k in range(3):
         cmd.publish(effort(0.1, k))
         assert peer.spin_until(lambda: len(got) >= k + 2), procs.log('plant')
     if respawn == 'slow':
-        peer.spin_until(lambda: False, 1.5)       # the plant has seen the loop move with cmd
-    node.destroy_publisher(cmd)
-    restarted = node.create_publisher(Float64MultiArray,
-                                      f'/joined_{respawn}/effort_controller/commands', CONTROL_QOS)
-    assert peer.spin_until(lambda: any(
-        s.level == DiagnosticStatus.ERROR and 'appeared while step 3 waits' in s.message
-        for s in statuses), 10), procs.log('plant')
+        # which of the plant's checks (one a second, not observable from here) sees the loop
+        # move with cmd only picks the code path (learnt, or replaced between two checks): the
+        # outcome below does not depend on it
+        peer.spin_until(lambda: False, 1.5)
+
+    def reported():
+        return any(s.level == DiagnosticStatus.ERROR and 'appeared while step 3 waits'
+                   in s.message for s in statuses)
+    # a writer replaced before any check of the plant's had seen it is the plant's first known
+    # writer, as a controller that started late would be: replaced once more, it is reported
+    for _ in range(5):
+        node.destroy_publisher(cmd)
+        cmd = node.create_publisher(Float64MultiArray, topic, CONTROL_QOS)
+        if peer.spin_until(reported, 5):
+            break
+    assert reported(), procs.log('plant')
     assert 'cannot join a lockstep run' in procs.log('plant')
-    assert restarted.get_subscription_count() == 1 and procs.alive('plant')
+    assert peer.spin_until(lambda: cmd.get_subscription_count() == 1), procs.log('plant')
+    assert procs.alive('plant')
 
 
 def test_plant_holds_a_step_while_the_recorder_is_behind_and_not_once_it_left(ros):
@@ -175,19 +185,22 @@ def test_plant_holds_a_step_while_the_recorder_is_behind_and_not_once_it_left(ro
         assert sorted(states_of(got)) == list(range(last_expected + 1))
 
     assert peer.spin_until(lambda: progress.get_subscription_count() >= 1, 10)
-    peer.spin_until(lambda: False, 0.5)         # for the latched progress to reach the plant
+    # the latched progress is in the plant's reader, ahead of any command
+    assert progress.wait_for_all_acked(Duration(seconds=10))
     answer_until_held(3)                        # states 0..3 = progress 0 + window 3
-    report(2, steps=steps + 1)                  # another scenario's recorder: ignored
-    assert not peer.spin_until(lambda: len(got) > 4, 0.5)
-    report(2, period=0.01)
-    assert not peer.spin_until(lambda: len(got) > 4, 0.5)
+    # another scenario's recorder: ignored, as the plant says, and state 4 stays held
+    for other, text in (({'steps': steps + 1}, 'a recorder of 21 steps of 0.1 s'),
+                        ({'period': 0.01}, 'a recorder of 20 steps of 0.01 s, this run has 20 '
+                                           'of 0.1 s')):
+        report(2, **other)
+        assert peer.spin_until(lambda: f'ignoring /flow/recorder/progress: {text}'
+                               in ros[2].log('plant'), 10), ros[2].log('plant')
+        assert not peer.spin_until(lambda: len(got) > 4, 0.5)
     report(2)
     assert peer.spin_until(lambda: len(got) >= 5, 5), ros[2].log('plant')   # state 4 released
     report(1)                                   # lower: the highest (2) still counts
+    assert progress.wait_for_all_acked(Duration(seconds=10))
     answer_until_held(5)                        # so state 5 goes out, 6 is held
-    log = ros[2].log('plant')
-    assert 'ignoring /flow/recorder/progress: a recorder of 21 steps of 0.1 s' in log
-    assert 'a recorder of 20 steps of 0.01 s, this run has 20 of 0.1 s' in log
     node.destroy_publisher(progress)            # the recorder exits: nothing to wait for
     assert peer.spin_until(lambda: len(got) >= 7, 10), ros[2].log('plant')
     assert sorted(states_of(got)) == list(range(7))
@@ -214,8 +227,15 @@ def test_a_stopped_node_keeps_its_writers_until_its_readers_have_acknowledged(ro
     node, executor, procs, _ = ros
     ns = '/ack1' if resumed else '/ack2'
     out = tmp_path / 'r.mcap'
+    progress = []
+    node.create_subscription(Float64MultiArray, f'{ns}/recorder/progress',
+                             lambda m: progress.append(messages.parse_counters(m)[0]), LATCHED_QOS)
+    # with the scenario and the plant's counts, the recorder says on ~/progress what it has
+    # (its own namespace: the plant does not wait for it)
     recorder = procs.start('recorder', node_command(
-        'recorder', '-r', f'__ns:={ns}', '-p', f'topics:=[{ns}/joint_states]',
+        'recorder', '-r', f'__ns:={ns}',
+        '-p', f'topics:=[{ns}/joint_states, {ns}/plant/sent_counts]',
+        '-p', f'scenario_file:={SCENARIO}', '-p', 'overrides:=[timing.duration=10.0]',
         '-p', f'output:={out}'))
     # the recorder subscribes once it sees the plant's publisher: the plant waits for it
     peer, cmd, got = start_plant(ros, ns, '-p', 'wait_for_subscribers:=[joint_states=2]',
@@ -223,14 +243,17 @@ def test_a_stopped_node_keeps_its_writers_until_its_readers_have_acknowledged(ro
     for k in range(5):
         cmd.publish(effort(0.1, k))
         assert peer.spin_until(lambda: len(got) >= k + 2), procs.log('plant')
-    peer.spin_until(lambda: False, 0.5)     # states 0..5 reach the recorder
+    assert peer.spin_until(lambda: progress and progress[-1] >= 5, 20), \
+        (progress, procs.log('recorder'))       # states 0..5 are the recorder's
     os.kill(recorder.pid, signal.SIGSTOP)
     try:
         for k in range(5, 10):
             cmd.publish(effort(0.1, k))
             assert peer.spin_until(lambda: len(got) >= k + 2), procs.log('plant')
         procs.procs['plant'][0].send_signal(signal.SIGINT)
-        peer.spin_until(lambda: False, SIGNAL_ACK_TIMEOUT / 2)
+        # the plant took the signal; it now waits for the stopped reader (SIGNAL_ACK_TIMEOUT s)
+        assert peer.spin_until(lambda: 'stopped by signal SIGINT' in procs.log('plant'), 10), \
+            procs.log('plant')
         assert procs.alive('plant'), procs.log('plant')
         if resumed:
             os.kill(recorder.pid, signal.SIGCONT)
@@ -270,19 +293,25 @@ def test_recorder_progress_counts_only_the_topics_the_nodes_report_sending(ros, 
         '-p', 'overrides:=[timing.duration=2.0]', '-p', f'output:={tmp_path / "r.mcap"}'))
     assert spin_until(executor, lambda: states.get_subscription_count() >= 1 and
                       stray.get_subscription_count() >= 1, 30), procs.log('recorder')
-    spin_until(executor, lambda: False, 0.5)
 
     def state(k):
         states.publish(messages.joint_state_cdr(JOINTS, np.array([0.1, 0.0]), k, 0.1))
 
+    def delivered():
+        """Return once the recorder has acknowledged (holds) what this test sent."""
+        for pub in (states, stray, counts):
+            assert pub.wait_for_all_acked(Duration(seconds=10)), pub.topic_name
+
     for k in range(5):
         state(k)
     stray.publish(messages.sectioned_cdr([('step', 2), ('x', [0.0])]))
+    delivered()
     assert not spin_until(executor, lambda: got, 1.0)          # no counts yet: no progress
     counts.publish(messages.counters(4, {'done': 0.0, wire.JOINT_STATES: 5.0}))
     assert spin_until(executor, lambda: got and got[-1][0] == 4, 10), (got, procs.log('recorder'))
     for k in range(6, 10):                      # step 5 lost in transport: a gap
         state(k)
+    delivered()
     assert not spin_until(executor, lambda: got[-1][0] > 4, 1.0), got
     state(5)                                    # repaired
     assert spin_until(executor, lambda: got[-1][0] == 9, 10), got
@@ -363,12 +392,17 @@ def test_the_recorder_survives_bookkeeping_it_cannot_read(ros, tmp_path):
     for pub in foreign.values():
         pub.publish(Bool(data=True))
     counts.publish(messages.counters(2, {'done': 0.0, wire.JOINT_STATES: float('nan')}))
-    spin_until(executor, lambda: False, 0.5)
+
+    def refused(reason):
+        return peer.rejected[-1][1].get(reason, 0) if peer.rejected else 0
+    # counted before the next one replaces it in the latched writer (depth 1)
+    assert peer.spin_until(lambda: refused('non_finite') >= 1, 20), \
+        (peer.rejected[-1:], procs.log('recorder'))
     counts.publish(messages.counters(2, {'done': 0.0, wire.JOINT_STATES: 2.5}))
     for k in range(3, 6):
         states.publish(messages.joint_state_cdr(JOINTS, np.array([0.1, 0.0]), k, 0.1))
-    assert peer.spin_until(lambda: peer.rejected and sum(
-        peer.rejected[-1][1].get(key, 0) for key in ('malformed', 'non_finite')) >= 2, 20), \
+    assert peer.spin_until(lambda: refused('malformed') >= 1 and 'on /plant/sent_counts '
+                           '(malformed' in procs.log('recorder'), 20), \
         (peer.rejected[-1:], procs.log('recorder'))
     assert procs.alive('recorder'), procs.log('recorder')
     recorder.send_signal(__import__('signal').SIGTERM)
@@ -512,13 +546,16 @@ def test_plant_stops_the_run_when_the_state_leaves_its_bound(ros):
     peer, cmd, got = start_plant(ros, '/bound', '-p', 'state_bound:=6.0')
     cmd.publish(effort(1.0e4, 0))                  # q leaves |q| <= 6 within the period
     assert procs.wait('plant', 20) == 5            # EXIT_UNSAFE
-    peer.spin_until(lambda: peer.safety and peer.safety['state_bound_exceeded'] == 1, 5)
-    assert peer.safety['state_bound_exceeded'] == 1
+    assert peer.spin_until(lambda: peer.safety and peer.safety['state_bound_exceeded'] == 1,
+                           10), peer.safety
     assert sorted(states_of(got)) == [0]           # the offending state was not published
     log = procs.log('plant')
     assert 'stopping the run at step 1' in log and 'left the bound |x_i| <= 6' in log
-    errors = [s for s in statuses if s.level == DiagnosticStatus.ERROR and 'plant' in s.name]
-    assert errors and 'left the bound' in errors[-1].message
+    errors = lambda: [s for s in statuses  # noqa: E731
+                      if s.level == DiagnosticStatus.ERROR and 'plant' in s.name]
+    assert peer.spin_until(errors, 10), statuses
+    errors = errors()
+    assert 'left the bound' in errors[-1].message
     assert any(kv.key == 'state' for kv in errors[-1].values)
 
 
@@ -528,21 +565,25 @@ def test_plant_applies_zero_effort_after_the_command_timeout(ros):
                                  overrides=('timing.duration=3.0',))
     # effort of the last period
     held = lambda: states_of(got)[max(states_of(got))][1].tolist()  # noqa: E731
-    for _ in range(4):                              # commands for a while: held and applied
-        cmd.publish(effort(2.0))
-        peer.spin_until(lambda: False, 0.1)
-    assert held() == [2.0]
+    cmd.publish(effort(2.0))                        # one command: applied, then held
+    assert peer.spin_until(lambda: held() == [2.0], 10), procs.log('plant')
     assert peer.spin_until(lambda: peer.safety and peer.safety['command_timeouts'] == 1
-                           and peer.safety['zero_effort_steps'] >= 2, 5), peer.safety
-    assert held() == [0.0]
+                           and peer.safety['zero_effort_steps'] >= 2, 10), peer.safety
+    assert peer.spin_until(lambda: held() == [0.0], 10), procs.log('plant')
     cmd.publish(effort(1.0))                        # back
-    assert peer.spin_until(lambda: held() == [1.0], 2)
+    assert peer.spin_until(lambda: held() == [1.0], 10), procs.log('plant')
+    levels = lambda: [s.level for s in statuses if 'plant' in s.name]  # noqa: E731
+    assert peer.spin_until(lambda: len(levels()) >= 2, 10), statuses
+    assert levels()[:2] == [DiagnosticStatus.WARN, DiagnosticStatus.OK]
+    # the run goes on to its end (the last command times out too): each silence is logged
+    # once, not once a period
+    assert procs.wait('plant', 30) == 0, procs.log('plant')
     log = procs.log('plant')
-    assert log.count('(command_timeout): applying zero effort') == 1      # logged once
+    silences = log.count('(command_timeout): applying zero effort')
+    assert peer.spin_until(lambda: peer.safety['command_timeouts'] == silences, 10), \
+        (peer.safety, log)
+    assert 1 <= silences < peer.safety['zero_effort_steps'], (peer.safety, log)
     assert 'commands resumed' in log
-    levels = [s.level for s in statuses if 'plant' in s.name]
-    assert levels[:2] == [DiagnosticStatus.WARN, DiagnosticStatus.OK]
-    assert procs.alive('plant')
 
 
 # ---------------------------------------------------------------------------- controller
@@ -577,10 +618,12 @@ def test_controller_reports_a_stale_state(ros, on_stale):
     pub.publish(messages.joint_state(JOINTS, [3.5, 1.0], 6, 0.1))
     assert peer.spin_until(
         lambda: any(messages.parse_effort(m, 1)[0] == 6 for m in got[count:]), 5)
-    log = procs.log('controller')
-    assert 'stale state: nothing new on' in log and 'resuming' in log
-    levels = [s.level for s in statuses if s.name == 'controller: safety']
-    assert levels[:2] == [DiagnosticStatus.WARN, DiagnosticStatus.OK]
+    assert peer.spin_until(lambda: 'resuming' in procs.log('controller'), 10), \
+        procs.log('controller')
+    assert 'stale state: nothing new on' in procs.log('controller')
+    levels = lambda: [s.level for s in statuses if s.name == 'controller: safety']  # noqa: E731
+    assert peer.spin_until(lambda: len(levels()) >= 2, 10), statuses
+    assert levels()[:2] == [DiagnosticStatus.WARN, DiagnosticStatus.OK]
 
 
 def test_realtime_controller_refuses_a_state_ahead_of_the_clock(ros):
@@ -590,44 +633,59 @@ def test_realtime_controller_refuses_a_state_ahead_of_the_clock(ros):
     nodes/common.py, accept_state: in realtime one forged state stamped at step N (it would
     end the run) or far ahead (the real states after it would all be stale) is dropped as
     `future`, and forged states cannot walk the bound forward: it counts from the first state
-    (0.5 s of slack, REALTIME_LEAD); the controller goes on with the real states.
+    (0.5 s of slack, REALTIME_LEAD); the controller goes on with the real states. The loop's
+    clock is this test's /clock (use_sim_time), so the bound is exact, whatever the machine's
+    speed: the ROS clock stands at 0 until this test moves it.
     """
+    from rosgraph_msgs.msg import Clock
     node, executor, procs, _ = ros
     ns = '/ahead'
     peer = Peer(node, executor, ns, 'controller')
     peer.listen(Float64MultiArray, f'{ns}/effort_controller/commands')
     pub = node.create_publisher(JointState, f'{ns}/joint_states', CONTROL_QOS)
+    clock = node.create_publisher(Clock, '/clock', CONTROL_QOS)
 
     def future():
         return peer.rejected[-1][1]['future'] if peer.rejected else None
     procs.start('controller', node_command('controller', *args(
-        ns, '-p', 'mode:=realtime', '-p', 'stale_timeout:=0.0',
+        ns, '-p', 'mode:=realtime', '-p', 'stale_timeout:=0.0', '-p', 'use_sim_time:=true',
         overrides=('timing.duration=100.0',))))                  # N = 1000 steps of 0.1 s
     got = peer.got[f'{ns}/effort_controller/commands']
-    assert peer.spin_until(lambda: pub.get_subscription_count() >= 1, 30), procs.log('controller')
+    # matched, and its first (zero) counts are in: from here a refusal changes them
+    assert peer.spin_until(lambda: pub.get_subscription_count() >= 1
+                           and clock.get_subscription_count() >= 1 and future() == 0, 30), \
+        procs.log('controller')
 
     def state(k):
         pub.publish(messages.joint_state(JOINTS, [4.0, 2.0], k, 0.1))
 
-    first_sent = time.monotonic()
-    state(0)
-    assert peer.spin_until(lambda: len(got) == 1), procs.log('controller')
-    for count, forged in enumerate((1000, 400), 1):      # one at a time: keep-last-1 in realtime
-        state(forged)
-        assert peer.spin_until(lambda: future() == count, 5), procs.log('controller')
-    state(1)
-    assert peer.spin_until(lambda: len(got) == 2), procs.log('controller')
-    assert [messages.parse_effort(m, 1)[0] for m in got] == [0, 1]
-    # forged states walking forward, each as far as 0.5 s beyond the last accepted one: the
-    # bound counts from the first state, so however many there are the controller never takes a
-    # step further than first + (time since + 0.5 s) / T (from the last, 20 of them got to 100)
-    for _ in range(20):
+    def taken():
+        return [messages.parse_effort(m, 1)[0] for m in got]
+
+    def answered(k):
+        """Send state ``k``; return whether it was taken (else it was refused as future)."""
         seen = (len(got), future())
-        state(max(messages.parse_effort(m, 1)[0] for m in got) + 5)
-        assert peer.spin_until(lambda: (len(got), future()) != seen, 5), procs.log('controller')
-    elapsed = time.monotonic() - first_sent
-    taken = max(messages.parse_effort(m, 1)[0] for m in got)
-    assert taken <= math.ceil((elapsed + 0.5) / 0.1), (taken, elapsed)
+        state(k)
+        assert peer.spin_until(lambda: (len(got), future()) != seen, 10), procs.log('controller')
+        return len(got) > seen[0]
+
+    assert answered(0), procs.log('controller')
+    for forged in (1000, 400):      # one at a time: keep-last-1 in realtime
+        assert not answered(forged), taken()
+    assert answered(1) and taken() == [0, 1]
+    # forged states walking forward, each 0.5 s beyond the last accepted one: the bound counts
+    # from the first state (step 0 at clock 0), so with the clock at 0 none gets past step 5
+    # (from the last accepted state, all 20 would, to step 101)
+    for _ in range(20):
+        answered(max(taken()) + 5)
+    assert max(taken()) <= math.ceil(0.5 / 0.1), taken()
+    # the clock moves on 1 s: so does the bound, to step 15, and a real state of step 10 is
+    # taken once the controller has the new time (until then it is refused, and sent again)
+    for _ in range(20):
+        clock.publish(messages.clock(10, 0.1))
+        if answered(10):
+            break
+    assert max(taken()) == 10, taken()
     assert procs.alive('controller')
     log = procs.log('controller')
     assert 'step 1000 is ahead of the clock' in log and 'done at step' not in log, log
@@ -739,8 +797,9 @@ def test_controller_reports_the_weight_guard_and_the_effort_limit(ros):
     assert peer.spin_until(lambda: peer.safety
                            and peer.safety['guard_events'] == reference.guard.events
                            and peer.safety['saturated_steps'] == 3, 5), peer.safety
-    assert any(s.level == DiagnosticStatus.WARN and 'weight guard acted in the update of step 0'
-               in s.message for s in statuses)
+    assert peer.spin_until(lambda: any(
+        s.level == DiagnosticStatus.WARN and 'weight guard acted in the update of step 0'
+        in s.message for s in statuses), 10), statuses
     assert 'clipped to the effort limit 0.5' in procs.log('controller')
 
 
@@ -768,11 +827,10 @@ CONFIG_ERRORS = {   # label: (node, parameters, text the error must contain)
 
 @pytest.fixture(scope='module')
 def config_runs(tmp_path_factory):
-    """Every misconfigured node started at once; -> label: (exit code, log, seconds)."""
+    """Every misconfigured node started at once; -> label: (exit code, log)."""
     import yaml
     tmp = tmp_path_factory.mktemp('config')
     procs = Processes(tmp)
-    started = {}
     try:
         for label, (name, params, _) in CONFIG_ERRORS.items():
             values = ({'scenario_file': str(SCENARIO), **params} if name != 'recorder'
@@ -781,13 +839,12 @@ def config_runs(tmp_path_factory):
                 values['overrides'] = [f'attack.0={ATTACKS[label]}']
             path = tmp / f'{label}.yaml'
             path.write_text(yaml.safe_dump({f'/{label}/{name}': {'ros__parameters': values}}))
-            started[label] = time.monotonic()
             procs.start(label, node_command(name, '-r', f'__ns:=/{label}',
                                             '--params-file', str(path)))
         out = {}
         for label in CONFIG_ERRORS:
             code = procs.wait(label, 60)
-            out[label] = (code, procs.log(label), time.monotonic() - started[label])
+            out[label] = (code, procs.log(label))
         return out
     finally:
         procs.stop_all()
@@ -795,7 +852,7 @@ def config_runs(tmp_path_factory):
 
 @pytest.mark.parametrize('label', sorted(CONFIG_ERRORS))
 def test_misconfigured_node_exits_2_naming_the_key(config_runs, label):
-    code, log, _ = config_runs[label]
+    code, log = config_runs[label]
     assert code == 2, log
     assert CONFIG_ERRORS[label][2] in log, log
     assert 'discovery complete' not in log and 'recording to' not in log   # nothing ran
