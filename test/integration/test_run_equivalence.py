@@ -23,6 +23,7 @@ from rl_attack_control.core.simulation import simulate
 from rl_attack_control.io.mcap.reader import McapRunReader, read_messages, read_raw
 from rl_attack_control.io.simulated_run import simulate_to_mcap
 from rl_attack_control.protocol import messages, wire
+from std_msgs.msg import Float64MultiArray
 from suite_helpers import (assert_metrics_equal, assert_metrics_identical, child_pid, cli,
                            environment, rclpy_test_node, SCENARIOS, spin_until)
 
@@ -147,7 +148,6 @@ def run_and_check_causality(tmp_path, stop_at=()):
     """
     from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
     from rosgraph_msgs.msg import Clock
-    from std_msgs.msg import Float64MultiArray
 
     path = SCENARIOS / 'paper_manipulator.yaml'
     out = tmp_path / 'run.mcap'
@@ -214,11 +214,10 @@ def test_the_log_carries_when_each_message_was_published(tmp_path):
 
 
 @pytest.mark.xfail(strict=False, reason=(
-    'known failure (docs/nodes.md, "Known failure: a recorder stopped twice at 1 kHz"): in '
-    'about 3 runs of 10 the resumed recorder gets no more data from any writer (Fast DDS '
-    '2.14.5 via rmw_fastrtps, with shared memory and with loopback UDP alike) while its '
-    'bookkeeping topics still arrive, and the plant holds at progress + recorder_window until '
-    'the run times out'))
+    'known failure (docs/nodes.md, "Known failure: a recorder stopped twice at 1 kHz"): now and '
+    'then the writers stop repairing what the resumed recorder missed (new bookkeeping samples '
+    'still arrive), with shared memory and with the recorder on UDP alike, and the plant holds '
+    'at progress + recorder_window until step_timeout'))
 def test_the_log_carries_the_causality_after_two_recorder_stalls(tmp_path):
     """
     Check the causality in the log after two recorder stalls.
@@ -237,22 +236,21 @@ def test_a_stopped_recorder_holds_the_loop_instead_of_losing_messages(tmp_path):
     Check that a stopped recorder holds the loop instead of losing messages.
 
     Lockstep flow control (nodes/plant.py, nodes/recorder.py): the recorder is stopped
-    (SIGSTOP) for 1.5 s mid-run. The plant goes on to exactly the recorder's last progress p plus
+    (SIGSTOP) mid-run. The plant goes on to exactly the recorder's last progress p plus
     recorder_window (500) steps and holds there, where the loop would otherwise have run
     thousands of steps past what the publishers keep for the recorder; after SIGCONT the run
     completes, the log has every message and the metrics equal simulate's and count the hold.
+    Where the plant held is read from the log: the last state published before the SIGCONT.
     """
     from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
     from sensor_msgs.msg import JointState
-    from std_msgs.msg import Float64MultiArray
 
     path = SCENARIOS / 'paper_manipulator.yaml'
     overrides = ['timing.period=0.001', 'timing.duration=8.0']
-    metrics_path = tmp_path / 'm.json'
-    cmd = cli() + ['run', str(path), '--out', str(tmp_path / 'run.mcap'), '--metrics',
+    metrics_path, out = tmp_path / 'm.json', tmp_path / 'run.mcap'
+    cmd = cli() + ['run', str(path), '--out', str(out), '--metrics',
                    str(metrics_path), '--domain-id', os.environ['ROS_DOMAIN_ID'],
-                   '--timeout', '90',
-                   '--observers', '1']          # this test's link subscribers, from step 0
+                   '--timeout', '90']
     for o in overrides:
         cmd += ['--set', o]
     with rclpy_test_node('flow_watch') as (node, executor, _):
@@ -261,8 +259,6 @@ def test_a_stopped_recorder_holds_the_loop_instead_of_losing_messages(tmp_path):
             JointState, wire.JOINT_STATES, lambda m: states.append(wire.step_of(
                 m.header.stamp.sec * 10 ** 9 + m.header.stamp.nanosec, 0.001)),
             QoSProfile(depth=10000, reliability=ReliabilityPolicy.RELIABLE))
-        node.create_subscription(Float64MultiArray, wire.COMMANDS, lambda m: None,
-                                 QoSProfile(depth=10000, reliability=ReliabilityPolicy.RELIABLE))
         # the progress reports, however late this test takes them: its view of the recorder can
         # lag the plant's (under load it did by 1900 steps), so the hold is checked against the
         # report the plant held on, not the latest this test had seen when it stopped it (the
@@ -281,34 +277,28 @@ def test_a_stopped_recorder_holds_the_loop_instead_of_losing_messages(tmp_path):
             assert pid is not None and proc.poll() is None
             os.kill(pid, signal.SIGSTOP)
             try:
-                spin_until(executor, lambda: False, 1.5)
-                # then until this test has taken every state sent so far (none for 0.5 s: the
-                # plant is held), so that nothing it reached is still queued here
-                quiet = {'n': -1, 'since': time.monotonic()}
-
-                def drained():
-                    if len(states) != quiet['n']:
-                        quiet['n'], quiet['since'] = len(states), time.monotonic()
-                    return time.monotonic() - quiet['since'] > 0.5
-                assert spin_until(executor, drained, 30), 'the plant never stopped'
-                reached = max(states)
-                seen_before = max(progress)     # all sent before the stop: the plant had them
+                # stopped until the plant has reached the hold of the latest report this test
+                # has (the plant may hold on an earlier one it had: then the wait runs out,
+                # without failing, and the log says where it held)
+                spin_until(executor, lambda: states and max(states) >= max(progress) + 500, 10)
             finally:
+                resumed_ns = time.time_ns()
                 os.kill(pid, signal.SIGCONT)
         except BaseException:
             proc.kill()
             raise
         stdout, stderr = proc.communicate(timeout=120)
-        spin_until(executor, lambda: False, 0.5)       # the last progress reports
     assert proc.returncode == 0, stdout + stderr
+    held = max(wire.step_of(rec.log_time_ns, 0.001) for rec in read_raw(out)
+               if rec.topic == wire.JOINT_STATES and rec.publish_time_ns < resumed_ns)
     # held exactly recorder_window steps past a progress the recorder reported, far from the
     # 8000 steps the loop would otherwise have run. Which report the plant had last when the
     # recorder stopped is the transport's business, so no bound on it: the plant's view lagged
     # this test's by 20 steps once (held at 981 + 500 where this test had seen 1001), and this
     # test's lagged the plant's by 1900 under load
-    assert reached - 500 in progress, (reached, seen_before, sorted(set(progress))[:40])
-    assert reached < 8000 - 500
+    assert held - 500 in progress, (held, sorted(set(progress))[:40])
+    assert held < 8000 - 500
     got = json.loads(metrics_path.read_text())
     assert got['recorder']['complete'] is True and not got['recorder']['lost']
-    assert got['timing']['recorder_holds'] >= 1 and got['timing']['recorder_hold_s'] > 0.5
+    assert got['timing']['recorder_holds'] >= 1 and got['timing']['recorder_hold_s'] > 0
     assert_metrics_equal(got, simulate(load_scenario(path, overrides))[0])
