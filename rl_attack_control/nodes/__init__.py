@@ -3,7 +3,8 @@ The ROS 2 node suite (SPEC §2): thin rclpy shells around :mod:`rl_attack_contro
 
 One module per executable, each with ``main(args=None)``: :mod:`.plant`, :mod:`.controller`,
 :mod:`.attacker`, :mod:`.recorder`, :mod:`.replay`, :mod:`.detector` (SPEC §8). What they
-share: :mod:`.base` (``SuiteNode``: publishing, counting, validation), :mod:`.parameters`,
+share: :mod:`.base` (``SuiteNode``: publishing, counting, validation; ``CommandingNode``: the
+zero effort of a controller or attacker that stops), :mod:`.parameters`,
 :mod:`.discovery` (discovery waits, acknowledgements), :mod:`.peers` and :mod:`.step_gate` (plain
 classes, no rclpy),
 :mod:`.diagnostics` (safety counts, ``/diagnostics``), :mod:`.process` (executor, clean shutdown,

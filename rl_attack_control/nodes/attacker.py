@@ -31,7 +31,7 @@ import numpy as np
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
-from .base import PEER_GRACE, SuiteNode
+from .base import CommandingNode, PEER_GRACE
 from .process import console_main, run_node
 from ..core.attacks import first_step_at
 from ..protocol import messages
@@ -42,7 +42,7 @@ from ..protocol.robot_wire import forward_joint_state_cdr
 V_HAT_LAG = 5
 
 
-class AttackerNode(SuiteNode):
+class AttackerNode(CommandingNode):
     node_name = 'attacker'
 
     def __init__(self):
@@ -236,25 +236,6 @@ class AttackerNode(SuiteNode):
             for old in [s for s in self.v_hat if s < step]:
                 del self.v_hat[old]
         self.process(step)
-
-    def command_zero(self, why):
-        """
-        Send one zero effort (untagged) to what this node commands, in realtime.
-
-        Realtime: one zero effort (untagged) to what this node commands, as the controller
-        sends when it stops: the controller's own zero comes to this node after it is gone, and
-        a robot's JointGroupEffortController holds the last effort.
-        """
-        if self.lockstep:
-            return
-        self.send(self.command_pub, messages.effort_cdr(np.zeros(self.m)))
-        self.get_logger().info(f'{why}: commanded zero effort on {self.command_pub.topic_name}')
-
-    def publish_stop_status(self):
-        try:
-            self.command_zero('stopped')
-        finally:
-            super().publish_stop_status()
 
     def process_untagged(self, step, u):
         """

@@ -70,6 +70,7 @@ import os
 import signal
 import time
 
+import numpy as np
 from rclpy.node import Node
 from std_msgs.msg import Float64MultiArray
 import yaml
@@ -396,3 +397,27 @@ class SuiteNode(RobotTime, DeclaresParameters, Discovers, ReportsSafety, Node):
         That is its counters; a subclass adds its own bookkeeping.
         """
         self._publish_status(final=True)
+
+
+class CommandingNode(SuiteNode):
+    """A node that commands effort on ``command_pub`` (controller, attacker)."""
+
+    def command_zero(self, why):
+        """
+        Command zero effort once, untagged (realtime only).
+
+        Realtime: as ros2_control's effort controllers write when deactivated: a robot's
+        JointGroupEffortController would otherwise hold the last effort after this node is gone
+        (an attacker sends its own: the controller's zero may reach it after it has left).
+        Lockstep: nothing (the plant has ended or waits).
+        """
+        if self.lockstep:
+            return
+        self.send(self.command_pub, messages.effort_cdr(np.zeros(self.m)))
+        self.get_logger().info(f'{why}: commanded zero effort on {self.command_pub.topic_name}')
+
+    def publish_stop_status(self):
+        try:
+            self.command_zero('stopped')
+        finally:
+            super().publish_stop_status()

@@ -69,7 +69,7 @@ import numpy as np
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
-from .base import PEER_GRACE, SuiteNode
+from .base import CommandingNode, PEER_GRACE
 from .detection import DetectionReporter
 from .parameters import ConfigError
 from .process import console_main, run_node
@@ -95,7 +95,7 @@ def observer_stride(rate, period, lockstep):
     return max(1, int(math.floor(1.0 / (rate * period) + 1e-9)))
 
 
-class ControllerNode(SuiteNode):
+class ControllerNode(CommandingNode):
     node_name = 'controller'
 
     def __init__(self):
@@ -286,25 +286,6 @@ class ControllerNode(SuiteNode):
         self.get_logger().info(f'done at step {step}; weight guard events: {c.guard.events}')
         self.command_zero('the run is done')
         self.finish()
-
-    def command_zero(self, why):
-        """
-        Command zero effort once (realtime only).
-
-        Realtime: one zero-effort command (untagged), as ros2_control's effort controllers
-        write when deactivated: a robot's JointGroupEffortController would otherwise hold the
-        last effort after this node is gone. Lockstep: nothing (the plant has ended or waits).
-        """
-        if self.lockstep:
-            return
-        self.send(self.command_pub, messages.effort_cdr(np.zeros(self.m)))
-        self.get_logger().info(f'{why}: commanded zero effort on {self.command_pub.topic_name}')
-
-    def publish_stop_status(self):
-        try:
-            self.command_zero('stopped')
-        finally:
-            super().publish_stop_status()
 
 
 def main(args=None):
