@@ -7,11 +7,15 @@ discovery; processes are stopped by their own pid (SIGINT, then SIGKILL).
 from __future__ import annotations
 
 import contextlib
+import fcntl
 import os
 from pathlib import Path
+import pty
 import signal
+import struct
 import subprocess
 import sys
+import termios
 import time
 
 REPO = Path(__file__).resolve().parents[1]
@@ -171,6 +175,26 @@ def run_cli(*args, cwd=None, timeout=120):
                           capture_output=True, text=True, timeout=timeout)
     assert proc.returncode == 0, f'{args}\n{proc.stdout}\n{proc.stderr}'
     return proc
+
+
+def stderr_on_a_terminal(command, env=None, timeout=120):
+    """Return the stderr of ``command`` as a 120-column terminal shows it; asserts exit 0."""
+    master, slave = pty.openpty()
+    fcntl.ioctl(slave, termios.TIOCSWINSZ, struct.pack('HHHH', 30, 120, 0, 0))
+    proc = subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=slave, env=env)
+    os.close(slave)
+    output = b''
+    while True:
+        try:
+            chunk = os.read(master, 4096)
+        except OSError:          # the terminal's other side closed: the command has exited
+            break
+        if not chunk:
+            break
+        output += chunk
+    assert proc.wait(timeout) == 0
+    os.close(master)
+    return output.decode(errors='replace')
 
 
 def child_pid(parent, node):

@@ -10,6 +10,7 @@ import sys
 
 import pytest
 from rl_attack_control.io.scenarios import scenario_dir
+from suite_helpers import stderr_on_a_terminal
 
 
 def test_simulate_metrics_equal_simulate_out_metrics(tmp_path):
@@ -23,38 +24,13 @@ def test_simulate_metrics_equal_simulate_out_metrics(tmp_path):
     assert outputs[0] == outputs[1]
 
 
-def run_on_a_terminal(command):
-    """Stderr of ``command`` as a 120-column terminal shows it."""
-    import fcntl
-    import os
-    import pty
-    import struct
-    import termios
-    master, slave = pty.openpty()
-    fcntl.ioctl(slave, termios.TIOCSWINSZ, struct.pack('HHHH', 30, 120, 0, 0))
-    proc = subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=slave)
-    os.close(slave)
-    output = b''
-    while True:
-        try:
-            chunk = os.read(master, 4096)
-        except OSError:
-            break
-        if not chunk:
-            break
-        output += chunk
-    assert proc.wait(120) == 0
-    os.close(master)
-    return output.decode(errors='replace')
-
-
 @pytest.mark.parametrize('out', [False, True])
 def test_simulate_shows_steps_rate_and_eta_on_a_terminal_only(tmp_path, out):
     command = [sys.executable, '-m', 'rl_attack_control.cli', 'simulate',
                str(scenario_dir() / 'paper_manipulator.yaml'), '--set', 'timing.period=0.001',
                '--metrics', str(tmp_path / 'm.json')] + \
         (['--out', str(tmp_path / 'run.mcap')] if out else [])
-    shown = run_on_a_terminal(command)
+    shown = stderr_on_a_terminal(command)
     assert 'step/s' in shown and '/20000' in shown and '<' in shown      # rate and ETA
     quiet = subprocess.run(command, capture_output=True, text=True, check=True)
     assert 'step/s' not in quiet.stderr

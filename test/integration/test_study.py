@@ -17,6 +17,7 @@ import time
 import pytest
 from study_helpers import (assert_rows_equal_simulate, DaskCluster, environment, free_port,
                            run_study, same, study_command, table)
+from suite_helpers import stderr_on_a_terminal
 import yaml
 
 SMALL = {
@@ -300,28 +301,8 @@ def test_set_on_the_command_line(tmp_path):
 
 
 def test_progress_bar_on_a_terminal(tmp_path):
-    import fcntl
-    import pty
-    import struct
-    import termios
-    master, slave = pty.openpty()
-    fcntl.ioctl(slave, termios.TIOCSWINSZ, struct.pack('HHHH', 30, 120, 0, 0))
-    proc = subprocess.Popen(study_command(write(tmp_path, SMALL), '--out', tmp_path / 'out',
-                                          '--jobs', 1, '--batch', 1),
-                            stdout=subprocess.DEVNULL, stderr=slave, env=environment())
-    os.close(slave)
-    output = b''
-    while True:
-        try:
-            chunk = os.read(master, 4096)
-        except OSError:
-            break
-        if not chunk:
-            break
-        output += chunk
-    assert proc.wait(120) == 0
-    os.close(master)
-    text = output.decode(errors='replace')
+    text = stderr_on_a_terminal(study_command(write(tmp_path, SMALL), '--out', tmp_path / 'out',
+                                              '--jobs', 1, '--batch', 1), env=environment())
     assert 'run/s' in text and '/8' in text
 
 
