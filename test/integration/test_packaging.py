@@ -183,17 +183,16 @@ def test_installed_package_imports_from_install_tree(colcon_install, tmp_path):
     assert version == xml_version
 
 
-def test_launch_file_compiles_and_starts_only_installed_executables():
+def launched_executables(name):
     """
-    Check that the launch file compiles and starts only installed executables.
+    Return the syntax tree of ``launch/<name>`` and the executables its Nodes start.
 
-    Issue 3: launch is not on PyPI, so the launch file is checked as source: it compiles,
-    and every launch_ros Node it makes is one of this package's console scripts.
+    The file compiles (launch is not on PyPI: it is checked as source), names this package as
+    ``PACKAGE``, and every launch_ros ``Node`` it makes has ``package=PACKAGE``.
     """
-    source = (REPO / 'launch' / 'suite.launch.py').read_text(encoding='utf-8')
-    tree = compile(source, 'suite.launch.py', 'exec', ast.PyCF_ONLY_AST)
-    compile(tree, 'suite.launch.py', 'exec')
-    scripts = set(EXECUTABLES)          # test_console_scripts_declared: each is in setup.py
+    source = (REPO / 'launch' / name).read_text(encoding='utf-8')
+    tree = compile(source, name, 'exec', ast.PyCF_ONLY_AST)
+    compile(tree, name, 'exec')
     started = []
     for call in ast.walk(tree):
         if isinstance(call, ast.Call) and getattr(call.func, 'id', None) == 'Node':
@@ -201,9 +200,21 @@ def test_launch_file_compiles_and_starts_only_installed_executables():
             assert isinstance(keywords['package'], ast.Name) \
                 and keywords['package'].id == 'PACKAGE'
             started.append(keywords['executable'].value)
+    assert "PACKAGE = 'rl_attack_control'" in source
+    return tree, started
+
+
+def test_launch_file_compiles_and_starts_only_installed_executables():
+    """
+    Check that the launch file compiles and starts only installed executables.
+
+    Issue 3: launch is not on PyPI, so the launch file is checked as source: it compiles,
+    and every launch_ros Node it makes is one of this package's console scripts.
+    """
+    _, started = launched_executables('suite.launch.py')
+    scripts = set(EXECUTABLES)          # test_console_scripts_declared: each is in setup.py
     assert set(started) == {'plant', 'controller', 'attacker', 'recorder'}, started
     assert set(started) <= scripts
-    assert "PACKAGE = 'rl_attack_control'" in source
 
 
 def test_robot_launch_file_compiles_and_starts_only_installed_executables():
@@ -213,19 +224,9 @@ def test_robot_launch_file_compiles_and_starts_only_installed_executables():
     launch/robot.launch.py (SPEC §6): the controller and, optionally, the attacker and the
     recorder against a robot (no plant), with the robot's topic names and the joints.
     """
-    source = (REPO / 'launch' / 'robot.launch.py').read_text(encoding='utf-8')
-    tree = compile(source, 'robot.launch.py', 'exec', ast.PyCF_ONLY_AST)
-    compile(tree, 'robot.launch.py', 'exec')
-    started = []
-    for call in ast.walk(tree):
-        if isinstance(call, ast.Call) and getattr(call.func, 'id', None) == 'Node':
-            keywords = {k.arg: k.value for k in call.keywords}
-            assert isinstance(keywords['package'], ast.Name) \
-                and keywords['package'].id == 'PACKAGE'
-            started.append(keywords['executable'].value)
+    tree, started = launched_executables('robot.launch.py')
     assert set(started) == {'controller', 'attacker', 'recorder'}, started
     assert set(started) <= set(EXECUTABLES)
-    assert "PACKAGE = 'rl_attack_control'" in source
     declared = {call.args[0].value for call in ast.walk(tree) if isinstance(call, ast.Call)
                 and getattr(call.func, 'id', None) == 'DeclareLaunchArgument'}
     assert {'joints', 'state_topic', 'command_topic', 'mode', 'attacker', 'recorder',
