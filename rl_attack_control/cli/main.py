@@ -58,7 +58,7 @@ def build_parser():
                           '(default: $ROS_DOMAIN_ID, else a private one)')
     run.add_argument('--timeout', type=_positive_seconds, default=None, metavar='S',
                      help='give up if the run has not finished after this many wall-clock seconds')
-    run.add_argument('--observers', type=_count, default=0, metavar='N',
+    run.add_argument('--observers', type=_whole_number(0), default=0, metavar='N',
                      help='before the first step, wait until N subscribers outside the suite (a '
                           'detector, rqt, ros2 topic echo) have matched every control link '
                           '(default 0)')
@@ -86,7 +86,7 @@ def build_parser():
     stu.add_argument('study', help='study YAML file (SPEC §7)')
     stu.add_argument('--out', metavar='DIR', help='results folder (default runs/study-<name>); '
                                                   'one that holds results is resumed')
-    stu.add_argument('--jobs', type=_at_least_one, default=None, metavar='N',
+    stu.add_argument('--jobs', type=_whole_number(1), default=None, metavar='N',
                      help='local worker processes (default: one per CPU)')
     stu.add_argument('--scheduler', metavar='ADDRESS',
                      help='run on this Dask distributed scheduler (tcp://HOST:PORT)')
@@ -96,20 +96,27 @@ def build_parser():
                      metavar='KEY=VALUE',
                      help="override a scenario key of every run (after the study's set), or "
                           "the study's name, scenario or seeds; repeatable")
-    stu.add_argument('--batch', type=_at_least_one, default=None, metavar='N',
+    stu.add_argument('--batch', type=_whole_number(1), default=None, metavar='N',
                      help='runs per task (default: about eight tasks per worker, at most 50)')
     return parser
 
 
-def _at_least_one(text):
-    """Parse --jobs and --batch: a whole number >= 1 (argparse type)."""
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f'expected a whole number, got {text!r}') from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f'expected a number >= 1, got {value}')
-    return value
+def _whole_number(minimum):
+    """
+    Return the argparse type of a whole number >= ``minimum``.
+
+    --jobs and --batch take 1 or more; --observers 0 or more (a negative count would take the
+    recorder out of the plant's wait).
+    """
+    def parse(text):
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f'expected a whole number, got {text!r}') from None
+        if value < minimum:
+            raise argparse.ArgumentTypeError(f'expected a number >= {minimum}, got {value}')
+        return value
+    return parse
 
 
 def _positive_seconds(text):
@@ -125,22 +132,6 @@ def _positive_seconds(text):
         raise argparse.ArgumentTypeError(f'expected seconds, got {text!r}') from None
     if not (value > 0 and math.isfinite(value)):
         raise argparse.ArgumentTypeError(f'expected a finite number of seconds > 0, got {text}')
-    return value
-
-
-def _count(text):
-    """
-    Parse --observers: a whole number >= 0 (argparse type).
-
-    argparse type of --observers: a whole number >= 0 (-5 took the recorder out of the
-    plant's wait).
-    """
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f'expected a whole number, got {text!r}') from None
-    if value < 0:
-        raise argparse.ArgumentTypeError(f'expected a number >= 0, got {value}')
     return value
 
 
