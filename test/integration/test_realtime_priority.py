@@ -31,37 +31,30 @@ def fifo_allowed():
     return subprocess.run([sys.executable, '-c', probe], capture_output=True).returncode == 0
 
 
-def policies(pid):
-    """SCHED_* policy of every thread of process ``pid``."""
+def per_thread(pid, read):
+    """Return the set of ``read(tid)`` over the threads of process ``pid`` (ended ones skipped)."""
     out = set()
     for task in os.listdir(f'/proc/{pid}/task'):
         try:
-            out.add(os.sched_getscheduler(int(task)))
+            out.add(read(int(task)))
         except OSError:
             pass
     return out
+
+
+def policies(pid):
+    """SCHED_* policy of every thread of process ``pid``."""
+    return per_thread(pid, os.sched_getscheduler)
 
 
 def fifo_priorities(pid):
     """SCHED_FIFO / SCHED_OTHER priority of every thread of process ``pid``."""
-    out = set()
-    for task in os.listdir(f'/proc/{pid}/task'):
-        try:
-            out.add(os.sched_getparam(int(task)).sched_priority)
-        except OSError:
-            pass
-    return out
+    return per_thread(pid, lambda task: os.sched_getparam(task).sched_priority)
 
 
 def nice_values(pid):
     """Nice value of every thread of process ``pid`` (Linux keeps one per thread)."""
-    out = set()
-    for task in os.listdir(f'/proc/{pid}/task'):
-        try:
-            out.add(os.getpriority(os.PRIO_PROCESS, int(task)))
-        except OSError:
-            pass
-    return out
+    return per_thread(pid, lambda task: os.getpriority(os.PRIO_PROCESS, task))
 
 
 def observe_run(tmp_path, *extra):
