@@ -7,10 +7,8 @@ Runs at import, before any test module imports rclpy, so that:
 - ament_index_python finds the message packages installed in this interpreter's prefix
   (the venv is an ament prefix: share/ament_index);
 - the tests' own DDS writers have the suite's Fast DDS profile (a 50 ms heartbeat, as every
-  node has; Fast DDS reads it once, at the first participant). With the default 3 s, a sample
-  that a stopped recorder missed came back by repair only after the recorder's signal drain
-  (0.3 s without messages) had ended: test_recorder_writes_what_had_arrived_before_it_was_stopped
-  failed about 1 run in 8.
+  node has; Fast DDS reads it once, at the first participant), so that a sample a stopped
+  recorder missed is repaired within its signal drain (0.3 s without messages), not after it.
 """
 import os
 import random

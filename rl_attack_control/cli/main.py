@@ -123,8 +123,8 @@ def _positive_seconds(text):
     """
     Parse --timeout: a finite number of seconds > 0 (argparse type).
 
-    argparse type of --timeout: a finite number of seconds > 0 (0 or less stopped the nodes
-    as they started; nan meant no timeout).
+    argparse type of --timeout: a finite number of seconds > 0 (0 or less would stop the
+    nodes as they start; nan would mean no timeout).
     """
     try:
         value = float(text)

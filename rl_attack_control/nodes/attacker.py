@@ -174,8 +174,8 @@ class AttackerNode(CommandingNode):
             self.reject(self.command_topic, exc)
             return
         if not self.lockstep and self.last_state is None:
-            # realtime, before any state: a command of step 10**6 accepted now made every real
-            # one stale for the rest of the run
+            # realtime, before any state: a command of step 10**6 accepted now would make every
+            # real one stale for the rest of the run
             self.reject(self.command_topic, messages.Rejected(
                 'future', 'layout.dim[0].label', 'no state has been forwarded yet'))
             return
@@ -224,8 +224,8 @@ class AttackerNode(CommandingNode):
             return
         if self.last_state is None or step > self.last_state:
             # the controller answers states this node forwarded: diagnostics of a later step are
-            # forged (one far ahead stayed the realtime worst_case's v_hat for good; in lockstep
-            # a flood of them grew the buffer without bound)
+            # forged (one far ahead would stay the realtime worst_case's v_hat for good; in
+            # lockstep a flood of them would grow the buffer without bound)
             self.reject(self.diag_topic, messages.Rejected(
                 'future', 'data[step]', f'step {step} is beyond the last state forwarded, '
                 f'{self.last_state}'))

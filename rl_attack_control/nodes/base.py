@@ -32,8 +32,8 @@ Parameters common to every node (all declared with a descriptor, all read-only):
                         attacker likewise on each side). So nodes started by hand, in any order,
                         with a recorder or ``ros2 topic echo`` listening, never lose step 0.
                         ``run`` relies on exact ``wait_for_subscribers`` counts as well.
-``executor``            ``events`` (default: ``rclpy.experimental.EventsExecutor``, which cuts the
-                        cost of a lockstep step roughly in half) | ``single_threaded``
+``executor``            ``events`` (default: ``rclpy.experimental.EventsExecutor``, the cheaper
+                        per step: docs/performance.md) | ``single_threaded``
                         (``SingleThreadedExecutor``); see :func:`make_executor`
 ``realtime_priority``   realtime mode: run every thread of the process (the executor's, Fast
                         DDS's) under ``SCHED_FIFO`` at this priority, 1..99, as ros2_control's
@@ -206,7 +206,7 @@ class SuiteNode(RobotTime, DeclaresParameters, Discovers, ReportsSafety, Node):
         A control-link subscription (:data:`INPUT_QOS` in lockstep, :data:`LATEST_INPUT_QOS`
         in realtime) that takes the serialized message (``raw=True``) and decodes it with
         :mod:`..protocol.cdr` into a view the parsers of :mod:`..protocol.messages` accept:
-        rclpy's own conversion to a Python message costs several times more. Bytes that are
+        rclpy's own conversion to a Python message is the slower path. Bytes that are
         not a CDR message of ``msg_type`` are counted ``malformed`` (field ``cdr.<field>``)
         and dropped.
         """
@@ -347,8 +347,7 @@ class SuiteNode(RobotTime, DeclaresParameters, Discovers, ReportsSafety, Node):
 
         Linux schedules threads one by one, and rclpy and Fast DDS have started theirs by now,
         so each task of ``/proc/self/task`` gets the policy (threads started later inherit it).
-        Measured (benchmarks/loop_rate.py, 1 kHz, plant and controller at 50): latency p99
-        from about 2.5 ms to under 1 ms on this shared 2-core machine.
+        What it gains: docs/performance.md.
         """
         if not self.realtime_priority:
             return

@@ -49,8 +49,8 @@ class Discovers:
         Lockstep: a writer of one of ``topics`` that appeared while the loop stood still at
         ``step`` (the step the caller waits on, the same as at the last call) is a node
         restarted mid-run: it starts from step 0 and waits for a state that was sent before it
-        existed, the loop stalls for good. Said as an ERROR (every 30 s) instead of the silence
-        there was; the writers are learnt while the loop moves, or while the caller is not
+        existed, the loop stalls for good. Said as an ERROR (every 30 s): the run cannot
+        recover; the writers are learnt while the loop moves, or while the caller is not
         ``armed`` (no step past 0 waits).
         """
         progressed = self._writer_watch.progressed(step)
@@ -178,10 +178,9 @@ class Discovers:
         when all were acknowledged.
 
         A writer that leaves earlier may take its unacknowledged samples with it: a reader that
-        was behind (a recorder starved of CPU or stopped, a link matched on the writer's side
-        only) then never gets them (measured with a stopped reader: 0 of 5, 300 of 300, 0 of
-        3000). What the reader's DDS layer has acknowledged stays there for it after the writer
-        left, taken or not (3000 of 3000 taken after the writer was gone).
+        is behind (a recorder starved of CPU or stopped, a link matched on the writer's side
+        only) then never gets them. What the reader's DDS layer has acknowledged stays there for
+        it after the writer left, taken or not (docs/nodes.md, "Stopping").
         """
         deadline = time.monotonic() + limit
         late = []

@@ -38,7 +38,7 @@ def vl2010_linearised(weights):
 # admissibility (the slowest closed-loop eigenvalue's real part in parentheses)
 VL2010_STARTS = [
     [1.0, 1.0, 1.0],
-    [0.5, 0.0, 0.5],       # the start that failed with the former defaults (issue 16)
+    [0.5, 0.0, 0.5],       # a start the default gains must converge from (issue 16)
     [0.0, 1.0, 0.5],
     [3.0, 3.0, 3.0],
     [0.0, 0.0, 0.4],       # (-0.3)
@@ -185,7 +185,7 @@ def simulate_cli(tmp_path, scenario, *overrides):
 
 
 def test_simulate_of_a_learner_that_has_not_converged_says_so(tmp_path):
-    """The issue's failing start with the former defaults: an indefinite critic that diverges."""
+    """Gains that leave the critic indefinite from this start (issue 16): simulate says so."""
     done, metrics = simulate_cli(
         tmp_path, VL2010, 'controller.initial_weights=[0.5, 0.0, 0.5]',
         'controller.gains={critic: 20, actor: 2, adversary: 2, coupling: 1}',

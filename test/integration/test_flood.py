@@ -51,8 +51,8 @@ def first_valid(path, topic, parse):
     return {k: v for k, (_, v) in best.items()}
 
 
-# 1000 steps: the lockstep loop runs them in about a second, long enough for the flood (a round
-# every 5 ms) to reach every node's links; at 100 steps it could be over first
+# 1000 steps: long enough for the flood (a round every 5 ms) to reach every node's links; at
+# 100 steps the run could be over first
 @pytest.mark.parametrize('name, overrides', [
     ('actuator_dos', ['timing.duration=10', 'timing.period=0.01', 'attack.0.start=1']),
     ('paper_manipulator', ['timing.duration=10', 'timing.period=0.01']),

@@ -32,7 +32,7 @@ def test_weight_guard():
     assert guard.apply(inside, np.array([0.0, 4.0])).tolist() == [0.0, 4.0] and guard.events == 0
     assert guard.apply(inside, np.array([0.0, 10.0])).tolist() == [0.0, 5.0]       # scaled back
     assert guard.apply(inside, np.array([math.nan, 1.0])) is inside                 # kept
-    # kept, but onto the ball: initial weights of 1e150 made every update overflow and stayed
+    # kept, but onto the ball: initial weights of 1e150 would make every update overflow
     outside = np.array([0.0, 1e150])
     assert guard.apply(outside, np.array([math.inf, 0.0])).tolist() == [0.0, 5.0]
     assert guard.events == 3

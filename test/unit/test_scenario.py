@@ -137,7 +137,7 @@ def test_fuzzed_scenarios_raise_only_scenario_errors(edits):
     ('controller.gains=0', 'controller.gains'), ('controller.gains=[]', 'controller.gains'),
     ('timing=0', 'timing'), ('timing=false', 'timing')])
 def test_a_section_that_is_not_a_mapping_is_an_error_not_the_defaults(override, key):
-    """`probing: false` used to mean the default probing (0.5 until half the run): more of it."""
+    """`probing: false` taken as the defaults would probe (0.5 until half the run), not stop."""
     with pytest.raises(ScenarioError) as err:
         load_scenario(scenario_dir() / 'paper_manipulator.yaml', [override])
     assert err.value.key == key and 'expected a mapping' in str(err.value)

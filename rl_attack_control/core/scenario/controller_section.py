@@ -193,7 +193,7 @@ def _check_controller(spec, plant_spec, plant, duration, period, reference=None)
     for name, weights in out['initial_weights'].items():
         # the guard scales an update beyond max_weight_norm back onto the ball, but one whose
         # norm overflows it can only refuse, keeping the old value: initial weights like that
-        # were kept for the whole run, an event counted every step
+        # would be kept for the whole run, an event counted every step
         with np.errstate(over='ignore'):
             vector = np.asarray(weights)
             norm = float(vector @ vector)

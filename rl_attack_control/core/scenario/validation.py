@@ -31,7 +31,7 @@ def validate(raw: dict) -> dict:
         raise ScenarioError('timing.duration', f'must be at least one period ({period} s)')
     steps = duration / period
     # float rounding of duration / period grows with the count (about 1e-16 of it); a tolerance
-    # that grew as 1e-6 of it let 10000.005 s at 0.01 s (half a period over) through as 10000 s
+    # of 1e-6 of the count would pass half a period over a 10000 s run
     if abs(steps - round(steps)) > 1e-6 + 1e-12 * steps:
         # the loop runs whole periods: 1 s at 0.3 s would silently be 0.9 s
         low, high = math.floor(steps) * period, math.ceil(steps) * period
