@@ -498,6 +498,8 @@ def realtime(args, domain_id):
         else:
             print(f'SCHED_FIFO {args.realtime_priority} is not allowed here: realtime runs with '
                   'normal scheduling only', flush=True)
+    if args.only_priority and len(priorities) > 1:
+        priorities = priorities[1:]
     for round_ in range(args.repeats):
         for rate in args.rates:
             for prio in priorities:
@@ -628,6 +630,40 @@ def write_table(lines, path=PERFORMANCE):
     path.write_text(text)
 
 
+def commit():
+    """Return the short commit of the tree measured ('?' outside a git checkout)."""
+    got = subprocess.run(['git', 'rev-parse', '--short', 'HEAD'], cwd=ROOT, capture_output=True,
+                         text=True)
+    return got.stdout.strip() or '?'
+
+
+def provenance(goal, results):
+    """Return the line under the table: the goal's verdict, when, which commit, which machine."""
+    m = results['measured']
+    return (f"{goal}. Measured {m['date']} at commit {m['commit']}, {results['cpus']} CPU(s), "
+            f"load {m['load_at_end']:.2f} at the end, rclpy {results['rclpy']}: "
+            f"`python benchmarks/loop_rate.py {m['command']}`.")
+
+
+def table_from(args) -> int:
+    """Print the realtime table of an earlier ``--json`` file (and write it with ``--write``)."""
+    results = json.loads(Path(args.table_from).read_text())
+    if 'realtime' not in results or 'measured' not in results:
+        print(f'{args.table_from}: no realtime results with their provenance in it',
+              file=sys.stderr)
+        return 2
+    duration = results['args']['duration']
+    exe = results['args']['realtime_executors'][0]
+    table = realtime_table(results['realtime'], duration, exe)
+    _, goal = realtime_goal(results['realtime'], duration, results['args']['realtime_priority'],
+                            exe)
+    print('\n'.join([*table, '', goal]))
+    if args.write:
+        write_table(table + ['', provenance(goal, results)])
+        print(f'wrote the table into {PERFORMANCE}')
+    return 0
+
+
 def summary(rounds):
     lines = []
     exes = list(rounds[0]['lockstep']) if rounds else []
@@ -686,11 +722,19 @@ def main(argv=None) -> int:
                         help='realtime runs are made with normal scheduling and again with '
                              'run --realtime-priority P (SCHED_FIFO), floor alike, when this '
                              'machine allows SCHED_FIFO (default 50; 0: normal only)')
+    parser.add_argument('--only-priority', action='store_true',
+                        help='realtime runs under --realtime-priority only (the goal: ten 1 kHz '
+                             'runs in a row)')
+    parser.add_argument('--table-from', metavar='OUT.json',
+                        help='print (and with --write, write) the realtime table of a --json file '
+                             'of an earlier run instead of measuring')
     parser.add_argument('--timeout', type=float, default=120.0, help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
     if args.role:
         return role_main(args)
 
+    if args.table_from:
+        return table_from(args)
     domain_id = int(os.environ.get('ROS_DOMAIN_ID') or random.randint(150, 180))
     import rclpy
     try:
@@ -717,12 +761,11 @@ def main(argv=None) -> int:
         met, goal = realtime_goal(results['realtime'], args.duration, args.realtime_priority, exe)
         results['realtime_goal'] = {'met': met, 'text': goal}
         print('\n'.join(['', *table, '', goal]), flush=True)
+        results['measured'] = {'date': time.strftime('%Y-%m-%d', time.gmtime()),
+                               'commit': commit(), 'load_at_end': os.getloadavg()[0],
+                               'command': ' '.join(argv if argv is not None else sys.argv[1:])}
         if args.write:
-            stamp = time.strftime('%Y-%m-%d', time.gmtime())
-            write_table(table + ['', f'{goal}. Measured {stamp}, {os.cpu_count()} CPU(s), '
-                                 f'load {os.getloadavg()[0]:.2f} at the end, rclpy '
-                                 f'{rclpy_version}: `python benchmarks/loop_rate.py '
-                                 + ' '.join(argv if argv is not None else sys.argv[1:]) + '`.'])
+            write_table(table + ['', provenance(goal, results)])
             print(f'wrote the table into {PERFORMANCE}')
     if args.json:
         Path(args.json).write_text(json.dumps(results, indent=2))
