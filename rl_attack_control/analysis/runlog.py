@@ -274,16 +274,19 @@ def _stack(rows, steps, width=None):
     return np.array([np.asarray(rows[k], dtype=float).reshape(-1) for k in range(steps)])
 
 
-def load_run(path, scenario: dict | None = None, trust: bool = False) -> RunLog:
+def load_run(path, scenario: dict | None = None, trust: bool = False,
+             remap: dict | None = None) -> RunLog:
     """
     Read a run log into a :class:`RunLog`.
 
     Read a run log into a :class:`RunLog` (``scenario``: default, the log's metadata, with
-    Python factories only if ``trust``: see :func:`scenario_from_metadata`).
+    Python factories only if ``trust``: see :func:`scenario_from_metadata`; ``remap``: {the
+    suite's topic: the topic it was recorded as}, for a robot's own topic names).
     """
     path = Path(path)
     try:
-        return read_tolerantly(lambda use_summary: _load_run(path, scenario, trust, use_summary))
+        return read_tolerantly(
+            lambda use_summary: _load_run(path, scenario, trust, use_summary, remap))
     except McapError as exc:
         raise ValueError(f'{path}: cannot read the log: {exc}') from None
 
@@ -476,8 +479,11 @@ def _no_complete_step(path, skipped, inputs, corrupted=None) -> str:
     return text
 
 
-def _load_run(path: Path, scenario: dict | None, trust: bool, use_summary: bool) -> RunLog:
-    with McapRunReader(path, use_summary=use_summary) as reader:
+def _load_run(path: Path, scenario: dict | None, trust: bool, use_summary: bool,
+              remap: dict | None = None) -> RunLog:
+    with McapRunReader(path, use_summary=use_summary, remap=remap) as reader:
+        if remap:
+            _check_remap(path, reader, remap)
         metadata = reader.metadata()
         counts = reader.message_counts()
         if scenario is None:
@@ -500,6 +506,14 @@ def _load_run(path: Path, scenario: dict | None, trust: bool, use_summary: bool)
         realtime_info, held = None, {}
     return _run_log(path, scenario, metadata, plant, period, expected, steps, tables, applied,
                     timing, counts, skipped, realtime_info, corrupted, held)
+
+
+def _check_remap(path, reader, remap):
+    """Refuse a remap onto a topic the log does not hold (ValueError naming it)."""
+    held = reader.topics()
+    missing = [f'{name}:={recorded}' for name, recorded in remap.items() if name not in held]
+    if missing:
+        raise ValueError(f"{path}: --remap {', '.join(missing)}: no such topic in the log")
 
 
 def _read_steps(path, reader, counts, scenario, plant, period, expected, realtime, origin=0):

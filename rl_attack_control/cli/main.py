@@ -73,6 +73,10 @@ def build_parser():
     rep.add_argument('--trust-log', action='store_true',
                      help="allow the log's scenario to name Python code (type: python factories), "
                           'which report then imports and calls; without it such a log is refused')
+    rep.add_argument('--remap', action='append', default=[], metavar='TOPIC:=RECORDED',
+                     help="read the suite's TOPIC from RECORDED, the name it was recorded under "
+                          "(a robot's own topics, e.g. /joint_states:=/arm/joint_states); "
+                          'repeatable')
     rpl = sub.add_parser('replay', help='republish a log onto ROS topics with its recorded timing')
     rpl.add_argument('mcap')
     rpl.add_argument('--rate', type=float, default=1.0, help='playback speed factor (default 1.0)')

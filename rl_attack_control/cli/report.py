@@ -1,4 +1,4 @@
-"""``rl-attack-control report RUN.mcap [--metrics M.json] [--plots DIR]``: from the log alone."""
+"""``rl-attack-control report RUN.mcap [--metrics M.json] [--plots DIR] [--remap T:=R]``."""
 from __future__ import annotations
 
 from pathlib import Path
@@ -8,7 +8,26 @@ from ..analysis.metrics import metrics_from_run
 from ..analysis.runlog import load_run
 from ..io.files import emit_metrics, same_file, say_wrote
 from ..io.mcap.reader import corrupted_text
+from ..protocol import wire
 from ..report.figures import write_plots
+
+
+def parse_remaps(values) -> dict:
+    """``['/joint_states:=/arm/joint_states', ...]`` -> {suite topic: recorded topic}."""
+    remap = {}
+    for value in values:
+        name, sep, recorded = value.partition(':=')
+        if not sep or not name or not recorded:
+            raise ValueError(f'--remap {value}: expected TOPIC:=RECORDED, e.g. '
+                             '/joint_states:=/arm/joint_states')
+        if name not in wire.TOPICS:
+            known = ', '.join(wire.TOPICS)
+            raise ValueError(f'--remap {value}: {name} is not a topic of the suite (one of '
+                             f'{known})')
+        if name in remap:
+            raise ValueError(f'--remap {value}: {name} is remapped twice')
+        remap[name] = recorded
+    return remap
 
 
 def cmd_report(args) -> int:
@@ -21,7 +40,8 @@ def cmd_report(args) -> int:
     metrics_path = getattr(args, 'metrics', None)
     if same_file(metrics_path, args.mcap):
         raise ValueError(f'--metrics {metrics_path} is the log being read: it would overwrite it')
-    log = load_run(args.mcap, trust=getattr(args, 'trust_log', False))
+    log = load_run(args.mcap, trust=getattr(args, 'trust_log', False),
+                   remap=parse_remaps(getattr(args, 'remap', None) or []))
     metrics = metrics_from_run(log)
     incomplete = metrics.get('incomplete')
     if incomplete:

@@ -43,6 +43,9 @@ TAMPERED_JOINT_STATES = '/attacker/joint_states'
 CONTROLLER_COMMANDS = '/controller/commands'
 INJECTED = '/attacker/injected'
 DETECTION = '/controller/detection'
+#: every topic of the suite (what ``report --remap`` may name)
+TOPICS = (JOINT_STATES, COMMANDS, ADVERSARIAL_INPUT, CLOCK, REFERENCE, WEIGHTS, DIAGNOSTICS,
+          TAMPERED_JOINT_STATES, CONTROLLER_COMMANDS, INJECTED, DETECTION)
 #: the loop's own links, states and commands (the rest is for observers): a realtime recorder
 #: must never lose these, and the error and cost metrics are computed from them
 CONTROL_LINKS = (JOINT_STATES, COMMANDS, ADVERSARIAL_INPUT, TAMPERED_JOINT_STATES,

@@ -152,11 +152,17 @@ class McapRunReader:
 
     Read an MCAP run log, via its summary if valid (and ``use_summary``), else by a tolerant
     linear scan. Via the summary, chunk CRCs are checked and a file that cannot be read where
-    the summary points raises :class:`McapReadError`.
+    the summary points raises :class:`McapReadError`. ``remap`` {name: recorded topic} reads a
+    topic recorded under another name (a robot's ``/arm/joint_states``) as ``name``, everywhere
+    this reader gives topics.
     """
 
-    def __init__(self, path: str | os.PathLike, *, use_summary: bool = True):
+    def __init__(self, path: str | os.PathLike, *, use_summary: bool = True,
+                 remap: dict[str, str] | None = None):
         self._path = Path(os.fspath(path))
+        # remap: name -> the topic it was recorded as; the log's own topic of that name is hidden
+        self._as_recorded = dict(remap or {})
+        self._as_named = {recorded: name for name, recorded in self._as_recorded.items()}
         try:
             self._f = open(self._path, 'rb')
         except OSError as exc:
@@ -232,6 +238,20 @@ class McapRunReader:
         s = self._scan()
         return s['schemas'], s['channels']
 
+    def _name(self, topic: str) -> str | None:
+        """Return the name a recorded topic is read under (None: hidden by a remap)."""
+        if topic in self._as_named:
+            return self._as_named[topic]
+        return None if topic in self._as_recorded else topic
+
+    def _channels(self):
+        """Yield ``(name, schemas, channel)`` of every channel the remap does not hide."""
+        schemas, channels = self._schemas_channels()
+        for cid, channel in channels.items():
+            name = self._name(channel.topic)
+            if name is not None:
+                yield cid, name, schemas, channel
+
     @staticmethod
     def _type_of(schemas, channel) -> str:
         schema = schemas.get(channel.schema_id)
@@ -239,8 +259,7 @@ class McapRunReader:
 
     def topics(self) -> dict[str, str]:
         """Return topic -> type name."""
-        schemas, channels = self._schemas_channels()
-        return {c.topic: self._type_of(schemas, c) for c in channels.values()}
+        return {name: self._type_of(schemas, c) for _, name, schemas, c in self._channels()}
 
     def channel_types(self) -> dict[str, list[tuple[str, str]]]:
         """
@@ -249,10 +268,9 @@ class McapRunReader:
         topic -> ``(type name, message encoding)`` of each of its channels (a file may hold
         several channels of one topic; a channel without schema has type name '').
         """
-        schemas, channels = self._schemas_channels()
         out: dict[str, list[tuple[str, str]]] = {}
-        for c in channels.values():
-            out.setdefault(c.topic, []).append((self._type_of(schemas, c), c.message_encoding))
+        for _, name, schemas, c in self._channels():
+            out.setdefault(name, []).append((self._type_of(schemas, c), c.message_encoding))
         return out
 
     def _read_error(self, exc: BaseException) -> McapReadError:
@@ -260,19 +278,17 @@ class McapRunReader:
 
     def channel_metadata(self) -> dict[str, dict[str, str]]:
         """Return topic -> channel metadata (``offered_qos_profiles``, ``topic_type_hash``)."""
-        _, channels = self._schemas_channels()
-        return {c.topic: dict(c.metadata) for c in channels.values()}
+        return {name: dict(c.metadata) for _, name, _, c in self._channels()}
 
     def message_counts(self) -> dict[str, int]:
         """Return topic -> number of messages (from the summary statistics, or counted by scan)."""
-        schemas, channels = self._schemas_channels()
         if self._summary is not None:
             per = self._summary.statistics.channel_message_counts
         else:
             per = self._scan()['counts']
         out: dict[str, int] = {}
-        for cid, ch in channels.items():
-            out[ch.topic] = out.get(ch.topic, 0) + int(per.get(cid, 0))
+        for cid, name, _, _ in self._channels():
+            out[name] = out.get(name, 0) + int(per.get(cid, 0))
         return out
 
     def _stored_summary(self):
@@ -348,7 +364,11 @@ class McapRunReader:
         """Raw CDR messages; in log-time order (ties in file order) or in file order."""
         if isinstance(topics, str):
             topics = [topics]
-        wanted = None if topics is None else set(topics)
+        if topics is None:
+            wanted = {c.topic for _, _, _, c in self._channels()} if self._as_recorded else None
+        else:
+            wanted = {self._as_recorded.get(name, name) for name in topics}
+            wanted = {topic for topic in wanted if self._name(topic) is not None}
         if self._summary is not None:
             schemas = self._summary.schemas
             messages = self._reader.iter_messages(
@@ -362,7 +382,7 @@ class McapRunReader:
                     return
                 except Exception as exc:
                     raise self._read_error(exc) from exc
-                yield RawMessage(channel.topic, schema.name if schema is not None else
+                yield RawMessage(self._name(channel.topic), schema.name if schema is not None else
                                  self._type_of(schemas, channel), message.log_time,
                                  message.publish_time, bytes(message.data))
         gen = self._iter_scan(wanted)
@@ -387,7 +407,7 @@ class McapRunReader:
                     continue
                 if wanted is not None and ch.topic not in wanted:
                     continue
-                yield RawMessage(ch.topic, self._type_of(schemas, ch), rec.log_time,
+                yield RawMessage(self._name(ch.topic), self._type_of(schemas, ch), rec.log_time,
                                  rec.publish_time, bytes(rec.data))
 
     def iter_messages(self, topics: Iterable[str] | str | None = None, *,
