@@ -347,7 +347,7 @@ class SuiteNode(RobotTime, DeclaresParameters, Discovers, ReportsSafety, Node):
 
         Linux schedules threads one by one, and rclpy and Fast DDS have started theirs by now,
         so each task of ``/proc/self/task`` gets the policy (threads started later inherit it).
-        What it gains: docs/performance.md.
+        What it gains: docs/performance.md, "Current figures".
         """
         if not self.realtime_priority:
             return
