@@ -31,7 +31,7 @@ import numpy as np
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
-from .base import PEER_GRACE, SuiteNode
+from .base import CommandingNode, PEER_GRACE
 from .process import console_main, run_node
 from ..core.attacks import first_step_at
 from ..protocol import messages
@@ -42,7 +42,7 @@ from ..protocol.robot_wire import forward_joint_state_cdr
 V_HAT_LAG = 5
 
 
-class AttackerNode(SuiteNode):
+class AttackerNode(CommandingNode):
     node_name = 'attacker'
 
     def __init__(self):
@@ -174,8 +174,8 @@ class AttackerNode(SuiteNode):
             self.reject(self.command_topic, exc)
             return
         if not self.lockstep and self.last_state is None:
-            # realtime, before any state: a command of step 10**6 accepted now made every real
-            # one stale for the rest of the run
+            # realtime, before any state: a command of step 10**6 accepted now would make every
+            # real one stale for the rest of the run
             self.reject(self.command_topic, messages.Rejected(
                 'future', 'layout.dim[0].label', 'no state has been forwarded yet'))
             return
@@ -224,8 +224,8 @@ class AttackerNode(SuiteNode):
             return
         if self.last_state is None or step > self.last_state:
             # the controller answers states this node forwarded: diagnostics of a later step are
-            # forged (one far ahead stayed the realtime worst_case's v_hat for good; in lockstep
-            # a flood of them grew the buffer without bound)
+            # forged (one far ahead would stay the realtime worst_case's v_hat for good; in
+            # lockstep a flood of them would grow the buffer without bound)
             self.reject(self.diag_topic, messages.Rejected(
                 'future', 'data[step]', f'step {step} is beyond the last state forwarded, '
                 f'{self.last_state}'))
@@ -236,25 +236,6 @@ class AttackerNode(SuiteNode):
             for old in [s for s in self.v_hat if s < step]:
                 del self.v_hat[old]
         self.process(step)
-
-    def command_zero(self, why):
-        """
-        Send one zero effort (untagged) to what this node commands, in realtime.
-
-        Realtime: one zero effort (untagged) to what this node commands, as the controller
-        sends when it stops: the controller's own zero comes to this node after it is gone, and
-        a robot's JointGroupEffortController holds the last effort.
-        """
-        if self.lockstep:
-            return
-        self.send(self.command_pub, messages.effort_cdr(np.zeros(self.m)))
-        self.get_logger().info(f'{why}: commanded zero effort on {self.command_pub.topic_name}')
-
-    def publish_stop_status(self):
-        try:
-            self.command_zero('stopped')
-        finally:
-            super().publish_stop_status()
 
     def process_untagged(self, step, u):
         """
