@@ -167,6 +167,10 @@ def load_scenario(source, overrides=(), notes=None) -> dict:
     return resolved
 
 
+#: libyaml's safe loader where PyYAML has it: the same documents, a tenth of the parse time
+SAFE_LOADER = getattr(yaml, 'CSafeLoader', yaml.SafeLoader)
+
+
 def read_scenario_file(source):
     """
     Read the raw (unvalidated) scenario of a YAML file.
@@ -183,8 +187,8 @@ def read_scenario_file(source):
         raise ScenarioError('', f'{path} is not a YAML text file (not UTF-8 at byte '
                                 f'{exc.start})') from None
     try:
-        _check_unique_keys(yaml.compose(text, Loader=yaml.SafeLoader))
-        raw = yaml.safe_load(text)
+        _check_unique_keys(yaml.compose(text, Loader=SAFE_LOADER))
+        raw = yaml.load(text, Loader=SAFE_LOADER)
     except yaml.YAMLError as exc:
         raise ScenarioError('', f'{path} is not valid YAML: {exc}') from None
     if isinstance(raw, dict) and not raw.get('name'):
