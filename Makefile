@@ -2,7 +2,7 @@
 #   make setup  - .venv with the pinned requirements and the package (editable)
 #   make test   - the test suite (test/unit and test/integration), on a ROS domain of its own,
 #                 localhost discovery only
-#   make test-unit - test/unit alone: no ROS processes, under a minute
+#   make test-unit - test/unit alone: no ROS processes (about 3 minutes on 2 vCPUs)
 #   make demo   - the paper's scenario through the ROS node suite, then its report
 #   make bench  - the benchmark scripts in benchmarks/
 #   make clean  - build and run products (make distclean also removes .venv)
