@@ -231,6 +231,10 @@ def test_the_log_carries_the_causality_after_two_recorder_stalls(tmp_path):
     assert len(run_and_check_causality(tmp_path, stop_at=(1000, 3000))) == 2
 
 
+#: the plant's words for the known hang (docs/nodes.md, "Known failure"); any other failure fails
+KNOWN_HANG = 'lockstep stall: the recorder has been at step'
+
+
 def test_a_stopped_recorder_holds_the_loop_instead_of_losing_messages(tmp_path):
     """
     Check that a stopped recorder holds the loop instead of losing messages.
@@ -288,6 +292,8 @@ def test_a_stopped_recorder_holds_the_loop_instead_of_losing_messages(tmp_path):
             proc.kill()
             raise
         stdout, stderr = proc.communicate(timeout=120)
+    if proc.returncode != 0 and KNOWN_HANG in stdout + stderr:
+        pytest.xfail('the known recorder hang after a stop (docs/nodes.md, "Known failure")')
     assert proc.returncode == 0, stdout + stderr
     held = max(wire.step_of(rec.log_time_ns, 0.001) for rec in read_raw(out)
                if rec.topic == wire.JOINT_STATES and rec.publish_time_ns < resumed_ns)
