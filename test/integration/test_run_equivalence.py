@@ -275,8 +275,10 @@ def test_a_stopped_recorder_holds_the_loop_instead_of_losing_messages(tmp_path):
         proc = subprocess.Popen(cmd, cwd=tmp_path, env=environment(), stdout=subprocess.PIPE,
                                 stderr=subprocess.PIPE, text=True)
         try:
+            # 1000 steps of reports seen, so the plant's last report is most likely among them
             assert spin_until(executor, lambda: proc.poll() is not None or (
-                progress and progress[-1] >= 1000), 60), 'the recorder never reported step 1000'
+                progress and progress[-1] >= max(1000, progress[0] + 1000)), 60), \
+                'the recorder never reported 1000 steps'
             pid = child_pid(proc.pid, 'recorder')
             assert pid is not None and proc.poll() is None
             os.kill(pid, signal.SIGSTOP)
@@ -301,8 +303,11 @@ def test_a_stopped_recorder_holds_the_loop_instead_of_losing_messages(tmp_path):
     # 8000 steps the loop would otherwise have run. Which report the plant had last when the
     # recorder stopped is the transport's business, so no bound on it: the plant's view lagged
     # this test's by 20 steps once (held at 981 + 500 where this test had seen 1001), and this
-    # test's lagged the plant's by 1900 under load
-    assert held - 500 in progress, (held, sorted(set(progress))[:40])
+    # test's lagged the plant's by 1900 under load. A report older than the first this test got
+    # (its reader matched late and was given the latest only) cannot be checked against the list
+    reported = held - 500
+    assert reported in progress or reported < min(progress), (held, sorted(set(progress))[:40])
+    assert reported >= 0, held
     assert held < 8000 - 500
     got = json.loads(metrics_path.read_text())
     assert got['recorder']['complete'] is True and not got['recorder']['lost']
