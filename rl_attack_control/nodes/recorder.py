@@ -1,8 +1,8 @@
 """
 ``recorder`` node: every topic of the run, as raw CDR, into one MCAP file (SPEC §3).
 
-One concern, the recorder node (its discovery, wait set, flow control and completion), hence
-its length.
+The node: its discovery, wait set, flow control and completion. What it reads from a message
+is :mod:`.recorder_messages`; its counts, and what is missing, :mod:`.recorder_ledger`.
 
 Raw subscriptions (``raw=True``: the bytes as received, never re-serialized) written with
 :class:`rl_attack_control.io.mcap.writer.McapRunWriter`; channel metadata carries the QoS profiles
@@ -87,7 +87,6 @@ import time
 from rclpy.exceptions import NameValidationException
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
-from rclpy.serialization import deserialize_message
 from rclpy.validate_namespace import validate_namespace
 from rclpy.validate_node_name import validate_node_name
 from std_msgs.msg import Float64MultiArray
@@ -97,19 +96,15 @@ from .base import SuiteNode
 from .parameter_spec import NICENESS
 from .parameters import ConfigError
 from .process import console_main, EXIT_ERROR, EXIT_OK, for_each_thread, run_node
+from .recorder_ledger import RecordLedger
+from .recorder_messages import (FINAL_BOOKKEEPING, is_bookkeeping, is_control_link, known_type,
+                                KNOWN_TYPES, MessageReader)
 from .. import __version__
 from ..io.mcap.qos_yaml import qos_profiles_yaml
-from ..protocol import cdr, messages, wire
+from ..protocol import messages
 from ..protocol.qos import LATCHED_QOS
-from ..protocol.wire import CLOCK_TYPE as CLOCK, F64, JOINT_STATE
+from ..protocol.wire import F64
 
-DIAGNOSTIC_ARRAY = 'diagnostic_msgs/msg/DiagnosticArray'
-KNOWN_TYPES = {
-    wire.JOINT_STATES: JOINT_STATE, wire.COMMANDS: F64, wire.ADVERSARIAL_INPUT: F64,
-    wire.CLOCK: CLOCK, wire.REFERENCE: JOINT_STATE, wire.WEIGHTS: F64, wire.DIAGNOSTICS: F64,
-    wire.TAMPERED_JOINT_STATES: JOINT_STATE, wire.CONTROLLER_COMMANDS: F64, wire.INJECTED: F64,
-    wire.DETECTION: F64, '/diagnostics': DIAGNOSTIC_ARRAY,
-}
 DRAIN_LIMIT = 1000     # messages taken per topic in one go (bounds a callback under a flood)
 RECORDER_DEPTH = 10000  # keep-last depth of the recorder's data subscriptions (qos_for)
 SIGNAL_DRAIN = 2.0     # s: on SIGINT/SIGTERM, take arriving messages for at most this long...
@@ -118,31 +113,7 @@ SIGNAL_QUIET = 0.3     # s: ...and stop once none came for this long (6 heartbea
 SERVICE_PERIOD = 0.01  # s between the executor's turns (timers, parameter services)
 PROGRESS_STRIDE = 50   # steps between ~/progress publications, at the most
 PROGRESS_PERIOD = 0.02  # s: ~/progress also goes out this often while it moves
-# suffixes of latched node topics
-BOOKKEEPING = ('/sent_counts', '/rejected', '/timing', '/safety')
-FINAL_BOOKKEEPING = ('/rejected', '/safety')   # the recorder waits for each done node's final ones
 OBSERVER_GRACE = 1.0   # s: only observer topics missing, every expected node gone this long: close
-
-
-def is_bookkeeping(topic):
-    return topic.endswith(BOOKKEEPING)
-
-
-def is_control_link(topic):
-    """
-    Tell whether a topic is of the loop itself (``wire.CONTROL_LINKS``).
-
-    The rest are for observers; a key of :meth:`RecorderNode.missing` names its topic first.
-    """
-    return topic.split(' ', 1)[0] in wire.CONTROL_LINKS
-
-
-def known_type(topic):
-    if topic in KNOWN_TYPES:
-        return KNOWN_TYPES[topic]
-    if is_bookkeeping(topic):
-        return F64
-    return None
 
 
 class RecorderNode(SuiteNode):
@@ -183,7 +154,7 @@ class RecorderNode(SuiteNode):
         if time_source == 'sim' and self.period is None:
             raise ConfigError('time_source sim needs a scenario (its control period)')
         self.sim_time = time_source == 'sim'
-        self.state_origin_ns = None      # realtime: stamp of a robot's step 0 (robot_origin)
+        self.reader = MessageReader(self, self.sim_time)
         metadata = {}
         if extra:
             try:
@@ -213,26 +184,13 @@ class RecorderNode(SuiteNode):
         self.check_names()
         # an output that cannot be written fails here (exit 2, naming the path), not at the end
         self.writer = McapRunWriter(self.output, metadata=metadata)
-        self.received = {}        # topic -> messages written
-        # topic -> of those, the ones that count as the suite's (classify)
-        self.accepted = {}
-        self.foreign = {}         # topic -> the others (invalid, out of range, repeated steps)
-        self.steps_seen = {}
-        self.done_step = {}       # node -> step of its final ~/sent_counts
-        self.book_step = {}       # ~/rejected, ~/safety topic -> latest step received
-        self.types = {}
-        self.kinds = {}           # topic -> what classify() parses (topic_kind)
+        self.ledger = RecordLedger()
         self.subs = {}
         self._wait_set = None     # (wait set, [subscription handles], {handle pointer: topic})
         self._next_service = 0.0
         self._progress_topics = None   # stepped topics the nodes report sending (cached)
-        self.contiguous = {}      # topic -> highest s with every step 0..s received
         self.progress = None      # step published on ~/progress
         self._progress_at = 0.0
-        self._classes = {}        # topic -> message class (for rclpy's deserializer)
-        self.last_clock_ns = 0
-        self.sent = {}            # node -> {topic: count}
-        self.node_done = {}
         self.all_done_at = None
         self._seen_nodes = set()          # expected nodes seen in the graph (check_gone)
         self._gone_since = {}
@@ -300,10 +258,8 @@ class RecorderNode(SuiteNode):
         except LookupError as exc:
             self.get_logger().warning(f'not recording {topic}: {exc}', throttle_duration_sec=10.0)
             return
-        self.types[topic] = type_name
-        self.kinds[topic] = self.topic_kind(topic)
-        self.received.setdefault(topic, 0)
-        self.steps_seen.setdefault(topic, set())
+        self.reader.add(topic, type_name, cls)
+        self.ledger.add(topic)
 
         if self.executor_kind == 'events':
             # rclpy 7.1's EventsExecutor fails (SystemError) on callbacks that take a MessageInfo
@@ -319,7 +275,6 @@ class RecorderNode(SuiteNode):
 
         self.subs[topic] = self.create_subscription(cls, topic, callback, self.qos_for(topic),
                                                     raw=True)
-        self._classes[topic] = cls
         self._wait_set = None
         self._progress_topics = None
 
@@ -382,12 +337,11 @@ class RecorderNode(SuiteNode):
         if self.progress_pub is None:
             return
         if self._progress_topics is None:
-            sent = {t for counts in self.sent.values() for t, c in counts.items() if c > 0}
-            self._progress_topics = [t for t in sent if self.kinds.get(t, 'unstepped')
-                                     != 'unstepped']
+            self._progress_topics = [t for t in self.ledger.sent_topics()
+                                     if self.reader.kinds.get(t, 'unstepped') != 'unstepped']
         if not self._progress_topics:
             return
-        step = min(self.contiguous.get(t, -1) for t in self._progress_topics)
+        step = min(self.ledger.contiguous.get(t, -1) for t in self._progress_topics)
         if step < 0 or (self.progress is not None and step <= self.progress):
             return
         now = time.monotonic()
@@ -430,132 +384,22 @@ class RecorderNode(SuiteNode):
             except NameValidationException as exc:
                 raise ConfigError(f'expect_nodes: {name!r} is not a node name: {exc}') from None
 
-    def decode(self, topic, data):
-        """
-        Return the message (None if the bytes are not one).
-
-        The suite's own types through :mod:`..protocol.cdr` (views, several times cheaper than
-        rclpy's Python messages), the rest through rclpy.
-        """
-        fast = cdr.DECODERS.get(self.types[topic])
-        if fast is not None:
-            try:
-                return fast(data)
-            except cdr.CdrError:
-                return None
-        try:
-            return deserialize_message(data, self._classes[topic])
-        except Exception:
-            return None
-
-    def topic_kind(self, topic):
-        """How :meth:`classify` reads a topic's messages (fixed per topic, so decided once)."""
-        type_name = self.types[topic]
-        if is_bookkeeping(topic) or type_name not in (CLOCK, JOINT_STATE, F64):
-            return 'unstepped'
-        if type_name == CLOCK:
-            return 'clock' if self.period else 'unstepped'
-        efforts = (wire.COMMANDS, wire.CONTROLLER_COMMANDS, wire.ADVERSARIAL_INPUT)
-        if self.scenario is None:        # without a scenario, only sectioned arrays have steps
-            stepped = type_name == F64 and topic in KNOWN_TYPES and topic not in efforts
-            return 'sectioned' if stepped else 'unstepped'
-        if type_name == JOINT_STATE:
-            return 'joint_state'
-        if topic in efforts:
-            return 'adversarial' if topic == wire.ADVERSARIAL_INPUT else 'effort'
-        return 'sectioned' if topic in KNOWN_TYPES else 'unstepped'
-
-    def classify(self, topic, msg):
-        """
-        Return ``(step, valid)`` of a suite message.
-
-        Its step, None when it carries none (untagged effort, /diagnostics, bookkeeping,
-        foreign topics); valid False when the suite's own parsers refuse it or its step is
-        outside 0..N (a message no node would have sent).
-        """
-        if msg is None:
-            return None, False
-        kind = self.kinds[topic]
-        if kind == 'unstepped':
-            return None, True
-        try:
-            if kind == 'clock':
-                step = messages.parse_clock(msg, self.period)
-            elif kind == 'joint_state':
-                step, _, _ = messages.parse_joint_state(msg, self.joints, self.n, self.period,
-                                                        self.robot_origin(topic, msg))
-            elif kind == 'effort':
-                step, _ = messages.parse_effort(msg, self.m)
-            elif kind == 'adversarial':
-                step, _ = messages.parse_effort(msg, self.p)
-            else:
-                step = messages.section_step(
-                    messages.parse_sectioned(msg, ('step',), finite=False))
-        except messages.Rejected:
-            return None, False
-        if step is not None and self.scenario is not None and not 0 <= step <= self.steps:
-            return step, False
-        return step, True
-
-    def robot_origin(self, topic, msg):
-        """
-        Return, in realtime, the origin of a robot's state steps.
-
-        Realtime: a robot's states are stamped with ROS time (SPEC §6); their steps count
-        from the first true or measured state the recorder sees whose stamp is no step of the
-        run (0: the suite's plant, stamped k T). The reference is stamped k T.
-        """
-        if self.lockstep or self.scenario is None or topic == wire.REFERENCE:
-            return 0
-        if self.state_origin_ns is None:
-            stamp = messages.stamp_ns(msg.header.stamp)
-            self.state_origin_ns = stamp if wire.step_of(stamp, self.period) > self.steps else 0
-        return self.state_origin_ns
-
-    def log_time(self, topic, msg, step, valid):
-        """Sim time: the step's time for a valid stepped message, else the latest /clock."""
-        if not self.sim_time:
-            # receive time, on /clock under use_sim_time
-            return self.get_clock().now().nanoseconds if self.on_sim_time else time.time_ns()
-        if self.types[topic] == CLOCK and valid and step is not None:
-            stamp = wire.stamp_of(step, self.period)
-            self.last_clock_ns = max(self.last_clock_ns, stamp)
-            return stamp
-        if valid and step is not None:
-            return wire.stamp_of(step, self.period)
-        if valid and self.types[topic] == DIAGNOSTIC_ARRAY:
-            return messages.stamp_ns(msg.header.stamp)
-        return self.last_clock_ns
-
     def on_message(self, topic, data, info):
         if self.writer.closed:
             return
         if not self.writer.has_topic(topic):
             infos = self.get_publishers_info_by_topic(topic)
             offered = qos_profiles_yaml([i.qos_profile for i in infos]) if infos else None
-            self.writer.add_topic(topic, self.types[topic], offered)
+            self.writer.add_topic(topic, self.reader.types[topic], offered)
         # publish time: the writer's source timestamp; the receive time when the executor gives
         # no MessageInfo (events)
         publish_ns = int(info.get('source_timestamp') or 0) if isinstance(info, dict) \
             else time.time_ns()
-        msg = self.decode(topic, data)
-        step, valid = self.classify(topic, msg)
-        log_ns = self.log_time(topic, msg, step, valid)
+        msg = self.reader.decode(topic, data)
+        step, valid = self.reader.classify(topic, msg)
+        log_ns = self.reader.log_time(topic, msg, step, valid)
         self.writer.write(topic, data, log_ns, publish_ns or log_ns)
-        self.received[topic] += 1
-        # what counts towards the senders' counts: each valid step once (a copy of a step, or a
-        # message no node would send, is someone else's), unstepped messages each
-        if not valid or (step is not None and step in self.steps_seen[topic]):
-            self.foreign[topic] = self.foreign.get(topic, 0) + 1
-        else:
-            if step is not None:
-                seen = self.steps_seen[topic]
-                seen.add(step)
-                top = self.contiguous.get(topic, -1)
-                while top + 1 in seen:
-                    top += 1
-                self.contiguous[topic] = top
-            self.accepted[topic] = self.accepted.get(topic, 0) + 1
+        self.ledger.count(topic, step, valid)
         if topic.endswith('/sent_counts') and msg is not None:
             self.on_counts(topic, msg)
         elif topic.endswith(FINAL_BOOKKEEPING) and msg is not None:
@@ -563,7 +407,7 @@ class RecorderNode(SuiteNode):
                 step, _ = messages.parse_counters(msg)
             except messages.Rejected:
                 return
-            self.book_step[topic] = max(step, self.book_step.get(topic, step))
+            self.ledger.count_final(topic, step)
 
     def on_counts(self, topic, msg):
         node = topic[: -len('/sent_counts')]
@@ -577,41 +421,14 @@ class RecorderNode(SuiteNode):
             self.reject(topic, messages.Rejected('malformed', f'data[{bad[0]}]', 'a count must '
                                                  f'be a whole number >= 0, got {counts[bad[0]]}'))
             return
-        done = counts.pop('done', 0.0) >= 1.0
         self._seen_nodes.add(node)        # it was there, even if it left between graph checks
-        self.sent[node] = {t: int(c) for t, c in counts.items()}
+        self.ledger.report(node, step, counts)
         self._progress_topics = None          # about once a second per node: cheap to redo
-        if done:
-            self.node_done[node] = True
-            self.done_step[node] = step
 
     # ------------------------------------------------------------------ completion
-    def wanted(self):
-        """Topic -> messages the nodes report sending on it (their latest ~/sent_counts)."""
-        want = {}
-        for counts in self.sent.values():
-            for topic, count in counts.items():
-                if not is_bookkeeping(topic) and topic in self.subs:
-                    want[topic] = want.get(topic, 0) + count
-        return want
-
     def missing(self):
-        out = {t: (self.accepted.get(t, 0), c) for t, c in self.wanted().items()
-               if self.accepted.get(t, 0) < c}
-        # a done node's final ~/rejected and ~/safety (published just before its final
-        # ~/sent_counts, on other writers, so they may arrive after it): step >= its done step
-        for node, step in self.done_step.items():
-            for suffix in FINAL_BOOKKEEPING:
-                topic = node + suffix
-                if topic not in self.subs:
-                    continue
-                if suffix != '/rejected' and topic not in self.book_step \
-                        and not self.count_publishers(topic):
-                    continue              # the node has no such topic (the attacker: no safety)
-                have = self.book_step.get(topic, -1)
-                if have < step:
-                    out[f'{topic} (final, step)'] = (have, step)
-        return out
+        """Return what the log still lacks: key -> (have, want), see RecordLedger.missing."""
+        return self.ledger.missing(self.subs, self.count_publishers)
 
     def check_gone(self, now):
         """
@@ -628,7 +445,7 @@ class RecorderNode(SuiteNode):
         present = {ns.rstrip('/') + '/' + name for name, ns in
                    self.get_node_names_and_namespaces()}
         for node in self.expect_nodes:
-            if self.node_done.get(node):
+            if self.ledger.node_done.get(node):
                 continue
             if node in present or node not in self._seen_nodes:
                 if node in present:
@@ -647,7 +464,7 @@ class RecorderNode(SuiteNode):
     def check_complete(self):
         if self.done or not self.expect_nodes:
             return
-        if not all(self.node_done.get(n) for n in self.expect_nodes):
+        if not all(self.ledger.node_done.get(n) for n in self.expect_nodes):
             self.check_gone(time.monotonic())
             return
         now = time.monotonic()
@@ -686,36 +503,18 @@ class RecorderNode(SuiteNode):
             self._all_gone_at = now
         return now - self._all_gone_at >= OBSERVER_GRACE
 
-    def lost(self):
-        """Topic -> messages its senders sent that the recorder did not count as theirs."""
-        return {t: c - self.accepted.get(t, 0) for t, c in sorted(self.wanted().items())
-                if c > self.accepted.get(t, 0)}
-
     def close(self, complete):
         if self.writer.closed:
             return
-        lost = self.lost()
-        record = {'complete': str(bool(complete)).lower(),
-                  'control_links_complete': str(not any(map(is_control_link, lost))).lower()}
-        for topic, count in sorted(self.received.items()):
-            record[f'received:{topic}'] = str(count)
-            record[f'accepted:{topic}'] = str(self.accepted.get(topic, 0))
-            if self.foreign.get(topic):
-                record[f'foreign:{topic}'] = str(self.foreign[topic])
-        for topic, count in lost.items():
-            record[f'lost:{topic}'] = str(count)
-        for node, counts in sorted(self.sent.items()):
-            for topic, count in sorted(counts.items()):
-                record[f'sent:{node}:{topic}'] = str(count)
         try:
-            self.writer.add_metadata('recorder', record)
+            self.writer.add_metadata('recorder', self.ledger.record(self.subs, complete))
         except ValueError:
             pass
         self.writer.close()
-        total = sum(self.received.values())
-        self.get_logger().info(f'wrote {self.output}: {total} messages; ' + ', '.join(
-            f'{t} {c}' for t, c in sorted(self.received.items()) if c))
-        foreign = {t: c for t, c in sorted(self.foreign.items()) if c}
+        received = self.ledger.received
+        self.get_logger().info(f'wrote {self.output}: {sum(received.values())} messages; '
+                               + ', '.join(f'{t} {c}' for t, c in sorted(received.items()) if c))
+        foreign = {t: c for t, c in sorted(self.ledger.foreign.items()) if c}
         if foreign:
             self.get_logger().warning(
                 'messages no suite node would send (invalid, out of range or repeated steps), '
@@ -734,7 +533,7 @@ class RecorderNode(SuiteNode):
             else:
                 time.sleep(0.01)
         complete = not self.expect_nodes or not self.missing() and all(
-            self.node_done.get(n) for n in self.expect_nodes)
+            self.ledger.node_done.get(n) for n in self.expect_nodes)
         self.close(complete)
         # recording until a signal is the normal end without expect_nodes; with them, a signal
         # before they were done stopped the recording short, as 128 + signal says for any node
