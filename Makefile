@@ -16,10 +16,12 @@ VPIP := $(VPY) -m pip
 STAMP := $(VENV)/.stamp
 PYTHON ?= $(shell command -v python3.11 2>/dev/null || command -v python3)
 
-# Each run gets its own DDS domain (1..100) unless the caller chose one, so that
-# parallel runs on one machine never see each other's topics.
+# Each run gets its own DDS domain unless the caller chose one: one of 1..101 that no run
+# holds and no DDS participant on this machine uses (docs/cli.md, DDS domains), so that
+# parallel runs and other programs never see each other's topics. Stdlib only: no venv yet.
 ifeq ($(strip $(ROS_DOMAIN_ID)),)
-ROS_DOMAIN_ID := $(shell echo $$(( $$(od -An -N2 -tu2 /dev/urandom) % 100 + 1 )))
+ROS_DOMAIN_ID := $(shell $(PYTHON) rl_attack_control/orchestration/domains.py 2>/dev/null \
+                   || echo $$(( $$(od -An -N2 -tu2 /dev/urandom) % 100 + 1 )))
 endif
 export ROS_DOMAIN_ID
 export ROS_AUTOMATIC_DISCOVERY_RANGE := LOCALHOST

@@ -20,6 +20,38 @@ PRIVATE_DOMAINS = range(1, 102)
 MAX_DOMAIN_ID = 232
 
 
+#: RTPS's default port mapping (PB + DG * domain, every DDS vendor's default): a participant of
+#: a domain binds UDP ports in the domain's block of DOMAIN_GAIN ports
+PORT_BASE, DOMAIN_GAIN = 7400, 250
+
+
+def bound_udp_ports() -> set:
+    """Return the local UDP ports bound on this machine (``/proc/net/udp``, ``udp6``)."""
+    ports = set()
+    for table in ('/proc/net/udp', '/proc/net/udp6'):
+        try:
+            with open(table) as lines:
+                next(lines, None)                       # the header
+                for line in lines:
+                    local = line.split()[1]             # address:port in hex
+                    ports.add(int(local.rsplit(':', 1)[1], 16))
+        except (OSError, IndexError, ValueError):
+            continue
+    return ports
+
+
+def domain_has_participants(domain_id: int, ports=None) -> bool:
+    """
+    Tell whether a DDS participant of the domain is up on this machine.
+
+    Any process's, rl-attack-control's or not (a robot's driver, another test suite started
+    with the domain by hand, which takes no lock): one of the domain's ports is bound.
+    """
+    first = PORT_BASE + DOMAIN_GAIN * int(domain_id)
+    ports = bound_udp_ports() if ports is None else ports
+    return any(first <= port < first + DOMAIN_GAIN for port in ports)
+
+
 def domain_lock_path(domain_id: int) -> Path:
     """
     Return the lock file of a domain: one file per domain in ``/tmp``.
@@ -143,9 +175,17 @@ def claim_domain(requested):
                              f"would take each other's messages: give another --domain-id, or "
                              f'unset ROS_DOMAIN_ID to get a free private one')
         return domain_id, fd
+    return _claim_private()
+
+
+def _claim_private():
+    """Claim the first free private domain in a random order: ``(domain_id, lock fd)``."""
     order = list(PRIVATE_DOMAINS)
     random.Random(os.getpid() ^ time.time_ns()).shuffle(order)
+    ports = bound_udp_ports()
     for domain_id in order:
+        if domain_has_participants(domain_id, ports):
+            continue                  # another program's participants: not private
         try:
             fd = _try_lock(domain_id)
         except _Unusable:
@@ -153,5 +193,21 @@ def claim_domain(requested):
         if fd is not None:
             return domain_id, fd
     raise ValueError(f'every private ROS_DOMAIN_ID ({PRIVATE_DOMAINS.start}..'
-                     f'{PRIVATE_DOMAINS.stop - 1}) is in use by another rl-attack-control run: '
-                     f'give one with --domain-id')
+                     f'{PRIVATE_DOMAINS.stop - 1}) is in use by another rl-attack-control run '
+                     f'or has DDS participants: give one with --domain-id')
+
+
+def free_domain() -> int:
+    """
+    Return a private domain no run holds and no participant uses now, without claiming it.
+
+    For a caller that starts nodes itself on ``$ROS_DOMAIN_ID`` (``make test``).
+    """
+    domain_id, fd = _claim_private()
+    os.close(fd)
+    return domain_id
+
+
+if __name__ == '__main__':
+    # run as a file (stdlib only), before the package's requirements are installed
+    print(free_domain())

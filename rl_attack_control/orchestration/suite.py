@@ -19,7 +19,8 @@ What it does:
        plant      --ros-args --params-file DIR/plant.yaml
 
    on a private ``ROS_DOMAIN_ID`` (``--domain-id``, else ``$ROS_DOMAIN_ID``, else a free one of
-   1..101 in a random order; one ``run`` a domain on a machine, see :func:`claim_domain`) with
+   1..101 in a random order, none with a participant up; one ``run`` a domain on a machine,
+   see :func:`claim_domain`) with
    ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`` and, unless the caller set one, a
    Fast DDS profile file (``FASTRTPS_DEFAULT_PROFILES_FILE``) whose only setting is a 50 ms
    heartbeat period for reliable writers, so the final acknowledgements come at once instead

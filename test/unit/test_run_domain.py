@@ -140,3 +140,64 @@ def test_a_planted_lock_file_is_refused_not_followed(lock_dir, monkeypatch):
     domain, fd = domains.claim_domain(None)
     assert domain == 5
     os.close(fd)
+
+
+def bound_ports(domain_ids):
+    """Bind a UDP port in each domain's RTPS block, as a participant does; return the sockets."""
+    import socket
+    sockets = []
+    for domain_id in domain_ids:
+        first = domains.PORT_BASE + domains.DOMAIN_GAIN * domain_id
+        for port in range(first + 10, first + domains.DOMAIN_GAIN):
+            sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+            try:
+                sock.bind(('127.0.0.1', port))
+            except OSError:
+                sock.close()            # bound already: the domain has its port anyway
+                continue
+            sockets.append(sock)
+            break
+    return sockets
+
+
+def test_a_domain_with_participants_is_never_picked(lock_dir, monkeypatch):
+    """A domain some other program's DDS participant uses (it takes no lock) is not private."""
+    monkeypatch.setattr(domains, 'PRIVATE_DOMAINS', range(1, 4))
+    free = [d for d in domains.PRIVATE_DOMAINS if not domains.domain_has_participants(d)]
+    if len(free) < 2:
+        pytest.skip(f'domains 1..3 have participants on this machine already: {free} free')
+    sockets = bound_ports(free[:-1])
+    try:
+        assert all(domains.domain_has_participants(d) for d in free[:-1])
+        for _ in range(10):                         # the order is random
+            domain, fd = domains.claim_domain(None)
+            os.close(fd)
+            assert domain == free[-1]
+        assert domains.free_domain() == free[-1]
+        sockets += bound_ports([free[-1]])
+        with pytest.raises(ValueError, match='in use by another rl-attack-control run or has '
+                                             'DDS participants'):
+            domains.claim_domain(None)
+    finally:
+        for sock in sockets:
+            sock.close()
+    # a domain asked for is the caller's to share (with a robot, say): participants or not
+    sockets = bound_ports([free[0]])
+    try:
+        domain, fd = domains.claim_domain(free[0])
+        os.close(fd)
+    finally:
+        for sock in sockets:
+            sock.close()
+
+
+def test_make_picks_a_domain_without_participants(tmp_path):
+    """The Makefile's script (stdlib only, run as a file) prints a domain nobody uses."""
+    script = Path(domains.__file__)
+    env = {k: v for k, v in os.environ.items() if k != 'ROS_DOMAIN_ID'}
+    env[domains.LOCK_DIR_VARIABLE] = str(tmp_path)
+    out = subprocess.run([sys.executable, '-I', str(script)], env=env, capture_output=True,
+                         text=True, timeout=30, cwd=tmp_path)
+    assert out.returncode == 0, out.stderr
+    domain = int(out.stdout)
+    assert domain in domains.PRIVATE_DOMAINS and not domains.domain_has_participants(domain)
