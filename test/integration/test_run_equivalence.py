@@ -136,12 +136,18 @@ def test_run_equals_simulate(path, extra, tmp_path):
         assert acted, 'the attack changed nothing in this run'
 
 
+#: s a recorder is kept stopped at the most: inside the DDS lease (20 s, docs/nodes.md)
+STOP_LIMIT = 10.0
+
+
 def run_and_check_causality(tmp_path, stop_at=()):
     """
     Run paper_manipulator with recorder stalls and check the causality of its log.
 
     Run paper_manipulator at T = 1 ms for 8000 steps; at each recorder progress report in
-    ``stop_at`` stop the recorder (SIGSTOP) until the loop has run 300 steps past it. Then
+    ``stop_at`` stop the recorder (SIGSTOP) until the loop has run 300 steps past it, STOP_LIMIT
+    s at the most (the plant holds at its own view of the progress + 500, which can lag this
+    test's by more than 200 steps: then the loop stops short of those 300 steps). Then
     every step of the log must show publish(state k) < publish(command k) < publish(state k + 1)
     (the controller answers state k with command k, the plant publishes state k + 1 only once
     command k is in). Returns the stalls as (clock at the stop, clock at the resume).
@@ -177,8 +183,7 @@ def run_and_check_causality(tmp_path, stop_at=()):
                 os.kill(pid, signal.SIGSTOP)
                 try:
                     stopped_at = seen['clock']
-                    assert spin_until(executor, lambda: seen['clock'] >= stopped_at + 300, 60), \
-                        ('the loop did not run on while the recorder was stopped', seen)
+                    spin_until(executor, lambda: seen['clock'] >= stopped_at + 300, STOP_LIMIT)
                 finally:
                     os.kill(pid, signal.SIGCONT)
                 stalls.append((stopped_at, seen['clock']))
@@ -213,26 +218,18 @@ def test_the_log_carries_when_each_message_was_published(tmp_path):
     assert run_and_check_causality(tmp_path) == []
 
 
-@pytest.mark.xfail(strict=False, reason=(
-    'known failure (docs/nodes.md, "Known failure: a recorder stopped twice at 1 kHz"): now and '
-    'then the writers stop repairing what the resumed recorder missed (new bookkeeping samples '
-    'still arrive), with shared memory and with the recorder on UDP alike, and the plant holds '
-    'at progress + recorder_window until step_timeout'))
 def test_the_log_carries_the_causality_after_two_recorder_stalls(tmp_path):
     """
     Check the causality in the log after two recorder stalls.
 
     As above, with the recorder stopped (SIGSTOP) twice, at its progress reports of steps 1000
-    and 3000, each time until the loop has run 300 steps past it: the recorder should then get
-    its backlog writer by writer, with the source timestamps of when each message was sent. The
+    and 3000, each time until the loop has run 300 steps past it (STOP_LIMIT s at the most, inside
+    the DDS lease): the recorder should then get its backlog writer by writer, with the source
+    timestamps of when each message was sent. The
     stalls are sure to happen: a stopped recorder holds the loop 500 steps past its progress
     (recorder_window), so the run cannot end meanwhile.
     """
     assert len(run_and_check_causality(tmp_path, stop_at=(1000, 3000))) == 2
-
-
-#: the plant's words for the known hang (docs/nodes.md, "Known failure"); any other failure fails
-KNOWN_HANG = 'lockstep stall: the recorder has been at step'
 
 
 def test_a_stopped_recorder_holds_the_loop_instead_of_losing_messages(tmp_path):
@@ -286,7 +283,8 @@ def test_a_stopped_recorder_holds_the_loop_instead_of_losing_messages(tmp_path):
                 # stopped until the plant has reached the hold of the latest report this test
                 # has (the plant may hold on an earlier one it had: then the wait runs out,
                 # without failing, and the log says where it held)
-                spin_until(executor, lambda: states and max(states) >= max(progress) + 500, 10)
+                spin_until(executor, lambda: states and max(states) >= max(progress) + 500,
+                           STOP_LIMIT)
             finally:
                 resumed_ns = time.time_ns()
                 os.kill(pid, signal.SIGCONT)
@@ -294,8 +292,6 @@ def test_a_stopped_recorder_holds_the_loop_instead_of_losing_messages(tmp_path):
             proc.kill()
             raise
         stdout, stderr = proc.communicate(timeout=120)
-    if proc.returncode != 0 and KNOWN_HANG in stdout + stderr:
-        pytest.xfail('the known recorder hang after a stop (docs/nodes.md, "Known failure")')
     assert proc.returncode == 0, stdout + stderr
     held = max(wire.step_of(rec.log_time_ns, 0.001) for rec in read_raw(out)
                if rec.topic == wire.JOINT_STATES and rec.publish_time_ns < resumed_ns)
