@@ -345,6 +345,12 @@ class PlantNode(SuiteNode):
                 return self.k, values          # untagged, realtime: the latest one wins
             step = self.k
         if self.lockstep:
+            if self.k not in self.publish_wall:
+                # held for the recorder: no node has seen state k, so no input can answer it
+                self.reject(topic, messages.Rejected(
+                    'future', 'layout.dim[0].label',
+                    f'step {step}: state {self.k} is held for the recorder, not published yet'))
+                return None
             pending = self.pending_u if topic == self.command_topic else self.pending_v
             if step == self.k and pending is not None:
                 self.reject(topic, messages.Rejected('duplicate', 'layout.dim[0].label',

@@ -188,6 +188,12 @@ def test_plant_holds_a_step_while_the_recorder_is_behind_and_not_once_it_left(ro
     # the latched progress is in the plant's reader, ahead of any command
     assert progress.wait_for_all_acked(Duration(seconds=10))
     answer_until_held(3)                        # states 0..3 = progress 0 + window 3
+    # an input for the held step, tagged or not, answers a state nobody has: refused, held on
+    for values in (effort(0.1, 4), effort(0.1)):
+        cmd.publish(values)
+    assert peer.spin_until(lambda: 'state 4 is held for the recorder' in ros[2].log('plant'),
+                           10), ros[2].log('plant')
+    assert ros[2].alive('plant'), ros[2].log('plant')
     # another scenario's recorder: ignored, as the plant says, and state 4 stays held
     for other, text in (({'steps': steps + 1}, 'a recorder of 21 steps of 0.1 s'),
                         ({'period': 0.01}, 'a recorder of 20 steps of 0.01 s, this run has 20 '
