@@ -2,8 +2,9 @@
 Test-session environment shared by every test file.
 
 Runs at import, before any test module imports rclpy, so that:
-- each pytest process talks on a DDS domain of its own (ROS_DOMAIN_ID, 1..100 picked from the
-  pid unless already set, e.g. by `make test`), with discovery limited to this machine;
+- each pytest process talks on a DDS domain of its own (ROS_DOMAIN_ID, a private one no run
+  holds and no participant uses, unless already set, e.g. by `make test`), with discovery
+  limited to this machine;
 - ament_index_python finds the message packages installed in this interpreter's prefix
   (the venv is an ament prefix: share/ament_index);
 - the tests' own DDS writers have the suite's Fast DDS profile (a 50 ms heartbeat, as every
@@ -11,11 +12,13 @@ Runs at import, before any test module imports rclpy, so that:
   recorder missed is repaired within its signal drain (0.3 s without messages), not after it.
 """
 import os
-import random
 import sys
+import time
+
+from rl_attack_control.orchestration import domains
 
 if not os.environ.get('ROS_DOMAIN_ID'):
-    os.environ['ROS_DOMAIN_ID'] = str(random.Random(os.getpid()).randint(1, 100))
+    os.environ['ROS_DOMAIN_ID'] = str(domains.free_domain())
 os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
 
 _prefixes = [p for p in os.environ.get('AMENT_PREFIX_PATH', '').split(os.pathsep) if p]
@@ -23,7 +26,7 @@ if sys.prefix not in _prefixes:
     os.environ['AMENT_PREFIX_PATH'] = os.pathsep.join([sys.prefix, *_prefixes])
 
 
-from rl_attack_control.nodes.process import ensure_fastdds_profile  # noqa: E402
+from rl_attack_control.nodes.process import ensure_fastdds_profile  # noqa: E402, I100
 
 ensure_fastdds_profile()
 
@@ -42,3 +45,24 @@ def ros(tmp_path, request):
 
     with rclpy_test_node(getattr(request.module, 'TEST_NODE_NAME', 'test_node'), tmp_path) as ros:
         yield ros
+
+
+#: s a test waits after its end for the nodes of a run it started to let the domain go
+DOMAIN_RELEASE_TIMEOUT = 30.0
+
+
+@pytest.fixture(autouse=True)
+def domain_released_after_each_test():
+    """
+    Wait after each test until no node of a run it started holds the test domain.
+
+    A test that kills its ``run`` (a failure, a timeout) leaves the nodes to shut down
+    on their own (SIGTERM from the kernel, a few seconds of acknowledgements): the next test's
+    ``run`` on the same domain would be refused meanwhile. A poll with a long deadline; past it
+    the next run names the holder.
+    """
+    yield
+    domain = int(os.environ['ROS_DOMAIN_ID'])
+    deadline = time.monotonic() + DOMAIN_RELEASE_TIMEOUT
+    while domains.domain_held(domain) and time.monotonic() < deadline:
+        time.sleep(0.1)

@@ -112,6 +112,18 @@ def _try_lock(domain_id: int):
     return fd
 
 
+def domain_held(domain_id: int) -> bool:
+    """Tell whether a ``run`` (or a node it started) holds the domain's lock now."""
+    try:
+        fd = _try_lock(domain_id)
+    except _Unusable:
+        return False
+    if fd is None:
+        return True
+    os.close(fd)
+    return False
+
+
 def _holder(domain_id: int) -> str:
     """
     Return ' (pid N: command)' of a process holding the domain's lock file open.
