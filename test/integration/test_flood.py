@@ -91,11 +91,21 @@ def test_flooded_lockstep_run_equals_clean_simulate(name, overrides, tmp_path):
             try:
                 # a duplicate (step k - 1 while the plant waits for command k) is a race with a
                 # loop that runs on; with the controller stopped the plant waits at k for as long
-                # as it takes the flood's copies of k - 1 to arrive
+                # as it takes the flood's copies of k - 1 to arrive. Stopped early in the run
+                # (the flooder sends copies from step 2 on): this test's view of /clock may lag
+                # the loop by hundreds of steps, and the run must not end meanwhile
+                found = {}
+
+                def controller_started():
+                    found['pid'] = child_pid(proc.pid, 'controller')
+                    return found['pid'] is not None or proc.poll() is not None
+
+                assert spin_until(executor, controller_started, 60), 'no controller started'
                 assert spin_until(executor, lambda: proc.poll() is not None
-                                  or clock['k'] >= comp.steps // 4, 60), 'the run never started'
-                controller = child_pid(proc.pid, 'controller')
-                assert controller is not None and proc.poll() is None
+                                  or clock['k'] >= 20, 60), 'the run never started'
+                assert proc.poll() is None, ('the run ended before the controller was stopped',
+                                             clock, proc.communicate())
+                controller = found['pid']
                 os.kill(controller, signal.SIGSTOP)
                 try:
                     # at most 5 s: a recorder gives up on a node gone for finish_timeout (10 s)
