@@ -107,6 +107,17 @@ def effort_kinds(size, far, k):
     return out
 
 
+def listen_on_flooded_links(listener):
+    """Give ``listener`` (a node never spun) a best-effort reader on every flooded link."""
+    listen = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
+                        reliability=ReliabilityPolicy.BEST_EFFORT,
+                        durability=DurabilityPolicy.VOLATILE)
+    for topic in JOINT_TOPICS:
+        listener.create_subscription(JointState, topic, lambda _m: None, listen)
+    for topic in EFFORT_TOPICS:
+        listener.create_subscription(Float64MultiArray, topic, lambda _m: None, listen)
+
+
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument('--steps', type=int, required=True)
@@ -136,14 +147,8 @@ def main():
     # step 0 until each node's link writers have matched these readers: by then each node and
     # this process have discovered each other, and the flood reaches every node from the start
     # (readers of a node that is never spun: matched on the graph, never read, no cost)
-    listen = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
-                        reliability=ReliabilityPolicy.BEST_EFFORT,
-                        durability=DurabilityPolicy.VOLATILE)
     listener = rclpy.create_node('flooder_listener')
-    for topic in JOINT_TOPICS:
-        listener.create_subscription(JointState, topic, lambda _m: None, listen)
-    for topic in EFFORT_TOPICS:
-        listener.create_subscription(Float64MultiArray, topic, lambda _m: None, listen)
+    listen_on_flooded_links(listener)
     pubs = {t: node.create_publisher(JointState, t, QOS) for t in JOINT_TOPICS}
     pubs.update({t: node.create_publisher(Float64MultiArray, t, QOS) for t in EFFORT_TOPICS})
     executor = SingleThreadedExecutor()

@@ -19,8 +19,10 @@ import signal
 import subprocess
 import sys
 
+from flood_publisher import listen_on_flooded_links
 import numpy as np
 import pytest
+import rclpy
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rl_attack_control.core.scenario import load_scenario
 from rl_attack_control.core.simulation import simulate
@@ -74,10 +76,14 @@ def test_flooded_lockstep_run_equals_clean_simulate(name, overrides, tmp_path):
     try:
         cmd = cli() + ['run', str(path), '--out', str(out), '--metrics', str(metrics_path),
                        '--domain-id', os.environ['ROS_DOMAIN_ID'], '--timeout', '120',
-                       '--observers', '1']       # the flooder listens on every link: see there
+                       '--observers', '2']       # the flooder and this test: see below
         for o in overrides:
             cmd += ['--set', o]
         with rclpy_test_node('flood_watch') as (node, executor, _):
+            # as the flooder does: step 0 waits for this test's readers on every link, so by then
+            # this process is matched with every node and its /clock reader gets the whole run
+            listener = rclpy.create_node('flood_watch_listener', context=node.context)
+            listen_on_flooded_links(listener)
             clock, plant_rejected = {'k': -1}, {}
             node.create_subscription(Clock, wire.CLOCK, lambda m: clock.__setitem__('k', round(
                 (m.clock.sec * 10 ** 9 + m.clock.nanosec) / (comp.period * 1e9))),
