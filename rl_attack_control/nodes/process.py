@@ -21,6 +21,7 @@ from rclpy.exceptions import NameValidationException, ParameterException
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.signals import SignalHandlerOptions
 
+from .exit_timer import exit_later
 from .parameters import ConfigError, DEFAULT_EXECUTOR
 from ..core.scenario import ScenarioError
 
@@ -191,7 +192,7 @@ def _teardown(held, code):
     The EventsExecutor marks the node's entities in use: a node destroyed under it was seen
     spinning at 100 % CPU in destroy_node for minutes after SIGTERM, an orphan holding its run's
     domain. Whatever rclpy does, the process ends within TEARDOWN_TIMEOUT s of the outputs being
-    closed.
+    closed (TEARDOWN_TIMEOUT + 2 s if the hang holds the GIL), with the node's exit code.
     """
     node = held['node']
     name = 'node'
@@ -211,12 +212,16 @@ def _teardown(held, code):
         finally:
             os._exit(code)
 
+    sys.stdout.flush()
+    sys.stderr.flush()
     watchdog = threading.Timer(TEARDOWN_TIMEOUT, give_up)
     watchdog.daemon = True
     watchdog.start()
-    # and should a hang hold the GIL (the timer thread needs it): faulthandler's own C thread
-    # dumps the stacks and exits (code 1) a little later
-    faulthandler.dump_traceback_later(TEARDOWN_TIMEOUT + 2.0, exit=True)
+    # Should a hang hold the GIL (the watchdog thread needs it), faulthandler's own C thread
+    # dumps the stacks, and a libc timer ends the process with the node's code; where there
+    # is no such timer, faulthandler exits itself (code 1).
+    disarm = exit_later(TEARDOWN_TIMEOUT + 2.0, code)
+    faulthandler.dump_traceback_later(TEARDOWN_TIMEOUT + 1.0, exit=disarm is None)
     try:
         if held['executor'] is not None:
             try:
@@ -236,6 +241,8 @@ def _teardown(held, code):
     finally:
         watchdog.cancel()
         faulthandler.cancel_dump_traceback_later()
+        if disarm is not None:
+            disarm()
 
 
 def console_main(factory, args=None):

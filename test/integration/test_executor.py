@@ -61,20 +61,13 @@ def test_a_node_rejects_an_unknown_executor():
     assert proc.returncode == 2 and 'executor' in proc.stderr, proc.stdout + proc.stderr
 
 
-def test_a_shutdown_that_hangs_still_ends_the_process():
-    """
-    Check that a process whose rclpy shutdown hangs still exits.
-
-    nodes/process.py _teardown: whatever rclpy does when shutting down (a SIGTERMed
-    controller was once found spinning in destroy_node for minutes), the process exits
-    TEARDOWN_TIMEOUT s after its outputs were closed, with its exit code and a line saying so.
-    """
-    import sys
+def stuck_node(hang):
+    """Run a node that fails to start (exit 2) and whose rclpy shutdown then runs ``hang``."""
     code = (
-        'import time, rclpy\n'
+        'import ctypes, time, rclpy\n'
         'from rl_attack_control.nodes import parameters, process\n'
         'process.TEARDOWN_TIMEOUT = 1.0\n'
-        'rclpy.try_shutdown = lambda *a, **k: time.sleep(60)\n'
+        f'rclpy.try_shutdown = lambda *a, **k: {hang}\n'
         'def factory():\n'
         '    raise parameters.ConfigError("x: a bad parameter")\n'
         'factory.node_name = "stuck"\n'
@@ -83,4 +76,26 @@ def test_a_shutdown_that_hangs_still_ends_the_process():
                           timeout=50)
     assert proc.returncode == 2, proc.stderr
     assert '[ERROR] [stuck]: x: a bad parameter' in proc.stderr
-    assert 'shutting down took more than 1 s: exiting' in proc.stderr
+    return proc.stderr
+
+
+def test_a_shutdown_that_hangs_still_ends_the_process():
+    """
+    Check that a process whose rclpy shutdown hangs still exits.
+
+    nodes/process.py _teardown: whatever rclpy does when shutting down (a SIGTERMed
+    controller was once found spinning in destroy_node for minutes), the process exits
+    TEARDOWN_TIMEOUT s after its outputs were closed, with its exit code and a line saying so.
+    """
+    assert 'shutting down took more than 1 s: exiting' in stuck_node('time.sleep(60)')
+
+
+def test_a_shutdown_that_hangs_holding_the_gil_still_exits_with_the_nodes_code():
+    """
+    A hang in C code that holds the GIL stops the Python watchdog too.
+
+    The controller of a finished run once hung so in destroy_node, and faulthandler's exit
+    (code 1) turned the run into a failure. A libc timer ends it with the node's own code.
+    """
+    stderr = stuck_node('ctypes.PyDLL(None).sleep(60)')      # a ctypes.PyDLL call keeps the GIL
+    assert 'Timeout (0:00:02)!' in stderr and 'in _teardown' in stderr, stderr
