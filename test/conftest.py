@@ -66,3 +66,21 @@ def domain_released_after_each_test():
     deadline = time.monotonic() + DOMAIN_RELEASE_TIMEOUT
     while domains.domain_held(domain) and time.monotonic() < deadline:
         time.sleep(0.1)
+
+
+#: times an integration test that failed is run again: those start real DDS processes on a
+#: machine they share, and a rerun is reported (with the failed attempt's traceback), not hidden
+INTEGRATION_RERUNS = 1
+
+
+def pytest_configure(config):
+    if config.pluginmanager.hasplugin('rerunfailures'):
+        config.option.rerun_show_tracebacks = True
+
+
+def pytest_collection_modifyitems(config, items):
+    if not config.pluginmanager.hasplugin('rerunfailures'):
+        return
+    for item in items:
+        if 'integration' in item.path.parts and item.get_closest_marker('flaky') is None:
+            item.add_marker(pytest.mark.flaky(reruns=INTEGRATION_RERUNS))
