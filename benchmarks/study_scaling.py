@@ -2,7 +2,8 @@
 Benchmark the runs per second of one study, in process, with local jobs and with Dask.
 
 Runs per second of one study (issue 18): a plain loop of its runs in this process, then the
-study with --jobs 1, --jobs 2 and a Dask cluster of two single-threaded worker processes.
+study with --jobs 1, --jobs 2 and a Dask cluster of two single-threaded worker processes, with
+Dask's default worker settings and with those docs/studies.md gives for studies.
 Prints each rate's median and range over the repeats and the ratios the goals are stated in
 (2 jobs >= 1.8x one job; Dask within 10 % of the local pool of the same size), each ratio taken
 within a repeat (the engines run interleaved, so that a change in the machine's load hits all of
@@ -17,6 +18,7 @@ from __future__ import annotations
 
 import argparse
 import io
+import os
 from pathlib import Path
 import statistics
 import tempfile
@@ -58,11 +60,45 @@ def on_engine(study, engine) -> float:
     return outcome.ran / outcome.seconds
 
 
-def dask_rate(study) -> float:
+#: docs/studies.md, "Dask workers for studies": the worker's housekeeping, 5 to 100 times a
+#: second by default (event-loop tick, memory monitor, system monitor, profiler), less often
+STUDY_WORKER_SETTINGS = {
+    'distributed.admin.tick.interval': '1s',
+    'distributed.worker.memory.monitor-interval': '1s',
+    'distributed.admin.system-monitor.interval': '2s',
+    'distributed.worker.profile.enabled': False,
+}
+
+
+def as_environment(settings: dict) -> dict:
+    """Return Dask config keys as the ``DASK_...`` environment variables that set them."""
+    return {'DASK_' + key.upper().replace('.', '__').replace('-', '_'): str(value)
+            for key, value in settings.items()}
+
+
+def dask_rate(study, settings=None) -> float:
+    """
+    Run the study on a fresh local cluster with these Dask settings.
+
+    The worker processes get them as environment variables (the nannies spawn them with this
+    process's environment), the scheduler in this process as its Dask config.
+    """
+    import dask.config
     from distributed import LocalCluster
-    with LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
-                      dashboard_address=None) as cluster:
-        return on_engine(study, DaskEngine(cluster.scheduler_address))
+    environ = as_environment(settings or {})
+    saved = {name: os.environ.get(name) for name in environ}
+    os.environ.update(environ)
+    try:
+        with dask.config.set(settings or {}), \
+                LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
+                             dashboard_address=None) as cluster:
+            return on_engine(study, DaskEngine(cluster.scheduler_address))
+    finally:
+        for name, value in saved.items():
+            if value is None:
+                os.environ.pop(name)
+            else:
+                os.environ[name] = value
 
 
 def spread(values) -> str:
@@ -70,7 +106,8 @@ def spread(values) -> str:
     return f'{statistics.median(values):8.2f} ({min(values):.2f}-{max(values):.2f})'
 
 
-ENGINES = ('plain loop, one process', '--jobs 1', '--jobs 2', 'Dask, 2 workers')
+ENGINES = ('plain loop, one process', '--jobs 1', '--jobs 2', 'Dask, 2 workers',
+           'Dask, study settings')
 
 
 def main():
@@ -88,6 +125,7 @@ def main():
         rates[ENGINES[1]].append(on_engine(study, LocalEngine(1)))
         rates[ENGINES[2]].append(on_engine(study, LocalEngine(2)))
         rates[ENGINES[3]].append(dask_rate(study))
+        rates[ENGINES[4]].append(dask_rate(study, STUDY_WORKER_SETTINGS))
     print(f'{study.run_count} runs of paper_manipulator (200 steps each), median (range) of '
           f'{repeats} round(s)')
     for name, values in rates.items():
@@ -98,6 +136,8 @@ def main():
 
     print(f'{"--jobs 2 / --jobs 1":26s} {spread(ratios(ENGINES[2], ENGINES[1]))}  (goal >= 1.8)')
     print(f'{"Dask / --jobs 2":26s} {spread(ratios(ENGINES[3], ENGINES[2]))}  (goal >= 0.9)')
+    print(f'{"Dask, study settings / -j 2":26s} {spread(ratios(ENGINES[4], ENGINES[2]))}'
+          '  (goal >= 0.9)')
     print(f'{"--jobs 1 / plain loop":26s} {spread(ratios(ENGINES[1], ENGINES[0]))}')
 
 
