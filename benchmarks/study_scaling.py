@@ -23,6 +23,7 @@ from pathlib import Path
 import statistics
 import tempfile
 import time
+from unittest.mock import patch
 
 from rl_attack_control.core.simulation import simulate
 from rl_attack_control.orchestration.study.engines import DaskEngine, LocalEngine
@@ -85,20 +86,11 @@ def dask_rate(study, settings=None) -> float:
     """
     import dask.config
     from distributed import LocalCluster
-    environ = as_environment(settings or {})
-    saved = {name: os.environ.get(name) for name in environ}
-    os.environ.update(environ)
-    try:
-        with dask.config.set(settings or {}), \
-                LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
-                             dashboard_address=None) as cluster:
-            return on_engine(study, DaskEngine(cluster.scheduler_address))
-    finally:
-        for name, value in saved.items():
-            if value is None:
-                os.environ.pop(name)
-            else:
-                os.environ[name] = value
+    settings = settings or {}
+    with patch.dict(os.environ, as_environment(settings)), dask.config.set(settings), \
+            LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
+                         dashboard_address=None) as cluster:
+        return on_engine(study, DaskEngine(cluster.scheduler_address))
 
 
 def spread(values) -> str:
